@@ -1,0 +1,23 @@
+<mujoco model="bin">
+  <!--
+    Open bin, inner 200 mm x 160 mm x 80 mm, floor top at z = 0 (world frame). Floor and walls are
+    20 mm thick boxes: thin rods hitting a 10 mm static floor at a few m/s tunnelled through at dt 2 ms,
+    a 20 mm slab plus a damped, low drop (noodlesim.pile) keeps every strip inside.
+    noodlesim.scene resizes these geoms from the scene config; the names are part of the interface.
+  -->
+  <default>
+    <default class="bin">
+      <geom type="box" contype="1" conaffinity="1" friction="0.6 0.005 0.0001" solref="0.004 1"
+            rgba="0.42 0.45 0.50 1"/>
+    </default>
+  </default>
+  <worldbody>
+    <body name="bin" childclass="bin">
+      <geom name="bin_floor" size="0.12 0.10 0.01" pos="0 0 -0.01"/>
+      <geom name="bin_wall_px" size="0.01 0.10 0.04" pos="0.11 0 0.04"/>
+      <geom name="bin_wall_nx" size="0.01 0.10 0.04" pos="-0.11 0 0.04"/>
+      <geom name="bin_wall_py" size="0.10 0.01 0.04" pos="0 0.09 0.04"/>
+      <geom name="bin_wall_ny" size="0.10 0.01 0.04" pos="0 -0.09 0.04"/>
+    </body>
+  </worldbody>
+</mujoco>

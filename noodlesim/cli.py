@@ -1,0 +1,156 @@
+"""The ``noodlesim`` command line.
+
+    noodlesim pile --strips 200 --seed 0 --out pile.npz
+    noodlesim render pile.npz --out frame.png
+    noodlesim demo --out runs/demo
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+
+import noodlesim
+from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, SECTIONS
+
+
+def _fail(message: str) -> None:
+    raise click.UsageError(message)
+
+
+def _scene_config(strips: int, section: str, segments: int) -> SceneConfig:
+    try:
+        return SceneConfig(strips=strips, strip=StripConfig(section=section, segments=segments))
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
+
+
+def _option_for(message: str) -> str:
+    field = message.split(":", 1)[0]
+    return {"strips": "--strips", "strip.section": "--section", "strip.segments": "--segments", "seed": "--seed"}.get(
+        field, field
+    )
+
+
+def _make_and_save_pile(scene_config: SceneConfig, seed: int, out: Path, progress: bool) -> dict:
+    from noodlesim import snapshot
+    from noodlesim.pile import PileError, make_pile
+
+    try:
+        pile_config = PileConfig(seed=seed)
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint="--seed") from e
+    t0 = time.perf_counter()
+    try:
+        pile = make_pile(scene_config, pile_config, progress=progress)
+    except PileError as e:
+        _fail(str(e))
+    report = pile.report.to_dict()
+    report["build_and_settle_wall_s"] = time.perf_counter() - t0
+    snapshot.save(out, snapshot.capture(pile.scene, pile.data, pile_config, report))
+    status = "settled" if pile.report.settled else "NOT settled (max_settle_s reached)"
+    click.echo(
+        f"{scene_config.strips} strips {status} in {pile.report.settle_time_s:.2f} sim s "
+        f"({report['build_and_settle_wall_s']:.1f} s wall), rms speed {1e3 * pile.report.rms_speed_m_s:.2f} mm/s"
+        + (f", MuJoCo warnings {pile.report.warnings}" if pile.report.warnings else "")
+        + f" -> {out}"
+    )
+    return report
+
+
+def _render_snapshot(path: Path, out: Path) -> dict:
+    import numpy as np
+    from PIL import Image, PngImagePlugin
+
+    from noodlesim import snapshot
+    from noodlesim.rendering import RgbdCamera, depth_colormap
+
+    try:
+        snap = snapshot.load(path)
+        scene, data = snapshot.restore(snap)
+    except snapshot.SnapshotError as e:
+        _fail(str(e))
+    cfg = scene.config
+    with RgbdCamera(scene.model, cfg.camera) as cam:
+        frame = cam.render(data)
+    floor_depth = cfg.camera.height_m
+    near = floor_depth - cfg.bin.wall_height_m
+    side_by_side = np.concatenate([frame.rgb, depth_colormap(frame.depth_m, near, floor_depth)], axis=1)
+    meta = {
+        "snapshot": str(path),
+        "camera": frame.camera.to_dict(),
+        "left": "RGB",
+        "right": f"depth colour map (turbo), red = {near:.3f} m, blue = {floor_depth:.3f} m (bin floor)",
+        "scene_config": cfg.to_dict(),
+        "model_hash": scene.model_hash,
+        "noodlesim_version": noodlesim.__version__,
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    info = PngImagePlugin.PngInfo()
+    info.add_text("noodlesim", json.dumps(meta))
+    Image.fromarray(side_by_side).save(out, pnginfo=info)
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=2))
+    np.save(out.with_suffix(".depth.npy"), frame.depth_m)
+    click.echo(f"rendered {frame.rgb.shape[1]}x{frame.rgb.shape[0]} RGB-D -> {out} (+ .json, .depth.npy)")
+    return meta
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(noodlesim.__version__, prog_name="noodlesim")
+def main() -> None:
+    """noodlesim: target-weight picking of tangled rubber strips in MuJoCo."""
+
+
+STRIPS = click.option("--strips", type=click.IntRange(min=0), default=SceneConfig().strips, show_default=True,
+                      help="Number of strips in the bin.")
+SECTION = click.option("--section", type=click.Choice(SECTIONS), default=StripConfig().section, show_default=True,
+                       help="Rod cross-section: box (flat strip, faithful) or circle (cheaper).")
+SEGMENTS = click.option("--segments", type=click.IntRange(min=2), default=StripConfig().segments,
+                        show_default=True, help="Rod segments per strip.")
+SEED = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Pile seed.")
+PROGRESS = click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+
+
+@main.command()
+@STRIPS
+@SEED
+@SECTION
+@SEGMENTS
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Snapshot file (.npz).")
+@PROGRESS
+def pile(strips: int, seed: int, section: str, segments: int, out: Path, progress: bool) -> None:
+    """Drop STRIPS strips from seeded random poses, settle them, and save the exact state."""
+    _make_and_save_pile(_scene_config(strips, section, segments), seed, out, progress)
+
+
+@main.command()
+@click.argument("snapshot_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="PNG to write.")
+def render(snapshot_file: Path, out: Path) -> None:
+    """Render a pile snapshot from the top-down camera: RGB and a depth colour map side by side."""
+    _render_snapshot(snapshot_file, out)
+
+
+@main.command()
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
+              show_default=True, help="Output folder.")
+@STRIPS
+@SEED
+@PROGRESS
+def demo(out: Path, strips: int, seed: int, progress: bool) -> None:
+    """The default job: build the default pile, save its snapshot, render it, write a summary."""
+    scene_config = _scene_config(strips, StripConfig().section, StripConfig().segments)
+    out.mkdir(parents=True, exist_ok=True)
+    report = _make_and_save_pile(scene_config, seed, out / "pile.npz", progress)
+    _render_snapshot(out / "pile.npz", out / "frame.png")
+    summary = {"scene_config": scene_config.to_dict(), "seed": seed, "settle_report": report}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    click.echo(f"summary -> {out / 'summary.json'}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,254 @@
+"""Frozen, typed configuration of a noodlesim scene and of the pile step.
+
+Every value carries its unit in its name (SI unless the name says otherwise). Construction validates
+each field and raises :class:`ConfigError` naming the field and its allowed range, so a bad value
+never reaches MuJoCo. ``to_dict``/``from_dict`` give the resolved values that are saved with every
+output (snapshots, renders).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range or of the wrong type; the message names the field."""
+
+
+def _check_range(name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
+    kind = "an integer" if integer else "a number"
+    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok_type or (not integer and not math.isfinite(value)):
+        raise ConfigError(f"{name}: must be {kind} in [{lo}, {hi}], got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: must be {kind} in [{lo}, {hi}], got {value!r}")
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{name}: must be one of {', '.join(choices)}, got {value!r}")
+
+
+SECTIONS = ("box", "circle")
+SOLVERS = ("CG", "Newton")
+
+
+@dataclass(frozen=True)
+class StripConfig:
+    """One rubber strip (paper: 8 mm x 100 mm rubber bands). See assets/rubber_bands/README.md."""
+
+    segments: int = 10
+    section: str = "box"
+    length_m: float = 0.100
+    width_m: float = 0.008
+    thickness_m: float = 0.0015
+    density_kg_m3: float = 1150.0
+    young_pa: float = 3.0e6
+    poisson: float = 0.45
+    damping_s: float = 0.01
+    friction: float = 0.8
+    # Circle-section rods roll without rolling friction (condim 6); units of length (m).
+    circle_rolling_friction_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        _check_range("strip.segments", self.segments, 2, 40, integer=True)
+        _check_choice("strip.section", self.section, SECTIONS)
+        _check_range("strip.length_m", self.length_m, 0.01, 0.5)
+        _check_range("strip.width_m", self.width_m, 0.001, 0.05)
+        _check_range("strip.thickness_m", self.thickness_m, 0.0002, 0.01)
+        if self.thickness_m > self.width_m:
+            raise ConfigError(
+                f"strip.thickness_m: must be <= strip.width_m ({self.width_m}), got {self.thickness_m}"
+            )
+        _check_range("strip.density_kg_m3", self.density_kg_m3, 100.0, 5000.0)
+        _check_range("strip.young_pa", self.young_pa, 1e4, 1e9)
+        _check_range("strip.poisson", self.poisson, 0.0, 0.499)
+        _check_range("strip.damping_s", self.damping_s, 0.0, 1.0)
+        _check_range("strip.friction", self.friction, 0.0, 3.0)
+        _check_range("strip.circle_rolling_friction_m", self.circle_rolling_friction_m, 0.0, 0.05)
+        segment_m = self.length_m / self.segments
+        if segment_m <= 2.0 * self.collision_radius_m:
+            raise ConfigError(
+                f"strip.segments: segment length {segment_m * 1e3:.2f} mm must exceed twice the "
+                f"collision radius ({2e3 * self.collision_radius_m:.2f} mm); use at most "
+                f"{int(self.length_m / (2.0 * self.collision_radius_m)) - 1} segments"
+            )
+
+    @property
+    def mass_kg(self) -> float:
+        """Mass of one strip (kg): length x width x thickness x density."""
+        return self.length_m * self.width_m * self.thickness_m * self.density_kg_m3
+
+    @property
+    def circle_radius_m(self) -> float:
+        """Radius of the circle section with the strip's cross-section area (m)."""
+        return math.sqrt(self.width_m * self.thickness_m / math.pi)
+
+    @property
+    def collision_radius_m(self) -> float:
+        """Flex radius: the minor half-size for a box section, the area-equivalent radius for a circle."""
+        return self.thickness_m / 2.0 if self.section == "box" else self.circle_radius_m
+
+    @property
+    def rod_young_pa(self) -> float:
+        """Young's modulus given to the rod model (Pa).
+
+        A box section uses the material value. A circle section of the same area is ~5x stiffer in
+        bending than the flat strip's weak axis, so its modulus is scaled to match that weak-axis
+        bending stiffness E*I (the mode that decides how strips drape and tangle).
+        """
+        if self.section == "box":
+            return self.young_pa
+        i_strip = self.width_m * self.thickness_m**3 / 12.0
+        i_circle = math.pi * self.circle_radius_m**4 / 4.0
+        return self.young_pa * i_strip / i_circle
+
+
+@dataclass(frozen=True)
+class BinConfig:
+    """The open bin. World frame: floor top at z = 0, bin centred on the origin."""
+
+    inner_length_m: float = 0.200  # along world x
+    inner_width_m: float = 0.160  # along world y
+    wall_height_m: float = 0.080  # above the floor top
+    wall_thickness_m: float = 0.020  # floor slab and walls
+
+    def __post_init__(self) -> None:
+        _check_range("bin.inner_length_m", self.inner_length_m, 0.05, 1.0)
+        _check_range("bin.inner_width_m", self.inner_width_m, 0.05, 1.0)
+        _check_range("bin.wall_height_m", self.wall_height_m, 0.01, 0.5)
+        _check_range("bin.wall_thickness_m", self.wall_thickness_m, 0.005, 0.1)
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo options. Rod elasticity needs the discrete integrator; PGS is unsupported with flex."""
+
+    timestep_s: float = 0.004
+    solver: str = "CG"
+    # 1e-3 (the usual "fast" value) leaves some piles jittering at ~10 mm/s forever; 1e-4 settles them
+    # at almost the same cost per step (see experiments/bench_physics.py and the README).
+    tolerance: float = 1e-4
+    iterations: int = 100
+    # MuJoCo clamps the contact time constant to >= 2 timesteps, so 2 x 4 ms is the stiffest contact.
+    contact_solref_timeconst_s: float = 0.008
+    memory_bytes_per_strip: int = 1_000_000
+
+    def __post_init__(self) -> None:
+        _check_range("physics.timestep_s", self.timestep_s, 1e-4, 0.01)
+        _check_choice("physics.solver", self.solver, SOLVERS)
+        _check_range("physics.tolerance", self.tolerance, 1e-12, 1e-1)
+        _check_range("physics.iterations", self.iterations, 1, 10_000, integer=True)
+        _check_range("physics.contact_solref_timeconst_s", self.contact_solref_timeconst_s, 2 * self.timestep_s, 0.1)
+        _check_range("physics.memory_bytes_per_strip", self.memory_bytes_per_strip, 100_000, 100_000_000, integer=True)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Calibrated top-down RGB-D camera on the bin axis, looking straight down (world -z)."""
+
+    height_m: float = 0.50  # optical centre above the floor top
+    width_px: int = 320
+    height_px: int = 240
+    fovy_deg: float = 27.0
+    crop_px: int = 50  # the paper's crop size
+    crop_side_m: float = 0.100  # world side of the crop at the floor plane, resampled to crop_px
+
+    def __post_init__(self) -> None:
+        _check_range("camera.height_m", self.height_m, 0.1, 3.0)
+        _check_range("camera.width_px", self.width_px, 16, 4096, integer=True)
+        _check_range("camera.height_px", self.height_px, 16, 4096, integer=True)
+        _check_range("camera.fovy_deg", self.fovy_deg, 1.0, 150.0)
+        _check_range("camera.crop_px", self.crop_px, 4, 1024, integer=True)
+        _check_range("camera.crop_side_m", self.crop_side_m, 0.005, 1.0)
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels (square pixels, MuJoCo's fovy is vertical)."""
+        return 0.5 * self.height_px / math.tan(math.radians(self.fovy_deg) / 2.0)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Everything needed to compose and compile one scene: bin, strips, gripper, camera, physics."""
+
+    strips: int = 300
+    strip: StripConfig = field(default_factory=StripConfig)
+    bin: BinConfig = field(default_factory=BinConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    with_gripper: bool = True
+
+    def __post_init__(self) -> None:
+        _check_range("strips", self.strips, 0, 2000, integer=True)
+        if not isinstance(self.with_gripper, bool):
+            raise ConfigError(f"with_gripper: must be true or false, got {self.with_gripper!r}")
+        if self.strip.length_m > math.hypot(self.bin.inner_length_m, self.bin.inner_width_m) - 0.01:
+            raise ConfigError(
+                f"strip.length_m: {self.strip.length_m} m does not fit lying in the bin "
+                f"({self.bin.inner_length_m} x {self.bin.inner_width_m} m)"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "SceneConfig":
+        return from_dict(cls, values)
+
+
+@dataclass(frozen=True)
+class PileConfig:
+    """The pile step: seeded random drop, then settle until a measured rest criterion holds."""
+
+    seed: int = 0
+    # Strips are placed in non-overlapping layers above the floor; each layer is this far above the last.
+    layer_gap_m: float = 0.005
+    # Out-of-plane wiggle (m) and in-plane curvature (1/m) of the initial strip shapes: tangles the pile.
+    max_wiggle_m: float = 0.0015
+    max_curvature_per_m: float = 15.0
+    # During the drop each vertex is damped so that its terminal fall speed is this (avoids tunnelling).
+    drop_speed_m_s: float = 0.25
+    # Rest: RMS vertex speed below rest_speed_m_s for rest_window_s, with the model's own damping only.
+    rest_speed_m_s: float = 0.005
+    rest_window_s: float = 0.2
+    max_settle_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        _check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
+        _check_range("pile.layer_gap_m", self.layer_gap_m, 0.002, 0.05)
+        _check_range("pile.max_wiggle_m", self.max_wiggle_m, 0.0, 0.02)
+        _check_range("pile.max_curvature_per_m", self.max_curvature_per_m, 0.0, 60.0)
+        _check_range("pile.drop_speed_m_s", self.drop_speed_m_s, 0.01, 5.0)
+        _check_range("pile.rest_speed_m_s", self.rest_speed_m_s, 1e-5, 0.1)
+        _check_range("pile.rest_window_s", self.rest_window_s, 0.0, 5.0)
+        _check_range("pile.max_settle_s", self.max_settle_s, 0.01, 600.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def from_dict(cls: type, values: Mapping[str, Any]) -> Any:
+    """Builds a (nested) config dataclass from a mapping; unknown keys raise ConfigError naming them."""
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{cls.__name__}: expected a mapping, got {type(values).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+    kwargs = {}
+    for name, value in values.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            value = from_dict(hint, value)
+        kwargs[name] = value
+    return cls(**kwargs)

@@ -1,0 +1,230 @@
+"""The pile step: drop N strips from seeded random poses into the bin and let them come to rest.
+
+Placement: strips are laid, slightly curved and wavy, in horizontal layers above the floor; within a
+layer no two strips come closer than their width plus 2 mm, so the initial state has no contact
+interpenetration, and each new layer is ``layer_gap_m`` above the last. The rods then fall, inside invisible guards that extend the walls upwards. During the
+fall every vertex dof gets extra viscous damping that caps its fall speed at ``drop_speed_m_s``: thin
+rods hitting the pile at metres per second pass through each other within one 4 ms step. Once all have
+landed the extra damping is removed and the pile settles under the model's own physics until the
+mass-weighted RMS vertex speed has stayed below ``rest_speed_m_s`` for ``rest_window_s``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.scene import GRIPPER_HOME_Z_M, Scene, build_scene, new_data
+
+
+class PileError(RuntimeError):
+    """The pile could not be built as configured (does not fit, or the simulation went unstable)."""
+
+
+def _segment_points(shape_xy: np.ndarray, per_segment: int = 3) -> np.ndarray:
+    """Densifies a polyline (n, 2) so point-to-point distances bound segment-to-segment distances."""
+    t = np.linspace(0.0, 1.0, per_segment, endpoint=False)
+    a, b = shape_xy[:-1], shape_xy[1:]
+    pts = a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]
+    return np.concatenate([pts.reshape(-1, 2), shape_xy[-1:]], axis=0)
+
+
+def _strip_shape(rng: np.random.Generator, config: SceneConfig, pile: PileConfig) -> np.ndarray:
+    """A strip centred on the origin: planar arc of random curvature plus a small vertical wave.
+
+    Consecutive vertices are exactly one segment length apart (the rods' edges are inextensible).
+    """
+    strip = config.strip
+    n = strip.segments
+    seg = strip.length_m / n
+    kappa = rng.uniform(-pile.max_curvature_per_m, pile.max_curvature_per_m)
+    amplitude = rng.uniform(0.0, pile.max_wiggle_m)
+    phase = rng.uniform(0.0, 2.0 * math.pi)
+    waves = rng.uniform(0.5, 1.5)
+    s = (np.arange(n) + 0.5) * seg - strip.length_m / 2  # arclength at segment midpoints
+    heading = kappa * s
+    dz_ds = amplitude * 2 * math.pi * waves / strip.length_m * np.cos(2 * math.pi * waves * s / strip.length_m + phase)
+    direction = np.stack([np.cos(heading), np.sin(heading), dz_ds], axis=1)
+    direction *= seg / np.linalg.norm(direction, axis=1, keepdims=True)
+    points = np.concatenate([np.zeros((1, 3)), np.cumsum(direction, axis=0)], axis=0)
+    return points - points.mean(axis=0)
+
+
+def initial_positions(config: SceneConfig, pile: PileConfig) -> np.ndarray:
+    """(strips, segments + 1, 3) seeded, non-overlapping drop positions of every strip vertex (m)."""
+    rng = np.random.default_rng(pile.seed)
+    strip, bin_ = config.strip, config.bin
+    margin = strip.width_m / 2 + 0.002
+    hx, hy = bin_.inner_length_m / 2 - margin, bin_.inner_width_m / 2 - margin
+    clearance = strip.width_m + 0.002
+    z_layer = strip.thickness_m / 2 + pile.max_wiggle_m + 0.001
+    z_limit = GRIPPER_HOME_Z_M - 0.10
+    layer: list[np.ndarray] = []
+    out = np.zeros((config.strips, strip.segments + 1, 3))
+    for i in range(config.strips):
+        for attempt in range(400):
+            shape = _strip_shape(rng, config, pile)
+            yaw = rng.uniform(0.0, 2.0 * math.pi)
+            c, s = math.cos(yaw), math.sin(yaw)
+            xy = shape[:, :2] @ np.array([[c, s], [-s, c]])
+            ex, ey = np.abs(xy[:, 0]).max(), np.abs(xy[:, 1]).max()
+            if ex > hx or ey > hy:
+                continue
+            centre = rng.uniform([-hx + ex, -hy + ey], [hx - ex, hy - ey])
+            xy = xy + centre
+            dense = _segment_points(xy)
+            if all(np.min(np.linalg.norm(dense[:, None] - other[None], axis=2)) > clearance for other in layer):
+                break
+            if attempt >= 200 and len(layer) > 0:
+                # The layer is full: open the next one, where this strip cannot overlap anything.
+                layer = []
+                z_layer += pile.layer_gap_m
+                break
+        else:
+            raise PileError(
+                f"strip.length_m: cannot place a {strip.length_m} m strip inside the "
+                f"{bin_.inner_length_m} x {bin_.inner_width_m} m bin"
+            )
+        if z_layer > z_limit:
+            raise PileError(
+                f"strips: {config.strips} strips stack higher than {z_limit:.2f} m before the drop "
+                f"(reached strip {i}); use fewer strips, a larger bin, or a smaller pile.layer_gap_m"
+            )
+        layer.append(dense)
+        out[i, :, :2] = xy
+        out[i, :, 2] = z_layer + shape[:, 2]
+    return out
+
+
+@dataclass(frozen=True)
+class SettleReport:
+    """How the pile came to rest. Times in simulated seconds unless named wall."""
+
+    settled: bool
+    drop_time_s: float
+    settle_time_s: float
+    steps: int
+    kinetic_energy_j: float
+    rest_kinetic_energy_j: float
+    rms_speed_m_s: float
+    max_vertex_speed_m_s: float
+    warnings: dict
+    wall_time_s: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _warnings(data: mujoco.MjData) -> dict:
+    out = {}
+    for i in range(len(data.warning)):  # index one at a time: fancy-indexing d.warning segfaults
+        n = int(data.warning[i].number)
+        if n:
+            out[mujoco.mjtWarning(i).name] = n
+    return out
+
+
+def rest_kinetic_energy_j(scene: Scene, pile: PileConfig) -> float:
+    """Kinetic energy of all strips moving at the rest speed: the rest threshold (J)."""
+    return 0.5 * float(scene.strip_mass_kg.sum()) * pile.rest_speed_m_s**2
+
+
+def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool = True) -> SettleReport:
+    """Steps ``data`` until the strips are at rest (see module docstring) or ``max_settle_s`` passes."""
+    m = scene.model
+    start_wall, start_time = time.perf_counter(), data.time
+    dofs = scene.vertex_dofs
+    total_mass = float(scene.strip_mass_kg.sum())
+    base_damping = m.dof_damping[dofs].copy()
+    vertex_mass = np.repeat(scene.vertex_mass_kg.reshape(-1), 3)
+    # Terminal speed v = m g / c for a damped falling point mass.
+    m.dof_damping[dofs] = base_damping + vertex_mass * abs(m.opt.gravity[2]) / pile.drop_speed_m_s
+    guards = scene.drop_guard_geom_ids
+    m.geom_contype[guards] = 1
+    m.geom_conaffinity[guards] = 1
+    rest_ke = rest_kinetic_energy_j(scene, pile)
+    landed_ke = 0.5 * total_mass * (0.1 * pile.drop_speed_m_s) ** 2
+    dt = m.opt.timestep
+    check_every = 5
+    window_checks = max(1, int(round(pile.rest_window_s / (check_every * dt))))
+    calm_checks, steps, dropping, drop_time = 0, 0, True, float("nan")
+    ke = scene.kinetic_energy_j(data)
+    bar = tqdm(total=round(pile.max_settle_s, 3), unit="sim s", desc="settling", disable=not progress,
+               bar_format="{desc}: {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}] {postfix}")
+    try:
+        while data.time - start_time < pile.max_settle_s:
+            for _ in range(check_every):
+                mujoco.mj_step(m, data)
+            steps += check_every
+            if not np.all(np.isfinite(data.qpos)):
+                raise PileError(f"simulation diverged at t={data.time:.3f} s (warnings: {_warnings(data)})")
+            ke = scene.kinetic_energy_j(data)
+            if dropping:
+                if ke < landed_ke and data.time - start_time > 0.1:
+                    m.dof_damping[dofs] = base_damping
+                    m.geom_contype[guards] = 0
+                    m.geom_conaffinity[guards] = 0
+                    dropping, drop_time = False, data.time - start_time
+            else:
+                calm_checks = calm_checks + 1 if ke < rest_ke else 0
+                if calm_checks >= window_checks:
+                    break
+            bar.n = round(data.time - start_time, 3)
+            bar.set_postfix_str(
+                f"{'drop' if dropping else 'settle'}, rms {1e3 * math.sqrt(2 * ke / total_mass):.1f} mm/s",
+                refresh=False,
+            )
+            bar.update(0)
+    finally:
+        m.dof_damping[dofs] = base_damping
+        m.geom_contype[guards] = 0
+        m.geom_conaffinity[guards] = 0
+        bar.close()
+    speeds = np.linalg.norm(scene.vertex_velocities(data), axis=-1)
+    return SettleReport(
+        settled=bool(not dropping and calm_checks >= window_checks),
+        drop_time_s=float(drop_time),
+        settle_time_s=float(data.time - start_time),
+        steps=steps,
+        kinetic_energy_j=float(ke),
+        rest_kinetic_energy_j=float(rest_ke),
+        rms_speed_m_s=float(math.sqrt(2 * ke / total_mass)),
+        max_vertex_speed_m_s=float(speeds.max()),
+        warnings=_warnings(data),
+        wall_time_s=time.perf_counter() - start_wall,
+    )
+
+
+@dataclass
+class Pile:
+    scene: Scene
+    pile_config: PileConfig
+    data: mujoco.MjData
+    report: SettleReport
+
+
+def make_pile(
+    config: SceneConfig | None = None,
+    pile: PileConfig | None = None,
+    scene: Scene | None = None,
+    progress: bool = True,
+) -> Pile:
+    """Builds (or reuses) the scene, drops the strips from seeded poses, and settles them."""
+    config = scene.config if scene is not None else (config or SceneConfig())
+    pile = pile or PileConfig()
+    scene = scene or build_scene(config)
+    if config.strips == 0:
+        data = new_data(scene)
+        report = SettleReport(True, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, {}, 0.0)
+        return Pile(scene, pile, data, report)
+    data = new_data(scene)
+    scene.set_vertex_positions(data, initial_positions(config, pile))
+    mujoco.mj_forward(scene.model, data)
+    report = settle(scene, data, pile, progress=progress)
+    return Pile(scene, pile, data, report)

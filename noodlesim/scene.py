@@ -1,0 +1,292 @@
+"""Scene composition with ``mujoco.MjSpec``: the bin, N rubber-strip rods, the gripper and the camera.
+
+World frame: z up, floor top of the bin at z = 0, bin centred on the origin. Strip ``i`` is the flex
+``strip{i:03d}/band`` with vertex bodies ``strip{i:03d}/band_{k}``, each on three world-aligned slide
+joints. All strips are compiled lying straight along x in stacked rows (their rest shape, see
+:func:`compiled_strip_positions`); the pile step places them through ``qpos``, so one compiled model
+serves every seed of a configuration.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import cached_property
+
+import noodlesim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+import mujoco
+import numpy as np
+
+from noodlesim import assets
+from noodlesim.config import SceneConfig, StripConfig
+
+GRIPPER_PREFIX = "gripper/"
+# Gripper stage pose while the pile is made and the top-down image is taken (tcp height in m).
+GRIPPER_HOME_Z_M = 0.40
+GRIPPER_HOME_WIDTH_MM = 80.0
+# Geom groups: 0 bin/world, 2 gripper visual, 3 gripper collision (see assets/gripper6/gripper6.xml).
+TOP_CAMERA_GEOMGROUPS = (1, 1, 0, 0, 0, 0)
+STRIP_COLOURS = (
+    (0.85, 0.35, 0.25, 1.0),
+    (0.95, 0.75, 0.20, 1.0),
+    (0.30, 0.55, 0.85, 1.0),
+    (0.40, 0.70, 0.35, 1.0),
+)
+
+
+def strip_prefix(index: int) -> str:
+    return f"strip{index:03d}/"
+
+
+def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float, ...]) -> str:
+    """The rubber_band asset with its resolution and section rewritten from the config."""
+    root = ET.parse(assets.require(assets.RUBBER_BAND_XML)).getroot()
+    # The scene's physics options come from the scene config, not from the standalone asset.
+    for option in root.findall("option"):
+        root.remove(option)
+    flexcomp = root.find("./worldbody/flexcomp")
+    if flexcomp is None:
+        raise ValueError(f"{assets.RUBBER_BAND_XML}: no <flexcomp> under <worldbody>")
+    segment_m = strip.length_m / strip.segments
+    flexcomp.set("count", f"{strip.segments + 1} 1 1")
+    flexcomp.set("spacing", f"{segment_m!r} 1 1")
+    flexcomp.set("pos", "0 0 0")  # grid points are centred on the flexcomp position
+    flexcomp.set("mass", repr(strip.mass_kg))
+    flexcomp.set("radius", repr(strip.collision_radius_m))
+    flexcomp.set("rgba", " ".join(f"{c:g}" for c in rgba))
+    elasticity = flexcomp.find("elasticity")
+    elasticity.set("young", repr(strip.rod_young_pa))
+    elasticity.set("poisson", repr(strip.poisson))
+    elasticity.set("damping", repr(strip.damping_s))
+    elasticity.set("section", strip.section)
+    contact = flexcomp.find("contact")
+    contact.set("solref", f"{solref_timeconst_s!r} 1")
+    if strip.section == "box":
+        elasticity.set("sectionsize", f"{strip.width_m / 2!r} {strip.thickness_m / 2!r}")
+        contact.set("condim", "3")
+        contact.set("friction", repr(strip.friction))
+    else:
+        elasticity.attrib.pop("sectionsize", None)
+        # Circle rods roll freely on contact without rolling friction and never come to rest.
+        contact.set("condim", "6")
+        contact.set("friction", f"{strip.friction!r} 0.005 {strip.circle_rolling_friction_m!r}")
+    return ET.tostring(root, encoding="unicode")
+
+
+def compose_spec(config: SceneConfig) -> mujoco.MjSpec:
+    """Builds the scene's MjSpec from the MJCF assets; call ``.compile()`` or use :func:`build_scene`."""
+    spec = mujoco.MjSpec.from_file(str(assets.require(assets.BIN_XML)))
+    spec.modelname = "noodlesim"
+    _set_options(spec, config)
+    _size_bin(spec, config)
+
+    world = spec.worldbody
+    world.add_light(
+        name="top_light", pos=[0, 0, 1.5], dir=[0, 0, -1], castshadow=False,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.7, 0.7, 0.7], ambient=[0.25, 0.25, 0.25],
+    )
+    cam = config.camera
+    # Identity orientation: MuJoCo cameras look along their -z axis, so this one looks straight down
+    # with image right = world +x and image up = world +y.
+    world.add_camera(name="top", pos=[0.0, 0.0, cam.height_m], fovy=cam.fovy_deg)
+    world.add_camera(name="side", pos=[0.0, -0.45, 0.30], xyaxes=[1, 0, 0, 0, 0.55, 0.835], fovy=45.0)
+
+    if config.with_gripper:
+        gripper = mujoco.MjSpec.from_file(str(assets.require(assets.GRIPPER_XML)))
+        frame = world.add_frame(pos=[0.0, 0.0, 0.0])
+        spec.attach(gripper, frame=frame, prefix=GRIPPER_PREFIX)
+
+    for i, pos in enumerate(compiled_strip_positions(config)):
+        rgba = STRIP_COLOURS[i % len(STRIP_COLOURS)]
+        child = mujoco.MjSpec.from_string(
+            strip_mjcf(config.strip, config.physics.contact_solref_timeconst_s, rgba)
+        )
+        frame = world.add_frame(pos=list(pos))
+        spec.attach(child, frame=frame, prefix=strip_prefix(i))
+
+    spec.memory = 16_000_000 + config.strips * config.physics.memory_bytes_per_strip
+    return spec
+
+
+def compiled_strip_positions(config: SceneConfig) -> np.ndarray:
+    """(strips, 3) centres of the straight strips in the compiled pose (qpos = 0).
+
+    Rows of parallel strips along x, stacked in 4 mm layers from the floor: no two overlap, so the
+    compiled model is a valid state (the rest curvature is taken from this straight pose).
+    """
+    strip = config.strip
+    pitch = strip.width_m + 0.004
+    per_row = max(1, int((config.bin.inner_width_m - strip.width_m) // pitch) + 1)
+    i = np.arange(config.strips)
+    y0 = -(per_row - 1) * pitch / 2
+    return np.stack(
+        [np.zeros(config.strips), y0 + (i % per_row) * pitch, 0.002 + strip.thickness_m / 2 + (i // per_row) * 0.004],
+        axis=1,
+    )
+
+
+def _set_options(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    phys = config.physics
+    spec.option.timestep = phys.timestep_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+    spec.option.solver = {"CG": mujoco.mjtSolver.mjSOL_CG, "Newton": mujoco.mjtSolver.mjSOL_NEWTON}[phys.solver]
+    spec.option.tolerance = phys.tolerance
+    spec.option.iterations = phys.iterations
+    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    cam = config.camera
+    spec.visual.global_.offwidth = max(cam.width_px, 640)
+    spec.visual.global_.offheight = max(cam.height_px, 480)
+    # Fast CPU rendering: no MSAA, small shadow map (lights cast no shadows anyway).
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 0
+    spec.visual.headlight.active = 0
+    spec.stat.center = [0.0, 0.0, 0.05]
+    spec.stat.extent = 0.6
+
+
+def _size_bin(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    b = config.bin
+    hx, hy, t, h = b.inner_length_m / 2, b.inner_width_m / 2, b.wall_thickness_m, b.wall_height_m
+    geoms = {
+        "bin_floor": ([hx + t, hy + t, t / 2], [0, 0, -t / 2]),
+        "bin_wall_px": ([t / 2, hy + t, h / 2], [hx + t / 2, 0, h / 2]),
+        "bin_wall_nx": ([t / 2, hy + t, h / 2], [-hx - t / 2, 0, h / 2]),
+        "bin_wall_py": ([hx, t / 2, h / 2], [0, hy + t / 2, h / 2]),
+        "bin_wall_ny": ([hx, t / 2, h / 2], [0, -hy - t / 2, h / 2]),
+    }
+    for name, (size, pos) in geoms.items():
+        geom = spec.geom(name)
+        if geom is None:
+            raise ValueError(f"{assets.BIN_XML}: geom {name!r} is missing")
+        geom.size = size
+        geom.pos = pos
+    # Drop guards: invisible walls from the wall tops up to the gripper's parking height. They collide
+    # with nothing (contype = conaffinity = 0) except while the pile step drops strips (see
+    # noodlesim.pile), so no strip can land on a wall top or outside the bin.
+    guard_h = (GRIPPER_HOME_Z_M - 0.02 - h) / 2
+    bin_body = spec.body("bin")
+    for name, (size, pos) in geoms.items():
+        if name == "bin_floor":
+            continue
+        bin_body.add_geom(
+            name=name.replace("bin_wall", "drop_guard"), type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[size[0], size[1], guard_h], pos=[pos[0], pos[1], h + guard_h],
+            contype=0, conaffinity=0, group=5, rgba=[0, 0, 0, 0],
+        )
+
+
+@dataclass
+class Scene:
+    """A compiled scene and the indices that address its strips and gripper."""
+
+    config: SceneConfig
+    model: mujoco.MjModel
+
+    @cached_property
+    def strip_vertex_body_ids(self) -> np.ndarray:
+        """(strips, segments + 1) body ids of each strip's vertices, in order along the strip."""
+        m = self.model
+        ids = [m.flex_vertbodyid[m.flex_vertadr[f]: m.flex_vertadr[f] + m.flex_vertnum[f]] for f in range(m.nflex)]
+        return np.array(ids, dtype=np.int64).reshape(self.config.strips, self.config.strip.segments + 1)
+
+    @cached_property
+    def strip_vertex_qpos_adr(self) -> np.ndarray:
+        """(strips, segments + 1) qpos address of each vertex's x slide (y and z follow)."""
+        m = self.model
+        return m.jnt_qposadr[m.body_jntadr[self.strip_vertex_body_ids]]
+
+    @cached_property
+    def strip_vertex_dof_adr(self) -> np.ndarray:
+        """(strips, segments + 1) dof address of each vertex's x slide (y and z follow)."""
+        return self.model.body_dofadr[self.strip_vertex_body_ids]
+
+    @cached_property
+    def vertex_dofs(self) -> np.ndarray:
+        """Flat array of all strip-vertex translational dofs."""
+        adr = self.strip_vertex_dof_adr.reshape(-1)
+        return (adr[:, None] + np.arange(3)).reshape(-1)
+
+    @cached_property
+    def vertex_mass_kg(self) -> np.ndarray:
+        """(strips, segments + 1) mass of each vertex body (kg)."""
+        return self.model.body_mass[self.strip_vertex_body_ids]
+
+    @cached_property
+    def strip_mass_kg(self) -> np.ndarray:
+        """(strips,) mass of each strip (kg), summed over its vertex bodies."""
+        return self.vertex_mass_kg.sum(axis=1)
+
+    @cached_property
+    def vertex_qpos0(self) -> np.ndarray:
+        """(strips, segments + 1, 3) world position of each vertex at qpos = 0 (the compiled pose)."""
+        return self.model.body_pos[self.strip_vertex_body_ids].copy()
+
+    def vertex_positions(self, data: mujoco.MjData) -> np.ndarray:
+        """(strips, segments + 1, 3) world positions of the strip vertices (m)."""
+        return data.xpos[self.strip_vertex_body_ids].copy()
+
+    def vertex_velocities(self, data: mujoco.MjData) -> np.ndarray:
+        """(strips, segments + 1, 3) world velocities of the strip vertices (m/s)."""
+        adr = self.strip_vertex_dof_adr
+        return data.qvel[adr[..., None] + np.arange(3)]
+
+    def set_vertex_positions(self, data: mujoco.MjData, positions: np.ndarray) -> None:
+        """Places every strip vertex at ``positions`` (strips, segments + 1, 3) in the world frame."""
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != self.vertex_qpos0.shape:
+            raise ValueError(f"positions: expected shape {self.vertex_qpos0.shape}, got {positions.shape}")
+        adr = self.strip_vertex_qpos_adr
+        data.qpos[adr[..., None] + np.arange(3)] = positions - self.vertex_qpos0
+
+    def kinetic_energy_j(self, data: mujoco.MjData) -> float:
+        """Translational kinetic energy of all strip vertices (J)."""
+        v = self.vertex_velocities(data)
+        return float(0.5 * np.sum(self.vertex_mass_kg[..., None] * v * v))
+
+    def gripper_home(self, data: mujoco.MjData) -> None:
+        """Puts the gripper at its parking pose (above the camera's field of interest) and holds it."""
+        if not self.config.with_gripper:
+            return
+        m = self.model
+        p = GRIPPER_PREFIX
+        targets = {f"{p}stage_x": 0.0, f"{p}stage_y": 0.0, f"{p}stage_z": GRIPPER_HOME_Z_M}
+        for name, value in targets.items():
+            data.qpos[m.jnt_qposadr[m.joint(name).id]] = value
+            data.ctrl[m.actuator(name).id] = value
+        radius_m = GRIPPER_HOME_WIDTH_MM / 2000.0
+        for k in range(6):
+            data.qpos[m.jnt_qposadr[m.joint(f"{p}finger_{k}").id]] = radius_m
+        data.ctrl[m.actuator(f"{p}width").id] = GRIPPER_HOME_WIDTH_MM
+
+    @cached_property
+    def drop_guard_geom_ids(self) -> np.ndarray:
+        m = self.model
+        return np.array([m.geom(f"drop_guard_{side}").id for side in ("px", "nx", "py", "ny")])
+
+    @cached_property
+    def model_hash(self) -> str:
+        """SHA-256 of the compiled model (MJB bytes): identical configs give identical hashes."""
+        return model_hash(self.model)
+
+
+def model_hash(model: mujoco.MjModel) -> str:
+    buffer = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return hashlib.sha256(buffer.tobytes()).hexdigest()
+
+
+def build_scene(config: SceneConfig | None = None) -> Scene:
+    """Composes and compiles a scene (about 1 ms per strip)."""
+    config = config or SceneConfig()
+    model = compose_spec(config).compile()
+    return Scene(config=config, model=model)
+
+
+def new_data(scene: Scene) -> mujoco.MjData:
+    """A fresh MjData with the gripper parked at home and kinematics computed."""
+    data = mujoco.MjData(scene.model)
+    scene.gripper_home(data)
+    mujoco.mj_forward(scene.model, data)
+    return data

@@ -1,0 +1,123 @@
+"""Pile snapshots: the full integration state of a settled pile, restorable bit for bit.
+
+A snapshot is one ``.npz`` file (readable with plain numpy) holding
+- ``state``: ``mj_getState(..., mjSTATE_INTEGRATION)``, i.e. time, qpos, qvel, act, ctrl, warm-start
+  accelerations, applied forces, mocap, equality activations, plugin state and ``mjData.plastic``
+  (the rods' reference frames and twist), so a restored pile continues exactly as the original;
+- ``scene_config`` and ``pile_config``: the resolved configs as JSON;
+- ``model_hash``: SHA-256 of the compiled model, checked on restore;
+- ``mujoco_version``, ``settle_report`` (JSON) and ``format_version``.
+Files are written atomically (temporary file, then rename): an interrupted save leaves no half file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from noodlesim.config import ConfigError, PileConfig, SceneConfig, from_dict
+from noodlesim.scene import Scene, build_scene
+
+FORMAT_VERSION = 1
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class SnapshotError(RuntimeError):
+    """A snapshot file is missing, corrupt, or does not match the model it is restored into."""
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    scene_config: SceneConfig
+    pile_config: PileConfig
+    state: np.ndarray
+    model_hash: str
+    mujoco_version: str
+    settle_report: dict
+
+
+def capture(scene: Scene, data: mujoco.MjData, pile_config: PileConfig, settle_report: dict | None = None) -> Snapshot:
+    size = mujoco.mj_stateSize(scene.model, STATE_SPEC)
+    state = np.empty(size, dtype=np.float64)
+    mujoco.mj_getState(scene.model, data, state, STATE_SPEC)
+    return Snapshot(scene.config, pile_config, state, scene.model_hash, mujoco.__version__, settle_report or {})
+
+
+def save(path: str | os.PathLike, snapshot: Snapshot) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(
+                f,
+                format_version=np.int64(FORMAT_VERSION),
+                state=snapshot.state,
+                state_spec=np.int64(int(STATE_SPEC)),
+                scene_config=np.array(snapshot.scene_config.to_json()),
+                pile_config=np.array(json.dumps(snapshot.pile_config.to_dict(), sort_keys=True)),
+                model_hash=np.array(snapshot.model_hash),
+                mujoco_version=np.array(snapshot.mujoco_version),
+                settle_report=np.array(json.dumps(snapshot.settle_report, sort_keys=True)),
+            )
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load(path: str | os.PathLike) -> Snapshot:
+    path = Path(path)
+    if not path.is_file():
+        raise SnapshotError(f"{path}: no such snapshot file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            version = int(z["format_version"])
+            if version != FORMAT_VERSION:
+                raise SnapshotError(f"{path}: snapshot format {version}, this noodlesim reads {FORMAT_VERSION}")
+            if int(z["state_spec"]) != int(STATE_SPEC):
+                raise SnapshotError(f"{path}: state_spec {int(z['state_spec'])} is not mjSTATE_INTEGRATION")
+            scene_config = SceneConfig.from_dict(json.loads(str(z["scene_config"])))
+            pile_config = from_dict(PileConfig, json.loads(str(z["pile_config"])))
+            return Snapshot(
+                scene_config=scene_config,
+                pile_config=pile_config,
+                state=np.array(z["state"], dtype=np.float64),
+                model_hash=str(z["model_hash"]),
+                mujoco_version=str(z["mujoco_version"]),
+                settle_report=json.loads(str(z["settle_report"])),
+            )
+    except SnapshotError:
+        raise
+    except ConfigError as e:
+        raise SnapshotError(f"{path}: invalid stored config: {e}") from e
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as e:
+        raise SnapshotError(f"{path}: not a readable noodlesim snapshot ({type(e).__name__}: {e})") from e
+
+
+def restore(snapshot: Snapshot, scene: Scene | None = None) -> tuple[Scene, mujoco.MjData]:
+    """Builds the snapshot's scene (or checks ``scene`` matches it) and a data holding its exact state."""
+    scene = scene or build_scene(snapshot.scene_config)
+    if scene.model_hash != snapshot.model_hash:
+        raise SnapshotError(
+            f"model hash mismatch: snapshot {snapshot.model_hash[:12]} (MuJoCo {snapshot.mujoco_version}) vs "
+            f"model {scene.model_hash[:12]} (MuJoCo {mujoco.__version__}); the assets, config or MuJoCo "
+            "version differ from those that made the snapshot"
+        )
+    expected = mujoco.mj_stateSize(scene.model, STATE_SPEC)
+    if snapshot.state.shape != (expected,):
+        raise SnapshotError(f"state has {snapshot.state.shape} values, the model needs {expected}")
+    data = mujoco.MjData(scene.model)
+    mujoco.mj_setState(scene.model, data, snapshot.state, STATE_SPEC)
+    mujoco.mj_forward(scene.model, data)
+    return scene, data

@@ -1,0 +1,62 @@
+import mujoco
+import numpy as np
+import pytest
+
+from noodlesim.config import SceneConfig, StripConfig
+from noodlesim.scene import build_scene, compiled_strip_positions, new_data, strip_mjcf
+
+
+@pytest.mark.parametrize("section", ["box", "circle"])
+def test_composed_scene_compiles_with_strips_gripper_and_cameras(section):
+    cfg = SceneConfig(strips=6, strip=StripConfig(section=section, segments=8))
+    scene = build_scene(cfg)
+    m = scene.model
+    assert m.nflex == 6
+    assert scene.strip_vertex_body_ids.shape == (6, 9)
+    np.testing.assert_allclose(scene.strip_mass_kg, cfg.strip.mass_kg, rtol=1e-6)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE
+    assert m.vis.quality.offsamples == 0
+    for name in ("top", "side"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name) >= 0
+    assert m.actuator("gripper/width").id >= 0
+    expected_condim = 3 if section == "box" else 6
+    assert set(m.flex_condim) == {expected_condim}
+
+
+def test_compiled_pose_has_no_overlapping_strips():
+    cfg = SceneConfig(strips=40)
+    scene = build_scene(cfg)
+    data = new_data(scene)
+    # Strips in the compiled pose touch neither each other nor anything but (at most) the floor.
+    centres = compiled_strip_positions(cfg)
+    same_layer = np.isclose(centres[:, None, 2], centres[None, :, 2]) & ~np.eye(len(centres), dtype=bool)
+    lateral = np.abs(centres[:, None, 1] - centres[None, :, 1])
+    assert lateral[same_layer].min() > cfg.strip.width_m
+    vertical = np.abs(centres[:, None, 2] - centres[None, :, 2])
+    assert vertical[~same_layer & ~np.eye(len(centres), dtype=bool)].min() > cfg.strip.thickness_m
+    for i in range(data.ncon):
+        c = data.contact[i]
+        assert c.dist >= -1e-4
+
+
+def test_model_hash_is_deterministic_and_config_sensitive():
+    a = build_scene(SceneConfig(strips=3)).model_hash
+    assert a == build_scene(SceneConfig(strips=3)).model_hash
+    assert a != build_scene(SceneConfig(strips=4)).model_hash
+
+
+def test_strip_mjcf_rewrites_resolution_and_section():
+    xml = strip_mjcf(StripConfig(segments=5, section="circle"), 0.01, (1, 0, 0, 1))
+    assert 'count="6 1 1"' in xml and 'section="circle"' in xml and "sectionsize" not in xml
+    assert "<option" not in xml
+
+
+def test_bin_sized_from_config():
+    cfg = SceneConfig(strips=0)
+    m = build_scene(cfg).model
+    floor = m.geom("bin_floor")
+    assert floor.size[0] == pytest.approx(cfg.bin.inner_length_m / 2 + cfg.bin.wall_thickness_m)
+    assert floor.pos[2] + floor.size[2] == pytest.approx(0.0)
+    wall = m.geom("bin_wall_px")
+    assert wall.pos[0] - wall.size[0] == pytest.approx(cfg.bin.inner_length_m / 2)
+    assert wall.pos[2] + wall.size[2] == pytest.approx(cfg.bin.wall_height_m)
