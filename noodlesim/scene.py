@@ -13,6 +13,7 @@ import hashlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Sequence
 
 import noodlesim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
@@ -75,8 +76,17 @@ def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float,
     return ET.tostring(root, encoding="unicode")
 
 
-def compose_spec(config: SceneConfig) -> mujoco.MjSpec:
-    """Builds the scene's MjSpec from the MJCF assets; call ``.compile()`` or use :func:`build_scene`."""
+def compose_spec(
+    config: SceneConfig,
+    strip_ids: Sequence[int] | None = None,
+    static_strips: Sequence["StaticStrip"] = (),
+) -> mujoco.MjSpec:
+    """Builds the scene's MjSpec from the MJCF assets; call ``.compile()`` or use :func:`build_scene`.
+
+    ``strip_ids`` selects which of the config's strips are simulated (default: all); each keeps its
+    name and compiled pose, so its qpos means the same as in the full scene. ``static_strips`` adds
+    strips frozen in place as static world geometry (see :func:`static_strip`), for local models.
+    """
     spec = mujoco.MjSpec.from_file(str(assets.require(assets.BIN_XML)))
     spec.modelname = "noodlesim"
     _set_options(spec, config)
@@ -85,7 +95,12 @@ def compose_spec(config: SceneConfig) -> mujoco.MjSpec:
     world = spec.worldbody
     world.add_light(
         name="top_light", pos=[0, 0, 1.5], dir=[0, 0, -1], castshadow=False,
-        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.7, 0.7, 0.7], ambient=[0.25, 0.25, 0.25],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.6, 0.6, 0.6], ambient=[0.25, 0.25, 0.25],
+    )
+    # Oblique fill light so that vertical faces (bin walls, strips on edge) are not black.
+    world.add_light(
+        name="fill_light", pos=[0.5, -0.5, 1.0], dir=[-0.35, 0.35, -0.87], castshadow=False,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.35, 0.35, 0.35], specular=[0.1, 0.1, 0.1],
     )
     cam = config.camera
     # Identity orientation: MuJoCo cameras look along their -z axis, so this one looks straight down
@@ -98,7 +113,10 @@ def compose_spec(config: SceneConfig) -> mujoco.MjSpec:
         frame = world.add_frame(pos=[0.0, 0.0, 0.0])
         spec.attach(gripper, frame=frame, prefix=GRIPPER_PREFIX)
 
-    for i, pos in enumerate(compiled_strip_positions(config)):
+    positions = compiled_strip_positions(config)
+    ids = range(config.strips) if strip_ids is None else strip_ids
+    for i in ids:
+        pos = positions[i]
         rgba = STRIP_COLOURS[i % len(STRIP_COLOURS)]
         child = mujoco.MjSpec.from_string(
             strip_mjcf(config.strip, config.physics.contact_solref_timeconst_s, rgba)
@@ -106,8 +124,41 @@ def compose_spec(config: SceneConfig) -> mujoco.MjSpec:
         frame = world.add_frame(pos=list(pos))
         spec.attach(child, frame=frame, prefix=strip_prefix(i))
 
-    spec.memory = 16_000_000 + config.strips * config.physics.memory_bytes_per_strip
+    for static in static_strips:
+        _add_static_strip(spec, config, static)
+
+    spec.memory = 16_000_000 + len(ids) * config.physics.memory_bytes_per_strip + 2_000 * len(static_strips)
     return spec
+
+
+@dataclass(frozen=True)
+class StaticStrip:
+    """A strip frozen where it lies: one oriented box (or capsule) per segment, world frame."""
+
+    index: int
+    centres: np.ndarray  # (segments, 3) segment midpoints (m)
+    frames: np.ndarray  # (segments, 3, 3) columns: tangent, width direction, thickness direction
+    lengths: np.ndarray  # (segments,) segment lengths (m)
+
+
+def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticStrip) -> None:
+    strip = config.strip
+    rgba = STRIP_COLOURS[static.index % len(STRIP_COLOURS)]
+    friction = [strip.friction, 0.005, strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001]
+    common = dict(contype=1, conaffinity=3, friction=friction, rgba=rgba,
+                  condim=6 if strip.section == "circle" else 3,
+                  solref=[config.physics.contact_solref_timeconst_s, 1.0])
+    for k, (centre, frame, length) in enumerate(zip(static.centres, static.frames, static.lengths)):
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(frame).reshape(-1))
+        name = f"{strip_prefix(static.index)}static_{k}"
+        if strip.section == "box":
+            size = [length / 2, strip.width_m / 2, strip.thickness_m / 2]
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=centre,
+                                    quat=quat, **common)
+        else:
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                    size=[strip.circle_radius_m, length / 2, 0], pos=centre, quat=quat, **common)
 
 
 def compiled_strip_positions(config: SceneConfig) -> np.ndarray:
@@ -183,13 +234,22 @@ class Scene:
 
     config: SceneConfig
     model: mujoco.MjModel
+    # Indices (into the config's strips) of the simulated strips, in flex order; None = all of them.
+    strip_ids: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.strip_ids is None:
+            self.strip_ids = np.arange(self.config.strips)
+        self.strip_ids = np.asarray(self.strip_ids, dtype=np.int64)
+        if len(self.strip_ids) != self.model.nflex:
+            raise ValueError(f"strip_ids: {len(self.strip_ids)} ids for {self.model.nflex} flexes")
 
     @cached_property
     def strip_vertex_body_ids(self) -> np.ndarray:
         """(strips, segments + 1) body ids of each strip's vertices, in order along the strip."""
         m = self.model
         ids = [m.flex_vertbodyid[m.flex_vertadr[f]: m.flex_vertadr[f] + m.flex_vertnum[f]] for f in range(m.nflex)]
-        return np.array(ids, dtype=np.int64).reshape(self.config.strips, self.config.strip.segments + 1)
+        return np.array(ids, dtype=np.int64).reshape(len(self.strip_ids), self.config.strip.segments + 1)
 
     @cached_property
     def strip_vertex_qpos_adr(self) -> np.ndarray:

@@ -73,7 +73,7 @@ def test_gripper_stage_reads_tcp_and_width_is_in_mm():
     np.testing.assert_allclose(radii, 0.025, atol=5e-4)
 
 
-@pytest.mark.parametrize("width_mm", [30.0, 80.0])
+@pytest.mark.parametrize("width_mm", [20.0, 30.0, 80.0])
 def test_gripper_covers_paper_widths(width_mm):
     model, data = _gripper()
     _run(model, data, 1.0, [0.0, 0.0, 0.30, width_mm])

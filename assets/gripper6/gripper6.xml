@@ -29,7 +29,7 @@
       </default>
       <default class="finger">
         <!-- Finger joint q: radius of the inner finger face from the gripper axis (m). -->
-        <joint type="slide" range="0.004 0.046" damping="2" armature="0.05"/>
+        <joint type="slide" range="0.010 0.046" damping="2" armature="0.05"/>
       </default>
     </default>
   </default>
@@ -51,14 +51,14 @@
         <body name="carriage_z">
           <joint name="stage_z" class="stage" axis="0 0 1" ref="0.25" range="0.0 0.45"/>
           <inertial pos="0 0 0.15" mass="0.5" diaginertia="0.005 0.005 0.005"/>
-          <geom class="visual" type="cylinder" size="0.012 0.05" pos="0 0 0.185" material="aluminium"/>
+          <geom class="visual" type="cylinder" size="0.012 0.05" pos="0 0 0.176" material="aluminium"/>
           <!-- The palm is a separate, welded body so that the F/T site measures the load carried from
                the z carriage into the gripper. -->
           <body name="palm" pos="0 0 0.09">
             <inertial pos="0 0 0.02" mass="0.4" diaginertia="0.0008 0.0008 0.0012"/>
-            <site name="ft" pos="0 0 0.04" size="0.01" rgba="0 0.6 1 1" group="4"/>
-            <geom class="visual" type="cylinder" size="0.065 0.012" pos="0 0 0.03" material="dark"/>
-            <geom class="visual" type="cylinder" size="0.03 0.006" pos="0 0 0.046" material="aluminium"/>
+            <site name="ft" pos="0 0 0.036" size="0.01" rgba="0 0.6 1 1" group="4"/>
+            <geom class="visual" type="cylinder" size="0.065 0.012" pos="0 0 0.012" material="dark"/>
+            <geom class="visual" type="cylinder" size="0.03 0.006" pos="0 0 0.030" material="aluminium"/>
             <site name="tcp" pos="0 0 -0.09" size="0.004" rgba="1 0 0 1" group="4"/>
             <!-- Fingers: pads 10 mm wide (tangential), 6 mm thick (radial), 90 mm long; tips 90 mm
                  below the palm origin, at the tcp height. -->
@@ -133,9 +133,10 @@
     <position name="stage_z" joint="stage_z" kp="40000" kv="600" ctrlrange="0.0 0.45" forcerange="-200 200"/>
     <!-- Width servo on the width tendon (length unit: mm). kp = 0.0025 N/mm of length acts as
          2000 * 0.0025 * 2000 = 10 kN/m radial stiffness on the finger mechanism, kv near critical
-         damping for the six fingers plus drive armature; forcerange +/-0.015 N on
-         the tendon is +/-30 N radial force shared by the six fingers (about 5 N per finger). -->
-    <position name="width" tendon="width_mm" kp="0.0025" kv="0.00003" ctrlrange="8 92" forcerange="-0.015 0.015"/>
+         damping for the six fingers plus drive armature; forcerange +/-0.005 N on
+         the tendon is +/-10 N radial force shared by the six fingers (about 1.7 N per finger), the
+         grip of a small servo gripper: enough to hold 80 g of rubber (mu 0.8) without crushing it. -->
+    <position name="width" tendon="width_mm" kp="0.0025" kv="0.00003" ctrlrange="20 92" forcerange="-0.005 0.005"/>
   </actuator>
 
   <sensor>
