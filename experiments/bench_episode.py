@@ -1,0 +1,126 @@
+"""Grasp-episode throughput at full and default (local) fidelity, and the local model's validation.
+
+For each of --piles settled piles (fresh seeds) the same --episodes random actions run at full
+fidelity (the whole pile simulated) and at the default fidelity (only the strips the grasp can move;
+the rest frozen as static geometry). Prints samples/s for both, the speed-up, the per-phase wall-time
+split, and the validation figures of the approximation against full simulation on the same snapshots
+and actions: mean and 90th percentile of |difference| in lifted mass and the share of samples that
+differ by more than 2 g. One process, one core; both fidelities measured in the same run.
+
+    python experiments/bench_episode.py --piles 2 --episodes 6          # README figures
+    python experiments/bench_episode.py --strips 60 --piles 1 --episodes 3   # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import noodlesim  # noqa: E402,F401
+import numpy as np  # noqa: E402
+
+from noodlesim import snapshot  # noqa: E402
+from noodlesim.action import Action  # noqa: E402
+from noodlesim.config import PileConfig, SceneConfig, StripConfig  # noqa: E402
+from noodlesim.episode import Episode, EpisodeConfig  # noqa: E402
+from noodlesim.pile import make_pile  # noqa: E402
+
+
+def random_action(rng: np.random.Generator, cfg: EpisodeConfig, scene_config: SceneConfig) -> Action:
+    space = cfg.action_space
+    width = float(rng.uniform(space.width_min_mm, space.width_max_mm))
+    hx, hy = space.xy_limits_m(scene_config.bin, width)
+    return Action(float(rng.uniform(-hx, hx)), float(rng.uniform(-hy, hy)), width,
+                  float(rng.uniform(space.depth_min_m, space.depth_max_m)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--strips", type=int, default=SceneConfig().strips)
+    parser.add_argument("--section", choices=["box", "circle"], default=StripConfig().section)
+    parser.add_argument("--piles", type=int, default=2)
+    parser.add_argument("--episodes", type=int, default=6, help="random actions per pile")
+    parser.add_argument("--seed", type=int, default=1000, help="first pile seed (and action seed)")
+    parser.add_argument("--out", type=Path, default=Path("runs/bench_episode.json"))
+    args = parser.parse_args(argv)
+
+    scene_config = SceneConfig(strips=args.strips, strip=StripConfig(section=args.section))
+    fidelities = {"full": EpisodeConfig(fidelity="full"), "local": EpisodeConfig(fidelity="local")}
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    for p in range(args.piles):
+        pile = make_pile(scene_config, PileConfig(seed=args.seed + p), progress=False)
+        snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+        actions = [random_action(rng, fidelities["local"], scene_config) for _ in range(args.episodes)]
+        for name, cfg in fidelities.items():
+            with Episode(snap, cfg, scene=pile.scene) as ep:
+                for k, action in enumerate(actions):
+                    r = ep.run(action, keep_images=False)
+                    rows.append({"pile": p, "episode": k, **r.labels()})
+                    print(f"  pile {p} ep {k} {name:5s} {r.lifted_mass_g:6.2f} g (load {r.load_mass_g:6.2f} g) "
+                          f"{r.n_simulated_strips:3d} strips {r.wall_time_s:5.1f} s{' FLAGGED' if r.flagged else ''}",
+                          file=sys.stderr, flush=True)
+
+    def of(fid: str, key: str) -> np.ndarray:
+        return np.array([r[key] for r in rows if r["fidelity"] == fid], dtype=float)
+
+    summary = {}
+    for fid in fidelities:
+        wall = of(fid, "wall_time_s")
+        phases = [r["phase_wall_s"] for r in rows if r["fidelity"] == fid]
+        summary[fid] = {
+            "samples_per_s": len(wall) / wall.sum(),
+            "mean_wall_s": float(wall.mean()),
+            "mean_simulated_strips": float(of(fid, "n_simulated_strips").mean()),
+            "phase_share": {k: float(np.sum([ph[k] for ph in phases]) / wall.sum()) for k in phases[0]},
+            "flagged": int(sum(1 for r in rows if r["fidelity"] == fid and (r["warnings"] or r["unstable"]))),
+        }
+    diff = np.abs(of("local", "lifted_mass_g") - of("full", "lifted_mass_g"))
+    diff_load = np.abs(of("local", "load_mass_g") - of("full", "load_mass_g"))
+    validation = {
+        "n": int(len(diff)),
+        "mean_abs_diff_g": float(diff.mean()),
+        "p90_abs_diff_g": float(np.percentile(diff, 90)),
+        "share_diff_over_2g": float(np.mean(diff > 2.0)),
+        "mean_abs_diff_load_g": float(diff_load.mean()),
+        "full_mean_lifted_g": float(of("full", "lifted_mass_g").mean()),
+    }
+    speedup = summary["local"]["samples_per_s"] / summary["full"]["samples_per_s"]
+    phase_names = list(summary["full"]["phase_share"])
+    lines = [
+        f"Pile: {args.strips} {args.section}-section strips; {args.piles} piles x {args.episodes} random actions, "
+        "same snapshots and actions at both fidelities, one process.",
+        "",
+        "| fidelity | samples/s | s per sample | simulated strips | " + " | ".join(phase_names) + " | flagged |",
+        "|---|---|---|---|" + "---|" * len(phase_names) + "---|",
+    ]
+    for fid, s in summary.items():
+        lines.append(f"| {fid} | {s['samples_per_s']:.3f} | {s['mean_wall_s']:.1f} | {s['mean_simulated_strips']:.0f} | "
+                     + " | ".join(f"{100 * s['phase_share'][k]:.0f}%" for k in phase_names) + f" | {s['flagged']} |")
+    lines += [
+        "",
+        f"Speed-up local vs full: {speedup:.2f}x.",
+        f"Validation (local - full, lifted mass, n = {validation['n']}): mean |diff| {validation['mean_abs_diff_g']:.2f} g, "
+        f"p90 {validation['p90_abs_diff_g']:.2f} g, share > 2 g {100 * validation['share_diff_over_2g']:.0f}% "
+        f"(full-fidelity mean lift {validation['full_mean_lifted_g']:.1f} g; load label mean |diff| "
+        f"{validation['mean_abs_diff_load_g']:.2f} g).",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"rows": rows, "summary": summary, "validation": validation, "speedup": speedup,
+                                    "scene_config": scene_config.to_dict(),
+                                    "episode_config": dataclasses.asdict(fidelities["local"]),
+                                    "table_markdown": text}, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

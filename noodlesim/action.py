@@ -1,0 +1,78 @@
+"""The grasp action of the paper and the checks that keep it physically possible.
+
+An action is (x_m, y_m, width_mm, depth_m): the grasp centre in the world frame (m), the gripper's
+opening width (mm, the diameter through the six inner finger faces) and the insertion depth (m) of the
+fingertips below the local pile surface under the gripper (measured from the depth image, see
+:func:`noodlesim.episode.local_surface_z`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from noodlesim.config import BinConfig, ConfigError, _check_range
+
+# Radial thickness of a finger pad (m), assets/gripper6/gripper6.xml.
+FINGER_THICKNESS_M = 0.006
+
+
+class ActionError(ValueError):
+    """An action is outside its allowed range; the message names the field and the range."""
+
+
+@dataclass(frozen=True)
+class ActionSpace:
+    """Allowed ranges. Paper: width 30-80 mm; depth up to 20 mm below the surface."""
+
+    width_min_mm: float = 30.0
+    width_max_mm: float = 80.0
+    depth_min_m: float = 0.0025
+    depth_max_m: float = 0.020
+    # The finger circle must stay this far inside the bin walls (m).
+    wall_margin_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        _check_range("action_space.width_min_mm", self.width_min_mm, 8.0, 92.0)
+        _check_range("action_space.width_max_mm", self.width_max_mm, self.width_min_mm, 92.0)
+        _check_range("action_space.depth_min_m", self.depth_min_m, 0.0, 0.1)
+        _check_range("action_space.depth_max_m", self.depth_max_m, self.depth_min_m, 0.1)
+        _check_range("action_space.wall_margin_m", self.wall_margin_m, 0.0, 0.05)
+
+    def xy_limits_m(self, bin_: BinConfig, width_mm: float) -> tuple[float, float]:
+        """Largest |x| and |y| of a grasp centre at this width that keeps the fingers inside the walls."""
+        reach = width_mm / 2000.0 + FINGER_THICKNESS_M + self.wall_margin_m
+        return bin_.inner_length_m / 2 - reach, bin_.inner_width_m / 2 - reach
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Action:
+    x_m: float
+    y_m: float
+    width_mm: float
+    depth_m: float
+
+    def validate(self, space: ActionSpace, bin_: BinConfig) -> "Action":
+        """Returns self, or raises ActionError naming the offending field and its allowed range."""
+        for name in ("x_m", "y_m", "width_mm", "depth_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ActionError(f"{name}: must be a finite number, got {v!r}")
+        try:
+            _check_range("width_mm", self.width_mm, space.width_min_mm, space.width_max_mm)
+            _check_range("depth_m", self.depth_m, space.depth_min_m, space.depth_max_m)
+            hx, hy = space.xy_limits_m(bin_, self.width_mm)
+            _check_range("x_m", self.x_m, round(-hx, 6), round(hx, 6))
+            _check_range("y_m", self.y_m, round(-hy, 6), round(hy, 6))
+        except ConfigError as e:
+            extra = ""
+            if str(e).startswith(("x_m", "y_m")):
+                extra = f" (fingers inside the bin walls at width {self.width_mm} mm)"
+            raise ActionError(f"{e}{extra}") from None
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,114 @@
+"""``noodlesim/PickTargetWeight-v0``: one grasp per episode, reward = -|picked mass - target|.
+
+- reset(seed, options={"target_g": float, "pile_seed": int}): makes (or reuses) a pile and renders it.
+  Without options the target is drawn uniformly from ``target_range_g`` and the pile seed from the
+  environment's RNG (``pile_seeds`` piles are cached; a new seed builds and settles a new pile).
+- observation: {"rgb": (H, W, 3) uint8, "depth": (H, W) float32 metres} from the top-down camera.
+- action: Box[x_m, y_m, width_mm, depth_m]. x and y are clipped to the range that keeps the fingers
+  inside the bin at the commanded width (an RL action space must be a box); ``info["action"]`` holds
+  the executed action.
+- reward: -|lifted_mass_g - target_g| with the body-mass label; ``info`` carries both mass measures,
+  flags and the simulated time (wall timings are in ``env.unwrapped.last_result``). Every episode
+  terminates after its one step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from noodlesim import snapshot
+from noodlesim.action import Action
+from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.episode import Episode, EpisodeConfig
+from noodlesim.pile import make_pile
+
+
+class PickTargetWeightEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+
+    def __init__(self, scene_config: SceneConfig | None = None, episode_config: EpisodeConfig | None = None,
+                 target_range_g: tuple[float, float] = (10.0, 80.0), pile_seeds: int = 4,
+                 render_mode: str | None = None):
+        self.scene_config = scene_config or SceneConfig()
+        self.episode_config = episode_config or EpisodeConfig()
+        self.target_range_g = target_range_g
+        self.pile_seeds = pile_seeds
+        self.render_mode = render_mode
+        cam = self.scene_config.camera
+        space = self.episode_config.action_space
+        hx, hy = space.xy_limits_m(self.scene_config.bin, space.width_min_mm)
+        self.action_space = spaces.Box(
+            low=np.array([-hx, -hy, space.width_min_mm, space.depth_min_m], dtype=np.float32),
+            high=np.array([hx, hy, space.width_max_mm, space.depth_max_m], dtype=np.float32),
+            dtype=np.float32,
+        )
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, (cam.height_px, cam.width_px, 3), dtype=np.uint8),
+            "depth": spaces.Box(0.0, 100.0, (cam.height_px, cam.width_px), dtype=np.float32),  # m; background = far plane
+        })
+        self._episodes: dict[int, Episode] = {}
+        self._episode: Episode | None = None
+        self._scene = None
+        self._camera = None
+        self.target_g = float(np.mean(target_range_g))
+        self.last_result = None
+
+    def _pile_episode(self, pile_seed: int) -> Episode:
+        if pile_seed not in self._episodes:
+            pile = make_pile(self.scene_config, PileConfig(seed=pile_seed), scene=self._scene, progress=False)
+            self._scene = pile.scene
+            snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+            ep = Episode(snap, self.episode_config, scene=self._scene, camera=self._camera)
+            self._camera = ep.camera
+            self._episodes[pile_seed] = ep
+        return self._episodes[pile_seed]
+
+    def _obs(self) -> dict:
+        frame = self._episode.frame
+        return {"rgb": frame.rgb.copy(), "depth": frame.depth_m.copy()}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        lo, hi = self.target_range_g
+        self.target_g = float(options.get("target_g", self.np_random.uniform(lo, hi)))
+        if not np.isfinite(self.target_g) or self.target_g < 0:
+            raise ValueError(f"options.target_g: must be a finite mass >= 0 g, got {self.target_g!r}")
+        pile_seed = int(options.get("pile_seed", self.np_random.integers(self.pile_seeds)))
+        self._episode = self._pile_episode(pile_seed)
+        return self._obs(), {"target_g": self.target_g, "pile_seed": pile_seed,
+                             "camera": self._episode.frame.camera.to_dict()}
+
+    def step(self, action):
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(4)
+        space = self.episode_config.action_space
+        width = float(np.clip(a[2], space.width_min_mm, space.width_max_mm))
+        depth = float(np.clip(a[3], space.depth_min_m, space.depth_max_m))
+        hx, hy = space.xy_limits_m(self.scene_config.bin, width)
+        executed = Action(float(np.clip(a[0], -hx, hx)), float(np.clip(a[1], -hy, hy)), width, depth)
+        result = self._episode.run(executed, keep_images=False)
+        reward = -abs(result.lifted_mass_g - self.target_g)
+        # Wall-clock timings stay out of info (it must be deterministic); see self.last_result.
+        self.last_result = result
+        info = {k: v for k, v in result.labels().items() if k not in ("wall_time_s", "phase_wall_s")}
+        info["target_g"] = self.target_g
+        return self._obs(), float(reward), True, False, info
+
+    def render(self):
+        if self._episode is None:
+            return None
+        return self._episode.frame.rgb.copy()
+
+    def close(self):
+        for ep in self._episodes.values():
+            ep.close() if ep.camera is not self._camera else None
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+        self._episodes.clear()

@@ -1,0 +1,18 @@
+import gymnasium
+import numpy as np
+from gymnasium.utils.env_checker import check_env
+
+import noodlesim.envs  # noqa: F401  (registers the environment)
+from noodlesim.config import SceneConfig
+
+
+def test_env_is_registered_and_passes_check_env():
+    env = gymnasium.make("noodlesim/PickTargetWeight-v0", scene_config=SceneConfig(strips=6), pile_seeds=2)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0, options={"target_g": 20.0})
+    assert obs["rgb"].shape == (240, 320, 3) and obs["depth"].dtype == np.float32
+    obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0, 60.0, 0.01], dtype=np.float32))
+    assert terminated and not truncated
+    assert reward == -abs(info["lifted_mass_g"] - 20.0)
+    assert {"lifted_mass_g", "load_mass_g", "n_clear", "n_dangling", "warnings"} <= set(info)
+    env.close()
