@@ -79,13 +79,17 @@ def main(argv: list[str] | None = None) -> int:
             "samples_per_s": len(wall) / wall.sum(),
             "mean_wall_s": float(wall.mean()),
             "mean_simulated_strips": float(of(fid, "n_simulated_strips").mean()),
-            "phase_share": {k: float(np.sum([ph[k] for ph in phases]) / wall.sum()) for k in phases[0]},
+            "phase_share": {k: float(np.sum([ph.get(k, 0.0) for ph in phases]) / wall.sum()) for k in phases[0]},
             "flagged": int(sum(1 for r in rows if r["fidelity"] == fid and (r["warnings"] or r["unstable"]))),
         }
-    diff = np.abs(of("local", "lifted_mass_g") - of("full", "lifted_mass_g"))
-    diff_load = np.abs(of("local", "load_mass_g") - of("full", "load_mass_g"))
+    flagged = np.array([bool(r["warnings"]) or r["unstable"] for r in rows if r["fidelity"] == "local"]) | \
+        np.array([bool(r["warnings"]) or r["unstable"] for r in rows if r["fidelity"] == "full"])
+    # Flagged episodes (either fidelity) are reported, not compared: their labels are not physical.
+    diff = np.abs(of("local", "lifted_mass_g") - of("full", "lifted_mass_g"))[~flagged]
+    diff_load = np.abs(of("local", "load_mass_g") - of("full", "load_mass_g"))[~flagged]
     validation = {
         "n": int(len(diff)),
+        "n_flagged_pairs_excluded": int(flagged.sum()),
         "mean_abs_diff_g": float(diff.mean()),
         "p90_abs_diff_g": float(np.percentile(diff, 90)),
         "share_diff_over_2g": float(np.mean(diff > 2.0)),
@@ -107,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "",
         f"Speed-up local vs full: {speedup:.2f}x.",
-        f"Validation (local - full, lifted mass, n = {validation['n']}): mean |diff| {validation['mean_abs_diff_g']:.2f} g, "
+        f"Validation (local - full, lifted mass, n = {validation['n']}, "
+        f"{validation['n_flagged_pairs_excluded']} flagged pairs excluded): mean |diff| {validation['mean_abs_diff_g']:.2f} g, "
         f"p90 {validation['p90_abs_diff_g']:.2f} g, share > 2 g {100 * validation['share_diff_over_2g']:.0f}% "
         f"(full-fidelity mean lift {validation['full_mean_lifted_g']:.1f} g; load label mean |diff| "
         f"{validation['mean_abs_diff_load_g']:.2f} g).",

@@ -64,14 +64,15 @@ class Action:
         try:
             _check_range("width_mm", self.width_mm, space.width_min_mm, space.width_max_mm)
             _check_range("depth_m", self.depth_m, space.depth_min_m, space.depth_max_m)
-            hx, hy = space.xy_limits_m(bin_, self.width_mm)
-            _check_range("x_m", self.x_m, round(-hx, 6), round(hx, 6))
-            _check_range("y_m", self.y_m, round(-hy, 6), round(hy, 6))
         except ConfigError as e:
-            extra = ""
-            if str(e).startswith(("x_m", "y_m")):
-                extra = f" (fingers inside the bin walls at width {self.width_mm} mm)"
-            raise ActionError(f"{e}{extra}") from None
+            raise ActionError(str(e)) from None
+        hx, hy = space.xy_limits_m(bin_, self.width_mm)
+        for name, value, limit in (("x_m", self.x_m, hx), ("y_m", self.y_m, hy)):
+            if abs(value) > limit:
+                raise ActionError(
+                    f"{name}: must be a number in [{-limit:.4f}, {limit:.4f}], got {value!r} "
+                    f"(fingers inside the bin walls at width {self.width_mm} mm)"
+                )
         return self
 
     def to_dict(self) -> dict:

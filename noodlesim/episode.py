@@ -222,13 +222,25 @@ def active_strips(full: Scene, data: mujoco.MjData, action: Action, target_z_m: 
     reach = action.width_mm / 2000.0 + FINGER_THICKNESS_M + margin_m
     near = np.hypot(pos[..., 0] - action.x_m, pos[..., 1] - action.y_m) <= reach
     high = pos[..., 2] >= target_z_m - below_m
-    return np.any(near & high, axis=1)
+    active = np.any(near & high, axis=1)
+    # A frozen strip lying across a moving one would anchor it (an immovable knot the gripper pulls
+    # against at full servo force): strips touching an active strip move too, unless they lie wholly
+    # below the fingertips (they only support).
+    above = np.any(high, axis=1)
+    pairs = np.array(data.contact.flex[: data.ncon]).reshape(-1, 2)
+    pairs = pairs[(pairs[:, 0] >= 0) & (pairs[:, 1] >= 0) & (pairs[:, 0] != pairs[:, 1])]
+    touching = np.zeros_like(active)
+    for a, b in ((pairs[:, 0], pairs[:, 1]), (pairs[:, 1], pairs[:, 0])):
+        touching[b[active[a]]] = True
+    return active | (touching & above)
 
 
-def local_scene(full: Scene, data: mujoco.MjData, active_mask: np.ndarray) -> tuple[Scene, mujoco.MjData]:
-    """A model of only the ``active_mask`` strips (the rest frozen as static geometry), in the same state."""
+def local_scene(full: Scene, data: mujoco.MjData, active_mask: np.ndarray,
+                static_mask: np.ndarray | None = None) -> tuple[Scene, mujoco.MjData]:
+    """A model of only the ``active_mask`` strips, the ``static_mask`` ones frozen as static geometry
+    (default: all inactive strips) and any others left out, in the same state."""
     active = np.flatnonzero(active_mask)
-    frozen = np.flatnonzero(~active_mask)
+    frozen = np.flatnonzero(~active_mask if static_mask is None else static_mask & ~active_mask)
     spec = compose_spec(full.config, strip_ids=full.strip_ids[active].tolist(),
                         static_strips=static_strips(full, data, frozen))
     sub = Scene(full.config, spec.compile(), strip_ids=full.strip_ids[active])
@@ -243,6 +255,7 @@ def local_scene(full: Scene, data: mujoco.MjData, active_mask: np.ndarray) -> tu
     for row, f in enumerate(active):
         a_src, a_dst = full.model.flex_plasticadr[f], sub.model.flex_plasticadr[row]
         sub_data.plastic[a_dst: a_dst + sizes[f]] = data.plastic[a_src: a_src + sizes[f]]
+    mujoco.mj_forward(sub.model, sub_data)
     return sub, sub_data
 
 
@@ -320,7 +333,10 @@ class Episode:
             mujoco.mj_copyData(data, full.model, self._data0)
         else:
             mask = active_strips(full, self._data0, action, target_z, cfg.local_margin_m, cfg.local_below_m)
-            scene, data = local_scene(full, self._data0, mask)
+            # Frozen strips matter only where the moving ones can reach them: within a strip length
+            # of the finger cylinder. Farther ones are left out (they only cost collision checks).
+            keep = active_strips(full, self._data0, action, -np.inf, cfg.local_margin_m + full.config.strip.length_m, 0.0)
+            scene, data = local_scene(full, self._data0, mask, keep)
         m = scene.model
         phases["build"] = time.perf_counter() - t
 
@@ -360,27 +376,44 @@ class Episode:
                 unstable = True
             phases[name] = time.perf_counter() - t0
 
-        descend_s = (approach_z - target_z) / cfg.descend_speed_m_s
-        run_phase("descend", descend_s + 0.05, lambda s: _smooth(approach_z, target_z, s, descend_s),
-                  lambda s: action.width_mm)
-        close_w = cfg.close_width_mm
-        run_phase("close", cfg.close_time_s + 0.05, lambda s: target_z,
-                  lambda s: action.width_mm + (close_w - action.width_mm) * min(1.0, s / cfg.close_time_s))
-        lift_s = (z_lift - target_z) / cfg.lift_speed_m_s
-        run_phase("lift", lift_s, lambda s: _smooth(target_z, z_lift, s, lift_s), lambda s: close_w)
-        run_phase("hold", cfg.hold_time_s, lambda s: z_lift, lambda s: close_w,
-                  measure_from_s=cfg.hold_time_s - cfg.measure_time_s)
+        fatal = None
+        try:
+            descend_s = (approach_z - target_z) / cfg.descend_speed_m_s
+            run_phase("descend", descend_s + 0.05, lambda s: _smooth(approach_z, target_z, s, descend_s),
+                      lambda s: action.width_mm)
+            close_w = cfg.close_width_mm
+            run_phase("close", cfg.close_time_s + 0.05, lambda s: target_z,
+                      lambda s: action.width_mm + (close_w - action.width_mm) * min(1.0, s / cfg.close_time_s))
+            lift_s = (z_lift - target_z) / cfg.lift_speed_m_s
+            run_phase("lift", lift_s, lambda s: _smooth(target_z, z_lift, s, lift_s), lambda s: close_w)
+            run_phase("hold", cfg.hold_time_s, lambda s: z_lift, lambda s: close_w,
+                      measure_from_s=cfg.hold_time_s - cfg.measure_time_s)
+        except mujoco.FatalError as e:
+            # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
+            fatal = str(e).splitlines()[0][:300]
+            unstable = True
 
         g = abs(m.opt.gravity[2])
         clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, cfg.clear_margin_m)
         mass = scene.strip_mass_kg
         warnings = _warnings(data)
+        if fatal is not None:
+            warnings["FatalError"] = fatal
         unstable = unstable or bool(np.abs(data.qvel).max(initial=0.0) > 1e3)
+        load_g = 1e3 * (np.mean(force_samples) / g - self.gripper_mass_kg) if force_samples else math.nan
+        pile_mass_g = 1e3 * float(full.strip_mass_kg.sum())
+        if not -5.0 <= load_g <= pile_mass_g + 5.0:
+            # More than the whole pile weighs (or a push): the simulation went wrong somewhere.
+            warnings["implausible_load_g"] = round(float(load_g), 1)
+            unstable = True
+        if fatal is not None:
+            force_samples = [math.nan]
+            clear = dangling = np.zeros(len(scene.strip_ids), dtype=bool)
         result = EpisodeResult(
             action=action,
             fidelity=cfg.fidelity,
-            lifted_mass_g=float(1e3 * mass[clear].sum()),
-            load_mass_g=float(1e3 * (np.mean(force_samples) / g - self.gripper_mass_kg)),
+            lifted_mass_g=math.nan if fatal is not None else float(1e3 * mass[clear].sum()),
+            load_mass_g=math.nan if fatal is not None else float(load_g),
             n_clear=int(clear.sum()),
             n_dangling=int(dangling.sum()),
             dangling_mass_g=float(1e3 * mass[dangling].sum()),

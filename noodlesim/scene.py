@@ -127,7 +127,9 @@ def compose_spec(
     for static in static_strips:
         _add_static_strip(spec, config, static)
 
-    spec.memory = 16_000_000 + len(ids) * config.physics.memory_bytes_per_strip + 2_000 * len(static_strips)
+    # Static strips near moving rods add many flex-geom candidate pairs to the narrow phase: budget
+    # them like moving strips.
+    spec.memory = 16_000_000 + (len(ids) + len(static_strips)) * config.physics.memory_bytes_per_strip
     return spec
 
 

@@ -13,7 +13,8 @@ from noodlesim.pile import make_pile
 
 # Load-based vs body-mass label when nothing dangles. The servo force is read over the last 0.15 s of
 # a still hold; what remains is the held strips' own swinging and sliding in the fingers (their vertical
-# momentum change over the window), measured at 0.0-0.2 g on these piles: 0.5 g is a third of one strip.
+# momentum change over the window), measured at 0.0-0.2 g on these piles (0.01-0.14 g for the four
+# actions below): 0.5 g is a third of one strip.
 LOAD_TOLERANCE_G = 0.5
 
 
@@ -54,13 +55,14 @@ def test_local_fidelity_is_deterministic_too(pile40):
 
 def test_load_matches_body_mass_when_nothing_dangles(episode40):
     checked = 0
-    for action in [Action(0.0, 0.0, 60.0, 0.015), Action(0.03, -0.02, 80.0, 0.02), Action(-0.04, 0.02, 40.0, 0.01)]:
+    for action in [Action(0.0, 0.0, 60.0, 0.015), Action(0.02, 0.02, 70.0, 0.02), Action(0.04, 0.0, 50.0, 0.015),
+                   Action(-0.03, 0.0, 60.0, 0.02)]:
         r = episode40.run(action)
         assert not r.flagged, r.warnings
         if r.n_dangling == 0 and r.n_clear > 0:
             checked += 1
             assert abs(r.load_mass_g - r.lifted_mass_g) < LOAD_TOLERANCE_G, (action, r.load_mass_g, r.lifted_mass_g)
-    assert checked >= 2
+    assert checked >= 3
 
 
 def test_empty_spot_lifts_nothing_by_both_measures():
@@ -92,7 +94,7 @@ def test_out_of_range_actions_are_refused_naming_the_field(action, field):
 
 
 def test_out_of_range_action_in_an_episode(episode40):
-    with pytest.raises(ActionError, match=r"x_m: must be a number in \[-0\.052, 0\.052\]"):
+    with pytest.raises(ActionError, match=r"x_m: must be a number in \[-0\.0520, 0\.0520\]"):
         episode40.run(Action(0.06, 0.0, 80.0, 0.01))
 
 
@@ -114,3 +116,38 @@ def test_episode_config_errors():
         EpisodeConfig(fidelity="fast")
     with pytest.raises(ConfigError, match="episode.measure_time_s"):
         EpisodeConfig(hold_time_s=0.1, measure_time_s=0.2)
+
+
+def test_static_strips_match_the_rods_they_freeze(pile40):
+    """Frozen strips keep their shape: segment boxes centred between the vertices, flat side down for
+    strips lying on the floor (the width axis m1 horizontal, the thickness axis m2 vertical)."""
+    from noodlesim.episode import static_strips
+    with Episode(pile40, EpisodeConfig()) as ep:
+        scene, data = ep.scene, ep._data0
+        rows = np.arange(len(scene.strip_ids))
+        statics = static_strips(scene, data, rows)
+        pos = scene.vertex_positions(data)
+        on_floor = 0
+        for row, st in zip(rows, statics):
+            np.testing.assert_allclose(st.centres, 0.5 * (pos[row, 1:] + pos[row, :-1]))
+            for frame in st.frames:
+                np.testing.assert_allclose(frame.T @ frame, np.eye(3), atol=1e-9)
+            if pos[row, :, 2].max() < scene.config.strip.thickness_m:  # lying flat on the floor
+                on_floor += 1
+                assert np.all(np.abs(st.frames[:, 2, 2]) > 0.99)
+                assert np.all(np.abs(st.frames[:, 2, 1]) < 0.1)
+        assert on_floor >= 1
+
+
+def test_local_model_keeps_the_state_of_the_strips_it_simulates(pile40):
+    from noodlesim.episode import active_strips, local_scene
+    with Episode(pile40, EpisodeConfig()) as ep:
+        action = Action(0.0, 0.0, 50.0, 0.01)
+        mask = active_strips(ep.scene, ep._data0, action, 0.005, 0.02, 0.005)
+        assert 0 < mask.sum() < len(mask)
+        sub, sub_data = local_scene(ep.scene, ep._data0, mask)
+        np.testing.assert_array_equal(sub.strip_ids, ep.scene.strip_ids[mask])
+        np.testing.assert_array_equal(sub.vertex_positions(sub_data), ep.scene.vertex_positions(ep._data0)[mask])
+        # Every inactive strip is there as static geometry (10 boxes each).
+        n_static = sum(1 for g in range(sub.model.ngeom) if "static_" in (sub.model.geom(g).name or ""))
+        assert n_static == (~mask).sum() * sub.config.strip.segments

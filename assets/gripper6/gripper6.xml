@@ -61,12 +61,16 @@
             <geom class="visual" type="cylinder" size="0.03 0.006" pos="0 0 0.030" material="aluminium"/>
             <site name="tcp" pos="0 0 -0.09" size="0.004" rgba="1 0 0 1" group="4"/>
             <!-- Fingers: pads 10 mm wide (tangential), 6 mm thick (radial), 90 mm long; tips 90 mm
-                 below the palm origin, at the tcp height. -->
+                 below the palm origin, at the tcp height. Each tip carries an 8 mm inward hook (3 mm
+                 thick) that slides under the strips as the fingers close: the gripper grapples, it does
+                 not only pinch by friction. -->
             <body name="finger_0" euler="0 0 0">
               <joint name="finger_0" class="finger" axis="1 0 0"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_0" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_0" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_0" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
             <body name="finger_1" euler="0 0 1.0471975511965976">
@@ -74,6 +78,8 @@
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_1" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_1" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_1" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
             <body name="finger_2" euler="0 0 2.0943951023931953">
@@ -81,6 +87,8 @@
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_2" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_2" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_2" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
             <body name="finger_3" euler="0 0 3.141592653589793">
@@ -88,6 +96,8 @@
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_3" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_3" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_3" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
             <body name="finger_4" euler="0 0 4.1887902047863905">
@@ -95,6 +105,8 @@
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_4" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_4" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_4" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
             <body name="finger_5" euler="0 0 5.235987755982989">
@@ -102,6 +114,8 @@
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
               <geom name="finger_5" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
               <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+              <geom name="hook_5" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
               <site name="fingertip_5" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
             </body>
           </body>
