@@ -41,7 +41,7 @@ import numpy as np
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.action import FINGER_THICKNESS_M, Action, ActionSpace
 from noodlesim.config import ConfigError, _check_choice, _check_range
-from noodlesim.pile import _warnings
+from noodlesim.pile import mujoco_warnings
 from noodlesim.rendering import RgbdCamera, RgbdFrame, crop_rgbd
 from noodlesim.scene import GRIPPER_PREFIX, Scene, StaticStrip, build_scene, compose_spec
 
@@ -390,13 +390,13 @@ class Episode:
                       measure_from_s=cfg.hold_time_s - cfg.measure_time_s)
         except mujoco.FatalError as e:
             # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
-            fatal = str(e).splitlines()[0][:300]
+            fatal = " ".join(str(e).split())[:400]
             unstable = True
 
         g = abs(m.opt.gravity[2])
         clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, cfg.clear_margin_m)
         mass = scene.strip_mass_kg
-        warnings = _warnings(data)
+        warnings = mujoco_warnings(data)
         if fatal is not None:
             warnings["FatalError"] = fatal
         unstable = unstable or bool(np.abs(data.qvel).max(initial=0.0) > 1e3)

@@ -121,7 +121,8 @@ class SettleReport:
         return asdict(self)
 
 
-def _warnings(data: mujoco.MjData) -> dict:
+def mujoco_warnings(data: mujoco.MjData) -> dict:
+    """MuJoCo warning counts of ``data`` by name, only those that occurred."""
     out = {}
     for i in range(len(data.warning)):  # index one at a time: fancy-indexing d.warning segfaults
         n = int(data.warning[i].number)
@@ -163,7 +164,7 @@ def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool =
                 mujoco.mj_step(m, data)
             steps += check_every
             if not np.all(np.isfinite(data.qpos)):
-                raise PileError(f"simulation diverged at t={data.time:.3f} s (warnings: {_warnings(data)})")
+                raise PileError(f"simulation diverged at t={data.time:.3f} s (warnings: {mujoco_warnings(data)})")
             ke = scene.kinetic_energy_j(data)
             if dropping:
                 if ke < landed_ke and data.time - start_time > 0.1:
@@ -196,7 +197,7 @@ def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool =
         rest_kinetic_energy_j=float(rest_ke),
         rms_speed_m_s=float(math.sqrt(2 * ke / total_mass)),
         max_vertex_speed_m_s=float(speeds.max()),
-        warnings=_warnings(data),
+        warnings=mujoco_warnings(data),
         wall_time_s=time.perf_counter() - start_wall,
     )
 

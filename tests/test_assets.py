@@ -7,13 +7,9 @@ import numpy as np
 import pytest
 
 from noodlesim import assets
+from noodlesim.pile import mujoco_warnings
 
 SCENES = sorted(assets.ASSETS_DIR.glob("*/scene.xml"))
-
-
-def _warnings(data):
-    return {mujoco.mjtWarning(i).name: int(data.warning[i].number)
-            for i in range(len(data.warning)) if data.warning[i].number}
 
 
 def test_scenes_found():
@@ -36,7 +32,7 @@ def test_scene_steps_one_second_without_warnings(scene_xml: Path):
         mujoco.mj_step(model, data)
     assert data.time == pytest.approx(1.0, abs=model.opt.timestep)
     assert np.all(np.isfinite(data.qpos))
-    assert _warnings(data) == {}
+    assert mujoco_warnings(data) == {}
 
 
 @pytest.mark.parametrize("name", ["gripper6/gripper6.xml", "rubber_bands/rubber_band.xml", "rubber_bands/bin.xml"])
