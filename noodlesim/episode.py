@@ -402,7 +402,7 @@ class Episode:
         unstable = unstable or bool(np.abs(data.qvel).max(initial=0.0) > 1e3)
         load_g = 1e3 * (np.mean(force_samples) / g - self.gripper_mass_kg) if force_samples else math.nan
         pile_mass_g = 1e3 * float(full.strip_mass_kg.sum())
-        if not -5.0 <= load_g <= pile_mass_g + 5.0:
+        if fatal is None and not -5.0 <= load_g <= pile_mass_g + 5.0:
             # More than the whole pile weighs (or a push): the simulation went wrong somewhere.
             warnings["implausible_load_g"] = round(float(load_g), 1)
             unstable = True
