@@ -41,3 +41,12 @@ def test_bad_values_name_the_option(tmp_path):
     corrupt.write_bytes(b"garbage")
     res = _run("render", str(corrupt), "--out", str(tmp_path / "f.png"))
     assert res.exit_code == 2 and "not a readable noodlesim snapshot" in res.output
+
+
+def test_demo_writes_snapshot_frame_and_summary(tmp_path):
+    res = _run("demo", "--out", str(tmp_path), "--strips", "5", "--no-progress")
+    assert res.exit_code == 0, res.output
+    for name in ("pile.npz", "frame.png", "frame.json", "summary.json"):
+        assert (tmp_path / name).is_file()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["scene_config"]["strips"] == 5 and summary["settle_report"]["settled"]
