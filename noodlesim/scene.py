@@ -85,7 +85,7 @@ def compose_spec(
 
     ``strip_ids`` selects which of the config's strips are simulated (default: all); each keeps its
     name and compiled pose, so its qpos means the same as in the full scene. ``static_strips`` adds
-    strips frozen in place as static world geometry (see :func:`static_strip`), for local models.
+    strips frozen in place as static world geometry (see :func:`noodlesim.episode.static_strips`), for local models.
     """
     spec = mujoco.MjSpec.from_file(str(assets.require(assets.BIN_XML)))
     spec.modelname = "noodlesim"
@@ -151,16 +151,18 @@ def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticSt
                   condim=6 if strip.section == "circle" else 3,
                   solref=[config.physics.contact_solref_timeconst_s, 1.0])
     for k, (centre, frame, length) in enumerate(zip(static.centres, static.frames, static.lengths)):
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(frame).reshape(-1))
         name = f"{strip_prefix(static.index)}static_{k}"
         if strip.section == "box":
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(frame).reshape(-1))
             size = [length / 2, strip.width_m / 2, strip.thickness_m / 2]
             spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=centre,
                                     quat=quat, **common)
         else:
-            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                                    size=[strip.circle_radius_m, length / 2, 0], pos=centre, quat=quat, **common)
+            # A capsule's axis is its z axis, not the frame's tangent column: place it by its end points.
+            half = 0.5 * length * np.asarray(frame)[:, 0]
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[strip.circle_radius_m, 0, 0],
+                                    fromto=np.concatenate([centre - half, centre + half]), **common)
 
 
 def compiled_strip_positions(config: SceneConfig) -> np.ndarray:

@@ -151,3 +151,25 @@ def test_local_model_keeps_the_state_of_the_strips_it_simulates(pile40):
         # Every inactive strip is there as static geometry (10 boxes each).
         n_static = sum(1 for g in range(sub.model.ngeom) if "static_" in (sub.model.geom(g).name or ""))
         assert n_static == (~mask).sum() * sub.config.strip.segments
+
+
+def test_static_capsules_lie_along_the_strip():
+    """Circle-section strips freeze as capsules whose axis is the segment (not the thickness axis)."""
+    import mujoco
+    from noodlesim.config import StripConfig
+    from noodlesim.episode import static_strips
+    from noodlesim.scene import compose_spec, Scene
+    pile = make_pile(SceneConfig(strips=3, strip=StripConfig(section="circle")), PileConfig(seed=1), progress=False)
+    statics = static_strips(pile.scene, pile.data, np.arange(3))
+    cfg = SceneConfig(strips=0, strip=StripConfig(section="circle"))
+    m = Scene(cfg, compose_spec(cfg, static_strips=statics).compile()).model
+    pos = pile.scene.vertex_positions(pile.data)
+    for st in statics:
+        for k in range(cfg.strip.segments):
+            g = m.geom(f"strip{st.index:03d}/static_{k}")
+            axis = g.quat  # capsule axis = local z rotated by quat
+            z = np.zeros(3)
+            mujoco.mju_rotVecQuat(z, np.array([0.0, 0.0, 1.0]), axis)
+            edge = pos[st.index, k + 1] - pos[st.index, k]
+            assert abs(np.dot(z, edge / np.linalg.norm(edge))) > 0.999
+            assert g.size[1] == pytest.approx(0.5 * np.linalg.norm(edge))
