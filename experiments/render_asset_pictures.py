@@ -8,7 +8,6 @@ from __future__ import annotations
 import noodlesim  # noqa: F401  (headless GL)
 
 import mujoco
-import numpy as np
 from PIL import Image
 
 from noodlesim import assets

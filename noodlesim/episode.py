@@ -18,8 +18,9 @@ Labels (both returned):
  b. load: the z-stage servo force averaged over the last ``measure_time_s`` of the hold, divided by g,
     minus the mass the z servo carries when empty (z carriage, palm and fingers): what a scale on the
     lifting axis reads. Moves use smooth (cosine) velocity profiles and the window starts once the
-    stage has come to rest, so the stage's own inertia is not read as load. Dangling strips add part of their weight to it. (In MuJoCo 4.0.1 the wrist
-    ``force`` sensor misses flex contact forces, so the actuator force is used.)
+    stage has come to rest, so the stage's own inertia is not read as load. Dangling strips add part
+    of their weight to it. (In MuJoCo 4.0.1 the wrist ``force`` sensor misses flex contact forces, so
+    the actuator force is used.)
 
 Fidelity ``full`` simulates the whole pile. Fidelity ``local`` simulates only the strips the grasp can
 move (a vertex within ``local_margin_m`` of the finger cylinder and not more than ``local_below_m``
@@ -40,10 +41,10 @@ import numpy as np
 
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.action import FINGER_THICKNESS_M, Action, ActionSpace
-from noodlesim.config import ConfigError, _check_choice, _check_range
+from noodlesim.config import _check_choice, _check_range
 from noodlesim.pile import mujoco_warnings
 from noodlesim.rendering import RgbdCamera, RgbdFrame, crop_rgbd
-from noodlesim.scene import GRIPPER_PREFIX, Scene, StaticStrip, build_scene, compose_spec
+from noodlesim.scene import GRIPPER_PREFIX, Scene, StaticStrip, compose_spec
 
 FIDELITIES = ("full", "local")
 
@@ -142,19 +143,6 @@ def _pixel_heights(frame: RgbdFrame) -> tuple[np.ndarray, np.ndarray]:
     return pw[..., 2], pw[..., :2]
 
 
-def _twist_qpos_adr(scene: Scene) -> np.ndarray:
-    """(strips, segments) qpos address of each edge's twist hinge."""
-    m = scene.model
-    n = scene.config.strip.segments
-    out = np.empty((len(scene.strip_ids), n), dtype=np.int64)
-    for row, f in enumerate(range(m.nflex)):
-        prefix = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_FLEX, f)[: -len("band")]
-        for e in range(n):
-            name = f"{prefix}band_twist_{e}" if e < n - 1 else f"{prefix}band_twist"
-            out[row, e] = m.jnt_qposadr[m.joint(name).id]
-    return out
-
-
 def static_strips(scene: Scene, data: mujoco.MjData, rows: np.ndarray) -> list[StaticStrip]:
     """The strips at ``rows`` (of ``scene``) frozen as they lie, for :func:`compose_spec`.
 
@@ -165,7 +153,7 @@ def static_strips(scene: Scene, data: mujoco.MjData, rows: np.ndarray) -> list[S
     m = scene.model
     n = scene.config.strip.segments
     pos = scene.vertex_positions(data)
-    twist_adr = _twist_qpos_adr(scene)
+    twist_adr = scene.strip_twist_qpos_adr
     out = []
     for row in rows:
         adr = m.flex_plasticadr[row]

@@ -267,6 +267,18 @@ class Scene:
         return self.model.body_dofadr[self.strip_vertex_body_ids]
 
     @cached_property
+    def strip_twist_qpos_adr(self) -> np.ndarray:
+        """(strips, segments) qpos address of each edge's twist hinge (``band_twist_{e}``, last ``band_twist``)."""
+        m = self.model
+        n = self.config.strip.segments
+        out = np.empty((len(self.strip_ids), n), dtype=np.int64)
+        for row, strip in enumerate(self.strip_ids):
+            prefix = f"{strip_prefix(int(strip))}band_twist"
+            for e in range(n):
+                out[row, e] = m.jnt_qposadr[m.joint(f"{prefix}_{e}" if e < n - 1 else prefix).id]
+        return out
+
+    @cached_property
     def vertex_dofs(self) -> np.ndarray:
         """Flat array of all strip-vertex translational dofs."""
         adr = self.strip_vertex_dof_adr.reshape(-1)

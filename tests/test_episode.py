@@ -1,7 +1,5 @@
 """Grasp episodes on small piles (the physics is the same as at full size, only cheaper)."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 

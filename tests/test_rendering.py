@@ -2,7 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from noodlesim.config import CameraConfig, SceneConfig
+from noodlesim.config import SceneConfig
 from noodlesim.rendering import RgbdCamera, crop_rgbd
 from noodlesim.scene import build_scene, compose_spec, new_data, Scene
 

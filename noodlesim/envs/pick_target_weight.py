@@ -106,8 +106,7 @@ class PickTargetWeightEnv(gym.Env):
         return self._episode.frame.rgb.copy()
 
     def close(self):
-        for ep in self._episodes.values():
-            ep.close() if ep.camera is not self._camera else None
+        # All episodes share one renderer (the first one made it): close it once.
         if self._camera is not None:
             self._camera.close()
             self._camera = None
