@@ -23,12 +23,13 @@ class ActionError(ValueError):
 
 @dataclass(frozen=True)
 class ActionSpace:
-    """Allowed ranges. Paper: width 30-80 mm; depth up to 20 mm below the surface."""
+    """Allowed ranges. Paper: width 30-80 mm. The paper gives no depth range: 2.5-45 mm here, so the
+    deepest grasps reach the lower part of the default ~55 mm pile and lift up to ~90 g (80 g target)."""
 
     width_min_mm: float = 30.0
     width_max_mm: float = 80.0
     depth_min_m: float = 0.0025
-    depth_max_m: float = 0.020
+    depth_max_m: float = 0.045
     # The finger circle must stay this far inside the bin walls (m).
     wall_margin_m: float = 0.002
 

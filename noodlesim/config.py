@@ -46,7 +46,8 @@ class StripConfig:
     section: str = "box"
     length_m: float = 0.100
     width_m: float = 0.008
-    thickness_m: float = 0.0015
+    # 3 mm: a thick cut band / udon-like noodle (2.76 g); see assets/rubber_bands/README.md for why
+    thickness_m: float = 0.003
     density_kg_m3: float = 1150.0
     young_pa: float = 3.0e6
     poisson: float = 0.45
@@ -113,9 +114,9 @@ class StripConfig:
 class BinConfig:
     """The open bin. World frame: floor top at z = 0, bin centred on the origin."""
 
-    inner_length_m: float = 0.200  # along world x
-    inner_width_m: float = 0.160  # along world y
-    wall_height_m: float = 0.080  # above the floor top
+    inner_length_m: float = 0.150  # along world x
+    inner_width_m: float = 0.120  # along world y
+    wall_height_m: float = 0.100  # above the floor top
     wall_thickness_m: float = 0.020  # floor slab and walls
 
     def __post_init__(self) -> None:
@@ -137,7 +138,9 @@ class PhysicsConfig:
     iterations: int = 100
     # MuJoCo clamps the contact time constant to >= 2 timesteps, so 2 x 4 ms is the stiffest contact.
     contact_solref_timeconst_s: float = 0.008
-    memory_bytes_per_strip: int = 1_000_000
+    # The arena is reserved, not touched, until used: generous costs nothing; a deep grasp makes
+    # ~100 contacts per strip.
+    memory_bytes_per_strip: int = 4_000_000
 
     def __post_init__(self) -> None:
         _check_range("physics.timestep_s", self.timestep_s, 1e-4, 0.01)
@@ -177,7 +180,7 @@ class CameraConfig:
 class SceneConfig:
     """Everything needed to compose and compile one scene: bin, strips, gripper, camera, physics."""
 
-    strips: int = 300
+    strips: int = 150
     strip: StripConfig = field(default_factory=StripConfig)
     bin: BinConfig = field(default_factory=BinConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -211,7 +214,7 @@ class PileConfig:
 
     seed: int = 0
     # Strips are placed in non-overlapping layers above the floor; each layer is this far above the last.
-    layer_gap_m: float = 0.005
+    layer_gap_m: float = 0.004
     # Out-of-plane wiggle (m) and in-plane curvature (1/m) of the initial strip shapes: tangles the pile.
     max_wiggle_m: float = 0.0015
     max_curvature_per_m: float = 15.0

@@ -56,13 +56,17 @@ class EpisodeConfig:
     local_margin_m: float = 0.02
     local_below_m: float = 0.005
     approach_clearance_m: float = 0.005
-    descend_speed_m_s: float = 0.15
-    close_time_s: float = 0.25
+    descend_speed_m_s: float = 0.30
+    close_time_s: float = 0.15
     close_width_mm: float = 20.0  # the gripper's fully closed width
-    lift_speed_m_s: float = 0.40
+    lift_speed_m_s: float = 0.60
     lift_clearance_m: float = 0.02
     hold_time_s: float = 0.30
     measure_time_s: float = 0.15
+    # CG tolerance while a grasp runs (the pile was settled at the scene's tighter tolerance; a grasp
+    # is a short forced motion, and 1e-3 halves the solver iterations with labels within the
+    # validation in experiments/bench_episode.py). None keeps the scene's value.
+    solver_tolerance: float | None = 1e-3
     surface_radius_m: float = 0.020
     surface_quantile: float = 0.90
     clear_margin_m: float = 0.010
@@ -82,6 +86,8 @@ class EpisodeConfig:
         _check_range("episode.surface_radius_m", self.surface_radius_m, 0.002, 0.1)
         _check_range("episode.surface_quantile", self.surface_quantile, 0.0, 1.0)
         _check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
+        if self.solver_tolerance is not None:
+            _check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -326,6 +332,9 @@ class Episode:
             keep = active_strips(full, self._data0, action, -np.inf, cfg.local_margin_m + full.config.strip.length_m, 0.0)
             scene, data = local_scene(full, self._data0, mask, keep)
         m = scene.model
+        saved_tolerance = m.opt.tolerance
+        if cfg.solver_tolerance is not None:
+            m.opt.tolerance = cfg.solver_tolerance
         phases["build"] = time.perf_counter() - t
 
         p = GRIPPER_PREFIX
@@ -380,6 +389,8 @@ class Episode:
             # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
             fatal = " ".join(str(e).split())[:400]
             unstable = True
+        finally:
+            m.opt.tolerance = saved_tolerance  # the full scene's model is shared with later episodes
 
         g = abs(m.opt.gravity[2])
         clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, cfg.clear_margin_m)

@@ -53,7 +53,7 @@ def test_configs_are_frozen():
 
 def test_strip_mass_and_circle_stiffness():
     strip = StripConfig()
-    assert strip.mass_kg == pytest.approx(0.1 * 0.008 * 0.0015 * 1150)
+    assert strip.mass_kg == pytest.approx(0.1 * 0.008 * 0.003 * 1150)
     circle = StripConfig(section="circle")
     # Same weak-axis bending stiffness E*I as the flat strip.
     import math

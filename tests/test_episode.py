@@ -10,10 +10,11 @@ from noodlesim.episode import Episode, EpisodeConfig, classify_strips
 from noodlesim.pile import make_pile
 
 # Load-based vs body-mass label when nothing dangles. The servo force is read over the last 0.15 s of
-# a still hold; what remains is the held strips' own swinging and sliding in the fingers (their vertical
-# momentum change over the window), measured at 0.0-0.2 g on these piles (0.01-0.14 g for the four
-# actions below): 0.5 g is a third of one strip.
-LOAD_TOLERANCE_G = 0.5
+# a still hold; what remains is the held strips' swinging and sliding in the compliant fingers (their
+# vertical momentum change over the window, +/-5 g step to step): measured 0.01-1.03 g off for the
+# four actions below with 2.76 g strips. Tolerance: half a strip's weight, so that the load measure
+# can never be one strip more or fewer than the body count.
+LOAD_TOLERANCE_G = SceneConfig().strip.mass_kg * 1e3 / 2
 
 
 @pytest.fixture(scope="module")
@@ -47,13 +48,13 @@ def test_same_snapshot_and_action_give_identical_labels(episode40, pile40):
 
 def test_local_fidelity_is_deterministic_too(pile40):
     with Episode(pile40, EpisodeConfig(fidelity="local")) as ep:
-        action = Action(0.03, -0.02, 80.0, 0.02)
+        action = Action(0.02, -0.01, 80.0, 0.02)
         assert _comparable(ep.run(action)) == _comparable(ep.run(action))
 
 
 def test_load_matches_body_mass_when_nothing_dangles(episode40):
     checked = 0
-    for action in [Action(0.0, 0.0, 60.0, 0.015), Action(0.02, 0.02, 70.0, 0.02), Action(0.04, 0.0, 50.0, 0.015),
+    for action in [Action(0.0, 0.0, 60.0, 0.015), Action(0.02, 0.01, 70.0, 0.02), Action(0.03, 0.0, 50.0, 0.015),
                    Action(-0.03, 0.0, 60.0, 0.02)]:
         r = episode40.run(action)
         assert not r.flagged, r.warnings
@@ -92,7 +93,7 @@ def test_out_of_range_actions_are_refused_naming_the_field(action, field):
 
 
 def test_out_of_range_action_in_an_episode(episode40):
-    with pytest.raises(ActionError, match=r"x_m: must be a number in \[-0\.0520, 0\.0520\]"):
+    with pytest.raises(ActionError, match=r"x_m: must be a number in \[-0\.0270, 0\.0270\]"):
         episode40.run(Action(0.06, 0.0, 80.0, 0.01))
 
 
@@ -140,8 +141,8 @@ def test_static_strips_match_the_rods_they_freeze(pile40):
 def test_local_model_keeps_the_state_of_the_strips_it_simulates(pile40):
     from noodlesim.episode import active_strips, local_scene
     with Episode(pile40, EpisodeConfig()) as ep:
-        action = Action(0.0, 0.0, 50.0, 0.01)
-        mask = active_strips(ep.scene, ep._data0, action, 0.005, 0.02, 0.005)
+        action = Action(0.04, 0.03, 30.0, 0.01)  # a corner of the bin: some strips stay out of reach
+        mask = active_strips(ep.scene, ep._data0, action, 0.005, 0.01, 0.005)
         assert 0 < mask.sum() < len(mask)
         sub, sub_data = local_scene(ep.scene, ep._data0, mask)
         np.testing.assert_array_equal(sub.strip_ids, ep.scene.strip_ids[mask])

@@ -52,7 +52,7 @@ def test_intrinsics_and_pose(empty_bin_frame):
     np.testing.assert_allclose(z, cam.height_m)
 
 
-@pytest.mark.parametrize("xy", [(0.0, 0.0), (0.031, -0.022), (-0.06, 0.045)])
+@pytest.mark.parametrize("xy", [(0.0, 0.0), (0.031, -0.022), (-0.045, 0.03)])
 def test_crop_is_50x50x4_and_centred_on_the_world_point(xy):
     cfg = SceneConfig(strips=0)
     spec = compose_spec(cfg)

@@ -1,6 +1,6 @@
 <mujoco model="bin">
   <!--
-    Open bin, inner 200 mm x 160 mm x 80 mm, floor top at z = 0 (world frame). Floor and walls are
+    Open bin, inner 150 mm x 120 mm x 100 mm, floor top at z = 0 (world frame). Floor and walls are
     20 mm thick boxes: thin rods hitting a 10 mm static floor at a few m/s tunnelled through at dt 2 ms,
     a 20 mm slab plus a damped, low drop (noodlesim.pile) keeps every strip inside.
     noodlesim.scene resizes these geoms from the scene config; the names are part of the interface.
@@ -13,11 +13,11 @@
   </default>
   <worldbody>
     <body name="bin" childclass="bin">
-      <geom name="bin_floor" size="0.12 0.10 0.01" pos="0 0 -0.01"/>
-      <geom name="bin_wall_px" size="0.01 0.10 0.04" pos="0.11 0 0.04"/>
-      <geom name="bin_wall_nx" size="0.01 0.10 0.04" pos="-0.11 0 0.04"/>
-      <geom name="bin_wall_py" size="0.10 0.01 0.04" pos="0 0.09 0.04"/>
-      <geom name="bin_wall_ny" size="0.10 0.01 0.04" pos="0 -0.09 0.04"/>
+      <geom name="bin_floor" size="0.095 0.08 0.01" pos="0 0 -0.01"/>
+      <geom name="bin_wall_px" size="0.01 0.08 0.05" pos="0.085 0 0.05"/>
+      <geom name="bin_wall_nx" size="0.01 0.08 0.05" pos="-0.085 0 0.05"/>
+      <geom name="bin_wall_py" size="0.075 0.01 0.05" pos="0 0.07 0.05"/>
+      <geom name="bin_wall_ny" size="0.075 0.01 0.05" pos="0 -0.07 0.05"/>
     </body>
   </worldbody>
 </mujoco>
