@@ -3,11 +3,16 @@
     noodlesim pile --strips 200 --seed 0 --out pile.npz
     noodlesim render pile.npz --out frame.png
     noodlesim demo --out runs/demo
+    noodlesim generate --samples 20000 --out DIR [--workers N] [--backend local|ray] [--resume]
+    noodlesim validate DIR
+    noodlesim replay DIR --sample K [--video out.mp4]
+    noodlesim summarize DIR
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,11 +34,17 @@ def _scene_config(strips: int, section: str, segments: int) -> SceneConfig:
         raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
 
 
+OPTION_FOR_FIELD = {
+    "strips": "--strips", "strip.section": "--section", "strip.segments": "--segments", "seed": "--seed",
+    "generation.samples": "--samples", "generation.samples_per_pile": "--samples-per-pile",
+    "generation.samples_per_shard": "--samples-per-shard", "generation.seed": "--seed",
+    "generation.scene.strips": "--strips", "episode.fidelity": "--fidelity",
+}
+
+
 def _option_for(message: str) -> str:
     field = message.split(":", 1)[0]
-    return {"strips": "--strips", "strip.section": "--section", "strip.segments": "--segments", "seed": "--seed"}.get(
-        field, field
-    )
+    return OPTION_FOR_FIELD.get(field, field)
 
 
 def _make_and_save_pile(scene_config: SceneConfig, seed: int, out: Path, progress: bool) -> dict:
@@ -150,6 +161,52 @@ def demo(out: Path, strips: int, seed: int, progress: bool) -> None:
     summary = {"scene_config": scene_config.to_dict(), "seed": seed, "settle_report": report}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     click.echo(f"summary -> {out / 'summary.json'}")
+
+
+@main.command()
+@click.option("--samples", type=click.IntRange(min=1), default=20_000, show_default=True, help="Grasps in the dataset.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Dataset directory (must be new or empty, unless --resume).")
+@click.option("--samples-per-pile", type=click.IntRange(min=1), default=50, show_default=True,
+              help="A new pile every this many samples.")
+@click.option("--samples-per-shard", type=click.IntRange(min=1), default=25, show_default=True,
+              help="Rows per Parquet shard (the unit of work and of resumption).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Dataset seed: every pile and action derives from it and its index.")
+@click.option("--workers", type=click.IntRange(min=1, max=512), default=os.cpu_count() or 1, show_default=True,
+              help="Parallel worker processes (local) or Ray tasks in flight.")
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: a process pool on this machine; ray: tasks on a Ray cluster.")
+@click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
+@click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
+@click.option("--fidelity", type=click.Choice(["full", "local"]), default="local", show_default=True,
+              help="Episode fidelity (see noodlesim.episode).")
+@STRIPS
+@SECTION
+@SEGMENTS
+@PROGRESS
+def generate(samples, out, samples_per_pile, samples_per_shard, seed, workers, backend, ray_address, resume,
+             fidelity, strips, section, segments, progress) -> None:
+    """Generate a dataset of random grasps, headless and in parallel (resumable)."""
+    from noodlesim.dataset.config import GenerationConfig
+    from noodlesim.dataset.generate import GenerationError, generate as run_generate
+    from noodlesim.episode import EpisodeConfig
+
+    scene_config = _scene_config(strips, section, segments)
+    try:
+        cfg = GenerationConfig(samples=samples, samples_per_pile=samples_per_pile, samples_per_shard=samples_per_shard,
+                               seed=seed, scene=scene_config, episode=EpisodeConfig(fidelity=fidelity))
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
+    try:
+        summary = run_generate(out, cfg, workers=workers, backend=backend, resume=resume, progress=progress,
+                               ray_address=ray_address)
+    except GenerationError as e:
+        _fail(str(e))
+    made = summary["samples"] - summary["samples_before"]
+    click.echo(f"{summary['samples']} samples in {summary['shards']} shards from {summary['piles']} piles -> {out} "
+               f"({made} made now in {summary['wall_s']:.1f} s, {summary['workers']} {backend} workers"
+               + (f", {summary['samples_before']} were already there" if summary["samples_before"] else "") + ")")
 
 
 if __name__ == "__main__":

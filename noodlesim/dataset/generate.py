@@ -1,0 +1,449 @@
+"""Dataset generation: planning, piles on demand, shard tasks, local and Ray backends.
+
+Unit of work: the shard. Shard ``i`` holds samples ``[i*S, (i+1)*S)``; it is complete iff
+``data/shard-{i:06d}.parquet`` exists (written atomically, after its sidecar
+``meta/shards/shard-{i:06d}.json`` with its sha256 and row count), so ``--resume`` regenerates exactly the missing shards. A task needs only the
+dataset directory and the shard index: it reads the config from ``meta/info.json``.
+
+Randomness: sample ``k``'s action comes from ``np.random.default_rng(sample_seed(seed, k))``, pile
+``p``'s PileConfig seed is ``pile_seed(seed, p)``, both from ``numpy.random.SeedSequence(seed,
+spawn_key=(stream, index))``. Nothing depends on the worker count, the order in which shards run,
+or whether a pile was built by this process or loaded from disk, so any schedule and any number of
+interruptions give the same rows (``wall_time_s`` aside).
+
+Piles: built on demand by whichever task needs one first, under a per-pile file lock (others wait,
+then load it). Its files are written atomically, the ``.json`` (with every file's sha256) last, so a
+pile is reused iff its ``.json`` exists and the hashes match. Pile files are byte-reproducible (fixed
+zip timestamps, no wall times inside the snapshot), so even two builders racing without the lock
+(e.g. on a shared file system without ``flock``) write identical bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import queue as queue_mod
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import replace
+from pathlib import Path
+
+import noodlesim  # noqa: F401  (MUJOCO_GL=egl before mujoco)
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from noodlesim.action import Action, ActionSpace
+from noodlesim.config import BinConfig
+from noodlesim.dataset import schema, writer
+from noodlesim.dataset.config import GenerationConfig
+
+SAMPLE_STREAM, PILE_STREAM = 0, 1
+
+
+class GenerationError(RuntimeError):
+    """The dataset directory or its stored config does not allow this run; the message says why."""
+
+
+# ----------------------------------------------------------------------------------------- seeds
+def _seed63(seed: int, stream: int, index: int) -> int:
+    state = np.random.SeedSequence(entropy=seed, spawn_key=(stream, index)).generate_state(1, np.uint64)[0]
+    return int(state) >> 1  # 63 bits: fits int64 and PileConfig.seed
+
+
+def sample_seed(seed: int, sample_index: int) -> int:
+    return _seed63(seed, SAMPLE_STREAM, sample_index)
+
+
+def pile_seed(seed: int, pile_index: int) -> int:
+    return _seed63(seed, PILE_STREAM, pile_index)
+
+
+def sample_action(space: ActionSpace, bin_: BinConfig, seed: int) -> Action:
+    """The paper's random action: width, then depth, uniform over their ranges; then x and y uniform
+    over the range that keeps the finger circle inside the walls at that width."""
+    rng = np.random.default_rng(seed)
+    width = float(rng.uniform(space.width_min_mm, space.width_max_mm))
+    depth = float(rng.uniform(space.depth_min_m, space.depth_max_m))
+    hx, hy = space.xy_limits_m(bin_, width)
+    return Action(x_m=float(rng.uniform(-hx, hx)), y_m=float(rng.uniform(-hy, hy)), width_mm=width, depth_m=depth)
+
+
+# ----------------------------------------------------------------------------------------- meta
+def asset_hashes() -> dict[str, str]:
+    from noodlesim import assets
+
+    root = Path(assets.ASSETS_DIR)
+    return {str(p.relative_to(root)): writer.sha256_file(p) for p in sorted(root.rglob("*"))
+            if p.is_file() and not any(part.startswith(".") for part in p.relative_to(root).parts)}
+
+
+def build_info(cfg: GenerationConfig) -> dict:
+    """meta/info.json: deterministic for a config and an installation (no timestamps)."""
+    import mujoco
+
+    from noodlesim.rendering import camera_model
+    from noodlesim.scene import build_scene, new_data
+
+    scene = build_scene(cfg.scene)
+    cam = cfg.scene.camera
+    camera = camera_model(scene.model, new_data(scene), "top", cam.width_px, cam.height_px).to_dict()
+    camera.update(name="top", crop_px=cam.crop_px, crop_side_m=cam.crop_side_m, height_m=cam.height_m)
+    strip_mass_g = 1e3 * cfg.scene.strip.mass_kg
+    return {
+        "format": "noodlesim grasp dataset, see docs/dataset_format.md",
+        "schema_version": schema.SCHEMA_VERSION,
+        "n_samples": cfg.samples,
+        "samples_per_pile": cfg.samples_per_pile,
+        "samples_per_shard": cfg.samples_per_shard,
+        "n_shards": cfg.n_shards,
+        "n_piles": cfg.n_piles,
+        "seed": cfg.seed,
+        "generation": cfg.to_dict(),
+        "mujoco_version": mujoco.__version__,
+        "noodlesim_version": noodlesim.__version__,
+        # Every pile has the same scene config (piles differ only in their seed), so one model.
+        "model_hash": scene.model_hash,
+        "asset_hashes": asset_hashes(),
+        "camera": camera,
+        "strip_mass_g": strip_mass_g,
+        "pile_mass_g": strip_mass_g * cfg.scene.strips,
+        "depth_png": {"units_per_m": schema.DEPTH_UNITS_PER_M, "max_value": schema.DEPTH_MAX_VALUE},
+        "columns": schema.columns_info(),
+        "nondeterministic_columns": list(schema.NONDETERMINISTIC_COLUMNS),
+    }
+
+
+# Keys of info.json that must agree for --resume (everything else follows from them).
+RESUME_KEYS = ("schema_version", "generation", "mujoco_version", "noodlesim_version", "model_hash", "asset_hashes")
+
+
+def read_info(root: str | Path) -> dict:
+    path = schema.Layout(root).info
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise GenerationError(f"{path}: missing (not a noodlesim dataset, or its generation never started)") from None
+    except (OSError, ValueError) as e:
+        raise GenerationError(f"{path}: unreadable ({e})") from e
+
+
+def config_from_info(info: dict) -> GenerationConfig:
+    return GenerationConfig.from_dict(info["generation"])
+
+
+def _differences(a, b, prefix="") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _differences(a.get(k, "<missing>"), b.get(k, "<missing>"), f"{prefix}.{k}" if prefix else k)
+        return out
+    return [] if a == b else [f"{prefix}: stored {a!r}, requested {b!r}"]
+
+
+def prepare(root: str | Path, cfg: GenerationConfig, resume: bool) -> tuple[dict, list[int]]:
+    """Creates (or, with ``resume``, checks) the dataset directory; returns info and the shards to do."""
+    lay = schema.Layout(root)
+    info = build_info(cfg)
+    # A directory holding only empty folders (a run killed before it wrote info.json) counts as empty.
+    existing = lay.root.is_dir() and any(p.is_file() for p in lay.root.rglob("*"))
+    if existing and not resume:
+        raise GenerationError(f"{lay.root} exists and is not empty: pass --resume to continue that dataset, "
+                              "or choose a new --out (existing data is never overwritten)")
+    if lay.root.exists() and not lay.root.is_dir():
+        raise GenerationError(f"{lay.root} is not a directory")
+    if existing:
+        stored = read_info(lay.root)
+        diffs = []
+        for key in RESUME_KEYS:
+            diffs += _differences(stored.get(key, "<missing>"), json.loads(json.dumps(info[key])), key)
+        if diffs:
+            raise GenerationError(f"cannot resume {lay.root}: it was made with a different config or installation:\n  "
+                                  + "\n  ".join(diffs[:20]) + ("\n  ..." if len(diffs) > 20 else ""))
+        writer.remove_stray_temps(lay.meta, lay.meta / "shards", lay.data, lay.piles)
+    else:
+        for d in (lay.meta, lay.data, lay.piles):
+            d.mkdir(parents=True, exist_ok=True)
+        writer.atomic_write_json(lay.info, info)
+    todo = [i for i in range(cfg.n_shards) if not lay.shard(i).exists()]
+    return info, todo
+
+
+# ----------------------------------------------------------------------------------------- worker
+_WORKER: dict = {}  # per process: the compiled full scene and the top camera, reused across piles
+_PROGRESS = None  # per process: a multiprocessing queue that gets 1 per finished sample, or None
+
+
+def _init_worker(progress_queue=None) -> None:
+    global _PROGRESS
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    _PROGRESS = progress_queue
+
+
+def _scene_and_camera(cfg: GenerationConfig):
+    from noodlesim.rendering import RgbdCamera
+    from noodlesim.scene import build_scene
+
+    key = cfg.scene.to_json()
+    if _WORKER.get("key") != key:
+        if "camera" in _WORKER:
+            _WORKER["camera"].close()
+        scene = build_scene(cfg.scene)
+        _WORKER.update(key=key, scene=scene, camera=RgbdCamera(scene.model, cfg.scene.camera))
+    return _WORKER["scene"], _WORKER["camera"]
+
+
+def _pile_files(lay: schema.Layout, p: int) -> dict[str, Path]:
+    return {"npz": lay.pile_npz(p), "rgb_png": lay.pile_rgb(p), "depth_png": lay.pile_depth(p)}
+
+
+def load_valid_pile(lay: schema.Layout, p: int, expected_seed: int, model_hash: str):
+    """The pile's snapshot if its files are complete and match their recorded hashes, else None."""
+    from noodlesim import snapshot
+
+    try:
+        meta = json.loads(lay.pile_json(p).read_text())
+        for key, path in _pile_files(lay, p).items():
+            if writer.sha256_file(path) != meta["sha256"][key]:
+                return None
+        snap = snapshot.load(lay.pile_npz(p))
+    except (OSError, ValueError, KeyError, TypeError, snapshot.SnapshotError):
+        return None
+    if snap.pile_config.seed != expected_seed or meta.get("pile_seed") != expected_seed or snap.model_hash != model_hash:
+        return None
+    return snap
+
+
+def ensure_pile(lay: schema.Layout, cfg: GenerationConfig, p: int, scene, camera, model_hash: str):
+    """Loads pile ``p`` or, if it is missing or invalid, builds and saves it. Returns (snapshot, built)."""
+    from noodlesim import snapshot
+    from noodlesim.episode import Episode
+    from noodlesim.pile import make_pile
+
+    seed = pile_seed(cfg.seed, p)
+    with writer.file_lock(lay.pile_lock(p)):
+        snap = load_valid_pile(lay, p, seed, model_hash)
+        if snap is not None:
+            return snap, False
+        t0 = time.perf_counter()
+        pile_config = replace(cfg.pile, seed=seed)
+        pile = make_pile(scene=scene, pile=pile_config, progress=False)
+        report = pile.report.to_dict()
+        wall = report.pop("wall_time_s")  # kept out of the snapshot: its bytes are reproducible
+        snap = snapshot.capture(pile.scene, pile.data, pile_config, report)
+
+        def save_npz(tmp: Path) -> None:
+            raw = tmp.with_name(tmp.name + ".raw.npz")
+            try:
+                snapshot.save(raw, snap)
+                writer.normalize_zip(raw, tmp)
+            finally:
+                raw.unlink(missing_ok=True)
+
+        writer.atomic_write(lay.pile_npz(p), save_npz)
+        with Episode(snap, cfg.episode, scene=scene, camera=camera) as ep:
+            frame = ep.frame
+        writer.atomic_write_bytes(lay.pile_rgb(p), schema.encode_rgb_png(frame.rgb))
+        writer.atomic_write_bytes(lay.pile_depth(p), schema.encode_depth_png(frame.depth_m))
+        meta = {
+            "pile_index": p,
+            "pile_seed": seed,
+            "pile_config": pile_config.to_dict(),
+            "strips": cfg.scene.strips,
+            "model_hash": snap.model_hash,
+            "settle_report": {**report, "wall_time_s": wall},
+            "build_wall_s": time.perf_counter() - t0,
+            "sha256": {k: writer.sha256_file(path) for k, path in _pile_files(lay, p).items()},
+        }
+        writer.atomic_write_json(lay.pile_json(p), meta)  # last: the pile is complete
+        return snap, True
+
+
+def _row(k: int, p: int, cfg: GenerationConfig, action: Action, result, crop: np.ndarray, wall_s: float) -> dict:
+    row = {
+        "sample_index": k, "pile_index": p, "pile_seed": pile_seed(cfg.seed, p), "sample_seed": sample_seed(cfg.seed, k),
+        "x_m": action.x_m, "y_m": action.y_m, "width_mm": action.width_mm, "depth_m": action.depth_m,
+    }
+    if isinstance(result, BaseException):
+        # Kept and flagged, never dropped: an exception outside MuJoCo's own failures (which the
+        # episode already catches) still gives a row, with NaN labels.
+        nan = math.nan
+        row.update(lifted_mass_g=nan, load_mass_g=nan, n_clear=0, n_dangling=0, dangling_mass_g=nan,
+                   surface_z_m=nan, target_z_m=nan, depth_clamped=False, final_width_mm=nan, flagged=True,
+                   unstable=True, warnings=json.dumps({"exception": f"{type(result).__name__}: {result}"[:400]}),
+                   n_simulated_strips=0, sim_time_s=0.0, wall_time_s=wall_s)
+    else:
+        r = result
+        row.update(lifted_mass_g=r.lifted_mass_g, load_mass_g=r.load_mass_g, n_clear=r.n_clear,
+                   n_dangling=r.n_dangling, dangling_mass_g=r.dangling_mass_g, surface_z_m=r.surface_z_m,
+                   target_z_m=r.target_z_m, depth_clamped=r.depth_clamped, final_width_mm=r.final_width_mm,
+                   flagged=r.flagged, unstable=r.unstable, warnings=json.dumps(r.warnings, sort_keys=True),
+                   n_simulated_strips=r.n_simulated_strips, sim_time_s=r.sim_time_s, wall_time_s=r.wall_time_s)
+    row["crop_rgb_png"] = schema.encode_rgb_png(schema.crop_to_uint8_rgb(crop))
+    row["crop_depth_png"] = schema.encode_depth_png(crop[..., 3])
+    return row
+
+
+def run_sample(ep, cfg: GenerationConfig, k: int) -> dict:
+    """One sample on an open Episode of its pile: the action from its seed, the episode, the row."""
+    from noodlesim.rendering import crop_rgbd
+
+    p = k // cfg.samples_per_pile
+    action = sample_action(cfg.episode.action_space, cfg.scene.bin, sample_seed(cfg.seed, k))
+    t0 = time.perf_counter()
+    try:
+        result = ep.run(action)
+        crop = result.crop
+    except Exception as e:  # noqa: BLE001  (recorded in the row's warnings)
+        result = e
+        crop = crop_rgbd(ep.frame, action.x_m, action.y_m, cfg.scene.camera)
+    return _row(k, p, cfg, action, result, crop, time.perf_counter() - t0)
+
+
+def write_shard(lay: schema.Layout, shard: int, rows: list[dict], extra: dict | None = None) -> dict:
+    """Writes the shard: parquet to a temporary file, its sidecar (sha256, rows) atomically, then the
+    parquet renamed into place. So a shard's parquet never exists without its own sidecar."""
+    table = pa.Table.from_pylist(rows, schema=schema.ARROW_SCHEMA)
+    final = lay.shard(shard)
+    tmp = writer.temp_path(final)
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        sidecar = {"shard_index": shard, "file": final.name, "rows": table.num_rows,
+                   "first_sample": rows[0]["sample_index"] if rows else None,
+                   "sha256": writer.sha256_file(tmp), **(extra or {})}
+        writer.atomic_write_json(lay.shard_sidecar(shard), sidecar)
+        writer.commit(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return sidecar
+
+
+def run_shard(root: str, shard: int) -> dict:
+    """The task: makes shard ``shard`` of the dataset at ``root`` (a no-op if it exists)."""
+    from noodlesim.episode import Episode
+
+    lay = schema.Layout(root)
+    if lay.shard(shard).exists():
+        return {"shard_index": shard, "rows": 0, "skipped": True}
+    info = read_info(root)
+    cfg = config_from_info(info)
+    scene, camera = _scene_and_camera(cfg)
+    t0 = time.perf_counter()
+    samples = cfg.shard_range(shard)
+    rows: list[dict] = []
+    piles_built = []
+    for p in sorted({k // cfg.samples_per_pile for k in samples}):
+        snap, built = ensure_pile(lay, cfg, p, scene, camera, info["model_hash"])
+        if built:
+            piles_built.append(p)
+        with Episode(snap, cfg.episode, scene=scene, camera=camera) as ep:
+            for k in samples:
+                if k // cfg.samples_per_pile == p:
+                    rows.append(run_sample(ep, cfg, k))
+                    if _PROGRESS is not None:
+                        _PROGRESS.put(1)
+    wall = time.perf_counter() - t0
+    sidecar = write_shard(lay, shard, rows, {"piles_built": piles_built, "wall_s": wall, "pid": os.getpid()})
+    return {"shard_index": shard, "rows": sidecar["rows"], "skipped": False, "wall_s": wall}
+
+
+# ----------------------------------------------------------------------------------------- backends
+def _bar(total: int, initial: int, progress: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="sample", desc="generating", disable=not progress,
+                smoothing=0.1, dynamic_ncols=True)
+
+
+def _run_local(root: str, todo: list[int], workers: int, bar) -> None:
+    ctx = mp.get_context("spawn")  # MuJoCo's EGL contexts are not fork-safe
+    progress_queue = ctx.Queue()  # workers put 1 per finished sample: a per-sample progress bar
+
+    def drain() -> None:
+        try:
+            while True:
+                progress_queue.get_nowait()
+                bar.update(1)
+        except queue_mod.Empty:
+            pass
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(progress_queue,)) as pool:
+        pending = {pool.submit(run_shard, root, i): i for i in todo}
+        try:
+            while pending:
+                done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                drain()
+                for f in done:
+                    pending.pop(f)
+                    f.result()  # raises the worker's exception here
+        except BaseException:
+            for f in pending:
+                f.cancel()
+            raise
+        drain()
+
+
+def _run_ray(root: str, todo: list[int], workers: int, bar, address: str | None) -> None:
+    try:
+        import ray
+    except ImportError as e:
+        raise GenerationError("--backend ray needs the 'ray' package (pip install ray)") from e
+    started = not ray.is_initialized()
+    if started:
+        env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        if os.environ.get("PYTHONPATH"):
+            env["PYTHONPATH"] = os.environ["PYTHONPATH"]
+        kwargs = dict(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=workers, object_store_memory=100 * 1024 * 1024, **kwargs)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_shard)
+        pending = {task.remote(root, i): i for i in todo}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            for ref in done:
+                pending.pop(ref)
+                bar.update(ray.get(ref)["rows"])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def generate(root: str | Path, cfg: GenerationConfig, workers: int = 1, backend: str = "local",
+             resume: bool = False, progress: bool = True, ray_address: str | None = None) -> dict:
+    """Makes (or completes) the dataset at ``root``; returns a summary dict."""
+    if backend not in ("local", "ray"):
+        raise GenerationError(f"backend: must be one of local, ray, got {backend!r}")
+    root = Path(root)
+    info, todo = prepare(root, cfg, resume)
+    lay = schema.Layout(root)
+    done_before = sum(len(cfg.shard_range(i)) for i in range(cfg.n_shards) if i not in set(todo))
+    t0 = time.perf_counter()
+    if todo:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        workers = max(1, min(workers, len(todo)))
+        bar = _bar(cfg.samples, done_before, progress)
+        try:
+            if backend == "local":
+                _run_local(str(root.resolve()), todo, workers, bar)
+            else:
+                _run_ray(str(root.resolve()), todo, workers, bar, ray_address)
+            bar.n = cfg.samples
+            bar.refresh()
+        finally:
+            bar.close()
+    missing = [i for i in range(cfg.n_shards) if not lay.shard(i).exists()]
+    if not missing and lay.locks.exists():
+        for f in lay.locks.iterdir():
+            f.unlink(missing_ok=True)
+        lay.locks.rmdir()
+    return {"samples": cfg.samples, "shards": cfg.n_shards, "piles": cfg.n_piles, "shards_made": len(todo),
+            "samples_before": done_before, "missing_shards": missing, "wall_s": time.perf_counter() - t0,
+            "workers": workers, "backend": backend}

@@ -1,0 +1,155 @@
+"""The dataset's on-disk layout, its columns (arrow types, units) and the image encodings.
+
+See ``docs/dataset_format.md``. Everything here is readable without noodlesim: Parquet shards
+(pyarrow), PNG images (8-bit RGB, 16-bit depth in 0.1 mm), JSON metadata.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+
+SCHEMA_VERSION = 1
+SCHEMA_VERSIONS_KNOWN = (1,)
+
+# Depth PNGs: uint16 value = round(depth_m * DEPTH_UNITS_PER_M), i.e. 0.1 mm per unit. 65535 (6.5535 m)
+# is the largest storable depth: farther pixels (the background beyond the camera's far plane) are
+# clamped to it.
+DEPTH_UNITS_PER_M = 10_000
+DEPTH_MAX_VALUE = 65535
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 6]
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str
+    type: pa.DataType
+    unit: str
+    description: str
+
+    def to_dict(self) -> dict:
+        return {"dtype": str(self.type), "unit": self.unit, "description": self.description}
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("sample_index", pa.int64(), "1", "index of the sample in the dataset, 0..n_samples-1"),
+    Column("pile_index", pa.int64(), "1", "sample_index // samples_per_pile; the pile is piles/pile-{pile_index:06d}.npz"),
+    Column("pile_seed", pa.int64(), "1", "PileConfig.seed of the pile, from SeedSequence(dataset seed, spawn_key=(1, pile_index))"),
+    Column("sample_seed", pa.int64(), "1", "seed of the action draw, from SeedSequence(dataset seed, spawn_key=(0, sample_index))"),
+    Column("x_m", pa.float64(), "m", "action: grasp centre x, world frame"),
+    Column("y_m", pa.float64(), "m", "action: grasp centre y, world frame"),
+    Column("width_mm", pa.float64(), "mm", "action: gripper opening width"),
+    Column("depth_m", pa.float64(), "m", "action: fingertip depth below the local pile surface"),
+    Column("lifted_mass_g", pa.float64(), "g", "label a: body mass of the strips held clear of the pile; NaN if the simulation failed"),
+    Column("load_mass_g", pa.float64(), "g", "label b: lifting-axis load / g minus the empty gripper; NaN if the simulation failed"),
+    Column("n_clear", pa.int32(), "1", "strips held clear of the pile"),
+    Column("n_dangling", pa.int32(), "1", "strips lifted only partly (highest vertex clear, lowest not)"),
+    Column("dangling_mass_g", pa.float64(), "g", "body mass of the dangling strips"),
+    Column("surface_z_m", pa.float64(), "m", "local pile surface height under the grasp centre (depth image)"),
+    Column("target_z_m", pa.float64(), "m", "fingertip target height (surface - depth, at least 1 mm)"),
+    Column("depth_clamped", pa.bool_(), "1", "the target height was raised to 1 mm above the floor"),
+    Column("final_width_mm", pa.float64(), "mm", "gripper width at the end of the hold"),
+    Column("flagged", pa.bool_(), "1", "unstable or MuJoCo warnings: the labels are not trustworthy"),
+    Column("unstable", pa.bool_(), "1", "the simulation failed or diverged (labels NaN when it failed)"),
+    Column("warnings", pa.string(), "JSON", "JSON object: MuJoCo warning counts by name, FatalError / exception text"),
+    Column("n_simulated_strips", pa.int32(), "1", "strips simulated (all for fidelity full, the local set for local)"),
+    Column("sim_time_s", pa.float64(), "s", "simulated time of the episode"),
+    Column("wall_time_s", pa.float64(), "s", "wall-clock time of the episode (the only nondeterministic column)"),
+    Column("crop_rgb_png", pa.binary(), "PNG", "50x50x3 uint8 RGB crop around (x, y); row 0 = world +y, column 0 = world -x"),
+    Column("crop_depth_png", pa.binary(), "PNG 0.1 mm", "50x50 uint16 depth crop, depth_m = value / 10000"),
+)
+COLUMN_NAMES = tuple(c.name for c in COLUMNS)
+ARROW_SCHEMA = pa.schema([pa.field(c.name, c.type, nullable=False) for c in COLUMNS])
+# Everything but the images: what summaries and label checks read.
+SCALAR_COLUMNS = tuple(c.name for c in COLUMNS if c.type != pa.binary())
+# Columns that differ between two runs of the same command (the equality tests skip only these).
+NONDETERMINISTIC_COLUMNS = ("wall_time_s",)
+
+
+def columns_info() -> dict:
+    return {c.name: c.to_dict() for c in COLUMNS}
+
+
+class Layout:
+    """Paths inside a dataset directory."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self.meta = self.root / "meta"
+        self.data = self.root / "data"
+        self.piles = self.root / "piles"
+        self.locks = self.root / ".locks"
+        self.info = self.meta / "info.json"
+
+    def shard(self, i: int) -> Path:
+        return self.data / f"shard-{i:06d}.parquet"
+
+    def shard_sidecar(self, i: int) -> Path:
+        # Not in data/: that folder holds only Parquet files, so pandas.read_parquet(DIR/data) works.
+        return self.meta / "shards" / f"shard-{i:06d}.json"
+
+    def pile_npz(self, p: int) -> Path:
+        return self.piles / f"pile-{p:06d}.npz"
+
+    def pile_json(self, p: int) -> Path:
+        return self.piles / f"pile-{p:06d}.json"
+
+    def pile_rgb(self, p: int) -> Path:
+        return self.piles / f"pile-{p:06d}_rgb.png"
+
+    def pile_depth(self, p: int) -> Path:
+        return self.piles / f"pile-{p:06d}_depth.png"
+
+    def pile_lock(self, p: int) -> Path:
+        return self.locks / f"pile-{p:06d}.lock"
+
+
+def encode_rgb_png(rgb: np.ndarray) -> bytes:
+    """(H, W, 3) uint8 RGB -> PNG bytes (RGB order inside the PNG, as every viewer expects)."""
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"expected (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), PNG_PARAMS)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def depth_to_uint16(depth_m: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(np.asarray(depth_m, np.float64) * DEPTH_UNITS_PER_M), 0, DEPTH_MAX_VALUE).astype(np.uint16)
+
+
+def encode_depth_png(depth_m: np.ndarray) -> bytes:
+    """(H, W) depth in m -> 16-bit grey PNG in units of 0.1 mm (clamped to [0, 6.5535] m)."""
+    if depth_m.ndim != 2:
+        raise ValueError(f"expected (H, W) depth, got {depth_m.shape}")
+    ok, buf = cv2.imencode(".png", depth_to_uint16(depth_m), PNG_PARAMS)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def decode_rgb_png(data: bytes) -> np.ndarray:
+    """PNG bytes -> (H, W, 3) uint8 RGB; raises ValueError if they do not decode to that."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    if img is None or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        desc = "undecodable" if img is None else f"{img.shape} {img.dtype}"
+        raise ValueError(f"not an 8-bit RGB PNG ({desc})")
+    return img[..., ::-1]
+
+
+def decode_depth_png(data: bytes) -> np.ndarray:
+    """PNG bytes -> (H, W) float32 depth in m; raises ValueError if not a 16-bit grey PNG."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    if img is None or img.dtype != np.uint16 or img.ndim != 2:
+        desc = "undecodable" if img is None else f"{img.shape} {img.dtype}"
+        raise ValueError(f"not a 16-bit grey PNG ({desc})")
+    return img.astype(np.float32) / DEPTH_UNITS_PER_M
+
+
+def crop_to_uint8_rgb(crop: np.ndarray) -> np.ndarray:
+    """The float RGB channels (0-1) of an RGB-D crop as uint8 (nearest)."""
+    return np.clip(np.rint(crop[..., :3].astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
