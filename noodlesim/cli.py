@@ -209,5 +209,24 @@ def generate(samples, out, samples_per_pile, samples_per_shard, seed, workers, b
                + (f", {summary['samples_before']} were already there" if summary["samples_before"] else "") + ")")
 
 
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def validate(dataset: Path) -> None:
+    """Check a dataset (schema, counts, images, hashes, labels); list every problem, exit 1 if any."""
+    from noodlesim.dataset.validate import validate as run_validate
+
+    rep = run_validate(dataset)
+    for note in rep.notes:
+        click.echo(f"note: {note}")
+    if rep.ok:
+        click.echo(f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles ({dataset})")
+        return
+    click.echo(f"{len(rep.problems)} problem(s) in {dataset}:")
+    for problem in rep.problems:
+        click.echo(f"  - {problem}")
+    sys.exit(1)
+
+
 if __name__ == "__main__":
     sys.exit(main())

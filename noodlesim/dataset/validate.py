@@ -1,0 +1,277 @@
+"""``noodlesim validate DIR``: checks a dataset against its spec and reports every problem found.
+
+Checks: meta/info.json present, parseable, of a known schema version and consistent with its config;
+every expected shard present (and no unexpected ones), its sidecar's sha256 and row count, its Arrow
+schema, its sample indices (contiguous, no duplicates), its seeds (re-derived from the dataset seed);
+every crop PNG decodes with the right shape and dtype; every pile's files present with the sha256
+its .json records, the snapshot loadable and of the dataset's model hash; label sanity (lifted mass
+within [0, pile mass] and equal to n_clear strips, NaN only when flagged, counts >= 0, the action
+inside the ActionSpace); no temporary files left over. Notes (not problems): the installation's
+MuJoCo version or asset hashes differ from the dataset's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from noodlesim.dataset import schema, writer
+from noodlesim.dataset.generate import GenerationError, asset_hashes, config_from_info, pile_seed, read_info, sample_seed
+
+MAX_PER_KIND = 20  # problems of one kind in one file listed one by one, then counted
+
+
+@dataclass
+class Report:
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    samples: int = 0
+    shards: int = 0
+    piles: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _decode_checks(tag: str, rgb_b: bytes, depth_b: bytes, px: int) -> list[str]:
+    out = []
+    try:
+        rgb = schema.decode_rgb_png(rgb_b)
+        if rgb.shape != (px, px, 3):
+            out.append(f"{tag}: crop_rgb_png is {rgb.shape}, expected ({px}, {px}, 3)")
+    except ValueError as e:
+        out.append(f"{tag}: crop_rgb_png {e}")
+    try:
+        depth = schema.decode_depth_png(depth_b)
+        if depth.shape != (px, px):
+            out.append(f"{tag}: crop_depth_png is {depth.shape}, expected ({px}, {px})")
+        elif not (depth > 0).all():
+            out.append(f"{tag}: crop_depth_png has zero depth pixels")
+    except ValueError as e:
+        out.append(f"{tag}: crop_depth_png {e}")
+    return out
+
+
+def _label_checks(tag: str, r: dict, info: dict, cfg) -> list[str]:
+    from noodlesim.action import Action, ActionError
+
+    out = []
+    flagged = bool(r["flagged"])
+    pile_g, strip_g = info["pile_mass_g"], info["strip_mass_g"]
+    for name in ("lifted_mass_g", "load_mass_g"):
+        v = r[name]
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            if not flagged:
+                out.append(f"{tag}: {name} is NaN but the sample is not flagged")
+        elif not math.isfinite(v):
+            out.append(f"{tag}: {name} is {v}")
+    lifted = r["lifted_mass_g"]
+    if lifted is not None and math.isfinite(lifted):
+        if not -1e-9 <= lifted <= pile_g + 1e-6:
+            out.append(f"{tag}: lifted_mass_g {lifted} outside [0, {pile_g:.3f}] (the pile's mass)")
+        if not math.isclose(lifted, r["n_clear"] * strip_g, rel_tol=1e-6, abs_tol=1e-6):
+            out.append(f"{tag}: lifted_mass_g {lifted} is not n_clear ({r['n_clear']}) x strip mass {strip_g:.4f} g")
+    for name in ("n_clear", "n_dangling", "n_simulated_strips"):
+        if not 0 <= r[name] <= cfg.scene.strips:
+            out.append(f"{tag}: {name} {r[name]} outside [0, {cfg.scene.strips}]")
+    d = r["dangling_mass_g"]
+    if d is not None and math.isfinite(d) and not -1e-9 <= d <= pile_g + 1e-6:
+        out.append(f"{tag}: dangling_mass_g {d} outside [0, {pile_g:.3f}]")
+    if r["unstable"] and not flagged:
+        out.append(f"{tag}: unstable but not flagged")
+    try:
+        w = json.loads(r["warnings"])
+        if not isinstance(w, dict):
+            out.append(f"{tag}: warnings is not a JSON object")
+    except (TypeError, ValueError):
+        out.append(f"{tag}: warnings is not valid JSON")
+    try:
+        Action(r["x_m"], r["y_m"], r["width_mm"], r["depth_m"]).validate(cfg.episode.action_space, cfg.scene.bin)
+    except ActionError as e:
+        out.append(f"{tag}: action outside the ActionSpace ({e})")
+    return out
+
+
+def _capped(problems: list[str], where: str) -> list[str]:
+    if len(problems) <= MAX_PER_KIND:
+        return problems
+    return problems[:MAX_PER_KIND] + [f"{where}: ... and {len(problems) - MAX_PER_KIND} more problems"]
+
+
+def _check_shard(lay: schema.Layout, i: int, info: dict, cfg, rep: Report) -> None:
+    path = lay.shard(i)
+    name = f"data/{path.name}"
+    expected = cfg.shard_range(i)
+    if not path.exists():
+        rep.problems.append(f"{name}: missing (samples {expected.start}-{expected.stop - 1}); "
+                            "run generate --resume to make it")
+        return
+    sidecar_path = lay.shard_sidecar(i)
+    try:
+        sidecar = json.loads(sidecar_path.read_text())
+        sha = writer.sha256_file(path)
+        if sidecar.get("sha256") != sha:
+            rep.problems.append(f"{name}: sha256 {sha[:12]}... does not match the recorded "
+                                f"{str(sidecar.get('sha256'))[:12]}... (meta/shards/{sidecar_path.name})")
+        if sidecar.get("rows") != len(expected):
+            rep.problems.append(f"meta/shards/{sidecar_path.name}: records {sidecar.get('rows')} rows, expected {len(expected)}")
+    except FileNotFoundError:
+        rep.problems.append(f"{name}: its sidecar meta/shards/{sidecar_path.name} (sha256, rows) is missing")
+    except ValueError as e:
+        rep.problems.append(f"meta/shards/{sidecar_path.name}: not valid JSON ({e})")
+    try:
+        pf = pq.ParquetFile(path)
+        file_schema = pf.schema_arrow
+        table = pf.read()
+    except Exception as e:  # noqa: BLE001  (any reader error is the finding)
+        rep.problems.append(f"{name}: unreadable Parquet (truncated or corrupt?): {type(e).__name__}: {e}")
+        return
+    if not file_schema.remove_metadata().equals(schema.ARROW_SCHEMA):
+        got = {f.name: str(f.type) for f in file_schema}
+        want = {f.name: str(f.type) for f in schema.ARROW_SCHEMA}
+        diffs = [f"{k}: {got.get(k, 'missing')} (expected {want.get(k, 'no such column')})"
+                 for k in sorted(set(got) | set(want)) if got.get(k) != want.get(k)]
+        rep.problems.append(f"{name}: Arrow schema differs from schema v{schema.SCHEMA_VERSION}: "
+                            + ("; ".join(diffs) if diffs else "nullability or order"))
+        if set(got) != set(want):
+            return
+    if table.num_rows != len(expected):
+        rep.problems.append(f"{name}: {table.num_rows} rows, expected {len(expected)}")
+    rows = table.to_pylist()
+    rep.samples += len(rows)
+    idx = [r["sample_index"] for r in rows]
+    if idx != list(expected):
+        dup = sorted({k for k in idx if idx.count(k) > 1})
+        rep.problems.append(f"{name}: sample_index is not {expected.start}..{expected.stop - 1} in order"
+                            + (f" (duplicates {dup[:10]})" if dup else f" (got {idx[:5]}...)"))
+    px = cfg.scene.camera.crop_px
+    found: list[str] = []
+    for r in rows:
+        k = r["sample_index"]
+        tag = f"{name} sample {k}"
+        p = k // cfg.samples_per_pile
+        if r["pile_index"] != p:
+            found.append(f"{tag}: pile_index {r['pile_index']}, expected {p}")
+        if r["pile_seed"] != pile_seed(cfg.seed, p):
+            found.append(f"{tag}: pile_seed does not derive from the dataset seed")
+        if r["sample_seed"] != sample_seed(cfg.seed, k):
+            found.append(f"{tag}: sample_seed does not derive from the dataset seed")
+        found += _decode_checks(tag, r["crop_rgb_png"], r["crop_depth_png"], px)
+        found += _label_checks(tag, r, info, cfg)
+    rep.problems += _capped(found, name)
+
+
+def _check_pile(lay: schema.Layout, p: int, info: dict, cfg, rep: Report) -> None:
+    from noodlesim import snapshot
+
+    name = f"piles/{lay.pile_json(p).name}"
+    try:
+        meta = json.loads(lay.pile_json(p).read_text())
+    except FileNotFoundError:
+        rep.problems.append(f"{name}: missing (pile {p} incomplete)")
+        return
+    except ValueError as e:
+        rep.problems.append(f"{name}: not valid JSON ({e})")
+        return
+    seed = pile_seed(cfg.seed, p)
+    if meta.get("pile_seed") != seed:
+        rep.problems.append(f"{name}: pile_seed {meta.get('pile_seed')}, expected {seed} from the dataset seed")
+    files = {"npz": lay.pile_npz(p), "rgb_png": lay.pile_rgb(p), "depth_png": lay.pile_depth(p)}
+    for key, path in files.items():
+        if not path.exists():
+            rep.problems.append(f"piles/{path.name}: missing")
+            continue
+        sha = writer.sha256_file(path)
+        recorded = meta.get("sha256", {}).get(key)
+        if sha != recorded:
+            rep.problems.append(f"piles/{path.name}: sha256 {sha[:12]}... does not match the recorded "
+                                f"{str(recorded)[:12]}... ({name})")
+    if files["npz"].exists():
+        try:
+            snap = snapshot.load(files["npz"])
+            if snap.model_hash != info.get("model_hash"):
+                rep.problems.append(f"piles/{files['npz'].name}: model hash {snap.model_hash[:12]} is not the "
+                                    f"dataset's {str(info.get('model_hash'))[:12]}")
+            if snap.pile_config.seed != seed:
+                rep.problems.append(f"piles/{files['npz'].name}: snapshot seed {snap.pile_config.seed}, expected {seed}")
+        except snapshot.SnapshotError as e:
+            rep.problems.append(f"piles/{files['npz'].name}: {e}")
+    cam = cfg.scene.camera
+    for key, decode, shape in (("rgb_png", schema.decode_rgb_png, (cam.height_px, cam.width_px, 3)),
+                               ("depth_png", schema.decode_depth_png, (cam.height_px, cam.width_px))):
+        if files[key].exists():
+            try:
+                img = decode(files[key].read_bytes())
+                if img.shape != shape:
+                    rep.problems.append(f"piles/{files[key].name}: shape {img.shape}, expected {shape}")
+            except ValueError as e:
+                rep.problems.append(f"piles/{files[key].name}: {e}")
+
+
+def validate(root: str | Path) -> Report:
+    lay = schema.Layout(root)
+    rep = Report()
+    if not lay.root.is_dir():
+        rep.problems.append(f"{lay.root}: not a directory")
+        return rep
+    try:
+        info = read_info(lay.root)
+    except GenerationError as e:
+        rep.problems.append(str(e))
+        return rep
+    version = info.get("schema_version")
+    if version not in schema.SCHEMA_VERSIONS_KNOWN:
+        rep.problems.append(f"meta/info.json: schema_version {version!r} unknown (this noodlesim reads "
+                            f"{', '.join(map(str, schema.SCHEMA_VERSIONS_KNOWN))})")
+        return rep
+    try:
+        cfg = config_from_info(info)
+    except Exception as e:  # noqa: BLE001
+        rep.problems.append(f"meta/info.json: 'generation' is not a valid config ({type(e).__name__}: {e})")
+        return rep
+    for key, want in (("n_samples", cfg.samples), ("samples_per_pile", cfg.samples_per_pile),
+                      ("samples_per_shard", cfg.samples_per_shard), ("seed", cfg.seed), ("n_shards", cfg.n_shards),
+                      ("n_piles", cfg.n_piles)):
+        if info.get(key) != want:
+            rep.problems.append(f"meta/info.json: {key} {info.get(key)!r} disagrees with its config ({want})")
+    if set(info.get("columns", {})) != set(schema.COLUMN_NAMES):
+        rep.problems.append("meta/info.json: 'columns' do not list the schema's columns")
+    for key in ("mujoco_version", "model_hash", "asset_hashes", "camera", "pile_mass_g", "strip_mass_g"):
+        if key not in info:
+            rep.problems.append(f"meta/info.json: '{key}' missing")
+    if "pile_mass_g" not in info or "strip_mass_g" not in info:
+        return rep
+
+    rep.shards, rep.piles = cfg.n_shards, cfg.n_piles
+    for i in range(cfg.n_shards):
+        _check_shard(lay, i, info, cfg, rep)
+    expected_names = {lay.shard(i).name for i in range(cfg.n_shards)}
+    for p in sorted(lay.data.glob("*")) if lay.data.is_dir() else []:
+        if p.name not in expected_names and not p.name.endswith(writer.TMP_SUFFIX):
+            rep.problems.append(f"data/{p.name}: unexpected file (the dataset has {cfg.n_shards} shards)")
+    if rep.samples != cfg.samples and not any("missing" in x or "unreadable" in x for x in rep.problems):
+        rep.problems.append(f"{rep.samples} rows in the shards, meta/info.json says n_samples = {cfg.samples}")
+    for p in range(cfg.n_piles):
+        _check_pile(lay, p, info, cfg, rep)
+    for folder in (lay.meta, lay.meta / "shards", lay.data, lay.piles):
+        for t in sorted(folder.glob(f".*{writer.TMP_SUFFIX}")) if folder.is_dir() else []:
+            rep.problems.append(f"{t.relative_to(lay.root)}: temporary file left by an interrupted run "
+                                "(generate --resume removes it)")
+
+    import mujoco
+
+    if info.get("mujoco_version") != mujoco.__version__:
+        rep.notes.append(f"dataset made with MuJoCo {info.get('mujoco_version')}, this is {mujoco.__version__}: "
+                         "replay will not reproduce its labels exactly")
+    here = asset_hashes()
+    changed = sorted(k for k in set(here) | set(info.get("asset_hashes", {}))
+                     if here.get(k) != info.get("asset_hashes", {}).get(k))
+    if changed:
+        rep.notes.append(f"assets differ from this installation's: {', '.join(changed[:10])}")
+    return rep
