@@ -228,5 +228,42 @@ def validate(dataset: Path) -> None:
     sys.exit(1)
 
 
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--sample", "sample_index", type=click.IntRange(min=0), required=True, help="Sample index to replay.")
+@click.option("--video", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Film the episode from the side camera: .mp4, or .png for a strip of key frames.")
+@click.option("--every", type=click.IntRange(1, 1000), default=5, show_default=True,
+              help="Video: one frame every this many physics steps.")
+def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> None:
+    """Re-simulate a sample from its pile snapshot and action; check its stored labels (exit 1 if they differ)."""
+    from noodlesim.dataset.replay import COMPARED, ReplayError, replay as run_replay
+
+    try:
+        res = run_replay(dataset, sample_index, video=video, every=every)
+    except ReplayError as e:
+        click.echo(f"cannot replay: {e}", err=True)
+        sys.exit(1)
+    for note in res.notes:
+        click.echo(f"note: {note}")
+    s = res.stored
+    click.echo(f"sample {sample_index}: pile {s['pile_index']}, action x={s['x_m']:.4f} m y={s['y_m']:.4f} m "
+               f"width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm")
+    for name in COMPARED:
+        a, b = s[name], res.replayed[name]
+        if isinstance(a, bytes):
+            a, b = f"<{len(a)} B PNG>", f"<{len(b)} B PNG>"
+        mark = "differs" if name in res.differences else "same"
+        click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
+    if res.video is not None:
+        click.echo(f"video: {res.frames} frames -> {res.video}")
+    if res.reproduced:
+        click.echo(f"reproduced exactly ({len(COMPARED)} columns; wall_time_s is not compared)")
+    else:
+        click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
+        sys.exit(1)
+
+
 if __name__ == "__main__":
     sys.exit(main())
