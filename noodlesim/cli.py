@@ -265,5 +265,38 @@ def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> 
         sys.exit(1)
 
 
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Figure (PNG) to write [default: DATASET/meta/summary.png].")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
+    """Counts and label statistics; a PNG with the label histogram and the label against width and depth."""
+    from noodlesim.dataset.generate import GenerationError
+    from noodlesim.dataset.summarize import summarize as run_summarize
+
+    try:
+        s = run_summarize(dataset, out or dataset / "meta" / "summary.png")
+    except GenerationError as e:
+        _fail(str(e))
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+        return
+    click.echo(f"{s['samples']} of {s['expected_samples']} samples from {s['piles']} piles"
+               + (f" ({len(s['missing_shards'])} shards missing)" if s["missing_shards"] else ""))
+    click.echo(f"flagged {s['flagged']} (unstable {s['unstable']})"
+               + (f": {', '.join(f'{k} x{v}' for k, v in sorted(s['flag_reasons'].items()))}" if s["flag_reasons"] else ""))
+    click.echo(f"empty grasps {100 * s['empty_grasps_share']:.0f}%, picks within 10-80 g {100 * s['picks_10_80_g_share']:.0f}%"
+               " (unflagged)")
+    for name in ("lifted_mass_g", "load_mass_g", "n_clear", "wall_time_s"):
+        st = s[name]
+        if st["n"]:
+            click.echo(f"  {name:14s} n {st['n']:6d}  mean {st['mean']:8.3f}  median {st['median']:8.3f}  "
+                       f"p90 {st['p90']:8.3f}  max {st['max']:8.3f}")
+    if "figure" in s:
+        click.echo(f"figure -> {s['figure']}")
+
+
 if __name__ == "__main__":
     sys.exit(main())

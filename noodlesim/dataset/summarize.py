@@ -1,0 +1,101 @@
+"""``noodlesim summarize DIR``: counts, label statistics and a figure (histogram, label vs width and depth)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from noodlesim.dataset import schema
+from noodlesim.dataset.generate import config_from_info, read_info
+
+
+def read_scalars(root: str | Path) -> tuple[dict, dict[str, np.ndarray], list[int]]:
+    """(info, {column: array} over the present shards, missing shard indices). No images are read."""
+    info = read_info(root)
+    cfg = config_from_info(info)
+    lay = schema.Layout(root)
+    tables, missing = [], []
+    for i in range(cfg.n_shards):
+        if lay.shard(i).exists():
+            tables.append(pq.read_table(lay.shard(i), columns=list(schema.SCALAR_COLUMNS)))
+        else:
+            missing.append(i)
+    if tables:
+        table = pa.concat_tables(tables)
+        cols = {name: table.column(name).to_numpy() for name in schema.SCALAR_COLUMNS}
+    else:
+        cols = {name: np.zeros(0) for name in schema.SCALAR_COLUMNS}
+    return info, cols, missing
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return {"n": 0}
+    return {"n": int(x.size), "mean": float(x.mean()), "std": float(x.std()), "min": float(x.min()),
+            "median": float(np.median(x)), "p90": float(np.quantile(x, 0.9)), "max": float(x.max())}
+
+
+def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
+    info, c, missing = read_scalars(root)
+    n = len(c["sample_index"])
+    flagged = c["flagged"].astype(bool)
+    ok = ~flagged
+    lifted = c["lifted_mass_g"].astype(float)
+    warnings = {}
+    for w in c["warnings"][flagged]:
+        for key in json.loads(w):
+            warnings[key] = warnings.get(key, 0) + 1
+    summary = {
+        "samples": n, "expected_samples": info["n_samples"], "missing_shards": missing,
+        "piles": int(len(np.unique(c["pile_index"]))) if n else 0,
+        "flagged": int(flagged.sum()), "unstable": int(c["unstable"].astype(bool).sum()),
+        "flag_reasons": warnings,
+        "empty_grasps_share": float(np.mean(lifted[ok] == 0.0)) if ok.any() else float("nan"),
+        "picks_10_80_g_share": float(np.mean((lifted[ok] >= 10) & (lifted[ok] <= 80))) if ok.any() else float("nan"),
+        "lifted_mass_g": _stats(lifted[ok]),
+        "load_mass_g": _stats(c["load_mass_g"].astype(float)[ok]),
+        "n_clear": _stats(c["n_clear"].astype(float)[ok]),
+        "wall_time_s": _stats(c["wall_time_s"].astype(float)),
+    }
+    if figure is not None and n:
+        summary["figure"] = str(_figure(c, ok, Path(figure), root))
+    return summary
+
+
+def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lifted = c["lifted_mass_g"].astype(float)
+    load = c["load_mass_g"].astype(float)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    good = lifted[ok][np.isfinite(lifted[ok])]
+    both = np.concatenate([good, load[ok][np.isfinite(load[ok])]])
+    lo = min(0.0, float(both.min())) if both.size else 0.0
+    top = max(1.0, float(both.max()) if both.size else 1.0)
+    bins = np.linspace(lo, top * 1.02, 30)
+    axes[0].hist(good, bins=bins, color="tab:blue", alpha=0.8, label="lifted mass (a)")
+    axes[0].hist(load[ok][np.isfinite(load[ok])], bins=bins, histtype="step", color="tab:orange", lw=1.5,
+                 label="load (b)")
+    axes[0].set(xlabel="label (g)", ylabel="samples", title=f"labels of {int(ok.sum())} unflagged samples")
+    axes[0].legend()
+    for ax, name, scale, unit in ((axes[1], "width_mm", 1.0, "width (mm)"), (axes[2], "depth_m", 1e3, "depth (mm)")):
+        x = c[name].astype(float) * scale
+        ax.scatter(x[ok], lifted[ok], s=8, alpha=0.5, label="unflagged")
+        if (~ok).any():
+            ax.scatter(x[~ok], np.zeros(int((~ok).sum())), s=14, marker="x", color="tab:red", label="flagged (NaN / 0)")
+        ax.set(xlabel=unit, ylabel="lifted mass (g)", title=f"lifted mass vs {unit.split()[0]}")
+        ax.legend(loc="upper left")
+    fig.suptitle(f"{Path(root).name}: {len(lifted)} samples", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
