@@ -1,0 +1,289 @@
+"""Datasets (issue 4): generation, resumption after SIGKILL, worker-count independence, the Ray backend,
+validation, replay, summaries, and loading with pandas and Hugging Face datasets.
+
+All on tiny piles (12 strips, ~0.5 s per grasp). Equality of two datasets means every column but
+``wall_time_s`` (the only nondeterministic one), the pile files byte for byte and meta/info.json.
+"""
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+import noodlesim
+from noodlesim.action import ActionSpace
+from noodlesim.cli import main
+from noodlesim.config import BinConfig
+from noodlesim.dataset import schema
+from noodlesim.dataset.generate import pile_seed, run_sample, sample_action, sample_seed
+
+REPO = Path(noodlesim.__file__).resolve().parent.parent
+TINY = ["--strips", "12", "--samples-per-pile", "10", "--samples-per-shard", "4", "--seed", "7", "--no-progress"]
+N = 40
+
+
+def _run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def _rows(root: Path) -> list[dict]:
+    table = pa.concat_tables([pq.read_table(p) for p in sorted((root / "data").glob("shard-*.parquet"))])
+    return [{k: v for k, v in r.items() if k not in schema.NONDETERMINISTIC_COLUMNS} for r in table.to_pylist()]
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> bool:
+    def norm(v):
+        return "NaN" if isinstance(v, float) and math.isnan(v) else v
+    return [{k: norm(v) for k, v in r.items()} for r in a] == [{k: norm(v) for k, v in r.items()} for r in b]
+
+
+def _pile_bytes(root: Path, piles=None) -> dict:
+    files = sorted(p for p in (root / "piles").iterdir() if p.suffix in (".npz", ".png"))
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files
+            if piles is None or int(p.name[5:11]) in piles}
+
+
+@pytest.fixture(scope="module")
+def ref(tmp_path_factory):
+    """The reference: 40 samples, 4 piles, 10 shards, 2 local workers, uninterrupted."""
+    root = tmp_path_factory.mktemp("ds") / "ref"
+    res = _run("generate", "--samples", N, "--out", root, "--workers", 2, *TINY)
+    assert res.exit_code == 0, res.output
+    assert f"{N} samples in 10 shards from 4 piles" in res.output
+    return root
+
+
+def test_layout_info_and_rows(ref):
+    info = json.loads((ref / "meta" / "info.json").read_text())
+    assert info["schema_version"] == schema.SCHEMA_VERSION and info["n_samples"] == N
+    assert info["generation"]["scene"]["strips"] == 12 and info["seed"] == 7
+    assert set(info["columns"]) == set(schema.COLUMN_NAMES)
+    assert info["columns"]["lifted_mass_g"]["unit"] == "g" and info["columns"]["x_m"]["unit"] == "m"
+    assert np.array(info["camera"]["intrinsics"]).shape == (3, 3)
+    assert np.array(info["camera"]["world_from_camera"]).shape == (4, 4)
+    assert info["camera"]["crop_px"] == 50 and len(info["model_hash"]) == 64
+    assert any(k.endswith("gripper6.xml") for k in info["asset_hashes"])
+    assert sorted(p.name for p in (ref / "data").iterdir()) == [f"shard-{i:06d}.parquet" for i in range(10)]
+    assert len(list((ref / "meta" / "shards").glob("*.json"))) == 10
+    for p in range(4):
+        for suffix in (".npz", ".json", "_rgb.png", "_depth.png"):
+            assert (ref / "piles" / f"pile-{p:06d}{suffix}").is_file()
+    assert not (ref / ".locks").exists()
+    rows = _rows(ref)
+    assert [r["sample_index"] for r in rows] == list(range(N))
+    assert [r["pile_index"] for r in rows] == [k // 10 for k in range(N)]
+    assert all(r["pile_seed"] == pile_seed(7, r["pile_index"]) for r in rows)
+    space, bin_ = ActionSpace(), BinConfig()
+    for r in rows:
+        a = sample_action(space, bin_, sample_seed(7, r["sample_index"]))
+        assert (r["x_m"], r["y_m"], r["width_mm"], r["depth_m"]) == (a.x_m, a.y_m, a.width_mm, a.depth_m)
+    ok = [r for r in rows if not r["flagged"]]
+    assert len(ok) >= N // 2 and any(r["lifted_mass_g"] > 0 for r in ok)  # not trivially empty
+    assert all(math.isfinite(r["lifted_mass_g"]) and math.isfinite(r["load_mass_g"]) for r in ok)
+
+
+def test_seeds_depend_only_on_dataset_seed_and_index():
+    assert sample_seed(7, 3) == sample_seed(7, 3) != sample_seed(7, 4)
+    assert sample_seed(7, 3) != sample_seed(8, 3) and sample_seed(7, 3) != pile_seed(7, 3)
+    assert 0 <= pile_seed(2**63 - 1, 10**9) < 2**63
+    space, bin_ = ActionSpace(), BinConfig()
+    for k in range(200):  # every drawn action is valid
+        sample_action(space, bin_, sample_seed(0, k)).validate(space, bin_)
+
+
+def test_png_encodings_are_lossless_and_fine_enough():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (50, 50, 3), dtype=np.uint8)
+    assert np.array_equal(schema.decode_rgb_png(schema.encode_rgb_png(rgb)), rgb)
+    depth = rng.uniform(0.40, 0.50, (50, 50)).astype(np.float32)
+    back = schema.decode_depth_png(schema.encode_depth_png(depth))
+    assert back.dtype == np.float32 and np.abs(back - depth).max() <= 0.5e-4 + 1e-7  # 0.1 mm steps
+    assert schema.decode_depth_png(schema.encode_depth_png(np.full((2, 2), 30.0))).max() == pytest.approx(6.5535)
+
+
+def test_kill_9_mid_run_then_resume_equals_uninterrupted(ref, tmp_path):
+    """A real SIGKILL of the generator's process group once the first shard exists; --resume (with
+    another worker count) completes it to exactly the reference dataset."""
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-m", "noodlesim.cli", "generate", "--samples", str(N), "--out", str(out),
+                             "--workers", "2", *TINY], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "data" / "shard-000000.parquet").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "no shard appeared"
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    done = sorted((out / "data").glob("shard-*.parquet"))
+    assert 1 <= len(done) < 10, "the kill must come mid-run"
+    res = _run("validate", out)  # an interrupted dataset is reported incomplete
+    assert res.exit_code == 1 and "missing" in res.output and "--resume" in res.output
+
+    res = _run("generate", "--samples", N, "--out", out, "--workers", 1, "--resume", *TINY)
+    assert res.exit_code == 0, res.output
+    assert "were already there" in res.output
+    assert _same_rows(_rows(out), _rows(ref))
+    assert _pile_bytes(out) == _pile_bytes(ref)
+    assert (out / "meta" / "info.json").read_text() == (ref / "meta" / "info.json").read_text()
+    assert not list(out.rglob(".*.tmp"))
+    assert _run("validate", out).exit_code == 0
+    res = _run("generate", "--samples", N, "--out", out, "--resume", *TINY)  # complete: nothing to do
+    assert res.exit_code == 0 and f"{N} were already there" in res.output
+
+
+def test_one_worker_gives_the_same_samples_as_two(ref, tmp_path):
+    """Rows depend only on (seed, index): a 12-sample dataset made by 1 worker is the 2-worker
+    reference's first 12 rows, and its piles are the same bytes."""
+    out = tmp_path / "one"
+    res = _run("generate", "--samples", 12, "--out", out, "--workers", 1, *TINY)
+    assert res.exit_code == 0, res.output
+    assert _same_rows(_rows(out), _rows(ref)[:12])
+    assert _pile_bytes(out) == _pile_bytes(ref, piles={0, 1})
+
+
+def test_ray_backend_gives_the_same_samples(ref, tmp_path):
+    pytest.importorskip("ray", reason="ray not installed (pip install ray==2.61.0)")
+    out = tmp_path / "ray"
+    res = _run("generate", "--samples", 8, "--out", out, "--workers", 2, "--backend", "ray", *TINY)
+    assert res.exit_code == 0, res.output
+    assert "ray workers" in res.output
+    assert _same_rows(_rows(out), _rows(ref)[:8])
+
+
+def test_pandas_and_hugging_face_load_the_shards(ref, tmp_path, monkeypatch):
+    import cv2
+    import pandas as pd
+
+    df = pd.read_parquet(ref / "data")
+    assert len(df) == N and list(df.columns) == list(schema.COLUMN_NAMES)
+    assert df["sample_index"].tolist() == list(range(N))
+    b = df["crop_depth_png"].iloc[0]  # the spec's decoding recipe, no noodlesim
+    depth_m = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED).astype(np.float32) / 1e4
+    rgb = cv2.imdecode(np.frombuffer(df["crop_rgb_png"].iloc[0], np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    assert depth_m.shape == (50, 50) and 0.3 < float(np.median(depth_m)) <= 0.5 and rgb.shape == (50, 50, 3)
+
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    import datasets
+
+    ds = datasets.load_dataset("parquet", data_files=str(ref / "data" / "*.parquet"), split="train",
+                               cache_dir=str(tmp_path / "hf-cache"))
+    assert len(ds) == N and set(ds.column_names) == set(schema.COLUMN_NAMES)
+    assert sorted(ds["sample_index"]) == list(range(N))
+    assert ds.features["crop_rgb_png"].dtype == "binary" and ds.features["lifted_mass_g"].dtype == "float64"
+
+
+def test_validate_passes_then_names_every_problem(ref, tmp_path):
+    res = _run("validate", ref)
+    assert res.exit_code == 0 and f"OK: {N} samples in 10 shards, 4 piles" in res.output
+    bad = tmp_path / "bad"
+    shutil.copytree(ref, bad)
+    shard1 = bad / "data" / "shard-000001.parquet"
+    shard1.write_bytes(shard1.read_bytes()[: shard1.stat().st_size // 2])  # truncated
+    shard2 = bad / "data" / "shard-000002.parquet"
+    rows = pq.read_table(shard2).to_pylist()
+    rows[1]["crop_rgb_png"] = rows[1]["crop_rgb_png"][:40]  # corrupt PNG (sample 9)
+    pq.write_table(pa.Table.from_pylist(rows, schema=schema.ARROW_SCHEMA), shard2)
+    meta_path = bad / "piles" / "pile-000002.json"
+    meta = json.loads(meta_path.read_text())
+    meta["sha256"]["npz"] = "0" * 64  # wrong hash
+    meta_path.write_text(json.dumps(meta))
+    (bad / "data" / "shard-000009.parquet").unlink()  # missing shard
+    res = _run("validate", bad)
+    assert res.exit_code == 1
+    out = res.output
+    assert "data/shard-000001.parquet: unreadable Parquet (truncated or corrupt?)" in out
+    assert "data/shard-000002.parquet sample 9: crop_rgb_png not an 8-bit RGB PNG" in out
+    assert "data/shard-000002.parquet: sha256" in out  # rewritten after its hash was recorded
+    assert "piles/pile-000002.npz: sha256" in out and "does not match the recorded 000000000000" in out
+    assert "data/shard-000009.parquet: missing" in out
+    assert "6 problem(s)" in out  # the truncated shard: its hash and its unreadability
+
+
+def test_replay_reproduces_stored_labels_and_films_it(ref, tmp_path):
+    rows = _rows(ref)
+    k = next((r["sample_index"] for r in rows if r["n_clear"] > 0 and not r["flagged"]), 0)
+    video = tmp_path / "replay.mp4"
+    res = _run("replay", ref, "--sample", k, "--video", video, "--every", 10)
+    assert res.exit_code == 0, res.output
+    assert "reproduced exactly" in res.output and "differs" not in res.output
+    assert video.is_file() and video.stat().st_size > 1000
+    res = _run("replay", ref, "--sample", 3, "--video", tmp_path / "keys.png", "--every", 20)
+    assert res.exit_code == 0 and (tmp_path / "keys.png").is_file()
+
+    other = tmp_path / "other"
+    shutil.copytree(ref, other, ignore=shutil.ignore_patterns("shard-00000[1-9]*"))
+    info = json.loads((other / "meta" / "info.json").read_text())
+    info["model_hash"], info["mujoco_version"] = "f" * 64, "3.9.9"
+    (other / "meta" / "info.json").write_text(json.dumps(info))
+    res = CliRunner().invoke(main, ["replay", str(other), "--sample", "0"])
+    assert res.exit_code == 1
+    assert "cannot replay: model hash differs" in res.output and "MuJoCo 3.9.9" in res.output
+    res = CliRunner().invoke(main, ["replay", str(ref), "--sample", str(N)])
+    assert res.exit_code == 1 and "--sample: must be in [0, 39]" in res.output
+
+
+def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
+    fig = tmp_path / "summary.png"
+    res = _run("summarize", ref, "--out", fig)
+    assert res.exit_code == 0, res.output
+    assert f"{N} of {N} samples from 4 piles" in res.output and "lifted_mass_g" in res.output
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    s = json.loads(_run("summarize", ref, "--out", fig, "--json").output)
+    assert s["samples"] == N and s["lifted_mass_g"]["n"] == N - s["flagged"]
+
+
+def test_a_failing_episode_is_kept_flagged(ref):
+    """An exception inside an episode gives a row with NaN labels and the reason, never no row."""
+    from noodlesim import snapshot
+    from noodlesim.dataset.generate import config_from_info, read_info
+    from noodlesim.episode import Episode
+
+    cfg = config_from_info(read_info(ref))
+
+    class Broken:
+        def __init__(self, ep):
+            self.frame = ep.frame
+
+        def run(self, action):
+            raise ValueError("boom")
+
+    with Episode(snapshot.load(ref / "piles" / "pile-000000.npz"), cfg.episode) as ep:
+        row = run_sample(Broken(ep), cfg, 3)
+    assert row["flagged"] and row["unstable"] and math.isnan(row["lifted_mass_g"]) and math.isnan(row["load_mass_g"])
+    assert json.loads(row["warnings"]) == {"exception": "ValueError: boom"}
+    assert schema.decode_rgb_png(row["crop_rgb_png"]).shape == (50, 50, 3)
+    assert row["crop_depth_png"] == _rows(ref)[3]["crop_depth_png"]  # same crop as the real sample
+
+
+def test_bad_generate_values_name_the_option(ref, tmp_path):
+    out = tmp_path / "x"
+    for args in (["--samples", "0"], ["--workers", "0"], ["--backend", "spark"], ["--fidelity", "medium"],
+                 ["--samples-per-pile", "0"], ["--samples-per-shard", "-1"], ["--seed", "-3"],
+                 ["--samples", "20000000"], ["--strips", "0"]):  # the last two: GenerationConfig's range checks
+        res = CliRunner().invoke(main, ["generate", "--out", str(out), *args])
+        option = args[0]
+        assert res.exit_code == 2, (args, res.output)
+        assert f"Invalid value for '{option}'" in res.output or f"Invalid value for {option}:" in res.output, res.output
+    assert not out.exists()  # nothing written
+    res = CliRunner().invoke(main, ["generate", "--samples", str(N), "--out", str(ref), *TINY])
+    assert res.exit_code == 2 and "exists and is not empty" in res.output and "--resume" in res.output
+    res = CliRunner().invoke(main, ["generate", "--samples", str(N), "--out", str(ref), "--resume",
+                                    *TINY[:-3], "--seed", "8", "--no-progress"])
+    assert res.exit_code == 2 and "cannot resume" in res.output and "generation.seed: stored 7, requested 8" in res.output
+    res = CliRunner().invoke(main, ["validate", str(tmp_path / "nope")])
+    assert res.exit_code == 2 and "does not exist" in res.output
