@@ -189,7 +189,7 @@ def generate(samples, out, samples_per_pile, samples_per_shard, seed, workers, b
              fidelity, strips, section, segments, progress) -> None:
     """Generate a dataset of random grasps, headless and in parallel (resumable)."""
     from noodlesim.dataset.config import GenerationConfig
-    from noodlesim.dataset.generate import GenerationError, generate as run_generate
+    from noodlesim.dataset.generate import GenerationError, GenerationFailed, generate as run_generate
     from noodlesim.episode import EpisodeConfig
 
     scene_config = _scene_config(strips, section, segments)
@@ -201,6 +201,9 @@ def generate(samples, out, samples_per_pile, samples_per_shard, seed, workers, b
     try:
         summary = run_generate(out, cfg, workers=workers, backend=backend, resume=resume, progress=progress,
                                ray_address=ray_address)
+    except GenerationFailed as e:
+        click.echo(f"generation stopped: {e}", err=True)
+        sys.exit(1)
     except GenerationError as e:
         _fail(str(e))
     made = summary["samples"] - summary["samples_before"]

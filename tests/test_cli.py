@@ -50,3 +50,13 @@ def test_demo_writes_snapshot_frame_and_summary(tmp_path):
         assert (tmp_path / name).is_file()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["scene_config"]["strips"] == 5 and summary["settle_report"]["settled"]
+
+
+def test_dataset_commands_are_listed_with_their_options():
+    res = _run("--help")
+    for command in ("generate", "validate", "replay", "summarize"):
+        assert command in res.output
+    res = _run("generate", "--help")
+    for option in ("--samples", "--out", "--samples-per-pile", "--samples-per-shard", "--seed", "--workers",
+                   "--backend", "--resume", "--fidelity", "--strips"):
+        assert option in res.output

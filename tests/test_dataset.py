@@ -287,3 +287,17 @@ def test_bad_generate_values_name_the_option(ref, tmp_path):
     assert res.exit_code == 2 and "cannot resume" in res.output and "generation.seed: stored 7, requested 8" in res.output
     res = CliRunner().invoke(main, ["validate", str(tmp_path / "nope")])
     assert res.exit_code == 2 and "does not exist" in res.output
+
+
+def test_a_failing_task_stops_with_a_clear_message_and_keeps_what_is_done(tmp_path, monkeypatch):
+    """A worker's exception (here: the pile cannot be built) ends the run with exit 1, says how to go on."""
+    import noodlesim.dataset.generate as gen
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("pile exploded")
+
+    monkeypatch.setattr(gen, "_run_local", broken)
+    res = CliRunner().invoke(main, ["generate", "--samples", "4", "--out", str(tmp_path / "f"), *TINY])
+    assert res.exit_code == 1
+    assert "pile exploded" in res.output and "--resume continues" in res.output
+    assert (tmp_path / "f" / "meta" / "info.json").is_file()

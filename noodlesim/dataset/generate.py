@@ -48,6 +48,10 @@ class GenerationError(RuntimeError):
     """The dataset directory or its stored config does not allow this run; the message says why."""
 
 
+class GenerationFailed(GenerationError):
+    """A shard task raised; the shards completed so far are kept and ``--resume`` continues."""
+
+
 # ----------------------------------------------------------------------------------------- seeds
 def _seed63(seed: int, stream: int, index: int) -> int:
     state = np.random.SeedSequence(entropy=seed, spawn_key=(stream, index)).generate_state(1, np.uint64)[0]
@@ -437,6 +441,12 @@ def generate(root: str | Path, cfg: GenerationConfig, workers: int = 1, backend:
                 _run_ray(str(root.resolve()), todo, workers, bar, ray_address)
             bar.n = cfg.samples
             bar.refresh()
+        except GenerationError:
+            raise
+        except Exception as e:  # noqa: BLE001  (a worker's error, re-raised with what to do)
+            done = sum(lay.shard(i).exists() for i in range(cfg.n_shards))
+            raise GenerationFailed(f"a shard task failed ({type(e).__name__}: {e}); the {done} complete shards "
+                                   f"of {cfg.n_shards} are kept, and the same command with --resume continues") from e
         finally:
             bar.close()
     missing = [i for i in range(cfg.n_shards) if not lay.shard(i).exists()]
