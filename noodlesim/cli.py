@@ -3,11 +3,16 @@
     noodlesim pile --strips 200 --seed 0 --out pile.npz
     noodlesim render pile.npz --out frame.png
     noodlesim demo --out runs/demo
+    noodlesim generate --samples 20000 --out DIR [--workers N] [--backend local|ray] [--resume]
+    noodlesim validate DIR
+    noodlesim replay DIR --sample K [--video out.mp4]
+    noodlesim summarize DIR
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,11 +34,17 @@ def _scene_config(strips: int, section: str, segments: int) -> SceneConfig:
         raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
 
 
+OPTION_FOR_FIELD = {
+    "strips": "--strips", "strip.section": "--section", "strip.segments": "--segments", "seed": "--seed",
+    "generation.samples": "--samples", "generation.samples_per_pile": "--samples-per-pile",
+    "generation.samples_per_shard": "--samples-per-shard", "generation.seed": "--seed",
+    "generation.scene.strips": "--strips", "episode.fidelity": "--fidelity",
+}
+
+
 def _option_for(message: str) -> str:
     field = message.split(":", 1)[0]
-    return {"strips": "--strips", "strip.section": "--section", "strip.segments": "--segments", "seed": "--seed"}.get(
-        field, field
-    )
+    return OPTION_FOR_FIELD.get(field, field)
 
 
 def _make_and_save_pile(scene_config: SceneConfig, seed: int, out: Path, progress: bool) -> dict:
@@ -150,6 +161,144 @@ def demo(out: Path, strips: int, seed: int, progress: bool) -> None:
     summary = {"scene_config": scene_config.to_dict(), "seed": seed, "settle_report": report}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     click.echo(f"summary -> {out / 'summary.json'}")
+
+
+@main.command()
+@click.option("--samples", type=click.IntRange(min=1), default=20_000, show_default=True, help="Grasps in the dataset.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Dataset directory (must be new or empty, unless --resume).")
+@click.option("--samples-per-pile", type=click.IntRange(min=1), default=50, show_default=True,
+              help="A new pile every this many samples.")
+@click.option("--samples-per-shard", type=click.IntRange(min=1), default=25, show_default=True,
+              help="Rows per Parquet shard (the unit of work and of resumption).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Dataset seed: every pile and action derives from it and its index.")
+@click.option("--workers", type=click.IntRange(min=1, max=512), default=os.cpu_count() or 1, show_default=True,
+              help="Parallel worker processes (local) or Ray tasks in flight.")
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: a process pool on this machine; ray: tasks on a Ray cluster.")
+@click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
+@click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
+@click.option("--fidelity", type=click.Choice(["full", "local"]), default="local", show_default=True,
+              help="Episode fidelity (see noodlesim.episode).")
+@STRIPS
+@SECTION
+@SEGMENTS
+@PROGRESS
+def generate(samples, out, samples_per_pile, samples_per_shard, seed, workers, backend, ray_address, resume,
+             fidelity, strips, section, segments, progress) -> None:
+    """Generate a dataset of random grasps, headless and in parallel (resumable)."""
+    from noodlesim.dataset.config import GenerationConfig
+    from noodlesim.dataset.generate import GenerationError, GenerationFailed, generate as run_generate
+    from noodlesim.episode import EpisodeConfig
+
+    scene_config = _scene_config(strips, section, segments)
+    try:
+        cfg = GenerationConfig(samples=samples, samples_per_pile=samples_per_pile, samples_per_shard=samples_per_shard,
+                               seed=seed, scene=scene_config, episode=EpisodeConfig(fidelity=fidelity))
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
+    try:
+        summary = run_generate(out, cfg, workers=workers, backend=backend, resume=resume, progress=progress,
+                               ray_address=ray_address)
+    except GenerationFailed as e:
+        click.echo(f"generation stopped: {e}", err=True)
+        sys.exit(1)
+    except GenerationError as e:
+        _fail(str(e))
+    made = summary["samples"] - summary["samples_before"]
+    click.echo(f"{summary['samples']} samples in {summary['shards']} shards from {summary['piles']} piles -> {out} "
+               f"({made} made now in {summary['wall_s']:.1f} s, {summary['workers']} {backend} workers"
+               + (f", {summary['samples_before']} were already there" if summary["samples_before"] else "") + ")")
+
+
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def validate(dataset: Path) -> None:
+    """Check a dataset (schema, counts, images, hashes, labels); list every problem, exit 1 if any."""
+    from noodlesim.dataset.validate import validate as run_validate
+
+    rep = run_validate(dataset)
+    for note in rep.notes:
+        click.echo(f"note: {note}")
+    if rep.ok:
+        click.echo(f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles ({dataset})")
+        return
+    click.echo(f"{len(rep.problems)} problem(s) in {dataset}:")
+    for problem in rep.problems:
+        click.echo(f"  - {problem}")
+    sys.exit(1)
+
+
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--sample", "sample_index", type=click.IntRange(min=0), required=True, help="Sample index to replay.")
+@click.option("--video", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Film the episode from the side camera: .mp4, or .png for a strip of key frames.")
+@click.option("--every", type=click.IntRange(1, 1000), default=5, show_default=True,
+              help="Video: one frame every this many physics steps.")
+def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> None:
+    """Re-simulate a sample from its pile snapshot and action; check its stored labels (exit 1 if they differ)."""
+    from noodlesim.dataset.replay import COMPARED, ReplayError, replay as run_replay
+
+    try:
+        res = run_replay(dataset, sample_index, video=video, every=every)
+    except ReplayError as e:
+        click.echo(f"cannot replay: {e}", err=True)
+        sys.exit(1)
+    for note in res.notes:
+        click.echo(f"note: {note}")
+    s = res.stored
+    click.echo(f"sample {sample_index}: pile {s['pile_index']}, action x={s['x_m']:.4f} m y={s['y_m']:.4f} m "
+               f"width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm")
+    for name in COMPARED:
+        a, b = s[name], res.replayed[name]
+        if isinstance(a, bytes):
+            a, b = f"<{len(a)} B PNG>", f"<{len(b)} B PNG>"
+        mark = "differs" if name in res.differences else "same"
+        click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
+    if res.video is not None:
+        click.echo(f"video: {res.frames} frames -> {res.video}")
+    if res.reproduced:
+        click.echo(f"reproduced exactly ({len(COMPARED)} columns; wall_time_s is not compared)")
+    else:
+        click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
+        sys.exit(1)
+
+
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Figure (PNG) to write [default: DATASET/meta/summary.png].")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
+    """Counts and label statistics; a PNG with the label histogram and the label against width and depth."""
+    from noodlesim.dataset.generate import GenerationError
+    from noodlesim.dataset.summarize import summarize as run_summarize
+
+    try:
+        s = run_summarize(dataset, out or dataset / "meta" / "summary.png")
+    except GenerationError as e:
+        _fail(str(e))
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+        return
+    click.echo(f"{s['samples']} of {s['expected_samples']} samples from {s['piles']} piles"
+               + (f" ({len(s['missing_shards'])} shards missing)" if s["missing_shards"] else ""))
+    click.echo(f"flagged {s['flagged']} (unstable {s['unstable']})"
+               + (f": {', '.join(f'{k} x{v}' for k, v in sorted(s['flag_reasons'].items()))}" if s["flag_reasons"] else ""))
+    click.echo(f"empty grasps {100 * s['empty_grasps_share']:.0f}%, picks within 10-80 g {100 * s['picks_10_80_g_share']:.0f}%"
+               " (unflagged)")
+    for name in ("lifted_mass_g", "load_mass_g", "n_clear", "wall_time_s"):
+        st = s[name]
+        if st["n"]:
+            click.echo(f"  {name:14s} n {st['n']:6d}  mean {st['mean']:8.3f}  median {st['median']:8.3f}  "
+                       f"p90 {st['p90']:8.3f}  max {st['max']:8.3f}")
+    if "figure" in s:
+        click.echo(f"figure -> {s['figure']}")
 
 
 if __name__ == "__main__":
