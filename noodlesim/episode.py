@@ -54,7 +54,10 @@ class EpisodeConfig:
     action_space: ActionSpace = field(default_factory=ActionSpace)
     fidelity: str = "local"
     local_margin_m: float = 0.02
-    local_below_m: float = 0.005
+    # Strips under the fingertips must move too: frozen, they form a rigid bed that squeezes the
+    # bundle up into the fingers (5 mm: mean |diff| to full 4.0 g, 64% of grasps > 2 g off). 0.1 m
+    # keeps the whole column under and around the grasp alive down to the floor.
+    local_below_m: float = 0.10
     approach_clearance_m: float = 0.005
     descend_speed_m_s: float = 0.30
     close_time_s: float = 0.15
