@@ -1,0 +1,83 @@
+"""Checkpoints as safetensors with the resolved config as JSON beside them; nothing is unpickled.
+
+``save(path, model, optimizer=None, meta=None)`` writes one ``.safetensors`` file holding
+
+- ``model.<name>``: every tensor of ``model.state_dict()``,
+- ``optim.<param id>.<key>``: AdamW's per-parameter state tensors (``step``, ``exp_avg``,
+  ``exp_avg_sq``), with its ``param_groups`` (hyperparameters, JSON) in the file's metadata,
+- ``rng.torch``: the torch CPU generator state (uint8), so dropout continues identically on resume,
+
+and ``meta`` (epoch, step, best validation loss, ...) as JSON in the metadata. The write is atomic
+(temporary file, then ``os.replace``). ``load`` reads with ``safetensors.torch.load_file`` only: the
+format holds tensors and strings, so loading a checkpoint never runs code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+
+
+def save(path: str | Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None = None,
+         meta: dict | None = None, config: dict | None = None) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors: dict[str, torch.Tensor] = {}
+    for k, v in model.state_dict().items():
+        tensors[f"model.{k}"] = v.detach().contiguous().clone()
+    metadata: dict[str, str] = {"meta": json.dumps(meta or {})}
+    if optimizer is not None:
+        sd = optimizer.state_dict()
+        for pid, st in sd["state"].items():
+            for key, val in st.items():
+                t = val if torch.is_tensor(val) else torch.tensor(val)
+                tensors[f"optim.{pid}.{key}"] = t.detach().contiguous().clone()
+        metadata["optim.param_groups"] = json.dumps(sd["param_groups"])
+    tensors["rng.torch"] = torch.get_rng_state().clone()
+    if config is not None:
+        metadata["config"] = json.dumps(config)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata=metadata)
+    os.replace(tmp, path)
+    if config is not None:
+        cfg_path = path.with_suffix(".json")
+        tmpc = cfg_path.with_name(cfg_path.name + ".tmp")
+        tmpc.write_text(json.dumps(config, indent=2))
+        os.replace(tmpc, cfg_path)
+    return path
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    with safe_open(str(path), framework="pt") as f:
+        md = f.metadata() or {}
+    out: dict[str, Any] = {k: json.loads(v) for k, v in md.items()}
+    return out
+
+
+def load(path: str | Path, model: torch.nn.Module | None = None,
+         optimizer: torch.optim.Optimizer | None = None, restore_rng: bool = False) -> dict[str, Any]:
+    """Loads tensors into ``model`` (strict) and ``optimizer`` when given; returns the metadata
+    (``meta``, ``config``) plus ``state_dict`` (the model tensors)."""
+    tensors = load_file(str(path))
+    md = read_metadata(path)
+    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    if model is not None:
+        model.load_state_dict(state, strict=True)
+    if optimizer is not None:
+        if "optim.param_groups" not in md:
+            raise ValueError(f"{path}: no optimizer state in this checkpoint")
+        opt_state: dict[int, dict[str, torch.Tensor]] = {}
+        for k, v in tensors.items():
+            if k.startswith("optim."):
+                _, pid, key = k.split(".", 2)
+                opt_state.setdefault(int(pid), {})[key] = v
+        optimizer.load_state_dict({"state": opt_state, "param_groups": md["optim.param_groups"]})
+    if restore_rng and "rng.torch" in tensors:
+        torch.set_rng_state(tensors["rng.torch"])
+    return {"meta": md.get("meta", {}), "config": md.get("config"), "state_dict": state}

@@ -1,0 +1,198 @@
+"""Frozen, typed configuration of the learning pipeline (autoencoder, estimator, training).
+
+Construction validates every field and raises :class:`noodlesim.config.ConfigError` naming the field
+and its range, as the simulator's configs do. ``to_dict``/``from_dict`` give the resolved values that
+are written as ``config.json`` beside every checkpoint; ``from_dict`` refuses unknown keys.
+
+Two presets share all code (``autoencoder_preset``):
+
+- ``paper``: torchvision ``vit_b_16`` (weights=None, nothing is downloaded) per modality, crops resized
+  50 -> 224 px (paper section 2.1).
+- ``fast``: the same torchvision ``VisionTransformer`` class at the crop's native 50 x 50 px with
+  patch 10 (25 tokens), 4 layers of width 128: an epoch over 20k samples takes minutes on one core.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from noodlesim.config import ConfigError, _check_choice, _check_range
+
+PRESETS = ("fast", "paper")
+ENCODERS = ("vit",)
+
+
+def _from_dict(cls: type, values: Mapping[str, Any]):
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}")
+    return cls(**dict(values))
+
+
+@dataclass(frozen=True)
+class AutoencoderConfig:
+    """Encoder: one ViT per modality (RGB, depth), each to ``code_dim // 2``; codes concatenated.
+
+    Decoder (per modality): FC(code_dim -> dec_channels * 8 * 8), then three stride-2 transposed
+    convolutions (kernel 3) 8 -> 16 -> 32 -> 64 px and a kernel-3 convolution to the output channels;
+    the 64 x 64 output is centre-cropped to ``crop_px``.
+    """
+
+    preset: str = "fast"
+    crop_px: int = 50
+    image_size: int = 50  # the crop is resized to this before the encoder (paper: 224)
+    patch_size: int = 10
+    num_layers: int = 4
+    num_heads: int = 4
+    hidden_dim: int = 128
+    mlp_dim: int = 256
+    code_dim: int = 1024
+    dec_channels: int = 64
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_choice("autoencoder.preset", self.preset, PRESETS)
+        _check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
+        _check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
+        _check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
+        if self.image_size % self.patch_size:
+            raise ConfigError(
+                f"autoencoder.patch_size: must divide image_size {self.image_size}, got {self.patch_size}"
+            )
+        _check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
+        _check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
+        _check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
+        if self.hidden_dim % self.num_heads:
+            raise ConfigError(
+                f"autoencoder.num_heads: must divide hidden_dim {self.hidden_dim}, got {self.num_heads}"
+            )
+        _check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
+        _check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
+        if self.code_dim % 2:
+            raise ConfigError(f"autoencoder.code_dim: must be even (two modalities), got {self.code_dim}")
+        _check_range("autoencoder.dec_channels", self.dec_channels, 4, 1024, integer=True)
+        _check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "AutoencoderConfig":
+        return _from_dict(cls, values)
+
+
+def autoencoder_preset(name: str) -> AutoencoderConfig:
+    _check_choice("preset", name, PRESETS)
+    if name == "paper":
+        # torchvision vit_b_16: patch 16, 12 layers, 12 heads, width 768, MLP 3072 at 224 x 224 px.
+        return AutoencoderConfig(
+            preset="paper", image_size=224, patch_size=16, num_layers=12, num_heads=12,
+            hidden_dim=768, mlp_dim=3072, dec_channels=128,
+        )
+    return AutoencoderConfig()
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Transformer encoder over [action token] + code tokens; Gaussian over lifted mass (g).
+
+    The code (``code_dim``) is cut into ``n_code_tokens`` equal pieces, each projected to ``d_model``
+    with a learned position embedding; the action (width_mm, depth_m[, x_m, y_m], normalised to [-1, 1]
+    with the ranges below) goes through a 2-layer MLP. Mean and std are read out of the action token;
+    std = softplus(.) * label_scale_g + ``std_floor_g``. ``label_mean_g``/``label_scale_g`` standardise
+    the target and are set from the training labels.
+    """
+
+    code_dim: int = 1024
+    n_code_tokens: int = 16
+    d_model: int = 128
+    n_layers: int = 3
+    n_heads: int = 4
+    ff_dim: int = 256
+    dropout: float = 0.1
+    use_xy: bool = False
+    std_floor_g: float = 0.05
+    label_mean_g: float = 0.0
+    label_scale_g: float = 1.0
+    # Fixed action normalisation ranges (noodlesim.action.ActionSpace; the bin's half extents for x, y).
+    width_min_mm: float = 30.0
+    width_max_mm: float = 80.0
+    depth_min_m: float = 0.0025
+    depth_max_m: float = 0.020
+    x_half_m: float = 0.100
+    y_half_m: float = 0.080
+
+    def __post_init__(self) -> None:
+        _check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
+        _check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
+        if self.code_dim % self.n_code_tokens:
+            raise ConfigError(
+                f"estimator.n_code_tokens: must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
+            )
+        _check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
+        _check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
+        _check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
+        if self.d_model % self.n_heads:
+            raise ConfigError(f"estimator.n_heads: must divide d_model {self.d_model}, got {self.n_heads}")
+        _check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
+        _check_range("estimator.dropout", self.dropout, 0.0, 0.9)
+        if not isinstance(self.use_xy, bool):
+            raise ConfigError(f"estimator.use_xy: must be true or false, got {self.use_xy!r}")
+        _check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
+        _check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
+        _check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
+        _check_range("estimator.width_min_mm", self.width_min_mm, 0.0, 200.0)
+        _check_range("estimator.width_max_mm", self.width_max_mm, self.width_min_mm + 1e-9, 200.0)
+        _check_range("estimator.depth_min_m", self.depth_min_m, 0.0, 0.2)
+        _check_range("estimator.depth_max_m", self.depth_max_m, self.depth_min_m + 1e-12, 0.2)
+        _check_range("estimator.x_half_m", self.x_half_m, 1e-3, 2.0)
+        _check_range("estimator.y_half_m", self.y_half_m, 1e-3, 2.0)
+
+    @property
+    def action_dim(self) -> int:
+        return 4 if self.use_xy else 2
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "EstimatorConfig":
+        return _from_dict(cls, values)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Epoch count, batch, optimiser (AdamW), split (by pile) and seed."""
+
+    epochs: int = 2
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.2
+    seed: int = 0
+    max_steps: int = 0  # stop after this many optimisation steps in total (0: no limit)
+    max_samples: int = 0  # use at most this many training samples per epoch (0: all)
+    grad_clip: float = 1.0
+    num_threads: int = 1
+
+    def __post_init__(self) -> None:
+        _check_range("train.epochs", self.epochs, 1, 100000, integer=True)
+        _check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
+        _check_range("train.lr", self.lr, 1e-8, 1.0)
+        _check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
+        _check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
+        _check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
+        _check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
+        _check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
+        _check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
+        _check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
+        return _from_dict(cls, values)

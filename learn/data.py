@@ -1,0 +1,161 @@
+"""Reading a noodlesim dataset directory (``/work/specs/dataset_format.md``, schema_version 1).
+
+``load_samples(DIR)`` reads every ``DIR/data/*.parquet`` with pyarrow, drops the rows that are
+``flagged`` or have a NaN label (the counts are returned and printed), decodes the PNG crops with cv2
+and returns a :class:`Samples` (numpy arrays, sorted by ``sample_index``). ``NoodleDataset`` wraps it
+as a torch ``Dataset`` yielding ``(rgb[3,50,50], depth[1,50,50], action[4], label)``: crops normalised
+as in :mod:`learn.normalize`, the action raw (width_mm, depth_m, x_m, y_m; the estimator normalises it
+and uses x, y only when configured), the label the lifted mass in grams. ``split_by_pile`` splits
+deterministically by ``pile_index``: no pile is in both parts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+
+from learn.normalize import normalize_depth, rgb_to_float
+
+LABELS = ("lifted_mass_g", "load_mass_g")
+ACTION_COLUMNS = ("width_mm", "depth_m", "x_m", "y_m")
+_COLUMNS = ("sample_index", "pile_index", "flagged", *ACTION_COLUMNS, "crop_rgb_png", "crop_depth_png")
+
+
+class DatasetError(ValueError):
+    """A dataset directory is missing, empty or not in the agreed format."""
+
+
+@dataclass
+class Samples:
+    sample_index: np.ndarray  # (N,) int64
+    pile_index: np.ndarray  # (N,) int64
+    actions: np.ndarray  # (N, 4) float64: width_mm, depth_m, x_m, y_m
+    labels: np.ndarray  # (N,) float64, grams
+    rgb: np.ndarray  # (N, 50, 50, 3) uint8
+    depth_m: np.ndarray  # (N, 50, 50) float32, metres along the optical axis
+    report: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def subset(self, idx: np.ndarray) -> "Samples":
+        idx = np.asarray(idx, dtype=np.int64)
+        return Samples(
+            self.sample_index[idx], self.pile_index[idx], self.actions[idx], self.labels[idx],
+            self.rgb[idx], self.depth_m[idx], dict(self.report),
+        )
+
+
+def decode_rgb(b: bytes) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError("crop_rgb_png: not a decodable PNG")
+    return np.ascontiguousarray(img[..., ::-1])
+
+
+def decode_depth(b: bytes) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None or img.dtype != np.uint16:
+        raise DatasetError("crop_depth_png: not a decodable 16-bit PNG")
+    return img.astype(np.float32) / 1e4
+
+
+def read_info(data_dir: str | Path) -> dict:
+    path = Path(data_dir) / "meta" / "info.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bool = True) -> Samples:
+    if label not in LABELS:
+        raise DatasetError(f"label: must be one of {', '.join(LABELS)}, got {label!r}")
+    data_dir = Path(data_dir)
+    shards = sorted((data_dir / "data").glob("*.parquet"))
+    if not shards:
+        raise DatasetError(f"--data: no {data_dir}/data/*.parquet (is it a noodlesim dataset directory?)")
+    cols: dict[str, list] = {c: [] for c in (*_COLUMNS, label)}
+    for shard in shards:
+        t = pq.read_table(shard, columns=list(cols))
+        for c in cols:
+            if c.endswith("_png"):
+                cols[c].extend(t.column(c).to_pylist())
+            else:
+                cols[c].append(t.column(c).to_numpy(zero_copy_only=False))
+    arr = {c: (v if c.endswith("_png") else np.concatenate(v)) for c, v in cols.items()}
+    n_rows = len(arr["sample_index"])
+    y = arr[label].astype(np.float64)
+    flagged = arr["flagged"].astype(bool)
+    nan = ~np.isfinite(y)
+    keep = ~flagged & ~nan
+    report = {
+        "rows": int(n_rows),
+        "dropped_flagged": int(flagged.sum()),
+        "dropped_nan_label_unflagged": int((nan & ~flagged).sum()),
+        "kept": int(keep.sum()),
+        "label": label,
+        "shards": len(shards),
+    }
+    if verbose:
+        print(
+            f"data: {n_rows} rows in {len(shards)} shards; dropped {report['dropped_flagged']} flagged and "
+            f"{report['dropped_nan_label_unflagged']} more with NaN {label}; kept {report['kept']}"
+        )
+    idx = np.flatnonzero(keep)
+    order = idx[np.argsort(arr["sample_index"][idx], kind="stable")]
+    rgb = np.stack([decode_rgb(arr["crop_rgb_png"][i]) for i in order]) if len(order) else np.zeros((0, 50, 50, 3), np.uint8)
+    depth = np.stack([decode_depth(arr["crop_depth_png"][i]) for i in order]) if len(order) else np.zeros((0, 50, 50), np.float32)
+    actions = np.stack([arr[c][order].astype(np.float64) for c in ACTION_COLUMNS], axis=1)
+    return Samples(
+        arr["sample_index"][order].astype(np.int64), arr["pile_index"][order].astype(np.int64),
+        actions, y[order], rgb, depth, report,
+    )
+
+
+def split_by_pile(pile_index: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices (train, val). Piles are shuffled with ``seed``; the first ``ceil(val_fraction * piles)``
+    (at least one when there are two or more piles and val_fraction > 0) go to validation."""
+    piles = np.unique(np.asarray(pile_index))
+    if val_fraction <= 0 or len(piles) < 2:
+        return np.arange(len(pile_index)), np.zeros(0, dtype=np.int64)
+    perm = np.random.default_rng(seed).permutation(piles)
+    n_val = min(len(piles) - 1, max(1, math.ceil(val_fraction * len(piles))))
+    val_piles = np.sort(perm[:n_val])
+    is_val = np.isin(pile_index, val_piles)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+try:
+    import torch
+    from torch.utils.data import Dataset
+except ImportError:  # pragma: no cover - torch is a project dependency
+    torch = None
+    Dataset = object
+
+
+class NoodleDataset(Dataset):
+    """``(rgb[3,H,W] float32 in [0,1], depth[1,H,W] float32 normalised, action[4] float32 raw, label)``.
+
+    Crops are normalised once at construction (50 x 50 crops: ~40 kB per sample)."""
+
+    def __init__(self, samples: Samples, indices: np.ndarray | None = None):
+        s = samples if indices is None else samples.subset(indices)
+        self.samples = s
+        self.rgb = torch.from_numpy(rgb_to_float(s.rgb)) if len(s) else torch.zeros(0, 3, 50, 50)
+        self.depth = torch.from_numpy(normalize_depth(s.depth_m)) if len(s) else torch.zeros(0, 1, 50, 50)
+        self.actions = torch.from_numpy(s.actions.astype(np.float32))
+        self.labels = torch.from_numpy(s.labels.astype(np.float32))
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, i):
+        return self.rgb[i], self.depth[i], self.actions[i], self.labels[i]
+
+    @property
+    def pile_index(self) -> np.ndarray:
+        return self.samples.pile_index

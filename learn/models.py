@@ -1,0 +1,169 @@
+"""The RGB-D autoencoder (paper section 2.1) and the Transformer weight estimator (section 2.2).
+
+``Autoencoder``: one torchvision ``VisionTransformer`` per modality (RGB: 3 input channels; depth: the
+patch projection takes 1 channel), each mapping its crop (bilinearly resized to ``image_size``) to
+``code_dim // 2``; the two codes concatenated are the ``code_dim`` (1024) vector. The ``paper`` preset
+is exactly ``torchvision.models.vit_b_16(weights=None)``'s architecture (depth's first convolution
+takes 1 channel instead of 3); the ``fast`` preset is the same class with patch 10 at 50 x 50 px.
+Decoder per modality: FC(1024 -> C*8*8) -> 3 x [ConvTranspose2d(k=3, stride 2) + GELU] to 64 x 64 ->
+Conv2d(k=3) -> centre crop 50 x 50. RGB output through a sigmoid (targets in [0, 1]), depth through
+tanh (targets in [-1, 1]). Loss: MSE(RGB) + MSE(depth).
+
+``Estimator``: tokens = [action token] + ``n_code_tokens`` pieces of the code; a pre-norm
+``nn.TransformerEncoder``; (mean, std) in grams read from the action token.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.models import VisionTransformer
+
+from learn.config import AutoencoderConfig, EstimatorConfig
+
+
+def _vit(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
+    vit = VisionTransformer(
+        image_size=cfg.image_size, patch_size=cfg.patch_size, num_layers=cfg.num_layers,
+        num_heads=cfg.num_heads, hidden_dim=cfg.hidden_dim, mlp_dim=cfg.mlp_dim,
+        dropout=cfg.dropout, attention_dropout=cfg.dropout, num_classes=cfg.code_dim // 2,
+    )
+    if in_channels != 3:
+        old = vit.conv_proj
+        vit.conv_proj = nn.Conv2d(in_channels, cfg.hidden_dim, kernel_size=cfg.patch_size, stride=cfg.patch_size)
+        # torchvision's own initialisation of conv_proj (fan-in normal), for the new channel count
+        fan_in = in_channels * cfg.patch_size**2
+        nn.init.trunc_normal_(vit.conv_proj.weight, std=math.sqrt(1 / fan_in))
+        nn.init.zeros_(vit.conv_proj.bias)
+        del old
+    return vit
+
+
+class Decoder(nn.Module):
+    def __init__(self, code_dim: int, channels: int, out_channels: int, crop_px: int):
+        super().__init__()
+        c = channels
+        self.c = c
+        self.crop_px = crop_px
+        self.fc = nn.Sequential(nn.Linear(code_dim, c * 8 * 8), nn.GELU())
+        ups = []
+        for cin, cout in ((c, c // 2), (c // 2, c // 4), (c // 4, c // 4)):
+            ups += [nn.ConvTranspose2d(cin, cout, 3, stride=2, padding=1, output_padding=1), nn.GELU()]
+        self.up = nn.Sequential(*ups)  # 8 -> 16 -> 32 -> 64
+        self.out = nn.Conv2d(c // 4, out_channels, 3, padding=1)
+
+    def forward(self, code: torch.Tensor) -> torch.Tensor:
+        x = self.fc(code).view(-1, self.c, 8, 8)
+        x = self.out(self.up(x))  # (B, out, 64, 64)
+        o = (64 - self.crop_px) // 2
+        return x[:, :, o : o + self.crop_px, o : o + self.crop_px]
+
+
+class Autoencoder(nn.Module):
+    def __init__(self, cfg: AutoencoderConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.enc_rgb = _vit(cfg, 3)
+        self.enc_depth = _vit(cfg, 1)
+        self.dec_rgb = Decoder(cfg.code_dim, cfg.dec_channels, 3, cfg.crop_px)
+        self.dec_depth = Decoder(cfg.code_dim, cfg.dec_channels, 1, cfg.crop_px)
+
+    def _resize(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] == self.cfg.image_size and x.shape[-2] == self.cfg.image_size:
+            return x
+        return F.interpolate(x, size=(self.cfg.image_size,) * 2, mode="bilinear", align_corners=False)
+
+    def encode(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """(B,3,50,50) in [0,1], (B,1,50,50) normalised -> (B, code_dim)."""
+        return torch.cat([self.enc_rgb(self._resize(rgb)), self.enc_depth(self._resize(depth))], dim=1)
+
+    def decode(self, code: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.sigmoid(self.dec_rgb(code)), torch.tanh(self.dec_depth(code))
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor):
+        code = self.encode(rgb, depth)
+        rgb_hat, depth_hat = self.decode(code)
+        return code, rgb_hat, depth_hat
+
+    @staticmethod
+    def loss(rgb, depth, rgb_hat, depth_hat) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Paper eq. (1): MSE(RGB) + MSE(depth). Returns (total, rgb part, depth part)."""
+        lr = F.mse_loss(rgb_hat, rgb)
+        ld = F.mse_loss(depth_hat, depth)
+        return lr + ld, lr, ld
+
+
+def gaussian_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """Per-sample negative log-likelihood of y under N(mean, std^2):
+    0.5 * log(2 pi std^2) + (y - mean)^2 / (2 std^2)."""
+    return 0.5 * torch.log(2 * math.pi * std**2) + (y - mean) ** 2 / (2 * std**2)
+
+
+class Estimator(nn.Module):
+    def __init__(self, cfg: EstimatorConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.piece = cfg.code_dim // cfg.n_code_tokens
+        self.code_proj = nn.Linear(self.piece, d)
+        self.code_pos = nn.Parameter(torch.zeros(1, cfg.n_code_tokens, d))
+        nn.init.normal_(self.code_pos, std=0.02)
+        self.action_mlp = nn.Sequential(nn.Linear(cfg.action_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.action_type = nn.Parameter(torch.zeros(1, 1, d))
+        layer = nn.TransformerEncoderLayer(
+            d, cfg.n_heads, cfg.ff_dim, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
+        self.encoder = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, 2)
+        self._ranges = {k: getattr(cfg, k) for k in
+                        ("width_min_mm", "width_max_mm", "depth_min_m", "depth_max_m", "x_half_m", "y_half_m")}
+
+    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        from learn.normalize import normalize_actions
+
+        return normalize_actions(actions.float(), self._ranges, self.cfg.use_xy)
+
+    def forward(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """code (B, code_dim), raw actions (B, >=2): width_mm, depth_m[, x_m, y_m] -> mean, std (B,) in g."""
+        b = code.shape[0]
+        tokens = self.code_proj(code.view(b, self.cfg.n_code_tokens, self.piece)) + self.code_pos
+        a = self.action_mlp(self.normalize_actions(actions)).unsqueeze(1) + self.action_type
+        h = self.encoder(torch.cat([a, tokens], dim=1))
+        out = self.head(self.norm(h[:, 0]))
+        mean = self.cfg.label_mean_g + self.cfg.label_scale_g * out[:, 0]
+        std = self.cfg.label_scale_g * F.softplus(out[:, 1]) + self.cfg.std_floor_g
+        return mean, std
+
+    @torch.no_grad()
+    def score(self, code: torch.Tensor, actions: torch.Tensor, batch_size: int = 4096):
+        """One crop's code (1, code_dim) against N candidate actions (N, >=2) -> mean (N,), std (N,) in g."""
+        if code.dim() == 1:
+            code = code.unsqueeze(0)
+        if code.shape[0] != 1:
+            raise ValueError(f"code: expected shape (1, {self.cfg.code_dim}), got {tuple(code.shape)}")
+        was_training = self.training
+        self.eval()
+        means, stds = [], []
+        for k in range(0, actions.shape[0], batch_size):
+            a = actions[k : k + batch_size]
+            m, s = self(code.expand(a.shape[0], -1), a)
+            means.append(m)
+            stds.append(s)
+        self.train(was_training)
+        return torch.cat(means), torch.cat(stds)
+
+
+class EndToEnd(nn.Module):
+    """Encoder + estimator trained together (the paper trains the estimator on frozen codes)."""
+
+    def __init__(self, autoencoder: Autoencoder, estimator: Estimator):
+        super().__init__()
+        self.autoencoder = autoencoder
+        self.estimator = estimator
+
+    def forward(self, rgb, depth, actions):
+        return self.estimator(self.autoencoder.encode(rgb, depth), actions)

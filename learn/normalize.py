@@ -1,0 +1,142 @@
+"""Fixed, documented normalisation of crops, actions and labels (no statistics fitted to data).
+
+RGB
+    uint8 -> float32 in [0, 1] (``rgb / 255``), channels first.
+
+Depth (per crop, relative to the local surface)
+    ``h = (median(depth_m) - depth_m) / DEPTH_SCALE_M``, clipped to [-1, 1]. The camera looks straight
+    down, so ``median - depth`` is the height in metres above the crop's median surface (positive =
+    higher than the typical point, e.g. a strip lying on top). ``DEPTH_SCALE_M`` = 0.02 m maps +-20 mm
+    to +-1: the grasp reaches at most 20 mm below the local surface and a strip is 1.5 mm thick
+    (0.075 per layer), so the clip bites only on bin walls (80 mm high) and deep holes. Pixels with depth 0 (no return) are
+    replaced by the median first. The crop's absolute level (median depth) is dropped here; it is kept
+    in :func:`depth_stats` for the baselines.
+
+Action
+    ``2 * (v - lo) / (hi - lo) - 1`` with fixed ranges: width 30-80 mm and depth 2.5-20 mm
+    (``noodlesim.action.ActionSpace``), x and y by the bin's inner half extents (0.100, 0.080 m).
+    :func:`action_ranges_from_info` reads the ranges of a dataset's ``meta/info.json`` when present.
+
+Label
+    The estimator standardises the lifted mass with the training labels' mean and std (stored in its
+    config) and reports mean and std back in grams.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEPTH_SCALE_M = 0.02
+DEFAULT_RANGES = {
+    "width_min_mm": 30.0,
+    "width_max_mm": 80.0,
+    "depth_min_m": 0.0025,
+    "depth_max_m": 0.020,
+    "x_half_m": 0.100,
+    "y_half_m": 0.080,
+}
+
+
+def rgb_to_float(rgb: np.ndarray) -> np.ndarray:
+    """(..., H, W, 3) uint8 -> (..., 3, H, W) float32 in [0, 1]."""
+    x = np.asarray(rgb, dtype=np.float32) / 255.0
+    return np.moveaxis(x, -1, -3)
+
+
+def normalize_depth(depth_m: np.ndarray) -> np.ndarray:
+    """(..., H, W) metric depth -> (..., 1, H, W) float32 height above the crop's median, /0.02 m, clipped."""
+    d = np.asarray(depth_m, dtype=np.float32).copy()
+    flat = d.reshape(-1, d.shape[-2] * d.shape[-1]) if d.ndim > 2 else d.reshape(1, -1)
+    valid = flat > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-invalid crops: median 0
+        med = np.nanmedian(np.where(valid, flat, np.nan), axis=1) if not valid.all() else np.median(flat, axis=1)
+    med = np.nan_to_num(med, nan=0.0).astype(np.float32)
+    flat = np.where(valid, flat, med[:, None])
+    h = (med[:, None] - flat) / DEPTH_SCALE_M
+    h = np.clip(h, -1.0, 1.0).reshape(d.shape)
+    return h[..., None, :, :].astype(np.float32)
+
+
+def depth_stats(depth_m: np.ndarray) -> np.ndarray:
+    """Simple per-crop depth features for the baselines, (N, 7):
+
+    median depth (m), std (m), p10 and p90 of the height above the median (m), share of pixels more
+    than 3 mm above the median, and the same height statistics in the central 20 x 20 px (40 mm).
+    """
+    d = np.asarray(depth_m, dtype=np.float64)
+    n, h, w = d.shape
+    flat = d.reshape(n, -1)
+    med = np.median(flat, axis=1)
+    rel = med[:, None] - flat
+    c0, c1 = h // 2 - 10, h // 2 + 10
+    centre = (med[:, None, None] - d[:, c0:c1, c0:c1]).reshape(n, -1)
+    return np.stack(
+        [
+            med,
+            flat.std(axis=1),
+            np.percentile(rel, 10, axis=1),
+            np.percentile(rel, 90, axis=1),
+            (rel > 0.003).mean(axis=1),
+            centre.mean(axis=1),
+            np.percentile(centre, 90, axis=1),
+        ],
+        axis=1,
+    )
+
+
+def normalize_actions(actions: Any, ranges: dict, use_xy: bool) -> Any:
+    """Raw (N, >=2) actions (width_mm, depth_m[, x_m, y_m]) -> (N, 2 or 4) in [-1, 1] (numpy or torch)."""
+    w = 2 * (actions[..., 0] - ranges["width_min_mm"]) / (ranges["width_max_mm"] - ranges["width_min_mm"]) - 1
+    dp = 2 * (actions[..., 1] - ranges["depth_min_m"]) / (ranges["depth_max_m"] - ranges["depth_min_m"]) - 1
+    cols = [w, dp]
+    if use_xy:
+        cols += [actions[..., 2] / ranges["x_half_m"], actions[..., 3] / ranges["y_half_m"]]
+    if isinstance(actions, np.ndarray):
+        return np.stack(cols, axis=-1).astype(np.float32)
+    import torch
+
+    return torch.stack(cols, dim=-1)
+
+
+def _find_key(obj: Any, key: str) -> Any:
+    if isinstance(obj, dict):
+        if key in obj:
+            return obj[key]
+        for v in obj.values():
+            found = _find_key(v, key)
+            if found is not None:
+                return found
+    elif isinstance(obj, list):
+        for v in obj:
+            found = _find_key(v, key)
+            if found is not None:
+                return found
+    return None
+
+
+def action_ranges_from_info(data_dir: str | Path | None) -> dict:
+    """Action normalisation ranges: the dataset's ``meta/info.json`` values where present
+    (``action_space`` keys of the episode config, ``bin.inner_length_m/inner_width_m`` of the scene
+    config, searched anywhere in the file), else :data:`DEFAULT_RANGES`."""
+    ranges = dict(DEFAULT_RANGES)
+    if data_dir is None:
+        return ranges
+    path = Path(data_dir) / "meta" / "info.json"
+    if not path.is_file():
+        return ranges
+    info = json.loads(path.read_text())
+    for k in ("width_min_mm", "width_max_mm", "depth_min_m", "depth_max_m"):
+        v = _find_key(info, k)
+        if isinstance(v, (int, float)):
+            ranges[k] = float(v)
+    for k, out in (("inner_length_m", "x_half_m"), ("inner_width_m", "y_half_m")):
+        v = _find_key(info, k)
+        if isinstance(v, (int, float)):
+            ranges[out] = float(v) / 2
+    return ranges

@@ -1,0 +1,102 @@
+"""Loading trained runs and the ``WeightModel`` that the policy uses.
+
+A run directory holds ``config.json`` (kind, model, train, data, split), ``split.json``,
+``last.safetensors``/``best.safetensors`` (each with its config as ``.json`` beside it), ``log.csv``,
+``steps.csv`` and ``curve.png``. Loading goes through :mod:`learn.checkpoint` (safetensors only).
+
+``WeightModel.from_run(ESTIMATOR_RUN)`` loads the estimator and the autoencoder it was trained on
+(its ``autoencoder_run``, or the encoder inside an end-to-end checkpoint). ``encode(rgb, depth_m)``
+turns one raw crop (uint8 50x50x3, metres 50x50) into its code once; ``score(code, actions)`` rates
+N candidate (width_mm, depth_m[, x_m, y_m]) actions in batches with the code fixed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learn import checkpoint
+from learn.config import AutoencoderConfig, EstimatorConfig
+from learn.models import Autoencoder, EndToEnd, Estimator
+from learn.normalize import normalize_depth, rgb_to_float
+
+
+class RunError(ValueError):
+    """A run directory is missing or not the expected kind."""
+
+
+def read_run_config(run: str | Path) -> dict:
+    path = Path(run) / "config.json"
+    if not path.is_file():
+        raise RunError(f"--run: {path} not found (not a learn.train run directory?)")
+    return json.loads(path.read_text())
+
+
+def checkpoint_path(run: str | Path, which: str = "best") -> Path:
+    run = Path(run)
+    for name in ((which, "last") if which == "best" else (which,)):
+        p = run / f"{name}.safetensors"
+        if p.is_file():
+            return p
+    raise RunError(f"{run}: no {which}.safetensors checkpoint")
+
+
+def load_autoencoder(run: str | Path, which: str = "best") -> Autoencoder:
+    cfg = read_run_config(run)
+    if cfg.get("kind") != "autoencoder":
+        raise RunError(f"{run}: is a {cfg.get('kind')!r} run, expected an autoencoder run")
+    model = Autoencoder(AutoencoderConfig.from_dict(cfg["model"]))
+    checkpoint.load(checkpoint_path(run, which), model)
+    return model.eval()
+
+
+def load_estimator(run: str | Path, which: str = "best") -> tuple[Estimator, Autoencoder]:
+    """(estimator, the autoencoder whose codes it reads), both in eval mode."""
+    cfg = read_run_config(run)
+    if cfg.get("kind") != "estimator":
+        raise RunError(f"{run}: is a {cfg.get('kind')!r} run, expected an estimator run")
+    est = Estimator(EstimatorConfig.from_dict(cfg["model"]))
+    path = checkpoint_path(run, which)
+    if cfg.get("end_to_end"):
+        ae = Autoencoder(AutoencoderConfig.from_dict(cfg["autoencoder_model"]))
+        checkpoint.load(path, EndToEnd(ae, est))
+    else:
+        checkpoint.load(path, est)
+        ae = load_autoencoder(cfg["autoencoder_run"], cfg.get("autoencoder_checkpoint", "best"))
+    return est.eval(), ae.eval()
+
+
+class WeightModel:
+    """Predicts the lifted mass (g) of candidate actions on a crop: encode the crop once, score many."""
+
+    def __init__(self, autoencoder: Autoencoder, estimator: Estimator):
+        self.autoencoder = autoencoder.eval()
+        self.estimator = estimator.eval()
+
+    @classmethod
+    def from_run(cls, estimator_run: str | Path, which: str = "best") -> "WeightModel":
+        est, ae = load_estimator(estimator_run, which)
+        return cls(ae, est)
+
+    @torch.no_grad()
+    def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> torch.Tensor:
+        """Raw crop(s): rgb uint8 (H,W,3) or (B,H,W,3), depth in m (H,W) or (B,H,W) -> code (B, 1024)."""
+        rgb = np.asarray(rgb)
+        depth_m = np.asarray(depth_m)
+        if rgb.ndim == 3:
+            rgb, depth_m = rgb[None], depth_m[None]
+        r = torch.from_numpy(rgb_to_float(rgb))
+        d = torch.from_numpy(normalize_depth(depth_m))
+        return self.autoencoder.encode(r, d)
+
+    def score(self, code: torch.Tensor, actions, batch_size: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+        a = torch.as_tensor(np.asarray(actions, dtype=np.float32))
+        m, s = self.estimator.score(code, a, batch_size)
+        return m.numpy(), s.numpy()
+
+    def predict(self, rgb: np.ndarray, depth_m: np.ndarray, actions) -> tuple[np.ndarray, np.ndarray]:
+        """One crop and N actions -> mean (N,), std (N,) in grams."""
+        return self.score(self.encode(rgb, depth_m), actions)

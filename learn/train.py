@@ -1,0 +1,509 @@
+"""Training CLI.
+
+    python -m learn.train autoencoder --data DIR --preset fast|paper --out RUN [--epochs N] [--resume]
+    python -m learn.train estimator --data DIR --autoencoder AE_RUN --out RUN [--end-to-end] [--use-xy]
+
+Both split the kept samples by pile (``learn.data.split_by_pile``, seeded; no pile in both parts;
+the estimator takes the autoencoder run's split unless told otherwise, and refuses a different one),
+train with AdamW, validate after every epoch, and write to RUN:
+
+- ``config.json`` (resolved: kind, model, train, data, split, data report), ``split.json``
+- ``last.safetensors`` (every epoch, with optimizer and RNG state) and ``best.safetensors``
+  (lowest validation loss), each with its resolved config as ``.json`` beside it
+- ``log.csv`` (one row per epoch), ``steps.csv`` (one row per optimisation step), ``curve.png``
+- autoencoder: ``recon.png`` (validation crops and reconstructions); estimator on frozen codes:
+  ``codes.safetensors`` (the codes of every kept sample, computed once with the autoencoder's best
+  checkpoint; reused on resume)
+
+``--resume`` continues from ``last.safetensors`` (model, optimizer, RNG, epoch counter; an epoch cut
+short by ``--max-steps`` is redone from its start). Without ``--resume`` an existing checkpoint is
+refused. Bad arguments exit with code 2 and the option named.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from learn import checkpoint
+from learn.config import (
+    AutoencoderConfig, EstimatorConfig, TrainConfig, autoencoder_preset, PRESETS,
+)
+from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile
+from learn.models import Autoencoder, EndToEnd, Estimator, gaussian_nll
+from learn.normalize import action_ranges_from_info
+from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
+from noodlesim.config import ConfigError
+
+
+class UsageError(ValueError):
+    pass
+
+
+# ----------------------------------------------------------------------------------------------- utils
+def _batches(n: int, batch_size: int, generator: torch.Generator | None):
+    order = torch.randperm(n, generator=generator) if generator is not None else torch.arange(n)
+    for k in range(0, n, batch_size):
+        yield order[k : k + batch_size]
+
+
+def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed * 1_000_003 + epoch)
+
+
+def _append_csv(path: Path, row: dict) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def _read_csv(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def plot_curves(run: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = _read_csv(run / "steps.csv")
+    epochs = _read_csv(run / "log.csv")
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    if steps:
+        s = np.array([float(r["step"]) for r in steps])
+        loss = np.array([float(r["loss"]) for r in steps])
+        ax[0].plot(s, loss, lw=0.6, alpha=0.4, label="train (step)")
+        k = max(1, len(loss) // 50)
+        if k > 1:
+            sm = np.convolve(loss, np.ones(k) / k, mode="valid")
+            ax[0].plot(s[k - 1 :], sm, lw=1.5, label=f"train (mean of {k})")
+        ax[0].set_xlabel("optimisation step")
+        ax[0].set_ylabel("loss")
+        ax[0].legend()
+    if epochs:
+        e = [int(r["epoch"]) for r in epochs]
+        ax[1].plot(e, [float(r["train_loss"]) for r in epochs], "o-", label="train")
+        val = [float(r["val_loss"]) for r in epochs]
+        if not all(math.isnan(v) for v in val):
+            ax[1].plot(e, val, "o-", label="validation (held-out piles)")
+        ax[1].set_xlabel("epoch")
+        ax[1].set_ylabel("loss")
+        ax[1].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = run / "curve.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _prepare_run(out: Path, resume: bool) -> dict | None:
+    """The saved run config when resuming, None for a fresh run."""
+    last = out / "last.safetensors"
+    if last.exists() and not resume:
+        raise UsageError(f"--out: {out} already has a checkpoint; pass --resume or choose another --out")
+    if resume and not last.exists():
+        raise UsageError(f"--resume: no {last} to resume from")
+    out.mkdir(parents=True, exist_ok=True)
+    return read_run_config(out) if resume else None
+
+
+def _split(samples, val_fraction: float, seed: int):
+    tr, va = split_by_pile(samples.pile_index, val_fraction, seed)
+    split = {
+        "val_fraction": val_fraction,
+        "seed": seed,
+        "train_piles": sorted(int(p) for p in np.unique(samples.pile_index[tr])),
+        "val_piles": sorted(int(p) for p in np.unique(samples.pile_index[va])),
+        "n_train": int(len(tr)),
+        "n_val": int(len(va)),
+    }
+    return tr, va, split
+
+
+def _train_config(args, saved: dict | None) -> TrainConfig:
+    base = TrainConfig.from_dict(saved["train"]) if saved else TrainConfig()
+    over = {k: getattr(args, k) for k in ("epochs", "batch_size", "lr", "weight_decay", "val_fraction",
+                                          "seed", "max_steps", "max_samples", "num_threads")
+            if getattr(args, k, None) is not None}
+    if saved:  # resuming: only the length of training may change
+        over = {k: v for k, v in over.items() if k in ("epochs", "max_steps")}
+    return TrainConfig(**{**base.to_dict(), **over})
+
+
+def _loop(run: Path, model: torch.nn.Module, params, tcfg: TrainConfig, n_train: int, step_fn, val_fn,
+          run_config: dict, title: str, resume: bool, extra_epoch_end=None) -> dict:
+    """Shared epoch loop: AdamW, gradient clipping, tqdm, csv logs, checkpoints, plots."""
+    opt = torch.optim.AdamW(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    start_epoch, step, best = 0, 0, math.inf
+    if resume:
+        info = checkpoint.load(run / "last.safetensors", model, opt, restore_rng=True)
+        start_epoch = int(info["meta"]["epoch"])
+        step = int(info["meta"]["step"])
+        best = float(info["meta"].get("best_val_loss", math.inf))
+        for g in opt.param_groups:  # a resumed run keeps its optimiser hyperparameters
+            g["lr"] = tcfg.lr
+        print(f"resumed {run} at epoch {start_epoch}, step {step}")
+    else:
+        torch.manual_seed(tcfg.seed)
+    run_config = {**run_config, "train": tcfg.to_dict()}
+    (run / "config.json").write_text(json.dumps(run_config, indent=2))
+    n_epoch = min(n_train, tcfg.max_samples) if tcfg.max_samples else n_train
+    summary: dict = {}
+    for epoch in range(start_epoch, tcfg.epochs):
+        model.train()
+        g = _epoch_generator(tcfg.seed, epoch)
+        order = torch.randperm(n_train, generator=g)[:n_epoch]
+        t0 = time.perf_counter()
+        tot, seen, parts_sum = 0.0, 0, {}
+        stopped = False
+        bar = tqdm(range(0, n_epoch, tcfg.batch_size), desc=f"{title} epoch {epoch + 1}/{tcfg.epochs}",
+                   unit="batch", leave=False, file=sys.stderr, dynamic_ncols=True)
+        for k in bar:
+            idx = order[k : k + tcfg.batch_size]
+            loss, parts = step_fn(idx)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if tcfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+            opt.step()
+            step += 1
+            b = len(idx)
+            lv = float(loss.detach())
+            tot += lv * b
+            seen += b
+            for pk, pv in parts.items():
+                parts_sum[pk] = parts_sum.get(pk, 0.0) + pv * b
+            dt = time.perf_counter() - t0
+            bar.set_postfix(loss=f"{lv:.4f}", samples_s=f"{seen / dt:.1f}")
+            _append_csv(run / "steps.csv", {"step": step, "epoch": epoch + 1, "loss": lv,
+                                            "wall_s": round(dt, 3), **{k2: v2 for k2, v2 in parts.items()}})
+            if tcfg.max_steps and step >= tcfg.max_steps:
+                stopped = True
+                break
+        bar.close()
+        train_wall = time.perf_counter() - t0
+        completed = epoch + (0 if stopped and seen < n_epoch else 1)
+        model.eval()
+        with torch.no_grad():
+            val = val_fn()
+        val_loss = float(val.pop("val_loss", math.nan))
+        row = {"epoch": epoch + 1, "step": step, "train_loss": tot / max(seen, 1), "val_loss": val_loss,
+               **{f"train_{k2}": v2 / max(seen, 1) for k2, v2 in parts_sum.items()}, **val,
+               "samples": seen, "train_wall_s": round(train_wall, 2),
+               "samples_per_s": round(seen / train_wall, 2) if train_wall > 0 else math.nan,
+               "lr": tcfg.lr}
+        _append_csv(run / "log.csv", row)
+        is_best = not math.isnan(val_loss) and val_loss < best
+        best = val_loss if is_best else best
+        meta = {"epoch": completed, "step": step, "best_val_loss": best, "val_loss": val_loss}
+        cfg_for_ckpt = {**run_config, "meta": meta}
+        if is_best or (math.isnan(val_loss) and not (run / "best.safetensors").exists()):
+            checkpoint.save(run / "best.safetensors", model, None, meta, cfg_for_ckpt)
+        checkpoint.save(run / "last.safetensors", model, opt, meta, cfg_for_ckpt)
+        if extra_epoch_end is not None:
+            extra_epoch_end()
+        plot_curves(run, title)
+        print(f"{title} epoch {epoch + 1}: train {row['train_loss']:.4f}  val {val_loss:.4f}  "
+              f"{row['samples_per_s']} samples/s  {train_wall:.1f} s" + (" (stopped: --max-steps)" if stopped else ""))
+        summary = row
+        if stopped:
+            break
+    if not summary:
+        print(f"{title}: nothing to do (already at epoch {start_epoch} of {tcfg.epochs})")
+    return summary
+
+
+# ------------------------------------------------------------------------------------------ autoencoder
+def train_autoencoder(args) -> dict:
+    run = Path(args.out)
+    saved = _prepare_run(run, args.resume)
+    tcfg = _train_config(args, saved)
+    torch.set_num_threads(tcfg.num_threads)
+    if saved:
+        mcfg = AutoencoderConfig.from_dict(saved["model"])
+    else:
+        mcfg = autoencoder_preset(args.preset)
+    samples = load_samples(args.data)
+    if len(samples) == 0:
+        raise DatasetError(f"--data: {args.data} has no usable samples")
+    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
+    if saved and saved["split"]["val_piles"] != split["val_piles"]:
+        raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+    (run / "split.json").write_text(json.dumps(split, indent=2))
+    dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
+    model = Autoencoder(mcfg)
+    params = [p for p in model.parameters() if p.requires_grad]
+
+    def step_fn(idx):
+        r, d = dtr.rgb[idx], dtr.depth[idx]
+        _, rh, dh = model(r, d)
+        loss, lr_, ld = model.loss(r, d, rh, dh)
+        return loss, {"rgb_mse": float(lr_.detach()), "depth_mse": float(ld.detach())}
+
+    def val_fn():
+        if len(dva) == 0:
+            return {"val_loss": math.nan}
+        tot = rgb = dep = 0.0
+        for idx in _batches(len(dva), 128, None):
+            r, d = dva.rgb[idx], dva.depth[idx]
+            _, rh, dh = model(r, d)
+            loss, lr_, ld = model.loss(r, d, rh, dh)
+            tot += float(loss) * len(idx)
+            rgb += float(lr_) * len(idx)
+            dep += float(ld) * len(idx)
+        n = len(dva)
+        return {"val_loss": tot / n, "val_rgb_mse": rgb / n, "val_depth_mse": dep / n}
+
+    def recon():
+        save_reconstructions(model, dva if len(dva) else dtr, run / "recon.png")
+
+    run_config = {
+        "kind": "autoencoder", "model": mcfg.to_dict(), "data": str(Path(args.data).resolve()),
+        "data_report": samples.report, "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
+    }
+    return _loop(run, model, params, tcfg, len(dtr), step_fn, val_fn, run_config,
+                 f"autoencoder[{mcfg.preset}]", args.resume, recon)
+
+
+@torch.no_grad()
+def save_reconstructions(model: Autoencoder, ds: NoodleDataset, path: Path, n: int = 6) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model.eval()
+    n = min(n, len(ds))
+    idx = torch.arange(n)
+    _, rh, dh = model(ds.rgb[idx], ds.depth[idx])
+    fig, ax = plt.subplots(4, n, figsize=(1.6 * n, 6.6), squeeze=False)
+    for j in range(n):
+        ax[0, j].imshow(ds.rgb[j].permute(1, 2, 0).numpy())
+        ax[1, j].imshow(rh[j].permute(1, 2, 0).clamp(0, 1).numpy())
+        ax[2, j].imshow(ds.depth[j, 0].numpy(), vmin=-1, vmax=1, cmap="viridis")
+        ax[3, j].imshow(dh[j, 0].numpy(), vmin=-1, vmax=1, cmap="viridis")
+        for i in range(4):
+            ax[i, j].axis("off")
+    for i, t in enumerate(("RGB", "RGB recon", "depth (norm.)", "depth recon")):
+        ax[i, 0].set_title(t, fontsize=8, loc="left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# -------------------------------------------------------------------------------------------- estimator
+@torch.no_grad()
+def compute_codes(ae: Autoencoder, ds: NoodleDataset, batch_size: int = 256, desc: str = "codes") -> torch.Tensor:
+    ae.eval()
+    out = []
+    for idx in tqdm(list(_batches(len(ds), batch_size, None)), desc=desc, leave=False, file=sys.stderr):
+        out.append(ae.encode(ds.rgb[idx], ds.depth[idx]))
+    return torch.cat(out) if out else torch.zeros(0, ae.cfg.code_dim)
+
+
+def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torch.Tensor:
+    """Codes of every sample of ``ds`` from the autoencoder's checkpoint, cached in run/codes.safetensors
+    (keyed by the checkpoint's sha256 and the sample indices)."""
+    from safetensors.torch import load_file, save_file
+
+    ck = checkpoint_path(ae_run, which)
+    key = _sha256(ck)
+    cache = run / "codes.safetensors"
+    sidx = torch.from_numpy(ds.samples.sample_index.copy())
+    if cache.exists():
+        t = load_file(str(cache))
+        md = checkpoint.read_metadata(cache)
+        if md.get("autoencoder_sha256") == key and torch.equal(t["sample_index"], sidx):
+            return t["codes"]
+    ae = load_autoencoder(ae_run, which)
+    t0 = time.perf_counter()
+    codes = compute_codes(ae, ds)
+    print(f"encoded {len(ds)} crops in {time.perf_counter() - t0:.1f} s -> {cache}")
+    save_file({"codes": codes.contiguous(), "sample_index": sidx}, str(cache),
+              metadata={"autoencoder_sha256": json.dumps(key), "checkpoint": json.dumps(str(ck))})
+    return codes
+
+
+def gaussian_metrics(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
+    err = mean - y
+    nll = 0.5 * np.log(2 * np.pi * std**2) + err**2 / (2 * std**2)
+    z = np.abs(err) / std
+    return {
+        "nll": float(nll.mean()), "mae_g": float(np.abs(err).mean()), "rmse_g": float(np.sqrt((err**2).mean())),
+        "bias_g": float(err.mean()), "coverage_68": float((z <= 0.994458).mean()),
+        "coverage_95": float((z <= 1.959964).mean()), "mean_std_g": float(std.mean()), "n": int(len(y)),
+    }
+
+
+def train_estimator(args) -> dict:
+    run = Path(args.out)
+    saved = _prepare_run(run, args.resume)
+    end_to_end = saved["end_to_end"] if saved else bool(args.end_to_end)
+    ae_run = saved.get("autoencoder_run") if saved else args.autoencoder
+    ae_which = saved.get("autoencoder_checkpoint", "best") if saved else args.autoencoder_checkpoint
+    ae_saved = read_run_config(ae_run) if ae_run else None
+    if not end_to_end and not ae_run:
+        raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
+    if args.preset and ae_saved and ae_saved["model"]["preset"] != args.preset:
+        raise UsageError(f"--preset: {args.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
+    if ae_saved and not saved:  # default split: the autoencoder's, so no validation pile was trained on
+        for k in ("val_fraction", "seed"):
+            if getattr(args, k) is None:
+                setattr(args, k, ae_saved["train"][k])
+    tcfg = _train_config(args, saved)
+    torch.set_num_threads(tcfg.num_threads)
+    samples = load_samples(args.data)
+    if len(samples) == 0:
+        raise DatasetError(f"--data: {args.data} has no usable samples")
+    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
+    if saved and saved["split_piles"]["val"] != split["val_piles"]:
+        raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+    if ae_run:
+        ae_split = json.loads((Path(ae_run) / "split.json").read_text())
+        if not set(ae_split["train_piles"]).isdisjoint(split["val_piles"]):
+            raise UsageError(
+                "--val-fraction/--seed: the autoencoder was trained on piles that this split validates on; "
+                "use the autoencoder run's split (the default)"
+            )
+    (run / "split.json").write_text(json.dumps(split, indent=2))
+    ds = NoodleDataset(samples)
+    ytr = samples.labels[tr]
+    ranges = action_ranges_from_info(args.data)
+    if saved:
+        ecfg = EstimatorConfig.from_dict(saved["model"])
+    else:
+        ecfg = EstimatorConfig(
+            use_xy=bool(args.use_xy), label_mean_g=float(ytr.mean()),
+            label_scale_g=float(max(ytr.std(), 0.1)), **ranges,
+        )
+    est = Estimator(ecfg)
+    labels = ds.labels
+    actions = ds.actions
+    tr_t, va_t = torch.from_numpy(tr), torch.from_numpy(va)
+    if end_to_end:
+        if ae_run:
+            ae = load_autoencoder(ae_run, ae_which)
+        else:
+            ae = Autoencoder(autoencoder_preset(args.preset or "fast"))
+        model: torch.nn.Module = EndToEnd(ae, est)
+        ae_model_cfg = ae.cfg.to_dict()
+
+        def predict(rows):
+            return model(ds.rgb[rows], ds.depth[rows], actions[rows])
+    else:
+        codes = cached_codes(run, Path(ae_run), ae_which, ds)
+        model = est
+        ae_model_cfg = ae_saved["model"]
+
+        def predict(rows):
+            return est(codes[rows], actions[rows])
+
+    params = [p for p in model.parameters() if p.requires_grad]
+
+    def step_fn(idx):
+        rows = tr_t[idx]
+        mean, std = predict(rows)
+        nll = gaussian_nll(labels[rows], mean, std).mean()
+        return nll, {"mae_g": float((mean.detach() - labels[rows]).abs().mean())}
+
+    def val_fn():
+        if len(va) == 0:
+            return {"val_loss": math.nan}
+        ms, ss = [], []
+        for idx in _batches(len(va), 512, None):
+            m, s = predict(va_t[idx])
+            ms.append(m)
+            ss.append(s)
+        m, s = torch.cat(ms).numpy(), torch.cat(ss).numpy()
+        met = gaussian_metrics(samples.labels[va], m, s)
+        return {"val_loss": met["nll"], "val_mae_g": met["mae_g"], "val_rmse_g": met["rmse_g"],
+                "val_coverage_68": met["coverage_68"], "val_coverage_95": met["coverage_95"]}
+
+    run_config = {
+        "kind": "estimator", "model": ecfg.to_dict(), "end_to_end": end_to_end,
+        "autoencoder_run": str(Path(ae_run).resolve()) if ae_run else None,
+        "autoencoder_checkpoint": ae_which, "autoencoder_model": ae_model_cfg,
+        "data": str(Path(args.data).resolve()), "data_report": samples.report,
+        "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
+        "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
+        "train_label_mean_g": float(ytr.mean()), "train_label_std_g": float(ytr.std()),
+    }
+    title = f"estimator[{'end-to-end' if end_to_end else 'frozen'}, {ae_model_cfg['preset']}]"
+    return _loop(run, model, params, tcfg, len(tr), step_fn, val_fn, run_config, title, args.resume)
+
+
+# ------------------------------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m learn.train", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    for name in ("autoencoder", "estimator"):
+        p = sub.add_parser(name)
+        p.add_argument("--data", required=True, help="dataset directory (DIR/data/*.parquet)")
+        p.add_argument("--out", required=True, help="run directory")
+        p.add_argument("--preset", choices=PRESETS, default="fast" if name == "autoencoder" else None)
+        p.add_argument("--epochs", type=int)
+        p.add_argument("--batch-size", type=int)
+        p.add_argument("--lr", type=float)
+        p.add_argument("--weight-decay", type=float)
+        p.add_argument("--val-fraction", type=float, help="share of piles held out (default 0.2)")
+        p.add_argument("--seed", type=int)
+        p.add_argument("--max-steps", type=int, help="stop after this many optimisation steps in total")
+        p.add_argument("--max-samples", type=int, help="at most this many training samples per epoch")
+        p.add_argument("--num-threads", type=int, help="torch threads (default 1)")
+        p.add_argument("--resume", action="store_true", help="continue from RUN/last.safetensors")
+        if name == "estimator":
+            p.add_argument("--autoencoder", help="autoencoder run directory (its codes are the input)")
+            p.add_argument("--autoencoder-checkpoint", default="best", choices=("best", "last"))
+            p.add_argument("--end-to-end", action="store_true", help="train through the encoder too")
+            p.add_argument("--use-xy", action="store_true", help="add the grasp's x, y to the action token")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    defaults = {"autoencoder": {"epochs": 2, "batch_size": 64, "lr": 1e-3},
+                "estimator": {"epochs": 30, "batch_size": 128, "lr": 3e-4}}[args.what]
+    if not args.resume:
+        for k, v in defaults.items():
+            if getattr(args, k) is None:
+                setattr(args, k, v)
+    try:
+        if args.what == "autoencoder":
+            train_autoencoder(args)
+        else:
+            train_estimator(args)
+    except (ConfigError, DatasetError, RunError, UsageError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
