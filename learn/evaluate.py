@@ -1,0 +1,196 @@
+"""Evaluate an estimator run on held-out piles against baselines computed in the same run.
+
+    python -m learn.evaluate --run EST_RUN --data DIR [--out RUN/eval] [--all]
+
+Held-out rows: when DIR is the run's own dataset, its validation piles (``split.json``); for another
+dataset (or with ``--all``), every kept row. Reports, for the learned model and each baseline:
+NLL (nats, density per gram), MAE and RMSE of the predicted mean (g), bias (mean of predicted - true),
+and calibration (share of labels inside the predicted central 68% and 95% intervals).
+
+Baselines, fitted on the run's training piles only:
+
+- ``constant``: the training mean, with the training std as its Gaussian std;
+- ``linear``: ridge regression on the action (width, depth, x, y) plus simple depth statistics of the
+  crop (``learn.normalize.depth_stats``);
+- ``gbm``: scikit-learn's ``HistGradientBoostingRegressor`` on the same features.
+
+The linear and gbm baselines predict a mean only; their Gaussian std is the RMSE of their
+out-of-fold residuals on the training piles (group k-fold by pile), one constant per model.
+
+Writes ``metrics.json``, ``predictions.csv`` and ``scatter.png`` (predicted vs true) to the out folder
+and prints a table and a verdict: a learned model that does not beat every baseline on both MAE and
+NLL says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learn.data import DatasetError, Samples, load_samples
+from learn.normalize import depth_stats, normalize_depth, rgb_to_float
+from learn.runs import RunError, load_estimator, read_run_config
+from learn.train import gaussian_metrics
+
+
+def features(s: Samples) -> np.ndarray:
+    return np.concatenate([s.actions, depth_stats(s.depth_m)], axis=1)
+
+
+@torch.no_grad()
+def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    ms, ss = [], []
+    for k in range(0, len(s), batch_size):
+        r = torch.from_numpy(rgb_to_float(s.rgb[k : k + batch_size]))
+        d = torch.from_numpy(normalize_depth(s.depth_m[k : k + batch_size]))
+        a = torch.from_numpy(s.actions[k : k + batch_size].astype(np.float32))
+        m, sd = est(ae.encode(r, d), a)
+        ms.append(m.numpy())
+        ss.append(sd.numpy())
+    return np.concatenate(ms).astype(np.float64), np.concatenate(ss).astype(np.float64)
+
+
+def fit_baselines(train: Samples, seed: int = 0) -> dict:
+    """{'constant'|'linear'|'gbm': predict(Samples) -> (mean, std)}."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    from sklearn.linear_model import Ridge
+    from sklearn.model_selection import GroupKFold, cross_val_predict
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    y = train.labels
+    mu, sd = float(y.mean()), float(max(y.std(), 1e-3))
+    out = {"constant": lambda s: (np.full(len(s), mu), np.full(len(s), sd))}
+    x = features(train)
+    groups = train.pile_index
+    k = min(5, len(np.unique(groups)))
+    makers = {
+        "linear": lambda: make_pipeline(StandardScaler(), Ridge(alpha=1.0)),
+        "gbm": lambda: HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, random_state=seed),
+    }
+    for name, make in makers.items():
+        if k >= 2:
+            oof = cross_val_predict(make(), x, y, groups=groups, cv=GroupKFold(n_splits=k))
+            std = float(max(np.sqrt(np.mean((oof - y) ** 2)), 1e-3))
+        else:
+            std = sd
+        model = make().fit(x, y)
+        out[name] = (lambda m, st: (lambda s: (m.predict(features(s)), np.full(len(s), st))))(model, std)
+    return out
+
+
+def scatter(path: Path, y: np.ndarray, preds: dict, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(preds)
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4.2), squeeze=False)
+    hi = float(max(y.max(), max(p[0].max() for p in preds.values()))) * 1.05 + 1e-6
+    lo = float(min(0.0, y.min(), min(p[0].min() for p in preds.values())))
+    for ax, name in zip(axes[0], names):
+        m, s = preds[name]
+        ax.errorbar(y, m, yerr=s, fmt="o", ms=3, alpha=0.5, elinewidth=0.5, capsize=0)
+        ax.plot([lo, hi], [lo, hi], "k--", lw=1)
+        mae = np.abs(m - y).mean()
+        ax.set_title(f"{name}: MAE {mae:.2f} g", fontsize=10)
+        ax.set_xlabel("true lifted mass (g)")
+        ax.set_ylabel("predicted mean +- std (g)")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+        ax.set_aspect("equal")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def evaluate(run: str | Path, data: str | Path, out: str | Path | None = None, all_rows: bool = False,
+             which: str = "best") -> dict:
+    run = Path(run)
+    cfg = read_run_config(run)
+    if cfg.get("kind") != "estimator":
+        raise RunError(f"--run: {run} is a {cfg.get('kind')!r} run; evaluate an estimator run")
+    out = Path(out) if out else run / "eval"
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    est, ae = load_estimator(run, which)
+    samples = load_samples(data)
+    split = json.loads((run / "split.json").read_text())
+    same = Path(data).resolve() == Path(cfg["data"]).resolve()
+    train_src = samples if same else load_samples(cfg["data"])
+    train = train_src.subset(np.flatnonzero(np.isin(train_src.pile_index, split["train_piles"])))
+    if same and not all_rows:
+        test = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
+        which_rows = f"held-out piles {split['val_piles']} of the run's dataset"
+    else:
+        test = samples
+        which_rows = "every kept row of --data"
+    if len(test) == 0:
+        raise DatasetError("--data: no held-out rows to evaluate (validation split empty?)")
+    y = test.labels
+    preds = {"learned": predict_learned(est, ae, test)}
+    for name, f in fit_baselines(train, seed=int(cfg["train"]["seed"])).items():
+        m, s = f(test)
+        preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
+    metrics = {name: gaussian_metrics(y, m, s) for name, (m, s) in preds.items()}
+    base = [k for k in metrics if k != "learned"]
+    beats = {b: {"mae": metrics["learned"]["mae_g"] < metrics[b]["mae_g"],
+                 "nll": metrics["learned"]["nll"] < metrics[b]["nll"]} for b in base}
+    all_beaten = all(v["mae"] and v["nll"] for v in beats.values())
+    if all_beaten:
+        verdict = "the learned model beats every baseline on both MAE and NLL"
+    else:
+        lost = [f"{b} ({', '.join(k.upper() for k, w in v.items() if not w)})" for b, v in beats.items()
+                if not (v["mae"] and v["nll"])]
+        verdict = "the learned model does NOT beat every baseline: not better than " + "; ".join(lost)
+    result = {
+        "run": str(run.resolve()), "data": str(Path(data).resolve()), "checkpoint": which, "rows": which_rows,
+        "n_test": int(len(test)), "n_train_baselines": int(len(train)), "test_label_mean_g": float(y.mean()),
+        "metrics": metrics, "beats": beats, "verdict": verdict, "data_report": samples.report,
+    }
+    (out / "metrics.json").write_text(json.dumps(result, indent=2))
+    with (out / "predictions.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["sample_index", "pile_index", "width_mm", "depth_m", "x_m", "y_m", "true_g",
+                    *[f"{n}_{q}" for n in preds for q in ("mean_g", "std_g")]])
+        for i in range(len(test)):
+            w.writerow([int(test.sample_index[i]), int(test.pile_index[i]), *test.actions[i], y[i],
+                        *[v for n in preds for v in (preds[n][0][i], preds[n][1][i])]])
+    scatter(out / "scatter.png", y, {k: preds[k] for k in ("learned", "gbm", "constant")},
+            f"{run.name}: {len(test)} held-out samples")
+    print(f"evaluated on {len(test)} samples ({which_rows}); baselines fitted on {len(train)} training samples")
+    print(f"{'model':<10}{'NLL':>8}{'MAE g':>8}{'RMSE g':>8}{'bias g':>8}{'in 68%':>8}{'in 95%':>8}")
+    for name, m in metrics.items():
+        print(f"{name:<10}{m['nll']:>8.3f}{m['mae_g']:>8.3f}{m['rmse_g']:>8.3f}{m['bias_g']:>8.3f}"
+              f"{m['coverage_68']:>8.2f}{m['coverage_95']:>8.2f}")
+    print(f"verdict: {verdict}")
+    print(f"wrote {out}/metrics.json, predictions.csv, scatter.png")
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m learn.evaluate", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", required=True, help="estimator run directory")
+    ap.add_argument("--data", required=True, help="dataset directory")
+    ap.add_argument("--out", help="output folder (default RUN/eval)")
+    ap.add_argument("--all", action="store_true", help="evaluate every kept row, not only held-out piles")
+    ap.add_argument("--checkpoint", default="best", choices=("best", "last"))
+    a = ap.parse_args(argv)
+    try:
+        evaluate(a.run, a.data, a.out, a.all, a.checkpoint)
+    except (RunError, DatasetError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
