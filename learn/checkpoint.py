@@ -77,7 +77,11 @@ def load(path: str | Path, model: torch.nn.Module | None = None,
             if k.startswith("optim."):
                 _, pid, key = k.split(".", 2)
                 opt_state.setdefault(int(pid), {})[key] = v
-        optimizer.load_state_dict({"state": opt_state, "param_groups": md["optim.param_groups"]})
+        groups = md["optim.param_groups"]
+        for g in groups:  # JSON has no tuples: Adam's betas were one
+            if isinstance(g.get("betas"), list):
+                g["betas"] = tuple(g["betas"])
+        optimizer.load_state_dict({"state": opt_state, "param_groups": groups})
     if restore_rng and "rng.torch" in tensors:
         torch.set_rng_state(tensors["rng.torch"])
     return {"meta": md.get("meta", {}), "config": md.get("config"), "state_dict": state}

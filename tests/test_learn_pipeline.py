@@ -1,0 +1,129 @@
+"""learn.checkpoint, learn.train, learn.evaluate, learn.runs end to end on a tiny synthetic dataset."""
+
+import csv
+import json
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+from learn import checkpoint
+from learn.config import EstimatorConfig
+from learn.data import load_samples
+from learn.evaluate import main as evaluate_main
+from learn.models import Estimator
+from learn.runs import WeightModel, load_estimator
+from learn.synthetic import write_synthetic_dataset
+from learn.train import main as train_main
+
+
+def test_checkpoint_round_trip_bit_exact(tmp_path):
+    torch.manual_seed(0)
+    est = Estimator(EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=1))
+    opt = torch.optim.AdamW(est.parameters(), lr=1e-3)
+    m, s = est(torch.randn(4, 1024), torch.tensor([[50.0, 0.01]] * 4))
+    (m.sum() + s.sum()).backward()
+    opt.step()
+    path = checkpoint.save(tmp_path / "c.safetensors", est, opt, {"epoch": 3, "step": 7}, {"kind": "x"})
+    assert (tmp_path / "c.json").is_file() and json.loads((tmp_path / "c.json").read_text()) == {"kind": "x"}
+    est2 = Estimator(EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=1))
+    opt2 = torch.optim.AdamW(est2.parameters(), lr=0.5)
+    info = checkpoint.load(path, est2, opt2)
+    assert info["meta"] == {"epoch": 3, "step": 7} and info["config"] == {"kind": "x"}
+    for (k, a), (_, b) in zip(est.state_dict().items(), est2.state_dict().items()):
+        assert a.dtype == b.dtype and torch.equal(a, b), k
+    s1, s2 = opt.state_dict(), opt2.state_dict()
+    assert s1["param_groups"] == s2["param_groups"]
+    for pid in s1["state"]:
+        for key in s1["state"][pid]:
+            assert torch.equal(torch.as_tensor(s1["state"][pid][key]), torch.as_tensor(s2["state"][pid][key]))
+
+
+def test_checkpoint_load_refuses_pickle(tmp_path):
+    bad = tmp_path / "evil.safetensors"
+    bad.write_bytes(pickle.dumps({"x": 1}))
+    with pytest.raises(Exception):
+        checkpoint.load(bad, None)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learn")
+    data = write_synthetic_dataset(root / "ds", piles=5, per_pile=16, seed=2, samples_per_shard=32)
+    ae, est = root / "ae", root / "est"
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(ae), "--epochs", "1",
+                       "--batch-size", "16", "--val-fraction", "0.4"]) == 0
+    assert train_main(["estimator", "--data", str(data), "--autoencoder", str(ae), "--out", str(est),
+                       "--epochs", "2", "--batch-size", "16"]) == 0
+    return data, ae, est
+
+
+def test_train_writes_run_and_resumes(runs, capsys):
+    data, ae, est = runs
+    for run in (ae, est):
+        for name in ("config.json", "split.json", "last.safetensors", "last.json", "best.safetensors",
+                     "log.csv", "steps.csv", "curve.png"):
+            assert (run / name).is_file(), (run, name)
+    assert (ae / "recon.png").is_file() and (est / "codes.safetensors").is_file()
+    ae_split = json.loads((ae / "split.json").read_text())
+    est_split = json.loads((est / "split.json").read_text())
+    assert set(est_split["train_piles"]).isdisjoint(est_split["val_piles"])
+    assert est_split == ae_split  # the estimator takes the autoencoder's split by default
+    # refuses to overwrite, resumes to more epochs
+    assert train_main(["estimator", "--data", str(data), "--autoencoder", str(ae), "--out", str(est)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert train_main(["estimator", "--data", str(data), "--out", str(est), "--resume", "--epochs", "3"]) == 0
+    rows = list(csv.DictReader((est / "log.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+    assert int(rows[-1]["step"]) > int(rows[1]["step"])
+    cfg = json.loads((est / "config.json").read_text())
+    assert cfg["train"]["epochs"] == 3 and cfg["kind"] == "estimator" and not cfg["end_to_end"]
+
+
+def test_bad_arguments_exit_2(runs, tmp_path, capsys):
+    data, ae, _ = runs
+    assert train_main(["autoencoder", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(tmp_path / "r2"), "--lr", "-1"]) == 2
+    assert "train.lr" in capsys.readouterr().err
+    assert train_main(["estimator", "--data", str(data), "--out", str(tmp_path / "r3")]) == 2
+
+
+def test_evaluate_and_weight_model(runs, tmp_path):
+    data, ae, est = runs
+    out = tmp_path / "eval"
+    assert evaluate_main(["--run", str(est), "--data", str(data), "--out", str(out)]) == 0
+    res = json.loads((out / "metrics.json").read_text())
+    assert set(res["metrics"]) == {"learned", "constant", "linear", "gbm"}
+    for m in res["metrics"].values():
+        assert np.isfinite([m["nll"], m["mae_g"], m["rmse_g"], m["bias_g"]]).all()
+        assert 0 <= m["coverage_68"] <= m["coverage_95"] <= 1
+    assert res["verdict"]
+    assert (out / "scatter.png").is_file() and (out / "predictions.csv").is_file()
+    split = json.loads((est / "split.json").read_text())
+    with (out / "predictions.csv").open() as f:
+        assert {int(r["pile_index"]) for r in csv.DictReader(f)} == set(split["val_piles"])
+
+    wm = WeightModel.from_run(est)
+    s = load_samples(data, verbose=False)
+    acts = np.array([[30.0, 0.0025], [55.0, 0.01], [80.0, 0.02]])
+    mean, std = wm.predict(s.rgb[0], s.depth_m[0], acts)
+    assert mean.shape == std.shape == (3,) and np.all(std > 0)
+    e, a = load_estimator(est)
+    with torch.no_grad():
+        code = wm.encode(s.rgb[0], s.depth_m[0])
+        m2, _ = e(code.expand(3, -1), torch.tensor(acts, dtype=torch.float32))
+    np.testing.assert_allclose(mean, m2.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_end_to_end_estimator_trains(runs, tmp_path):
+    data, ae, _ = runs
+    run = tmp_path / "e2e"
+    assert train_main(["estimator", "--data", str(data), "--autoencoder", str(ae), "--out", str(run),
+                       "--end-to-end", "--epochs", "1", "--batch-size", "16", "--max-steps", "2"]) == 0
+    assert json.loads((run / "config.json").read_text())["end_to_end"]
+    wm = WeightModel.from_run(run)
+    mean, std = wm.predict(np.zeros((50, 50, 3), np.uint8), np.full((50, 50), 0.45, np.float32), [[50.0, 0.01]])
+    assert std[0] > 0 and np.isfinite(mean[0])
