@@ -114,6 +114,10 @@ class EstimatorConfig:
     ff_dim: int = 256
     dropout: float = 0.1
     use_xy: bool = False
+    # Code tokens attend only to code tokens (the action token attends to all): their states do not
+    # depend on the action, so Estimator.score computes them once per crop and runs only the action
+    # token per candidate. False: a plain, unmasked encoder (score runs the full forward per action).
+    isolate_code_tokens: bool = True
     std_floor_g: float = 0.05
     label_mean_g: float = 0.0
     label_scale_g: float = 1.0
@@ -141,6 +145,10 @@ class EstimatorConfig:
         _check_range("estimator.dropout", self.dropout, 0.0, 0.9)
         if not isinstance(self.use_xy, bool):
             raise ConfigError(f"estimator.use_xy: must be true or false, got {self.use_xy!r}")
+        if not isinstance(self.isolate_code_tokens, bool):
+            raise ConfigError(
+                f"estimator.isolate_code_tokens: must be true or false, got {self.isolate_code_tokens!r}"
+            )
         _check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
         _check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
         _check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)

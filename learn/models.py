@@ -127,20 +127,67 @@ class Estimator(nn.Module):
 
         return normalize_actions(actions.float(), self._ranges, self.cfg.use_xy)
 
-    def forward(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """code (B, code_dim), raw actions (B, >=2): width_mm, depth_m[, x_m, y_m] -> mean, std (B,) in g."""
-        b = code.shape[0]
-        tokens = self.code_proj(code.view(b, self.cfg.n_code_tokens, self.piece)) + self.code_pos
-        a = self.action_mlp(self.normalize_actions(actions)).unsqueeze(1) + self.action_type
-        h = self.encoder(torch.cat([a, tokens], dim=1))
-        out = self.head(self.norm(h[:, 0]))
+    def _mask(self, device) -> torch.Tensor | None:
+        if not self.cfg.isolate_code_tokens:
+            return None
+        n = 1 + self.cfg.n_code_tokens
+        mask = torch.zeros(n, n, dtype=torch.bool, device=device)
+        mask[1:, 0] = True  # code tokens do not attend to the action token
+        return mask
+
+    def _code_tokens(self, code: torch.Tensor) -> torch.Tensor:
+        return self.code_proj(code.view(code.shape[0], self.cfg.n_code_tokens, self.piece)) + self.code_pos
+
+    def _action_token(self, actions: torch.Tensor) -> torch.Tensor:
+        return self.action_mlp(self.normalize_actions(actions)).unsqueeze(1) + self.action_type
+
+    def _gaussian(self, h0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.head(self.norm(h0))
         mean = self.cfg.label_mean_g + self.cfg.label_scale_g * out[:, 0]
         std = self.cfg.label_scale_g * F.softplus(out[:, 1]) + self.cfg.std_floor_g
         return mean, std
 
+    def forward(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """code (B, code_dim), raw actions (B, >=2): width_mm, depth_m[, x_m, y_m] -> mean, std (B,) in g."""
+        x = torch.cat([self._action_token(actions), self._code_tokens(code)], dim=1)
+        h = self.encoder(x, mask=self._mask(x.device))
+        return self._gaussian(h[:, 0])
+
+    def _score_isolated(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eval-mode forward for one code and N actions with the code tokens' states computed once:
+        per layer, only the action token's query attends to [itself, the fixed code tokens]."""
+        c = self._code_tokens(code)  # (1, T, d)
+        a = self._action_token(actions)[:, 0]  # (N, d)
+        d, nh = self.cfg.d_model, self.cfg.n_heads
+        dh = d // nh
+        for layer in self.encoder.layers:
+            att = layer.self_attn
+            w, b = att.in_proj_weight, att.in_proj_bias
+            cn = layer.norm1(c[0])  # (T, d)
+            kc = F.linear(cn, w[d : 2 * d], b[d : 2 * d]).view(-1, nh, dh)  # (T, h, dh)
+            vc = F.linear(cn, w[2 * d :], b[2 * d :]).view(-1, nh, dh)
+            an = layer.norm1(a)
+            qkv = F.linear(an, w, b).view(-1, 3, nh, dh)
+            q, ka, va = qkv[:, 0], qkv[:, 1], qkv[:, 2]  # (N, h, dh)
+            scale = 1.0 / math.sqrt(dh)
+            s_self = (q * ka).sum(-1, keepdim=True) * scale  # (N, h, 1)
+            s_code = torch.einsum("nhd,thd->nht", q, kc) * scale  # (N, h, T)
+            p = torch.softmax(torch.cat([s_self, s_code], dim=-1), dim=-1)
+            o = p[..., :1] * va + torch.einsum("nht,thd->nhd", p[..., 1:], vc)
+            a = a + att.out_proj(o.reshape(-1, d))
+            a = a + layer.linear2(layer.activation(layer.linear1(layer.norm2(a))))
+            # the code tokens' own update (they attend only to each other)
+            c = layer(c)
+        if self.encoder.norm is not None:
+            a = self.encoder.norm(a)
+        return self._gaussian(a)
+
     @torch.no_grad()
     def score(self, code: torch.Tensor, actions: torch.Tensor, batch_size: int = 4096):
-        """One crop's code (1, code_dim) against N candidate actions (N, >=2) -> mean (N,), std (N,) in g."""
+        """One crop's code (1, code_dim) against N candidate actions (N, >=2) -> mean (N,), std (N,) in g.
+
+        Eval mode (no dropout), in batches of ``batch_size``. With ``isolate_code_tokens`` the code
+        tokens are run once and only the action token per candidate (same result as ``forward``)."""
         if code.dim() == 1:
             code = code.unsqueeze(0)
         if code.shape[0] != 1:
@@ -150,7 +197,10 @@ class Estimator(nn.Module):
         means, stds = [], []
         for k in range(0, actions.shape[0], batch_size):
             a = actions[k : k + batch_size]
-            m, s = self(code.expand(a.shape[0], -1), a)
+            if self.cfg.isolate_code_tokens:
+                m, s = self._score_isolated(code, a)
+            else:
+                m, s = self(code.expand(a.shape[0], -1), a)
             means.append(m)
             stds.append(s)
         self.train(was_training)

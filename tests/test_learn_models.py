@@ -87,9 +87,11 @@ def test_estimator_std_positive_and_in_grams():
     assert torch.isfinite(gaussian_nll(torch.zeros(16), mean, std)).all()
 
 
-def test_estimator_steps_reduce_nll_and_score_api():
+@pytest.mark.parametrize("isolate", [True, False], ids=["isolated-code-tokens", "unmasked"])
+def test_estimator_steps_reduce_nll_and_score_api(isolate):
     torch.manual_seed(0)
-    cfg = EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=1, dropout=0.0, label_scale_g=5.0)
+    cfg = EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=2, dropout=0.0, label_scale_g=5.0,
+                          isolate_code_tokens=isolate)
     est = Estimator(cfg)
     code = torch.randn(32, 1024)
     a = torch.stack([torch.rand(32) * 50 + 30, torch.rand(32) * 0.0175 + 0.0025], dim=1)
