@@ -9,8 +9,10 @@ Decoder per modality: FC(1024 -> C*8*8) -> 3 x [ConvTranspose2d(k=3, stride 2) +
 Conv2d(k=3) -> centre crop 50 x 50. RGB output through a sigmoid (targets in [0, 1]), depth through
 tanh (targets in [-1, 1]). Loss: MSE(RGB) + MSE(depth).
 
-``Estimator``: tokens = [action token] + ``n_code_tokens`` pieces of the code; a pre-norm
-``nn.TransformerEncoder``; (mean, std) in grams read from the action token.
+``Estimator``: tokens = [action token] + ``n_code_tokens`` pieces of the code (standardised per
+dimension with the training codes' statistics); a pre-norm ``nn.TransformerEncoder`` in which the code
+tokens do not attend to the action token (``isolate_code_tokens``); (mean, std) in grams read from the
+action token.
 """
 
 from __future__ import annotations
@@ -119,6 +121,11 @@ class Estimator(nn.Module):
         self.encoder = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, 2)
+        # Per-dimension standardisation of the code with the training codes' mean and std (set by
+        # set_code_stats before training, saved in the checkpoint): a briefly trained autoencoder's
+        # code varies little across crops around a large common offset.
+        self.register_buffer("code_mean", torch.zeros(cfg.code_dim))
+        self.register_buffer("code_std", torch.ones(cfg.code_dim))
         self._ranges = {k: getattr(cfg, k) for k in
                         ("width_min_mm", "width_max_mm", "depth_min_m", "depth_max_m", "x_half_m", "y_half_m")}
 
@@ -135,8 +142,15 @@ class Estimator(nn.Module):
         mask[1:, 0] = True  # code tokens do not attend to the action token
         return mask
 
+    @torch.no_grad()
+    def set_code_stats(self, codes: torch.Tensor) -> None:
+        """codes (N, code_dim) of the training samples -> the standardisation buffers."""
+        self.code_mean.copy_(codes.mean(0))
+        self.code_std.copy_(codes.std(0) + 1e-6 if len(codes) > 1 else torch.ones_like(self.code_std))
+
     def _code_tokens(self, code: torch.Tensor) -> torch.Tensor:
-        return self.code_proj(code.view(code.shape[0], self.cfg.n_code_tokens, self.piece)) + self.code_pos
+        code = (code - self.code_mean) / self.code_std
+        return self.code_proj(code.reshape(code.shape[0], self.cfg.n_code_tokens, self.piece)) + self.code_pos
 
     def _action_token(self, actions: torch.Tensor) -> torch.Tensor:
         return self.action_mlp(self.normalize_actions(actions)).unsqueeze(1) + self.action_type

@@ -413,12 +413,16 @@ def train_estimator(args) -> dict:
             ae = Autoencoder(autoencoder_preset(args.preset or "fast"))
         model: torch.nn.Module = EndToEnd(ae, est)
         ae_model_cfg = ae.cfg.to_dict()
+        if not saved:  # code statistics of the starting encoder, then fixed
+            est.set_code_stats(compute_codes(ae, NoodleDataset(samples, tr), desc="code stats"))
 
         def predict(rows):
             return model(ds.rgb[rows], ds.depth[rows], actions[rows])
     else:
         codes = cached_codes(run, Path(ae_run), ae_which, ds)
         model = est
+        if not saved:
+            est.set_code_stats(codes[tr_t])
         ae_model_cfg = ae_saved["model"]
 
         def predict(rows):
