@@ -1,5 +1,7 @@
-"""learn: the RGB-D autoencoder, the Transformer weight estimator, training and closed-loop evaluation.
+"""learn: the RGB-D autoencoder, the Transformer weight estimator, training and evaluation.
 
-Not built yet: it arrives with the estimator issue. The package exists so that installation and
-imports are stable from the start.
+Modules: ``data`` (dataset directories in the agreed format, torch ``Dataset``, split by pile),
+``normalize`` (fixed crop/action normalisation), ``config`` (frozen configs and presets), ``models``
+(``Autoencoder``, ``Estimator``), ``checkpoint`` (safetensors), ``train`` and ``evaluate`` (CLIs),
+``runs`` (loading runs, ``WeightModel``), ``synthetic`` (a synthetic dataset for tests and smoke runs).
 """
