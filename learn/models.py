@@ -132,6 +132,10 @@ class Estimator(nn.Module):
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
         from learn.normalize import normalize_actions
 
+        if actions.dim() != 2 or actions.shape[1] < self.cfg.action_dim:
+            cols = "width_mm, depth_m, x_m, y_m" if self.cfg.use_xy else "width_mm, depth_m"
+            raise ValueError(f"actions: expected shape (N, >={self.cfg.action_dim}) with columns {cols}, "
+                             f"got {tuple(actions.shape)}")
         return normalize_actions(actions.float(), self._ranges, self.cfg.use_xy)
 
     def _mask(self, device) -> torch.Tensor | None:

@@ -169,8 +169,6 @@ def _loop(run: Path, model: torch.nn.Module, params, tcfg: TrainConfig, n_train:
         for g in opt.param_groups:  # a resumed run keeps its optimiser hyperparameters
             g["lr"] = tcfg.lr
         print(f"resumed {run} at epoch {start_epoch}, step {step}")
-    else:
-        torch.manual_seed(tcfg.seed)
     run_config = {**run_config, "train": tcfg.to_dict()}
     (run / "config.json").write_text(json.dumps(run_config, indent=2))
     n_epoch = min(n_train, tcfg.max_samples) if tcfg.max_samples else n_train
@@ -245,6 +243,7 @@ def train_autoencoder(args) -> dict:
     saved = _prepare_run(run, args.resume)
     tcfg = _train_config(args, saved)
     torch.set_num_threads(tcfg.num_threads)
+    torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
     if saved:
         mcfg = AutoencoderConfig.from_dict(saved["model"])
     else:
@@ -378,6 +377,7 @@ def train_estimator(args) -> dict:
                 setattr(args, k, ae_saved["train"][k])
     tcfg = _train_config(args, saved)
     torch.set_num_threads(tcfg.num_threads)
+    torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
     samples = load_samples(args.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {args.data} has no usable samples")

@@ -125,6 +125,8 @@ def test_use_xy_changes_action_token():
     assert est.action_mlp[0].in_features == 4
     m, s = est(torch.randn(3, 1024), torch.tensor([[50.0, 0.01, 0.02, -0.01]] * 3))
     assert m.shape == (3,)
+    with pytest.raises(ValueError, match="x_m, y_m"):
+        est.score(torch.randn(1, 1024), torch.tensor([[50.0, 0.01]]))
 
 
 def test_configs_name_the_field():

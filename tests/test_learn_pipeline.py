@@ -127,3 +127,20 @@ def test_end_to_end_estimator_trains(runs, tmp_path):
     wm = WeightModel.from_run(run)
     mean, std = wm.predict(np.zeros((50, 50, 3), np.uint8), np.full((50, 50), 0.45, np.float32), [[50.0, 0.01]])
     assert std[0] > 0 and np.isfinite(mean[0])
+
+
+def test_resume_continues_exactly(runs, tmp_path):
+    """1 epoch + resume for 1 more gives the same weights as 2 epochs straight (seeded order, AdamW
+    state and dropout RNG restored)."""
+    from safetensors.torch import load_file
+
+    data, ae, _ = runs
+    base = ["estimator", "--data", str(data), "--autoencoder", str(ae), "--batch-size", "16"]
+    assert train_main([*base, "--out", str(tmp_path / "a"), "--epochs", "2"]) == 0
+    assert train_main([*base, "--out", str(tmp_path / "b"), "--epochs", "1"]) == 0
+    assert train_main(["estimator", "--data", str(data), "--out", str(tmp_path / "b"), "--resume", "--epochs", "2"]) == 0
+    a = load_file(str(tmp_path / "a" / "last.safetensors"))
+    b = load_file(str(tmp_path / "b" / "last.safetensors"))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
