@@ -18,6 +18,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from learn.normalize import normalize_depth, rgb_to_float
@@ -80,7 +81,10 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
         raise DatasetError(f"--data: no {data_dir}/data/*.parquet (is it a noodlesim dataset directory?)")
     cols: dict[str, list] = {c: [] for c in (*_COLUMNS, label)}
     for shard in shards:
-        t = pq.read_table(shard, columns=list(cols))
+        try:
+            t = pq.read_table(shard, columns=list(cols))
+        except (pa.ArrowException, KeyError, OSError) as e:
+            raise DatasetError(f"--data: {shard} is not a readable shard with columns {', '.join(cols)}: {e}") from None
         for c in cols:
             if c.endswith("_png"):
                 cols[c].extend(t.column(c).to_pylist())

@@ -62,6 +62,10 @@ def test_split_by_pile_no_overlap_deterministic(syn):
 def test_missing_dataset_is_refused(tmp_path):
     with pytest.raises(DatasetError, match="--data"):
         load_samples(tmp_path)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "shard-000000.parquet").write_bytes(b"not parquet")
+    with pytest.raises(DatasetError, match="shard-000000"):
+        load_samples(tmp_path)
 
 
 def test_depth_normalisation_relative_to_median():
