@@ -32,14 +32,23 @@ from typing import Any
 import numpy as np
 
 DEPTH_SCALE_M = 0.02
-DEFAULT_RANGES = {
-    "width_min_mm": 30.0,
-    "width_max_mm": 80.0,
-    "depth_min_m": 0.0025,
-    "depth_max_m": 0.020,
-    "x_half_m": 0.100,
-    "y_half_m": 0.080,
-}
+def _default_ranges() -> dict[str, float]:
+    """The simulator's default action space and bin (used when a dataset has no meta/info.json)."""
+    from noodlesim.action import ActionSpace
+    from noodlesim.config import BinConfig
+
+    space, bin_ = ActionSpace(), BinConfig()
+    return {
+        "width_min_mm": space.width_min_mm,
+        "width_max_mm": space.width_max_mm,
+        "depth_min_m": space.depth_min_m,
+        "depth_max_m": space.depth_max_m,
+        "x_half_m": bin_.inner_length_m / 2,
+        "y_half_m": bin_.inner_width_m / 2,
+    }
+
+
+DEFAULT_RANGES = _default_ranges()
 
 
 def rgb_to_float(rgb: np.ndarray) -> np.ndarray:

@@ -90,7 +90,9 @@ def test_action_ranges_and_normalisation(tmp_path, syn):
     (tmp_path / "meta").mkdir()
     (tmp_path / "meta" / "info.json").write_text(json.dumps({"configs": {"episode": {"action_space": {"width_max_mm": 70.0}}}}))
     assert action_ranges_from_info(tmp_path)["width_max_mm"] == 70.0
-    a = np.array([[30.0, 0.0025, -0.1, 0.08], [80.0, 0.02, 0.0, 0.0]])
-    n = normalize_actions(a, action_ranges_from_info(None), use_xy=True)
+    d = action_ranges_from_info(None)  # the simulator's defaults
+    a = np.array([[d["width_min_mm"], d["depth_min_m"], -d["x_half_m"], d["y_half_m"]],
+                  [d["width_max_mm"], d["depth_max_m"], 0.0, 0.0]])
+    n = normalize_actions(a, d, use_xy=True)
     np.testing.assert_allclose(n, [[-1, -1, -1, 1], [1, 1, 0, 0]], atol=1e-6)
     assert normalize_actions(a, action_ranges_from_info(None), use_xy=False).shape == (2, 2)
