@@ -179,7 +179,7 @@ def demo(out: Path, strips: int, seed: int, progress: bool) -> None:
               help="local: a process pool on this machine; ray: tasks on a Ray cluster.")
 @click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
 @click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
-@click.option("--fidelity", type=click.Choice(["full", "local"]), default="local", show_default=True,
+@click.option("--fidelity", type=click.Choice(["full", "local"]), default="full", show_default=True,  # = EpisodeConfig().fidelity
               help="Episode fidelity (see noodlesim.episode).")
 @STRIPS
 @SECTION

@@ -52,7 +52,10 @@ FIDELITIES = ("full", "local")
 @dataclass(frozen=True)
 class EpisodeConfig:
     action_space: ActionSpace = field(default_factory=ActionSpace)
-    fidelity: str = "local"
+    # full: in the default 150 x 120 mm bin a 100 mm strip under or beside any grasp reaches most of
+    # the pile, so the validated local model (see local_below_m) simulates ~98% of the strips and is
+    # no faster; local pays off in larger bins (experiments/bench_episode.py measures both).
+    fidelity: str = "full"
     local_margin_m: float = 0.02
     # Strips under the fingertips must move too: frozen, they form a rigid bed that squeezes the
     # bundle up into the fingers (5 mm: mean |diff| to full 4.0 g, 64% of grasps > 2 g off). 0.1 m
