@@ -7,6 +7,7 @@
     noodlesim validate DIR
     noodlesim replay DIR --sample K [--video out.mp4]
     noodlesim summarize DIR
+    noodlesim bench --policy paper --run RUN --targets 10,20,30 --trials 100 --out DIR [--workers N] [--resume]
 """
 
 from __future__ import annotations
@@ -299,6 +300,67 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
                        f"p90 {st['p90']:8.3f}  max {st['max']:8.3f}")
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")
+
+
+
+
+@main.command()
+@click.option("--policy", type=click.Choice(["random", "paper", "tolerance", "oracle"]), default="paper",
+              show_default=True, help="paper: max likelihood of the target; tolerance: max P(within +/-10%); "
+              "random: uniform action; oracle: best of --oracle-budget simulated candidates.")
+@click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Estimator run directory (learn.train estimator), for --policy paper/tolerance.")
+@click.option("--targets", default="10,20,30,40,50,60,70,80", show_default=True, help="Target weights in g, comma-separated.")
+@click.option("--trials", type=click.IntRange(min=1), default=100, show_default=True, help="Trials (held-out piles) per target.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output directory.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Benchmark seed: pile k's seed is SeedSequence(seed, spawn_key=(2, k)), never a generate pile.")
+@click.option("--workers", type=click.IntRange(min=1, max=512), default=1, show_default=True,
+              help="Parallel worker processes (one pile, all targets, per task).")
+@click.option("--resume", is_flag=True, help="Complete an interrupted benchmark in --out (same config required).")
+@click.option("--fidelity", type=click.Choice(["full", "local"]), default="local", show_default=True,
+              help="Episode fidelity (see noodlesim.episode).")
+@click.option("--oracle-budget", type=click.IntRange(min=1), default=32, show_default=True,
+              help="Simulated candidates per oracle decision.")
+@click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over 2.5-45 mm).")
+@STRIPS
+@SECTION
+@SEGMENTS
+@PROGRESS
+def bench(policy, run_dir, targets, trials, out, seed, workers, resume, fidelity, oracle_budget, depths,
+          strips, section, segments, progress) -> None:
+    """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
+    from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
+
+    try:
+        target_values = parse_targets(targets)
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint="--targets") from e
+    try:
+        depth_values = parse_depths_mm(depths)
+    except ConfigError as e:
+        raise click.BadParameter(str(e), param_hint="--depths") from e
+    if policy in ("paper", "tolerance"):
+        if run_dir is None:
+            raise click.BadParameter(f"the {policy!r} policy needs an estimator run", param_hint="--run")
+        if not (run_dir / "config.json").is_file():
+            raise click.BadParameter(f"{run_dir} is not a learn.train run (no config.json)", param_hint="--run")
+    try:
+        cfg = BenchConfig(policy=policy, run=str(run_dir) if run_dir else None, targets_g=target_values,
+                          trials=trials, seed=seed, strips=strips, section=section, segments=segments,
+                          fidelity=fidelity, oracle_budget=oracle_budget, depths_m=depth_values)
+    except ConfigError as e:
+        hint = {"targets": "--targets", "depths": "--depths", "run": "--run", "trials": "--trials",
+                "oracle_budget": "--oracle-budget"}.get(str(e).split(":", 1)[0], _option_for(str(e)))
+        raise click.BadParameter(str(e), param_hint=hint) from e
+    try:
+        summary = run_bench(out, cfg, workers=workers, resume=resume, progress=progress)
+    except BenchError as e:
+        _fail(str(e))
+    o = summary["overall"]
+    click.echo(f"{summary['trials_done']}/{summary['trials_expected']} trials -> {out} "
+               f"(trials.csv, summary.json, table.md, figure5.png; {summary['wall_s']:.1f} s)"
+               + (f"; MAE {o['mae_g']:.1f} g, within +/-10% {100 * o['within_10pct']:.0f}%" if o else ""))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,452 @@
+"""Closed-loop benchmark of a picking policy (paper section 3, Table 1 and Figure 5).
+
+For each target T and trial k: the held-out pile k (built from its seed, see below), the policy's
+decision on the pile's top-down RGB-D view, and the grasp executed from the pile's exact snapshot.
+One row per trial: the executed action, the predicted mean/std, the lifted mass.
+
+Held-out piles: pile k's PileConfig seed is ``SeedSequence(seed, spawn_key=(2, k))`` (63 bits, as
+:func:`noodlesim.dataset.generate.pile_seed`). ``noodlesim generate`` uses spawn-key streams 0
+(actions) and 1 (piles) only, so no benchmark pile is a training pile whatever the dataset's
+``--seed`` (collisions of the 63-bit seeds aside). Paired design: trial k of every target uses the
+same pile k (from the same snapshot), so differences between targets and between policies on the same
+``--seed`` are not pile-to-pile noise. Random and oracle decisions draw from
+``SeedSequence(seed, spawn_key=(3, k, T_index))``.
+
+Files in OUT: ``config.json`` (the resolved config; ``--resume`` refuses another one), ``piles/pile-K.npz``
+(snapshots, written atomically), ``trials/T{T}-K{k}.json`` (one per finished trial, written
+atomically: the unit of resumption), then ``trials.csv``, ``summary.json``, ``table.md``, ``figure5.png``.
+The unit of parallel work is a pile (all targets on it, in a spawn process pool of ``workers``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
+from noodlesim.policy import POLICIES, PolicyContext, default_depths_m, make_policy
+
+BENCH_PILE_STREAM, BENCH_DECISION_STREAM = 2, 3
+PAPER_TARGETS_G = (10, 20, 30, 40, 50, 60, 70, 80)
+PAPER_MEAN_G = (12.3, 23.1, 31.9, 43.9, 52.6, 66.2, 73.8, 82.5)
+PAPER_SD_G = (11.9, 14.7, 17.4, 18.2, 18.5, 18.1, 19.7, 18.0)
+EMPTY_BELOW_G = 0.5  # a grasp that lifts less than this (no strip clear) is empty
+
+
+class BenchError(RuntimeError):
+    """The output directory or the config does not allow this run; the message names the option."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    policy: str = "paper"
+    run: str | None = None  # estimator run directory (paper, tolerance)
+    targets_g: tuple = PAPER_TARGETS_G
+    trials: int = 100
+    seed: int = 0
+    strips: int = SceneConfig().strips
+    section: str = StripConfig().section
+    segments: int = StripConfig().segments
+    fidelity: str = "local"
+    oracle_budget: int = 32
+    depths_m: tuple | None = None  # None: noodlesim.policy.default_depths_m
+
+    def __post_init__(self) -> None:
+        _check_choice("policy", self.policy, POLICIES)
+        if self.policy in ("paper", "tolerance") and not self.run:
+            raise ConfigError(f"run: the {self.policy!r} policy needs an estimator run")
+        if not self.targets_g:
+            raise ConfigError("targets: at least one target")
+        for t in self.targets_g:
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+                raise ConfigError(f"targets: every target must be a number > 0 g, got {t!r}")
+        if len(set(self.targets_g)) != len(self.targets_g):
+            raise ConfigError(f"targets: duplicate targets in {list(self.targets_g)}")
+        _check_range("trials", self.trials, 1, 100_000, integer=True)
+        _check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
+        _check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
+        self.scene_config()  # checks strips/section/segments
+        if self.depths_m is not None:
+            from noodlesim.action import ActionSpace
+
+            space = ActionSpace()
+            for d in self.depths_m:
+                if not isinstance(d, (int, float)) or not (space.depth_min_m - 1e-12 <= d <= space.depth_max_m + 1e-12):
+                    raise ConfigError(f"depths: every depth must be in [{1e3 * space.depth_min_m:g}, "
+                                      f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm")
+
+    def scene_config(self) -> SceneConfig:
+        return SceneConfig(strips=self.strips, strip=StripConfig(section=self.section, segments=self.segments))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["targets_g"] = list(self.targets_g)
+        d["depths_m"] = list(self.depths_m) if self.depths_m is not None else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BenchConfig":
+        d = dict(d)
+        d["targets_g"] = tuple(d["targets_g"])
+        d["depths_m"] = tuple(d["depths_m"]) if d.get("depths_m") is not None else None
+        return cls(**d)
+
+
+def _seed63(seed: int, *key: int) -> int:
+    state = np.random.SeedSequence(entropy=seed, spawn_key=key).generate_state(1, np.uint64)[0]
+    return int(state) >> 1
+
+
+def bench_pile_seed(seed: int, k: int) -> int:
+    return _seed63(seed, BENCH_PILE_STREAM, k)
+
+
+def decision_seed(seed: int, k: int, target_index: int) -> int:
+    return _seed63(seed, BENCH_DECISION_STREAM, k, target_index)
+
+
+def trial_path(out: Path, target_g: float, k: int) -> Path:
+    return out / "trials" / f"T{target_g:g}-K{k:05d}.json"
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------- worker
+_WORKER: dict = {}
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _policy(cfg: BenchConfig, estimator=None):
+    key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, id(estimator))
+    if _WORKER.get("policy_key") != key:
+        if estimator is None and cfg.policy in ("paper", "tolerance"):
+            from learn.runs import WeightModel
+
+            estimator = WeightModel.from_run(cfg.run)
+        depths = list(cfg.depths_m) if cfg.depths_m is not None else None
+        _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, depths, cfg.oracle_budget))
+    return _WORKER["policy"]
+
+
+def _pile_snapshot(out: Path, cfg: BenchConfig, k: int):
+    from noodlesim import snapshot
+    from noodlesim.pile import make_pile
+
+    path = out / "piles" / f"pile-{k:05d}.npz"
+    seed = bench_pile_seed(cfg.seed, k)
+    if path.is_file():
+        try:
+            snap = snapshot.load(path)
+            if snap.pile_config.seed == seed:
+                return snap
+        except Exception:  # noqa: BLE001  (a corrupt cache is rebuilt)
+            pass
+    pile = make_pile(cfg.scene_config(), PileConfig(seed=seed), progress=False)
+    snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    snapshot.save(tmp, snap)
+    os.replace(tmp, path)
+    return snap
+
+
+def run_pile(out: str, k: int, estimator=None) -> int:
+    """Runs every unfinished trial on pile k; returns how many it ran."""
+    from noodlesim.episode import Episode, EpisodeConfig
+
+    out = Path(out)
+    cfg = BenchConfig.from_dict(json.loads((out / "config.json").read_text()))
+    todo = [(i, t) for i, t in enumerate(cfg.targets_g) if not trial_path(out, t, k).is_file()]
+    if not todo:
+        return 0
+    policy = _policy(cfg, estimator)
+    snap = _pile_snapshot(out, cfg, k)
+    ecfg = EpisodeConfig(fidelity=cfg.fidelity)
+    scene = cfg.scene_config()
+    with Episode(snap, ecfg) as ep:
+        for i, target in todo:
+            ctx = PolicyContext(action_space=ecfg.action_space, bin=scene.bin, camera=scene.camera,
+                                seed=decision_seed(cfg.seed, k, i), episode=ep)
+            row = {"target_g": float(target), "trial": k, "pile_seed": snap.pile_config.seed,
+                   "policy": cfg.policy}
+            try:
+                d = policy.choose(float(target), ep.frame, ctx)
+                t0 = time.perf_counter()
+                r = d.result if d.result is not None else ep.run(d.action, keep_images=False)
+                row.update(d.action.to_dict(), predicted_mean_g=d.predicted_mean_g, predicted_std_g=d.predicted_std_g,
+                           objective=d.objective, n_candidates=d.n_candidates, decision_wall_s=d.wall_s,
+                           lifted_mass_g=r.lifted_mass_g, load_mass_g=r.load_mass_g, n_clear=r.n_clear,
+                           n_dangling=r.n_dangling, flagged=bool(r.flagged),
+                           warnings=json.dumps(r.warnings, sort_keys=True),
+                           episode_wall_s=r.wall_time_s if d.result is not None else time.perf_counter() - t0)
+                if d.tried:
+                    row["oracle_tried"] = [[a.x_m, a.y_m, a.width_mm, a.depth_m, m, f] for a, m, f in d.tried]
+            except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
+                row.update(lifted_mass_g=math.nan, load_mass_g=math.nan, flagged=True,
+                           warnings=json.dumps({"exception": f"{type(e).__name__}: {e}"[:400]}))
+            _atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
+    return len(todo)
+
+
+# ----------------------------------------------------------------------------------------- driver
+def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / "config.json"
+    if cfg_path.is_file():
+        if not resume:
+            raise BenchError(f"--out: {out} already holds a benchmark (pass --resume to complete it)")
+        old = json.loads(cfg_path.read_text())
+        if old != cfg.to_dict():
+            diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
+            raise BenchError(f"--resume: {out} was made with another config (differs in: {', '.join(diff)})")
+    elif any(out.iterdir()):
+        raise BenchError(f"--out: {out} is not empty and holds no benchmark")
+    else:
+        _atomic_write_text(cfg_path, json.dumps(cfg.to_dict(), indent=2))
+
+
+def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool = False,
+              estimator=None, progress: bool = False) -> dict:
+    """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
+    object with the WeightModel interface instead of ``cfg.run`` (``workers == 1`` only)."""
+    out = Path(out)
+    prepare(out, cfg, resume)
+    piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
+    t0 = time.perf_counter()
+    if workers <= 1 or len(piles) <= 1:
+        for k in piles:
+            run_pile(str(out), k, estimator)
+            if progress:
+                print(f"pile {k} done", flush=True)
+    else:
+        if estimator is not None:
+            raise BenchError("--workers: an in-memory estimator needs workers=1")
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+            futs = {pool.submit(run_pile, str(out), k): k for k in piles}
+            for f in as_completed(futs):
+                f.result()
+                if progress:
+                    print(f"pile {futs[f]} done", flush=True)
+    summary = write_reports(out, cfg)
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["piles_run_now"] = len(piles)
+    _atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+# ----------------------------------------------------------------------------------------- reports
+CSV_COLUMNS = ["target_g", "trial", "pile_seed", "policy", "x_m", "y_m", "width_mm", "depth_m",
+               "predicted_mean_g", "predicted_std_g", "objective", "n_candidates", "decision_wall_s",
+               "lifted_mass_g", "load_mass_g", "n_clear", "n_dangling", "flagged", "warnings", "episode_wall_s"]
+
+
+def load_trials(out: Path, cfg: BenchConfig):
+    import pandas as pd
+
+    rows = []
+    for t in cfg.targets_g:
+        for k in range(cfg.trials):
+            p = trial_path(out, t, k)
+            if p.is_file():
+                rows.append(json.loads(p.read_text()))
+    df = pd.DataFrame(rows)
+    for c in CSV_COLUMNS:
+        if c not in df:
+            df[c] = np.nan
+    return df
+
+
+def _metrics(target, lifted: np.ndarray, empty: np.ndarray, wall: np.ndarray) -> dict:
+    n = len(lifted)
+    if n == 0:
+        return {"n": 0}
+    err = lifted - target
+    return {
+        "n": int(n),
+        "mean_g": float(lifted.mean()),
+        "sd_g": float(lifted.std(ddof=1)) if n > 1 else math.nan,
+        "bias_g": float(err.mean()),
+        "mae_g": float(np.abs(err).mean()),
+        "mae_pct": float((np.abs(err) / target * 100).mean()),
+        "rmse_g": float(np.sqrt((err ** 2).mean())),
+        "within_10pct": float((np.abs(err) <= 0.10 * target + 1e-12).mean()),
+        "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
+        "empty_rate": float(empty.mean()),
+        "decision_wall_s": float(np.nanmean(wall)) if np.isfinite(wall).any() else math.nan,
+    }
+
+
+def summarize(df, cfg: BenchConfig) -> dict:
+    ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
+    per = {}
+    for t in cfg.targets_g:
+        d = ok[ok["target_g"] == float(t)]
+        lifted = d["lifted_mass_g"].to_numpy(float)
+        m = _metrics(float(t), lifted, lifted < EMPTY_BELOW_G, d["decision_wall_s"].to_numpy(float))
+        m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
+        m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
+        if float(t) in PAPER_TARGETS_G:
+            i = PAPER_TARGETS_G.index(float(t))
+            m["paper_mean_g"], m["paper_sd_g"] = PAPER_MEAN_G[i], PAPER_SD_G[i]
+        per[f"{t:g}"] = m
+    # pooled over targets: each trial's error against its own target
+    tg = ok["target_g"].to_numpy(float)
+    lifted = ok["lifted_mass_g"].to_numpy(float)
+    overall = {}
+    if len(ok):
+        err = lifted - tg
+        overall = {"n": int(len(ok)), "flagged": int(df["flagged"].astype(bool).sum()),
+                   "bias_g": float(err.mean()), "mae_g": float(np.abs(err).mean()),
+                   "mae_pct": float((np.abs(err) / tg * 100).mean()), "rmse_g": float(np.sqrt((err ** 2).mean())),
+                   "within_10pct": float((np.abs(err) <= 0.10 * tg + 1e-12).mean()),
+                   "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
+                   "empty_rate": float((lifted < EMPTY_BELOW_G).mean()),
+                   "decision_wall_s": float(np.nanmean(ok["decision_wall_s"].to_numpy(float)))}
+    depths = list(cfg.depths_m) if cfg.depths_m is not None else default_depths_m()
+    return {"config": cfg.to_dict(), "trials_done": int(len(df)),
+            "trials_expected": int(cfg.trials * len(cfg.targets_g)),
+            "depths_m": depths, "pile_seed_namespace": f"SeedSequence(seed, spawn_key=({BENCH_PILE_STREAM}, k))",
+            "empty_below_g": EMPTY_BELOW_G, "per_target": per, "overall": overall}
+
+
+def _f(x, nd=1) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def table_markdown(summary: dict) -> str:
+    cfg = summary["config"]
+    per = summary["per_target"]
+    keys = list(per)
+    budget = f", oracle budget {cfg['oracle_budget']} simulated candidates" if cfg["policy"] == "oracle" else ""
+    lines = [f"Policy `{cfg['policy']}`{budget}; {cfg['trials']} trials per target on held-out piles "
+             f"({cfg['strips']} strips, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
+             f"{summary['trials_done']}/{summary['trials_expected']} trials done.", "",
+             "Table 1 layout (picked weight, g; flagged episodes left out):", "",
+             "| | " + " | ".join(f"{k} g" for k in keys) + " |",
+             "|---|" + "---|" * len(keys),
+             "| Mean (ours) | " + " | ".join(_f(per[k].get("mean_g")) for k in keys) + " |",
+             "| S.D. (ours) | " + " | ".join(_f(per[k].get("sd_g")) for k in keys) + " |",
+             "| Mean (paper) | " + " | ".join(_f(per[k].get("paper_mean_g")) for k in keys) + " |",
+             "| S.D. (paper) | " + " | ".join(_f(per[k].get("paper_sd_g")) for k in keys) + " |",
+             "", "Our metrics:", "",
+             "| target (g) | n | flagged | bias (g) | MAE (g) | MAE (%) | RMSE (g) | within +/-10% | within +/-5 g | empty | mean predicted (g) | s per decision |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        m = per[k]
+        if not m.get("n"):
+            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 10)
+            continue
+        lines.append(f"| {k} | {m['n']} | {m['flagged']} | {_f(m['bias_g'])} | {_f(m['mae_g'])} | {_f(m['mae_pct'])} | "
+                     f"{_f(m['rmse_g'])} | {_f(100 * m['within_10pct'], 0)}% | {_f(100 * m['within_5g'], 0)}% | "
+                     f"{_f(100 * m['empty_rate'], 0)}% | {_f(m['predicted_mean_g'])} | {_f(m['decision_wall_s'], 2)} |")
+    o = summary["overall"]
+    if o:
+        lines.append(f"| all | {o['n']} | {o['flagged']} | {_f(o['bias_g'])} | {_f(o['mae_g'])} | {_f(o['mae_pct'])} | "
+                     f"{_f(o['rmse_g'])} | {_f(100 * o['within_10pct'], 0)}% | {_f(100 * o['within_5g'], 0)}% | "
+                     f"{_f(100 * o['empty_rate'], 0)}% | - | {_f(o['decision_wall_s'], 2)} |")
+    lines += ["", f"Empty: lifted < {summary['empty_below_g']} g. Piles: {summary['pile_seed_namespace']} "
+              "(never a `noodlesim generate` pile); trial k of every target uses pile k."]
+    return "\n".join(lines) + "\n"
+
+
+def figure5(df, summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cfg = summary["config"]
+    targets = [float(t) for t in cfg["targets_g"]]
+    ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
+    data = [ok[ok["target_g"] == t]["lifted_mass_g"].to_numpy(float) for t in targets]
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    width = 0.6 * (min(np.diff(sorted(targets))) if len(targets) > 1 else 10.0)
+    nonempty = [i for i, d in enumerate(data) if len(d)]
+    if nonempty:
+        ax.boxplot([data[i] for i in nonempty], positions=[targets[i] for i in nonempty], widths=width,
+                   manage_ticks=False, showfliers=True)
+        rng = np.random.default_rng(0)
+        for i in nonempty:
+            ax.scatter(targets[i] + rng.uniform(-width / 4, width / 4, len(data[i])), data[i], s=6, alpha=0.4,
+                       color="tab:blue")
+    lo, hi = min(targets) - width, max(targets) + width
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="y = target")
+    pt = [t for t in targets if t in PAPER_TARGETS_G]
+    if pt:
+        idx = [PAPER_TARGETS_G.index(t) for t in pt]
+        ax.errorbar(np.array(pt) + width / 2 + 1, [PAPER_MEAN_G[i] for i in idx], yerr=[PAPER_SD_G[i] for i in idx],
+                    fmt="o", color="tab:red", ms=4, capsize=3, label="paper mean +/- SD")
+    ax.set_xlim(lo, hi + 2)
+    ax.set_xticks(targets)
+    ax.set_xlabel("target weight (g)")
+    ax.set_ylabel("picked weight (g)")
+    ax.set_title(f"Picked weight per target: policy {cfg['policy']}, {cfg['trials']} trials/target")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_reports(out: Path, cfg: BenchConfig) -> dict:
+    df = load_trials(out, cfg)
+    cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c != "oracle_tried"]
+    tmp = out / ".trials.csv.tmp"
+    df.sort_values(["target_g", "trial"])[cols].to_csv(tmp, index=False)
+    os.replace(tmp, out / "trials.csv")
+    summary = summarize(df, cfg)
+    _atomic_write_text(out / "table.md", table_markdown(summary))
+    figure5(df, summary, out / "figure5.png")
+    _atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+def parse_targets(text: str) -> tuple:
+    """'10,20,...,80' style lists: numbers > 0 separated by commas."""
+    vals = []
+    for part in str(text).split(","):
+        part = part.strip()
+        try:
+            v = float(part)
+        except ValueError:
+            raise ConfigError(f"targets: {part!r} is not a number (expected e.g. 10,20,30)") from None
+        if not math.isfinite(v) or v <= 0:
+            raise ConfigError(f"targets: every target must be > 0 g, got {part!r}")
+        vals.append(int(v) if v.is_integer() else v)
+    return tuple(vals)
+
+
+def parse_depths_mm(text: str | None) -> tuple | None:
+    """'2.5,5,10' in mm -> metres; None/'' -> None (the default grid)."""
+    if text is None or str(text).strip() == "":
+        return None
+    out = []
+    for part in str(text).split(","):
+        try:
+            out.append(round(float(part) / 1000.0, 7))
+        except ValueError:
+            raise ConfigError(f"depths: {part.strip()!r} is not a number of mm") from None
+    return tuple(out)

@@ -1,0 +1,305 @@
+"""Action-selection policies for target-weight picking (paper section 3) and their candidate grid.
+
+Every policy answers ``choose(target_g, frame, context) -> Decision``:
+
+- ``paper`` (:class:`LikelihoodPolicy`): enumerate the candidate grid (width 30-80 mm every 2.5 mm, grasp
+  centre x and y every 1 cm over the bin where the fingers fit at that width, the configured depths),
+  score each candidate with the estimator's Gaussian N(mu, s) and execute the one with the highest
+  log-density of the target: ``-log s - (T - mu)^2 / (2 s^2)``.
+- ``tolerance`` (:class:`ToleranceLikelihoodPolicy`, ours): the candidate with the highest predicted
+  probability that the picked mass lands within +/-10% of the target:
+  ``Phi((1.1 T - mu) / s) - Phi((0.9 T - mu) / s)`` (log-density as the tie-break where every
+  probability underflows to 0).
+- ``random`` (:class:`RandomPolicy`): the dataset's uniform random action
+  (:func:`noodlesim.dataset.generate.sample_action`).
+- ``oracle`` (:class:`OraclePolicy`): runs up to ``budget`` grid candidates (a seeded random subset) in
+  simulation from the pile's snapshot and keeps the one whose lifted mass is closest to the target;
+  the practical limit of any action-selection policy over that grid and budget.
+
+Each candidate position's crop is cut once from the frame (:func:`noodlesim.rendering.crop_rgbd`) and
+encoded once; all its (width, depth) actions are scored in one batch. The estimator is any object
+with the :class:`learn.runs.WeightModel` interface: ``encode(rgb_uint8 (B,H,W,3), depth_m (B,H,W)) ->
+codes (B, ...)`` and ``score(code (1, ...), actions (N, 4)) -> mean_g (N,), std_g (N,)``; the action
+columns passed are ``(width_mm, depth_m, x_m, y_m)`` (an estimator trained without ``--use-xy`` reads
+the first two). This module needs no torch.
+
+Depth grid: the paper's text gives a garbled depth range ("0.025 to 0.020 m with a 0.025 m step", read
+as 2.5-20 mm every 2.5 mm: 8 levels, 21 x 8 = 168 width x depth actions per position). Our piles are
+deeper (``ActionSpace`` allows 2.5-45 mm), so the default :func:`default_depths_m` keeps the paper's
+2.5 mm step over the configured action space's depth range (2.5-45 mm: 18 levels). ``--depths`` sets
+any other list.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from noodlesim.action import Action, ActionSpace
+from noodlesim.config import BinConfig, CameraConfig
+
+POLICIES = ("random", "paper", "tolerance", "oracle")
+TOLERANCE_REL = 0.10
+# Columns of the candidate array returned by candidate_grid.
+X, Y, WIDTH, DEPTH = 0, 1, 2, 3
+
+
+class PolicyError(ValueError):
+    """A policy cannot be built or run as asked; the message says why."""
+
+
+# ------------------------------------------------------------------------------------ candidate grid
+def _steps(lo: float, hi: float, step: float) -> np.ndarray:
+    """lo, lo + step, ... up to hi (inclusive within a rounding tolerance)."""
+    n = int(math.floor((hi - lo) / step + 1e-9)) + 1
+    return lo + step * np.arange(n)
+
+
+def default_depths_m(space: ActionSpace | None = None, step_m: float = 0.0025) -> list[float]:
+    """The paper's 2.5 mm depth step over the action space's depth range (2.5-45 mm: 18 levels)."""
+    space = space or ActionSpace()
+    return [round(float(d), 6) for d in _steps(space.depth_min_m, space.depth_max_m, step_m)]
+
+
+def candidate_grid(space: ActionSpace | None = None, bin_: BinConfig | None = None,
+                   depths_m: list[float] | None = None, xy_step_m: float = 0.01,
+                   width_step_mm: float = 2.5) -> np.ndarray:
+    """The paper's candidate actions as an (N, 4) float64 array of (x_m, y_m, width_mm, depth_m).
+
+    Widths from the action space's minimum to its maximum every ``width_step_mm``; x and y on the grid
+    of multiples of ``xy_step_m`` (centred on the bin axis) that keeps the finger circle inside the
+    walls at that width (:meth:`ActionSpace.xy_limits_m`); every depth of ``depths_m`` (default
+    :func:`default_depths_m`). Rows are sorted by (x, y), then width, then depth, so the candidates of
+    one position are contiguous. Every row passes :meth:`Action.validate`.
+    """
+    space = space or ActionSpace()
+    bin_ = bin_ or BinConfig()
+    depths = np.asarray(default_depths_m(space) if depths_m is None else depths_m, dtype=np.float64)
+    if depths.size == 0:
+        raise PolicyError("depths: at least one depth is needed")
+    bad = (depths < space.depth_min_m - 1e-12) | (depths > space.depth_max_m + 1e-12)
+    if bad.any():
+        raise PolicyError(f"depths: every depth must be in [{space.depth_min_m}, {space.depth_max_m}] m, "
+                          f"got {depths[bad].tolist()}")
+    if not (xy_step_m > 0 and width_step_mm > 0):
+        raise PolicyError("xy_step_m and width_step_mm must be > 0")
+    rows = []
+    for w in _steps(space.width_min_mm, space.width_max_mm, width_step_mm):
+        w = round(float(w), 6)
+        hx, hy = space.xy_limits_m(bin_, w)
+        if hx < 0 or hy < 0:
+            continue
+        kx, ky = int(math.floor(hx / xy_step_m + 1e-9)), int(math.floor(hy / xy_step_m + 1e-9))
+        for i in range(-kx, kx + 1):
+            for j in range(-ky, ky + 1):
+                for d in depths:
+                    rows.append((round(i * xy_step_m, 6), round(j * xy_step_m, 6), w, float(d)))
+    grid = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    order = np.lexsort((grid[:, DEPTH], grid[:, WIDTH], grid[:, Y], grid[:, X]))
+    return grid[order]
+
+
+def row_action(row) -> Action:
+    return Action(x_m=float(row[X]), y_m=float(row[Y]), width_mm=float(row[WIDTH]), depth_m=float(row[DEPTH]))
+
+
+# ------------------------------------------------------------------------------------ objectives
+def gaussian_logpdf(target_g: float, mean_g: np.ndarray, std_g: np.ndarray) -> np.ndarray:
+    """log N(target; mean, std), per candidate (the paper's likelihood)."""
+    s = np.asarray(std_g, dtype=np.float64)
+    z = (target_g - np.asarray(mean_g, dtype=np.float64)) / s
+    return -np.log(s) - 0.5 * z * z - 0.5 * math.log(2 * math.pi)
+
+
+def tolerance_probability(target_g: float, mean_g: np.ndarray, std_g: np.ndarray,
+                          rel: float = TOLERANCE_REL) -> np.ndarray:
+    """P((1 - rel) T <= m <= (1 + rel) T) under N(mean, std), per candidate."""
+    from scipy.special import ndtr
+
+    m = np.asarray(mean_g, dtype=np.float64)
+    s = np.asarray(std_g, dtype=np.float64)
+    return ndtr(((1 + rel) * target_g - m) / s) - ndtr(((1 - rel) * target_g - m) / s)
+
+
+# ------------------------------------------------------------------------------------ interface
+@dataclass
+class Decision:
+    action: Action
+    predicted_mean_g: float = math.nan
+    predicted_std_g: float = math.nan
+    n_candidates: int = 0  # candidates scored (learned policies) or simulated (oracle)
+    wall_s: float = 0.0
+    objective: float = math.nan  # the chosen candidate's log-density / probability / -|error|
+    result: Any = None  # oracle: the EpisodeResult of the chosen action (already simulated)
+    tried: list = field(default_factory=list)  # oracle: [(Action, lifted_mass_g, flagged)] in trial order
+
+
+@dataclass
+class PolicyContext:
+    """What a policy may use besides the target and the frame."""
+
+    action_space: ActionSpace = field(default_factory=ActionSpace)
+    bin: BinConfig = field(default_factory=BinConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    seed: int = 0  # per-decision seed (random and oracle policies)
+    episode: Any = None  # an open noodlesim.episode.Episode on the pile's snapshot (oracle only)
+
+
+class Policy(Protocol):
+    name: str
+
+    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision: ...
+
+
+class RandomPolicy:
+    name = "random"
+
+    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        from noodlesim.dataset.generate import sample_action
+
+        t0 = time.perf_counter()
+        action = sample_action(context.action_space, context.bin, context.seed)
+        return Decision(action=action, n_candidates=1, wall_s=time.perf_counter() - t0)
+
+
+def crop_codes(estimator, frame, positions: np.ndarray, camera: CameraConfig):
+    """Cuts the 50 x 50 RGB-D crop at every (x, y) of ``positions`` (P, 2) and encodes them in one batch."""
+    from noodlesim.rendering import crop_rgbd
+
+    crops = np.stack([crop_rgbd(frame, float(x), float(y), camera) for x, y in positions])
+    rgb = np.clip(np.rint(crops[..., :3].astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
+    return estimator.encode(rgb, np.ascontiguousarray(crops[..., 3]))
+
+
+class LikelihoodPolicy:
+    """The paper's policy: the grid candidate with the highest Gaussian log-density of the target."""
+
+    name = "paper"
+
+    def __init__(self, estimator, depths_m: list[float] | None = None, xy_step_m: float = 0.01,
+                 width_step_mm: float = 2.5):
+        self.estimator = estimator
+        self.depths_m = depths_m
+        self.xy_step_m = xy_step_m
+        self.width_step_mm = width_step_mm
+        self._grid_key = None
+        self._grid = None
+
+    def grid(self, context: PolicyContext) -> np.ndarray:
+        key = (context.action_space, context.bin)
+        if self._grid_key != key:
+            self._grid = candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m,
+                                        self.width_step_mm)
+            self._grid_key = key
+        return self._grid
+
+    def objective(self, target_g: float, mean_g: np.ndarray, std_g: np.ndarray) -> np.ndarray:
+        return gaussian_logpdf(target_g, mean_g, std_g)
+
+    def score_grid(self, frame, context: PolicyContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(grid (N, 4), mean_g (N,), std_g (N,)): every candidate scored, one encode per position."""
+        grid = self.grid(context)
+        xy = grid[:, :2]
+        positions, starts = np.unique(xy, axis=0, return_index=True)
+        order = np.argsort(starts)
+        positions, starts = positions[order], starts[order]
+        ends = np.append(starts[1:], len(grid))
+        codes = crop_codes(self.estimator, frame, positions, context.camera)
+        mean = np.empty(len(grid))
+        std = np.empty(len(grid))
+        cols = [WIDTH, DEPTH, X, Y]  # (width_mm, depth_m, x_m, y_m)
+        for i, (a, b) in enumerate(zip(starts, ends)):
+            m, s = self.estimator.score(codes[i:i + 1], grid[a:b][:, cols].astype(np.float32))
+            mean[a:b] = np.asarray(m, dtype=np.float64).reshape(-1)
+            std[a:b] = np.asarray(s, dtype=np.float64).reshape(-1)
+        return grid, mean, std
+
+    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        t0 = time.perf_counter()
+        grid, mean, std = self.score_grid(frame, context)
+        obj = self.objective(target_g, mean, std)
+        k = self._argmax(target_g, obj, mean, std)
+        return Decision(action=row_action(grid[k]), predicted_mean_g=float(mean[k]), predicted_std_g=float(std[k]),
+                        n_candidates=len(grid), wall_s=time.perf_counter() - t0, objective=float(obj[k]))
+
+    def _argmax(self, target_g, obj, mean, std) -> int:
+        obj = np.where(np.isfinite(obj), obj, -np.inf)
+        return int(np.argmax(obj))
+
+
+class ToleranceLikelihoodPolicy(LikelihoodPolicy):
+    """Ours: the grid candidate with the highest predicted probability of landing within +/-10% of T."""
+
+    name = "tolerance"
+
+    def __init__(self, estimator, depths_m=None, xy_step_m=0.01, width_step_mm=2.5, rel: float = TOLERANCE_REL):
+        super().__init__(estimator, depths_m, xy_step_m, width_step_mm)
+        self.rel = rel
+
+    def objective(self, target_g, mean_g, std_g):
+        return tolerance_probability(target_g, mean_g, std_g, self.rel)
+
+    def _argmax(self, target_g, obj, mean, std) -> int:
+        obj = np.where(np.isfinite(obj), obj, -np.inf)
+        if not np.max(obj) > 0:  # every probability underflowed: fall back to the likelihood
+            return super()._argmax(target_g, gaussian_logpdf(target_g, mean, std), mean, std)
+        return int(np.argmax(obj))
+
+
+class OraclePolicy:
+    """Simulates up to ``budget`` grid candidates (seeded random subset) from the pile's snapshot and keeps
+    the one whose lifted mass is closest to the target (flagged episodes are never chosen unless every
+    tried one is flagged)."""
+
+    name = "oracle"
+
+    def __init__(self, budget: int = 32, depths_m: list[float] | None = None, xy_step_m: float = 0.01,
+                 width_step_mm: float = 2.5):
+        if budget < 1:
+            raise PolicyError(f"--oracle-budget: must be >= 1, got {budget}")
+        self.budget = budget
+        self.depths_m = depths_m
+        self.xy_step_m = xy_step_m
+        self.width_step_mm = width_step_mm
+
+    def candidates(self, context: PolicyContext) -> np.ndarray:
+        grid = candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
+        rng = np.random.default_rng(context.seed)
+        k = min(self.budget, len(grid))
+        return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]
+
+    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        if context.episode is None:
+            raise PolicyError("oracle: needs context.episode (an open Episode on the pile's snapshot)")
+        t0 = time.perf_counter()
+        best, best_err, tried = None, math.inf, []
+        for row in self.candidates(context):
+            action = row_action(row)
+            r = context.episode.run(action, keep_images=False)
+            lifted = float(r.lifted_mass_g)
+            ok = not r.flagged and math.isfinite(lifted)
+            tried.append((action, lifted, bool(r.flagged)))
+            err = abs(lifted - target_g) if ok else math.inf
+            if best is None or err < best_err:
+                best, best_err = r, err
+        return Decision(action=best.action, predicted_mean_g=math.nan, predicted_std_g=math.nan,
+                        n_candidates=len(tried), wall_s=time.perf_counter() - t0,
+                        objective=-best_err, result=best, tried=tried)
+
+
+def make_policy(name: str, estimator=None, depths_m=None, oracle_budget: int = 32) -> Policy:
+    """A policy by name; ``paper`` and ``tolerance`` need an estimator (WeightModel interface)."""
+    if name == "random":
+        return RandomPolicy()
+    if name == "oracle":
+        return OraclePolicy(oracle_budget, depths_m)
+    if name in ("paper", "tolerance"):
+        if estimator is None:
+            raise PolicyError(f"--run: the {name!r} policy needs an estimator run")
+        cls = LikelihoodPolicy if name == "paper" else ToleranceLikelihoodPolicy
+        return cls(estimator, depths_m)
+    raise PolicyError(f"--policy: must be one of {', '.join(POLICIES)}, got {name!r}")
