@@ -384,7 +384,8 @@ def figure5(df, summary: dict, path: Path) -> None:
     ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
     data = [ok[ok["target_g"] == t]["lifted_mass_g"].to_numpy(float) for t in targets]
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
-    width = 0.6 * (min(np.diff(sorted(targets))) if len(targets) > 1 else 10.0)
+    spacing = min(np.diff(sorted(targets))) if len(targets) > 1 else 10.0
+    width = 0.4 * spacing
     nonempty = [i for i, d in enumerate(data) if len(d)]
     if nonempty:
         ax.boxplot([data[i] for i in nonempty], positions=[targets[i] for i in nonempty], widths=width,
@@ -398,9 +399,9 @@ def figure5(df, summary: dict, path: Path) -> None:
     pt = [t for t in targets if t in PAPER_TARGETS_G]
     if pt:
         idx = [PAPER_TARGETS_G.index(t) for t in pt]
-        ax.errorbar(np.array(pt) + width / 2 + 1, [PAPER_MEAN_G[i] for i in idx], yerr=[PAPER_SD_G[i] for i in idx],
+        ax.errorbar(np.array(pt) + 0.35 * spacing, [PAPER_MEAN_G[i] for i in idx], yerr=[PAPER_SD_G[i] for i in idx],
                     fmt="o", color="tab:red", ms=4, capsize=3, label="paper mean +/- SD")
-    ax.set_xlim(lo, hi + 2)
+    ax.set_xlim(lo, hi + 0.2 * spacing)
     ax.set_xticks(targets)
     ax.set_xlabel("target weight (g)")
     ax.set_ylabel("picked weight (g)")

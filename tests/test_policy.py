@@ -1,0 +1,174 @@
+"""noodlesim.policy: the paper's candidate grid, the likelihood and tolerance policies on a hand-made
+estimator whose answer is known, the random policy and the oracle on a tiny pile."""
+
+import math
+
+import numpy as np
+import pytest
+
+from noodlesim import snapshot
+from noodlesim.action import Action, ActionSpace
+from noodlesim.config import BinConfig
+from noodlesim.policy import (LikelihoodPolicy, OraclePolicy, PolicyContext, PolicyError, RandomPolicy,
+                              ToleranceLikelihoodPolicy, candidate_grid, default_depths_m, gaussian_logpdf,
+                              make_policy, tolerance_probability)
+
+
+class HandMadeEstimator:
+    """mean = 1000 * depth_m * width_mm / 20 + 100 * x_m (g); std = 0.5 + 0.2 * (width_mm - 30) g.
+    Counts encode and score calls."""
+
+    def __init__(self, fixed_std=None):
+        self.fixed_std = fixed_std
+        self.encoded = 0
+        self.encode_calls = 0
+        self.score_calls = 0
+
+    def encode(self, rgb, depth_m):
+        assert rgb.dtype == np.uint8 and rgb.ndim == 4 and rgb.shape[1:] == (50, 50, 3)
+        assert depth_m.shape == rgb.shape[:3]
+        self.encode_calls += 1
+        self.encoded += len(rgb)
+        return np.zeros((len(rgb), 8), np.float32)
+
+    @staticmethod
+    def mean(a):  # a: (N, 4) width_mm, depth_m, x_m, y_m
+        a = np.asarray(a, np.float64)
+        return 1000 * a[:, 1] * a[:, 0] / 20 + 100 * a[:, 2]
+
+    def std(self, a):
+        a = np.asarray(a, np.float64)
+        return np.full(len(a), self.fixed_std) if self.fixed_std else 0.5 + 0.2 * (a[:, 0] - 30)
+
+    def score(self, code, actions):
+        assert code.shape[0] == 1
+        self.score_calls += 1
+        return self.mean(actions), self.std(actions)
+
+
+def _frame(small_pile):
+    from noodlesim.episode import Episode
+
+    snap = snapshot.capture(small_pile.scene, small_pile.data, small_pile.pile_config)
+    ep = Episode(snap)
+    return ep
+
+
+@pytest.fixture(scope="module")
+def episode(small_pile):
+    ep = _frame(small_pile)
+    yield ep
+    ep.close()
+
+
+def test_candidate_grid_matches_the_paper():
+    space, bin_ = ActionSpace(), BinConfig()
+    grid = candidate_grid(space, bin_)
+    widths = np.unique(grid[:, 2])
+    assert np.allclose(widths, 30 + 2.5 * np.arange(21)) and widths[-1] == 80.0
+    depths = default_depths_m(space)
+    assert np.allclose(depths, 0.0025 * np.arange(1, 19)) and depths[-1] == pytest.approx(0.045)
+    assert np.allclose(np.unique(grid[:, 3]), depths)
+    # x and y every 1 cm, every feasible multiple present for each width, and only feasible ones
+    for w in widths:
+        hx, hy = space.xy_limits_m(bin_, w)
+        g = grid[grid[:, 2] == w]
+        xs, ys = np.unique(g[:, 0]), np.unique(g[:, 1])
+        assert np.allclose(xs * 100, np.round(xs * 100)) and np.allclose(ys * 100, np.round(ys * 100))
+        assert np.allclose(xs, 0.01 * np.arange(-math.floor(hx / 0.01 + 1e-9), math.floor(hx / 0.01 + 1e-9) + 1))
+        assert np.allclose(ys, 0.01 * np.arange(-math.floor(hy / 0.01 + 1e-9), math.floor(hy / 0.01 + 1e-9) + 1))
+        assert len(g) == len(xs) * len(ys) * len(depths)
+    for row in grid[:: max(1, len(grid) // 500)]:
+        Action(*row).validate(space, bin_)
+    # rows of one position are contiguous
+    xy = [tuple(r) for r in grid[:, :2]]
+    changes = sum(1 for a, b in zip(xy, xy[1:]) if a != b)
+    assert changes + 1 == len(set(xy))
+    assert candidate_grid(depths_m=[0.01]).shape[0] == len(grid) // len(depths)
+    with pytest.raises(PolicyError, match="depths"):
+        candidate_grid(depths_m=[0.5])
+
+
+def test_paper_policy_picks_the_best_likelihood(episode):
+    est = HandMadeEstimator(fixed_std=2.0)
+    policy = LikelihoodPolicy(est)
+    ctx = PolicyContext()
+    grid = candidate_grid()
+    n_pos = len(np.unique(grid[:, :2], axis=0))
+    for target in (10.0, 37.0, 80.0):
+        est.encoded = est.encode_calls = est.score_calls = 0
+        d = policy.choose(target, episode.frame, ctx)
+        assert est.encode_calls == 1 and est.encoded == n_pos and est.score_calls == n_pos  # one crop per position
+        a = grid[:, [2, 3, 0, 1]]
+        best = gaussian_logpdf(target, est.mean(a), est.std(a)).max()
+        chosen = np.array([[d.action.width_mm, d.action.depth_m, d.action.x_m, d.action.y_m]])
+        assert gaussian_logpdf(target, est.mean(chosen), est.std(chosen))[0] == pytest.approx(best, abs=1e-4)
+        # with a fixed std the best likelihood is the closest mean
+        assert abs(d.predicted_mean_g - target) == pytest.approx(np.min(np.abs(est.mean(a) - target)), abs=1e-4)
+        assert d.predicted_std_g == 2.0 and d.n_candidates == len(grid) and d.wall_s > 0
+
+
+class OneGoodAction(HandMadeEstimator):
+    """Predicts 50 g (std 1) for one grid action and 5 g (std 1) for every other one."""
+
+    GOOD = (0.02, -0.01, 62.5, 0.015)  # (x, y, width, depth)
+
+    def mean(self, a):
+        a = np.asarray(a, np.float64)
+        good = (np.isclose(a[:, 2], self.GOOD[0]) & np.isclose(a[:, 3], self.GOOD[1])
+                & np.isclose(a[:, 0], self.GOOD[2]) & np.isclose(a[:, 1], self.GOOD[3]))
+        return np.where(good, 50.0, 5.0)
+
+    def std(self, a):
+        return np.ones(len(a))
+
+
+@pytest.mark.parametrize("cls", [LikelihoodPolicy, ToleranceLikelihoodPolicy])
+def test_learned_policies_find_the_one_good_action(episode, cls):
+    d = cls(OneGoodAction()).choose(48.0, episode.frame, PolicyContext())
+    assert (d.action.x_m, d.action.y_m, d.action.width_mm, d.action.depth_m) == OneGoodAction.GOOD
+    assert d.predicted_mean_g == 50.0
+    # a 5 g target: any other action is as good, never the 50 g one
+    d = cls(OneGoodAction()).choose(5.0, episode.frame, PolicyContext())
+    assert d.predicted_mean_g == 5.0
+
+
+def test_tolerance_policy_maximises_the_probability_within_10pct(episode):
+    est = HandMadeEstimator()  # std grows with the width: the two objectives disagree
+    grid = candidate_grid()
+    a = grid[:, [2, 3, 0, 1]]
+    m, s = est.mean(a), est.std(a)
+    target = 40.0
+    dt = ToleranceLikelihoodPolicy(est).choose(target, episode.frame, PolicyContext())
+    k = np.argmax(tolerance_probability(target, m, s))
+    assert (dt.action.x_m, dt.action.y_m, dt.action.width_mm, dt.action.depth_m) == tuple(grid[k])
+    p = tolerance_probability(target, np.array([target, target, 2 * target]), np.array([1.0, 100.0, 1.0]))
+    assert p[0] > 0.999 and p[1] < 0.1 and p[2] < 1e-9
+    assert dt.objective == pytest.approx(tolerance_probability(target, m, s).max())
+
+
+def test_random_policy_is_seeded_and_valid():
+    ctx = PolicyContext(seed=5)
+    a, b = RandomPolicy().choose(20, None, ctx).action, RandomPolicy().choose(20, None, ctx).action
+    assert a == b
+    a.validate(ctx.action_space, ctx.bin)
+    with pytest.raises(PolicyError, match="--run"):
+        make_policy("paper")
+    with pytest.raises(PolicyError, match="--policy"):
+        make_policy("greedy")
+
+
+def test_oracle_never_worse_than_what_it_tried(episode):
+    oracle = OraclePolicy(budget=4)
+    ctx = PolicyContext(seed=11, episode=episode)
+    target = 3.0
+    d = oracle.choose(target, episode.frame, ctx)
+    assert d.n_candidates == len(d.tried) == 4
+    grid = {tuple(r) for r in candidate_grid()}
+    for action, lifted, flagged in d.tried:
+        assert (action.x_m, action.y_m, action.width_mm, action.depth_m) in grid
+    errs = [abs(m - target) for _, m, f in d.tried if not f and math.isfinite(m)]
+    assert abs(d.result.lifted_mass_g - target) <= min(errs) + 1e-12
+    assert d.action == d.result.action
+    with pytest.raises(PolicyError, match="episode"):
+        oracle.choose(target, episode.frame, PolicyContext())
