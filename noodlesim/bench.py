@@ -140,6 +140,8 @@ def _init_worker() -> None:
 
 
 def _policy(cfg: BenchConfig, estimator=None):
+    """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
+    in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
     key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, id(estimator))
     if _WORKER.get("policy_key") != key:
         if estimator is None and cfg.policy in ("paper", "tolerance"):
@@ -437,6 +439,8 @@ def parse_targets(text: str) -> tuple:
         if not math.isfinite(v) or v <= 0:
             raise ConfigError(f"targets: every target must be > 0 g, got {part!r}")
         vals.append(int(v) if v.is_integer() else v)
+    if len(set(vals)) != len(vals):
+        raise ConfigError(f"targets: duplicate targets in {text!r}")
     return tuple(vals)
 
 

@@ -1,0 +1,139 @@
+"""noodlesim bench end to end on tiny piles: 2 targets x 2 trials, random / oracle / learned policies,
+resumption, parallel workers, option errors."""
+
+import json
+
+import numpy as np
+import torch  # noqa: F401  (before any MuJoCo EGL context: importing torch after one segfaults)
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from noodlesim.bench import (BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench)
+from noodlesim.cli import main
+from noodlesim.config import ConfigError
+from noodlesim.dataset.generate import PILE_STREAM, SAMPLE_STREAM, pile_seed
+
+TINY = ["--strips", "12", "--targets", "10,20", "--trials", "2", "--no-progress"]
+
+
+def _check_outputs(out, n_rows=4, policy="random"):
+    for name in ("trials.csv", "summary.json", "table.md", "figure5.png", "config.json"):
+        assert (out / name).is_file(), name
+    df = pd.read_csv(out / "trials.csv")
+    assert len(df) == n_rows and sorted(df["target_g"].unique()) == [10.0, 20.0]
+    assert set(df["policy"]) == {policy}
+    for c in ("x_m", "y_m", "width_mm", "depth_m", "predicted_mean_g", "predicted_std_g", "lifted_mass_g",
+              "decision_wall_s"):
+        assert c in df
+    assert np.isfinite(df["lifted_mass_g"]).all()
+    # paired design: trial k of every target on the same pile
+    assert df.groupby("trial")["pile_seed"].nunique().eq(1).all()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["trials_done"] == n_rows and set(s["per_target"]) == {"10", "20"}
+    for key in ("mean_g", "sd_g", "bias_g", "mae_g", "mae_pct", "rmse_g", "within_10pct", "within_5g",
+                "empty_rate", "decision_wall_s", "paper_mean_g", "paper_sd_g"):
+        assert key in s["per_target"]["10"], key
+    assert s["per_target"]["20"]["paper_mean_g"] == 23.1 and s["per_target"]["10"]["paper_sd_g"] == 11.9
+    assert "mae_g" in s["overall"]
+    table = (out / "table.md").read_text()
+    assert "| Mean (paper) | 12.3 | 23.1 |" in table and "| S.D. (paper) | 11.9 | 14.7 |" in table
+    return df, s
+
+
+def test_bench_random_cli_end_to_end_and_resume(tmp_path):
+    out = tmp_path / "b"
+    r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), *TINY])
+    assert r.exit_code == 0, r.output
+    df, _ = _check_outputs(out)
+    # finished: --resume runs nothing and gives the same rows; without --resume the directory is refused
+    before = (out / "trials.csv").read_text()
+    (out / "trials" / "T20-K00001.json").unlink()  # as if interrupted before this trial
+    r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), "--resume", *TINY])
+    assert r.exit_code == 0, r.output
+    assert (out / "trials.csv").read_text().split("\n")[0] == before.split("\n")[0]
+    cols = ["target_g", "trial", "x_m", "lifted_mass_g"]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "trials.csv")[cols], df[cols])
+    r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), *TINY])
+    assert r.exit_code == 2 and "--out" in r.output
+    r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), "--resume", "--seed", "1", *TINY])
+    assert r.exit_code == 2 and "seed" in r.output
+
+
+def test_bench_option_errors_name_the_option(tmp_path):
+    for args, opt in ((["--targets", "10,abc"], "--targets"), (["--targets", "10,-5"], "--targets"),
+                      (["--targets", "10,10"], "--targets"), (["--policy", "paper"], "--run"),
+                      (["--depths", "2.5,99"], "--depths"), (["--trials", "0"], "--trials"),
+                      (["--policy", "greedy"], "--policy")):
+        r = CliRunner().invoke(main, ["bench", "--out", str(tmp_path / "x"), "--strips", "12",
+                                      *(["--policy", "random"] if opt != "--run" else []), *args])
+        assert r.exit_code == 2 and opt in r.output, (args, r.output)
+        assert not (tmp_path / "x").exists()
+    assert parse_targets("10, 20,30.5") == (10, 20, 30.5)
+    with pytest.raises(ConfigError, match="targets"):
+        parse_targets("")
+
+
+def test_bench_piles_are_never_training_piles():
+    assert BENCH_PILE_STREAM not in (SAMPLE_STREAM, PILE_STREAM)
+    train = {pile_seed(s, p) for s in range(3) for p in range(200)}
+    bench = {bench_pile_seed(s, k) for s in range(3) for k in range(200)}
+    assert not train & bench
+
+
+class ConstantEstimator:
+    """Predicts width_mm / 4 g with std 2 g whatever the crop."""
+
+    def encode(self, rgb, depth_m):
+        return np.zeros((len(rgb), 4), np.float32)
+
+    def score(self, code, actions):
+        a = np.asarray(actions)
+        return a[:, 0] / 4.0, np.full(len(a), 2.0)
+
+
+def test_bench_learned_policy_with_in_memory_estimator(tmp_path):
+    cfg = BenchConfig(policy="tolerance", run="in-memory", targets_g=(10, 20), trials=2, strips=12,
+                      depths_m=(0.005, 0.015))
+    run_bench(tmp_path / "t", cfg, estimator=ConstantEstimator())
+    df, s = _check_outputs(tmp_path / "t", policy="tolerance")
+    # the estimator's answer: width 40 mm for 10 g, 80 mm for 20 g
+    assert df[df.target_g == 10]["width_mm"].eq(40.0).all() and df[df.target_g == 20]["width_mm"].eq(80.0).all()
+    assert df["predicted_mean_g"].tolist() == [10.0, 10.0, 20.0, 20.0]
+    assert df["n_candidates"].eq(df["n_candidates"].iloc[0]).all()
+
+
+def test_bench_oracle_and_parallel_workers(tmp_path):
+    args = ["bench", "--policy", "oracle", "--oracle-budget", "3", *TINY]
+    r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "o1")])
+    assert r.exit_code == 0, r.output
+    df, s = _check_outputs(tmp_path / "o1", policy="oracle")
+    assert df["n_candidates"].eq(3).all() and "oracle budget 3" in (tmp_path / "o1" / "table.md").read_text()
+    r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "o2"), "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    cols = ["target_g", "trial", "pile_seed", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g"]
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "o2" / "trials.csv")[cols], df[cols])
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    from learn.synthetic import write_synthetic_dataset
+    from learn.train import main as train_main
+
+    root = tmp_path_factory.mktemp("tinyrun")
+    data = write_synthetic_dataset(root / "ds", piles=4, per_pile=8, seed=1, samples_per_shard=32)
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(root / "ae"), "--epochs", "1",
+                       "--batch-size", "8", "--max-steps", "2", "--val-fraction", "0.5"]) == 0
+    assert train_main(["estimator", "--data", str(data), "--autoencoder", str(root / "ae"), "--out",
+                       str(root / "est"), "--epochs", "1", "--batch-size", "8", "--max-steps", "2"]) == 0
+    return root / "est"
+
+
+def test_bench_paper_policy_with_a_trained_run(tmp_path, tiny_run):
+    out = tmp_path / "p"
+    r = CliRunner().invoke(main, ["bench", "--policy", "paper", "--run", str(tiny_run), "--out", str(out),
+                                  "--depths", "5,15", *TINY])
+    assert r.exit_code == 0, r.output
+    df, s = _check_outputs(out, policy="paper")
+    assert np.isfinite(df["predicted_mean_g"]).all() and (df["predicted_std_g"] > 0).all()
+    assert set(df["depth_m"]) <= {0.005, 0.015}
