@@ -56,7 +56,7 @@ class BenchConfig:
     strips: int = SceneConfig().strips
     section: str = StripConfig().section
     segments: int = StripConfig().segments
-    fidelity: str = "local"
+    fidelity: str = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
     oracle_budget: int = 32
     depths_m: tuple | None = None  # None: noodlesim.policy.default_depths_m
 

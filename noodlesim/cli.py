@@ -318,7 +318,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click.option("--workers", type=click.IntRange(min=1, max=512), default=1, show_default=True,
               help="Parallel worker processes (one pile, all targets, per task).")
 @click.option("--resume", is_flag=True, help="Complete an interrupted benchmark in --out (same config required).")
-@click.option("--fidelity", type=click.Choice(["full", "local"]), default="local", show_default=True,
+@click.option("--fidelity", type=click.Choice(["full", "local"]), default="full", show_default=True,  # = EpisodeConfig().fidelity
               help="Episode fidelity (see noodlesim.episode).")
 @click.option("--oracle-budget", type=click.IntRange(min=1), default=32, show_default=True,
               help="Simulated candidates per oracle decision.")

@@ -42,7 +42,7 @@ SOLVERS = ("CG", "Newton")
 class StripConfig:
     """One rubber strip (paper: 8 mm x 100 mm rubber bands). See assets/rubber_bands/README.md."""
 
-    segments: int = 10
+    segments: int = 6
     section: str = "box"
     length_m: float = 0.100
     width_m: float = 0.008

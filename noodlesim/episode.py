@@ -73,6 +73,11 @@ class EpisodeConfig:
     # is a short forced motion, and 1e-3 halves the solver iterations with labels within the
     # validation in experiments/bench_episode.py). None keeps the scene's value.
     solver_tolerance: float | None = 1e-3
+    # Time step while a grasp runs; None keeps the scene's 4 ms (the pile settles at it). 6 ms ran
+    # 1.25x faster but gave 4-ms labels on only one of two test piles and doubled the load measure's
+    # noise (0.5-2.7 g vs 0.1-1.1 g off the body mass with nothing dangling; MuJoCo clamps the contact
+    # time constant to 2 steps, so the fingers hold softer), see README, Grasp episodes.
+    timestep_s: float | None = None
     surface_radius_m: float = 0.020
     surface_quantile: float = 0.90
     clear_margin_m: float = 0.010
@@ -94,6 +99,8 @@ class EpisodeConfig:
         _check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
         if self.solver_tolerance is not None:
             _check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
+        if self.timestep_s is not None:
+            _check_range("episode.timestep_s", self.timestep_s, 1e-4, 0.01)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -338,9 +345,11 @@ class Episode:
             keep = active_strips(full, self._data0, action, -np.inf, cfg.local_margin_m + full.config.strip.length_m, 0.0)
             scene, data = local_scene(full, self._data0, mask, keep)
         m = scene.model
-        saved_tolerance = m.opt.tolerance
+        saved_tolerance, saved_timestep = m.opt.tolerance, m.opt.timestep
         if cfg.solver_tolerance is not None:
             m.opt.tolerance = cfg.solver_tolerance
+        if cfg.timestep_s is not None:
+            m.opt.timestep = cfg.timestep_s
         phases["build"] = time.perf_counter() - t
 
         p = GRIPPER_PREFIX
@@ -396,7 +405,8 @@ class Episode:
             fatal = " ".join(str(e).split())[:400]
             unstable = True
         finally:
-            m.opt.tolerance = saved_tolerance  # the full scene's model is shared with later episodes
+            # the full scene's model is shared with later episodes
+            m.opt.tolerance, m.opt.timestep = saved_tolerance, saved_timestep
 
         g = abs(m.opt.gravity[2])
         clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, cfg.clear_margin_m)

@@ -253,7 +253,12 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
 class OraclePolicy:
     """Simulates up to ``budget`` grid candidates (seeded random subset) from the pile's snapshot and keeps
     the one whose lifted mass is closest to the target (flagged episodes are never chosen unless every
-    tried one is flagged)."""
+    tried one is flagged).
+
+    The outcomes are cached per open Episode (one pile's snapshot): the first decision on a pile draws
+    and simulates the candidates with its context's seed, and later decisions on the same pile (other
+    targets) choose among the same simulated outcomes. An episode is a deterministic function of
+    (snapshot, action), so this is what re-simulating them would give, at 1/len(targets) of the cost."""
 
     name = "oracle"
 
@@ -265,6 +270,7 @@ class OraclePolicy:
         self.depths_m = depths_m
         self.xy_step_m = xy_step_m
         self.width_step_mm = width_step_mm
+        self._cache: tuple[int, list] | None = None  # (id of the Episode, [(EpisodeResult, sim wall s)])
 
     def candidates(self, context: PolicyContext) -> np.ndarray:
         grid = candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
@@ -272,22 +278,34 @@ class OraclePolicy:
         k = min(self.budget, len(grid))
         return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]
 
+    def _outcomes(self, context: PolicyContext) -> tuple[list, bool]:
+        if self._cache is not None and self._cache[0] == id(context.episode):
+            return self._cache[1], True
+        outcomes = []
+        for row in self.candidates(context):
+            t0 = time.perf_counter()
+            r = context.episode.run(row_action(row), keep_images=False)
+            outcomes.append((r, time.perf_counter() - t0))
+        self._cache = (id(context.episode), outcomes)
+        return outcomes, False
+
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
         if context.episode is None:
             raise PolicyError("oracle: needs context.episode (an open Episode on the pile's snapshot)")
         t0 = time.perf_counter()
+        outcomes, cached = self._outcomes(context)
         best, best_err, tried = None, math.inf, []
-        for row in self.candidates(context):
-            action = row_action(row)
-            r = context.episode.run(action, keep_images=False)
+        for r, _ in outcomes:
             lifted = float(r.lifted_mass_g)
             ok = not r.flagged and math.isfinite(lifted)
-            tried.append((action, lifted, bool(r.flagged)))
+            tried.append((r.action, lifted, bool(r.flagged)))
             err = abs(lifted - target_g) if ok else math.inf
             if best is None or err < best_err:
                 best, best_err = r, err
+        # wall time per decision: the simulations it needed, whether or not an earlier target paid them
+        wall = (time.perf_counter() - t0) + (sum(w for _, w in outcomes) if cached else 0.0)
         return Decision(action=best.action, predicted_mean_g=math.nan, predicted_std_g=math.nan,
-                        n_candidates=len(tried), wall_s=time.perf_counter() - t0,
+                        n_candidates=len(tried), wall_s=wall,
                         objective=-best_err, result=best, tried=tried)
 
 

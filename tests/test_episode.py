@@ -11,8 +11,9 @@ from noodlesim.pile import make_pile
 
 # Load-based vs body-mass label when nothing dangles. The servo force is read over the last 0.15 s of
 # a still hold; what remains is the held strips' swinging and sliding in the compliant fingers (their
-# vertical momentum change over the window, +/-5 g step to step): measured 0.01-1.03 g off for the
-# four actions below with 2.76 g strips. Tolerance: half a strip's weight, so that the load measure
+# vertical momentum change over the window, +/-5 g step to step): measured 0.06-1.13 g off for the
+# four actions below with 2.76 g strips of 6 segments at the 4 ms step (0.5-2.7 g at 6 ms, which is
+# why the episode keeps 4 ms). Tolerance: half a strip's weight, so that the load measure
 # can never be one strip more or fewer than the body count.
 LOAD_TOLERANCE_G = SceneConfig().strip.mass_kg * 1e3 / 2
 
@@ -37,7 +38,7 @@ def _comparable(result):
 
 
 def test_same_snapshot_and_action_give_identical_labels(episode40, pile40):
-    action = Action(0.0, 0.0, 60.0, 0.015)
+    action = Action(0.0, 0.0, 80.0, 0.02)
     a = episode40.run(action)
     b = episode40.run(action)
     with Episode(pile40, EpisodeConfig(fidelity="full")) as fresh:  # fresh model and data
@@ -54,8 +55,8 @@ def test_local_fidelity_is_deterministic_too(pile40):
 
 def test_load_matches_body_mass_when_nothing_dangles(episode40):
     checked = 0
-    for action in [Action(0.0, 0.0, 60.0, 0.015), Action(0.02, 0.01, 70.0, 0.02), Action(0.03, 0.0, 50.0, 0.015),
-                   Action(-0.03, 0.0, 60.0, 0.02)]:
+    for action in [Action(0.02, 0.01, 70.0, 0.02), Action(0.03, 0.0, 50.0, 0.015), Action(0.02, -0.01, 80.0, 0.02),
+                   Action(0.03, 0.02, 60.0, 0.02)]:
         r = episode40.run(action)
         assert not r.flagged, r.warnings
         if r.n_dangling == 0 and r.n_clear > 0:

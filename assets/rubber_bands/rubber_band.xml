@@ -12,9 +12,9 @@
   <option timestep="0.004" integrator="discrete" solver="CG" tolerance="1e-3" iterations="50"
           cone="pyramidal"/>
   <worldbody>
-    <!-- 10 segments of 10 mm. radius must equal the minor half-size for a box section (else the
+    <!-- 6 segments of 16.7 mm. radius must equal the minor half-size for a box section (else the
          compiler's "spacing larger than geometry" check uses the default radius). -->
-    <flexcomp name="band" type="grid" dim="1" count="11 1 1" spacing="0.01 1 1" pos="0 0 0.01"
+    <flexcomp name="band" type="grid" dim="1" count="7 1 1" spacing="0.0166667 1 1" pos="0 0 0.01"
               mass="0.00276" radius="0.0015" rgba="0.85 0.35 0.25 1">
       <edge equality="true"/>
       <elasticity young="3e6" poisson="0.45" damping="0.01" section="box" sectionsize="0.004 0.0015"/>
