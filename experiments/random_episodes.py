@@ -6,7 +6,11 @@ Writes ``episodes.csv`` (one row per episode), ``histogram.png`` (lifted mass, b
 ``summary.json``, and prints: share of empty grasps, share of picks in 10-80 g, the largest lift,
 mean |load - body| (all episodes, and those where nothing dangles), flagged episodes (counted, left
 out of the statistics), samples/s per core (this process is single-threaded; pile building is timed
-separately). ``--from-csv`` re-summarizes an existing run.
+separately). ``--from-csv`` re-summarizes an existing run; ``--from-dataset DIR`` summarizes the
+first --episodes samples of a ``noodlesim generate`` dataset instead (they are the same kind of
+random grasps; samples/s per core then comes from the stored per-episode wall times).
+
+    python experiments/random_episodes.py --from-dataset /work/data/noodlesim-5k --episodes 200
 """
 
 from __future__ import annotations
@@ -77,6 +81,37 @@ def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
     return summary
 
 
+def from_dataset(args) -> int:
+    import pyarrow.parquet as pq
+
+    from noodlesim.dataset.generate import read_info
+
+    info = read_info(args.from_dataset)
+    cols = ["sample_index", "pile_index", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g",
+            "n_clear", "n_dangling", "dangling_mass_g", "depth_clamped", "unstable", "warnings",
+            "n_simulated_strips", "sim_time_s", "wall_time_s"]
+    rows = []
+    for shard in sorted((args.from_dataset / "data").glob("shard-*.parquet")):
+        rows += pq.read_table(shard, columns=cols).to_pylist()
+    rows = sorted(rows, key=lambda r: r["sample_index"])[: args.episodes]
+    if len(rows) < args.episodes:
+        print(f"note: the dataset has only {len(rows)} finished samples", file=sys.stderr)
+    for r in rows:
+        r["pile"], r["episode"] = r.pop("pile_index"), r.pop("sample_index")
+    with open(args.out / "episodes.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    strips = info["generation"]["scene"]["strips"]
+    summary = summarize(rows, args.out, len({r["pile"] for r in rows}), strips)
+    summary["source"] = str(args.from_dataset)
+    summary["samples_per_s_per_core"] = len(rows) / sum(r["wall_time_s"] for r in rows)
+    summary["mean_simulated_time_s"] = float(np.mean([r["sim_time_s"] for r in rows]))
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=200)
@@ -85,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=2000)
     parser.add_argument("--out", type=Path, default=Path("runs/random_episodes"))
     parser.add_argument("--from-csv", action="store_true", help="only re-summarize OUT/episodes.csv")
+    parser.add_argument("--from-dataset", type=Path, default=None,
+                        help="summarize the first --episodes samples of this dataset instead of simulating")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.from_csv:
@@ -93,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
         summary = summarize(rows, args.out, args.piles, args.strips)
         print(json.dumps(summary, indent=2))
         return 0
+
+    if args.from_dataset is not None:
+        return from_dataset(args)
 
     scene_config = SceneConfig(strips=args.strips)
     cfg = EpisodeConfig()

@@ -153,29 +153,51 @@ def _policy(cfg: BenchConfig, estimator=None):
     return _WORKER["policy"]
 
 
-def _pile_snapshot(out: Path, cfg: BenchConfig, k: int):
+def _load_pile(path: Path, seed: int, scene_config):
     from noodlesim import snapshot
-    from noodlesim.pile import make_pile
 
-    path = out / "piles" / f"pile-{k:05d}.npz"
-    seed = bench_pile_seed(cfg.seed, k)
-    if path.is_file():
-        try:
-            snap = snapshot.load(path)
-            if snap.pile_config.seed == seed:
-                return snap
-        except Exception:  # noqa: BLE001  (a corrupt cache is rebuilt)
-            pass
-    pile = make_pile(cfg.scene_config(), PileConfig(seed=seed), progress=False)
-    snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+    if not path.is_file():
+        return None
+    try:
+        snap = snapshot.load(path)
+    except Exception:  # noqa: BLE001  (a corrupt cache is rebuilt)
+        return None
+    if snap.pile_config.seed != seed or snap.scene_config.to_dict() != scene_config.to_dict():
+        return None
+    return snap
+
+
+def _save_pile(path: Path, snap) -> None:
+    from noodlesim import snapshot
+
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     snapshot.save(tmp, snap)
     os.replace(tmp, path)
+
+
+def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: Path | None = None):
+    """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
+    benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
+    from noodlesim import snapshot
+    from noodlesim.pile import make_pile
+
+    name = f"pile-{k:05d}.npz"
+    seed, scene_config = bench_pile_seed(cfg.seed, k), cfg.scene_config()
+    snap = _load_pile(out / "piles" / name, seed, scene_config)
+    if snap is not None:
+        return snap
+    snap = _load_pile(Path(pile_cache) / name, seed, scene_config) if pile_cache else None
+    if snap is None:
+        pile = make_pile(scene_config, PileConfig(seed=seed), progress=False)
+        snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+        if pile_cache:
+            _save_pile(Path(pile_cache) / name, snap)
+    _save_pile(out / "piles" / name, snap)
     return snap
 
 
-def run_pile(out: str, k: int, estimator=None) -> int:
+def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) -> int:
     """Runs every unfinished trial on pile k; returns how many it ran."""
     from noodlesim.episode import Episode, EpisodeConfig
 
@@ -185,7 +207,7 @@ def run_pile(out: str, k: int, estimator=None) -> int:
     if not todo:
         return 0
     policy = _policy(cfg, estimator)
-    snap = _pile_snapshot(out, cfg, k)
+    snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity)
     scene = cfg.scene_config()
     with Episode(snap, ecfg) as ep:
@@ -231,28 +253,34 @@ def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
 
 
 def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool = False,
-              estimator=None, progress: bool = False) -> dict:
+              estimator=None, progress: bool = False, pile_cache: str | Path | None = None) -> dict:
     """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
-    object with the WeightModel interface instead of ``cfg.run`` (``workers == 1`` only)."""
+    object with the WeightModel interface instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
+    a directory where settled piles are looked up and stored, shared between benchmarks (results do
+    not depend on it: a cached pile is used only if its seed and scene config match)."""
+    cache = str(pile_cache) if pile_cache else None
     out = Path(out)
     prepare(out, cfg, resume)
     piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
     t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.trials, initial=cfg.trials - len(piles), unit="pile", disable=not progress,
+               desc=f"bench {cfg.policy} ({len(cfg.targets_g)} targets per pile)")
     if workers <= 1 or len(piles) <= 1:
         for k in piles:
-            run_pile(str(out), k, estimator)
-            if progress:
-                print(f"pile {k} done", flush=True)
+            run_pile(str(out), k, estimator, cache)
+            bar.update(1)
     else:
         if estimator is not None:
             raise BenchError("--workers: an in-memory estimator needs workers=1")
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-            futs = {pool.submit(run_pile, str(out), k): k for k in piles}
+            futs = {pool.submit(run_pile, str(out), k, None, cache): k for k in piles}
             for f in as_completed(futs):
                 f.result()
-                if progress:
-                    print(f"pile {futs[f]} done", flush=True)
+                bar.update(1)
+    bar.close()
     summary = write_reports(out, cfg)
     summary["wall_s"] = time.perf_counter() - t0
     summary["piles_run_now"] = len(piles)

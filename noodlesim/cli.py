@@ -323,11 +323,13 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click.option("--oracle-budget", type=click.IntRange(min=1), default=32, show_default=True,
               help="Simulated candidates per oracle decision.")
 @click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over 2.5-45 mm).")
+@click.option("--pile-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory of settled benchmark piles shared between runs on the same --seed (saves ~30 s a pile).")
 @STRIPS
 @SECTION
 @SEGMENTS
 @PROGRESS
-def bench(policy, run_dir, targets, trials, out, seed, workers, resume, fidelity, oracle_budget, depths,
+def bench(policy, run_dir, targets, trials, out, seed, workers, resume, fidelity, oracle_budget, depths, pile_cache,
           strips, section, segments, progress) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
@@ -354,7 +356,7 @@ def bench(policy, run_dir, targets, trials, out, seed, workers, resume, fidelity
                 "oracle_budget": "--oracle-budget"}.get(str(e).split(":", 1)[0], _option_for(str(e)))
         raise click.BadParameter(str(e), param_hint=hint) from e
     try:
-        summary = run_bench(out, cfg, workers=workers, resume=resume, progress=progress)
+        summary = run_bench(out, cfg, workers=workers, resume=resume, progress=progress, pile_cache=pile_cache)
     except BenchError as e:
         _fail(str(e))
     o = summary["overall"]

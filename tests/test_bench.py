@@ -4,7 +4,7 @@ resumption, parallel workers, option errors."""
 import json
 
 import numpy as np
-import torch  # noqa: F401  (before any MuJoCo EGL context: importing torch after one segfaults)
+import learn  # noqa: F401  (torch and triton before any MuJoCo EGL context: loading them after one segfaults)
 import pandas as pd
 import pytest
 from click.testing import CliRunner

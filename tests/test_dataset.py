@@ -145,6 +145,46 @@ def test_kill_9_mid_run_then_resume_equals_uninterrupted(ref, tmp_path):
     assert res.exit_code == 0 and f"{N} were already there" in res.output
 
 
+def _children(pid: int) -> set[int]:
+    kids = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        kids |= {int(c) for c in (task / "children").read_text().split()}
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_sigterm_to_the_generator_stops_its_workers(ref, tmp_path):
+    """SIGTERM to the generator process alone (as `kill PID` or a scheduler sends it) must not leave its
+    worker processes writing shards as orphans; --resume then completes the dataset."""
+    out = tmp_path / "terminated"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-m", "noodlesim.cli", "generate", "--samples", str(N), "--out", str(out),
+                             "--workers", "2", *TINY], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "data" / "shard-000000.parquet").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "no shard appeared"
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert workers, "the generator runs its shards in worker processes"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) != 0
+    deadline = time.monotonic() + 30
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "workers outlived the generator"
+    res = _run("generate", "--samples", N, "--out", out, "--workers", 2, "--resume", *TINY)
+    assert res.exit_code == 0, res.output
+    assert _same_rows(_rows(out), _rows(ref))
+
+
 def test_one_worker_gives_the_same_samples_as_two(ref, tmp_path):
     """Rows depend only on (seed, index): a 12-sample dataset made by 1 worker is the 2-worker
     reference's first 12 rows, and its piles are the same bytes."""

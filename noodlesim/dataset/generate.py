@@ -25,6 +25,8 @@ import math
 import multiprocessing as mp
 import os
 import queue as queue_mod
+import signal
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
@@ -386,8 +388,13 @@ def _run_local(root: str, todo: list[int], workers: int, bar) -> None:
                     pending.pop(f)
                     f.result()  # raises the worker's exception here
         except BaseException:
+            # Interrupted (Ctrl-C, SIGTERM) or a worker failed: stop the workers too, or they would go on
+            # writing shards as orphans. A shard is written atomically, so killing one mid-shard loses
+            # only that shard's unfinished work, which --resume redoes.
             for f in pending:
                 f.cancel()
+            for proc in list((pool._processes or {}).values()):
+                proc.terminate()
             raise
         drain()
 
@@ -420,6 +427,10 @@ def _run_ray(root: str, todo: list[int], workers: int, bar, address: str | None)
             ray.shutdown()
 
 
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def generate(root: str | Path, cfg: GenerationConfig, workers: int = 1, backend: str = "local",
              resume: bool = False, progress: bool = True, ray_address: str | None = None) -> dict:
     """Makes (or completes) the dataset at ``root``; returns a summary dict."""
@@ -434,6 +445,10 @@ def generate(root: str | Path, cfg: GenerationConfig, workers: int = 1, backend:
         os.environ.setdefault("MUJOCO_GL", "egl")
         workers = max(1, min(workers, len(todo)))
         bar = _bar(cfg.samples, done_before, progress)
+        previous_sigterm = None
+        if threading.current_thread() is threading.main_thread():
+            # SIGTERM (kill, a cluster scheduler) stops the workers like Ctrl-C does (see _run_local).
+            previous_sigterm = signal.signal(signal.SIGTERM, _raise_interrupt)
         try:
             if backend == "local":
                 _run_local(str(root.resolve()), todo, workers, bar)
@@ -449,6 +464,8 @@ def generate(root: str | Path, cfg: GenerationConfig, workers: int = 1, backend:
                                    f"of {cfg.n_shards} are kept, and the same command with --resume continues") from e
         finally:
             bar.close()
+            if previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, previous_sigterm)
     missing = [i for i in range(cfg.n_shards) if not lay.shard(i).exists()]
     if not missing and lay.locks.exists():
         for f in lay.locks.iterdir():

@@ -1,0 +1,249 @@
+"""The paper's Table 1 / Figure 5 experiment, end to end: generate -> train autoencoder -> train
+estimator -> evaluate -> closed-loop benchmark of the policies -> one Markdown report.
+
+    python experiments/paper_table1.py --out runs/paper_table1                      # the paper's scale
+    python experiments/paper_table1.py --out runs/t1 --data /work/data/noodlesim-5k \\
+        --trials 25 --oracle-trials 10 --oracle-budget 16                             # this machine's scale
+
+Every step is skipped when its output is already there and resumed when it is incomplete (generation
+and the benchmarks with ``--resume``, training from ``last.safetensors``), so the same command
+continues an interrupted experiment. ``--data`` uses an existing dataset as it is (its own
+``noodlesim generate --resume`` completes it); without it, ``--samples`` are generated into OUT/data.
+The benchmark piles are held out (spawn-key stream 2, see ``noodlesim.bench``) and shared between the
+policies through OUT/bench-piles, so every policy is scored on the same piles (paired design).
+
+Writes OUT/report.md: the dataset, the estimator against its baselines on held-out piles, Table 1 for
+every policy beside the paper's numbers, our metrics, the goal check, and OUT/figure5_all.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_MEAN_G = (12.3, 23.1, 31.9, 43.9, 52.6, 66.2, 73.8, 82.5)
+PAPER_SD_G = (11.9, 14.7, 17.4, 18.2, 18.5, 18.1, 19.7, 18.0)
+POLICIES = ("paper", "tolerance", "random", "oracle")
+
+
+def _noodlesim() -> list[str]:
+    return [sys.executable, "-m", "noodlesim.cli"]
+
+
+def step(name: str, cmd: list[str], log: Path) -> float:
+    """Runs one step, its output teed to log; returns its wall time. Fails loudly."""
+    print(f"== {name}: {' '.join(cmd)}", flush=True)
+    t0 = time.perf_counter()
+    with open(log, "a") as f:
+        f.write(f"\n== {name}: {' '.join(cmd)}\n")
+        f.flush()
+        proc = subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{name} failed (exit {proc.returncode}); see {log}. The same command resumes.")
+    print(f"   {name}: {wall / 60:.1f} min", flush=True)
+    return wall
+
+
+def _fmt(v, nd=1) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def table1(summaries: dict[str, dict]) -> str:
+    """Table 1 layout: one column per target, mean and SD rows per policy, the paper's beside them."""
+    targets = None
+    for s in summaries.values():
+        targets = sorted(s["per_target"], key=float)
+        break
+    head = "| | " + " | ".join(f"{float(t):g} g" for t in targets) + " |"
+    lines = [head, "|---" * (len(targets) + 1) + "|"]
+    paper = {f"{float(t):g}": (m, sd) for t, m, sd in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G, PAPER_SD_G)}
+    lines.append("| Mean (paper) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[0]) for t in targets) + " |")
+    lines.append("| S.D. (paper) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[1]) for t in targets) + " |")
+    for name, s in summaries.items():
+        pt = s["per_target"]
+        lines.append(f"| Mean ({name}) | " + " | ".join(_fmt(pt[t]["mean_g"]) for t in targets) + " |")
+        lines.append(f"| S.D. ({name}) | " + " | ".join(_fmt(pt[t]["sd_g"]) for t in targets) + " |")
+    return "\n".join(lines)
+
+
+def metrics_table(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
+    lines = ["| policy | trials | mean abs bias (g) | max abs bias (g) | mean SD (g) | max SD (g) | MAE (g) | MAE (% of target) "
+             "| RMSE (g) | within +/-10% | within +/-5 g | empty | s per decision |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in summaries.items():
+        pt, o = s["per_target"], s["overall"]
+        bias = [abs(v["bias_g"]) for v in pt.values()]
+        sd = [v["sd_g"] for v in pt.values()]
+        lines.append(f"| {name}{budgets.get(name, '')} | {s['trials_done']} | {_fmt(float(sum(bias) / len(bias)))} | "
+                     f"{_fmt(float(max(bias)))} | {_fmt(float(sum(sd) / len(sd)))} | {_fmt(float(max(sd)))} | "
+                     f"{_fmt(o['mae_g'])} | {_fmt(o['mae_pct'], 0)}% | "
+                     f"{_fmt(o['rmse_g'])} | {100 * o['within_10pct']:.0f}% | {100 * o['within_5g']:.0f}% | "
+                     f"{100 * o['empty_rate']:.0f}% | {_fmt(o['decision_wall_s'], 2)} |")
+    return "\n".join(lines)
+
+
+def figure_all(bench_dirs: dict[str, Path], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
+    for ax, (name, d) in zip(axes[0], bench_dirs.items()):
+        df = pd.read_csv(d / "trials.csv")
+        targets = sorted(df["target_g"].unique())
+        data = [df[df.target_g == t]["lifted_mass_g"].dropna().to_numpy() for t in targets]
+        ax.boxplot(data, positions=targets, widths=5, showfliers=True, manage_ticks=False)
+        ax.plot([0, 90], [0, 90], "k:", lw=0.8, label="picked = target")
+        pm = [m for t, m in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G) if t in targets]
+        ps = [s for t, s in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_SD_G) if t in targets]
+        pt = [t for t in (10, 20, 30, 40, 50, 60, 70, 80) if t in targets]
+        ax.errorbar([t + 2.5 for t in pt], pm, yerr=ps, fmt="o", color="tab:red", ms=3, capsize=2, label="paper mean +/- SD")
+        ax.set(title=f"{name} ({df.trial.nunique()} trials/target)", xlabel="target (g)", xlim=(0, 90))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("picked weight (g)")
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, float], args) -> Path:
+    summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in bench_dirs.items()}
+    budgets = {"oracle": f" (budget {args.oracle_budget})"}
+    figure_all(bench_dirs, out / "figure5_all.png")
+    info = json.loads((data / "meta" / "info.json").read_text())
+    n_rows = 0
+    import pyarrow.parquet as pq
+
+    shards = sorted((data / "data").glob("shard-*.parquet"))
+    n_rows = sum(pq.ParquetFile(s).metadata.num_rows for s in shards)
+    ev_path = out / "est" / "eval" / "metrics.json"
+    ev = json.loads(ev_path.read_text()) if ev_path.is_file() else None
+    lines = [f"# Table 1 / Figure 5 in simulation ({time.strftime('%Y-%m-%d')})", "",
+             f"Command: `python experiments/paper_table1.py {' '.join(sys.argv[1:])}`", "",
+             f"- Dataset: `{data}`: {n_rows} of {info['n_samples']} samples finished "
+             f"({len(shards)} shards), {info['generation']['scene']['strips']} strips per pile, "
+             f"{info['samples_per_pile']} samples per pile, seed {info['seed']}.",
+             f"- Autoencoder `fast`, {args.ae_epochs} epochs; estimator on frozen codes, {args.est_epochs} epochs.",
+             f"- Benchmark: held-out piles (never in the dataset), the same piles for every policy; fidelity "
+             f"{next(iter(summaries.values())).get('config', {}).get('fidelity', 'full')}.",
+             "- Wall time of each step (this run): " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in walls.items()), ""]
+    if ev is not None:
+        lines += ["## Estimator on held-out piles", "", "| model | NLL | MAE (g) | RMSE (g) | bias (g) | in 68% | in 95% |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, m in ev["metrics"].items():
+            lines.append(f"| {name} | {_fmt(m['nll'], 2)} | {_fmt(m['mae_g'], 2)} | {_fmt(m['rmse_g'], 2)} | "
+                         f"{_fmt(m['bias_g'], 2)} | {_fmt(m['coverage_68'], 2)} | {_fmt(m['coverage_95'], 2)} |")
+        lines += ["", f"{ev['n_test']} held-out samples ({ev['rows']}); {ev['verdict']}.", ""]
+    lines += ["## Table 1 (picked weight per target, g)", "", table1(summaries), "",
+              "## Our metrics (all targets together)", "", metrics_table(summaries, budgets), "",
+              "![Figure 5 for every policy](figure5_all.png)", ""]
+    # the goal of issue 6
+    goal = []
+    for name, s in summaries.items():
+        pt = s["per_target"]
+        ok_bias = all(abs(v["bias_g"]) < 2 for v in pt.values())
+        ok_sd = all(v["sd_g"] < 5 for v in pt.values())
+        goal.append(f"- {name}: |bias| < 2 g at every target: {'yes' if ok_bias else 'no'}; SD < 5 g at every "
+                    f"target: {'yes' if ok_sd else 'no'}; within +/-10%: {100 * s['overall']['within_10pct']:.0f}% "
+                    f"(goal >= 60%)")
+    if {"paper", "tolerance", "oracle"} <= set(summaries):
+        mae = {n: summaries[n]["overall"]["mae_g"] for n in ("paper", "tolerance", "oracle")}
+        closer = abs(mae["tolerance"] - mae["oracle"]) < abs(mae["tolerance"] - mae["paper"])
+        goal.append(f"- tolerance closer to oracle than to paper (overall MAE {mae['tolerance']:.1f} g vs oracle "
+                    f"{mae['oracle']:.1f} g, paper {mae['paper']:.1f} g): {'yes' if closer else 'no'}")
+    lines += ["## Goal check (issue 6)", "", *goal, ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--data", type=Path, default=None, help="an existing dataset (default: generate into OUT/data)")
+    p.add_argument("--samples", type=int, default=20000, help="samples to generate when --data is not given")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--ae-epochs", type=int, default=30)
+    p.add_argument("--est-epochs", type=int, default=60)
+    p.add_argument("--targets", default="10,20,30,40,50,60,70,80")
+    p.add_argument("--trials", type=int, default=100, help="trials per target (paper: ~100)")
+    p.add_argument("--oracle-trials", type=int, default=10)
+    p.add_argument("--oracle-budget", type=int, default=16)
+    p.add_argument("--policies", default=",".join(POLICIES))
+    p.add_argument("--report-only", action="store_true", help="only rewrite report.md from the finished steps")
+    args = p.parse_args(argv)
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "log.txt"
+    policies = [x.strip() for x in args.policies.split(",") if x.strip()]
+    for pol in policies:
+        if pol not in POLICIES:
+            p.error(f"--policies: {pol!r} is not one of {', '.join(POLICIES)}")
+    data = args.data.resolve() if args.data else out / "data"
+    walls: dict[str, float] = {}
+    walls_path = out / "walls.json"
+    if walls_path.is_file():
+        walls = json.loads(walls_path.read_text())
+    bench_dirs = {pol: out / f"bench-{pol}" for pol in policies}
+
+    def save_walls() -> None:
+        walls_path.write_text(json.dumps(walls, indent=2))
+
+    if not args.report_only:
+        if args.data is None:
+            cmd = [*_noodlesim(), "generate", "--samples", str(args.samples), "--out", str(data),
+                   "--workers", str(args.workers)]
+            if (data / "meta" / "info.json").is_file():
+                cmd.append("--resume")
+            walls["generate"] = walls.get("generate", 0) + step("generate", cmd, log)
+            save_walls()
+        for kind, epochs, extra in (("autoencoder", args.ae_epochs, []),
+                                    ("estimator", args.est_epochs, ["--autoencoder", str(out / "ae")])):
+            run = out / ("ae" if kind == "autoencoder" else "est")
+            if (run / "best.safetensors").is_file() and (run / "log.csv").is_file() and \
+                    sum(1 for _ in open(run / "log.csv")) - 1 >= epochs:
+                continue
+            cmd = [sys.executable, "-m", "learn.train", kind, "--data", str(data), "--preset", "fast", "--out", str(run),
+                   "--epochs", str(epochs), *extra]
+            if (run / "last.safetensors").is_file():
+                cmd.append("--resume")
+            walls[kind] = walls.get(kind, 0) + step(f"train {kind}", cmd, log)
+            save_walls()
+        if not (out / "est" / "eval" / "metrics.json").is_file():
+            walls["evaluate"] = step("evaluate", [sys.executable, "-m", "learn.evaluate", "--run", str(out / "est"),
+                                                  "--data", str(data)], log)
+            save_walls()
+        for pol, d in bench_dirs.items():
+            trials = args.oracle_trials if pol == "oracle" else args.trials
+            cmd = [*_noodlesim(), "bench", "--policy", pol, "--targets", args.targets, "--trials", str(trials),
+                   "--out", str(d), "--workers", str(args.workers), "--pile-cache", str(out / "bench-piles")]
+            if pol in ("paper", "tolerance"):
+                cmd += ["--run", str(out / "est")]
+            if pol == "oracle":
+                cmd += ["--oracle-budget", str(args.oracle_budget)]
+            if (d / "config.json").is_file():
+                cmd.append("--resume")
+            walls[f"bench {pol}"] = walls.get(f"bench {pol}", 0) + step(f"bench {pol}", cmd, log)
+            save_walls()
+    done = {pol: d for pol, d in bench_dirs.items() if (d / "summary.json").is_file()}
+    if not done:
+        raise SystemExit("no finished benchmark to report")
+    path = report(out, data, done, walls, args)
+    print(f"report -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
