@@ -188,6 +188,7 @@ class LikelihoodPolicy:
         self.width_step_mm = width_step_mm
         self._grid_key = None
         self._grid = None
+        self._scores = None  # (frame, (grid, mean, std), wall s): one scoring per view, whatever the targets
 
     def grid(self, context: PolicyContext) -> np.ndarray:
         key = (context.action_space, context.bin)
@@ -219,12 +220,20 @@ class LikelihoodPolicy:
         return grid, mean, std
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        """The best candidate for ``target_g``. The grid's scores depend on the view only, so they are
+        kept for the next target on the same frame object; ``wall_s`` counts the scoring either way."""
         t0 = time.perf_counter()
-        grid, mean, std = self.score_grid(frame, context)
+        if self._scores is not None and self._scores[0] is frame and self._grid_key == (context.action_space, context.bin):
+            (grid, mean, std), score_wall = self._scores[1], self._scores[2]
+        else:
+            grid, mean, std = self.score_grid(frame, context)
+            score_wall = time.perf_counter() - t0
+            self._scores = (frame, (grid, mean, std), score_wall)
+        t1 = time.perf_counter()
         obj = self.objective(target_g, mean, std)
         k = self._argmax(target_g, obj, mean, std)
         return Decision(action=row_action(grid[k]), predicted_mean_g=float(mean[k]), predicted_std_g=float(std[k]),
-                        n_candidates=len(grid), wall_s=time.perf_counter() - t0, objective=float(obj[k]))
+                        n_candidates=len(grid), wall_s=score_wall + time.perf_counter() - t1, objective=float(obj[k]))
 
     def _argmax(self, target_g, obj, mean, std) -> int:
         obj = np.where(np.isfinite(obj), obj, -np.inf)

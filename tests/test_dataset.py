@@ -113,10 +113,8 @@ def test_png_encodings_are_lossless_and_fine_enough():
     assert schema.decode_depth_png(schema.encode_depth_png(np.full((2, 2), 30.0))).max() == pytest.approx(6.5535)
 
 
-def test_kill_9_mid_run_then_resume_equals_uninterrupted(ref, tmp_path):
-    """A real SIGKILL of the generator's process group once the first shard exists; --resume (with
-    another worker count) completes it to exactly the reference dataset."""
-    out = tmp_path / "killed"
+def _generator_with_a_first_shard(out: Path) -> subprocess.Popen:
+    """`noodlesim generate` of the reference's N samples in its own session, once its first shard exists."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-m", "noodlesim.cli", "generate", "--samples", str(N), "--out", str(out),
                              "--workers", "2", *TINY], env=env, start_new_session=True,
@@ -126,6 +124,14 @@ def test_kill_9_mid_run_then_resume_equals_uninterrupted(ref, tmp_path):
         assert proc.poll() is None, proc.stderr.read().decode()
         assert time.monotonic() < deadline, "no shard appeared"
         time.sleep(0.05)
+    return proc
+
+
+def test_kill_9_mid_run_then_resume_equals_uninterrupted(ref, tmp_path):
+    """A real SIGKILL of the generator's process group once the first shard exists; --resume (with
+    another worker count) completes it to exactly the reference dataset."""
+    out = tmp_path / "killed"
+    proc = _generator_with_a_first_shard(out)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     done = sorted((out / "data").glob("shard-*.parquet"))
@@ -163,15 +169,7 @@ def test_sigterm_to_the_generator_stops_its_workers(ref, tmp_path):
     """SIGTERM to the generator process alone (as `kill PID` or a scheduler sends it) must not leave its
     worker processes writing shards as orphans; --resume then completes the dataset."""
     out = tmp_path / "terminated"
-    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
-    proc = subprocess.Popen([sys.executable, "-m", "noodlesim.cli", "generate", "--samples", str(N), "--out", str(out),
-                             "--workers", "2", *TINY], env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not (out / "data" / "shard-000000.parquet").exists():
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.monotonic() < deadline, "no shard appeared"
-        time.sleep(0.05)
+    proc = _generator_with_a_first_shard(out)
     workers = _children(proc.pid)
     assert workers, "the generator runs its shards in worker processes"
     proc.send_signal(signal.SIGTERM)

@@ -3,6 +3,8 @@ estimator whose answer is known, the random policy and the oracle on a tiny pile
 
 import math
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -95,10 +97,11 @@ def test_paper_policy_picks_the_best_likelihood(episode):
     ctx = PolicyContext()
     grid = candidate_grid()
     n_pos = len(np.unique(grid[:, :2], axis=0))
+    est.encoded = est.encode_calls = est.score_calls = 0
     for target in (10.0, 37.0, 80.0):
-        est.encoded = est.encode_calls = est.score_calls = 0
         d = policy.choose(target, episode.frame, ctx)
-        assert est.encode_calls == 1 and est.encoded == n_pos and est.score_calls == n_pos  # one crop per position
+        # one crop per position, encoded and scored once for the view whatever the number of targets
+        assert est.encode_calls == 1 and est.encoded == n_pos and est.score_calls == n_pos
         a = grid[:, [2, 3, 0, 1]]
         best = gaussian_logpdf(target, est.mean(a), est.std(a)).max()
         chosen = np.array([[d.action.width_mm, d.action.depth_m, d.action.x_m, d.action.y_m]])
@@ -106,6 +109,8 @@ def test_paper_policy_picks_the_best_likelihood(episode):
         # with a fixed std the best likelihood is the closest mean
         assert abs(d.predicted_mean_g - target) == pytest.approx(np.min(np.abs(est.mean(a) - target)), abs=1e-4)
         assert d.predicted_std_g == 2.0 and d.n_candidates == len(grid) and d.wall_s > 0
+    policy.choose(10.0, copy.copy(episode.frame), ctx)  # another view (the next pile) is scored afresh
+    assert est.encode_calls == 2
 
 
 class OneGoodAction(HandMadeEstimator):
