@@ -1,9 +1,8 @@
 """noodlesim.policy: the paper's candidate grid, the likelihood and tolerance policies on a hand-made
 estimator whose answer is known, the random policy and the oracle on a tiny pile."""
 
-import math
-
 import copy
+import math
 
 import numpy as np
 import pytest
