@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The 5,000-sample dataset (default scene: 300 box-section strips, local fidelity), made outside the
-# repository. Not run by the tests. Cost on this 2-core machine at ~0.1 samples/s per core (README,
-# "200 random grasps") and ~30 s per pile build: about 7 hours with 2 workers. It is safe to stop at
+# The 5,000-sample dataset (default scene: 150 box-section strips of 6 segments, full fidelity), made
+# outside the repository. Not run by the tests. Cost on this 2-core machine: ~0.1 samples/s per core
+# (README, "200 random grasps") plus ~30-50 s per pile build: about 14 hours with 2 workers, so it
+# runs over several sessions (it was started on 2026-12-16 in /work/data/noodlesim-5k). It is safe to stop at
 # any moment (Ctrl-C, kill -9, reboot): the same command with --resume continues to exactly the
 # dataset an uninterrupted run makes.
 set -euo pipefail
@@ -9,7 +10,7 @@ OUT=${1:-$HOME/data/noodlesim-5k}
 NOODLESIM=${NOODLESIM:-.venv/bin/noodlesim}
 RESUME=()
 [ -f "$OUT/meta/info.json" ] && RESUME=(--resume)
-"$NOODLESIM" generate --samples 5000 --out "$OUT" --samples-per-pile 50 --samples-per-shard 25 --seed 0 \
+"$NOODLESIM" generate --samples 5000 --out "$OUT" --samples-per-pile 25 --samples-per-shard 25 --seed 0 \
   --workers "$(nproc)" "${RESUME[@]}"
 "$NOODLESIM" validate "$OUT"
 "$NOODLESIM" summarize "$OUT"

@@ -133,8 +133,13 @@ def _prepare_run(out: Path, resume: bool) -> dict | None:
     return read_run_config(out) if resume else None
 
 
-def _split(samples, val_fraction: float, seed: int):
-    tr, va = split_by_pile(samples.pile_index, val_fraction, seed)
+def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None = None):
+    """Train/validation rows by pile: seeded (``split_by_pile``), or exactly ``val_piles`` validating."""
+    if val_piles is None:
+        tr, va = split_by_pile(samples.pile_index, val_fraction, seed)
+    else:
+        is_val = np.isin(samples.pile_index, np.asarray(val_piles, dtype=np.int64))
+        tr, va = np.flatnonzero(~is_val), np.flatnonzero(is_val)
     split = {
         "val_fraction": val_fraction,
         "seed": seed,
@@ -371,7 +376,14 @@ def train_estimator(args) -> dict:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
     if args.preset and ae_saved and ae_saved["model"]["preset"] != args.preset:
         raise UsageError(f"--preset: {args.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
-    if ae_saved and not saved:  # default split: the autoencoder's, so no validation pile was trained on
+    # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
+    # added to the dataset since the autoencoder ran (generation still going) go to training.
+    ae_val_piles = None
+    if ae_saved and not saved and args.val_fraction is None and args.seed is None:
+        ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
+    elif saved and saved.get("split_from_autoencoder"):
+        ae_val_piles = saved["split_piles"]["val"]
+    if ae_saved and not saved:
         for k in ("val_fraction", "seed"):
             if getattr(args, k) is None:
                 setattr(args, k, ae_saved["train"][k])
@@ -381,7 +393,7 @@ def train_estimator(args) -> dict:
     samples = load_samples(args.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {args.data} has no usable samples")
-    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
+    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles)
     if saved and saved["split_piles"]["val"] != split["val_piles"]:
         raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
     if ae_run:
@@ -456,6 +468,7 @@ def train_estimator(args) -> dict:
         "data": str(Path(args.data).resolve()), "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
+        "split_from_autoencoder": ae_val_piles is not None,
         "train_label_mean_g": float(ytr.mean()), "train_label_std_g": float(ytr.std()),
     }
     title = f"estimator[{'end-to-end' if end_to_end else 'frozen'}, {ae_model_cfg['preset']}]"

@@ -144,3 +144,28 @@ def test_resume_continues_exactly(runs, tmp_path):
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k
+
+
+def test_estimator_keeps_the_autoencoder_split_when_the_dataset_grew(tmp_path):
+    """Generation still running: piles that appeared after the autoencoder ran go to the estimator's
+    training piles; its validation piles stay the autoencoder's."""
+    import shutil
+
+    full = write_synthetic_dataset(tmp_path / "full", piles=7, per_pile=8, seed=3, samples_per_shard=8)
+    early = tmp_path / "early"
+    shutil.copytree(full, early)
+    shards = sorted((early / "data").glob("*.parquet"))
+    for shard in shards[4:]:  # one shard per pile: the early copy has piles 0-3
+        shard.unlink()
+    ae, est = tmp_path / "ae", tmp_path / "est"
+    assert train_main(["autoencoder", "--data", str(early), "--out", str(ae), "--epochs", "1", "--batch-size", "8",
+                       "--max-steps", "1", "--val-fraction", "0.5"]) == 0
+    assert train_main(["estimator", "--data", str(full), "--autoencoder", str(ae), "--out", str(est), "--epochs", "1",
+                       "--batch-size", "8", "--max-steps", "1"]) == 0
+    ae_split = json.loads((ae / "split.json").read_text())
+    est_split = json.loads((est / "split.json").read_text())
+    assert est_split["val_piles"] == ae_split["val_piles"]
+    assert set(est_split["train_piles"]) == set(ae_split["train_piles"]) | {4, 5, 6}
+    # resuming on the same (or a still larger) dataset keeps that split
+    assert train_main(["estimator", "--data", str(full), "--autoencoder", str(ae), "--out", str(est), "--epochs", "2",
+                       "--batch-size", "8", "--max-steps", "2", "--resume"]) == 0
