@@ -138,7 +138,8 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
              f"- Autoencoder `fast`, {args.ae_epochs} epochs; estimator on frozen codes, {args.est_epochs} epochs.",
              f"- Benchmark: held-out piles (never in the dataset), the same piles for every policy; fidelity "
              f"{next(iter(summaries.values())).get('config', {}).get('fidelity', 'full')}.",
-             "- Wall time of each step (this run): " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in walls.items()), ""]
+             "- Wall time of each step (this run): " + (", ".join(f"{k} {v / 60:.1f} min" for k, v in walls.items())
+                                                         or "not recorded (the steps ran outside this script)"), ""]
     if ev is not None:
         lines += ["## Estimator on held-out piles", "", "| model | NLL | MAE (g) | RMSE (g) | bias (g) | in 68% | in 95% |",
                   "|---|---|---|---|---|---|---|"]
