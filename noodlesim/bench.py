@@ -145,8 +145,13 @@ def _policy(cfg: BenchConfig, estimator=None):
     key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, id(estimator))
     if _WORKER.get("policy_key") != key:
         if estimator is None and cfg.policy in ("paper", "tolerance"):
+            import torch
+
             from learn.runs import WeightModel
 
+            # One thread, as in the pool workers: every process here is single-threaded, and torch's
+            # default thread pool on a busy machine made scoring one view's 15,390 candidates take 20-30 s.
+            torch.set_num_threads(1)
             estimator = WeightModel.from_run(cfg.run)
         depths = list(cfg.depths_m) if cfg.depths_m is not None else None
         _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, depths, cfg.oracle_budget))
@@ -250,6 +255,17 @@ def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
         raise BenchError(f"--out: {out} is not empty and holds no benchmark")
     else:
         _atomic_write_text(cfg_path, json.dumps(cfg.to_dict(), indent=2))
+
+
+def report_bench(out: str | Path) -> dict:
+    """Rewrites the reports of the benchmark in ``out`` from the trials finished so far (an interrupted
+    run reports what it has; ``--resume`` completes it)."""
+    out = Path(out)
+    cfg_path = out / "config.json"
+    if not cfg_path.is_file():
+        raise BenchError(f"--out: {out} holds no benchmark (no config.json)")
+    cfg = BenchConfig.from_dict(json.loads(cfg_path.read_text()))
+    return write_reports(out, cfg)
 
 
 def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool = False,

@@ -318,6 +318,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click.option("--workers", type=click.IntRange(min=1, max=512), default=1, show_default=True,
               help="Parallel worker processes (one pile, all targets, per task).")
 @click.option("--resume", is_flag=True, help="Complete an interrupted benchmark in --out (same config required).")
+@click.option("--report-only", is_flag=True,
+              help="Only (re)write the reports of --out from the trials finished so far (config from --out).")
 @click.option("--fidelity", type=click.Choice(["full", "local"]), default="full", show_default=True,  # = EpisodeConfig().fidelity
               help="Episode fidelity (see noodlesim.episode).")
 @click.option("--oracle-budget", type=click.IntRange(min=1), default=32, show_default=True,
@@ -329,10 +331,20 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @SECTION
 @SEGMENTS
 @PROGRESS
-def bench(policy, run_dir, targets, trials, out, seed, workers, resume, fidelity, oracle_budget, depths, pile_cache,
-          strips, section, segments, progress) -> None:
+def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_only, fidelity, oracle_budget, depths,
+          pile_cache, strips, section, segments, progress) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
-    from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
+    from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
+
+    if report_only:
+        try:
+            summary = report_bench(out)
+        except BenchError as e:
+            raise click.BadParameter(str(e), param_hint="--out") from e
+        o = summary["overall"]
+        click.echo(f"{summary['trials_done']}/{summary['trials_expected']} trials reported -> {out}"
+                   + (f"; MAE {o['mae_g']:.1f} g, within +/-10% {100 * o['within_10pct']:.0f}%" if o else ""))
+        return
 
     try:
         target_values = parse_targets(targets)

@@ -56,6 +56,13 @@ def test_bench_random_cli_end_to_end_and_resume(tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(out / "trials.csv")[cols], df[cols])
     r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), *TINY])
     assert r.exit_code == 2 and "--out" in r.output
+    # an interrupted run reports the trials it has
+    (out / "trials" / "T10-K00000.json").unlink()
+    r = CliRunner().invoke(main, ["bench", "--out", str(out), "--report-only"])
+    assert r.exit_code == 0 and "3/4 trials reported" in r.output, r.output
+    assert len(pd.read_csv(out / "trials.csv")) == 3 and json.loads((out / "summary.json").read_text())["trials_done"] == 3
+    r = CliRunner().invoke(main, ["bench", "--out", str(tmp_path / "nothing"), "--report-only"])
+    assert r.exit_code == 2 and "--out" in r.output
     r = CliRunner().invoke(main, ["bench", "--policy", "random", "--out", str(out), "--resume", "--seed", "1", *TINY])
     assert r.exit_code == 2 and "seed" in r.output
 
