@@ -66,12 +66,12 @@ def table1(summaries: dict[str, dict]) -> str:
     head = "| | " + " | ".join(f"{float(t):g} g" for t in targets) + " |"
     lines = [head, "|---" * (len(targets) + 1) + "|"]
     paper = {f"{float(t):g}": (m, sd) for t, m, sd in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G, PAPER_SD_G)}
-    lines.append("| Mean (paper) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[0]) for t in targets) + " |")
-    lines.append("| S.D. (paper) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[1]) for t in targets) + " |")
+    lines.append("| Mean (published) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[0]) for t in targets) + " |")
+    lines.append("| S.D. (published) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[1]) for t in targets) + " |")
     for name, s in summaries.items():
         pt = s["per_target"]
-        lines.append(f"| Mean ({name}) | " + " | ".join(_fmt(pt[t]["mean_g"]) for t in targets) + " |")
-        lines.append(f"| S.D. ({name}) | " + " | ".join(_fmt(pt[t]["sd_g"]) for t in targets) + " |")
+        lines.append(f"| Mean (ours, {name}) | " + " | ".join(_fmt(pt[t]["mean_g"]) for t in targets) + " |")
+        lines.append(f"| S.D. (ours, {name}) | " + " | ".join(_fmt(pt[t]["sd_g"]) for t in targets) + " |")
     return "\n".join(lines)
 
 
