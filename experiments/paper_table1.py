@@ -59,10 +59,7 @@ def _fmt(v, nd=1) -> str:
 
 def table1(summaries: dict[str, dict]) -> str:
     """Table 1 layout: one column per target, mean and SD rows per policy, the paper's beside them."""
-    targets = None
-    for s in summaries.values():
-        targets = sorted(s["per_target"], key=float)
-        break
+    targets = sorted(next(iter(summaries.values()))["per_target"], key=float)
     head = "| | " + " | ".join(f"{float(t):g} g" for t in targets) + " |"
     lines = [head, "|---" * (len(targets) + 1) + "|"]
     paper = {f"{float(t):g}": (m, sd) for t, m, sd in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G, PAPER_SD_G)}
@@ -123,7 +120,6 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
     budgets = {"oracle": f" (budget {args.oracle_budget})"}
     figure_all(bench_dirs, out / "figure5_all.png")
     info = json.loads((data / "meta" / "info.json").read_text())
-    n_rows = 0
     import pyarrow.parquet as pq
 
     shards = sorted((data / "data").glob("shard-*.parquet"))

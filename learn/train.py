@@ -379,11 +379,11 @@ def train_estimator(args) -> dict:
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
     # added to the dataset since the autoencoder ran (generation still going) go to training.
     ae_val_piles = None
-    if ae_saved and not saved and args.val_fraction is None and args.seed is None:
-        ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
-    elif saved and saved.get("split_from_autoencoder"):
+    if saved and saved.get("split_from_autoencoder"):
         ae_val_piles = saved["split_piles"]["val"]
     if ae_saved and not saved:
+        if args.val_fraction is None and args.seed is None:
+            ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
         for k in ("val_fraction", "seed"):
             if getattr(args, k) is None:
                 setattr(args, k, ae_saved["train"][k])

@@ -279,7 +279,9 @@ class OraclePolicy:
         self.depths_m = depths_m
         self.xy_step_m = xy_step_m
         self.width_step_mm = width_step_mm
-        self._cache: tuple[int, list] | None = None  # (id of the Episode, [(EpisodeResult, sim wall s)])
+        # (the Episode itself, [(EpisodeResult, sim wall s)]): holding the Episode, not its id(), so that a
+        # later pile's Episode allocated at a freed one's address can never match
+        self._cache: tuple[Any, list] | None = None
 
     def candidates(self, context: PolicyContext) -> np.ndarray:
         grid = candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
@@ -288,14 +290,14 @@ class OraclePolicy:
         return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]
 
     def _outcomes(self, context: PolicyContext) -> tuple[list, bool]:
-        if self._cache is not None and self._cache[0] == id(context.episode):
+        if self._cache is not None and self._cache[0] is context.episode:
             return self._cache[1], True
         outcomes = []
         for row in self.candidates(context):
             t0 = time.perf_counter()
             r = context.episode.run(row_action(row), keep_images=False)
             outcomes.append((r, time.perf_counter() - t0))
-        self._cache = (id(context.episode), outcomes)
+        self._cache = (context.episode, outcomes)
         return outcomes, False
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
