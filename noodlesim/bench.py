@@ -33,7 +33,7 @@ import numpy as np
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
-from noodlesim.policy import POLICIES, PolicyContext, default_depths_m, make_policy
+from noodlesim.policy import ORACLE_SEARCHES, POLICIES, PolicyContext, default_depths_m, make_policy
 
 BENCH_PILE_STREAM, BENCH_DECISION_STREAM = 2, 3
 PAPER_TARGETS_G = (10, 20, 30, 40, 50, 60, 70, 80)
@@ -59,6 +59,7 @@ class BenchConfig:
     fidelity: str = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
     oracle_budget: int = 32
     depths_m: tuple | None = None  # None: noodlesim.policy.default_depths_m
+    oracle_search: str = "adaptive"  # noodlesim.policy.ORACLE_SEARCHES
 
     def __post_init__(self) -> None:
         _check_choice("policy", self.policy, POLICIES)
@@ -74,6 +75,7 @@ class BenchConfig:
         _check_range("trials", self.trials, 1, 100_000, integer=True)
         _check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
         _check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
+        _check_choice("oracle_search", self.oracle_search, ORACLE_SEARCHES)
         self.scene_config()  # checks strips/section/segments
         if self.depths_m is not None:
             from noodlesim.action import ActionSpace
@@ -95,7 +97,7 @@ class BenchConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BenchConfig":
-        d = dict(d)
+        d = _upgrade_config(d)
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"]) if d.get("depths_m") is not None else None
         return cls(**d)
@@ -142,7 +144,7 @@ def _init_worker() -> None:
 def _policy(cfg: BenchConfig, estimator=None):
     """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
     in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
-    key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, id(estimator))
+    key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
     if _WORKER.get("policy_key") != key:
         if estimator is None and cfg.policy in ("paper", "tolerance"):
             import torch
@@ -154,7 +156,8 @@ def _policy(cfg: BenchConfig, estimator=None):
             torch.set_num_threads(1)
             estimator = WeightModel.from_run(cfg.run)
         depths = list(cfg.depths_m) if cfg.depths_m is not None else None
-        _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, depths, cfg.oracle_budget))
+        _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, depths, cfg.oracle_budget,
+                                                                   cfg.oracle_search))
     return _WORKER["policy"]
 
 
@@ -241,13 +244,22 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) ->
 
 
 # ----------------------------------------------------------------------------------------- driver
+def _upgrade_config(d: dict) -> dict:
+    """A config.json written before ``oracle_search`` existed: its oracle searched at random, and the other
+    policies never read the field (so they resume under the current default)."""
+    d = dict(d)
+    if "oracle_search" not in d:
+        d["oracle_search"] = "random" if d.get("policy") == "oracle" else BenchConfig.oracle_search
+    return d
+
+
 def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     if cfg_path.is_file():
         if not resume:
             raise BenchError(f"--out: {out} already holds a benchmark (pass --resume to complete it)")
-        old = json.loads(cfg_path.read_text())
+        old = _upgrade_config(json.loads(cfg_path.read_text()))
         if old != cfg.to_dict():
             diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
             raise BenchError(f"--resume: {out} was made with another config (differs in: {', '.join(diff)})")
@@ -387,7 +399,11 @@ def table_markdown(summary: dict) -> str:
     cfg = summary["config"]
     per = summary["per_target"]
     keys = list(per)
-    budget = f", oracle budget {cfg['oracle_budget']} simulated candidates" if cfg["policy"] == "oracle" else ""
+    search = cfg.get("oracle_search", "random")
+    budget = (f", oracle budget {cfg['oracle_budget']} simulated candidates per decision ({search} search"
+              + (": half a width x depth stratified design shared by a pile's targets, half directed at the target"
+                 if search == "adaptive" else ": a random subset of the grid, shared by a pile's targets")
+              + ")") if cfg["policy"] == "oracle" else ""
     lines = [f"Policy `{cfg['policy']}`{budget}; {cfg['trials']} trials per target on held-out piles "
              f"({cfg['strips']} strips, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
              f"{summary['trials_done']}/{summary['trials_expected']} trials done.", "",

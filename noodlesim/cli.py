@@ -324,6 +324,9 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
               help="Episode fidelity (see noodlesim.episode).")
 @click.option("--oracle-budget", type=click.IntRange(min=1), default=32, show_default=True,
               help="Simulated candidates per oracle decision.")
+@click.option("--oracle-search", type=click.Choice(["adaptive", "random"]), default="adaptive", show_default=True,
+              help="adaptive: half the budget a width x depth stratified design shared by a pile's targets, half "
+              "a search directed at the target; random: a random subset of the candidate grid.")
 @click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over 2.5-45 mm).")
 @click.option("--pile-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory of settled benchmark piles shared between runs on the same --seed (saves ~30 s a pile).")
@@ -331,8 +334,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @SECTION
 @SEGMENTS
 @PROGRESS
-def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_only, fidelity, oracle_budget, depths,
-          pile_cache, strips, section, segments, progress) -> None:
+def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_only, fidelity, oracle_budget,
+          oracle_search, depths, pile_cache, strips, section, segments, progress) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
 
@@ -362,7 +365,8 @@ def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_o
     try:
         cfg = BenchConfig(policy=policy, run=str(run_dir) if run_dir else None, targets_g=target_values,
                           trials=trials, seed=seed, strips=strips, section=section, segments=segments,
-                          fidelity=fidelity, oracle_budget=oracle_budget, depths_m=depth_values)
+                          fidelity=fidelity, oracle_budget=oracle_budget, depths_m=depth_values,
+                          oracle_search=oracle_search)
     except ConfigError as e:
         hint = {"targets": "--targets", "depths": "--depths", "run": "--run", "trials": "--trials",
                 "oracle_budget": "--oracle-budget"}.get(str(e).split(":", 1)[0], _option_for(str(e)))

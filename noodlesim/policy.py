@@ -12,9 +12,10 @@ Every policy answers ``choose(target_g, frame, context) -> Decision``:
   probability underflows to 0).
 - ``random`` (:class:`RandomPolicy`): the dataset's uniform random action
   (:func:`noodlesim.dataset.generate.sample_action`).
-- ``oracle`` (:class:`OraclePolicy`): runs up to ``budget`` grid candidates (a seeded random subset) in
-  simulation from the pile's snapshot and keeps the one whose lifted mass is closest to the target;
-  the practical limit of any action-selection policy over that grid and budget.
+- ``oracle`` (:class:`OraclePolicy`): runs up to ``budget`` grid candidates in simulation from the
+  pile's snapshot (half a width x depth stratified design shared by the pile's targets, half a search
+  directed at the target; or a seeded random subset) and keeps the one whose lifted mass is closest
+  to the target: the practical limit of any action-selection policy over that grid and budget.
 
 Each candidate position's crop is cut once from the frame (:func:`noodlesim.rendering.crop_rgbd`) and
 encoded once; all its (width, depth) actions are scored in one batch. The estimator is any object
@@ -259,73 +260,177 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
         return int(np.argmax(obj))
 
 
-class OraclePolicy:
-    """Simulates up to ``budget`` grid candidates (seeded random subset) from the pile's snapshot and keeps
-    the one whose lifted mass is closest to the target (flagged episodes are never chosen unless every
-    tried one is flagged).
+ORACLE_SEARCHES = ("adaptive", "random")
+# The directed search stops this close to the target: about half a strip (a default strip weighs 2.76 g,
+# so picked masses come in steps of it and a closer hit than ~1.4 g is mostly luck), or 3% of the target.
+ORACLE_GOOD_ENOUGH_G = 1.5
+ORACLE_GOOD_ENOUGH_REL = 0.03
 
-    The outcomes are cached per open Episode (one pile's snapshot): the first decision on a pile draws
-    and simulates the candidates with its context's seed, and later decisions on the same pile (other
-    targets) choose among the same simulated outcomes. An episode is a deterministic function of
-    (snapshot, action), so this is what re-simulating them would give, at 1/len(targets) of the cost."""
+
+class OraclePolicy:
+    """Simulates up to ``budget`` grid candidates from the pile's snapshot and keeps the one whose lifted
+    mass is closest to the target (flagged episodes are never chosen unless every tried one is flagged).
+
+    ``search="random"``: a seeded random subset of ``budget`` grid candidates, the same for every
+    target of a pile. ``search="adaptive"`` (default): half the budget (rounded up) is a design shared by
+    the pile's targets, stratified over the grid's width and depth levels (a Latin hypercube: every
+    width stratum and every depth stratum gets one candidate, at a random position where the fingers
+    fit); the other half is spent per target on a directed search: from the closest outcome so far it
+    steps the width and depth one grid level (two while the error exceeds half the target) towards more
+    mass when the pick was too light and towards less when too heavy, diagonal first, then each axis
+    alone, then the same action 1 cm aside; it stops early once within 1.5 g (about half a strip) or 3%
+    of the target. The only
+    prior is that a wider, deeper grasp lifts more on average; every candidate is a grid action.
+
+    Outcomes are cached per open Episode (one pile's snapshot): the shared design is simulated by the
+    pile's first decision and reused by later ones. A target's directed search uses the design and its
+    own steps only, never another target's, so a decision is a function of (snapshot, seed, target)
+    alone and an interrupted benchmark resumes to the same result. An episode is a deterministic
+    function of (snapshot, action), so reusing the design is what re-simulating it would give."""
 
     name = "oracle"
 
     def __init__(self, budget: int = 32, depths_m: list[float] | None = None, xy_step_m: float = 0.01,
-                 width_step_mm: float = 2.5):
+                 width_step_mm: float = 2.5, search: str = "adaptive"):
         if budget < 1:
             raise PolicyError(f"--oracle-budget: must be >= 1, got {budget}")
+        if search not in ORACLE_SEARCHES:
+            raise PolicyError(f"--oracle-search: must be one of {', '.join(ORACLE_SEARCHES)}, got {search!r}")
         self.budget = budget
         self.depths_m = depths_m
         self.xy_step_m = xy_step_m
         self.width_step_mm = width_step_mm
-        # (the Episode itself, [(EpisodeResult, sim wall s)]): holding the Episode, not its id(), so that a
-        # later pile's Episode allocated at a freed one's address can never match
-        self._cache: tuple[Any, list] | None = None
+        self.search = search
+        # (the Episode itself, {action row: (EpisodeResult, sim wall s)}, design rows): holding the Episode,
+        # not its id(), so that a later pile's Episode allocated at a freed one's address can never match
+        self._cache: tuple[Any, dict, list] | None = None
+
+    @property
+    def design_size(self) -> int:
+        return self.budget if self.search == "random" else (self.budget + 1) // 2
+
+    def _grid(self, context: PolicyContext) -> np.ndarray:
+        return candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
 
     def candidates(self, context: PolicyContext) -> np.ndarray:
-        grid = candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
+        """The shared design of a pile: ``design_size`` grid rows drawn with the context's seed."""
+        grid = self._grid(context)
         rng = np.random.default_rng(context.seed)
-        k = min(self.budget, len(grid))
-        return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]
+        k = min(self.design_size, len(grid))
+        if self.search == "random":
+            return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]
+        widths, depths = np.unique(grid[:, WIDTH]), np.unique(grid[:, DEPTH])
+        # Latin hypercube over the (width, depth) levels: stratum k of each axis gets one candidate
+        u_w = (rng.permutation(k) + rng.random(k)) / k
+        u_d = (rng.permutation(k) + rng.random(k)) / k
+        rows, taken = [], set()
+        for fw, fd in zip(u_w, u_d):
+            w = widths[min(int(fw * len(widths)), len(widths) - 1)]
+            d = depths[min(int(fd * len(depths)), len(depths) - 1)]
+            options = np.flatnonzero((grid[:, WIDTH] == w) & (grid[:, DEPTH] == d))
+            options = [i for i in options if i not in taken] or [i for i in range(len(grid)) if i not in taken]
+            i = int(options[rng.integers(len(options))])
+            taken.add(i)
+            rows.append(grid[i])
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
-    def _outcomes(self, context: PolicyContext) -> tuple[list, bool]:
-        if self._cache is not None and self._cache[0] is context.episode:
-            return self._cache[1], True
-        outcomes = []
-        for row in self.candidates(context):
+    def _simulate(self, context: PolicyContext, outcomes: dict, row) -> tuple:
+        key = tuple(float(v) for v in row)
+        if key not in outcomes:
             t0 = time.perf_counter()
             r = context.episode.run(row_action(row), keep_images=False)
-            outcomes.append((r, time.perf_counter() - t0))
-        self._cache = (context.episode, outcomes)
-        return outcomes, False
+            outcomes[key] = (r, time.perf_counter() - t0)
+        return outcomes[key]
+
+    def _design(self, context: PolicyContext) -> tuple[dict, list, bool]:
+        if self._cache is not None and self._cache[0] is context.episode:
+            return self._cache[1], self._cache[2], True
+        outcomes: dict = {}
+        design = [tuple(float(v) for v in row) for row in self.candidates(context)]
+        for row in design:
+            self._simulate(context, outcomes, row)
+        self._cache = (context.episode, outcomes, design)
+        return outcomes, design, False
+
+    @staticmethod
+    def _ok(r) -> bool:
+        return not r.flagged and math.isfinite(float(r.lifted_mass_g))
+
+    def _next_row(self, grid_index: dict, widths, depths, best_row, direction: int, step: int, tried: set, context):
+        """The first untried grid neighbour of ``best_row`` in the search order, or None."""
+        x, y, w, d = best_row
+        iw, idp = int(np.searchsorted(widths, w)), int(np.searchsorted(depths, d))
+        moves = [(direction * step, direction * step), (0, direction * step), (direction * step, 0)]
+        if step > 1:
+            moves += [(direction, direction), (0, direction), (direction, 0)]
+        proposals = []
+        for dw, dd in moves:
+            jw, jd = iw + dw, idp + dd
+            if 0 <= jw < len(widths) and 0 <= jd < len(depths):
+                proposals.append((x, y, float(widths[jw]), float(depths[jd])))
+        s = self.xy_step_m
+        proposals += [(x + s, y, w, d), (x - s, y, w, d), (x, y + s, w, d), (x, y - s, w, d)]
+        for px, py, pw, pd in proposals:
+            hx, hy = context.action_space.xy_limits_m(context.bin, pw)
+            kx, ky = math.floor(hx / s + 1e-9), math.floor(hy / s + 1e-9)
+            # a wider grasp may not fit at that centre: the nearest grid centre where it does
+            px = round(min(max(px, -kx * s), kx * s), 6)
+            py = round(min(max(py, -ky * s), ky * s), 6)
+            key = (px, py, pw, pd)
+            if key in grid_index and key not in tried:
+                return key
+        return None
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
         if context.episode is None:
             raise PolicyError("oracle: needs context.episode (an open Episode on the pile's snapshot)")
         t0 = time.perf_counter()
-        outcomes, cached = self._outcomes(context)
+        outcomes, design, cached = self._design(context)
+        mine = list(design)
+        sim_wall = sum(outcomes[k][1] for k in design) if cached else 0.0
+        if self.search == "adaptive":
+            grid = self._grid(context)
+            grid_index = {tuple(float(v) for v in row) for row in grid}
+            widths, depths = np.unique(grid[:, WIDTH]), np.unique(grid[:, DEPTH])
+            for _ in range(self.budget - len(design)):
+                ok = [k for k in mine if self._ok(outcomes[k][0])]
+                if not ok:
+                    break
+                best = min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))
+                mass = float(outcomes[best][0].lifted_mass_g)
+                err = mass - target_g
+                if abs(err) <= max(ORACLE_GOOD_ENOUGH_G, ORACLE_GOOD_ENOUGH_REL * target_g):
+                    break
+                step = 2 if abs(err) > 0.5 * target_g else 1
+                row = self._next_row(grid_index, widths, depths, best, 1 if err < 0 else -1, step, set(mine), context)
+                if row is None:
+                    break
+                fresh = row not in outcomes
+                r, w = self._simulate(context, outcomes, row)
+                mine.append(row)
+                sim_wall += 0.0 if fresh else w  # fresh ones are inside this call's own wall time
         best, best_err, tried = None, math.inf, []
-        for r, _ in outcomes:
+        for k in mine:
+            r = outcomes[k][0]
             lifted = float(r.lifted_mass_g)
-            ok = not r.flagged and math.isfinite(lifted)
             tried.append((r.action, lifted, bool(r.flagged)))
-            err = abs(lifted - target_g) if ok else math.inf
+            err = abs(lifted - target_g) if self._ok(r) else math.inf
             if best is None or err < best_err:
                 best, best_err = r, err
-        # wall time per decision: the simulations it needed, whether or not an earlier target paid them
-        wall = (time.perf_counter() - t0) + (sum(w for _, w in outcomes) if cached else 0.0)
+        # wall time per decision: the simulations it used, whether or not an earlier target paid them
+        wall = (time.perf_counter() - t0) + sim_wall
         return Decision(action=best.action, predicted_mean_g=math.nan, predicted_std_g=math.nan,
                         n_candidates=len(tried), wall_s=wall,
                         objective=-best_err, result=best, tried=tried)
 
 
-def make_policy(name: str, estimator=None, depths_m=None, oracle_budget: int = 32) -> Policy:
+def make_policy(name: str, estimator=None, depths_m=None, oracle_budget: int = 32,
+                oracle_search: str = "adaptive") -> Policy:
     """A policy by name; ``paper`` and ``tolerance`` need an estimator (WeightModel interface)."""
     if name == "random":
         return RandomPolicy()
     if name == "oracle":
-        return OraclePolicy(oracle_budget, depths_m)
+        return OraclePolicy(oracle_budget, depths_m, search=oracle_search)
     if name in ("paper", "tolerance"):
         if estimator is None:
             raise PolicyError(f"--run: the {name!r} policy needs an estimator run")

@@ -115,7 +115,9 @@ def test_bench_oracle_and_parallel_workers(tmp_path):
     r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "o1")])
     assert r.exit_code == 0, r.output
     df, s = _check_outputs(tmp_path / "o1", policy="oracle")
-    assert df["n_candidates"].eq(3).all() and "oracle budget 3" in (tmp_path / "o1" / "table.md").read_text()
+    # adaptive search (default): 2 shared design candidates + up to 1 directed step per decision
+    assert df["n_candidates"].between(2, 3).all() and "oracle budget 3" in (tmp_path / "o1" / "table.md").read_text()
+    assert "adaptive search" in (tmp_path / "o1" / "table.md").read_text()
     r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "o2"), "--workers", "2"])
     assert r.exit_code == 0, r.output
     cols = ["target_g", "trial", "pile_seed", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g"]

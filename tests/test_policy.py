@@ -162,12 +162,17 @@ def test_random_policy_is_seeded_and_valid():
         make_policy("greedy")
 
 
-def test_oracle_never_worse_than_what_it_tried(episode):
-    oracle = OraclePolicy(budget=4)
+@pytest.mark.parametrize("search", ["random", "adaptive"])
+def test_oracle_never_worse_than_what_it_tried(episode, search):
+    oracle = OraclePolicy(budget=4, search=search)
     ctx = PolicyContext(seed=11, episode=episode)
     target = 3.0
     d = oracle.choose(target, episode.frame, ctx)
-    assert d.n_candidates == len(d.tried) == 4
+    if search == "random":
+        assert d.n_candidates == len(d.tried) == 4
+    else:  # 2 shared design candidates, then up to 2 directed steps (fewer if within 2% or none is left)
+        assert 2 <= d.n_candidates == len(d.tried) <= 4
+        assert len({(a.x_m, a.y_m, a.width_mm, a.depth_m) for a, _, _ in d.tried}) == len(d.tried)
     grid = {tuple(r) for r in candidate_grid()}
     for action, lifted, flagged in d.tried:
         assert (action.x_m, action.y_m, action.width_mm, action.depth_m) in grid
@@ -176,3 +181,67 @@ def test_oracle_never_worse_than_what_it_tried(episode):
     assert d.action == d.result.action
     with pytest.raises(PolicyError, match="episode"):
         oracle.choose(target, episode.frame, PolicyContext())
+
+
+class _MonotonePile:
+    """Stands in for an Episode: lifted mass grows with width and depth (and a little with x), no noise.
+    Counts the simulations it is asked for."""
+
+    def __init__(self):
+        self.runs = []
+
+    @staticmethod
+    def mass(a):
+        return max(0.0, (a.width_mm - 40.0) * 1000.0 * a.depth_m / 10.0 + 20.0 * a.x_m)
+
+    def run(self, action, keep_images=False):
+        from types import SimpleNamespace
+
+        self.runs.append(action)
+        return SimpleNamespace(action=action, lifted_mass_g=self.mass(action), flagged=False)
+
+
+def test_adaptive_oracle_design_is_a_latin_hypercube_over_width_and_depth():
+    oracle = OraclePolicy(budget=16, search="adaptive")
+    rows = oracle.candidates(PolicyContext(seed=5))
+    assert len(rows) == oracle.design_size == 8
+    widths = np.unique(candidate_grid()[:, 2])
+    depths = np.unique(candidate_grid()[:, 3])
+    # one candidate in each eighth of the width range and of the depth range: the i-th smallest level
+    # index lies in the i-th stratum [floor(i L / 8), floor((i + 1) L / 8)] of the L levels
+    for levels, values in ((widths, rows[:, 2]), (depths, rows[:, 3])):
+        idx = np.sort(np.searchsorted(levels, values))
+        n = len(levels)
+        for i, j in enumerate(idx):
+            assert (i * n) // 8 <= j <= min(((i + 1) * n) // 8, n - 1), (levels, values)
+    grid = {tuple(r) for r in candidate_grid()}
+    assert all(tuple(r) in grid for r in rows)
+    np.testing.assert_array_equal(rows, oracle.candidates(PolicyContext(seed=5)))
+
+
+def test_adaptive_oracle_search_beats_its_design_and_shares_only_the_design():
+    pile = _MonotonePile()
+    ctx = PolicyContext(seed=3, episode=pile)
+    oracle = OraclePolicy(budget=16, search="adaptive")
+    design_err = {}
+    decisions = {}
+    for target in (10.0, 40.0, 80.0):
+        d = oracle.choose(target, None, ctx)
+        decisions[target] = d
+        design = d.tried[:8]
+        design_err[target] = min(abs(m - target) for _, m, _ in design)
+        assert abs(d.result.lifted_mass_g - target) <= design_err[target]
+        assert d.n_candidates <= 16
+        assert all(abs(m - target) >= abs(d.result.lifted_mass_g - target) for _, m, _ in d.tried)
+    # the directed steps reach the target where the design alone did not
+    assert sum(abs(decisions[t].result.lifted_mass_g - t) for t in decisions) < 0.5 * sum(design_err.values())
+    # the design was simulated once for the three targets
+    assert len(pile.runs) <= 8 + 3 * 8 and sum(1 for a in pile.runs if a in [x for x, _, _ in decisions[10.0].tried[:8]]) == 8
+    # a decision depends on (snapshot, seed, target) only: a fresh oracle asked for 80 g alone agrees
+    alone = OraclePolicy(budget=16, search="adaptive").choose(80.0, None, PolicyContext(seed=3, episode=_MonotonePile()))
+    assert alone.action == decisions[80.0].action and alone.tried == decisions[80.0].tried
+
+
+def test_oracle_search_is_checked():
+    with pytest.raises(PolicyError, match="--oracle-search"):
+        OraclePolicy(budget=4, search="greedy")
