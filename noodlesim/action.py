@@ -23,13 +23,16 @@ class ActionError(ValueError):
 
 @dataclass(frozen=True)
 class ActionSpace:
-    """Allowed ranges. Paper: width 30-80 mm. The paper gives no depth range: 2.5-45 mm here, so the
-    deepest grasps reach the lower part of the default ~55 mm pile and lift up to ~90 g (80 g target)."""
+    """Allowed ranges. Paper: width 30-80 mm. The paper's depth range is garbled (read as 2.5-20 mm, see
+    noodlesim.policy); our default pile is ~68 mm deep (90th-percentile surface), so depth runs 2.5-55 mm
+    here. With 45 mm (noodlesim 0.1) random grasps lifted at most 63 g in 550 samples and 1 in 550
+    landed in 60-80 g; the same wide grasps 60 mm deep lifted 66-127 g, so 55 mm keeps the paper's
+    80 g target well inside the reachable range (see README, Grasp episodes)."""
 
     width_min_mm: float = 30.0
     width_max_mm: float = 80.0
     depth_min_m: float = 0.0025
-    depth_max_m: float = 0.045
+    depth_max_m: float = 0.055
     # The finger circle must stay this far inside the bin walls (m).
     wall_margin_m: float = 0.002
 

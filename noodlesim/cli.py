@@ -327,7 +327,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click.option("--oracle-search", type=click.Choice(["adaptive", "random"]), default="adaptive", show_default=True,
               help="adaptive: half the budget a width x depth stratified design shared by a pile's targets, half "
               "a search directed at the target; random: a random subset of the candidate grid.")
-@click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over 2.5-45 mm).")
+@click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over the action space's 2.5-55 mm).")
 @click.option("--pile-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory of settled benchmark piles shared between runs on the same --seed (saves ~30 s a pile).")
 @STRIPS

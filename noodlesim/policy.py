@@ -26,8 +26,8 @@ the first two). This module needs no torch.
 
 Depth grid: the paper's text gives a garbled depth range ("0.025 to 0.020 m with a 0.025 m step", read
 as 2.5-20 mm every 2.5 mm: 8 levels, 21 x 8 = 168 width x depth actions per position). Our piles are
-deeper (``ActionSpace`` allows 2.5-45 mm), so the default :func:`default_depths_m` keeps the paper's
-2.5 mm step over the configured action space's depth range (2.5-45 mm: 18 levels). ``--depths`` sets
+deeper (``ActionSpace`` allows 2.5-55 mm), so the default :func:`default_depths_m` keeps the paper's
+2.5 mm step over the configured action space's depth range (2.5-55 mm: 22 levels). ``--depths`` sets
 any other list.
 """
 
@@ -61,7 +61,7 @@ def _steps(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def default_depths_m(space: ActionSpace | None = None, step_m: float = 0.0025) -> list[float]:
-    """The paper's 2.5 mm depth step over the action space's depth range (2.5-45 mm: 18 levels)."""
+    """The paper's 2.5 mm depth step over the action space's depth range (2.5-55 mm: 22 levels)."""
     space = space or ActionSpace()
     return [round(float(d), 6) for d in _steps(space.depth_min_m, space.depth_max_m, step_m)]
 

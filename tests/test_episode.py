@@ -81,7 +81,7 @@ def test_empty_spot_lifts_nothing_by_both_measures():
 @pytest.mark.parametrize("action, field", [
     (Action(0.0, 0.0, 20.0, 0.01), "width_mm"),
     (Action(0.0, 0.0, 85.0, 0.01), "width_mm"),
-    (Action(0.0, 0.0, 50.0, 0.05), "depth_m"),
+    (Action(0.0, 0.0, 50.0, 0.06), "depth_m"),
     (Action(0.0, 0.0, 50.0, -0.01), "depth_m"),
     (Action(0.09, 0.0, 50.0, 0.01), "x_m"),
     (Action(0.0, -0.07, 80.0, 0.01), "y_m"),

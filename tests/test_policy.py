@@ -68,7 +68,7 @@ def test_candidate_grid_matches_the_paper():
     widths = np.unique(grid[:, 2])
     assert np.allclose(widths, 30 + 2.5 * np.arange(21)) and widths[-1] == 80.0
     depths = default_depths_m(space)
-    assert np.allclose(depths, 0.0025 * np.arange(1, 19)) and depths[-1] == pytest.approx(0.045)
+    assert np.allclose(depths, 0.0025 * np.arange(1, 23)) and depths[-1] == pytest.approx(space.depth_max_m) == 0.055
     assert np.allclose(np.unique(grid[:, 3]), depths)
     # x and y every 1 cm, every feasible multiple present for each width, and only feasible ones
     for w in widths:
