@@ -58,7 +58,9 @@ class BenchConfig:
     segments: int = StripConfig().segments
     fidelity: str = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
     oracle_budget: int = 32
-    depths_m: tuple | None = None  # None: noodlesim.policy.default_depths_m
+    # None resolves to noodlesim.policy.default_depths_m() at construction, so config.json holds the
+    # depths a run really used and a resume under another default action space is refused
+    depths_m: tuple | None = None
     oracle_search: str = "adaptive"  # noodlesim.policy.ORACLE_SEARCHES
 
     def __post_init__(self) -> None:
@@ -77,6 +79,8 @@ class BenchConfig:
         _check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
         _check_choice("oracle_search", self.oracle_search, ORACLE_SEARCHES)
         self.scene_config()  # checks strips/section/segments
+        if self.depths_m is None:
+            object.__setattr__(self, "depths_m", tuple(default_depths_m()))
         if self.depths_m is not None:
             from noodlesim.action import ActionSpace
 
@@ -248,6 +252,9 @@ def _upgrade_config(d: dict) -> dict:
     """A config.json written before ``oracle_search`` existed: its oracle searched at random, and the other
     policies never read the field (so they resume under the current default)."""
     d = dict(d)
+    if d.get("depths_m") is None:
+        # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
+        d["depths_m"] = [round(0.0025 * i, 6) for i in range(1, 19)]
     if "oracle_search" not in d:
         d["oracle_search"] = "random" if d.get("policy") == "oracle" else BenchConfig.oracle_search
     return d

@@ -146,3 +146,18 @@ def test_bench_paper_policy_with_a_trained_run(tmp_path, tiny_run):
     df, s = _check_outputs(out, policy="paper")
     assert np.isfinite(df["predicted_mean_g"]).all() and (df["predicted_std_g"] > 0).all()
     assert set(df["depth_m"]) <= {0.005, 0.015}
+
+
+def test_a_config_of_noodlesim_0_1_upgrades_and_refuses_a_resume_under_other_depths(tmp_path):
+    from noodlesim.bench import BenchConfig, BenchError, prepare
+
+    old = BenchConfig(policy="oracle", oracle_budget=16).to_dict()
+    del old["oracle_search"]
+    old["depths_m"] = None  # 0.1 wrote null for its default 2.5-45 mm grid
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.oracle_search == "random" and cfg.depths_m[-1] == pytest.approx(0.045) and len(cfg.depths_m) == 18
+    prepare(tmp_path, cfg, resume=True)  # the same run resumes
+    with pytest.raises(BenchError, match="depths_m"):
+        prepare(tmp_path, BenchConfig(policy="oracle", oracle_budget=16, oracle_search="random"), resume=True)
+    assert BenchConfig(policy="random").depths_m[-1] == pytest.approx(0.055)  # None resolves to the current default grid
