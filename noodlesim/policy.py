@@ -356,30 +356,17 @@ class OraclePolicy:
     def _ok(r) -> bool:
         return not r.flagged and math.isfinite(float(r.lifted_mass_g))
 
-    def _next_row(self, grid_index: dict, widths, depths, best_row, direction: int, step: int, tried: set, context):
-        """The first untried grid neighbour of ``best_row`` in the search order, or None."""
-        x, y, w, d = best_row
-        iw, idp = int(np.searchsorted(widths, w)), int(np.searchsorted(depths, d))
-        moves = [(direction * step, direction * step), (0, direction * step), (direction * step, 0)]
-        if step > 1:
-            moves += [(direction, direction), (0, direction), (direction, 0)]
-        proposals = []
-        for dw, dd in moves:
-            jw, jd = iw + dw, idp + dd
-            if 0 <= jw < len(widths) and 0 <= jd < len(depths):
-                proposals.append((x, y, float(widths[jw]), float(depths[jd])))
-        s = self.xy_step_m
-        proposals += [(x + s, y, w, d), (x - s, y, w, d), (x, y + s, w, d), (x, y - s, w, d)]
-        for px, py, pw, pd in proposals:
-            hx, hy = context.action_space.xy_limits_m(context.bin, pw)
-            kx, ky = math.floor(hx / s + 1e-9), math.floor(hy / s + 1e-9)
-            # a wider grasp may not fit at that centre: the nearest grid centre where it does
-            px = round(min(max(px, -kx * s), kx * s), 6)
-            py = round(min(max(py, -ky * s), ky * s), 6)
-            key = (px, py, pw, pd)
-            if key in grid_index and key not in tried:
-                return key
-        return None
+    @staticmethod
+    def _diagonal_row(t: float, x: float, y: float, widths, depths, context: PolicyContext, xy_step_m: float):
+        """The grid action at fraction ``t`` of the way from (narrowest, shallowest) to (widest, deepest),
+        centred at the grid position nearest (x, y) where the fingers fit at that width."""
+        w = float(widths[min(int(round(t * (len(widths) - 1))), len(widths) - 1)])
+        d = float(depths[min(int(round(t * (len(depths) - 1))), len(depths) - 1)])
+        hx, hy = context.action_space.xy_limits_m(context.bin, w)
+        kx, ky = math.floor(hx / xy_step_m + 1e-9), math.floor(hy / xy_step_m + 1e-9)
+        px = round(min(max(round(x / xy_step_m), -kx), kx) * xy_step_m, 6)
+        py = round(min(max(round(y / xy_step_m), -ky), ky) * xy_step_m, 6)
+        return (px, py, w, d)
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
         if context.episode is None:
@@ -392,23 +379,37 @@ class OraclePolicy:
             grid = self._grid(context)
             grid_index = {tuple(float(v) for v in row) for row in grid}
             widths, depths = np.unique(grid[:, WIDTH]), np.unique(grid[:, DEPTH])
+            good = max(ORACLE_GOOD_ENOUGH_G, ORACLE_GOOD_ENOUGH_REL * target_g)
+            ok = [k for k in design if self._ok(outcomes[k][0])]
+            # the search runs at the position of the design's closest outcome (the bin centre if none)
+            x0, y0 = (min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))[:2]
+                      if ok else (0.0, 0.0))
+            lo, hi = (0.0, 0.0), None  # (t, mass): the narrowest, shallowest grasp is taken to lift ~0 g
+            t = 1.0  # first the widest, deepest grasp: is the target reachable here at all?
             for _ in range(self.budget - len(design)):
-                ok = [k for k in mine if self._ok(outcomes[k][0])]
-                if not ok:
+                if any(abs(float(outcomes[k][0].lifted_mass_g) - target_g) <= good
+                       for k in mine if self._ok(outcomes[k][0])):
                     break
-                best = min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))
-                mass = float(outcomes[best][0].lifted_mass_g)
-                err = mass - target_g
-                if abs(err) <= max(ORACLE_GOOD_ENOUGH_G, ORACLE_GOOD_ENOUGH_REL * target_g):
-                    break
-                step = 2 if abs(err) > 0.5 * target_g else 1
-                row = self._next_row(grid_index, widths, depths, best, 1 if err < 0 else -1, step, set(mine), context)
-                if row is None:
-                    break
+                row = self._diagonal_row(t, x0, y0, widths, depths, context, self.xy_step_m)
+                if row in mine or row not in grid_index:
+                    break  # the bracket has shrunk below the grid's resolution
                 fresh = row not in outcomes
                 r, w = self._simulate(context, outcomes, row)
                 mine.append(row)
                 sim_wall += 0.0 if fresh else w  # fresh ones are inside this call's own wall time
+                if not self._ok(r):
+                    break
+                m = float(r.lifted_mass_g)
+                if m < target_g:
+                    lo = max(lo, (t, m))
+                    if hi is None:
+                        break  # even the widest, deepest grasp here lifts too little
+                else:
+                    hi = (t, m) if hi is None or t < hi[0] else hi
+                # regula falsi inside the bracket, kept off its ends (outcomes come in whole strips)
+                (t_lo, m_lo), (t_hi, m_hi) = lo, hi
+                frac = (target_g - m_lo) / (m_hi - m_lo) if m_hi > m_lo else 0.5
+                t = t_lo + min(max(frac, 0.15), 0.85) * (t_hi - t_lo)
         best, best_err, tried = None, math.inf, []
         for k in mine:
             r = outcomes[k][0]
