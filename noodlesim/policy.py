@@ -406,10 +406,9 @@ class OraclePolicy:
                         break  # even the widest, deepest grasp here lifts too little
                 else:
                     hi = (t, m) if hi is None or t < hi[0] else hi
-                # regula falsi inside the bracket, kept off its ends (outcomes come in whole strips)
-                (t_lo, m_lo), (t_hi, m_hi) = lo, hi
-                frac = (target_g - m_lo) / (m_hi - m_lo) if m_hi > m_lo else 0.5
-                t = t_lo + min(max(frac, 0.15), 0.85) * (t_hi - t_lo)
+                # bisection: the mass along the diagonal is ~0 for half of it and then rises steeply,
+                # so a secant step (tried first) crept up from the light end by its minimum step
+                t = 0.5 * (lo[0] + hi[0])
         best, best_err, tried = None, math.inf, []
         for k in mine:
             r = outcomes[k][0]
