@@ -368,6 +368,29 @@ class OraclePolicy:
         py = round(min(max(round(y / xy_step_m), -ky), ky) * xy_step_m, 6)
         return (px, py, w, d)
 
+    def _fit(self, x: float, y: float, w: float, d: float, context: PolicyContext) -> tuple:
+        """(x, y, w, d) with the centre moved to the nearest grid position where width w fits."""
+        s = self.xy_step_m
+        hx, hy = context.action_space.xy_limits_m(context.bin, w)
+        kx, ky = math.floor(hx / s + 1e-9), math.floor(hy / s + 1e-9)
+        return (round(min(max(round(x / s), -kx), kx) * s, 6), round(min(max(round(y / s), -ky), ky) * s, 6),
+                float(w), float(d))
+
+    def _refinements(self, lo_row, hi_row, mine, outcomes, target_g, grid_index, context) -> list:
+        """Once adjacent diagonal grasps bracket the target: the two mixes between them (the wider one
+        shallower, the narrower one deeper), then the closest outcome's grasp 1 cm aside in x and y (the
+        pile differs there; outcomes vary by strips from spot to spot)."""
+        out = []
+        if lo_row is not None and hi_row is not None:
+            out += [self._fit(hi_row[0], hi_row[1], hi_row[2], lo_row[3], context),
+                    self._fit(lo_row[0], lo_row[1], lo_row[2], hi_row[3], context)]
+        ok = [k for k in mine if self._ok(outcomes[k][0])]
+        if ok:
+            x, y, w, d = min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))
+            s = self.xy_step_m
+            out += [self._fit(x + dx, y + dy, w, d, context) for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s))]
+        return [r for r in out if r in grid_index]
+
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
         if context.episode is None:
             raise PolicyError("oracle: needs context.episode (an open Episode on the pile's snapshot)")
@@ -384,28 +407,43 @@ class OraclePolicy:
             # the search runs at the position of the design's closest outcome (the bin centre if none)
             x0, y0 = (min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))[:2]
                       if ok else (0.0, 0.0))
-            lo, hi = (0.0, 0.0), None  # (t, mass): the narrowest, shallowest grasp is taken to lift ~0 g
+            # (t, mass, row): the narrowest, shallowest grasp is taken to lift ~0 g (row None: not simulated)
+            lo, hi = (0.0, 0.0, None), None
             t = 1.0  # first the widest, deepest grasp: is the target reachable here at all?
+            stalled: list = []  # refinements once the bracket is below the diagonal's resolution
+            refining = False
             for _ in range(self.budget - len(design)):
                 if any(abs(float(outcomes[k][0].lifted_mass_g) - target_g) <= good
                        for k in mine if self._ok(outcomes[k][0])):
                     break
-                row = self._diagonal_row(t, x0, y0, widths, depths, context, self.xy_step_m)
-                if row in mine or row not in grid_index:
-                    break  # the bracket has shrunk below the grid's resolution
+                row = None
+                if not refining:
+                    row = self._diagonal_row(t, x0, y0, widths, depths, context, self.xy_step_m)
+                    if row in mine or row not in grid_index:
+                        if hi is None:
+                            break
+                        stalled = self._refinements(lo[2], hi[2], mine, outcomes, target_g, grid_index, context)
+                        refining, row = True, None
+                while row is None and stalled:
+                    cand = stalled.pop(0)
+                    row = cand if cand not in mine else None
+                if row is None:
+                    break
                 fresh = row not in outcomes
                 r, w = self._simulate(context, outcomes, row)
                 mine.append(row)
                 sim_wall += 0.0 if fresh else w  # fresh ones are inside this call's own wall time
+                if refining:
+                    continue
                 if not self._ok(r):
                     break
                 m = float(r.lifted_mass_g)
                 if m < target_g:
-                    lo = max(lo, (t, m))
+                    lo = max(lo, (t, m, row), key=lambda v: v[0])
                     if hi is None:
                         break  # even the widest, deepest grasp here lifts too little
                 else:
-                    hi = (t, m) if hi is None or t < hi[0] else hi
+                    hi = (t, m, row) if hi is None or t < hi[0] else hi
                 # bisection: the mass along the diagonal is ~0 for half of it and then rises steeply,
                 # so a secant step (tried first) crept up from the light end by its minimum step
                 t = 0.5 * (lo[0] + hi[0])
