@@ -245,3 +245,28 @@ def test_adaptive_oracle_search_beats_its_design_and_shares_only_the_design():
 def test_oracle_search_is_checked():
     with pytest.raises(PolicyError, match="--oracle-search"):
         OraclePolicy(budget=4, search="greedy")
+
+
+class _SteppedPile(_MonotonePile):
+    """Lifted mass in whole 2.76 g strips, ~0 for the lighter half of the diagonal and steep after it."""
+
+    @staticmethod
+    def mass(a):
+        t = ((a.width_mm - 30.0) / 50.0 + (a.depth_m - 0.0025) / 0.0525) / 2.0
+        return 2.76 * math.floor(max(0.0, t - 0.45) ** 1.5 * 250.0 / 2.76 + 0.3 * math.sin(1000 * a.x_m + 700 * a.y_m))
+
+
+def test_adaptive_oracle_refines_between_adjacent_diagonal_grasps():
+    grid = {tuple(r) for r in candidate_grid()}
+    for target in (35.0, 60.0):  # on this pile the diagonal alone brackets both without a hit
+        d = OraclePolicy(budget=10, search="adaptive").choose(target, None, PolicyContext(seed=1, episode=_SteppedPile()))
+        rows = [(a.x_m, a.y_m, a.width_mm, a.depth_m) for a, _, _ in d.tried]
+        assert len(set(rows)) == len(rows) == d.n_candidates <= 10 and all(r in grid for r in rows)
+        searched = rows[5:]
+        # the diagonal couples width and depth level by level at one position; a refinement breaks that
+        # coupling (a width/depth mix) or moves the grasp 1 cm
+        widths, depths = np.unique(candidate_grid()[:, 2]), np.unique(candidate_grid()[:, 3])
+        t_w = [np.searchsorted(widths, r[2]) / (len(widths) - 1) for r in searched]
+        t_d = [np.searchsorted(depths, r[3]) / (len(depths) - 1) for r in searched]
+        assert any(abs(a - b) > 0.06 or r[:2] != searched[0][:2] for a, b, r in zip(t_w, t_d, searched)), searched
+        assert abs(d.result.lifted_mass_g - target) <= min(abs(m - target) for _, m, _ in d.tried[:5])
