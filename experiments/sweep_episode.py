@@ -64,7 +64,9 @@ def parse_variant(text: str) -> tuple[str, dict]:
             overrides[key] = value
         else:
             overrides[key] = float(value)
-    EpisodeConfig(**_episode_fields(overrides))  # validates: a bad value is named here, before any simulation
+    cfg = EpisodeConfig(**_episode_fields(overrides))  # validates: a bad value is named here, before any simulation
+    if cfg.fidelity != "full" and any(k.startswith("opt.") for k in overrides):
+        raise SystemExit(f"--variant {name}: opt.* needs fidelity full (local scenes are rebuilt per grasp)")
     return name, overrides
 
 
@@ -98,8 +100,6 @@ def _run_variant(job: tuple) -> list[dict]:
         by_pile.setdefault(g["pile_path"], []).append(g)
     for pile_path, items in by_pile.items():
         with Episode(snapshot.load(pile_path), cfg) as episode:
-            if cfg.fidelity != "full" and any(k.startswith("opt.") for k in overrides):
-                raise SystemExit(f"--variant {name}: opt.* needs fidelity full (local scenes are rebuilt per grasp)")
             for key, value in overrides.items():
                 if key.startswith("opt."):
                     field = key[4:]

@@ -81,14 +81,13 @@ class BenchConfig:
         self.scene_config()  # checks strips/section/segments
         if self.depths_m is None:
             object.__setattr__(self, "depths_m", tuple(default_depths_m()))
-        if self.depths_m is not None:
-            from noodlesim.action import ActionSpace
+        from noodlesim.action import ActionSpace
 
-            space = ActionSpace()
-            for d in self.depths_m:
-                if not isinstance(d, (int, float)) or not (space.depth_min_m - 1e-12 <= d <= space.depth_max_m + 1e-12):
-                    raise ConfigError(f"depths: every depth must be in [{1e3 * space.depth_min_m:g}, "
-                                      f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm")
+        space = ActionSpace()
+        for d in self.depths_m:
+            if not isinstance(d, (int, float)) or not (space.depth_min_m - 1e-12 <= d <= space.depth_max_m + 1e-12):
+                raise ConfigError(f"depths: every depth must be in [{1e3 * space.depth_min_m:g}, "
+                                  f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm")
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(strips=self.strips, strip=StripConfig(section=self.section, segments=self.segments))
@@ -96,14 +95,14 @@ class BenchConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["targets_g"] = list(self.targets_g)
-        d["depths_m"] = list(self.depths_m) if self.depths_m is not None else None
+        d["depths_m"] = list(self.depths_m)
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "BenchConfig":
         d = _upgrade_config(d)
         d["targets_g"] = tuple(d["targets_g"])
-        d["depths_m"] = tuple(d["depths_m"]) if d.get("depths_m") is not None else None
+        d["depths_m"] = tuple(d["depths_m"])
         return cls(**d)
 
 
@@ -159,9 +158,8 @@ def _policy(cfg: BenchConfig, estimator=None):
             # default thread pool on a busy machine made scoring one view's 15,390 candidates take 20-30 s.
             torch.set_num_threads(1)
             estimator = WeightModel.from_run(cfg.run)
-        depths = list(cfg.depths_m) if cfg.depths_m is not None else None
-        _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, depths, cfg.oracle_budget,
-                                                                   cfg.oracle_search))
+        _WORKER.update(policy_key=key, policy=make_policy(cfg.policy, estimator, list(cfg.depths_m),
+                                                          cfg.oracle_budget, cfg.oracle_search))
     return _WORKER["policy"]
 
 
@@ -249,8 +247,9 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) ->
 
 # ----------------------------------------------------------------------------------------- driver
 def _upgrade_config(d: dict) -> dict:
-    """A config.json written before ``oracle_search`` existed: its oracle searched at random, and the other
-    policies never read the field (so they resume under the current default)."""
+    """A config.json of noodlesim 0.1: its null ``depths_m`` meant 0.1's default grid (2.5-45 mm), and without
+    ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
+    resume under the current default)."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -391,7 +390,7 @@ def summarize(df, cfg: BenchConfig) -> dict:
                    "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
                    "empty_rate": float((lifted < EMPTY_BELOW_G).mean()),
                    "decision_wall_s": float(np.nanmean(ok["decision_wall_s"].to_numpy(float)))}
-    depths = list(cfg.depths_m) if cfg.depths_m is not None else default_depths_m()
+    depths = list(cfg.depths_m)
     return {"config": cfg.to_dict(), "trials_done": int(len(df)),
             "trials_expected": int(cfg.trials * len(cfg.targets_g)),
             "depths_m": depths, "pile_seed_namespace": f"SeedSequence(seed, spawn_key=({BENCH_PILE_STREAM}, k))",

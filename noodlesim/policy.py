@@ -275,12 +275,14 @@ class OraclePolicy:
     target of a pile. ``search="adaptive"`` (default): half the budget (rounded up) is a design shared by
     the pile's targets, stratified over the grid's width and depth levels (a Latin hypercube: every
     width stratum and every depth stratum gets one candidate, at a random position where the fingers
-    fit); the other half is spent per target on a directed search: from the closest outcome so far it
-    steps the width and depth one grid level (two while the error exceeds half the target) towards more
-    mass when the pick was too light and towards less when too heavy, diagonal first, then each axis
-    alone, then the same action 1 cm aside; it stops early once within 1.5 g (about half a strip) or 3%
-    of the target. The only
-    prior is that a wider, deeper grasp lifts more on average; every candidate is a grid action.
+    fit); the other half is spent per target on a line search along the grid's diagonal, from the
+    narrowest, shallowest grasp (t = 0, taken to lift ~0 g) to the widest, deepest (t = 1), at the grid
+    position of the design's closest outcome: first t = 1 (if even that lifts too little, the search
+    ends), then bisection of the bracket between a too-light and a too-heavy outcome. It stops once an
+    outcome is within 1.5 g (about half a strip) or 3% of the target; once the bracket is two adjacent
+    diagonal grasps it tries their two mixes (the wider one shallower, the narrower one deeper) and then
+    the closest grasp so far 1 cm aside, while budget is left. The only prior is that a wider, deeper
+    grasp lifts more on average; every candidate is a grid action.
 
     Outcomes are cached per open Episode (one pile's snapshot): the shared design is simulated by the
     pile's first decision and reused by later ones. A target's directed search uses the design and its
@@ -356,17 +358,17 @@ class OraclePolicy:
     def _ok(r) -> bool:
         return not r.flagged and math.isfinite(float(r.lifted_mass_g))
 
-    @staticmethod
-    def _diagonal_row(t: float, x: float, y: float, widths, depths, context: PolicyContext, xy_step_m: float):
+    def _diagonal_row(self, t: float, x: float, y: float, widths, depths, context: PolicyContext) -> tuple:
         """The grid action at fraction ``t`` of the way from (narrowest, shallowest) to (widest, deepest),
         centred at the grid position nearest (x, y) where the fingers fit at that width."""
-        w = float(widths[min(int(round(t * (len(widths) - 1))), len(widths) - 1)])
-        d = float(depths[min(int(round(t * (len(depths) - 1))), len(depths) - 1)])
-        hx, hy = context.action_space.xy_limits_m(context.bin, w)
-        kx, ky = math.floor(hx / xy_step_m + 1e-9), math.floor(hy / xy_step_m + 1e-9)
-        px = round(min(max(round(x / xy_step_m), -kx), kx) * xy_step_m, 6)
-        py = round(min(max(round(y / xy_step_m), -ky), ky) * xy_step_m, 6)
-        return (px, py, w, d)
+        w = widths[min(int(round(t * (len(widths) - 1))), len(widths) - 1)]
+        d = depths[min(int(round(t * (len(depths) - 1))), len(depths) - 1)]
+        return self._fit(x, y, w, d, context)
+
+    def _closest(self, keys, outcomes: dict, target_g: float):
+        """The key of ``keys`` whose (unflagged) outcome is closest to the target, or None."""
+        ok = [k for k in keys if self._ok(outcomes[k][0])]
+        return min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g)) if ok else None
 
     def _fit(self, x: float, y: float, w: float, d: float, context: PolicyContext) -> tuple:
         """(x, y, w, d) with the centre moved to the nearest grid position where width w fits."""
@@ -384,9 +386,9 @@ class OraclePolicy:
         if lo_row is not None and hi_row is not None:
             out += [self._fit(hi_row[0], hi_row[1], hi_row[2], lo_row[3], context),
                     self._fit(lo_row[0], lo_row[1], lo_row[2], hi_row[3], context)]
-        ok = [k for k in mine if self._ok(outcomes[k][0])]
-        if ok:
-            x, y, w, d = min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))
+        closest = self._closest(mine, outcomes, target_g)
+        if closest is not None:
+            x, y, w, d = closest
             s = self.xy_step_m
             out += [self._fit(x + dx, y + dy, w, d, context) for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s))]
         return [r for r in out if r in grid_index]
@@ -403,22 +405,21 @@ class OraclePolicy:
             grid_index = {tuple(float(v) for v in row) for row in grid}
             widths, depths = np.unique(grid[:, WIDTH]), np.unique(grid[:, DEPTH])
             good = max(ORACLE_GOOD_ENOUGH_G, ORACLE_GOOD_ENOUGH_REL * target_g)
-            ok = [k for k in design if self._ok(outcomes[k][0])]
             # the search runs at the position of the design's closest outcome (the bin centre if none)
-            x0, y0 = (min(ok, key=lambda k: abs(float(outcomes[k][0].lifted_mass_g) - target_g))[:2]
-                      if ok else (0.0, 0.0))
+            start = self._closest(design, outcomes, target_g)
+            x0, y0 = start[:2] if start is not None else (0.0, 0.0)
             # (t, mass, row): the narrowest, shallowest grasp is taken to lift ~0 g (row None: not simulated)
             lo, hi = (0.0, 0.0, None), None
             t = 1.0  # first the widest, deepest grasp: is the target reachable here at all?
             stalled: list = []  # refinements once the bracket is below the diagonal's resolution
             refining = False
             for _ in range(self.budget - len(design)):
-                if any(abs(float(outcomes[k][0].lifted_mass_g) - target_g) <= good
-                       for k in mine if self._ok(outcomes[k][0])):
+                closest = self._closest(mine, outcomes, target_g)
+                if closest is not None and abs(float(outcomes[closest][0].lifted_mass_g) - target_g) <= good:
                     break
                 row = None
                 if not refining:
-                    row = self._diagonal_row(t, x0, y0, widths, depths, context, self.xy_step_m)
+                    row = self._diagonal_row(t, x0, y0, widths, depths, context)
                     if row in mine or row not in grid_index:
                         if hi is None:
                             break
