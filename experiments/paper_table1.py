@@ -225,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         for pol, d in bench_dirs.items():
             trials = args.oracle_trials if pol == "oracle" else args.trials
             cmd = [*_noodlesim(), "bench", "--policy", pol, "--targets", args.targets, "--trials", str(trials),
-                   "--out", str(d), "--workers", str(args.workers), "--pile-cache", str(out / "bench-piles")]
+                   "--out", str(d), "--workers", str(args.workers), "--pile-cache", str(out / "bench-piles"),
+                   "--outcome-cache", str(out / "bench-outcomes")]
             if pol in ("paper", "tolerance"):
                 cmd += ["--run", str(out / "est")]
             if pol == "oracle":

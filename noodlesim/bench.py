@@ -207,9 +207,14 @@ def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: Path | None 
     return snap
 
 
-def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) -> int:
-    """Runs every unfinished trial on pile k; returns how many it ran."""
+def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None,
+             outcome_cache: str | None = None) -> int:
+    """Runs every unfinished trial on pile k; returns how many it ran. A grasp already simulated on this
+    pile's snapshot with the same episode config (by an earlier target here, or by any benchmark sharing
+    ``outcome_cache``, see :mod:`noodlesim.outcome_cache`) is not simulated again: its stored outcome is
+    the one the simulation gives (episodes are deterministic), and the row says ``outcome_stored``."""
     from noodlesim.episode import Episode, EpisodeConfig
+    from noodlesim.outcome_cache import OutcomeCache
 
     out = Path(out)
     cfg = BenchConfig.from_dict(json.loads((out / "config.json").read_text()))
@@ -220,7 +225,9 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) ->
     snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity)
     scene = cfg.scene_config()
+    memo: dict = {}  # this pile's grasps simulated in this call, when no outcome cache is shared
     with Episode(snap, ecfg) as ep:
+        cache = OutcomeCache(outcome_cache) if outcome_cache else None
         for i, target in todo:
             ctx = PolicyContext(action_space=ecfg.action_space, bin=scene.bin, camera=scene.camera,
                                 seed=decision_seed(cfg.seed, k, i), episode=ep)
@@ -229,13 +236,23 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None) ->
             try:
                 d = policy.choose(float(target), ep.frame, ctx)
                 t0 = time.perf_counter()
-                r = d.result if d.result is not None else ep.run(d.action, keep_images=False)
+                stored = False
+                if d.result is not None:
+                    r = d.result
+                elif cache is not None:
+                    r, stored = cache.run(ep, d.action)
+                elif d.action in memo:
+                    r, stored = memo[d.action], True
+                else:
+                    r = memo[d.action] = ep.run(d.action, keep_images=False)
                 row.update(d.action.to_dict(), predicted_mean_g=d.predicted_mean_g, predicted_std_g=d.predicted_std_g,
                            objective=d.objective, n_candidates=d.n_candidates, decision_wall_s=d.wall_s,
                            lifted_mass_g=r.lifted_mass_g, load_mass_g=r.load_mass_g, n_clear=r.n_clear,
                            n_dangling=r.n_dangling, flagged=bool(r.flagged),
                            warnings=json.dumps(r.warnings, sort_keys=True),
-                           episode_wall_s=r.wall_time_s if d.result is not None else time.perf_counter() - t0)
+                           outcome_stored=stored,
+                           episode_wall_s=r.wall_time_s if (d.result is not None or stored)
+                           else time.perf_counter() - t0)
                 if d.tried:
                     row["oracle_tried"] = [[a.x_m, a.y_m, a.width_mm, a.depth_m, m, f] for a, m, f in d.tried]
             except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
@@ -287,12 +304,16 @@ def report_bench(out: str | Path) -> dict:
 
 
 def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool = False,
-              estimator=None, progress: bool = False, pile_cache: str | Path | None = None) -> dict:
+              estimator=None, progress: bool = False, pile_cache: str | Path | None = None,
+              outcome_cache: str | Path | None = None) -> dict:
     """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
     object with the WeightModel interface instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
     a directory where settled piles are looked up and stored, shared between benchmarks (results do
-    not depend on it: a cached pile is used only if its seed and scene config match)."""
+    not depend on it: a cached pile is used only if its seed and scene config match). ``outcome_cache``: a
+    directory of episode outcomes shared between benchmarks on the same piles (results do not depend on it
+    either: an outcome is keyed by snapshot, episode config, action and versions)."""
     cache = str(pile_cache) if pile_cache else None
+    outcomes = str(outcome_cache) if outcome_cache else None
     out = Path(out)
     prepare(out, cfg, resume)
     piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
@@ -303,14 +324,14 @@ def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool 
                desc=f"bench {cfg.policy} ({len(cfg.targets_g)} targets per pile)")
     if workers <= 1 or len(piles) <= 1:
         for k in piles:
-            run_pile(str(out), k, estimator, cache)
+            run_pile(str(out), k, estimator, cache, outcomes)
             bar.update(1)
     else:
         if estimator is not None:
             raise BenchError("--workers: an in-memory estimator needs workers=1")
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-            futs = {pool.submit(run_pile, str(out), k, None, cache): k for k in piles}
+            futs = {pool.submit(run_pile, str(out), k, None, cache, outcomes): k for k in piles}
             for f in as_completed(futs):
                 f.result()
                 bar.update(1)
@@ -325,7 +346,8 @@ def run_bench(out: str | Path, cfg: BenchConfig, workers: int = 1, resume: bool 
 # ----------------------------------------------------------------------------------------- reports
 CSV_COLUMNS = ["target_g", "trial", "pile_seed", "policy", "x_m", "y_m", "width_mm", "depth_m",
                "predicted_mean_g", "predicted_std_g", "objective", "n_candidates", "decision_wall_s",
-               "lifted_mass_g", "load_mass_g", "n_clear", "n_dangling", "flagged", "warnings", "episode_wall_s"]
+               "lifted_mass_g", "load_mass_g", "n_clear", "n_dangling", "flagged", "warnings", "episode_wall_s",
+               "outcome_stored"]
 
 
 def load_trials(out: Path, cfg: BenchConfig):
@@ -389,7 +411,9 @@ def summarize(df, cfg: BenchConfig) -> dict:
                    "within_10pct": float((np.abs(err) <= 0.10 * tg + 1e-12).mean()),
                    "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
                    "empty_rate": float((lifted < EMPTY_BELOW_G).mean()),
-                   "decision_wall_s": float(np.nanmean(ok["decision_wall_s"].to_numpy(float)))}
+                   "decision_wall_s": float(np.nanmean(ok["decision_wall_s"].to_numpy(float))),
+                   # grasps not simulated again: an earlier target on the pile or a shared --outcome-cache had them
+                   "outcomes_stored": int(ok["outcome_stored"].fillna(False).astype(bool).sum())}
     depths = list(cfg.depths_m)
     return {"config": cfg.to_dict(), "trials_done": int(len(df)),
             "trials_expected": int(cfg.trials * len(cfg.targets_g)),

@@ -330,12 +330,16 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click.option("--depths", default=None, help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over the action space's 2.5-55 mm).")
 @click.option("--pile-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Directory of settled benchmark piles shared between runs on the same --seed (saves ~30 s a pile).")
+@click.option("--outcome-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory of simulated grasp outcomes shared between runs on the same piles: a grasp another "
+              "policy already executed on a pile (same snapshot, episode config, action, versions) is not "
+              "simulated again (episodes are deterministic; rows say outcome_stored).")
 @STRIPS
 @SECTION
 @SEGMENTS
 @PROGRESS
 def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_only, fidelity, oracle_budget,
-          oracle_search, depths, pile_cache, strips, section, segments, progress) -> None:
+          oracle_search, depths, pile_cache, outcome_cache, strips, section, segments, progress) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
 
@@ -372,7 +376,8 @@ def bench(policy, run_dir, targets, trials, out, seed, workers, resume, report_o
                 "oracle_budget": "--oracle-budget"}.get(str(e).split(":", 1)[0], _option_for(str(e)))
         raise click.BadParameter(str(e), param_hint=hint) from e
     try:
-        summary = run_bench(out, cfg, workers=workers, resume=resume, progress=progress, pile_cache=pile_cache)
+        summary = run_bench(out, cfg, workers=workers, resume=resume, progress=progress, pile_cache=pile_cache,
+                            outcome_cache=outcome_cache)
     except BenchError as e:
         _fail(str(e))
     o = summary["overall"]

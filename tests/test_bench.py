@@ -161,3 +161,57 @@ def test_a_config_of_noodlesim_0_1_upgrades_and_refuses_a_resume_under_other_dep
     with pytest.raises(BenchError, match="depths_m"):
         prepare(tmp_path, BenchConfig(policy="oracle", oracle_budget=16, oracle_search="random"), resume=True)
     assert BenchConfig(policy="random").depths_m[-1] == pytest.approx(0.055)  # None resolves to the current default grid
+
+
+class FlatEstimator:
+    """Predicts 15 g with std 5 g for every action: every target's best candidate is the same grasp."""
+
+    def encode(self, rgb, depth_m):
+        return np.zeros((len(rgb), 4), np.float32)
+
+    def score(self, code, actions):
+        return np.full(len(actions), 15.0), np.full(len(actions), 5.0)
+
+
+def test_a_grasp_executed_twice_on_a_pile_is_simulated_once(tmp_path):
+    cfg = BenchConfig(policy="paper", run="in-memory", targets_g=(10, 20), trials=2, strips=12, depths_m=(0.005,))
+    run_bench(tmp_path / "p", cfg, estimator=FlatEstimator())
+    df, s = _check_outputs(tmp_path / "p", policy="paper")
+    a, b = df[df.target_g == 10].set_index("trial"), df[df.target_g == 20].set_index("trial")
+    cols = ["x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g", "n_clear"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])  # same grasp, same outcome
+    assert not a["outcome_stored"].any() and b["outcome_stored"].all()
+    assert s["overall"]["outcomes_stored"] == 2
+
+
+def test_a_shared_outcome_cache_returns_exactly_what_the_simulation_gives(tmp_path):
+    from noodlesim.outcome_cache import OutcomeCache, outcome_key
+    from noodlesim.episode import EpisodeConfig
+    from noodlesim.action import Action
+    from noodlesim import snapshot
+
+    cache = tmp_path / "outcomes"
+    args = ["bench", "--policy", "random", *TINY, "--outcome-cache", str(cache)]
+    r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "r1")])
+    assert r.exit_code == 0, r.output
+    first = pd.read_csv(tmp_path / "r1" / "trials.csv")
+    assert not first["outcome_stored"].any() and len(list(cache.rglob("*.json"))) == 4
+    # corrupt one stored outcome: it is a miss, simulated again and rewritten
+    victim = sorted(cache.rglob("*.json"))[0]
+    victim.write_text("{not json")
+    r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "r2")])
+    assert r.exit_code == 0, r.output
+    second = pd.read_csv(tmp_path / "r2" / "trials.csv")
+    assert second["outcome_stored"].sum() == 3
+    cols = ["target_g", "trial", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g", "n_clear",
+            "n_dangling", "flagged"]
+    pd.testing.assert_frame_equal(second[cols], first[cols])
+    assert json.loads(victim.read_text())["key"] == victim.stem
+    # the key changes with anything the outcome depends on
+    snap = snapshot.load(sorted((tmp_path / "r1" / "piles").glob("*.npz"))[0])
+    a = Action(x_m=0.0, y_m=0.0, width_mm=60.0, depth_m=0.01)
+    k = outcome_key(snap, EpisodeConfig(), a)
+    assert k == outcome_key(snap, EpisodeConfig(), Action(x_m=0.0, y_m=0.0, width_mm=60.0, depth_m=0.01))
+    assert k != outcome_key(snap, EpisodeConfig(), Action(x_m=0.0, y_m=0.0, width_mm=60.0, depth_m=0.011))
+    assert k != outcome_key(snap, EpisodeConfig(fidelity="local"), a)
+    assert OutcomeCache(cache).get(k) is None

@@ -1,0 +1,103 @@
+"""Stored outcomes of grasp episodes, keyed by everything that determines them.
+
+An episode is deterministic: the same snapshot, episode config and action give a bit-identical
+result on the same machine and versions (``tests/test_episode.py``). Benchmarks of different
+policies on the same held-out piles often execute the same grasp (``paper`` and ``tolerance`` chose
+the same candidate in 129 of 132 trials of one run), so their second simulation of it is pure cost.
+:class:`OutcomeCache` stores the scalar outcome (:meth:`EpisodeResult.labels`, no images) of each
+simulated grasp under a SHA-256 key of
+
+- the snapshot's model hash and full integration state (bytes),
+- the resolved :class:`~noodlesim.episode.EpisodeConfig`,
+- the action as validated (x, y in m, width in mm, depth in m),
+- the noodlesim and MuJoCo versions,
+
+so a stored outcome is only ever returned for the exact episode that produced it. One JSON file
+per outcome, written atomically (``DIR/ab/abcdef....json``); a corrupt or unreadable file is a miss
+and is overwritten. Safe to share between concurrent processes (same key, same content).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+
+import noodlesim
+from noodlesim.action import Action
+
+
+@dataclass(frozen=True)
+class StoredOutcome:
+    """A stored episode outcome: the fields of :meth:`EpisodeResult.labels` (masses in g, times in s)."""
+
+    labels: dict
+
+    def __getattr__(self, name: str):
+        try:
+            return self.__dict__["labels"][name]
+        except KeyError as e:
+            raise AttributeError(name) from e
+
+    @property
+    def flagged(self) -> bool:
+        return bool(self.labels["unstable"]) or bool(self.labels["warnings"])
+
+
+def outcome_key(snap, episode_config, action: Action) -> str:
+    """SHA-256 (hex) of everything an episode's outcome depends on (see the module docstring)."""
+    h = hashlib.sha256()
+    h.update(snap.model_hash.encode())
+    h.update(snap.state.tobytes())
+    meta = {"episode_config": episode_config.to_dict(), "action": action.to_dict(),
+            "noodlesim": noodlesim.__version__, "mujoco": mujoco.__version__}
+    h.update(json.dumps(meta, sort_keys=True, default=float).encode())
+    return h.hexdigest()
+
+
+class OutcomeCache:
+    """A directory of stored episode outcomes (see the module docstring)."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        self.hits = 0
+        self.misses = 0
+
+    def _path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.json"
+
+    def get(self, key: str) -> StoredOutcome | None:
+        path = self._path(key)
+        try:
+            d = json.loads(path.read_text())
+            if d.get("key") != key:
+                raise ValueError("key mismatch")
+            out = StoredOutcome(d["labels"])
+        except (OSError, ValueError, KeyError, TypeError):
+            self.misses += 1
+            return None
+        self.hits += 1
+        return out
+
+    def put(self, key: str, result) -> None:
+        path = self._path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"key": key, "labels": result.labels()}, default=float))
+        os.replace(tmp, path)
+
+    def run(self, episode, action: Action):
+        """The outcome of ``action`` on ``episode``'s snapshot: stored if present, else simulated
+        (``keep_images=False``) and stored. Returns (result, was_stored)."""
+        action = action.validate(episode.config.action_space, episode.scene.config.bin)
+        key = outcome_key(episode.snapshot, episode.config, action)
+        hit = self.get(key)
+        if hit is not None:
+            return hit, True
+        result = episode.run(action, keep_images=False)
+        self.put(key, result)
+        return result, False
