@@ -115,9 +115,20 @@ def figure_all(bench_dirs: dict[str, Path], out: Path) -> None:
     plt.close(fig)
 
 
+def _run_cfg(run: Path) -> dict:
+    """A learn.train run's resolved config ({} if the run is missing)."""
+    p = run / "config.json"
+    return json.loads(p.read_text()) if p.is_file() else {}
+
+
 def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, float], args) -> Path:
     summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in bench_dirs.items()}
-    budgets = {"oracle": f" (budget {args.oracle_budget})"}
+    # the oracle's budget and search as its benchmark ran them (its config.json), not this call's defaults
+    budgets = {}
+    for n, sm in summaries.items():
+        c = sm.get("config", {})
+        if c.get("policy") == "oracle":
+            budgets[n] = f" ({c.get('oracle_search', 'random')} search, budget {c.get('oracle_budget')})"
     figure_all(bench_dirs, out / "figure5_all.png")
     info = json.loads((data / "meta" / "info.json").read_text())
     import pyarrow.parquet as pq
@@ -131,7 +142,12 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
              f"- Dataset: `{data}`: {n_rows} of {info['n_samples']} samples finished "
              f"({len(shards)} shards), {info['generation']['scene']['strips']} strips per pile, "
              f"{info['samples_per_pile']} samples per pile, seed {info['seed']}.",
-             f"- Autoencoder `fast`, {args.ae_epochs} epochs; estimator on frozen codes, {args.est_epochs} epochs.",
+             f"- Autoencoder `{_run_cfg(out / 'ae').get('model', {}).get('preset', 'fast')}`, "
+             f"{_run_cfg(out / 'ae').get('train', {}).get('epochs', args.ae_epochs)} epochs; estimator on frozen codes, "
+             f"{_run_cfg(out / 'est').get('train', {}).get('epochs', args.est_epochs)} epochs "
+             f"({_run_cfg(out / 'est').get('data_report', {}).get('kept', '?')} samples: "
+             f"{_run_cfg(out / 'est').get('split', {}).get('n_train', '?')} train, "
+             f"{_run_cfg(out / 'est').get('split', {}).get('n_val', '?')} validation).",
              f"- Benchmark: held-out piles (never in the dataset), the same piles for every policy; fidelity "
              f"{next(iter(summaries.values())).get('config', {}).get('fidelity', 'full')}.",
              "- Wall time of each step (this run): " + (", ".join(f"{k} {v / 60:.1f} min" for k, v in walls.items())
