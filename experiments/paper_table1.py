@@ -139,9 +139,9 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else None
     lines = [f"# Table 1 / Figure 5 in simulation ({time.strftime('%Y-%m-%d')})", "",
              f"Command: `python experiments/paper_table1.py {' '.join(sys.argv[1:])}`", "",
-             f"- Dataset: `{data}`: {n_rows} of {info['n_samples']} samples finished "
-             f"({len(shards)} shards), {info['generation']['scene']['strips']} strips per pile, "
-             f"{info['samples_per_pile']} samples per pile, seed {info['seed']}.",
+             f"- Dataset: `{data}`: {n_rows} of {info.get('n_samples', '?')} samples finished "
+             f"({len(shards)} shards), {info.get('generation', {}).get('scene', {}).get('strips', '?')} strips per "
+             f"pile, {info.get('samples_per_pile', '?')} samples per pile, seed {info.get('seed', '?')}.",
              f"- Autoencoder `{_run_cfg(out / 'ae').get('model', {}).get('preset', 'fast')}`, "
              f"{_run_cfg(out / 'ae').get('train', {}).get('epochs', args.ae_epochs)} epochs; estimator on frozen codes, "
              f"{_run_cfg(out / 'est').get('train', {}).get('epochs', args.est_epochs)} epochs "

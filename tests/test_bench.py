@@ -215,3 +215,29 @@ def test_a_shared_outcome_cache_returns_exactly_what_the_simulation_gives(tmp_pa
     assert k != outcome_key(snap, EpisodeConfig(), Action(x_m=0.0, y_m=0.0, width_mm=60.0, depth_m=0.011))
     assert k != outcome_key(snap, EpisodeConfig(fidelity="local"), a)
     assert OutcomeCache(cache).get(k) is None
+
+
+def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path):
+    """experiments/paper_table1.py --report-only on finished benchmarks: the oracle's search and budget come
+    from its own config.json (not the script's defaults), and the goal check is written."""
+    import importlib.util
+    from pathlib import Path
+
+    from learn.synthetic import write_synthetic_dataset
+
+    spec = importlib.util.spec_from_file_location(
+        "paper_table1", Path(__file__).resolve().parents[1] / "experiments" / "paper_table1.py")
+    t1 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(t1)
+    data = write_synthetic_dataset(tmp_path / "ds", piles=2, per_pile=4, seed=1, samples_per_shard=8)
+    for policy, extra in (("random", []), ("oracle", ["--oracle-budget", "3"])):
+        r = CliRunner().invoke(main, ["bench", "--policy", policy, *extra, *TINY, "--out",
+                                      str(tmp_path / "t1" / f"bench-{policy}"),
+                                      "--pile-cache", str(tmp_path / "piles")])
+        assert r.exit_code == 0, r.output
+    assert t1.main(["--out", str(tmp_path / "t1"), "--data", str(data), "--policies", "random,oracle",
+                    "--report-only"]) == 0
+    text = (tmp_path / "t1" / "report.md").read_text()
+    assert "| oracle (adaptive search, budget 3) | 4 |" in text
+    assert "| random | 4 |" in text and "## Goal check (issue 6)" in text
+    assert (tmp_path / "t1" / "figure5_all.png").is_file()
