@@ -12,7 +12,10 @@ simulated grasp under a SHA-256 key of
 - the action as validated (x, y in m, width in mm, depth in m),
 - the noodlesim and MuJoCo versions,
 
-so a stored outcome is only ever returned for the exact episode that produced it. One JSON file
+so a stored outcome is only ever returned for the exact episode that produced it. The key holds no
+machine: on another CPU (a cache on a shared file system) MuJoCo's floating point may differ in the
+last bits and a chaotic grasp may then come out a strip apart, so a stored outcome is what *a*
+simulation of that episode gave, bit-identical to a new one on the machine that stored it. One JSON file
 per outcome, written atomically (``DIR/ab/abcdef....json``); a corrupt or unreadable file is a miss
 and is overwritten. Safe to share between concurrent processes (same key, same content).
 """
