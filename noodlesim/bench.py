@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+from noodlesim.dataset.writer import atomic_write
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
 from noodlesim.policy import ORACLE_SEARCHES, POLICIES, PolicyContext, default_depths_m, make_policy
 
@@ -124,10 +125,7 @@ def trial_path(out: Path, target_g: float, k: int) -> Path:
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 # ----------------------------------------------------------------------------------------- worker
@@ -225,9 +223,8 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None,
     snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity)
     scene = cfg.scene_config()
-    memo: dict = {}  # this pile's grasps simulated in this call, when no outcome cache is shared
     with Episode(snap, ecfg) as ep:
-        cache = OutcomeCache(outcome_cache) if outcome_cache else None
+        cache = OutcomeCache(outcome_cache)  # in memory only when no directory is shared
         for i, target in todo:
             ctx = PolicyContext(action_space=ecfg.action_space, bin=scene.bin, camera=scene.camera,
                                 seed=decision_seed(cfg.seed, k, i), episode=ep)
@@ -236,15 +233,7 @@ def run_pile(out: str, k: int, estimator=None, pile_cache: str | None = None,
             try:
                 d = policy.choose(float(target), ep.frame, ctx)
                 t0 = time.perf_counter()
-                stored = False
-                if d.result is not None:
-                    r = d.result
-                elif cache is not None:
-                    r, stored = cache.run(ep, d.action)
-                elif d.action in memo:
-                    r, stored = memo[d.action], True
-                else:
-                    r = memo[d.action] = ep.run(d.action, keep_images=False)
+                r, stored = (d.result, False) if d.result is not None else cache.run(ep, d.action)
                 row.update(d.action.to_dict(), predicted_mean_g=d.predicted_mean_g, predicted_std_g=d.predicted_std_g,
                            objective=d.objective, n_candidates=d.n_candidates, decision_wall_s=d.wall_s,
                            lifted_mass_g=r.lifted_mass_g, load_mass_g=r.load_mass_g, n_clear=r.n_clear,

@@ -16,8 +16,10 @@ so a stored outcome is only ever returned for the exact episode that produced it
 machine: on another CPU (a cache on a shared file system) MuJoCo's floating point may differ in the
 last bits and a chaotic grasp may then come out a strip apart, so a stored outcome is what *a*
 simulation of that episode gave, bit-identical to a new one on the machine that stored it. One JSON file
-per outcome, written atomically (``DIR/ab/abcdef....json``); a corrupt or unreadable file is a miss
-and is overwritten. Safe to share between concurrent processes (same key, same content).
+per outcome, written atomically (``DIR/ab/abcdef....json``, :func:`noodlesim.dataset.writer.atomic_write`);
+a corrupt or unreadable file is a miss and is overwritten. Safe to share between concurrent processes
+(same key, same content). Without a directory the cache lives in memory only (one process, e.g. the
+targets of one pile).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import mujoco
 
 import noodlesim
 from noodlesim.action import Action
+from noodlesim.dataset.writer import atomic_write
 
 
 @dataclass(frozen=True)
@@ -63,35 +66,36 @@ def outcome_key(snap, episode_config, action: Action) -> str:
 
 
 class OutcomeCache:
-    """A directory of stored episode outcomes (see the module docstring)."""
+    """Stored episode outcomes: in memory, and in the directory ``root`` when given (see the module
+    docstring)."""
 
-    def __init__(self, root: str | os.PathLike):
-        self.root = Path(root)
-        self.hits = 0
-        self.misses = 0
+    def __init__(self, root: str | os.PathLike | None = None):
+        self.root = Path(root) if root is not None else None
+        self._memory: dict[str, object] = {}
 
     def _path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.json"
 
-    def get(self, key: str) -> StoredOutcome | None:
-        path = self._path(key)
+    def get(self, key: str):
+        if key in self._memory:
+            return self._memory[key]
+        if self.root is None:
+            return None
         try:
-            d = json.loads(path.read_text())
+            d = json.loads(self._path(key).read_text())
             if d.get("key") != key:
                 raise ValueError("key mismatch")
             out = StoredOutcome(d["labels"])
         except (OSError, ValueError, KeyError, TypeError):
-            self.misses += 1
             return None
-        self.hits += 1
+        self._memory[key] = out
         return out
 
     def put(self, key: str, result) -> None:
-        path = self._path(key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"key": key, "labels": result.labels()}, default=float))
-        os.replace(tmp, path)
+        self._memory[key] = result
+        if self.root is not None:
+            text = json.dumps({"key": key, "labels": result.labels()}, default=float)
+            atomic_write(self._path(key), lambda tmp: tmp.write_text(text))
 
     def run(self, episode, action: Action):
         """The outcome of ``action`` on ``episode``'s snapshot: stored if present, else simulated
