@@ -137,17 +137,17 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
     n_rows = sum(pq.ParquetFile(s).metadata.num_rows for s in shards)
     ev_path = out / "est" / "eval" / "metrics.json"
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else None
+    ae, est = _run_cfg(out / "ae"), _run_cfg(out / "est")
     lines = [f"# Table 1 / Figure 5 in simulation ({time.strftime('%Y-%m-%d')})", "",
              f"Command: `python experiments/paper_table1.py {' '.join(sys.argv[1:])}`", "",
              f"- Dataset: `{data}`: {n_rows} of {info.get('n_samples', '?')} samples finished "
              f"({len(shards)} shards), {info.get('generation', {}).get('scene', {}).get('strips', '?')} strips per "
              f"pile, {info.get('samples_per_pile', '?')} samples per pile, seed {info.get('seed', '?')}.",
-             f"- Autoencoder `{_run_cfg(out / 'ae').get('model', {}).get('preset', 'fast')}`, "
-             f"{_run_cfg(out / 'ae').get('train', {}).get('epochs', args.ae_epochs)} epochs; estimator on frozen codes, "
-             f"{_run_cfg(out / 'est').get('train', {}).get('epochs', args.est_epochs)} epochs "
-             f"({_run_cfg(out / 'est').get('data_report', {}).get('kept', '?')} samples: "
-             f"{_run_cfg(out / 'est').get('split', {}).get('n_train', '?')} train, "
-             f"{_run_cfg(out / 'est').get('split', {}).get('n_val', '?')} validation).",
+             f"- Autoencoder `{ae.get('model', {}).get('preset', 'fast')}`, "
+             f"{ae.get('train', {}).get('epochs', args.ae_epochs)} epochs; estimator on frozen codes, "
+             f"{est.get('train', {}).get('epochs', args.est_epochs)} epochs "
+             f"({est.get('data_report', {}).get('kept', '?')} samples: "
+             f"{est.get('split', {}).get('n_train', '?')} train, {est.get('split', {}).get('n_val', '?')} validation).",
              f"- Benchmark: held-out piles (never in the dataset), the same piles for every policy; fidelity "
              f"{next(iter(summaries.values())).get('config', {}).get('fidelity', 'full')}.",
              "- Wall time of each step (this run): " + (", ".join(f"{k} {v / 60:.1f} min" for k, v in walls.items())
