@@ -178,10 +178,7 @@ def _load_pile(path: Path, seed: int, scene_config):
 def _save_pile(path: Path, snap) -> None:
     from noodlesim import snapshot
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    snapshot.save(tmp, snap)
-    os.replace(tmp, path)
+    snapshot.save(path, snap)  # atomic itself (temporary file in the same folder, then a rename)
 
 
 def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: Path | None = None):
@@ -496,9 +493,8 @@ def figure5(df, summary: dict, path: Path) -> None:
 def write_reports(out: Path, cfg: BenchConfig) -> dict:
     df = load_trials(out, cfg)
     cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c != "oracle_tried"]
-    tmp = out / ".trials.csv.tmp"
-    df.sort_values(["target_g", "trial"])[cols].to_csv(tmp, index=False)
-    os.replace(tmp, out / "trials.csv")
+    table = df.sort_values(["target_g", "trial"])[cols]
+    atomic_write(out / "trials.csv", lambda tmp: table.to_csv(tmp, index=False))
     summary = summarize(df, cfg)
     _atomic_write_text(out / "table.md", table_markdown(summary))
     figure5(df, summary, out / "figure5.png")
