@@ -298,6 +298,13 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
         if st["n"]:
             click.echo(f"  {name:14s} n {st['n']:6d}  mean {st['mean']:8.3f}  median {st['median']:8.3f}  "
                        f"p90 {st['p90']:8.3f}  max {st['max']:8.3f}")
+    g, d = s["generation"], s["disk_bytes"]
+    if g["shards"]:
+        click.echo(f"generation: {g['samples']} samples and {g['piles_built']} piles in {g['worker_s'] / 3600:.2f} "
+                   f"worker-hours over {g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} "
+                   "samples/s per busy worker (one core each)")
+    click.echo(f"on disk: {d['total'] / 2**20:.1f} MiB ("
+               + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if k != "total") + ")")
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")
 

@@ -283,6 +283,12 @@ def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     s = json.loads(_run("summarize", ref, "--out", fig, "--json").output)
     assert s["samples"] == N and s["lifted_mass_g"]["n"] == N - s["flagged"]
+    g = s["generation"]  # the cost of making it, from the shard sidecars
+    assert g["samples"] == N and g["piles_built"] == 4 and g["worker_s"] > 0
+    assert g["samples_per_worker_s"] == pytest.approx(N / g["worker_s"])
+    d = s["disk_bytes"]
+    assert d["data"] > 0 and d["piles"] > 0 and d["total"] == sum(v for k, v in d.items() if k != "total")
+    assert "worker-hours" in res.output and "on disk:" in res.output
 
 
 def test_a_failing_episode_is_kept_flagged(ref):

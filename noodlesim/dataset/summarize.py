@@ -40,6 +40,46 @@ def _stats(x: np.ndarray) -> dict:
             "median": float(np.median(x)), "p90": float(np.quantile(x, 0.9)), "max": float(x.max())}
 
 
+def generation_cost(root: str | Path) -> dict:
+    """What the present shards cost to make, from their sidecars (``meta/shards/*.json``).
+
+    ``worker_s`` sums each shard's wall time inside its worker process (pile builds included); every
+    worker is one single-threaded process, so ``samples_per_worker_s`` is the rate of one busy core (lower
+    when more processes than cores shared the machine). ``worker_processes`` counts distinct worker pids
+    (a resumed run starts new ones)."""
+    lay = schema.Layout(root)
+    rows = worker_s = piles = 0
+    pids = set()
+    sidecars = sorted((lay.meta / "shards").glob("shard-*.json")) if (lay.meta / "shards").is_dir() else []
+    shards = 0
+    for path in sidecars:
+        try:
+            side = json.loads(path.read_text())
+            n, w = int(side["rows"]), float(side["wall_s"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # validate reports unreadable sidecars; the cost figures skip them
+        if not lay.data.joinpath(side.get("file", "")).is_file():
+            continue
+        shards += 1
+        rows += n
+        worker_s += w
+        piles += len(side.get("piles_built", []))
+        pids.add(side.get("pid"))
+    return {"shards": shards, "samples": rows, "piles_built": piles, "worker_s": worker_s,
+            "worker_processes": len(pids),
+            "samples_per_worker_s": rows / worker_s if worker_s > 0 else float("nan")}
+
+
+def disk_usage(root: str | Path) -> dict:
+    """Bytes on disk of the dataset directory, total and per top-level part (data, piles, meta)."""
+    root = Path(root)
+    parts = {}
+    for child in sorted(root.iterdir()):
+        files = [child] if child.is_file() else [f for f in child.rglob("*") if f.is_file()]
+        parts[child.name] = sum(f.stat().st_size for f in files)
+    return {"total": sum(parts.values()), **parts}
+
+
 def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
     info, c, missing = read_scalars(root)
     n = len(c["sample_index"])
@@ -61,6 +101,8 @@ def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
         "load_mass_g": _stats(c["load_mass_g"].astype(float)[ok]),
         "n_clear": _stats(c["n_clear"].astype(float)[ok]),
         "wall_time_s": _stats(c["wall_time_s"].astype(float)),
+        "generation": generation_cost(root),
+        "disk_bytes": disk_usage(root),
     }
     if figure is not None and n:
         summary["figure"] = str(_figure(c, ok, Path(figure), root))
