@@ -314,14 +314,11 @@ class Episode:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def run(self, action: Action, keep_images: bool = True, recorder=None) -> EpisodeResult:
+    def plan(self, action: Action, keep_images: bool = True) -> "GraspPlan":
+        """The grasp's heights from the depth image and its commanded (z, width) for every time step."""
         cfg = self.config
         full = self.scene
         action = action.validate(cfg.action_space, full.config.bin)
-        t_start = time.perf_counter()
-        phases: dict[str, float] = {}
-
-        t = time.perf_counter()
         surface_z = local_surface_z(self.frame, action.x_m, action.y_m, cfg.surface_radius_m, cfg.surface_quantile)
         finger_r = action.width_mm / 2000.0 + FINGER_THICKNESS_M
         top_under_fingers = local_surface_z(self.frame, action.x_m, action.y_m, finger_r, 1.0)
@@ -331,6 +328,61 @@ class Episode:
         target_z = max(target_z, floor_min)
         approach_z = max(top_under_fingers, target_z) + cfg.approach_clearance_m
         crop = crop_rgbd(self.frame, action.x_m, action.y_m, full.config.camera) if keep_images else None
+        z_lift = self.pile_top_z_m + full.config.strip.length_m + cfg.lift_clearance_m
+        dt = cfg.timestep_s if cfg.timestep_s is not None else full.model.opt.timestep
+
+        phases, zs, widths, measure = [], [], [], []
+
+        def phase(name: str, duration_s: float, z_of, width_of, measure_from_s: float | None = None) -> None:
+            steps = max(1, int(round(duration_s / dt)))
+            for i in range(steps):
+                s = (i + 1) * dt
+                zs.append(z_of(s))
+                widths.append(width_of(s))
+                measure.append(measure_from_s is not None and s > measure_from_s)
+            phases.append((name, steps))
+
+        descend_s = (approach_z - target_z) / cfg.descend_speed_m_s
+        phase("descend", descend_s + 0.05, lambda s: _smooth(approach_z, target_z, s, descend_s),
+              lambda s: action.width_mm)
+        close_w = cfg.close_width_mm
+        phase("close", cfg.close_time_s + 0.05, lambda s: target_z,
+              lambda s: action.width_mm + (close_w - action.width_mm) * min(1.0, s / cfg.close_time_s))
+        lift_s = (z_lift - target_z) / cfg.lift_speed_m_s
+        phase("lift", lift_s, lambda s: _smooth(target_z, z_lift, s, lift_s), lambda s: close_w)
+        phase("hold", cfg.hold_time_s, lambda s: z_lift, lambda s: close_w,
+              measure_from_s=cfg.hold_time_s - cfg.measure_time_s)
+        return GraspPlan(action, surface_z, target_z, approach_z, bool(depth_clamped), crop, tuple(phases),
+                         np.array(zs), np.array(widths), np.array(measure, dtype=bool))
+
+    def start_state(self, scene: Scene, data: mujoco.MjData, plan: "GraspPlan") -> dict[str, int]:
+        """Puts the open gripper above the grasp in ``data`` (pile state as restored); returns the
+        actuator ids by name (stage_x, stage_y, stage_z, width)."""
+        m = scene.model
+        p = GRIPPER_PREFIX
+        action = plan.action
+        act = {name: m.actuator(p + name).id for name in ("stage_x", "stage_y", "stage_z", "width")}
+        jq = {name: m.jnt_qposadr[m.joint(p + name).id] for name in ["stage_x", "stage_y", "stage_z"]
+              + [f"finger_{k}" for k in range(6)]}
+        gripper_dofs = [m.jnt_dofadr[m.joint(p + name).id] for name in jq]
+        data.qpos[jq["stage_x"]], data.qpos[jq["stage_y"]], data.qpos[jq["stage_z"]] = action.x_m, action.y_m, plan.approach_z_m
+        for k in range(6):
+            data.qpos[jq[f"finger_{k}"]] = action.width_mm / 2000.0
+        data.qvel[gripper_dofs] = 0.0
+        data.qacc_warmstart[gripper_dofs] = 0.0
+        data.ctrl[act["stage_x"]], data.ctrl[act["stage_y"]] = action.x_m, action.y_m
+        data.ctrl[act["stage_z"]], data.ctrl[act["width"]] = plan.approach_z_m, action.width_mm
+        mujoco.mj_forward(m, data)
+        return act
+
+    def run(self, action: Action, keep_images: bool = True, recorder=None) -> EpisodeResult:
+        cfg = self.config
+        full = self.scene
+        t_start = time.perf_counter()
+        phases: dict[str, float] = {}
+
+        t = time.perf_counter()
+        plan = self.plan(action, keep_images)
         phases["observe"] = time.perf_counter() - t
 
         t = time.perf_counter()
@@ -339,10 +391,11 @@ class Episode:
             data = mujoco.MjData(full.model)
             mujoco.mj_copyData(data, full.model, self._data0)
         else:
-            mask = active_strips(full, self._data0, action, target_z, cfg.local_margin_m, cfg.local_below_m)
+            mask = active_strips(full, self._data0, plan.action, plan.target_z_m, cfg.local_margin_m, cfg.local_below_m)
             # Frozen strips matter only where the moving ones can reach them: within a strip length
             # of the finger cylinder. Farther ones are left out (they only cost collision checks).
-            keep = active_strips(full, self._data0, action, -np.inf, cfg.local_margin_m + full.config.strip.length_m, 0.0)
+            keep = active_strips(full, self._data0, plan.action, -np.inf,
+                                 cfg.local_margin_m + full.config.strip.length_m, 0.0)
             scene, data = local_scene(full, self._data0, mask, keep)
         m = scene.model
         saved_tolerance, saved_timestep = m.opt.tolerance, m.opt.timestep
@@ -352,54 +405,26 @@ class Episode:
             m.opt.timestep = cfg.timestep_s
         phases["build"] = time.perf_counter() - t
 
-        p = GRIPPER_PREFIX
-        act = {name: m.actuator(p + name).id for name in ("stage_x", "stage_y", "stage_z", "width")}
-        jq = {name: m.jnt_qposadr[m.joint(p + name).id] for name in ["stage_x", "stage_y", "stage_z"]
-              + [f"finger_{k}" for k in range(6)]}
-        gripper_dofs = [m.jnt_dofadr[m.joint(p + name).id] for name in jq]
-        data.qpos[jq["stage_x"]], data.qpos[jq["stage_y"]], data.qpos[jq["stage_z"]] = action.x_m, action.y_m, approach_z
-        for k in range(6):
-            data.qpos[jq[f"finger_{k}"]] = action.width_mm / 2000.0
-        data.qvel[gripper_dofs] = 0.0
-        data.qacc_warmstart[gripper_dofs] = 0.0
-        data.ctrl[act["stage_x"]], data.ctrl[act["stage_y"]] = action.x_m, action.y_m
-        data.ctrl[act["stage_z"]], data.ctrl[act["width"]] = approach_z, action.width_mm
-        mujoco.mj_forward(m, data)
-
-        dt = m.opt.timestep
-        z_lift = self.pile_top_z_m + full.config.strip.length_m + cfg.lift_clearance_m
+        act = self.start_state(scene, data, plan)
         force_samples: list[float] = []
         unstable = False
-
-        def run_phase(name: str, duration_s: float, z_of, width_of, measure_from_s: float | None = None) -> None:
-            nonlocal unstable
-            t0 = time.perf_counter()
-            steps = max(1, int(round(duration_s / dt)))
-            for i in range(steps):
-                s = (i + 1) * dt
-                data.ctrl[act["stage_z"]] = z_of(s)
-                data.ctrl[act["width"]] = width_of(s)
-                mujoco.mj_step(m, data)
-                if measure_from_s is not None and s > measure_from_s:
-                    force_samples.append(float(data.actuator_force[act["stage_z"]]))
-                if recorder is not None:
-                    recorder(name, scene, data)
-            if not np.all(np.isfinite(data.qpos)):
-                unstable = True
-            phases[name] = time.perf_counter() - t0
-
         fatal = None
         try:
-            descend_s = (approach_z - target_z) / cfg.descend_speed_m_s
-            run_phase("descend", descend_s + 0.05, lambda s: _smooth(approach_z, target_z, s, descend_s),
-                      lambda s: action.width_mm)
-            close_w = cfg.close_width_mm
-            run_phase("close", cfg.close_time_s + 0.05, lambda s: target_z,
-                      lambda s: action.width_mm + (close_w - action.width_mm) * min(1.0, s / cfg.close_time_s))
-            lift_s = (z_lift - target_z) / cfg.lift_speed_m_s
-            run_phase("lift", lift_s, lambda s: _smooth(target_z, z_lift, s, lift_s), lambda s: close_w)
-            run_phase("hold", cfg.hold_time_s, lambda s: z_lift, lambda s: close_w,
-                      measure_from_s=cfg.hold_time_s - cfg.measure_time_s)
+            k = 0
+            for name, steps in plan.phases:
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    data.ctrl[act["stage_z"]] = plan.ctrl_z_m[k]
+                    data.ctrl[act["width"]] = plan.ctrl_width_mm[k]
+                    mujoco.mj_step(m, data)
+                    if plan.measure[k]:
+                        force_samples.append(float(data.actuator_force[act["stage_z"]]))
+                    if recorder is not None:
+                        recorder(name, scene, data)
+                    k += 1
+                if not np.all(np.isfinite(data.qpos)):
+                    unstable = True
+                phases[name] = time.perf_counter() - t0
         except mujoco.FatalError as e:
             # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
             fatal = " ".join(str(e).split())[:400]
@@ -407,9 +432,17 @@ class Episode:
         finally:
             # the full scene's model is shared with later episodes
             m.opt.tolerance, m.opt.timestep = saved_tolerance, saved_timestep
+        return self.result(plan, scene, data, act, force_samples, unstable, fatal, phases, t_start, keep_images)
 
+    def result(self, plan: "GraspPlan", scene: Scene, data: mujoco.MjData, act: dict[str, int],
+               force_samples: list[float], unstable: bool, fatal: str | None, phases: dict[str, float],
+               t_start: float, keep_images: bool) -> EpisodeResult:
+        """Both labels and the flags from the state at the end of the hold (``data``) and the z-stage
+        forces sampled over the measuring window."""
+        full = self.scene
+        m = scene.model
         g = abs(m.opt.gravity[2])
-        clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, cfg.clear_margin_m)
+        clear, dangling = classify_strips(scene.vertex_positions(data), self.pile_top_z_m, self.config.clear_margin_m)
         mass = scene.strip_mass_kg
         warnings = mujoco_warnings(data)
         if fatal is not None:
@@ -424,17 +457,17 @@ class Episode:
         if fatal is not None:
             force_samples = [math.nan]
             clear = dangling = np.zeros(len(scene.strip_ids), dtype=bool)
-        result = EpisodeResult(
-            action=action,
-            fidelity=cfg.fidelity,
+        return EpisodeResult(
+            action=plan.action,
+            fidelity=self.config.fidelity,
             lifted_mass_g=math.nan if fatal is not None else float(1e3 * mass[clear].sum()),
             load_mass_g=math.nan if fatal is not None else float(load_g),
             n_clear=int(clear.sum()),
             n_dangling=int(dangling.sum()),
             dangling_mass_g=float(1e3 * mass[dangling].sum()),
-            surface_z_m=surface_z,
-            target_z_m=target_z,
-            depth_clamped=bool(depth_clamped),
+            surface_z_m=plan.surface_z_m,
+            target_z_m=plan.target_z_m,
+            depth_clamped=plan.depth_clamped,
             final_width_mm=float(data.actuator_length[act["width"]]),
             warnings=warnings,
             unstable=unstable,
@@ -443,9 +476,29 @@ class Episode:
             wall_time_s=time.perf_counter() - t_start,
             phase_wall_s=phases,
             frame=self.frame if keep_images else None,
-            crop=crop,
+            crop=plan.crop,
         )
-        return result
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """One grasp as commanded: heights (m, world z) from the depth image, and the z-stage and width
+    servo targets for every simulated step (``phases`` gives each phase's name and step count)."""
+
+    action: Action
+    surface_z_m: float
+    target_z_m: float
+    approach_z_m: float
+    depth_clamped: bool
+    crop: np.ndarray | None
+    phases: tuple[tuple[str, int], ...]
+    ctrl_z_m: np.ndarray
+    ctrl_width_mm: np.ndarray
+    measure: np.ndarray  # True where the z-stage force is sampled for the load label
+
+    @property
+    def steps(self) -> int:
+        return len(self.ctrl_z_m)
 
 
 def run_episode(snap: snapshot_mod.Snapshot, action: Action, config: EpisodeConfig | None = None) -> EpisodeResult:
