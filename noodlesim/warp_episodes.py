@@ -1,0 +1,180 @@
+"""Grasp episodes of one pile batched in MuJoCo Warp: one action per simulated world, all worlds stepped
+together (on a CUDA GPU when there is one; Warp's CPU device works too, slowly, for checking).
+
+    from noodlesim.warp_episodes import WarpEpisodes
+    with WarpEpisodes(snapshot.load("pile.npz")) as batch:
+        results = batch.run([Action(...), Action(...), ...])     # list[EpisodeResult], in order
+
+Every world runs exactly the grasp that :class:`noodlesim.episode.Episode` runs (same plan: heights from
+the same depth image, the same servo targets at every step, the same episode options), and its labels
+are computed by the same code from the world's state at the end of its own hold (a world whose
+grasp is shorter keeps stepping afterwards, unobserved). What differs is the simulator: MuJoCo Warp's
+collision detection and constraint solver are a separate implementation of MuJoCo's, so labels agree
+with the C simulator's statistically, not bit for bit (``experiments/bench_warp.py`` measures how
+well), and on a GPU its atomic additions make repeated runs differ slightly (the CPU device is
+deterministic). C MuJoCo stays the reference: datasets are generated and replayed with it.
+
+Needs the optional packages ``mujoco-warp`` and ``warp-lang`` (``pip install -e .[warp]``). Only the
+``full`` fidelity is supported. MuJoCo's own warnings (``mjData.warning``) do not exist in Warp; a world
+is flagged when its contact or constraint buffers overflowed (``warp_overflow`` with Warp's bitmask;
+reaching the solver's iteration limit is not flagged, as in C MuJoCo),
+when its state is not finite, or by the same plausibility checks as the C episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import mujoco
+import numpy as np
+
+from noodlesim import snapshot as snapshot_mod
+from noodlesim.action import Action
+from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult
+
+
+class WarpUnavailable(RuntimeError):
+    """mujoco_warp / warp are not installed, or the requested device does not exist."""
+
+
+def _import_warp():
+    try:
+        import mujoco_warp as mjw
+        import warp as wp
+    except ImportError as e:  # pragma: no cover - depends on the optional extra
+        raise WarpUnavailable(
+            "MuJoCo Warp is not installed: pip install -e '.[warp]' (mujoco-warp, warp-lang)") from e
+    return wp, mjw
+
+
+class WarpEpisodes:
+    """Runs batches of grasp episodes on one pile snapshot in MuJoCo Warp.
+
+    ``contacts_per_world`` and ``constraints_per_world`` size Warp's fixed buffers (the default pile has
+    ~2,700 contacts at rest and up to ~4,100 during a grasp, 11-17k constraint rows); a world that
+    overflows them is flagged, never silently truncated."""
+
+    def __init__(self, snap: snapshot_mod.Snapshot, config: EpisodeConfig | None = None, device: str | None = None,
+                 contacts_per_world: int = 24_000, constraints_per_world: int = 32_000, nnz_per_constraint: int = 48):
+        self.wp, self.mjw = _import_warp()
+        self.config = config or EpisodeConfig()
+        if self.config.fidelity != "full":
+            raise ValueError(f"episode.fidelity: WarpEpisodes simulates the whole pile ('full'), got {self.config.fidelity!r}")
+        if device is not None:
+            try:
+                self.wp.set_device(device)
+            except Exception as e:
+                raise WarpUnavailable(f"device: {device!r} is not available to Warp ({e}); "
+                                      f"available: {[str(d) for d in self.wp.get_devices()]}") from e
+        self.device = str(self.wp.get_device())
+        self.episode = Episode(snap, self.config)  # the depth image, the plans and the labels
+        self.contacts_per_world = int(contacts_per_world)
+        self.constraints_per_world = int(constraints_per_world)
+        self.nnz_per_constraint = int(nnz_per_constraint)
+        m = self.episode.scene.model
+        saved = m.opt.tolerance, m.opt.timestep
+        try:
+            if self.config.solver_tolerance is not None:
+                m.opt.tolerance = self.config.solver_tolerance
+            if self.config.timestep_s is not None:
+                m.opt.timestep = self.config.timestep_s
+            self.model = self.mjw.put_model(m)
+        finally:
+            m.opt.tolerance, m.opt.timestep = saved
+        self.model.opt.warn_overflow = 0  # overflows are read per world and flagged instead of printed
+        ov = self.mjw.OverflowType
+        # Buffer overflows drop contacts or constraints: flagged. Reaching the solver's iteration limit
+        # (ITERATIONS, LS_ITERATIONS) is not: C MuJoCo stops there silently too.
+        self._buffer_overflow_bits = int(ov.ALL & ~ov.ITERATIONS & ~ov.LS_ITERATIONS)
+
+    def close(self) -> None:
+        self.episode.close()
+
+    def __enter__(self) -> "WarpEpisodes":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def run(self, actions: list[Action], keep_images: bool = False) -> list[EpisodeResult]:
+        """One world per action; returns their results in order. ``wall_time_s`` of each result is the
+        batch's wall time divided by the number of worlds (the cost per sample)."""
+        wp, mjw = self.wp, self.mjw
+        ep = self.episode
+        scene = ep.scene
+        m = scene.model
+        t_start = time.perf_counter()
+        plans = [ep.plan(a, keep_images) for a in actions]
+        n = len(plans)
+        if n == 0:
+            return []
+        starts, act = [], None
+        for plan in plans:
+            d = mujoco.MjData(m)
+            mujoco.mj_copyData(d, m, ep._data0)
+            act = ep.start_state(scene, d, plan)
+            starts.append(d)
+        t_put = time.perf_counter()
+        dw = mjw.put_data(m, starts[0], nworld=n, nconmax=self.contacts_per_world, njmax=self.constraints_per_world,
+                          njmax_nnz=self.constraints_per_world * self.nnz_per_constraint)
+        for name in ("qpos", "qvel", "ctrl", "qacc_warmstart"):
+            getattr(dw, name).assign(np.stack([getattr(d, name) for d in starts]))
+        wp.synchronize()
+        put_s = time.perf_counter() - t_put
+
+        steps = np.array([p.steps for p in plans])
+        horizon = int(steps.max())
+        # servo targets per step and world; a world past its own end holds its last targets
+        ctrl_z = np.stack([np.pad(p.ctrl_z_m, (0, horizon - p.steps), mode="edge") for p in plans], axis=1)
+        ctrl_w = np.stack([np.pad(p.ctrl_width_mm, (0, horizon - p.steps), mode="edge") for p in plans], axis=1)
+        measure = np.stack([np.pad(p.measure, (0, horizon - p.steps)) for p in plans], axis=1)
+        ctrl = np.stack([d.ctrl for d in starts])
+        forces = [[] for _ in range(n)]
+        end_state = [None] * n
+        iz, iw = act["stage_z"], act["width"]
+
+        t_sim = time.perf_counter()
+        for k in range(horizon):
+            ctrl[:, iz], ctrl[:, iw] = ctrl_z[k], ctrl_w[k]
+            dw.ctrl.assign(ctrl)
+            mjw.step(self.model, dw)
+            if measure[k].any():
+                f = dw.actuator_force.numpy()[:, iz]
+                for w in np.flatnonzero(measure[k]):
+                    forces[w].append(float(f[w]))
+            done = np.flatnonzero(steps == k + 1)
+            if done.size:
+                qpos, qvel = dw.qpos.numpy(), dw.qvel.numpy()
+                length, overflow = dw.actuator_length.numpy(), dw.overflow.numpy()
+                time_w = dw.time.numpy()
+                for w in done:
+                    end_state[w] = (qpos[w].copy(), qvel[w].copy(), length[w].copy(), int(overflow[w]), float(time_w[w]))
+        wp.synchronize()
+        sim_s = time.perf_counter() - t_sim
+
+        per_sample = (time.perf_counter() - t_start) / n
+        results = []
+        for w, plan in enumerate(plans):
+            qpos, qvel, length, overflow, time_w = end_state[w]
+            d = starts[w]
+            d.qpos[:], d.qvel[:], d.actuator_length[:] = qpos, qvel, length
+            d.time = time_w
+            mujoco.mj_kinematics(m, d)
+            unstable = not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)))
+            r = ep.result(plan, scene, d, act, forces[w], unstable, None,
+                          {"put_data": put_s / n, "simulate": sim_s / n}, t_start, keep_images)
+            if overflow & self._buffer_overflow_bits:
+                r.warnings["warp_overflow"] = overflow
+            r.wall_time_s = per_sample
+            results.append(r)
+        return results
+
+
+def warp_available() -> bool:
+    """True when mujoco_warp and warp import."""
+    try:
+        _import_warp()
+    except WarpUnavailable:
+        return False
+    return True

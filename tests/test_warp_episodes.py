@@ -1,0 +1,101 @@
+"""Batched grasp episodes in MuJoCo Warp (on Warp's CPU device here; the same code runs on a GPU).
+
+The first Warp call compiles its kernels (~1-2 min on a fresh machine, cached in ~/.cache/warp)."""
+
+import numpy as np
+import pytest
+
+from noodlesim import snapshot
+from noodlesim.action import Action
+from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.episode import Episode, EpisodeConfig
+from noodlesim.pile import make_pile
+from noodlesim.warp_episodes import warp_available
+
+pytestmark = pytest.mark.skipif(not warp_available(), reason="optional extra .[warp] not installed")
+
+# Same tolerance and reason as tests/test_episode.py: half a strip, so the load measure can never be
+# one strip more or fewer than the body count.
+LOAD_TOLERANCE_G = SceneConfig().strip.mass_kg * 1e3 / 2
+
+
+@pytest.fixture(scope="module")
+def pile20():
+    pile = make_pile(SceneConfig(strips=20), PileConfig(seed=3), progress=False)
+    pos = pile.scene.vertex_positions(pile.data)
+    return snapshot.capture(pile.scene, pile.data, pile.pile_config), pos
+
+
+@pytest.fixture(scope="module")
+def batch(pile20):
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    with WarpEpisodes(pile20[0], device="cpu") as b:
+        yield b
+
+
+def _labels(r):
+    return r.lifted_mass_g, r.load_mass_g, r.n_clear, r.n_dangling, r.final_width_mm
+
+
+def test_a_batch_runs_every_action_in_its_own_world(batch):
+    """One result per action, in order; a repeated batch gives identical labels (Warp's CPU device is
+    deterministic); the same grasp in two worlds of one batch, beside a different grasp (another
+    number of steps), gives the same outcome within a strip. Not bit for bit: Warp keeps all worlds'
+    contacts in one shared array, so a world's contact order, and with it the solver's rounding,
+    depends on its neighbours (measured: same mass, load 11.35 vs 10.45 g). The load label agrees with
+    the body mass as in C MuJoCo."""
+    grasp = Action(0.0, 0.0, 80.0, 0.03)
+    actions = [grasp, Action(0.02, 0.01, 50.0, 0.01), grasp]
+    results = batch.run(actions)
+    assert [r.action.x_m for r in results] == [0.0, 0.02, 0.0]
+    assert results[0].sim_time_s != results[1].sim_time_s  # the worlds' grasps differ in length
+    assert [_labels(r) for r in batch.run(actions)] == [_labels(r) for r in results]
+    a, _, b = results
+    for r in results:
+        assert not r.flagged, r.warnings
+        assert np.isfinite(r.lifted_mass_g) and np.isfinite(r.load_mass_g)
+    assert a.lifted_mass_g > 0 and a.n_clear > 0  # not trivially empty
+    assert abs(a.n_clear - b.n_clear) <= 1 and abs(a.load_mass_g - b.load_mass_g) < 2 * LOAD_TOLERANCE_G
+    for r in (a, b):
+        if r.n_dangling == 0:
+            assert abs(r.load_mass_g - r.lifted_mass_g) < LOAD_TOLERANCE_G
+
+
+def test_empty_spot_lifts_nothing_by_both_measures():
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    pile = make_pile(SceneConfig(strips=3), PileConfig(seed=0), progress=False)
+    snap = snapshot.capture(pile.scene, pile.data, pile.pile_config)
+    pos = pile.scene.vertex_positions(pile.data)
+    grid = [(x, y) for x in np.linspace(-0.05, 0.05, 11) for y in np.linspace(-0.03, 0.03, 7)]
+    x, y = max(grid, key=lambda p: np.hypot(pos[..., 0] - p[0], pos[..., 1] - p[1]).min())
+    assert np.hypot(pos[..., 0] - x, pos[..., 1] - y).min() > 0.03  # really empty under the fingers
+    with WarpEpisodes(snap, device="cpu") as b:
+        (r,) = b.run([Action(x, y, 30.0, 0.01)])
+    assert not r.flagged, r.warnings
+    assert r.lifted_mass_g == 0.0 and r.n_clear == 0 and r.n_dangling == 0
+    assert abs(r.load_mass_g) < 0.05
+
+
+def test_warp_runs_the_grasp_the_c_episode_runs(batch, pile20):
+    """Same plan (heights and servo targets at every step) and the same simulated time as C MuJoCo;
+    the label within a strip or two of C's (a different simulator on chaotic labels: see
+    experiments/bench_warp.py for the statistics on the dataset's own grasps)."""
+    action = Action(0.0, 0.0, 80.0, 0.03)
+    with Episode(pile20[0]) as ep:
+        c = ep.run(action, keep_images=False)
+        plan_c = ep.plan(action, keep_images=False)
+    plan_w = batch.episode.plan(action, keep_images=False)
+    assert plan_w.phases == plan_c.phases
+    assert np.array_equal(plan_w.ctrl_z_m, plan_c.ctrl_z_m) and np.array_equal(plan_w.ctrl_width_mm, plan_c.ctrl_width_mm)
+    (w,) = batch.run([action])
+    assert w.sim_time_s == pytest.approx(c.sim_time_s, abs=1e-4)  # Warp accumulates time in float32
+    assert abs(w.n_clear - c.n_clear) <= 2, (w.n_clear, c.n_clear)
+
+
+def test_only_full_fidelity(pile20):
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    with pytest.raises(ValueError, match="episode.fidelity"):
+        WarpEpisodes(pile20[0], EpisodeConfig(fidelity="local"), device="cpu")
