@@ -4,8 +4,10 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np
 import pytest
 
+from noodlesim import snapshot
 from noodlesim.config import PileConfig, SceneConfig
 from noodlesim.pile import make_pile
 
@@ -20,3 +22,15 @@ def default_pile():
 def small_pile():
     """A 12-strip pile for tests that need a pile but not its size."""
     return make_pile(SceneConfig(strips=12), PileConfig(seed=3), progress=False)
+
+
+@pytest.fixture(scope="session")
+def sparse_pile_empty_spot():
+    """(snapshot, x_m, y_m): a 3-strip pile and the grid point of the bin farthest from every strip
+    vertex (checked > 30 mm away, so a 30 mm grasp there touches nothing)."""
+    pile = make_pile(SceneConfig(strips=3), PileConfig(seed=0), progress=False)
+    pos = pile.scene.vertex_positions(pile.data)
+    grid = [(x, y) for x in np.linspace(-0.05, 0.05, 11) for y in np.linspace(-0.03, 0.03, 7)]
+    x, y = max(grid, key=lambda p: np.hypot(pos[..., 0] - p[0], pos[..., 1] - p[1]).min())
+    assert np.hypot(pos[..., 0] - x, pos[..., 1] - y).min() > 0.03  # really empty under the fingers
+    return snapshot.capture(pile.scene, pile.data, pile.pile_config), float(x), float(y)

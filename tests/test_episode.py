@@ -65,13 +65,8 @@ def test_load_matches_body_mass_when_nothing_dangles(episode40):
     assert checked >= 3
 
 
-def test_empty_spot_lifts_nothing_by_both_measures():
-    pile = make_pile(SceneConfig(strips=3), PileConfig(seed=0), progress=False)
-    snap = snapshot.capture(pile.scene, pile.data, pile.pile_config)
-    pos = pile.scene.vertex_positions(pile.data)
-    grid = [(x, y) for x in np.linspace(-0.05, 0.05, 11) for y in np.linspace(-0.03, 0.03, 7)]
-    x, y = max(grid, key=lambda p: np.hypot(pos[..., 0] - p[0], pos[..., 1] - p[1]).min())
-    assert np.hypot(pos[..., 0] - x, pos[..., 1] - y).min() > 0.03  # really empty under the fingers
+def test_empty_spot_lifts_nothing_by_both_measures(sparse_pile_empty_spot):
+    snap, x, y = sparse_pile_empty_spot
     with Episode(snap, EpisodeConfig(fidelity="full")) as ep:
         r = ep.run(Action(x, y, 30.0, 0.01))
     assert r.lifted_mass_g == 0.0 and r.n_clear == 0 and r.n_dangling == 0

@@ -62,15 +62,10 @@ def test_a_batch_runs_every_action_in_its_own_world(batch):
             assert abs(r.load_mass_g - r.lifted_mass_g) < LOAD_TOLERANCE_G
 
 
-def test_empty_spot_lifts_nothing_by_both_measures():
+def test_empty_spot_lifts_nothing_by_both_measures(sparse_pile_empty_spot):
     from noodlesim.warp_episodes import WarpEpisodes
 
-    pile = make_pile(SceneConfig(strips=3), PileConfig(seed=0), progress=False)
-    snap = snapshot.capture(pile.scene, pile.data, pile.pile_config)
-    pos = pile.scene.vertex_positions(pile.data)
-    grid = [(x, y) for x in np.linspace(-0.05, 0.05, 11) for y in np.linspace(-0.03, 0.03, 7)]
-    x, y = max(grid, key=lambda p: np.hypot(pos[..., 0] - p[0], pos[..., 1] - p[1]).min())
-    assert np.hypot(pos[..., 0] - x, pos[..., 1] - y).min() > 0.03  # really empty under the fingers
+    snap, x, y = sparse_pile_empty_spot
     with WarpEpisodes(snap, device="cpu") as b:
         (r,) = b.run([Action(x, y, 30.0, 0.01)])
     assert not r.flagged, r.warnings
