@@ -8,6 +8,13 @@ throughput (crops/s, eval mode); the estimator's training samples/s on frozen co
 candidate-scoring throughput of ``Estimator.score(code[1,1024], actions[N,2])`` (actions/s), the
 call the policy makes once per candidate position with the code fixed (default estimator with code
 tokens isolated from the action token, and the plain unmasked encoder for comparison).
+
+It also counts the floating-point operations of one training step (``torch.utils.flop_counter``:
+matrix products and convolutions, forward and backward) and projects the paper's schedule (10,000
+autoencoder epochs + 2,000 estimator epochs over 20,000 samples) onto this CPU (from the measured
+step times) and onto a GPU at ``--gpu-tflops`` sustained (default 200: a quarter of the 798 TFLOP/s
+bf16 matrix-product rate measured on the H100 lent to this project; an assumption, not a
+measurement, printed as such).
 """
 
 from __future__ import annotations
@@ -16,11 +23,19 @@ import argparse
 import time
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from learn.config import EstimatorConfig, autoencoder_preset
 from learn.models import Autoencoder, Estimator, gaussian_nll
 
 EPOCH = 20_000
+PAPER_AE_EPOCHS, PAPER_EST_EPOCHS = 10_000, 2_000
+
+
+def _flops(fn) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
 
 
 def _timed_steps(fn, steps: int) -> float:
@@ -45,13 +60,14 @@ def bench_autoencoder(preset: str, batch: int, steps: int) -> dict:
         opt.step()
 
     s_step = _timed_steps(step, steps)
+    flops = _flops(step)
     m.eval()
     with torch.no_grad():
         s_enc = _timed_steps(lambda: m.encode(r, d), max(1, steps))
     return {
         "preset": preset, "params_M": sum(p.numel() for p in m.parameters()) / 1e6, "batch": batch,
         "s_per_step": s_step, "train_samples_s": batch / s_step, "epoch_20k_s": EPOCH * s_step / batch,
-        "encode_crops_s": batch / s_enc,
+        "encode_crops_s": batch / s_enc, "train_flops_per_sample": flops / batch,
     }
 
 
@@ -71,7 +87,8 @@ def bench_estimator(batch: int = 256, steps: int = 10) -> dict:
         opt.step()
 
     s_step = _timed_steps(step, steps)
-    out = {"train_samples_s": batch / s_step, "epoch_20k_s": EPOCH * s_step / batch}
+    out = {"train_samples_s": batch / s_step, "epoch_20k_s": EPOCH * s_step / batch,
+           "train_flops_per_sample": _flops(step) / batch}
     # candidate scoring: the paper's grid of widths 30-80 mm step 2.5 (21) x depths 2.5-20 mm step 2.5 (8)
     widths = torch.arange(30.0, 80.01, 2.5)
     depths = torch.arange(0.0025, 0.02001, 0.0025)
@@ -90,6 +107,13 @@ def bench_estimator(batch: int = 256, steps: int = 10) -> dict:
     return out
 
 
+def _dur(seconds: float) -> str:
+    for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= size:
+            return f"{seconds / size:.1f} {unit}"
+    return f"{seconds:.1f} s"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
@@ -98,6 +122,8 @@ def main() -> None:
     ap.add_argument("--paper-batch", type=int, default=4)
     ap.add_argument("--paper-steps", type=int, default=2)
     ap.add_argument("--skip-paper", action="store_true")
+    ap.add_argument("--gpu-tflops", type=float, default=200.0,
+                    help="assumed sustained GPU rate for the projection (TFLOP/s)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     print(f"torch {torch.__version__}, {a.threads} thread(s)")
@@ -112,6 +138,19 @@ def main() -> None:
     e = bench_estimator()
     print(f"\nestimator on frozen codes: {e['train_samples_s']:.0f} training samples/s "
           f"(epoch of 20k: {e['epoch_20k_s']:.1f} s)")
+    print(f"\nthe paper's schedule ({PAPER_AE_EPOCHS:,} autoencoder + {PAPER_EST_EPOCHS:,} estimator epochs of "
+          f"{EPOCH:,} samples); GPU columns: an estimate at {a.gpu_tflops:.0f} TFLOP/s sustained, not measured "
+          "(a floor for the small models, which launch-bound kernels keep far below that rate)")
+    print("| preset | training GFLOP per sample | autoencoder epoch: this CPU | GPU (est.) | 10,000 epochs: this CPU "
+          "| GPU (est.) | + 2,000 estimator epochs: this CPU | GPU (est.) |")
+    print("|---|---|---|---|---|---|---|---|")
+    est_cpu = PAPER_EST_EPOCHS * e["epoch_20k_s"]
+    est_gpu = PAPER_EST_EPOCHS * EPOCH * e["train_flops_per_sample"] / (a.gpu_tflops * 1e12)
+    for r in rows:
+        gpu_epoch = EPOCH * r["train_flops_per_sample"] / (a.gpu_tflops * 1e12)
+        print(f"| {r['preset']} | {r['train_flops_per_sample'] / 1e9:.2f} | {_dur(r['epoch_20k_s'])} | {_dur(gpu_epoch)} | "
+              f"{_dur(PAPER_AE_EPOCHS * r['epoch_20k_s'])} | {_dur(PAPER_AE_EPOCHS * gpu_epoch)} | {_dur(est_cpu)} | "
+              f"{_dur(est_gpu)} |")
     print("\n| candidate scoring (one code, N actions) | actions/s | ms per call |")
     print("|---|---|---|")
     for k, v in e.items():
