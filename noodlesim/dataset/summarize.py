@@ -109,6 +109,25 @@ def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
     return summary
 
 
+def _action_map(ax, c: dict, ok: np.ndarray, fig, bins: int = 8) -> None:
+    """Mean lifted mass of the unflagged grasps over a width x depth grid (the action's effect at a
+    glance); cells with fewer than 3 grasps are left blank."""
+    w = c["width_mm"].astype(float)[ok]
+    d = c["depth_m"].astype(float)[ok] * 1e3
+    y = c["lifted_mass_g"].astype(float)[ok]
+    if not y.size:
+        ax.set_axis_off()
+        return
+    we = np.linspace(w.min(), w.max() + 1e-9, bins + 1)
+    de = np.linspace(d.min(), d.max() + 1e-9, bins + 1)
+    total, _, _ = np.histogram2d(w, d, bins=(we, de), weights=y)
+    count, _, _ = np.histogram2d(w, d, bins=(we, de))
+    mean = np.where(count >= 3, total / np.maximum(count, 1), np.nan)
+    im = ax.pcolormesh(we, de, mean.T, cmap="viridis", shading="flat")
+    fig.colorbar(im, ax=ax, label="mean lifted mass (g)")
+    ax.set(xlabel="width (mm)", ylabel="depth (mm)", title="mean lifted mass over width x depth")
+
+
 def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
     import matplotlib
 
@@ -117,7 +136,7 @@ def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
 
     lifted = c["lifted_mass_g"].astype(float)
     load = c["load_mass_g"].astype(float)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     good = lifted[ok][np.isfinite(lifted[ok])]
     both = np.concatenate([good, load[ok][np.isfinite(load[ok])]])
     lo = min(0.0, float(both.min())) if both.size else 0.0
@@ -135,6 +154,7 @@ def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
             ax.scatter(x[~ok], np.zeros(int((~ok).sum())), s=14, marker="x", color="tab:red", label="flagged (NaN / 0)")
         ax.set(xlabel=unit, ylabel="lifted mass (g)", title=f"lifted mass vs {unit.split()[0]}")
         ax.legend(loc="upper left")
+    _action_map(axes[3], c, ok, fig)
     fig.suptitle(f"{Path(root).name}: {len(lifted)} samples", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
