@@ -304,7 +304,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
                    f"worker-hours over {g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} "
                    "samples/s per busy worker (one core each)")
     click.echo(f"on disk: {d['total'] / 2**20:.1f} MiB ("
-               + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if k != "total") + ")")
+               + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if k != "total" and not k.startswith(".")) + ")")
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")
 
