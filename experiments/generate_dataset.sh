@@ -2,7 +2,7 @@
 # The 5,000-sample dataset (default scene: 150 box-section strips of 6 segments, full fidelity), made
 # outside the repository. Not run by the tests. Cost on this 2-core machine: ~0.1 samples/s per core
 # (README, "200 random grasps") plus ~30-50 s per pile build: about 14 hours with 2 workers, so it
-# runs over several sessions (it was started on 2026-12-16 in /work/data/noodlesim-5k). It is safe to stop at
+# runs over several sessions (the 0.2 run: /work/data/noodlesim-5k-v2, started 2026-12-16). It is safe to stop at
 # any moment (Ctrl-C, kill -9, reboot): the same command with --resume continues to exactly the
 # dataset an uninterrupted run makes.
 set -euo pipefail
