@@ -17,6 +17,10 @@ Baselines, fitted on the run's training piles only:
 The linear and gbm baselines predict a mean only; their Gaussian std is the RMSE of their
 out-of-fold residuals on the training piles (group k-fold by pile), one constant per model.
 
+The same figures per range of the true label (``by_label_range``: empty grasps, 0-10, 10-30, 30-60 and
+above 60 g; n, MAE, bias, share inside the 95% interval), because a closed-loop policy needs the
+estimator most where random grasps seldom go (the heavy tail).
+
 Writes ``metrics.json``, ``predictions.csv`` and ``scatter.png`` (predicted vs true) to the out folder
 and prints a table and a verdict: a learned model that does not beat every baseline on both MAE and
 NLL says so.
@@ -112,6 +116,26 @@ def scatter(path: Path, y: np.ndarray, preds: dict, title: str) -> None:
     plt.close(fig)
 
 
+LABEL_RANGES_G = (("empty", 0.0, 0.0), ("0-10", 0.0, 10.0), ("10-30", 10.0, 30.0), ("30-60", 30.0, 60.0),
+                  (">60", 60.0, np.inf))
+
+
+def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
+    """{range: {n, mae_g, bias_g, coverage_95}} over the true label's ranges; "empty" is y == 0 and the
+    other ranges are (lo, hi], so every row is in exactly one range."""
+    out = {}
+    for name, lo, hi in LABEL_RANGES_G:
+        sel = (y == 0.0) if name == "empty" else (y > lo) & (y <= hi)
+        n = int(sel.sum())
+        if not n:
+            out[name] = {"n": 0}
+            continue
+        err = mean[sel] - y[sel]
+        out[name] = {"n": n, "mae_g": float(np.abs(err).mean()), "bias_g": float(err.mean()),
+                     "coverage_95": float(np.mean(np.abs(err) <= 1.959964 * std[sel]))}
+    return out
+
+
 def evaluate(run: str | Path, data: str | Path, out: str | Path | None = None, all_rows: bool = False,
              which: str = "best") -> dict:
     run = Path(run)
@@ -141,6 +165,7 @@ def evaluate(run: str | Path, data: str | Path, out: str | Path | None = None, a
         m, s = f(test)
         preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
     metrics = {name: gaussian_metrics(y, m, s) for name, (m, s) in preds.items()}
+    ranges = {name: by_label_range(y, m, s) for name, (m, s) in preds.items()}
     base = [k for k in metrics if k != "learned"]
     beats = {b: {"mae": metrics["learned"]["mae_g"] < metrics[b]["mae_g"],
                  "nll": metrics["learned"]["nll"] < metrics[b]["nll"]} for b in base}
@@ -154,7 +179,7 @@ def evaluate(run: str | Path, data: str | Path, out: str | Path | None = None, a
     result = {
         "run": str(run.resolve()), "data": str(Path(data).resolve()), "checkpoint": which, "rows": which_rows,
         "n_test": int(len(test)), "n_train_baselines": int(len(train)), "test_label_mean_g": float(y.mean()),
-        "metrics": metrics, "beats": beats, "verdict": verdict, "data_report": samples.report,
+        "metrics": metrics, "by_label_range": ranges, "beats": beats, "verdict": verdict, "data_report": samples.report,
     }
     (out / "metrics.json").write_text(json.dumps(result, indent=2))
     with (out / "predictions.csv").open("w", newline="") as f:
@@ -171,6 +196,11 @@ def evaluate(run: str | Path, data: str | Path, out: str | Path | None = None, a
     for name, m in metrics.items():
         print(f"{name:<10}{m['nll']:>8.3f}{m['mae_g']:>8.3f}{m['rmse_g']:>8.3f}{m['bias_g']:>8.3f}"
               f"{m['coverage_68']:>8.2f}{m['coverage_95']:>8.2f}")
+    print("MAE g (bias g) by true label: " + ", ".join(
+        f"{r} n={ranges['learned'][r]['n']}" for r, _, _ in LABEL_RANGES_G))
+    for name, rs in ranges.items():
+        cells = [f"{v['mae_g']:.2f} ({v['bias_g']:+.2f})" if v["n"] else "-" for v in rs.values()]
+        print(f"{name:<10}" + "".join(f"{c:>16}" for c in cells))
     print(f"verdict: {verdict}")
     print(f"wrote {out}/metrics.json, predictions.csv, scatter.png")
     return result

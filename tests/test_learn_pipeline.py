@@ -101,6 +101,11 @@ def test_evaluate_and_weight_model(runs, tmp_path):
         assert np.isfinite([m["nll"], m["mae_g"], m["rmse_g"], m["bias_g"]]).all()
         assert 0 <= m["coverage_68"] <= m["coverage_95"] <= 1
     assert res["verdict"]
+    for ranges in res["by_label_range"].values():  # every held-out row in exactly one label range
+        assert sum(r["n"] for r in ranges.values()) == res["n_test"]
+    learned = res["by_label_range"]["learned"]
+    n_err = sum(r["n"] * r["mae_g"] for r in learned.values() if r["n"])
+    assert n_err / res["n_test"] == pytest.approx(res["metrics"]["learned"]["mae_g"], rel=1e-6)
     assert (out / "scatter.png").is_file() and (out / "predictions.csv").is_file()
     split = json.loads((est / "split.json").read_text())
     with (out / "predictions.csv").open() as f:
