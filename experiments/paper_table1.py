@@ -159,6 +159,16 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
             lines.append(f"| {name} | {_fmt(m['nll'], 2)} | {_fmt(m['mae_g'], 2)} | {_fmt(m['rmse_g'], 2)} | "
                          f"{_fmt(m['bias_g'], 2)} | {_fmt(m['coverage_68'], 2)} | {_fmt(m['coverage_95'], 2)} |")
         lines += ["", f"{ev['n_test']} held-out samples ({ev['rows']}); {ev['verdict']}.", ""]
+        ranges = ev.get("by_label_range")  # evaluations from before it was reported have none
+        if ranges:
+            names = list(next(iter(ranges.values())))
+            counts = ", ".join(f"{r} {ranges['learned'][r]['n']}" for r in names)
+            lines += [f"MAE (bias) in g by true label (held-out rows: {counts}):", "",
+                      "| model | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+            for name, rs in ranges.items():
+                lines.append(f"| {name} | " + " | ".join(
+                    f"{_fmt(v['mae_g'], 2)} ({v['bias_g']:+.2f})" if v["n"] else "-" for v in rs.values()) + " |")
+            lines.append("")
     lines += ["## Table 1 (picked weight per target, g)", "", table1(summaries), "",
               "## Our metrics (all targets together)", "", metrics_table(summaries, budgets), "",
               "![Figure 5 for every policy](figure5_all.png)", ""]

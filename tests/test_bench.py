@@ -235,9 +235,21 @@ def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path):
                                       str(tmp_path / "t1" / f"bench-{policy}"),
                                       "--pile-cache", str(tmp_path / "piles")])
         assert r.exit_code == 0, r.output
+    # an estimator evaluation beside them (metrics from learn.evaluate's own functions on known arrays)
+    from learn.evaluate import by_label_range
+    from learn.train import gaussian_metrics
+
+    y, mean, std = np.array([0.0, 5.0, 20.0, 40.0]), np.array([1.0, 4.0, 22.0, 30.0]), np.full(4, 3.0)
+    ev = tmp_path / "t1" / "est" / "eval"
+    ev.mkdir(parents=True)
+    (ev / "metrics.json").write_text(json.dumps({
+        "metrics": {"learned": gaussian_metrics(y, mean, std)}, "by_label_range": {"learned": by_label_range(y, mean, std)},
+        "n_test": 4, "rows": "test rows", "verdict": "a verdict"}))
     assert t1.main(["--out", str(tmp_path / "t1"), "--data", str(data), "--policies", "random,oracle",
                     "--report-only"]) == 0
     text = (tmp_path / "t1" / "report.md").read_text()
+    assert "(held-out rows: empty 1, 0-10 1, 10-30 1, 30-60 1, >60 0)" in text
+    assert "| learned | 1.00 (+1.00) | 1.00 (-1.00) | 2.00 (+2.00) | 10.00 (-10.00) | - |" in text
     assert "| oracle (adaptive search, budget 3) | 4 |" in text
     assert "| random | 4 |" in text and "## Goal check (issue 6)" in text
     assert (tmp_path / "t1" / "figure5_all.png").is_file()
