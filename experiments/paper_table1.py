@@ -200,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--ae-epochs", type=int, default=30)
     p.add_argument("--est-epochs", type=int, default=60)
+    p.add_argument("--train-threads", type=int, default=1,
+                   help="torch threads for training (learn.train --num-threads); more when nothing else runs")
     p.add_argument("--targets", default="10,20,30,40,50,60,70,80")
     p.add_argument("--trials", type=int, default=100, help="trials per target (paper: ~100)")
     p.add_argument("--oracle-trials", type=int, default=10)
@@ -239,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                     sum(1 for _ in open(run / "log.csv")) - 1 >= epochs:
                 continue
             cmd = [sys.executable, "-m", "learn.train", kind, "--data", str(data), "--preset", "fast", "--out", str(run),
-                   "--epochs", str(epochs), *extra]
+                   "--epochs", str(epochs), "--num-threads", str(args.train_threads), *extra]
             if (run / "last.safetensors").is_file():
                 cmd.append("--resume")
             walls[kind] = walls.get(kind, 0) + step(f"train {kind}", cmd, log)
