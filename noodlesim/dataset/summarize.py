@@ -71,12 +71,18 @@ def generation_cost(root: str | Path) -> dict:
 
 
 def disk_usage(root: str | Path) -> dict:
-    """Bytes on disk of the dataset directory, total and per top-level part (data, piles, meta)."""
+    """Bytes of the dataset directory's files (their sizes), total and per top-level part (data, piles,
+    meta). Safe while a generation writes into it."""
+    def size(path: Path) -> int:
+        try:
+            return path.stat().st_size if path.is_file() else 0
+        except OSError:  # a temporary file of a running generation, renamed or removed meanwhile
+            return 0
+
     root = Path(root)
     parts = {}
     for child in sorted(root.iterdir()):
-        files = [child] if child.is_file() else [f for f in child.rglob("*") if f.is_file()]
-        parts[child.name] = sum(f.stat().st_size for f in files)
+        parts[child.name] = size(child) if child.is_file() else sum(size(f) for f in child.rglob("*"))
     return {"total": sum(parts.values()), **parts}
 
 
