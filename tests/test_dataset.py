@@ -291,6 +291,24 @@ def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     assert "worker-hours" in res.output and "on disk:" in res.output
 
 
+def test_generation_cost_skips_unreadable_sidecars_and_missing_shards(ref, tmp_path):
+    """The cost figures count only shards that are there with a readable sidecar (validate reports
+    the others); a corrupt sidecar or a deleted shard is left out, never an exception."""
+    import shutil
+
+    from noodlesim.dataset.summarize import generation_cost
+
+    ds = tmp_path / "ds"
+    shutil.copytree(ref, ds)
+    full = generation_cost(ds)
+    assert full["shards"] == 10 and full["samples"] == N
+    (ds / "meta" / "shards" / "shard-000003.json").write_text("{not json")
+    (ds / "data" / "shard-000005.parquet").unlink()
+    cost = generation_cost(ds)
+    assert cost["shards"] == 8 and cost["samples"] == N - 2 * (N // 10)
+    assert cost["worker_s"] < full["worker_s"]
+
+
 def test_a_failing_episode_is_kept_flagged(ref):
     """An exception inside an episode gives a row with NaN labels and the reason, never no row."""
     from noodlesim import snapshot
