@@ -32,6 +32,7 @@ against ``full``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -266,6 +267,22 @@ def local_scene(full: Scene, data: mujoco.MjData, active_mask: np.ndarray,
     return sub, sub_data
 
 
+@contextlib.contextmanager
+def grasp_solver_options(model: mujoco.MjModel, config: EpisodeConfig):
+    """The episode's solver tolerance and time step (``config``, where not None) on ``model`` while the
+    block runs, the model's own again afterwards: a scene's model is shared with later episodes and
+    with pile settling, which needs the tighter tolerance."""
+    saved = model.opt.tolerance, model.opt.timestep
+    try:
+        if config.solver_tolerance is not None:
+            model.opt.tolerance = config.solver_tolerance
+        if config.timestep_s is not None:
+            model.opt.timestep = config.timestep_s
+        yield model
+    finally:
+        model.opt.tolerance, model.opt.timestep = saved
+
+
 def _smooth(a: float, b: float, s: float, duration: float) -> float:
     """Cosine ease from a to b over ``duration`` (zero velocity at both ends; mean speed |b-a|/duration)."""
     if s >= duration:
@@ -398,40 +415,33 @@ class Episode:
                                  cfg.local_margin_m + full.config.strip.length_m, 0.0)
             scene, data = local_scene(full, self._data0, mask, keep)
         m = scene.model
-        saved_tolerance, saved_timestep = m.opt.tolerance, m.opt.timestep
-        if cfg.solver_tolerance is not None:
-            m.opt.tolerance = cfg.solver_tolerance
-        if cfg.timestep_s is not None:
-            m.opt.timestep = cfg.timestep_s
         phases["build"] = time.perf_counter() - t
 
-        act = self.start_state(scene, data, plan)
         force_samples: list[float] = []
         unstable = False
         fatal = None
-        try:
-            k = 0
-            for name, steps in plan.phases:
-                t0 = time.perf_counter()
-                for _ in range(steps):
-                    data.ctrl[act["stage_z"]] = plan.ctrl_z_m[k]
-                    data.ctrl[act["width"]] = plan.ctrl_width_mm[k]
-                    mujoco.mj_step(m, data)
-                    if plan.measure[k]:
-                        force_samples.append(float(data.actuator_force[act["stage_z"]]))
-                    if recorder is not None:
-                        recorder(name, scene, data)
-                    k += 1
-                if not np.all(np.isfinite(data.qpos)):
-                    unstable = True
-                phases[name] = time.perf_counter() - t0
-        except mujoco.FatalError as e:
-            # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
-            fatal = " ".join(str(e).split())[:400]
-            unstable = True
-        finally:
-            # the full scene's model is shared with later episodes
-            m.opt.tolerance, m.opt.timestep = saved_tolerance, saved_timestep
+        with grasp_solver_options(m, cfg):
+            act = self.start_state(scene, data, plan)
+            try:
+                k = 0
+                for name, steps in plan.phases:
+                    t0 = time.perf_counter()
+                    for _ in range(steps):
+                        data.ctrl[act["stage_z"]] = plan.ctrl_z_m[k]
+                        data.ctrl[act["width"]] = plan.ctrl_width_mm[k]
+                        mujoco.mj_step(m, data)
+                        if plan.measure[k]:
+                            force_samples.append(float(data.actuator_force[act["stage_z"]]))
+                        if recorder is not None:
+                            recorder(name, scene, data)
+                        k += 1
+                    if not np.all(np.isfinite(data.qpos)):
+                        unstable = True
+                    phases[name] = time.perf_counter() - t0
+            except mujoco.FatalError as e:
+                # Kept and flagged, never dropped: the labels of a failed simulation are NaN.
+                fatal = " ".join(str(e).split())[:400]
+                unstable = True
         return self.result(plan, scene, data, act, force_samples, unstable, fatal, phases, t_start, keep_images)
 
     def result(self, plan: "GraspPlan", scene: Scene, data: mujoco.MjData, act: dict[str, int],

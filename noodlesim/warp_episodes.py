@@ -23,7 +23,6 @@ when its state is not finite, or by the same plausibility checks as the C episod
 
 from __future__ import annotations
 
-import math
 import time
 
 import mujoco
@@ -31,7 +30,7 @@ import numpy as np
 
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.action import Action
-from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult
+from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, grasp_solver_options
 
 
 class WarpUnavailable(RuntimeError):
@@ -72,16 +71,8 @@ class WarpEpisodes:
         self.contacts_per_world = int(contacts_per_world)
         self.constraints_per_world = int(constraints_per_world)
         self.nnz_per_constraint = int(nnz_per_constraint)
-        m = self.episode.scene.model
-        saved = m.opt.tolerance, m.opt.timestep
-        try:
-            if self.config.solver_tolerance is not None:
-                m.opt.tolerance = self.config.solver_tolerance
-            if self.config.timestep_s is not None:
-                m.opt.timestep = self.config.timestep_s
+        with grasp_solver_options(self.episode.scene.model, self.config) as m:
             self.model = self.mjw.put_model(m)
-        finally:
-            m.opt.tolerance, m.opt.timestep = saved
         self.model.opt.warn_overflow = 0  # overflows are read per world and flagged instead of printed
         ov = self.mjw.OverflowType
         # Buffer overflows drop contacts or constraints: flagged. Reaching the solver's iteration limit
@@ -110,11 +101,12 @@ class WarpEpisodes:
         if n == 0:
             return []
         starts, act = [], None
-        for plan in plans:
-            d = mujoco.MjData(m)
-            mujoco.mj_copyData(d, m, ep._data0)
-            act = ep.start_state(scene, d, plan)
-            starts.append(d)
+        with grasp_solver_options(m, self.config):  # start states as Episode.run makes them
+            for plan in plans:
+                d = mujoco.MjData(m)
+                mujoco.mj_copyData(d, m, ep._data0)
+                act = ep.start_state(scene, d, plan)
+                starts.append(d)
         t_put = time.perf_counter()
         dw = mjw.put_data(m, starts[0], nworld=n, nconmax=self.contacts_per_world, njmax=self.constraints_per_world,
                           njmax_nnz=self.constraints_per_world * self.nnz_per_constraint)
