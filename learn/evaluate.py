@@ -18,7 +18,7 @@ The linear and gbm baselines predict a mean only; their Gaussian std is the RMSE
 out-of-fold residuals on the training piles (group k-fold by pile), one constant per model.
 
 The same figures per range of the true label (``by_label_range``: empty grasps, 0-10, 10-30, 30-60 and
-above 60 g; n, MAE, bias, share inside the 95% interval), because a closed-loop policy needs the
+above 60 g), because a closed-loop policy needs the
 estimator most where random grasps seldom go (the heavy tail).
 
 Writes ``metrics.json``, ``predictions.csv`` and ``scatter.png`` (predicted vs true) to the out folder
@@ -121,18 +121,12 @@ LABEL_RANGES_G = (("empty", 0.0, 0.0), ("0-10", 0.0, 10.0), ("10-30", 10.0, 30.0
 
 
 def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
-    """{range: {n, mae_g, bias_g, coverage_95}} over the true label's ranges; "empty" is y == 0 and the
-    other ranges are (lo, hi], so every row is in exactly one range."""
+    """``gaussian_metrics`` over each range of the true label (``{"n": 0}`` for an empty range); "empty"
+    is y == 0 and the other ranges are (lo, hi], so every row is in exactly one range."""
     out = {}
     for name, lo, hi in LABEL_RANGES_G:
         sel = (y == 0.0) if name == "empty" else (y > lo) & (y <= hi)
-        n = int(sel.sum())
-        if not n:
-            out[name] = {"n": 0}
-            continue
-        err = mean[sel] - y[sel]
-        out[name] = {"n": n, "mae_g": float(np.abs(err).mean()), "bias_g": float(err.mean()),
-                     "coverage_95": float(np.mean(np.abs(err) <= 1.959964 * std[sel]))}
+        out[name] = gaussian_metrics(y[sel], mean[sel], std[sel]) if sel.any() else {"n": 0}
     return out
 
 
