@@ -34,34 +34,23 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import noodlesim  # noqa: E402,F401
 import numpy as np  # noqa: E402
-import pyarrow.parquet as pq  # noqa: E402
 
 from noodlesim import snapshot  # noqa: E402
 from noodlesim.action import Action  # noqa: E402
 from noodlesim.dataset import schema  # noqa: E402
-from noodlesim.dataset.generate import config_from_info, read_info  # noqa: E402
+from noodlesim.dataset.summarize import read_scalars  # noqa: E402
 from noodlesim.episode import Episode  # noqa: E402
 
-COLUMNS = ["sample_index", "pile_index", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g",
-           "n_clear", "flagged", "wall_time_s"]
-
-
 def stored_grasps(root: Path, pile: int, n: int, select: str = "first") -> list[dict]:
-    lay = schema.Layout(root)
-    cfg = config_from_info(read_info(root))
-    rows = []
-    for i in range(cfg.n_shards):
-        if not lay.shard(i).exists():
-            continue
-        t = pq.read_table(lay.shard(i), columns=COLUMNS).to_pylist()
-        rows += [r for r in t if r["pile_index"] == pile and not r["flagged"]]
-        if (select == "first" and len(rows) >= n) or (t and t[0]["pile_index"] > pile):
-            break
-    if not rows:
+    """The pile's first (or heaviest) ``n`` unflagged stored grasps, as row dicts of the scalar columns."""
+    _, cols, _ = read_scalars(root)
+    rows = np.flatnonzero((cols["pile_index"] == pile) & ~cols["flagged"].astype(bool))
+    if not rows.size:
         raise SystemExit(f"--piles: pile {pile} has no stored unflagged grasps in {root}")
     if select == "heaviest":
-        rows = sorted(rows, key=lambda r: -r["lifted_mass_g"])
-    return rows[:n]
+        rows = rows[np.argsort(-cols["lifted_mass_g"][rows], kind="stable")]
+    keep = ("sample_index", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g", "n_clear")
+    return [{k: cols[k][i].item() for k in keep} for i in rows[:n]]
 
 
 def _action(r: dict) -> Action:
@@ -114,12 +103,13 @@ def main(argv=None) -> dict:
                 t = time.perf_counter()
                 batch.run([_action(grasps[0])])
                 warmup_s = time.perf_counter() - t
-            actions = [_action(g) for g in grasps for _ in range(args.replicate)]
+            replicated = [g for g in grasps for _ in range(args.replicate)]
+            actions = [_action(g) for g in replicated]
             t = time.perf_counter()
             results = batch.run(actions)
             warp_s = time.perf_counter() - t
             device = batch.device
-        for k, (g, r) in enumerate(zip([g for g in grasps for _ in range(args.replicate)], results)):
+        for k, (g, r) in enumerate(zip(replicated, results)):
             rows.append({"pile": pile, "sample_index": g["sample_index"], "replica": k % args.replicate,
                          "c_lifted_mass_g": g["lifted_mass_g"], "warp_lifted_mass_g": r.lifted_mass_g,
                          "c_load_mass_g": g["load_mass_g"], "warp_load_mass_g": r.load_mass_g,
