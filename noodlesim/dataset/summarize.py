@@ -48,18 +48,16 @@ def generation_cost(root: str | Path) -> dict:
     when more processes than cores shared the machine). ``worker_processes`` counts distinct worker pids
     (a resumed run starts new ones)."""
     lay = schema.Layout(root)
-    rows = worker_s = piles = 0
+    shards = rows = worker_s = piles = 0
     pids = set()
-    sidecars = sorted((lay.meta / "shards").glob("shard-*.json")) if (lay.meta / "shards").is_dir() else []
-    shards = 0
-    for path in sidecars:
+    for i in range(config_from_info(read_info(root)).n_shards):
+        if not lay.shard(i).exists():
+            continue
         try:
-            side = json.loads(path.read_text())
+            side = json.loads(lay.shard_sidecar(i).read_text())
             n, w = int(side["rows"]), float(side["wall_s"])
         except (OSError, ValueError, KeyError, TypeError):
-            continue  # validate reports unreadable sidecars; the cost figures skip them
-        if not lay.data.joinpath(side.get("file", "")).is_file():
-            continue
+            continue  # validate reports missing or unreadable sidecars; the cost figures skip them
         shards += 1
         rows += n
         worker_s += w
