@@ -257,8 +257,13 @@ def train_autoencoder(args) -> dict:
     if len(samples) == 0:
         raise DatasetError(f"--data: {args.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
-    if saved and saved["split"]["val_piles"] != split["val_piles"]:
-        raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+    if saved:
+        # runs written before the config held its split piles have them only in split.json
+        saved_val = saved.get("split_piles", {}).get("val")
+        if saved_val is None:
+            saved_val = json.loads((run / "split.json").read_text())["val_piles"]
+        if saved_val != split["val_piles"]:
+            raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
     (run / "split.json").write_text(json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
     model = Autoencoder(mcfg)
@@ -290,6 +295,7 @@ def train_autoencoder(args) -> dict:
     run_config = {
         "kind": "autoencoder", "model": mcfg.to_dict(), "data": str(Path(args.data).resolve()),
         "data_report": samples.report, "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
+        "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
     }
     return _loop(run, model, params, tcfg, len(dtr), step_fn, val_fn, run_config,
                  f"autoencoder[{mcfg.preset}]", args.resume, recon)

@@ -3,6 +3,7 @@
 import csv
 import json
 import pickle
+import shutil
 
 import numpy as np
 import pytest
@@ -83,6 +84,22 @@ def test_train_writes_run_and_resumes(runs, capsys):
     assert cfg["train"]["epochs"] == 3 and cfg["kind"] == "estimator" and not cfg["end_to_end"]
 
 
+def test_autoencoder_resumes_to_more_epochs(runs, tmp_path):
+    data, ae, _ = runs
+    copy = tmp_path / "ae"
+    shutil.copytree(ae, copy)
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(copy), "--resume", "--epochs", "2"]) == 0
+    rows = list(csv.DictReader((copy / "log.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    cfg = json.loads((copy / "config.json").read_text())
+    assert cfg["split_piles"]["val"] == json.loads((copy / "split.json").read_text())["val_piles"]
+    # a run of a config without split piles (written before they were stored) resumes from split.json
+    del cfg["split_piles"]
+    (copy / "config.json").write_text(json.dumps(cfg))
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(copy), "--resume", "--epochs", "3"]) == 0
+    assert [int(r["epoch"]) for r in csv.DictReader((copy / "log.csv").open())] == [1, 2, 3]
+
+
 def test_bad_arguments_exit_2(runs, tmp_path, capsys):
     data, ae, _ = runs
     assert train_main(["autoencoder", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
@@ -154,8 +171,6 @@ def test_resume_continues_exactly(runs, tmp_path):
 def test_estimator_keeps_the_autoencoder_split_when_the_dataset_grew(tmp_path):
     """Generation still running: piles that appeared after the autoencoder ran go to the estimator's
     training piles; its validation piles stay the autoencoder's."""
-    import shutil
-
     full = write_synthetic_dataset(tmp_path / "full", piles=7, per_pile=8, seed=3, samples_per_shard=8)
     early = tmp_path / "early"
     shutil.copytree(full, early)
