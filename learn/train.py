@@ -242,6 +242,18 @@ def _loop(run: Path, model: torch.nn.Module, params, tcfg: TrainConfig, n_train:
     return summary
 
 
+def _check_resumed_split(run: Path, saved: dict | None, split: dict) -> None:
+    """Refuses to resume a run (``saved``: its config) whose validation piles differ from ``split``'s.
+    Autoencoder runs written before their config held the split piles have them only in split.json."""
+    if not saved:
+        return
+    saved_val = saved.get("split_piles", {}).get("val")
+    if saved_val is None:
+        saved_val = json.loads((run / "split.json").read_text())["val_piles"]
+    if saved_val != split["val_piles"]:
+        raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+
+
 # ------------------------------------------------------------------------------------------ autoencoder
 def train_autoencoder(args) -> dict:
     run = Path(args.out)
@@ -257,13 +269,7 @@ def train_autoencoder(args) -> dict:
     if len(samples) == 0:
         raise DatasetError(f"--data: {args.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
-    if saved:
-        # runs written before the config held its split piles have them only in split.json
-        saved_val = saved.get("split_piles", {}).get("val")
-        if saved_val is None:
-            saved_val = json.loads((run / "split.json").read_text())["val_piles"]
-        if saved_val != split["val_piles"]:
-            raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+    _check_resumed_split(run, saved, split)
     (run / "split.json").write_text(json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
     model = Autoencoder(mcfg)
@@ -400,8 +406,7 @@ def train_estimator(args) -> dict:
     if len(samples) == 0:
         raise DatasetError(f"--data: {args.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles)
-    if saved and saved["split_piles"]["val"] != split["val_piles"]:
-        raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
+    _check_resumed_split(run, saved, split)
     if ae_run:
         ae_split = json.loads((Path(ae_run) / "split.json").read_text())
         if not set(ae_split["train_piles"]).isdisjoint(split["val_piles"]):

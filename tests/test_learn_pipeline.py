@@ -100,6 +100,19 @@ def test_autoencoder_resumes_to_more_epochs(runs, tmp_path):
     assert [int(r["epoch"]) for r in csv.DictReader((copy / "log.csv").open())] == [1, 2, 3]
 
 
+def test_resume_refuses_a_dataset_with_another_split(runs, tmp_path, capsys):
+    data, ae, est = runs
+    # one pile: the runs validate on two, so neither the seeded split (autoencoder) nor the saved
+    # validation piles (estimator, which lets piles added since go to training) can be kept
+    other = write_synthetic_dataset(tmp_path / "other", piles=1, per_pile=8, seed=5, samples_per_shard=8)
+    for kind, run in (("autoencoder", ae), ("estimator", est)):
+        copy = tmp_path / kind
+        shutil.copytree(run, copy)
+        assert train_main([kind, "--data", str(other), "--out", str(copy), "--resume", "--epochs", "9"]) == 2
+        assert "split by pile differs" in capsys.readouterr().err
+        assert len(list(csv.DictReader((copy / "log.csv").open()))) == len(list(csv.DictReader((run / "log.csv").open())))
+
+
 def test_bad_arguments_exit_2(runs, tmp_path, capsys):
     data, ae, _ = runs
     assert train_main(["autoencoder", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
