@@ -1,0 +1,135 @@
+"""The GPU check of the Warp path (run it through experiments/device_check.sh, which sets up Python).
+
+Prints, on the machine it runs on:
+  1. versions and the Warp device;
+  2. the C MuJoCo baseline: seconds per grasp of one process on the same machine and pile;
+  3. Warp-vs-C label agreement on the fixture's stored grasps (one world per grasp, one batch per
+     pile): bias and mean |difference| of the lifted mass, share within one strip, light and heavy;
+  4. batched throughput at each --worlds (samples/s, the ratio to the C baseline, GPU memory).
+Stops starting new batches once --max-s has passed, and says what it skipped.
+
+    bash experiments/device_check.sh --dry-run --out DIR    # Warp's CPU device: 2 + 1 worlds, minutes
+    bash experiments/device_check.sh --wheels /tmp/nsw      # GPU: agreement on 100 grasps, 64/256/1024 worlds
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import noodlesim  # noqa: F401
+from noodlesim import warp_check
+
+FIXTURE = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "warp-c-labels"
+
+
+def _versions() -> dict:
+    import mujoco
+    import mujoco_warp
+    import warp as wp
+
+    return {
+        "mujoco": mujoco.__version__,
+        "warp": wp.config.version,
+        "mujoco_warp": getattr(mujoco_warp, "__version__", "?"),
+        "noodlesim": noodlesim.__version__,
+        "python": sys.version.split()[0],
+    }
+
+
+def _fmt_stats(name: str, s: dict) -> str:
+    if not s.get("n"):
+        return f"  {name:6s} n=0"
+    return (
+        f"  {name:6s} n={s['n']:3d}  C mean {s['c_mean_g']:6.2f} g  Warp mean {s['warp_mean_g']:6.2f} g  "
+        f"bias {s['bias_g']:+6.2f} g ({s['bias_pct'] if s['bias_pct'] is not None else float('nan'):+5.1f}%)  "
+        f"mean |diff| {s['mean_abs_diff_g']:5.2f} g  within one strip {100 * s['within_one_strip']:5.1f}%"
+    )
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dry-run", action="store_true", help="Warp's CPU device: 2 light grasps, then 1 world (minutes)")
+    ap.add_argument("--fixture", type=Path, default=FIXTURE, help="piles and C labels (experiments/warp_fixture.py)")
+    ap.add_argument("--device", default=None, help="Warp device (default cuda:0; cpu with --dry-run)")
+    ap.add_argument("--worlds", default=None, help="batch sizes, comma-separated (default 64,256,1024; 1 dry)")
+    ap.add_argument("--max-s", type=float, default=420.0, help="start no new batch after this many seconds")
+    ap.add_argument("--out", type=Path, default=None, help="directory for device_check.json")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    device = args.device or ("cpu" if args.dry_run else "cuda:0")
+    worlds = [int(w) for w in (args.worlds or ("1" if args.dry_run else "64,256,1024")).split(",")]
+    if any(w < 1 for w in worlds):
+        ap.error("--worlds: every batch size must be >= 1")
+    fixture = warp_check.load_fixture(args.fixture)
+    report: dict = {"versions": _versions(), "device": device, "dry_run": args.dry_run, "fixture": fixture.source}
+    print(json.dumps(report["versions"]), f"device {device}", flush=True)
+
+    def elapsed() -> float:
+        return time.perf_counter() - t0
+
+    # Kernels compile on the first batch of a process: a one-world warm-up, timed apart (not in a
+    # dry run, whose timings are not figures: the CPU kernels are cached after the first run anyway).
+    report["warmup_s"] = None
+    if not args.dry_run:
+        t = time.perf_counter()
+        warm = warp_check.throughput(fixture, worlds=1, device=device)
+        report["warmup_s"] = time.perf_counter() - t
+        print(f"warm-up (compile + 1 world): {report['warmup_s']:.1f} s on {warm['device']}", flush=True)
+
+    report["c_baseline"] = warp_check.c_baseline(fixture)
+    c_rate = report["c_baseline"]["samples_per_s"]
+    print(f"C MuJoCo: {report['c_baseline']['s_per_sample']:.2f} s per grasp (one process)", flush=True)
+
+    piles = [sorted(fixture.piles)[0]] if args.dry_run else None
+    rows = warp_check.agreement_rows(
+        fixture,
+        device=device,
+        piles=piles,
+        per_pile=2 if args.dry_run else None,
+        select="light" if args.dry_run else "first",
+        progress=lambda p, n, s: print(f"  agreement: pile {p}, {n} worlds in {s:.1f} s", flush=True),
+    )
+    agree = warp_check.agreement(rows, fixture.strip_mass_g)
+    report["agreement"], report["agreement_rows"] = agree, rows
+    print(f"Warp vs C on {agree['grasps']} stored grasps ({agree['flagged']} flagged):", flush=True)
+    for name in ("all", "light", "heavy"):
+        print(_fmt_stats(name, agree[name]), flush=True)
+
+    report["throughput"], report["skipped_worlds"] = [], []
+    for n in worlds:
+        if elapsed() > args.max_s:
+            report["skipped_worlds"].append(n)
+            print(f"  {n} worlds: skipped (past --max-s {args.max_s:.0f} s)", flush=True)
+            continue
+        r = warp_check.throughput(fixture, worlds=n, device=device)
+        r["ratio_vs_c_core"] = r["samples_per_s"] / c_rate
+        report["throughput"].append(r)
+        mem = r["memory"]
+        mem_txt = (
+            f", GPU memory {(mem['total_bytes'] - mem['free_bytes']) / 2**30:.1f} of {mem['total_bytes'] / 2**30:.1f} GiB in use"
+            if mem["total_bytes"]
+            else ""
+        )
+        print(
+            f"  {n:5d} worlds: {r['run_s']:7.1f} s -> {r['samples_per_s']:8.2f} samples/s "
+            f"({r['ratio_vs_c_core']:.1f}x one C core), {r['flagged']} flagged{mem_txt}",
+            flush=True,
+        )
+    report["wall_s"] = elapsed()
+    print(f"done in {report['wall_s']:.0f} s", flush=True)
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "device_check.json").write_text(json.dumps(report, indent=2, default=str))
+    ok = agree["flagged"] == 0 and (not args.dry_run or agree["light"].get("within_one_strip", 0) == 1.0)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

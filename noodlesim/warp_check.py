@@ -1,0 +1,237 @@
+"""MuJoCo Warp against C MuJoCo on stored grasps: label agreement and batched throughput.
+
+The reference is a set of piles and the C MuJoCo labels of grasps on them, as made by
+``experiments/warp_fixture.py`` (``tests/fixtures/warp-c-labels`` is one, committed):
+
+    fixture = load_fixture("tests/fixtures/warp-c-labels")
+    rows = agreement_rows(fixture, device="cuda:0")       # every stored grasp once, in Warp
+    print(agreement(rows, fixture.strip_mass_g))           # bias, |diff|, share within one strip
+    print(throughput(fixture, worlds=1024, device="cuda:0"))
+
+``experiments/device_check.py`` runs both at 64, 256 and 1,024 worlds on a GPU (``--dry-run``: a few
+worlds on Warp's CPU device). Needs the optional extra ``.[warp]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from noodlesim import snapshot as snapshot_mod
+from noodlesim.action import Action
+
+import numpy as np
+
+HEAVY_G = 25.0  # the heavy-grasp class of the Warp bias study (issue 18): 25 g and more by C's label
+
+
+@dataclass(frozen=True)
+class StoredGrasp:
+    """One grasp and its C MuJoCo labels (grams; the action in the bin frame, metres / mm)."""
+
+    sample_index: int
+    pile_index: int
+    action: Action
+    lifted_mass_g: float
+    load_mass_g: float
+    n_clear: int
+
+
+@dataclass(frozen=True)
+class Fixture:
+    """Piles (exact snapshots, by pile index) and the C labels of stored grasps on them."""
+
+    root: Path
+    piles: dict[int, snapshot_mod.Snapshot]
+    grasps: tuple[StoredGrasp, ...]
+    source: dict
+    strip_mass_g: float
+
+    def of_pile(self, pile: int) -> list[StoredGrasp]:
+        return [g for g in self.grasps if g.pile_index == pile]
+
+
+class FixtureError(ValueError):
+    """The fixture directory is incomplete or its files do not parse."""
+
+
+def load_fixture(root: str | Path) -> Fixture:
+    """Reads ``labels.csv``, ``source.json`` and the ``pile-NNNNNN.npz`` snapshots of ``root``.
+    Flagged grasps are left out (their C labels are not a reference)."""
+    root = Path(root)
+    for name in ("labels.csv", "source.json"):
+        if not (root / name).is_file():
+            raise FixtureError(f"fixture {root}: {name} is missing (make one with experiments/warp_fixture.py)")
+    source = json.loads((root / "source.json").read_text())
+    grasps = []
+    with open(root / "labels.csv", newline="") as f:
+        for i, r in enumerate(csv.DictReader(f)):
+            try:
+                if r["flagged"] == "True":
+                    continue
+                grasps.append(
+                    StoredGrasp(
+                        sample_index=int(r["sample_index"]),
+                        pile_index=int(r["pile_index"]),
+                        action=Action(float(r["x_m"]), float(r["y_m"]), float(r["width_mm"]), float(r["depth_m"])),
+                        lifted_mass_g=float(r["lifted_mass_g"]),
+                        load_mass_g=float(r["load_mass_g"]),
+                        n_clear=int(r["n_clear"]),
+                    )
+                )
+            except (KeyError, ValueError) as e:
+                raise FixtureError(f"fixture {root}: labels.csv row {i + 1}: {e}") from e
+    piles = {}
+    for p in sorted({g.pile_index for g in grasps}):
+        path = root / f"pile-{p:06d}.npz"
+        if not path.is_file():
+            raise FixtureError(f"fixture {root}: {path.name} is missing (labels.csv has grasps on pile {p})")
+        piles[p] = snapshot_mod.load(path)
+    strip_mass_g = float(next(iter(piles.values())).scene_config.strip.mass_kg * 1e3)
+    return Fixture(root, piles, tuple(grasps), source, strip_mass_g)
+
+
+def agreement_rows(
+    fixture: Fixture,
+    device: str | None = None,
+    piles: list[int] | None = None,
+    per_pile: int | None = None,
+    select: str = "first",
+    progress=None,
+) -> list[dict]:
+    """Runs stored grasps in Warp, one batch per pile, one world per grasp; returns a row per grasp
+    with both labels. ``per_pile`` caps the grasps per pile: its first ones, or (``select='light'``)
+    its lightest non-empty ones by C's label (below :data:`HEAVY_G`). ``progress(pile, n, seconds)`` is
+    called after each batch."""
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    rows = []
+    for p in piles if piles is not None else sorted(fixture.piles):
+        grasps = fixture.of_pile(p)
+        if select == "light":
+            grasps = [g for g in grasps if 0 < g.lifted_mass_g < HEAVY_G]
+            grasps = sorted(grasps, key=lambda g: (g.lifted_mass_g, g.sample_index))
+        elif select != "first":
+            raise ValueError(f"select: 'first' or 'light', got {select!r}")
+        grasps = grasps[:per_pile] if per_pile else grasps
+        if not grasps:
+            continue
+        t = time.perf_counter()
+        with WarpEpisodes(fixture.piles[p], device=device) as batch:
+            results = batch.run([g.action for g in grasps])
+        if progress:
+            progress(p, len(grasps), time.perf_counter() - t)
+        for g, r in zip(grasps, results):
+            rows.append(
+                {
+                    "pile": p,
+                    "sample_index": g.sample_index,
+                    "c_lifted_mass_g": g.lifted_mass_g,
+                    "warp_lifted_mass_g": float(r.lifted_mass_g),
+                    "c_load_mass_g": g.load_mass_g,
+                    "warp_load_mass_g": float(r.load_mass_g),
+                    "c_n_clear": g.n_clear,
+                    "warp_n_clear": int(r.n_clear),
+                    "warp_flagged": bool(r.flagged),
+                    "warp_warnings": dict(r.warnings),
+                }
+            )
+    return rows
+
+
+def _class_stats(c: np.ndarray, w: np.ndarray, strip_mass_g: float) -> dict:
+    if not c.size:
+        return {"n": 0}
+    d = w - c
+    return {
+        "n": int(c.size),
+        "c_mean_g": float(c.mean()),
+        "warp_mean_g": float(w.mean()),
+        "bias_g": float(d.mean()),
+        "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
+        "mean_abs_diff_g": float(np.abs(d).mean()),
+        "within_one_strip": float(np.mean(np.abs(d) <= strip_mass_g + 1e-6)),
+        "lighter_share": float(np.mean(d < 0)),
+    }
+
+
+def agreement(rows: list[dict], strip_mass_g: float, heavy_g: float = HEAVY_G) -> dict:
+    """Warp-vs-C label agreement over the unflagged rows of :func:`agreement_rows`: overall, for light
+    (C below ``heavy_g``) and heavy grasps. ``bias_pct`` is Warp's mean minus C's over C's mean;
+    ``within_one_strip`` the share of grasps whose lifted masses differ by at most one strip."""
+    ok = [r for r in rows if not r["warp_flagged"]]
+    c = np.array([r["c_lifted_mass_g"] for r in ok], dtype=float)
+    w = np.array([r["warp_lifted_mass_g"] for r in ok], dtype=float)
+    heavy = c >= heavy_g
+    load = np.array([abs(r["warp_load_mass_g"] - r["c_load_mass_g"]) for r in ok], dtype=float)
+    return {
+        "grasps": len(rows),
+        "flagged": len(rows) - len(ok),
+        "all": _class_stats(c, w, strip_mass_g),
+        "light": _class_stats(c[~heavy], w[~heavy], strip_mass_g),
+        "heavy": _class_stats(c[heavy], w[heavy], strip_mass_g),
+        "load_mean_abs_diff_g": float(load.mean()) if load.size else None,
+        "heavy_g": heavy_g,
+    }
+
+
+def device_memory(device: str) -> dict:
+    """Warp's view of the device's memory (bytes): total, free, and the memory pool's high-water mark
+    since the process started (``None`` where Warp has no such figure, e.g. on the CPU)."""
+    import warp as wp
+
+    d = wp.get_device(device)
+    out: dict = {"device": str(d), "total_bytes": None, "free_bytes": None, "pool_high_bytes": None}
+    if d.is_cuda:
+        out["total_bytes"] = int(d.total_memory)
+        out["free_bytes"] = int(d.free_memory)
+        if wp.is_mempool_enabled(d):
+            out["pool_high_bytes"] = int(wp.get_mempool_used_mem_high(d))
+    return out
+
+
+def throughput(fixture: Fixture, worlds: int, device: str | None = None, pile: int | None = None) -> dict:
+    """One batch of ``worlds`` worlds on one pile (its stored grasps repeated to fill the batch):
+    samples/s over the batch's wall time (plans, ``put_data``, stepping and labels), the flagged worlds,
+    and the device's memory after it. The first batch of a process also compiles Warp's kernels: run a
+    warm-up first (``throughput(..., worlds=1)``) when the figure is to be reported."""
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    p = pile if pile is not None else sorted(fixture.piles)[0]
+    grasps = fixture.of_pile(p)
+    actions = [grasps[i % len(grasps)].action for i in range(worlds)]
+    t = time.perf_counter()
+    with WarpEpisodes(fixture.piles[p], device=device) as batch:
+        t_run = time.perf_counter()
+        results = batch.run(actions)
+        run_s = time.perf_counter() - t_run
+        dev = batch.device
+    total_s = time.perf_counter() - t
+    return {
+        "worlds": worlds,
+        "pile": p,
+        "device": dev,
+        "run_s": run_s,
+        "setup_s": total_s - run_s,
+        "samples_per_s": worlds / run_s,
+        "flagged": int(sum(r.flagged for r in results)),
+        "memory": device_memory(dev),
+    }
+
+
+def c_baseline(fixture: Fixture, pile: int | None = None, grasps: int = 1) -> dict:
+    """C MuJoCo on the same machine and pile, one grasp after another: the baseline of the speed
+    ratio (seconds per sample of one process, i.e. of one CPU core)."""
+    from noodlesim.episode import Episode
+
+    p = pile if pile is not None else sorted(fixture.piles)[0]
+    todo = fixture.of_pile(p)[:grasps]
+    with Episode(fixture.piles[p]) as ep:
+        t = time.perf_counter()
+        for g in todo:
+            ep.run(g.action, keep_images=False)
+        s = (time.perf_counter() - t) / len(todo)
+    return {"pile": p, "grasps": len(todo), "s_per_sample": s, "samples_per_s": 1.0 / s}
