@@ -15,21 +15,40 @@
       <joint armature="0.01" damping="0"/>
       <default class="visual">
         <geom type="box" contype="0" conaffinity="0" group="2" density="0"/>
+        <!-- Finger pad: 6 mm radial x 10 mm tangential x 90 mm long, its inner face on the finger
+             body's origin, its tip 90 mm below the palm origin (at the tcp height). -->
+        <default class="finger_visual">
+          <geom size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
+          <!-- Hook at the fingertip: 8 mm inward (radial), 10 mm wide, 3 mm thick. -->
+          <default class="hook_visual">
+            <geom size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+          </default>
+        </default>
       </default>
       <!-- Collision geometry: bit 1 = gripper, collides with the strips and the bin (bit 0) only,
-           so the six fingers never collide with each other or with the palm. -->
+           so the six fingers never collide with each other or with the palm. The finger pad and
+           hook are the visual ones (same size and pos, checked by tests/test_assets.py). -->
       <default class="collision">
         <geom type="box" contype="2" conaffinity="1" group="3" friction="1.0 0.005 0.0001"
               solref="0.004 1" condim="3"/>
+        <default class="finger_collision">
+          <geom size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
+          <default class="hook_collision">
+            <geom size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
+          </default>
+        </default>
       </default>
       <!-- Armature = reflected inertia of the drives (ball screws, gear motors). It also keeps the
            stiff servos stable at the 4 ms timestep of the pile scenes. -->
       <default class="stage">
         <joint type="slide" damping="50" armature="1.0"/>
       </default>
+      <!-- Finger bodies (childclass): each is turned about z so that its x axis points radially out. -->
       <default class="finger">
         <!-- Finger joint q: radius of the inner finger face from the gripper axis (m). -->
-        <joint type="slide" range="0.010 0.046" damping="2" armature="0.05"/>
+        <joint type="slide" axis="1 0 0" range="0.010 0.046" damping="2" armature="0.05"/>
+        <!-- fingertip_k: the inner face of the fingertip, at the tcp height. -->
+        <site pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
       </default>
     </default>
   </default>
@@ -64,59 +83,59 @@
                  below the palm origin, at the tcp height. Each tip carries an 8 mm inward hook (3 mm
                  thick) that slides under the strips as the fingers close: the gripper grapples, it does
                  not only pinch by friction. -->
-            <body name="finger_0" euler="0 0 0">
-              <joint name="finger_0" class="finger" axis="1 0 0"/>
+            <body name="finger_0" euler="0 0 0" childclass="finger">
+              <joint name="finger_0"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_0" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_0" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_0" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_0" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_0" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_0"/>
             </body>
-            <body name="finger_1" euler="0 0 1.0471975511965976">
-              <joint name="finger_1" class="finger" axis="1 0 0"/>
+            <body name="finger_1" euler="0 0 1.0471975511965976" childclass="finger">
+              <joint name="finger_1"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_1" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_1" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_1" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_1" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_1" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_1"/>
             </body>
-            <body name="finger_2" euler="0 0 2.0943951023931953">
-              <joint name="finger_2" class="finger" axis="1 0 0"/>
+            <body name="finger_2" euler="0 0 2.0943951023931953" childclass="finger">
+              <joint name="finger_2"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_2" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_2" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_2" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_2" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_2" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_2"/>
             </body>
-            <body name="finger_3" euler="0 0 3.141592653589793">
-              <joint name="finger_3" class="finger" axis="1 0 0"/>
+            <body name="finger_3" euler="0 0 3.141592653589793" childclass="finger">
+              <joint name="finger_3"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_3" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_3" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_3" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_3" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_3" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_3"/>
             </body>
-            <body name="finger_4" euler="0 0 4.1887902047863905">
-              <joint name="finger_4" class="finger" axis="1 0 0"/>
+            <body name="finger_4" euler="0 0 4.1887902047863905" childclass="finger">
+              <joint name="finger_4"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_4" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_4" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_4" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_4" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_4" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_4"/>
             </body>
-            <body name="finger_5" euler="0 0 5.235987755982989">
-              <joint name="finger_5" class="finger" axis="1 0 0"/>
+            <body name="finger_5" euler="0 0 5.235987755982989" childclass="finger">
+              <joint name="finger_5"/>
               <inertial pos="0.003 0 -0.045" mass="0.02" diaginertia="1.5e-5 1.5e-5 1e-6"/>
-              <geom name="finger_5" class="collision" size="0.003 0.005 0.045" pos="0.003 0 -0.045"/>
-              <geom class="visual" size="0.003 0.005 0.045" pos="0.003 0 -0.045" material="finger"/>
-              <geom name="hook_5" class="collision" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885"/>
-              <geom class="visual" size="0.004 0.005 0.0015" pos="-0.004 0 -0.0885" material="finger"/>
-              <site name="fingertip_5" pos="0 0 -0.09" size="0.002" rgba="0 1 0 1" group="4"/>
+              <geom name="finger_5" class="finger_collision"/>
+              <geom class="finger_visual"/>
+              <geom name="hook_5" class="hook_collision"/>
+              <geom class="hook_visual"/>
+              <site name="fingertip_5"/>
             </body>
           </body>
         </body>
