@@ -14,7 +14,7 @@ SCENES = sorted(assets.ASSETS_DIR.glob("*/scene.xml"))
 
 def test_scenes_found():
     names = {p.parent.name for p in SCENES}
-    assert {"gripper6", "rubber_bands"} <= names
+    assert {"gripper6", "rubber_bands", "bin"} <= names
 
 
 @pytest.mark.parametrize("scene_xml", SCENES, ids=lambda p: p.parent.name)
@@ -35,7 +35,7 @@ def test_scene_steps_one_second_without_warnings(scene_xml: Path):
     assert mujoco_warnings(data) == {}
 
 
-@pytest.mark.parametrize("name", ["gripper6/gripper6.xml", "rubber_bands/rubber_band.xml", "rubber_bands/bin.xml"])
+@pytest.mark.parametrize("name", ["gripper6/gripper6.xml", "rubber_bands/rubber_band.xml", "bin/bin.xml"])
 def test_model_files_load_on_their_own(name):
     model = mujoco.MjModel.from_xml_path(str(assets.ASSETS_DIR / name))
     assert model.nbody > 1
