@@ -1,5 +1,12 @@
-"""Every scene.xml in assets/ compiles on its own and steps 1 s under random control, warning-free."""
+"""The assets/ folder, Menagerie style, and its agreement with the configs.
 
+Every model folder ships ``<model>.xml`` (the file its ``scene.xml`` includes), ``scene.xml``,
+``README.md``, ``LICENSE`` and ``CHANGELOG.md``; every scene compiles and steps 1 s under random
+control with no MuJoCo warning.
+"""
+
+import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from noodlesim import assets
@@ -9,23 +16,83 @@ import mujoco
 import numpy as np
 import pytest
 
-SCENES = sorted(assets.ASSETS_DIR.glob("*/scene.xml"))
+MODEL_DIRS = sorted(d for d in assets.ASSETS_DIR.iterdir() if d.is_dir() and not d.name.startswith("."))
+REQUIRED_FILES = ("scene.xml", "README.md", "LICENSE", "CHANGELOG.md")
+# "## 0.4.0 (2026-12-16)" or "## 0.4.0 (2026-12-16): what changed"
+CHANGELOG_ENTRY = re.compile(r"^## (\d+)\.(\d+)\.(\d+) \((\d{4}-\d{2}-\d{2})\)(: .+)?$")
 
 
-def test_scenes_found():
-    names = {p.parent.name for p in SCENES}
-    assert {"gripper6", "rubber_bands", "bin"} <= names
+def _ids(d: Path) -> str:
+    return d.name
 
 
-@pytest.mark.parametrize("scene_xml", SCENES, ids=lambda p: p.parent.name)
-def test_scene_steps_one_second_without_warnings(scene_xml: Path):
-    model = mujoco.MjModel.from_xml_path(str(scene_xml))
+def model_xml(model_dir: Path) -> Path:
+    """The model file of a folder: the one file its scene.xml includes, from the same folder."""
+    includes = [e.get("file", "") for e in ET.parse(model_dir / "scene.xml").getroot().iter("include")]
+    assert len(includes) == 1, f"{model_dir.name}/scene.xml: includes {includes}, expected its one model file"
+    assert Path(includes[0]).name == includes[0], (
+        f"{model_dir.name}/scene.xml includes {includes[0]!r}: a model folder is self-contained"
+    )
+    return model_dir / includes[0]
+
+
+def test_model_folders_found():
+    assert {"gripper6", "rubber_bands", "bin"} <= {d.name for d in MODEL_DIRS}
+
+
+@pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=_ids)
+def test_folder_ships_model_scene_readme_license_and_changelog(model_dir: Path):
+    missing = [name for name in REQUIRED_FILES if not (model_dir / name).is_file()]
+    assert not missing, f"{model_dir.name}/: missing {', '.join(missing)}"
+    assert model_xml(model_dir).is_file(), f"{model_xml(model_dir)} (included by scene.xml) is missing"
+    assert "License" in (model_dir / "LICENSE").read_text(), f"{model_dir.name}/LICENSE: no licence text"
+
+
+@pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=_ids)
+def test_changelog_has_dated_entries_newest_first(model_dir: Path):
+    lines = (model_dir / "CHANGELOG.md").read_text().splitlines()
+    assert lines[0] == f"# Changelog: {model_dir.name}", f"{model_dir.name}/CHANGELOG.md: first line {lines[0]!r}"
+    headings = [(i, CHANGELOG_ENTRY.match(line)) for i, line in enumerate(lines) if line.startswith("## ")]
+    bad = [lines[i] for i, m in headings if m is None]
+    assert not bad, f"{model_dir.name}/CHANGELOG.md: headings not '## X.Y.Z (YYYY-MM-DD)': {bad}"
+    assert headings, f"{model_dir.name}/CHANGELOG.md: no entry"
+    for i, _ in headings:
+        assert i + 1 < len(lines) and lines[i + 1].startswith("- "), (
+            f"{model_dir.name}/CHANGELOG.md: entry {lines[i]!r} lists no change"
+        )
+    versions = [tuple(int(m.group(k)) for k in (1, 2, 3)) for _, m in headings if m]
+    dates = [m.group(4) for _, m in headings if m]
+    assert versions == sorted(versions, reverse=True) and len(set(versions)) == len(versions), (
+        f"{model_dir.name}/CHANGELOG.md: versions not newest first: {versions}"
+    )
+    assert dates == sorted(dates, reverse=True), f"{model_dir.name}/CHANGELOG.md: dates not newest first: {dates}"
+
+
+@pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=_ids)
+def test_readme_is_titled_by_its_folder_and_names_every_file(model_dir: Path):
+    text = (model_dir / "README.md").read_text()
+    assert text.startswith(f"# {model_dir.name}: "), f"{model_dir.name}/README.md: title {text.splitlines()[0]!r}"
+    files = sorted(p.name for p in model_dir.iterdir() if p.is_file() and p.name not in REQUIRED_FILES[1:])
+    unnamed = [name for name in files if f"`{name}`" not in text]
+    assert not unnamed, f"{model_dir.name}/README.md does not describe {', '.join(unnamed)}"
+
+
+@pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=_ids)
+def test_model_file_loads_on_its_own(model_dir: Path):
+    model = mujoco.MjModel.from_xml_path(str(model_xml(model_dir)))
+    assert model.nbody > 1
+
+
+@pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=_ids)
+def test_scene_steps_one_second_without_warnings(model_dir: Path):
+    model = mujoco.MjModel.from_xml_path(str(model_dir / "scene.xml"))
     data = mujoco.MjData(model)
     if model.nkey:
         mujoco.mj_resetDataKeyframe(model, data, 0)
     rng = np.random.default_rng(0)
     lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
     steps = int(round(1.0 / model.opt.timestep))
+    assert steps >= 200
     for step in range(steps):
         if model.nu and step % 25 == 0:
             data.ctrl[:] = rng.uniform(lo, hi)
@@ -33,12 +100,6 @@ def test_scene_steps_one_second_without_warnings(scene_xml: Path):
     assert data.time == pytest.approx(1.0, abs=model.opt.timestep)
     assert np.all(np.isfinite(data.qpos))
     assert mujoco_warnings(data) == {}
-
-
-@pytest.mark.parametrize("name", ["gripper6/gripper6.xml", "rubber_bands/rubber_band.xml", "bin/bin.xml"])
-def test_model_files_load_on_their_own(name):
-    model = mujoco.MjModel.from_xml_path(str(assets.ASSETS_DIR / name))
-    assert model.nbody > 1
 
 
 def _gripper():
@@ -90,3 +151,17 @@ def test_gripper_lifts_block_and_load_matches_payload():
     payload_kg = 0.04
     assert (data.sensor("stage_z_force").data[0] - empty_stage) / g == pytest.approx(payload_kg, abs=1e-3)
     assert (data.sensor("wrist_force").data[2] - empty_wrist) / g == pytest.approx(payload_kg, abs=1e-3)
+
+
+def test_gripper_finger_visual_and_collision_geoms_coincide():
+    """gripper6.xml writes the pad and hook sizes once per role (visual, collision): they must agree."""
+    model = mujoco.MjModel.from_xml_path(str(assets.GRIPPER_XML))
+    for k in range(6):
+        geoms = np.flatnonzero(model.geom_bodyid == model.body(f"finger_{k}").id)
+        boxes = {
+            group: sorted(
+                (model.geom_size[g].tolist(), model.geom_pos[g].tolist()) for g in geoms if model.geom_group[g] == group
+            )
+            for group in (2, 3)  # visual, collision
+        }
+        assert len(boxes[3]) == 2 and boxes[2] == boxes[3], f"finger_{k}: visual {boxes[2]}, collision {boxes[3]}"
