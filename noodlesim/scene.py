@@ -65,8 +65,11 @@ def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float,
     elasticity.set("poisson", repr(strip.poisson))
     elasticity.set("damping", repr(strip.damping_s))
     elasticity.set("section", strip.section)
+    edge = cast(ET.Element, flexcomp.find("edge"))
     if strip.edge_solref_timeconst_s is not None:
-        cast(ET.Element, flexcomp.find("edge")).set("solref", f"{strip.edge_solref_timeconst_s!r} 1")
+        edge.set("solref", f"{strip.edge_solref_timeconst_s!r} 1")
+    else:  # MuJoCo's default time constant, whatever the asset (which shows the default scene) says
+        edge.attrib.pop("solref", None)
     contact = cast(ET.Element, flexcomp.find("contact"))
     contact.set("solref", f"{solref_timeconst_s!r} 1")
     if strip.section == "box":

@@ -2,15 +2,19 @@
 
 Every model folder ships ``<model>.xml`` (the file its ``scene.xml`` includes), ``scene.xml``,
 ``README.md``, ``LICENSE`` and ``CHANGELOG.md``; every scene compiles and steps 1 s under random
-control with no MuJoCo warning.
+control with no MuJoCo warning. The strip and the bin hold the default scene's values, which
+``noodlesim.scene`` writes over from the config when it composes a scene.
 """
 
+import dataclasses
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from noodlesim import assets
+from noodlesim.config import DEFAULT_SCENE, scene_preset
 from noodlesim.pile import mujoco_warnings
+from noodlesim.scene import STRIP_COLOURS, build_scene, strip_mjcf
 
 import mujoco
 import numpy as np
@@ -165,3 +169,99 @@ def test_gripper_finger_visual_and_collision_geoms_coincide():
             for group in (2, 3)  # visual, collision
         }
         assert len(boxes[3]) == 2 and boxes[2] == boxes[3], f"finger_{k}: visual {boxes[2]}, collision {boxes[3]}"
+
+
+# ------------------------------------------------------------------ the assets against the configs
+# Where each value that noodlesim.scene.strip_mjcf writes into rubber_band.xml comes from.
+STRIP_FIELDS = {
+    ("flexcomp", "count"): "strip.segments",
+    ("flexcomp", "spacing"): "strip.length_m / strip.segments",
+    ("flexcomp", "mass"): "strip.mass_kg (length_m x width_m x thickness_m x density_kg_m3)",
+    ("flexcomp", "radius"): "strip.collision_radius_m",
+    ("flexcomp", "rgba"): "noodlesim.scene.STRIP_COLOURS[0]",
+    ("elasticity", "young"): "strip.young_pa",
+    ("elasticity", "poisson"): "strip.poisson",
+    ("elasticity", "damping"): "strip.damping_s",
+    ("elasticity", "section"): "strip.section",
+    ("elasticity", "sectionsize"): "strip.width_m / 2, strip.thickness_m / 2",
+    ("edge", "solref"): "strip.edge_solref_timeconst_s",
+    ("contact", "solref"): "physics.contact_solref_timeconst_s",
+    ("contact", "condim"): "strip.section (box: 3, circle: 6)",
+    ("contact", "friction"): "strip.friction",
+}
+# Where the strip is, not what it is: a composed scene places each strip with a frame.
+PLACEMENT = {("flexcomp", "pos")}
+
+
+def _flexcomp_attributes(root: ET.Element) -> dict[tuple[str, str], str]:
+    """{(element, attribute): value} of the strip's <flexcomp> and its child elements."""
+    flexcomp = root.find("./worldbody/flexcomp")
+    assert flexcomp is not None
+    out = {("flexcomp", k): v for k, v in flexcomp.attrib.items()}
+    for child in flexcomp:
+        out.update({(child.tag, k): v for k, v in child.attrib.items()})
+    return out
+
+
+def _same(a: str | None, b: str | None) -> bool:
+    """Equal MJCF attribute values: numbers within 1e-6 relative (the XML writes short decimals)."""
+    if a is None or b is None:
+        return a is b
+    try:
+        x, y = np.array(a.split(), dtype=float), np.array(b.split(), dtype=float)
+    except ValueError:
+        return a == b
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=0.0))
+
+
+def test_rubber_band_xml_is_the_default_scene_strip():
+    """rubber_band.xml, opened on its own, shows the strip of the default scene (straight: the scene's
+    rest curl is compiled into the composed model by noodlesim.scene, not written in the asset)."""
+    config = scene_preset(DEFAULT_SCENE)
+    composed = strip_mjcf(config.strip, config.physics.contact_solref_timeconst_s, STRIP_COLOURS[0])
+    written = _flexcomp_attributes(ET.fromstring(composed))
+    asset = _flexcomp_attributes(ET.parse(assets.RUBBER_BAND_XML).getroot())
+    mismatches = [
+        f"{STRIP_FIELDS.get(key, 'not from the config')}: rubber_band.xml <{key[0]} {key[1]}={asset.get(key)!r}>, "
+        f"scene {DEFAULT_SCENE} writes {written.get(key)!r}"
+        for key in sorted(set(written) | set(asset))
+        if key not in PLACEMENT and not _same(asset.get(key), written.get(key))
+    ]
+    assert not mismatches, "rubber_band.xml disagrees with the default scene:\n  " + "\n  ".join(mismatches)
+    # The table above is what strip_mjcf overrides; the comparison covers it only if all of it is written.
+    assert set(STRIP_FIELDS) <= set(written), sorted(set(STRIP_FIELDS) - set(written))
+
+
+def test_rubber_band_xml_options_are_the_default_scene_physics():
+    """strip_mjcf drops the asset's <option>; a composed scene takes its options from PhysicsConfig."""
+    fields = {
+        "timestep": "physics.timestep_s",
+        "solver": "physics.solver",
+        "tolerance": "physics.tolerance",
+        "iterations": "physics.iterations",
+    }
+    alone = mujoco.MjModel.from_xml_path(str(assets.RUBBER_BAND_XML)).opt
+    scene = build_scene(dataclasses.replace(scene_preset(DEFAULT_SCENE), strips=1, with_gripper=False)).model.opt
+    mismatches = []
+    for name in sorted(n for n in dir(alone) if not n.startswith("_")):
+        a, b = getattr(alone, name), getattr(scene, name)
+        if callable(a) or np.array_equal(a, b):
+            continue
+        mismatches.append(f"{fields.get(name, 'noodlesim.scene._set_options')}: rubber_band.xml {name}={a}, scene {b}")
+    assert not mismatches, "rubber_band.xml <option> disagrees with the default scene:\n  " + "\n  ".join(mismatches)
+
+
+def test_bin_xml_is_the_default_scene_bin():
+    """bin.xml holds the geoms that noodlesim.scene sizes from BinConfig, at the default scene's sizes."""
+    alone = mujoco.MjModel.from_xml_path(str(assets.BIN_XML))
+    scene = build_scene(dataclasses.replace(scene_preset(DEFAULT_SCENE), strips=1, with_gripper=False)).model
+    mismatches = []
+    for side in ("floor", "wall_px", "wall_nx", "wall_py", "wall_ny"):
+        a, b = alone.geom(f"bin_{side}"), scene.geom(f"bin_{side}")
+        for attr in ("size", "pos"):
+            if not np.allclose(getattr(a, attr), getattr(b, attr), rtol=0.0, atol=1e-12):
+                mismatches.append(f"bin_{side} {attr}: bin.xml {getattr(a, attr)}, scene {getattr(b, attr)}")
+    assert not mismatches, (
+        "bin.xml disagrees with the default scene's bin (inner_length_m, inner_width_m, wall_height_m, "
+        "wall_thickness_m):\n  " + "\n  ".join(mismatches)
+    )

@@ -82,3 +82,14 @@ def test_every_scene_preset_compiles_and_steps_without_warnings(preset):
     for _ in range(50):
         mujoco.mj_step(scene.model, data)
     assert mujoco_warnings(data) == {} and np.all(np.isfinite(data.qpos))
+
+
+def test_strip_mjcf_takes_every_rewritten_value_from_the_config_not_the_asset():
+    """rubber_band.xml shows the default scene's strip (edge time constant 8 ms); a config that leaves
+    the edge time constant unset (scene 0.2) gets MuJoCo's default, not the asset's value."""
+    import xml.etree.ElementTree as ET
+
+    unset = ET.fromstring(strip_mjcf(StripConfig(edge_solref_timeconst_s=None), 0.008, (1, 0, 0, 1)))
+    assert "solref" not in unset.find("./worldbody/flexcomp/edge").attrib
+    stiff = ET.fromstring(strip_mjcf(StripConfig(edge_solref_timeconst_s=0.01), 0.008, (1, 0, 0, 1)))
+    assert stiff.find("./worldbody/flexcomp/edge").get("solref") == "0.01 1"
