@@ -222,7 +222,11 @@ def compiled_strip_positions(config: SceneConfig) -> np.ndarray:
     """
     strip = config.strip
     radii = strip.curl_radii_m(config.strips)
-    layer_m = 0.004 if radii is None else 0.004 + max(float(strip_rest_shape(strip, r)[:, 2].max()) for r in radii)
+    layer_m = (
+        0.004
+        if radii is None
+        else 0.004 + max((float(strip_rest_shape(strip, r)[:, 2].max()) for r in radii), default=0.0)
+    )
     pitch = strip.width_m + 0.004
     per_row = max(1, int((config.bin.inner_width_m - strip.width_m) // pitch) + 1)
     i = np.arange(config.strips)

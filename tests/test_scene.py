@@ -93,3 +93,12 @@ def test_strip_mjcf_takes_every_rewritten_value_from_the_config_not_the_asset():
     assert "solref" not in unset.find("./worldbody/flexcomp/edge").attrib
     stiff = ET.fromstring(strip_mjcf(StripConfig(edge_solref_timeconst_s=0.01), 0.008, (1, 0, 0, 1)))
     assert stiff.find("./worldbody/flexcomp/edge").get("solref") == "0.01 1"
+
+
+def test_an_empty_bin_compiles_for_every_preset():
+    import dataclasses
+
+    from noodlesim.config import SCENE_PRESETS, scene_preset
+
+    for name in SCENE_PRESETS:  # curled presets size their drop layers from the strips' arcs: none here
+        assert build_scene(dataclasses.replace(scene_preset(name), strips=0)).model.nflex == 0, name
