@@ -127,7 +127,7 @@ def test_static_strips_match_the_rods_they_freeze(pile40):
     from noodlesim.episode import static_strips
 
     with Episode(pile40, EpisodeConfig()) as ep:
-        scene, data = ep.scene, ep._data0
+        scene, data = ep.scene, ep.start_data
         rows = np.arange(len(scene.strip_ids))
         statics = static_strips(scene, data, rows)
         pos = scene.vertex_positions(data)
@@ -148,11 +148,11 @@ def test_local_model_keeps_the_state_of_the_strips_it_simulates(pile40):
 
     with Episode(pile40, EpisodeConfig()) as ep:
         action = Action(0.04, 0.03, 30.0, 0.01)  # a corner of the bin: some strips stay out of reach
-        mask = active_strips(ep.scene, ep._data0, action, 0.005, 0.01, 0.005)
+        mask = active_strips(ep.scene, ep.start_data, action, 0.005, 0.01, 0.005)
         assert 0 < mask.sum() < len(mask)
-        sub, sub_data = local_scene(ep.scene, ep._data0, mask)
+        sub, sub_data = local_scene(ep.scene, ep.start_data, mask)
         np.testing.assert_array_equal(sub.strip_ids, ep.scene.strip_ids[mask])
-        np.testing.assert_array_equal(sub.vertex_positions(sub_data), ep.scene.vertex_positions(ep._data0)[mask])
+        np.testing.assert_array_equal(sub.vertex_positions(sub_data), ep.scene.vertex_positions(ep.start_data)[mask])
         # Every inactive strip is there as static geometry (10 boxes each).
         n_static = sum(1 for g in range(sub.model.ngeom) if "static_" in (sub.model.geom(g).name or ""))
         assert n_static == (~mask).sum() * sub.config.strip.segments

@@ -1,0 +1,103 @@
+"""The episode's options (:class:`EpisodeConfig`) and its outcome (:class:`EpisodeResult`)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from noodlesim.action import Action, ActionSpace
+from noodlesim.config import _check_choice, _check_range
+from noodlesim.rendering import RgbdFrame
+
+import numpy as np
+
+FIDELITIES = ("full", "local")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    action_space: ActionSpace = field(default_factory=ActionSpace)
+    # full: in the default 150 x 120 mm bin a 100 mm strip under or beside any grasp reaches most of
+    # the pile, so the validated local model (see local_below_m) simulates ~98% of the strips and is
+    # no faster; local pays off in larger bins (experiments/bench_episode.py measures both).
+    fidelity: str = "full"
+    local_margin_m: float = 0.02
+    # Strips under the fingertips must move too: frozen, they form a rigid bed that squeezes the
+    # bundle up into the fingers (5 mm: mean |diff| to full 4.0 g, 64% of grasps > 2 g off). 0.1 m
+    # keeps the whole column under and around the grasp alive down to the floor.
+    local_below_m: float = 0.10
+    approach_clearance_m: float = 0.005
+    descend_speed_m_s: float = 0.30
+    close_time_s: float = 0.15
+    close_width_mm: float = 20.0  # the gripper's fully closed width
+    lift_speed_m_s: float = 0.60
+    lift_clearance_m: float = 0.02
+    hold_time_s: float = 0.30
+    measure_time_s: float = 0.15
+    # CG tolerance while a grasp runs (the pile was settled at the scene's tighter tolerance; a grasp
+    # is a short forced motion, and 1e-3 halves the solver iterations with labels within the
+    # validation in experiments/bench_episode.py). None keeps the scene's value.
+    solver_tolerance: float | None = 1e-3
+    # Time step while a grasp runs; None keeps the scene's 4 ms (the pile settles at it). 6 ms ran
+    # 1.25x faster but gave 4-ms labels on only one of two test piles and doubled the load measure's
+    # noise (0.5-2.7 g vs 0.1-1.1 g off the body mass with nothing dangling; MuJoCo clamps the contact
+    # time constant to 2 steps, so the fingers hold softer), see README, Grasp episodes.
+    timestep_s: float | None = None
+    surface_radius_m: float = 0.020
+    surface_quantile: float = 0.90
+    clear_margin_m: float = 0.010
+
+    def __post_init__(self) -> None:
+        _check_choice("episode.fidelity", self.fidelity, FIDELITIES)
+        _check_range("episode.local_margin_m", self.local_margin_m, 0.0, 1.0)
+        _check_range("episode.local_below_m", self.local_below_m, 0.0, 1.0)
+        _check_range("episode.approach_clearance_m", self.approach_clearance_m, 0.0, 0.1)
+        _check_range("episode.descend_speed_m_s", self.descend_speed_m_s, 0.005, 2.0)
+        _check_range("episode.close_time_s", self.close_time_s, 0.01, 5.0)
+        _check_range("episode.close_width_mm", self.close_width_mm, 20.0, 92.0)
+        _check_range("episode.lift_speed_m_s", self.lift_speed_m_s, 0.005, 2.0)
+        _check_range("episode.lift_clearance_m", self.lift_clearance_m, 0.0, 0.2)
+        _check_range("episode.hold_time_s", self.hold_time_s, 0.01, 5.0)
+        _check_range("episode.measure_time_s", self.measure_time_s, 0.004, self.hold_time_s)
+        _check_range("episode.surface_radius_m", self.surface_radius_m, 0.002, 0.1)
+        _check_range("episode.surface_quantile", self.surface_quantile, 0.0, 1.0)
+        _check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
+        if self.solver_tolerance is not None:
+            _check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
+        if self.timestep_s is not None:
+            _check_range("episode.timestep_s", self.timestep_s, 1e-4, 0.01)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class EpisodeResult:
+    action: Action
+    fidelity: str
+    lifted_mass_g: float  # (a) body mass of the strips held clear of the pile
+    load_mass_g: float  # (b) lifting-axis load / g minus the empty gripper
+    n_clear: int
+    n_dangling: int
+    dangling_mass_g: float
+    surface_z_m: float
+    target_z_m: float
+    depth_clamped: bool
+    final_width_mm: float
+    warnings: dict
+    unstable: bool
+    n_simulated_strips: int
+    sim_time_s: float
+    wall_time_s: float
+    phase_wall_s: dict
+    frame: RgbdFrame | None = None
+    crop: np.ndarray | None = None
+
+    @property
+    def flagged(self) -> bool:
+        return self.unstable or bool(self.warnings)
+
+    def labels(self) -> dict:
+        """The scalar outcome (no images), JSON-friendly."""
+        out = {k: v for k, v in asdict(self).items() if k not in ("frame", "crop", "action")}
+        out["action"] = self.action.to_dict()
+        return out

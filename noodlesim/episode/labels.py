@@ -1,0 +1,95 @@
+"""The episode's two lifted-mass labels from the state at the end of the hold, and its flags.
+
+a. body mass: a strip is **clear** when its lowest vertex is more than ``clear_margin_m`` above the
+   pile top (the highest strip vertex in the snapshot, before the grasp); it **dangles** when it is not
+   clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips.
+b. load: the z-stage servo force (N) averaged over the measuring window, divided by g, minus the mass
+   the z servo carries when empty (z carriage, palm and fingers): what a scale on the lifting axis reads.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from noodlesim.pile import mujoco_warnings
+from noodlesim.scene import Scene
+
+import mujoco
+import numpy as np
+
+
+def classify_strips(
+    vertex_positions: np.ndarray, pile_top_z_m: float, margin_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(clear, dangling) boolean masks over strips from their (strips, vertices, 3) positions.
+
+    clear: lowest vertex above ``pile_top_z_m + margin_m``; dangling: not clear, highest vertex above it.
+    """
+    threshold = pile_top_z_m + margin_m
+    if vertex_positions.size == 0:
+        empty = np.zeros(0, dtype=bool)
+        return empty, empty
+    low = vertex_positions[..., 2].min(axis=1)
+    high = vertex_positions[..., 2].max(axis=1)
+    clear = low > threshold
+    return clear, ~clear & (high > threshold)
+
+
+@dataclass(frozen=True)
+class GraspLabels:
+    """Both labels (g; NaN when the simulation failed) and the flags of one grasp."""
+
+    lifted_mass_g: float
+    load_mass_g: float
+    n_clear: int
+    n_dangling: int
+    dangling_mass_g: float
+    warnings: dict
+    unstable: bool
+
+
+def grasp_labels(
+    scene: Scene,
+    data: mujoco.MjData,
+    force_samples_n: list[float],
+    unstable: bool,
+    fatal: str | None,
+    pile_top_z_m: float,
+    clear_margin_m: float,
+    gripper_mass_kg: float,
+    pile_mass_g: float,
+) -> GraspLabels:
+    """The labels from ``data`` (the state of ``scene``'s model at the end of the hold) and the z-stage
+    forces (N) sampled over the measuring window.
+
+    ``unstable``: the stepper saw a non-finite state; ``fatal``: MuJoCo's FatalError text, or None.
+    ``pile_mass_g`` is the whole pile's strip mass: a load outside [-5 g, pile + 5 g] flags the grasp
+    (``implausible_load_g``). Warnings are MuJoCo's (:func:`noodlesim.pile.mujoco_warnings`) plus
+    ``FatalError``.
+    """
+    m = scene.model
+    assert scene.strip_ids is not None  # set by Scene.__post_init__
+    g = abs(m.opt.gravity[2])
+    clear, dangling = classify_strips(scene.vertex_positions(data), pile_top_z_m, clear_margin_m)
+    mass = scene.strip_mass_kg
+    warnings = mujoco_warnings(data)
+    if fatal is not None:
+        warnings["FatalError"] = fatal
+    unstable = unstable or bool(np.abs(data.qvel).max(initial=0.0) > 1e3)
+    load_g = 1e3 * (np.mean(force_samples_n) / g - gripper_mass_kg) if force_samples_n else math.nan
+    if fatal is None and not -5.0 <= load_g <= pile_mass_g + 5.0:
+        # More than the whole pile weighs (or a push): the simulation went wrong somewhere.
+        warnings["implausible_load_g"] = round(float(load_g), 1)
+        unstable = True
+    if fatal is not None:
+        clear = dangling = np.zeros(len(scene.strip_ids), dtype=bool)
+    return GraspLabels(
+        lifted_mass_g=math.nan if fatal is not None else float(1e3 * mass[clear].sum()),
+        load_mass_g=math.nan if fatal is not None else float(load_g),
+        n_clear=int(clear.sum()),
+        n_dangling=int(dangling.sum()),
+        dangling_mass_g=float(1e3 * mass[dangling].sum()),
+        warnings=warnings,
+        unstable=unstable,
+    )
