@@ -7,13 +7,16 @@ A run directory holds ``config.json`` (kind, model, train, data, split), ``split
 ``WeightModel.from_run(ESTIMATOR_RUN)`` loads the estimator and the autoencoder it was trained on
 (its ``autoencoder_run``, or the encoder inside an end-to-end checkpoint). ``encode(rgb, depth_m)``
 turns one raw crop (uint8 50x50x3, metres 50x50) into its code once; ``score(code, actions)`` rates
-N candidate (width_mm, depth_m[, x_m, y_m]) actions in batches with the code fixed.
+N candidate (width_mm, depth_m[, x_m, y_m]) actions in batches with the code fixed: the
+:class:`noodlesim.estimator.WeightEstimator` interface. :func:`load_weight_model` is the loader
+``noodlesim bench --run DIR`` imports by name (:data:`noodlesim.estimator.DEFAULT_LOADER`).
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -22,6 +25,9 @@ from learn import checkpoint
 from learn.config import AutoencoderConfig, EstimatorConfig
 from learn.models import Autoencoder, EndToEnd, Estimator
 from learn.normalize import normalize_depth, rgb_to_float
+
+if TYPE_CHECKING:
+    from noodlesim.estimator import WeightEstimator
 
 
 class RunError(ValueError):
@@ -100,3 +106,11 @@ class WeightModel:
     def predict(self, rgb: np.ndarray, depth_m: np.ndarray, actions) -> tuple[np.ndarray, np.ndarray]:
         """One crop and N actions -> mean (N,), std (N,) in grams."""
         return self.score(self.encode(rgb, depth_m), actions)
+
+
+def load_weight_model(run: str | Path) -> WeightEstimator:
+    """The estimator run's :class:`WeightModel` (best checkpoint) for noodlesim's learned policies, with
+    torch limited to one thread: every benchmark process is single-threaded, and torch's default thread
+    pool on a busy machine made scoring one view's 15,390 candidates take 20-30 s."""
+    torch.set_num_threads(1)
+    return WeightModel.from_run(run)

@@ -32,6 +32,7 @@ from pathlib import Path
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
 from noodlesim.dataset.writer import atomic_write
+from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.policy import ORACLE_SEARCHES, POLICIES, PolicyContext, default_depths_m, make_policy
 
 import numpy as np
@@ -146,21 +147,15 @@ def _init_worker() -> None:
         pass
 
 
-def _policy(cfg: BenchConfig, estimator=None):
+def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
     """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
     in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
     key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
     if _WORKER.get("policy_key") != key:
         if estimator is None and cfg.policy in ("paper", "tolerance"):
-            import torch
-
-            from learn.runs import WeightModel
-
-            # One thread, as in the pool workers: every process here is single-threaded, and torch's
-            # default thread pool on a busy machine made scoring one view's 15,390 candidates take 20-30 s.
-            torch.set_num_threads(1)
+            # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
             assert cfg.run is not None  # BenchConfig requires a run for these policies
-            estimator = WeightModel.from_run(cfg.run)
+            estimator = load_weight_estimator(cfg.run)
         assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
         _WORKER.update(
             policy_key=key,
@@ -319,13 +314,13 @@ def run_bench(
     cfg: BenchConfig,
     workers: int = 1,
     resume: bool = False,
-    estimator=None,
+    estimator: WeightEstimator | None = None,
     progress: bool = False,
     pile_cache: str | Path | None = None,
     outcome_cache: str | Path | None = None,
 ) -> dict:
     """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
-    object with the WeightModel interface instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
+    :class:`~noodlesim.estimator.WeightEstimator` instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
     a directory where settled piles are looked up and stored, shared between benchmarks (results do
     not depend on it: a cached pile is used only if its seed and scene config match). ``outcome_cache``: a
     directory of episode outcomes shared between benchmarks on the same piles (results do not depend on it

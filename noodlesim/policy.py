@@ -18,11 +18,11 @@ Every policy answers ``choose(target_g, frame, context) -> Decision``:
   to the target: the practical limit of any action-selection policy over that grid and budget.
 
 Each candidate position's crop is cut once from the frame (:func:`noodlesim.rendering.crop_rgbd`) and
-encoded once; all its (width, depth) actions are scored in one batch. The estimator is any object
-with the :class:`learn.runs.WeightModel` interface: ``encode(rgb_uint8 (B,H,W,3), depth_m (B,H,W)) ->
-codes (B, ...)`` and ``score(code (1, ...), actions (N, 4)) -> mean_g (N,), std_g (N,)``; the action
-columns passed are ``(width_mm, depth_m, x_m, y_m)`` (an estimator trained without ``--use-xy`` reads
-the first two). This module needs no torch.
+encoded once; all its (width, depth) actions are scored in one batch. The estimator is any
+:class:`noodlesim.estimator.WeightEstimator` (``learn.runs.WeightModel`` is one):
+``encode(rgb_uint8 (B,H,W,3), depth_m (B,H,W)) -> codes (B, ...)`` and ``score(code (1, ...), actions
+(N, 4)) -> mean_g (N,), std_g (N,)``; the action columns passed are ``(width_mm, depth_m, x_m, y_m)``
+(an estimator trained without ``--use-xy`` reads the first two). This module needs no torch.
 
 Depth grid: the paper's text gives a garbled depth range ("0.025 to 0.020 m with a 0.025 m step", read
 as 2.5-20 mm every 2.5 mm: 8 levels, 21 x 8 = 168 width x depth actions per position). Our piles are
@@ -40,6 +40,7 @@ from typing import Any, Protocol
 
 from noodlesim.action import Action, ActionSpace
 from noodlesim.config import BinConfig, CameraConfig
+from noodlesim.estimator import WeightEstimator
 
 import numpy as np
 
@@ -173,7 +174,7 @@ class RandomPolicy:
         return Decision(action=action, n_candidates=1, wall_s=time.perf_counter() - t0)
 
 
-def crop_codes(estimator, frame, positions: np.ndarray, camera: CameraConfig):
+def crop_codes(estimator: WeightEstimator, frame, positions: np.ndarray, camera: CameraConfig):
     """Cuts the 50 x 50 RGB-D crop at every (x, y) of ``positions`` (P, 2) and encodes them in one batch."""
     from noodlesim.rendering import crop_rgbd
 
@@ -188,7 +189,11 @@ class LikelihoodPolicy:
     name = "paper"
 
     def __init__(
-        self, estimator, depths_m: list[float] | None = None, xy_step_m: float = 0.01, width_step_mm: float = 2.5
+        self,
+        estimator: WeightEstimator,
+        depths_m: list[float] | None = None,
+        xy_step_m: float = 0.01,
+        width_step_mm: float = 2.5,
     ):
         self.estimator = estimator
         self.depths_m = depths_m
@@ -266,7 +271,14 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
 
     name = "tolerance"
 
-    def __init__(self, estimator, depths_m=None, xy_step_m=0.01, width_step_mm=2.5, rel: float = TOLERANCE_REL):
+    def __init__(
+        self,
+        estimator: WeightEstimator,
+        depths_m: list[float] | None = None,
+        xy_step_m: float = 0.01,
+        width_step_mm: float = 2.5,
+        rel: float = TOLERANCE_REL,
+    ):
         super().__init__(estimator, depths_m, xy_step_m, width_step_mm)
         self.rel = rel
 
@@ -506,9 +518,13 @@ class OraclePolicy:
 
 
 def make_policy(
-    name: str, estimator=None, depths_m=None, oracle_budget: int = 32, oracle_search: str = "adaptive"
+    name: str,
+    estimator: WeightEstimator | None = None,
+    depths_m: list[float] | None = None,
+    oracle_budget: int = 32,
+    oracle_search: str = "adaptive",
 ) -> Policy:
-    """A policy by name; ``paper`` and ``tolerance`` need an estimator (WeightModel interface)."""
+    """A policy by name; ``paper`` and ``tolerance`` need an estimator (:class:`~noodlesim.estimator.WeightEstimator`)."""
     if name == "random":
         return RandomPolicy()
     if name == "oracle":

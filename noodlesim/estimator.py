@@ -1,0 +1,62 @@
+"""The weight-estimator interface the learned policies score grasps with, and loading one from a run.
+
+:class:`WeightEstimator` is what :mod:`noodlesim.policy` calls: it encodes each candidate position's
+crop once and scores all (width, depth, x, y) actions there against that code. ``learn``'s
+``learn.runs.WeightModel`` is one; so is any object with these two methods (the tests use hand-made
+ones). noodlesim never imports ``learn`` statically: :func:`load_weight_estimator` imports the loader
+that a dotted path names (default :data:`DEFAULT_LOADER`) only when a run directory is loaded, so
+``import noodlesim`` and all its modules stay free of ``learn`` and torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+# "module:attribute" (attribute may be dotted): called with the run directory, returns a WeightEstimator.
+DEFAULT_LOADER = "learn.runs:load_weight_model"
+
+
+class WeightEstimator(Protocol):
+    """Predicts the lifted mass (g) of candidate grasps on one crop: encode the crop once, score many.
+
+    - ``encode(rgb, depth_m)``: crops as rgb uint8 (B, 50, 50, 3) and depth in metres (B, 50, 50)
+      (:func:`noodlesim.rendering.crop_rgbd`, top-down camera) -> codes, any array-like whose first
+      axis is B (the policy slices ``codes[i : i + 1]``, one crop's code, and passes it back unchanged).
+    - ``score(code, actions)``: one crop's code (1, ...) and actions float32 (N, 4) with columns
+      (width_mm, depth_m, x_m, y_m), x and y in the bin frame (m) -> (mean_g (N,), std_g (N,)): the
+      Gaussian N(mean, std) of the lifted mass in grams, std > 0. An estimator trained without x and y
+      reads the first two columns only.
+    """
+
+    def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> Any: ...
+
+    def score(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def resolve_loader(spec: str) -> Callable[[str], WeightEstimator]:
+    """The callable a ``"module:attribute"`` path names (the attribute may be dotted, e.g.
+    ``"learn.runs:WeightModel.from_run"``), its module imported now."""
+    module, sep, attribute = spec.partition(":")
+    if not sep or not module or not attribute:
+        raise ValueError(f"loader: must be 'module:attribute', got {spec!r}")
+    obj: Any = importlib.import_module(module)
+    for part in attribute.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError as e:
+            raise ValueError(f"loader: {spec!r}: no attribute {part!r} there") from e
+    if not callable(obj):
+        raise ValueError(f"loader: {spec!r} is not callable")
+    return obj
+
+
+def load_weight_estimator(run_dir: str | Path, loader: str = DEFAULT_LOADER) -> WeightEstimator:
+    """The estimator of the run directory ``run_dir`` (for the default loader: a ``learn.train``
+    estimator run), loaded by the callable ``loader`` names (:func:`resolve_loader`). Importing torch in a
+    process that already holds a MuJoCo EGL context segfaults, so call it before any renderer exists."""
+    return resolve_loader(loader)(str(run_dir))
