@@ -197,6 +197,19 @@ def test_evaluate_and_weight_model(runs, tmp_path):
     np.testing.assert_allclose(mean, m2.numpy(), rtol=1e-5, atol=1e-5)
 
 
+def test_noodlesim_loads_an_estimator_run_through_the_default_loader(runs):
+    from noodlesim.estimator import load_weight_estimator
+
+    data, _, est = runs
+    wm = load_weight_estimator(est)
+    assert isinstance(wm, WeightModel)
+    s = load_samples(data, verbose=False)
+    acts = np.array([[30.0, 0.0025], [80.0, 0.02]])
+    np.testing.assert_array_equal(
+        wm.predict(s.rgb[0], s.depth_m[0], acts), WeightModel.from_run(est).predict(s.rgb[0], s.depth_m[0], acts)
+    )
+
+
 def test_end_to_end_estimator_trains(runs, tmp_path):
     data, ae, _ = runs
     run = tmp_path / "e2e"
