@@ -17,11 +17,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
-from noodlesim.config import ConfigError, _check_choice, _check_range
+from noodlesim.config import ConfigError, check_choice, check_range, literal_values
 
-PRESETS = ("fast", "paper")
+AutoencoderPreset = Literal["fast", "paper"]
+PRESETS = literal_values(AutoencoderPreset)
 ENCODERS = ("vit",)
 
 
@@ -29,7 +30,7 @@ def _from_dict(cls: type, values: Mapping[str, Any]):
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}")
+        raise ConfigError(cls.__name__, f"unknown field(s) {', '.join(unknown)}")
     return cls(**dict(values))
 
 
@@ -42,7 +43,7 @@ class AutoencoderConfig:
     the 64 x 64 output is centre-cropped to ``crop_px``.
     """
 
-    preset: str = "fast"
+    preset: AutoencoderPreset = "fast"
     crop_px: int = 50
     image_size: int = 50  # the crop is resized to this before the encoder (paper: 224)
     patch_size: int = 10
@@ -55,25 +56,27 @@ class AutoencoderConfig:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_choice("autoencoder.preset", self.preset, PRESETS)
-        _check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
-        _check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
-        _check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
+        check_choice("autoencoder.preset", self.preset, AutoencoderPreset)
+        check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
+        check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
+        check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
         if self.image_size % self.patch_size:
             raise ConfigError(
-                f"autoencoder.patch_size: must divide image_size {self.image_size}, got {self.patch_size}"
+                "autoencoder.patch_size", f"must divide image_size {self.image_size}, got {self.patch_size}"
             )
-        _check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
-        _check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
-        _check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
+        check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
+        check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
+        check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
         if self.hidden_dim % self.num_heads:
-            raise ConfigError(f"autoencoder.num_heads: must divide hidden_dim {self.hidden_dim}, got {self.num_heads}")
-        _check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
-        _check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
+            raise ConfigError(
+                "autoencoder.num_heads", f"must divide hidden_dim {self.hidden_dim}, got {self.num_heads}"
+            )
+        check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
+        check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
         if self.code_dim % 2:
-            raise ConfigError(f"autoencoder.code_dim: must be even (two modalities), got {self.code_dim}")
-        _check_range("autoencoder.dec_channels", self.dec_channels, 4, 1024, integer=True)
-        _check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
+            raise ConfigError("autoencoder.code_dim", f"must be even (two modalities), got {self.code_dim}")
+        check_range("autoencoder.dec_channels", self.dec_channels, 4, 1024, integer=True)
+        check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -84,7 +87,7 @@ class AutoencoderConfig:
 
 
 def autoencoder_preset(name: str) -> AutoencoderConfig:
-    _check_choice("preset", name, PRESETS)
+    check_choice("preset", name, AutoencoderPreset)
     if name == "paper":
         # torchvision vit_b_16: patch 16, 12 layers, 12 heads, width 768, MLP 3072 at 224 x 224 px.
         return AutoencoderConfig(
@@ -135,32 +138,36 @@ class EstimatorConfig:
     y_half_m: float = 0.080
 
     def __post_init__(self) -> None:
-        _check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
-        _check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
+        check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
+        check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
         if self.code_dim % self.n_code_tokens:
             raise ConfigError(
-                f"estimator.n_code_tokens: must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
+                "estimator.n_code_tokens", f"must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
             )
-        _check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
-        _check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
-        _check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
+        check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
+        check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
+        check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
         if self.d_model % self.n_heads:
-            raise ConfigError(f"estimator.n_heads: must divide d_model {self.d_model}, got {self.n_heads}")
-        _check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
-        _check_range("estimator.dropout", self.dropout, 0.0, 0.9)
+            raise ConfigError("estimator.n_heads", f"must divide d_model {self.d_model}, got {self.n_heads}")
+        check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
+        check_range("estimator.dropout", self.dropout, 0.0, 0.9)
         if not isinstance(self.use_xy, bool):
-            raise ConfigError(f"estimator.use_xy: must be true or false, got {self.use_xy!r}")
+            raise ConfigError("estimator.use_xy", f"must be true or false, got {self.use_xy!r}", "true or false")
         if not isinstance(self.isolate_code_tokens, bool):
-            raise ConfigError(f"estimator.isolate_code_tokens: must be true or false, got {self.isolate_code_tokens!r}")
-        _check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
-        _check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
-        _check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
-        _check_range("estimator.width_min_mm", self.width_min_mm, 0.0, 200.0)
-        _check_range("estimator.width_max_mm", self.width_max_mm, self.width_min_mm + 1e-9, 200.0)
-        _check_range("estimator.depth_min_m", self.depth_min_m, 0.0, 0.2)
-        _check_range("estimator.depth_max_m", self.depth_max_m, self.depth_min_m + 1e-12, 0.2)
-        _check_range("estimator.x_half_m", self.x_half_m, 1e-3, 2.0)
-        _check_range("estimator.y_half_m", self.y_half_m, 1e-3, 2.0)
+            raise ConfigError(
+                "estimator.isolate_code_tokens",
+                f"must be true or false, got {self.isolate_code_tokens!r}",
+                "true or false",
+            )
+        check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
+        check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
+        check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
+        check_range("estimator.width_min_mm", self.width_min_mm, 0.0, 200.0)
+        check_range("estimator.width_max_mm", self.width_max_mm, self.width_min_mm + 1e-9, 200.0)
+        check_range("estimator.depth_min_m", self.depth_min_m, 0.0, 0.2)
+        check_range("estimator.depth_max_m", self.depth_max_m, self.depth_min_m + 1e-12, 0.2)
+        check_range("estimator.x_half_m", self.x_half_m, 1e-3, 2.0)
+        check_range("estimator.y_half_m", self.y_half_m, 1e-3, 2.0)
 
     @property
     def action_dim(self) -> int:
@@ -190,16 +197,16 @@ class TrainConfig:
     num_threads: int = 1
 
     def __post_init__(self) -> None:
-        _check_range("train.epochs", self.epochs, 1, 100000, integer=True)
-        _check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
-        _check_range("train.lr", self.lr, 1e-8, 1.0)
-        _check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
-        _check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
-        _check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
-        _check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
-        _check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
-        _check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
-        _check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
+        check_range("train.epochs", self.epochs, 1, 100000, integer=True)
+        check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
+        check_range("train.lr", self.lr, 1e-8, 1.0)
+        check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
+        check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
+        check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
+        check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
+        check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
+        check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
+        check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -207,3 +214,4 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
         return _from_dict(cls, values)
+

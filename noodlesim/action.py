@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from noodlesim.config import BinConfig, ConfigError, _check_range
+from noodlesim.config import BinConfig, ConfigError
+from noodlesim.config import check_range as _check_range
 
 # Radial thickness of a finger pad (m), assets/gripper6/gripper6.xml.
 FINGER_THICKNESS_M = 0.006

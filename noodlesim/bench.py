@@ -30,9 +30,18 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
-from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
+from noodlesim.config import (
+    ConfigError,
+    Fidelity,
+    PileConfig,
+    SceneConfig,
+    Section,
+    StripConfig,
+    check_choice,
+    check_range,
+)
 from noodlesim.dataset.writer import atomic_write
-from noodlesim.policy import ORACLE_SEARCHES, POLICIES, PolicyContext, default_depths_m, make_policy
+from noodlesim.policy import OracleSearch, PolicyContext, PolicyName, default_depths_m, make_policy
 
 import numpy as np
 
@@ -49,36 +58,38 @@ class BenchError(RuntimeError):
 
 @dataclass(frozen=True)
 class BenchConfig:
-    policy: str = "paper"
+    policy: PolicyName = "paper"
     run: str | None = None  # estimator run directory (paper, tolerance)
     targets_g: tuple = PAPER_TARGETS_G
     trials: int = 100
     seed: int = 0
+    # The benchmark's scene: scene 0.2's strips (its estimators were trained on 0.2 data)
     strips: int = SceneConfig().strips
-    section: str = StripConfig().section
+    section: Section = StripConfig().section
     segments: int = StripConfig().segments
-    fidelity: str = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
+    fidelity: Fidelity = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
     oracle_budget: int = 32
     # None resolves to noodlesim.policy.default_depths_m() at construction, so config.json holds the
     # depths a run really used and a resume under another default action space is refused
     depths_m: tuple | None = None
-    oracle_search: str = "adaptive"  # noodlesim.policy.ORACLE_SEARCHES
+    oracle_search: OracleSearch = "adaptive"
 
     def __post_init__(self) -> None:
-        _check_choice("policy", self.policy, POLICIES)
+        check_choice("policy", self.policy, PolicyName)
         if self.policy in ("paper", "tolerance") and not self.run:
-            raise ConfigError(f"run: the {self.policy!r} policy needs an estimator run")
+            raise ConfigError("run", f"the {self.policy!r} policy needs an estimator run")
         if not self.targets_g:
-            raise ConfigError("targets: at least one target")
+            raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
             if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
-                raise ConfigError(f"targets: every target must be a number > 0 g, got {t!r}")
+                raise ConfigError("targets_g", f"every target must be a number > 0 g, got {t!r}")
         if len(set(self.targets_g)) != len(self.targets_g):
-            raise ConfigError(f"targets: duplicate targets in {list(self.targets_g)}")
-        _check_range("trials", self.trials, 1, 100_000, integer=True)
-        _check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
-        _check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
-        _check_choice("oracle_search", self.oracle_search, ORACLE_SEARCHES)
+            raise ConfigError("targets_g", f"duplicate targets in {list(self.targets_g)}")
+        check_range("trials", self.trials, 1, 100_000, integer=True)
+        check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
+        check_choice("fidelity", self.fidelity, Fidelity)
+        check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
+        check_choice("oracle_search", self.oracle_search, OracleSearch)
         self.scene_config()  # checks strips/section/segments
         if self.depths_m is None:
             object.__setattr__(self, "depths_m", tuple(default_depths_m()))
@@ -89,8 +100,10 @@ class BenchConfig:
         for d in self.depths_m:
             if not isinstance(d, (int, float)) or not (space.depth_min_m - 1e-12 <= d <= space.depth_max_m + 1e-12):
                 raise ConfigError(
-                    f"depths: every depth must be in [{1e3 * space.depth_min_m:g}, "
-                    f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm"
+                    "depths_m",
+                    f"every depth must be in [{1e3 * space.depth_min_m:g}, "
+                    f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm",
+                    f"depths in [{1e3 * space.depth_min_m:g}, {1e3 * space.depth_max_m:g}] mm",
                 )
 
     def scene_config(self) -> SceneConfig:
@@ -614,12 +627,12 @@ def parse_targets(text: str) -> tuple:
         try:
             v = float(part)
         except ValueError:
-            raise ConfigError(f"targets: {part!r} is not a number (expected e.g. 10,20,30)") from None
+            raise ConfigError("targets_g", f"{part!r} is not a number (expected e.g. 10,20,30)") from None
         if not math.isfinite(v) or v <= 0:
-            raise ConfigError(f"targets: every target must be > 0 g, got {part!r}")
+            raise ConfigError("targets_g", f"every target must be > 0 g, got {part!r}")
         vals.append(int(v) if v.is_integer() else v)
     if len(set(vals)) != len(vals):
-        raise ConfigError(f"targets: duplicate targets in {text!r}")
+        raise ConfigError("targets_g", f"duplicate targets in {text!r}")
     return tuple(vals)
 
 
@@ -632,5 +645,5 @@ def parse_depths_mm(text: str | None) -> tuple | None:
         try:
             out.append(round(float(part) / 1000.0, 7))
         except ValueError:
-            raise ConfigError(f"depths: {part.strip()!r} is not a number of mm") from None
+            raise ConfigError("depths_m", f"{part.strip()!r} is not a number of mm") from None
     return tuple(out)

@@ -12,28 +12,89 @@ noodlesim bench --policy paper --run RUN --targets 10,20,30 --trials 100 --out D
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import noodlesim
-from noodlesim.config import DEFAULT_SCENE, SCENE_PRESETS, SECTIONS, ConfigError, PileConfig, SceneConfig
+from noodlesim.bench import BenchConfig
+from noodlesim.cli_options import click_option, field_spec
+from noodlesim.config import (
+    DEFAULT_SCENE,
+    ConfigError,
+    PileConfig,
+    SceneConfig,
+    ScenePresetName,
+    StripConfig,
+    literal_values,
+    scene_preset,
+)
 from noodlesim.config import preset_name as scene_preset_name
-from noodlesim.dataset.actions import ACTION_SAMPLERS
+from noodlesim.dataset.config import DEFAULT_BACKEND, Backend, GenerationConfig
+from noodlesim.episode import EpisodeConfig
 
 import click
 
+# The option of each config field that a command line sets, for the errors of the configs (a
+# ConfigError names the field; a field not here is looked up by its dotted parents, e.g. every
+# covering.* field by "covering").
+FLAG_OF_FIELD = {
+    # the scene options (SceneConfig, StripConfig) and the pile seed (PileConfig)
+    "scene": "--scene",
+    "strips": "--strips",
+    "strip.section": "--section",
+    "strip.segments": "--segments",
+    "strip.curl_radius_m": "--curl-radius-mm",
+    "strip.young_pa": "--young-mpa",
+    "seed": "--seed",
+    # generate (GenerationConfig, EpisodeConfig, CoveringFit)
+    "generation.samples": "--samples",
+    "generation.samples_per_pile": "--samples-per-pile",
+    "generation.samples_per_shard": "--samples-per-shard",
+    "generation.seed": "--seed",
+    "generation.scene.strips": "--strips",
+    "generation.actions": "--actions",
+    "generation.uniform_samples": "--uniform-samples",
+    "generation.covering": "--pilot",
+    "covering": "--pilot",
+    "episode.fidelity": "--fidelity",
+    # bench (BenchConfig; its seed, strips, section and segments are above)
+    "policy": "--policy",
+    "run": "--run",
+    "targets_g": "--targets",
+    "trials": "--trials",
+    "fidelity": "--fidelity",
+    "oracle_budget": "--oracle-budget",
+    "oracle_search": "--oracle-search",
+    "depths_m": "--depths",
+}
 
-class _BenchDefaults:
-    """BenchConfig's scene fields, read without importing noodlesim.bench (it imports learn/torch)."""
 
-    strips, section, segments = SceneConfig().strips, SceneConfig().strip.section, SceneConfig().strip.segments
+def flag_of(field: str) -> str | None:
+    """The option that sets config field ``field`` (FLAG_OF_FIELD), or None."""
+    parts = field.split(".")
+    for n in range(len(parts), 0, -1):
+        flag = FLAG_OF_FIELD.get(".".join(parts[:n]))
+        if flag is not None:
+            return flag
+    return None
 
 
-BENCH_DEFAULTS = _BenchDefaults
+@contextlib.contextmanager
+def options_of_config_errors() -> Iterator[None]:
+    """A ConfigError raised inside becomes a usage error (exit 2) naming the option of its field."""
+    try:
+        yield
+    except ConfigError as e:
+        flag = flag_of(e.field)
+        if flag is None:
+            raise click.UsageError(str(e)) from e
+        raise click.BadParameter(str(e), param_hint=[flag]) from e
 
 
 def _fail(message: str) -> None:
@@ -51,7 +112,7 @@ def _scene_config(
     """The preset ``scene`` with the options given on the command line (None: the preset's value)."""
     import dataclasses
 
-    preset = SCENE_PRESETS[scene]
+    preset = scene_preset(scene)
     strip: dict[str, Any] = {}
     if section is not None:
         strip["section"] = section
@@ -61,48 +122,18 @@ def _scene_config(
         strip["curl_radius_m"] = None if curl_radius_mm == 0 else curl_radius_mm / 1000.0
     if young_mpa is not None:
         strip["young_pa"] = young_mpa * 1e6
-    try:
+    with options_of_config_errors():
         return dataclasses.replace(
             preset, strips=preset.strips if strips is None else strips, strip=dataclasses.replace(preset.strip, **strip)
         )
-    except ConfigError as e:
-        raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
-
-
-OPTION_FOR_FIELD = {
-    "strips": "--strips",
-    "strip.section": "--section",
-    "strip.segments": "--segments",
-    "seed": "--seed",
-    "strip.curl_radius_m": "--curl-radius-mm",
-    "strip.young_pa": "--young-mpa",
-    "scene": "--scene",
-    "generation.samples": "--samples",
-    "generation.samples_per_pile": "--samples-per-pile",
-    "generation.samples_per_shard": "--samples-per-shard",
-    "generation.seed": "--seed",
-    "generation.scene.strips": "--strips",
-    "episode.fidelity": "--fidelity",
-    "generation.actions": "--actions",
-    "generation.uniform_samples": "--uniform-samples",
-    "generation.covering": "--pilot",
-    "covering": "--pilot",
-}
-
-
-def _option_for(message: str) -> str:
-    field = message.split(":", 1)[0]
-    return OPTION_FOR_FIELD.get(field, field)
 
 
 def _make_and_save_pile(scene_config: SceneConfig, seed: int, out: Path, progress: bool) -> dict:
     from noodlesim import snapshot
     from noodlesim.pile import PileError, make_pile
 
-    try:
+    with options_of_config_errors():
         pile_config = PileConfig(seed=seed)
-    except ConfigError as e:
-        raise click.BadParameter(str(e), param_hint="--seed") from e
     t0 = time.perf_counter()
     try:
         pile = make_pile(scene_config, pile_config, progress=progress)
@@ -173,45 +204,37 @@ def main() -> None:
     """noodlesim: target-weight picking of tangled rubber strips in MuJoCo."""
 
 
+FIDELITY_HELP = "Episode fidelity: full simulates the whole pile, local only the strips a grasp can move."
+SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
+
+
 def SCENE_OPTIONS(command):
     """--scene PRESET and the strip options that override it (each defaults to the preset's value)."""
+    preset = " [default: the preset's]"
     options = [
         click.option(
             "--scene",
-            type=click.Choice(list(SCENE_PRESETS)),
+            type=click.Choice(literal_values(ScenePresetName)),
             default=DEFAULT_SCENE,
             show_default=True,
             help="Scene preset (noodlesim.config.SCENE_PRESETS); the options below override it.",
         ),
-        click.option(
-            "--strips",
-            type=click.IntRange(min=0),
-            default=None,
-            help="Number of strips in the bin [default: the preset's].",
-        ),
-        click.option(
-            "--section",
-            type=click.Choice(SECTIONS),
-            default=None,
-            help="Rod cross-section: box (flat strip, faithful) or circle (cheaper) [default: the preset's].",
-        ),
-        click.option(
-            "--segments",
-            type=click.IntRange(min=2),
-            default=None,
-            help="Rod segments per strip [default: the preset's].",
-        ),
-        click.option(
+        click_option(SceneConfig, "strips", default=None, help="Number of strips in the bin." + preset),
+        click_option(StripConfig, "section", default=None, help=SECTION_HELP + preset),
+        click_option(StripConfig, "segments", default=None, help="Rod segments per strip." + preset),
+        click_option(
+            StripConfig,
+            "curl_radius_m",
             "--curl-radius-mm",
-            type=click.FloatRange(min=0),
             default=None,
-            help="Rest curl radius of the strips in mm, 0 for straight strips [default: the preset's].",
+            help="Rest curl radius of the strips in mm, 0 for straight strips." + preset,
         ),
-        click.option(
+        click_option(
+            StripConfig,
+            "young_pa",
             "--young-mpa",
-            type=click.FloatRange(min=0, min_open=True),
             default=None,
-            help="Young's modulus of the strips in MPa: their bending stiffness [default: the preset's].",
+            help="Young's modulus of the strips in MPa: their bending stiffness." + preset,
         ),
     ]
     for option in reversed(options):
@@ -219,7 +242,7 @@ def SCENE_OPTIONS(command):
     return command
 
 
-SEED = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Pile seed.")
+SEED = click_option(PileConfig, "seed", help="Pile seed.")
 PROGRESS = click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 
 
@@ -290,34 +313,18 @@ def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa,
 
 
 @main.command()
-@click.option("--samples", type=click.IntRange(min=1), default=20_000, show_default=True, help="Grasps in the dataset.")
+@click_option(GenerationConfig, "samples", help="Grasps in the dataset.")
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
     help="Dataset directory (must be new or empty, unless --resume).",
 )
-@click.option(
-    "--samples-per-pile",
-    type=click.IntRange(min=1),
-    default=50,
-    show_default=True,
-    help="A new pile every this many samples.",
+@click_option(GenerationConfig, "samples_per_pile", help="A new pile every this many samples.")
+@click_option(
+    GenerationConfig, "samples_per_shard", help="Rows per Parquet shard (the unit of work and of resumption)."
 )
-@click.option(
-    "--samples-per-shard",
-    type=click.IntRange(min=1),
-    default=25,
-    show_default=True,
-    help="Rows per Parquet shard (the unit of work and of resumption).",
-)
-@click.option(
-    "--seed",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="Dataset seed: every pile and action derives from it and its index.",
-)
+@click_option(GenerationConfig, "seed", help="Dataset seed: every pile and action derives from it and its index.")
 @click.option(
     "--workers",
     type=click.IntRange(min=1, max=512),
@@ -327,34 +334,25 @@ def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa,
 )
 @click.option(
     "--backend",
-    type=click.Choice(["local", "ray"]),
-    default="local",
+    type=click.Choice(literal_values(Backend)),
+    default=DEFAULT_BACKEND,
     show_default=True,
     help="local: a process pool on this machine; ray: tasks on a Ray cluster.",
 )
 @click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
 @click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
-@click.option(
-    "--fidelity",
-    type=click.Choice(["full", "local"]),
-    default="full",
-    show_default=True,  # = EpisodeConfig().fidelity
-    help="Episode fidelity (see noodlesim.episode).",
-)
-@click.option(
+@click_option(EpisodeConfig, "fidelity", help=FIDELITY_HELP)
+@click_option(
+    GenerationConfig,
+    "actions",
     "--actions",
     "action_sampler",
-    type=click.Choice(list(ACTION_SAMPLERS)),
-    default="uniform",
-    show_default=True,
     help="uniform: the paper's random grasps; covering: width and depth drawn so that the lifted mass "
     "covers 0-90 g about evenly (needs --pilot).",
 )
-@click.option(
-    "--uniform-samples",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
+@click_option(
+    GenerationConfig,
+    "uniform_samples",
     help="With --actions covering: the first this many samples are uniform all the same.",
 )
 @click.option(
@@ -389,13 +387,12 @@ def generate(
     progress,
 ) -> None:
     """Generate a dataset of random grasps, headless and in parallel (resumable)."""
-    from noodlesim.dataset.config import GenerationConfig
     from noodlesim.dataset.generate import GenerationError, GenerationFailed, fit_from_pilot
     from noodlesim.dataset.generate import generate as run_generate
-    from noodlesim.episode import EpisodeConfig
 
     scene_config = _scene_config(scene, strips, section, segments, curl_radius_mm, young_mpa)
-    episode = EpisodeConfig(fidelity=fidelity)
+    with options_of_config_errors():
+        episode = EpisodeConfig(fidelity=fidelity)
     if (action_sampler == "covering") != (pilot is not None):
         raise click.BadParameter("--actions covering and --pilot go together", param_hint="--pilot")
     if uniform_samples and action_sampler != "covering":
@@ -406,7 +403,7 @@ def generate(
             covering = fit_from_pilot(pilot, scene_config, episode.action_space).to_dict()
         except GenerationError as e:
             raise click.BadParameter(str(e), param_hint="--pilot") from e
-    try:
+    with options_of_config_errors():
         cfg = GenerationConfig(
             samples=samples,
             samples_per_pile=samples_per_pile,
@@ -418,8 +415,6 @@ def generate(
             uniform_samples=uniform_samples,
             covering=covering,
         )
-    except ConfigError as e:
-        raise click.BadParameter(str(e), param_hint=_option_for(str(e))) from e
     try:
         summary = run_generate(
             out, cfg, workers=workers, backend=backend, resume=resume, progress=progress, ray_address=ray_address
@@ -567,34 +562,35 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
         click.echo(f"figure -> {s['figure']}")
 
 
+# The benchmark's defaults are BenchConfig's: scene 0.2 strips (its estimators were trained on 0.2 data).
 @main.command()
-@click.option(
-    "--policy",
-    type=click.Choice(["random", "paper", "tolerance", "oracle"]),
-    default="paper",
-    show_default=True,
+@click_option(
+    BenchConfig,
+    "policy",
     help="paper: max likelihood of the target; tolerance: max P(within +/-10%); "
     "random: uniform action; oracle: best of --oracle-budget simulated candidates.",
 )
-@click.option(
+@click_option(
+    BenchConfig,
+    "run",
     "--run",
     "run_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    default=None,
     help="Estimator run directory (learn.train estimator), for --policy paper/tolerance.",
 )
-@click.option(
-    "--targets", default="10,20,30,40,50,60,70,80", show_default=True, help="Target weights in g, comma-separated."
+@click_option(
+    BenchConfig,
+    "targets_g",
+    "--targets",
+    type=str,
+    default=",".join(f"{t:g}" for t in field_spec(BenchConfig, "targets_g").default),
+    help="Target weights in g, comma-separated.",
 )
-@click.option(
-    "--trials", type=click.IntRange(min=1), default=100, show_default=True, help="Trials (held-out piles) per target."
-)
+@click_option(BenchConfig, "trials", help="Trials (held-out piles) per target.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output directory.")
-@click.option(
-    "--seed",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
+@click_option(
+    BenchConfig,
+    "seed",
     help="Benchmark seed: pile k's seed is SeedSequence(seed, spawn_key=(2, k)), never a generate pile.",
 )
 @click.option(
@@ -610,31 +606,19 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     is_flag=True,
     help="Only (re)write the reports of --out from the trials finished so far (config from --out).",
 )
-@click.option(
-    "--fidelity",
-    type=click.Choice(["full", "local"]),
-    default="full",
-    show_default=True,  # = EpisodeConfig().fidelity
-    help="Episode fidelity (see noodlesim.episode).",
-)
-@click.option(
-    "--oracle-budget",
-    type=click.IntRange(min=1),
-    default=32,
-    show_default=True,
-    help="Simulated candidates per oracle decision.",
-)
-@click.option(
-    "--oracle-search",
-    type=click.Choice(["adaptive", "random"]),
-    default="adaptive",
-    show_default=True,
+@click_option(BenchConfig, "fidelity", help=FIDELITY_HELP)
+@click_option(BenchConfig, "oracle_budget", help="Simulated candidates per oracle decision.")
+@click_option(
+    BenchConfig,
+    "oracle_search",
     help="adaptive: half the budget a width x depth stratified design shared by a pile's targets, half "
     "a search directed at the target; random: a random subset of the candidate grid.",
 )
-@click.option(
+@click_option(
+    BenchConfig,
+    "depths_m",
     "--depths",
-    default=None,
+    type=str,
     help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over the action space's 2.5-55 mm).",
 )
 @click.option(
@@ -651,28 +635,9 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     "policy already executed on a pile (same snapshot, episode config, action, versions) is not "
     "simulated again (episodes are deterministic; rows say outcome_stored).",
 )
-# The closed-loop benchmark still runs on scene 0.2 (its estimators were trained on 0.2 data).
-@click.option(
-    "--strips",
-    type=click.IntRange(min=0),
-    default=BENCH_DEFAULTS.strips,
-    show_default=True,
-    help="Number of strips in the bin (scene 0.2 strips).",
-)
-@click.option(
-    "--section",
-    type=click.Choice(SECTIONS),
-    default=BENCH_DEFAULTS.section,
-    show_default=True,
-    help="Rod cross-section: box (flat strip, faithful) or circle (cheaper).",
-)
-@click.option(
-    "--segments",
-    type=click.IntRange(min=2),
-    default=BENCH_DEFAULTS.segments,
-    show_default=True,
-    help="Rod segments per strip.",
-)
+@click_option(BenchConfig, "strips", help="Number of strips in the bin.")
+@click_option(BenchConfig, "section", help=SECTION_HELP)
+@click_option(BenchConfig, "segments", help="Rod segments per strip.")
 @PROGRESS
 def bench(
     policy,
@@ -696,7 +661,7 @@ def bench(
     progress,
 ) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
-    from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
+    from noodlesim.bench import BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
 
     if report_only:
         try:
@@ -710,20 +675,15 @@ def bench(
         )
         return
 
-    try:
+    with options_of_config_errors():
         target_values = parse_targets(targets)
-    except ConfigError as e:
-        raise click.BadParameter(str(e), param_hint="--targets") from e
-    try:
         depth_values = parse_depths_mm(depths)
-    except ConfigError as e:
-        raise click.BadParameter(str(e), param_hint="--depths") from e
     if policy in ("paper", "tolerance"):
         if run_dir is None:
             raise click.BadParameter(f"the {policy!r} policy needs an estimator run", param_hint="--run")
         if not (run_dir / "config.json").is_file():
             raise click.BadParameter(f"{run_dir} is not a learn.train run (no config.json)", param_hint="--run")
-    try:
+    with options_of_config_errors():
         cfg = BenchConfig(
             policy=policy,
             run=str(run_dir) if run_dir else None,
@@ -738,15 +698,6 @@ def bench(
             depths_m=depth_values,
             oracle_search=oracle_search,
         )
-    except ConfigError as e:
-        hint = {
-            "targets": "--targets",
-            "depths": "--depths",
-            "run": "--run",
-            "trials": "--trials",
-            "oracle_budget": "--oracle-budget",
-        }.get(str(e).split(":", 1)[0], _option_for(str(e)))
-        raise click.BadParameter(str(e), param_hint=hint) from e
     try:
         summary = run_bench(
             out,

@@ -11,32 +11,70 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 
 class ConfigError(ValueError):
-    """A configuration value is out of range or of the wrong type; the message names the field."""
+    """A configuration value is out of range or of the wrong type.
+
+    ``field`` is the config field, dotted as the checking config names it ("strip.young_pa",
+    "generation.samples", "episode.fidelity"); ``problem`` what is wrong with its value; ``allowed``
+    what it may be ("an integer in [2, 40]", "one of box, circle"), None where no single range says it.
+    ``str(error)`` is "field: problem". A command line maps ``field`` to its option; a library never
+    names options.
+    """
+
+    def __init__(self, field: str, problem: str, allowed: str | None = None) -> None:
+        super().__init__(f"{field}: {problem}")
+        self.field, self.problem, self.allowed = field, problem, allowed
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled across process pools: rebuild from the three parts
+        return type(self), (self.field, self.problem, self.allowed)
 
 
-def _check_range(name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
+def literal_values(choices: Any) -> tuple[str, ...]:
+    """The values of a ``Literal[...]`` type (through ``X | None``), or of a sequence of strings."""
+    if typing.get_origin(choices) is typing.Literal:
+        return tuple(typing.get_args(choices))
+    if typing.get_origin(choices) in (typing.Union, types.UnionType):
+        return tuple(v for arg in typing.get_args(choices) if arg is not type(None) for v in literal_values(arg))
+    return tuple(choices)
+
+
+def check_range(name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
+    """Raises ConfigError naming field ``name`` unless ``value`` is a (finite) number, or an integer if
+    ``integer``, in [lo, hi]. bool is not a number here."""
     kind = "an integer" if integer else "a number"
+    allowed = f"{kind} in [{lo}, {hi}]"
     ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
     if isinstance(value, bool) or not ok_type or (not integer and not math.isfinite(value)):
-        raise ConfigError(f"{name}: must be {kind} in [{lo}, {hi}], got {value!r}")
+        raise ConfigError(name, f"must be {allowed}, got {value!r}", allowed)
     if not lo <= value <= hi:
-        raise ConfigError(f"{name}: must be {kind} in [{lo}, {hi}], got {value!r}")
+        raise ConfigError(name, f"must be {allowed}, got {value!r}", allowed)
 
 
-def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ConfigError(f"{name}: must be one of {', '.join(choices)}, got {value!r}")
+def check_choice(name: str, value: Any, choices: Any) -> None:
+    """Raises ConfigError naming field ``name`` unless ``value`` is one of ``choices``: a ``Literal``
+    type (the field's annotation, so a choice is written once) or a sequence of strings."""
+    values = literal_values(choices)
+    if value not in values:
+        allowed = f"one of {', '.join(values)}"
+        raise ConfigError(name, f"must be {allowed}, got {value!r}", allowed)
 
 
-SECTIONS = ("box", "circle")
-SOLVERS = ("CG", "Newton")
+# Choices of the configs here and in noodlesim.episode: validation (check_choice) and the command lines
+# read the allowed values from these Literal types, so each is written once.
+Section = Literal["box", "circle"]
+Solver = Literal["CG", "Newton"]
+# Episode fidelity (noodlesim.episode): the whole pile simulated, or only the strips a grasp can move.
+Fidelity = Literal["full", "local"]
+ScenePresetName = Literal["0.2", "0.3", "drape", "drape-curl", "thin-band"]
+SECTIONS = literal_values(Section)
+SOLVERS = literal_values(Solver)
 
 
 @dataclass(frozen=True)
@@ -44,7 +82,7 @@ class StripConfig:
     """One rubber strip (paper: 8 mm x 100 mm rubber bands). See assets/rubber_bands/README.md."""
 
     segments: int = 6
-    section: str = "box"
+    section: Section = "box"
     length_m: float = 0.100
     width_m: float = 0.008
     # 3 mm: a thick cut band / udon-like noodle (2.76 g); see assets/rubber_bands/README.md for why
@@ -69,37 +107,38 @@ class StripConfig:
     edge_solref_timeconst_s: float | None = None
 
     def __post_init__(self) -> None:
-        _check_range("strip.segments", self.segments, 2, 40, integer=True)
-        _check_choice("strip.section", self.section, SECTIONS)
-        _check_range("strip.length_m", self.length_m, 0.01, 0.5)
-        _check_range("strip.width_m", self.width_m, 0.001, 0.05)
-        _check_range("strip.thickness_m", self.thickness_m, 0.0002, 0.01)
+        check_range("strip.segments", self.segments, 2, 40, integer=True)
+        check_choice("strip.section", self.section, Section)
+        check_range("strip.length_m", self.length_m, 0.01, 0.5)
+        check_range("strip.width_m", self.width_m, 0.001, 0.05)
+        check_range("strip.thickness_m", self.thickness_m, 0.0002, 0.01)
         if self.thickness_m > self.width_m:
-            raise ConfigError(f"strip.thickness_m: must be <= strip.width_m ({self.width_m}), got {self.thickness_m}")
-        _check_range("strip.density_kg_m3", self.density_kg_m3, 100.0, 5000.0)
-        _check_range("strip.young_pa", self.young_pa, 1e4, 1e9)
-        _check_range("strip.poisson", self.poisson, 0.0, 0.499)
-        _check_range("strip.damping_s", self.damping_s, 0.0, 1.0)
-        _check_range("strip.friction", self.friction, 0.0, 3.0)
-        _check_range("strip.circle_rolling_friction_m", self.circle_rolling_friction_m, 0.0, 0.05)
-        _check_range("strip.curl_spread", self.curl_spread, 0.0, 0.9)
+            raise ConfigError("strip.thickness_m", f"must be <= strip.width_m ({self.width_m}), got {self.thickness_m}")
+        check_range("strip.density_kg_m3", self.density_kg_m3, 100.0, 5000.0)
+        check_range("strip.young_pa", self.young_pa, 1e4, 1e9)
+        check_range("strip.poisson", self.poisson, 0.0, 0.499)
+        check_range("strip.damping_s", self.damping_s, 0.0, 1.0)
+        check_range("strip.friction", self.friction, 0.0, 3.0)
+        check_range("strip.circle_rolling_friction_m", self.circle_rolling_friction_m, 0.0, 0.05)
+        check_range("strip.curl_spread", self.curl_spread, 0.0, 0.9)
         if self.edge_solref_timeconst_s is not None:
-            _check_range("strip.edge_solref_timeconst_s", self.edge_solref_timeconst_s, 0.0005, 1.0)
-        _check_range("strip.curl_seed", self.curl_seed, 0, 2**63 - 1, integer=True)
+            check_range("strip.edge_solref_timeconst_s", self.edge_solref_timeconst_s, 0.0005, 1.0)
+        check_range("strip.curl_seed", self.curl_seed, 0, 2**63 - 1, integer=True)
         if self.curl_radius_m is not None:
             # The tightest strip must stay an open arc of at most 3/4 of a turn (its ends never meet).
             lo = self.length_m / (1.5 * math.pi) / (1.0 - self.curl_spread)
-            _check_range("strip.curl_radius_m", self.curl_radius_m, round(lo, 6), 10.0)
+            check_range("strip.curl_radius_m", self.curl_radius_m, round(lo, 6), 10.0)
             if self.section != "box":
                 raise ConfigError(
-                    "strip.curl_radius_m: a rest curl needs strip.section box (a circle rod has no flat side)"
+                    "strip.curl_radius_m", "a rest curl needs strip.section box (a circle rod has no flat side)"
                 )
         segment_m = self.length_m / self.segments
         if segment_m <= 2.0 * self.collision_radius_m:
             raise ConfigError(
-                f"strip.segments: segment length {segment_m * 1e3:.2f} mm must exceed twice the "
+                "strip.segments",
+                f"segment length {segment_m * 1e3:.2f} mm must exceed twice the "
                 f"collision radius ({2e3 * self.collision_radius_m:.2f} mm); use at most "
-                f"{int(self.length_m / (2.0 * self.collision_radius_m)) - 1} segments"
+                f"{int(self.length_m / (2.0 * self.collision_radius_m)) - 1} segments",
             )
 
     @property
@@ -164,10 +203,10 @@ class BinConfig:
     wall_thickness_m: float = 0.020  # floor slab and walls
 
     def __post_init__(self) -> None:
-        _check_range("bin.inner_length_m", self.inner_length_m, 0.05, 1.0)
-        _check_range("bin.inner_width_m", self.inner_width_m, 0.05, 1.0)
-        _check_range("bin.wall_height_m", self.wall_height_m, 0.01, 0.5)
-        _check_range("bin.wall_thickness_m", self.wall_thickness_m, 0.005, 0.1)
+        check_range("bin.inner_length_m", self.inner_length_m, 0.05, 1.0)
+        check_range("bin.inner_width_m", self.inner_width_m, 0.05, 1.0)
+        check_range("bin.wall_height_m", self.wall_height_m, 0.01, 0.5)
+        check_range("bin.wall_thickness_m", self.wall_thickness_m, 0.005, 0.1)
 
 
 @dataclass(frozen=True)
@@ -175,7 +214,7 @@ class PhysicsConfig:
     """MuJoCo options. Rod elasticity needs the discrete integrator; PGS is unsupported with flex."""
 
     timestep_s: float = 0.004
-    solver: str = "CG"
+    solver: Solver = "CG"
     # 1e-3 (the usual "fast" value) leaves some piles jittering at ~10 mm/s forever; 1e-4 settles them
     # at almost the same cost per step (see experiments/bench_physics.py and the README).
     tolerance: float = 1e-4
@@ -187,12 +226,12 @@ class PhysicsConfig:
     memory_bytes_per_strip: int = 4_000_000
 
     def __post_init__(self) -> None:
-        _check_range("physics.timestep_s", self.timestep_s, 1e-4, 0.01)
-        _check_choice("physics.solver", self.solver, SOLVERS)
-        _check_range("physics.tolerance", self.tolerance, 1e-12, 1e-1)
-        _check_range("physics.iterations", self.iterations, 1, 10_000, integer=True)
-        _check_range("physics.contact_solref_timeconst_s", self.contact_solref_timeconst_s, 2 * self.timestep_s, 0.1)
-        _check_range("physics.memory_bytes_per_strip", self.memory_bytes_per_strip, 100_000, 100_000_000, integer=True)
+        check_range("physics.timestep_s", self.timestep_s, 1e-4, 0.01)
+        check_choice("physics.solver", self.solver, Solver)
+        check_range("physics.tolerance", self.tolerance, 1e-12, 1e-1)
+        check_range("physics.iterations", self.iterations, 1, 10_000, integer=True)
+        check_range("physics.contact_solref_timeconst_s", self.contact_solref_timeconst_s, 2 * self.timestep_s, 0.1)
+        check_range("physics.memory_bytes_per_strip", self.memory_bytes_per_strip, 100_000, 100_000_000, integer=True)
 
 
 @dataclass(frozen=True)
@@ -213,16 +252,16 @@ class CameraConfig:
     side_fovy_deg: float = 45.0
 
     def __post_init__(self) -> None:
-        _check_range("camera.height_m", self.height_m, 0.1, 3.0)
-        _check_range("camera.width_px", self.width_px, 16, 4096, integer=True)
-        _check_range("camera.height_px", self.height_px, 16, 4096, integer=True)
-        _check_range("camera.fovy_deg", self.fovy_deg, 1.0, 150.0)
-        _check_range("camera.crop_px", self.crop_px, 4, 1024, integer=True)
-        _check_range("camera.crop_side_m", self.crop_side_m, 0.005, 1.0)
-        _check_range("camera.side_fovy_deg", self.side_fovy_deg, 1.0, 150.0)
+        check_range("camera.height_m", self.height_m, 0.1, 3.0)
+        check_range("camera.width_px", self.width_px, 16, 4096, integer=True)
+        check_range("camera.height_px", self.height_px, 16, 4096, integer=True)
+        check_range("camera.fovy_deg", self.fovy_deg, 1.0, 150.0)
+        check_range("camera.crop_px", self.crop_px, 4, 1024, integer=True)
+        check_range("camera.crop_side_m", self.crop_side_m, 0.005, 1.0)
+        check_range("camera.side_fovy_deg", self.side_fovy_deg, 1.0, 150.0)
         for name, value, size in (("side_pos_m", self.side_pos_m, 3), ("side_xyaxes", self.side_xyaxes, 6)):
             if len(value) != size or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
-                raise ConfigError(f"camera.{name}: must be {size} finite numbers, got {value!r}")
+                raise ConfigError(f"camera.{name}", f"must be {size} finite numbers, got {value!r}")
             # JSON gives lists; keep the config hashable and equal to its round trip
             object.__setattr__(self, name, tuple(float(v) for v in value))
 
@@ -244,13 +283,14 @@ class SceneConfig:
     with_gripper: bool = True
 
     def __post_init__(self) -> None:
-        _check_range("strips", self.strips, 0, 2000, integer=True)
+        check_range("strips", self.strips, 0, 2000, integer=True)
         if not isinstance(self.with_gripper, bool):
-            raise ConfigError(f"with_gripper: must be true or false, got {self.with_gripper!r}")
+            raise ConfigError("with_gripper", f"must be true or false, got {self.with_gripper!r}", "true or false")
         if self.strip.length_m > math.hypot(self.bin.inner_length_m, self.bin.inner_width_m) - 0.01:
             raise ConfigError(
-                f"strip.length_m: {self.strip.length_m} m does not fit lying in the bin "
-                f"({self.bin.inner_length_m} x {self.bin.inner_width_m} m)"
+                "strip.length_m",
+                f"{self.strip.length_m} m does not fit lying in the bin "
+                f"({self.bin.inner_length_m} x {self.bin.inner_width_m} m)",
             )
 
     def to_dict(self) -> dict[str, Any]:
@@ -282,14 +322,14 @@ class PileConfig:
     max_settle_s: float = 20.0
 
     def __post_init__(self) -> None:
-        _check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
-        _check_range("pile.layer_gap_m", self.layer_gap_m, 0.002, 0.05)
-        _check_range("pile.max_wiggle_m", self.max_wiggle_m, 0.0, 0.02)
-        _check_range("pile.max_curvature_per_m", self.max_curvature_per_m, 0.0, 60.0)
-        _check_range("pile.drop_speed_m_s", self.drop_speed_m_s, 0.01, 5.0)
-        _check_range("pile.rest_speed_m_s", self.rest_speed_m_s, 1e-5, 0.1)
-        _check_range("pile.rest_window_s", self.rest_window_s, 0.0, 5.0)
-        _check_range("pile.max_settle_s", self.max_settle_s, 0.01, 600.0)
+        check_range("seed", self.seed, 0, 2**63 - 1, integer=True)
+        check_range("pile.layer_gap_m", self.layer_gap_m, 0.002, 0.05)
+        check_range("pile.max_wiggle_m", self.max_wiggle_m, 0.0, 0.02)
+        check_range("pile.max_curvature_per_m", self.max_curvature_per_m, 0.0, 60.0)
+        check_range("pile.drop_speed_m_s", self.drop_speed_m_s, 0.01, 5.0)
+        check_range("pile.rest_speed_m_s", self.rest_speed_m_s, 1e-5, 0.1)
+        check_range("pile.rest_window_s", self.rest_window_s, 0.0, 5.0)
+        check_range("pile.max_settle_s", self.max_settle_s, 0.01, 600.0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -298,12 +338,12 @@ class PileConfig:
 def from_dict(cls: type, values: Mapping[str, Any]) -> Any:
     """Builds a (nested) config dataclass from a mapping; unknown keys raise ConfigError naming them."""
     if not isinstance(values, Mapping):
-        raise ConfigError(f"{cls.__name__}: expected a mapping, got {type(values).__name__}")
+        raise ConfigError(cls.__name__, f"expected a mapping, got {type(values).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+        raise ConfigError(cls.__name__, f"unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
     kwargs = {}
     for name, value in values.items():
         hint = hints[name]
@@ -320,7 +360,7 @@ def from_dict(cls: type, values: Mapping[str, Any]) -> Any:
 SIDE_CAMERA_HOLD: dict[str, Any] = dict(side_pos_m=(0.0, -0.55, 0.19), side_xyaxes=(1.0, 0.0, 0.0, 0.0, 0.087, 0.996))
 
 
-def _preset_configs() -> dict[str, SceneConfig]:
+def _preset_configs() -> dict[ScenePresetName, SceneConfig]:
     base = SceneConfig()
     camera = dataclasses.replace(base.camera, **SIDE_CAMERA_HOLD)
     straight = base.strip
@@ -342,17 +382,18 @@ def _preset_configs() -> dict[str, SceneConfig]:
     }
 
 
-SCENE_PRESETS: dict[str, SceneConfig] = _preset_configs()
+SCENE_PRESETS: dict[ScenePresetName, SceneConfig] = _preset_configs()
 # Scene 0.3: the variant chosen by experiments/bench_fidelity.py (docs/results/2026-12-16-strip-fidelity.md).
 SCENE_PRESETS["0.3"] = SCENE_PRESETS["drape-curl"]
+assert set(SCENE_PRESETS) == set(literal_values(ScenePresetName)), "ScenePresetName lists every preset"
 # The scene that the CLI, the Gymnasium env and dataset generation use unless told otherwise.
-DEFAULT_SCENE = "0.3"
+DEFAULT_SCENE: ScenePresetName = "0.3"
 
 
 def scene_preset(name: str) -> SceneConfig:
     """The named scene (see ``SCENE_PRESETS``); a ConfigError names the known ones."""
-    _check_choice("scene", name, tuple(SCENE_PRESETS))
-    return SCENE_PRESETS[name]
+    check_choice("scene", name, ScenePresetName)
+    return SCENE_PRESETS[typing.cast(ScenePresetName, name)]
 
 
 def preset_name(config: SceneConfig) -> str | None:

@@ -39,15 +39,15 @@ from dataclasses import asdict, dataclass, field
 
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.action import FINGER_THICKNESS_M, Action, ActionSpace
-from noodlesim.config import _check_choice, _check_range
+from noodlesim.config import Fidelity
+from noodlesim.config import check_choice as _check_choice
+from noodlesim.config import check_range as _check_range
 from noodlesim.pile import mujoco_warnings
 from noodlesim.rendering import RgbdCamera, RgbdFrame, crop_rgbd
 from noodlesim.scene import GRIPPER_PREFIX, Scene, StaticStrip, compose_spec
 
 import mujoco
 import numpy as np
-
-FIDELITIES = ("full", "local")
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class EpisodeConfig:
     # full: in the default 150 x 120 mm bin a 100 mm strip under or beside any grasp reaches most of
     # the pile, so the validated local model (see local_below_m) simulates ~98% of the strips and is
     # no faster; local pays off in larger bins (experiments/bench_episode.py measures both).
-    fidelity: str = "full"
+    fidelity: Fidelity = "full"
     local_margin_m: float = 0.02
     # Strips under the fingertips must move too: frozen, they form a rigid bed that squeezes the
     # bundle up into the fingers (5 mm: mean |diff| to full 4.0 g, 64% of grasps > 2 g off). 0.1 m
@@ -84,7 +84,7 @@ class EpisodeConfig:
     clear_margin_m: float = 0.010
 
     def __post_init__(self) -> None:
-        _check_choice("episode.fidelity", self.fidelity, FIDELITIES)
+        _check_choice("episode.fidelity", self.fidelity, Fidelity)
         _check_range("episode.local_margin_m", self.local_margin_m, 0.0, 1.0)
         _check_range("episode.local_below_m", self.local_below_m, 0.0, 1.0)
         _check_range("episode.approach_clearance_m", self.approach_clearance_m, 0.0, 0.1)

@@ -36,14 +36,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from noodlesim.action import Action, ActionSpace
-from noodlesim.config import BinConfig, CameraConfig
+from noodlesim.config import BinConfig, CameraConfig, literal_values
 
 import numpy as np
 
-POLICIES = ("random", "paper", "tolerance", "oracle")
+PolicyName = Literal["random", "paper", "tolerance", "oracle"]
+POLICIES = literal_values(PolicyName)
 TOLERANCE_REL = 0.10
 # Columns of the candidate array returned by candidate_grid.
 X, Y, WIDTH, DEPTH = 0, 1, 2, 3
@@ -280,7 +281,8 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
         return int(np.argmax(obj))
 
 
-ORACLE_SEARCHES = ("adaptive", "random")
+OracleSearch = Literal["adaptive", "random"]
+ORACLE_SEARCHES = literal_values(OracleSearch)
 # The directed search stops this close to the target: about half a strip (a default strip weighs 2.76 g,
 # so picked masses come in steps of it and a closer hit than ~1.4 g is mostly luck), or 3% of the target.
 ORACLE_GOOD_ENOUGH_G = 1.5

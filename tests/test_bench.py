@@ -117,6 +117,9 @@ def test_bench_option_errors_name_the_option(tmp_path):
     assert parse_targets("10, 20,30.5") == (10, 20, 30.5)
     with pytest.raises(ConfigError, match="targets"):
         parse_targets("")
+    with pytest.raises(ConfigError) as err:
+        BenchConfig(policy="random", fidelity="medium")
+    assert (err.value.field, err.value.allowed) == ("fidelity", "one of full, local")
 
 
 def test_bench_piles_are_never_training_piles():

@@ -70,3 +70,51 @@ def test_dataset_commands_are_listed_with_their_options():
         "--strips",
     ):
         assert option in res.output
+
+
+def test_options_that_mirror_a_config_field_take_its_default_and_choices():
+    from noodlesim.bench import BenchConfig
+    from noodlesim.cli_options import field_spec
+    from noodlesim.config import PileConfig
+    from noodlesim.dataset.config import GenerationConfig
+    from noodlesim.episode import EpisodeConfig
+
+    mirrored = {
+        "pile": [(PileConfig, "seed", "seed")],
+        "generate": [
+            (GenerationConfig, name, name) for name in ("samples", "samples_per_pile", "samples_per_shard", "seed")
+        ]
+        + [(GenerationConfig, "actions", "action_sampler"), (GenerationConfig, "uniform_samples", "uniform_samples")]
+        + [(EpisodeConfig, "fidelity", "fidelity")],
+        "bench": [
+            (BenchConfig, name, name)
+            for name in ("policy", "trials", "seed", "fidelity", "oracle_budget", "oracle_search", "strips")
+        ]
+        + [(BenchConfig, "section", "section"), (BenchConfig, "segments", "segments")],
+    }
+    for command, fields in mirrored.items():
+        params = {p.name: p for p in main.commands[command].params}
+        for cls, field, param in fields:
+            spec, option = field_spec(cls, field), params[param]
+            assert option.default == spec.default, (command, field)
+            if spec.choices:
+                assert tuple(option.type.choices) == spec.choices, (command, field)
+    bench_help = _run("bench", "--help").output
+    assert "[default: 10,20,30,40,50,60,70,80]" in bench_help and "[default: adaptive]" in bench_help
+
+
+def test_config_errors_are_mapped_to_options_by_their_field():
+    from noodlesim.cli import FLAG_OF_FIELD, flag_of, options_of_config_errors
+    from noodlesim.config import ConfigError
+
+    import click
+    import pytest
+
+    options = {opt for command in main.commands.values() for p in command.params for opt in p.opts}
+    assert set(FLAG_OF_FIELD.values()) <= options
+    assert flag_of("covering.mean_lift_g") == "--pilot" and flag_of("strip.thickness_m") is None
+    with pytest.raises(click.BadParameter) as err, options_of_config_errors():
+        raise ConfigError("generation.samples", "a problem whose text names no field")
+    assert err.value.param_hint == ["--samples"]
+    with pytest.raises(click.UsageError, match="strip.thickness_m: too thick"), options_of_config_errors():
+        raise ConfigError("strip.thickness_m", "too thick")

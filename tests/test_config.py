@@ -72,3 +72,30 @@ def test_strip_mass_and_circle_stiffness():
     ei_circle = circle.rod_young_pa * math.pi * circle.circle_radius_m**4 / 4
     assert ei_circle == pytest.approx(ei_box)
     assert math.pi * circle.circle_radius_m**2 == pytest.approx(strip.width_m * strip.thickness_m)
+
+
+def test_errors_carry_the_field_and_the_allowed_range_and_survive_pickling():
+    import pickle
+
+    with pytest.raises(ConfigError) as err:
+        StripConfig(young_pa=1.0)
+    e = err.value
+    assert (e.field, e.allowed) == ("strip.young_pa", "a number in [10000.0, 1000000000.0]")
+    assert str(e) == f"strip.young_pa: {e.problem}" and "got 1.0" in e.problem
+    with pytest.raises(ConfigError) as err:
+        StripConfig(section="hex")
+    assert (err.value.field, err.value.allowed) == ("strip.section", "one of box, circle")
+    again = pickle.loads(pickle.dumps(err.value))  # a worker's error crosses the process pool
+    assert (again.field, again.allowed, str(again)) == (err.value.field, err.value.allowed, str(err.value))
+
+
+def test_choices_are_literal_types_that_validation_reads():
+    import typing
+
+    from noodlesim.config import SCENE_PRESETS, ScenePresetName, Section, literal_values, scene_preset
+
+    assert typing.get_type_hints(StripConfig)["section"] == Section
+    assert literal_values(Section) == ("box", "circle") and literal_values(Section | None) == ("box", "circle")
+    assert set(literal_values(ScenePresetName)) == set(SCENE_PRESETS)
+    with pytest.raises(ConfigError, match=r"scene: must be one of 0.2, 0.3, drape"):
+        scene_preset("0.1")

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from noodlesim.action import Action, ActionSpace
-from noodlesim.config import BinConfig, ConfigError
+from noodlesim.config import BinConfig, ConfigError, literal_values
 
 import numpy as np
 
 ActionSampler = Literal["uniform", "covering"]
-ACTION_SAMPLERS: tuple[str, ...] = ("uniform", "covering")
+ACTION_SAMPLERS: tuple[str, ...] = literal_values(ActionSampler)
 # Width draws tried before a covering draw settles for the widest reachable grasp.
 _WIDTH_TRIES = 64
 
@@ -66,22 +66,22 @@ class CoveringFit:
         grid = np.asarray(self.mean_lift_g, float)
         if w.ndim != 1 or len(w) < 2 or np.any(np.diff(w) <= 0):
             raise ConfigError(
-                f"covering.width_edges_mm: must be at least 2 increasing numbers, got {self.width_edges_mm!r}"
+                "covering.width_edges_mm", f"must be at least 2 increasing numbers, got {self.width_edges_mm!r}"
             )
         if d.ndim != 1 or len(d) < 2 or np.any(np.diff(d) <= 0):
             raise ConfigError(
-                f"covering.depth_edges_m: must be at least 2 increasing numbers, got {self.depth_edges_m!r}"
+                "covering.depth_edges_m", f"must be at least 2 increasing numbers, got {self.depth_edges_m!r}"
             )
         if grid.shape != (len(w) - 1, len(d) - 1) or not np.all(np.isfinite(grid)):
             raise ConfigError(
-                f"covering.mean_lift_g: must be a finite {len(w) - 1} x {len(d) - 1} grid, got shape {grid.shape}"
+                "covering.mean_lift_g", f"must be a finite {len(w) - 1} x {len(d) - 1} grid, got shape {grid.shape}"
             )
         lo, hi = self.target_range_g
         if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-            raise ConfigError(f"covering.target_range_g: must be 0 <= low < high, got {self.target_range_g!r}")
+            raise ConfigError("covering.target_range_g", f"must be 0 <= low < high, got {self.target_range_g!r}")
         if grid.max() <= lo:
             raise ConfigError(
-                f"covering.mean_lift_g: the pilot never lifts more than {lo} g on average; nothing to cover"
+                "covering.mean_lift_g", f"the pilot never lifts more than {lo} g on average; nothing to cover"
             )
 
     def to_dict(self) -> dict[str, Any]:
@@ -98,7 +98,7 @@ class CoveringFit:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> CoveringFit:
         if not isinstance(values, Mapping) or values.get("kind") != "width-depth-grid":
-            raise ConfigError(f"covering: expected a mapping of kind 'width-depth-grid', got {values!r:.80}")
+            raise ConfigError("covering", f"expected a mapping of kind 'width-depth-grid', got {values!r:.80}")
         try:
             return cls(
                 width_edges_mm=tuple(float(v) for v in values["width_edges_mm"]),
@@ -109,7 +109,7 @@ class CoveringFit:
                 pilot=str(values.get("pilot", "")),
             )
         except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(f"covering: malformed fit ({e})") from e
+            raise ConfigError("covering", f"malformed fit ({e})") from e
 
     def mean_lift_g_at(self, width_mm: np.ndarray | float, depth_m: np.ndarray | float) -> np.ndarray:
         """The fitted mean lift (g) at (width, depth), bilinear between cell centres, flat beyond."""
@@ -146,8 +146,9 @@ def fit_covering(
     width_mm, depth_m, lifted = width_mm[ok], depth_m[ok], lifted[ok]
     if len(lifted) < width_bins * depth_bins:
         raise ConfigError(
-            f"covering: a pilot of {len(lifted)} usable grasps is too small for a "
-            f"{width_bins} x {depth_bins} grid (need at least {width_bins * depth_bins})"
+            "covering",
+            f"a pilot of {len(lifted)} usable grasps is too small for a "
+            f"{width_bins} x {depth_bins} grid (need at least {width_bins * depth_bins})",
         )
     w_edges = np.linspace(space.width_min_mm, space.width_max_mm, width_bins + 1)
     d_edges = np.linspace(space.depth_min_m, space.depth_max_m, depth_bins + 1)

@@ -6,11 +6,25 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
-from noodlesim.config import DEFAULT_SCENE, ConfigError, PileConfig, SceneConfig, _check_range, from_dict, scene_preset
-from noodlesim.dataset.actions import ACTION_SAMPLERS, CoveringFit
+from noodlesim.config import (
+    DEFAULT_SCENE,
+    ConfigError,
+    PileConfig,
+    SceneConfig,
+    check_choice,
+    check_range,
+    from_dict,
+    scene_preset,
+)
+from noodlesim.dataset.actions import ActionSampler, CoveringFit
 from noodlesim.episode import EpisodeConfig
+
+# Where the shard tasks run (noodlesim.dataset.generate.generate): a process pool on this machine, or
+# a Ray cluster. Not part of the config: it decides how fast a dataset is made, not its content.
+Backend = Literal["local", "ray"]
+DEFAULT_BACKEND: Backend = "local"
 
 
 @dataclass(frozen=True)
@@ -33,36 +47,36 @@ class GenerationConfig:
     scene: SceneConfig = field(default_factory=lambda: scene_preset(DEFAULT_SCENE))
     pile: PileConfig = field(default_factory=PileConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-    actions: str = "uniform"
+    actions: ActionSampler = "uniform"
     uniform_samples: int = 0
     covering: dict | None = None
 
     def __post_init__(self) -> None:
-        _check_range("generation.samples", self.samples, 1, 10_000_000, integer=True)
-        _check_range("generation.samples_per_pile", self.samples_per_pile, 1, 1_000_000, integer=True)
-        _check_range("generation.samples_per_shard", self.samples_per_shard, 1, 100_000, integer=True)
-        _check_range("generation.seed", self.seed, 0, 2**63 - 1, integer=True)
+        check_range("generation.samples", self.samples, 1, 10_000_000, integer=True)
+        check_range("generation.samples_per_pile", self.samples_per_pile, 1, 1_000_000, integer=True)
+        check_range("generation.samples_per_shard", self.samples_per_shard, 1, 100_000, integer=True)
+        check_range("generation.seed", self.seed, 0, 2**63 - 1, integer=True)
         for name, cls in (("scene", SceneConfig), ("pile", PileConfig), ("episode", EpisodeConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(
-                    f"generation.{name}: must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
+                    f"generation.{name}", f"must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
                 )
         if self.pile.seed != 0:
             raise ConfigError(
-                f"generation.pile.seed: must be 0 (pile seeds derive from generation.seed), got {self.pile.seed}"
+                "generation.pile.seed", f"must be 0 (pile seeds derive from generation.seed), got {self.pile.seed}"
             )
-        if self.scene.strips < 1:
-            raise ConfigError(f"generation.scene.strips: must be an integer in [1, 2000], got {self.scene.strips}")
+        check_range("generation.scene.strips", self.scene.strips, 1, 2000, integer=True)
         if not self.scene.with_gripper:
-            raise ConfigError("generation.scene.with_gripper: must be true (episodes need the gripper)")
-        if self.actions not in ACTION_SAMPLERS:
-            raise ConfigError(f"generation.actions: must be one of {', '.join(ACTION_SAMPLERS)}, got {self.actions!r}")
-        _check_range("generation.uniform_samples", self.uniform_samples, 0, self.samples, integer=True)
+            raise ConfigError("generation.scene.with_gripper", "must be true (episodes need the gripper)", "true")
+        check_choice("generation.actions", self.actions, ActionSampler)
+        check_range("generation.uniform_samples", self.uniform_samples, 0, self.samples, integer=True)
         if self.actions == "uniform" and (self.covering is not None or self.uniform_samples):
-            raise ConfigError("generation.covering: a covering fit and uniform_samples go with actions covering only")
+            raise ConfigError("generation.covering", "a covering fit and uniform_samples go with actions covering only")
         if self.actions == "covering":
             if self.covering is None:
-                raise ConfigError("generation.covering: actions covering needs a fit (from a pilot of uniform grasps)")
+                raise ConfigError(
+                    "generation.covering", "actions covering needs a fit (from a pilot of uniform grasps)"
+                )
             CoveringFit.from_dict(self.covering)  # raises naming the field
 
     @property

@@ -1,0 +1,125 @@
+"""Command-line options made from the fields of config dataclasses.
+
+A config field is the one source of an option's value type, its choices (a ``Literal`` annotation) and
+its default; the command line adds the flag and the help. :func:`click_option` serves the
+``noodlesim`` command (click), :func:`add_argument` ``python -m learn.train`` (argparse). Range
+checks stay in the configs: a bad value reaches the config, whose ConfigError names the field, and the
+command line maps that field to its flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass
+from typing import Any
+
+from noodlesim.config import literal_values
+
+MISSING: Any = dataclasses.MISSING
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """What a command line needs to know of one config field."""
+
+    name: str
+    value_type: Any  # int, float, str or bool; any other annotation (tuple, a nested config) as it is
+    choices: tuple[str, ...] | None  # the Literal's values
+    default: Any  # MISSING where the field has none (a required option)
+    optional: bool  # the annotation admits None
+
+
+def field_spec(cls: type, name: str) -> FieldSpec:
+    """The spec of field ``name`` of dataclass ``cls``: its resolved annotation and its default."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if name not in fields:
+        raise KeyError(f"{cls.__name__} has no field {name!r}")
+    f = fields[name]
+    hint = typing.get_type_hints(cls)[name]
+    optional = False
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(hint))
+        if len(args) == 1:
+            hint = args[0]
+    choices = literal_values(hint) if typing.get_origin(hint) is typing.Literal else None
+    if f.default is not MISSING:
+        default = f.default
+    elif f.default_factory is not MISSING:
+        default = typing.cast(Any, f.default_factory)()
+    else:
+        default = MISSING
+    return FieldSpec(name, str if choices else hint, choices, default, optional)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def click_option(
+    cls: type,
+    name: str,
+    *param_decls: str,
+    help: str,
+    default: Any = MISSING,
+    type: Any = None,
+    **kwargs: Any,
+):
+    """A ``click.option`` for field ``name`` of ``cls``: flag ``--name-with-dashes`` unless
+    ``param_decls`` say otherwise, ``click.Choice`` of a Literal's values, the field's default (shown
+    in ``--help``) unless ``default`` is given (None: the option is optional and has no default),
+    the field's value type unless ``type`` is given."""
+    import click
+
+    spec = field_spec(cls, name)
+    if default is MISSING:
+        default = spec.default
+    if type is None:
+        if spec.choices:
+            type = click.Choice(spec.choices)
+        elif spec.value_type in (int, float, str):
+            type = spec.value_type
+    if spec.value_type is bool and type is None:
+        kwargs.setdefault("is_flag", True)
+    kwargs.setdefault("show_default", default is not None and default is not MISSING)
+    if default is MISSING:
+        kwargs.setdefault("required", True)
+    else:
+        kwargs["default"] = default
+    return click.option(*(param_decls or (_flag(name),)), type=type, help=help, **kwargs)
+
+
+def add_argument(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    cls: type,
+    name: str,
+    *flags: str,
+    help: str,
+    default: Any = MISSING,
+    dest: str | None = None,
+) -> argparse.Action:
+    """An argparse option for field ``name`` of ``cls`` (flag ``--name-with-dashes`` unless ``flags``
+    say otherwise) that is absent from the parsed namespace unless given (``argparse.SUPPRESS``), so
+    a caller knows which fields were set; the help shows ``default`` (the field's unless given; a
+    text is shown as it is).
+    A field without a default is a required option; a bool field a ``store_true`` flag."""
+    spec = field_spec(cls, name)
+    if default is MISSING:
+        default = spec.default
+    kwargs: dict[str, Any] = {"dest": dest or name, "default": argparse.SUPPRESS}
+    if spec.value_type is bool:
+        kwargs["action"] = "store_true"
+    else:
+        if spec.choices:
+            kwargs["choices"] = spec.choices
+        elif spec.value_type in (int, float, str):
+            kwargs["type"] = spec.value_type
+            kwargs["metavar"] = name.upper()
+    if default is MISSING:
+        kwargs["required"] = True
+    elif spec.value_type is not bool and default is not None:
+        help = f"{help} (default: {default})"
+    return parser.add_argument(*(flags or (_flag(name),)), help=help, **kwargs)
