@@ -3,6 +3,8 @@
 Construction validates every field and raises :class:`noodlesim.config.ConfigError` naming the field
 and its range, as the simulator's configs do. ``to_dict``/``from_dict`` give the resolved values that
 are written as ``config.json`` beside every checkpoint; ``from_dict`` refuses unknown keys.
+``AutoencoderJob`` and ``EstimatorJob`` are what ``python -m learn.train`` is asked to do; its
+command line is built from their fields.
 
 Two presets share all code (``autoencoder_preset``):
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 from noodlesim.config import ConfigError, check_choice, check_range, literal_values
@@ -24,6 +27,8 @@ from noodlesim.config import ConfigError, check_choice, check_range, literal_val
 AutoencoderPreset = Literal["fast", "paper"]
 PRESETS = literal_values(AutoencoderPreset)
 ENCODERS = ("vit",)
+# The checkpoint of a run that another run reads (learn.runs.checkpoint_path).
+Checkpoint = Literal["best", "last"]
 
 
 def _from_dict(cls: type, values: Mapping[str, Any]):
@@ -215,3 +220,85 @@ class TrainConfig:
     def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
         return _from_dict(cls, values)
 
+
+# Training defaults of each kind of run (the command line shows them): the estimator is smaller and
+# trains longer, in larger batches, at a lower rate.
+AUTOENCODER_TRAIN = TrainConfig()
+ESTIMATOR_TRAIN = TrainConfig(epochs=30, batch_size=128, lr=3e-4)
+TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig))
+# The TrainConfig fields that a resumed run takes from its job (only the length of training may change).
+RESUMABLE_TRAIN_FIELDS = frozenset({"epochs", "max_steps"})
+
+
+@dataclass(frozen=True)
+class TrainingJob:
+    """What a training run is asked to do: train on dataset ``data`` (a dataset directory) into run
+    directory ``out``, fresh or (``resume``) continuing its ``last.safetensors``.
+
+    ``train`` is a fresh run's TrainConfig; ``train_set`` names the fields of it that the caller set (on
+    the command line: the options given). A resumed run keeps its saved TrainConfig but for the set
+    ``epochs`` and ``max_steps``; an estimator takes an unset ``val_fraction`` and ``seed`` from its
+    autoencoder run."""
+
+    data: str
+    out: str
+    train: TrainConfig = AUTOENCODER_TRAIN
+    resume: bool = False
+    train_set: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        for name in ("data", "out"):
+            value = getattr(self, name)
+            if isinstance(value, Path):  # a path is welcome; the job holds its text
+                object.__setattr__(self, name, str(value))
+            elif not isinstance(value, str) or not value:
+                raise ConfigError(name, f"must be a directory path, got {value!r}")
+        if not isinstance(self.train, TrainConfig):
+            raise ConfigError("train", f"must be a TrainConfig, got {type(self.train).__name__}")
+        if not isinstance(self.resume, bool):
+            raise ConfigError("resume", f"must be true or false, got {self.resume!r}", "true or false")
+        object.__setattr__(self, "train_set", frozenset(self.train_set))
+        unknown = sorted(self.train_set - TRAIN_FIELDS)
+        if unknown:
+            raise ConfigError("train_set", f"unknown TrainConfig field(s) {', '.join(unknown)}")
+
+
+@dataclass(frozen=True)
+class AutoencoderJob(TrainingJob):
+    """``python -m learn.train autoencoder``: a fresh run builds the ``preset`` autoencoder (a resumed
+    run keeps its saved model)."""
+
+    preset: AutoencoderPreset = "fast"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice("preset", self.preset, AutoencoderPreset)
+
+
+@dataclass(frozen=True)
+class EstimatorJob(TrainingJob):
+    """``python -m learn.train estimator``: a weight estimator on the codes of ``autoencoder`` (a run
+    directory; its ``autoencoder_checkpoint``), frozen, or trained through the encoder too
+    (``end_to_end``; without an autoencoder run, from a fresh ``preset`` encoder, "fast" if None).
+    ``preset``, when given, must be the autoencoder run's. ``use_xy`` adds the grasp's x, y to the
+    action token. A resumed run keeps its saved autoencoder, mode and model."""
+
+    train: TrainConfig = ESTIMATOR_TRAIN
+    autoencoder: str | None = None
+    autoencoder_checkpoint: Checkpoint = "best"
+    preset: AutoencoderPreset | None = None
+    end_to_end: bool = False
+    use_xy: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.autoencoder, Path):
+            object.__setattr__(self, "autoencoder", str(self.autoencoder))
+        if self.autoencoder is not None and (not isinstance(self.autoencoder, str) or not self.autoencoder):
+            raise ConfigError("autoencoder", f"must be a run directory or None, got {self.autoencoder!r}")
+        check_choice("autoencoder_checkpoint", self.autoencoder_checkpoint, Checkpoint)
+        if self.preset is not None:
+            check_choice("preset", self.preset, AutoencoderPreset)
+        for name in ("end_to_end", "use_xy"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}", "true or false")

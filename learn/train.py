@@ -18,19 +18,26 @@ train with AdamW, validate after every epoch, and write to RUN:
 ``--resume`` continues from ``last.safetensors`` (model, optimizer, RNG, epoch counter; an epoch cut
 short by ``--max-steps`` is redone from its start). Without ``--resume`` an existing checkpoint is
 refused. Bad arguments exit with code 2 and the option named.
+
+The library entry points are ``train_autoencoder(AutoencoderJob)`` and ``train_estimator(EstimatorJob)``
+(:mod:`learn.config`); the command line is made from those jobs' fields and TrainConfig's, with their
+defaults (``build_parser``).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import hashlib
 import json
 import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
+from noodlesim.cli_options import add_argument, field_spec
 from noodlesim.config import ConfigError
 
 import numpy as np
@@ -39,10 +46,14 @@ from tqdm import tqdm
 
 from learn import checkpoint
 from learn.config import (
-    PRESETS,
+    ESTIMATOR_TRAIN,
+    RESUMABLE_TRAIN_FIELDS,
     AutoencoderConfig,
+    AutoencoderJob,
     EstimatorConfig,
+    EstimatorJob,
     TrainConfig,
+    TrainingJob,
     autoencoder_preset,
 )
 from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile
@@ -156,26 +167,13 @@ def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None 
     return tr, va, split
 
 
-def _train_config(args, saved: dict | None) -> TrainConfig:
-    base = TrainConfig.from_dict(saved["train"]) if saved else TrainConfig()
-    over = {
-        k: getattr(args, k)
-        for k in (
-            "epochs",
-            "batch_size",
-            "lr",
-            "weight_decay",
-            "val_fraction",
-            "seed",
-            "max_steps",
-            "max_samples",
-            "num_threads",
-        )
-        if getattr(args, k, None) is not None
-    }
-    if saved:  # resuming: only the length of training may change
-        over = {k: v for k, v in over.items() if k in ("epochs", "max_steps")}
-    return TrainConfig(**{**base.to_dict(), **over})
+def _train_config(job: TrainingJob, saved: dict | None, inherited: dict[str, Any] | None = None) -> TrainConfig:
+    """The run's TrainConfig. Fresh: the job's, with the ``inherited`` values for fields the job did not
+    set. Resumed: the saved one, with the job's ``epochs`` and ``max_steps`` where it set them."""
+    if saved:
+        base = TrainConfig.from_dict(saved["train"])
+        return dataclasses.replace(base, **{k: getattr(job.train, k) for k in job.train_set & RESUMABLE_TRAIN_FIELDS})
+    return dataclasses.replace(job.train, **{k: v for k, v in (inherited or {}).items() if k not in job.train_set})
 
 
 def _loop(
@@ -307,19 +305,19 @@ def _check_resumed_split(run: Path, saved: dict | None, split: dict) -> None:
 
 
 # ------------------------------------------------------------------------------------------ autoencoder
-def train_autoencoder(args) -> dict:
-    run = Path(args.out)
-    saved = _prepare_run(run, args.resume)
-    tcfg = _train_config(args, saved)
+def train_autoencoder(job: AutoencoderJob) -> dict:
+    run = Path(job.out)
+    saved = _prepare_run(run, job.resume)
+    tcfg = _train_config(job, saved)
     torch.set_num_threads(tcfg.num_threads)
     torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
     if saved:
         mcfg = AutoencoderConfig.from_dict(saved["model"])
     else:
-        mcfg = autoencoder_preset(args.preset)
-    samples = load_samples(args.data)
+        mcfg = autoencoder_preset(job.preset)
+    samples = load_samples(job.data)
     if len(samples) == 0:
-        raise DatasetError(f"--data: {args.data} has no usable samples")
+        raise DatasetError(f"--data: {job.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
     _check_resumed_split(run, saved, split)
     (run / "split.json").write_text(json.dumps(split, indent=2))
@@ -353,7 +351,7 @@ def train_autoencoder(args) -> dict:
     run_config = {
         "kind": "autoencoder",
         "model": mcfg.to_dict(),
-        "data": str(Path(args.data).resolve()),
+        "data": str(Path(job.data).resolve()),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
@@ -368,7 +366,7 @@ def train_autoencoder(args) -> dict:
         val_fn,
         run_config,
         f"autoencoder[{mcfg.preset}]",
-        args.resume,
+        job.resume,
         recon,
     )
 
@@ -451,35 +449,34 @@ def gaussian_metrics(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
     }
 
 
-def train_estimator(args) -> dict:
-    run = Path(args.out)
-    saved = _prepare_run(run, args.resume)
-    end_to_end = saved["end_to_end"] if saved else bool(args.end_to_end)
-    ae_run = saved.get("autoencoder_run") if saved else args.autoencoder
-    ae_which = saved.get("autoencoder_checkpoint", "best") if saved else args.autoencoder_checkpoint
+def train_estimator(job: EstimatorJob) -> dict:
+    run = Path(job.out)
+    saved = _prepare_run(run, job.resume)
+    end_to_end = saved["end_to_end"] if saved else job.end_to_end
+    ae_run = saved.get("autoencoder_run") if saved else job.autoencoder
+    ae_which = saved.get("autoencoder_checkpoint", "best") if saved else job.autoencoder_checkpoint
     ae_saved = read_run_config(ae_run) if ae_run else None
     if not end_to_end and not ae_run:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
-    if args.preset and ae_saved and ae_saved["model"]["preset"] != args.preset:
-        raise UsageError(f"--preset: {args.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
+    if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
+        raise UsageError(f"--preset: {job.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
     # added to the dataset since the autoencoder ran (generation still going) go to training.
     ae_val_piles = None
     if saved and saved.get("split_from_autoencoder"):
         ae_val_piles = saved["split_piles"]["val"]
+    inherited: dict[str, Any] = {}
     if ae_saved and not saved:
         assert ae_run is not None  # ae_saved was read from it
-        if args.val_fraction is None and args.seed is None:
+        if not job.train_set & {"val_fraction", "seed"}:
             ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
-        for k in ("val_fraction", "seed"):
-            if getattr(args, k) is None:
-                setattr(args, k, ae_saved["train"][k])
-    tcfg = _train_config(args, saved)
+        inherited = {k: ae_saved["train"][k] for k in ("val_fraction", "seed")}
+    tcfg = _train_config(job, saved, inherited)
     torch.set_num_threads(tcfg.num_threads)
     torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
-    samples = load_samples(args.data)
+    samples = load_samples(job.data)
     if len(samples) == 0:
-        raise DatasetError(f"--data: {args.data} has no usable samples")
+        raise DatasetError(f"--data: {job.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles)
     _check_resumed_split(run, saved, split)
     if ae_run:
@@ -492,12 +489,12 @@ def train_estimator(args) -> dict:
     (run / "split.json").write_text(json.dumps(split, indent=2))
     ds = NoodleDataset(samples)
     ytr = samples.labels[tr]
-    ranges = action_ranges_from_info(args.data)
+    ranges = action_ranges_from_info(job.data)
     if saved:
         ecfg = EstimatorConfig.from_dict(saved["model"])
     else:
         ecfg = EstimatorConfig(
-            use_xy=bool(args.use_xy),
+            use_xy=job.use_xy,
             label_mean_g=float(ytr.mean()),
             label_scale_g=float(max(ytr.std(), 0.1)),
             **ranges,
@@ -510,7 +507,7 @@ def train_estimator(args) -> dict:
         if ae_run:
             ae = load_autoencoder(ae_run, ae_which)
         else:
-            ae = Autoencoder(autoencoder_preset(args.preset or "fast"))
+            ae = Autoencoder(autoencoder_preset(job.preset or "fast"))
         model: torch.nn.Module = EndToEnd(ae, est)
         ae_model_cfg = ae.cfg.to_dict()
         if not saved:  # code statistics of the starting encoder, then fixed
@@ -563,7 +560,7 @@ def train_estimator(args) -> dict:
         "autoencoder_run": str(Path(ae_run).resolve()) if ae_run else None,
         "autoencoder_checkpoint": ae_which,
         "autoencoder_model": ae_model_cfg,
-        "data": str(Path(args.data).resolve()),
+        "data": str(Path(job.data).resolve()),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
@@ -572,53 +569,104 @@ def train_estimator(args) -> dict:
         "train_label_std_g": float(ytr.std()),
     }
     title = f"estimator[{'end-to-end' if end_to_end else 'frozen'}, {ae_model_cfg['preset']}]"
-    return _loop(run, model, params, tcfg, len(tr), step_fn, val_fn, run_config, title, args.resume)
+    return _loop(run, model, params, tcfg, len(tr), step_fn, val_fn, run_config, title, job.resume)
 
 
 # ------------------------------------------------------------------------------------------------- CLI
-def build_parser() -> argparse.ArgumentParser:
+JOBS: dict[str, type[TrainingJob]] = {"autoencoder": AutoencoderJob, "estimator": EstimatorJob}
+# Help of each option: job fields, then TrainConfig fields (their defaults come from the job).
+HELP = {
+    "data": "dataset directory (DIR/data/*.parquet)",
+    "out": "run directory",
+    "resume": "continue from RUN/last.safetensors (only --epochs and --max-steps of the training options apply)",
+    "autoencoder": "autoencoder run directory (its codes are the input)",
+    "autoencoder_checkpoint": "checkpoint of the autoencoder run to read",
+    "end_to_end": "train through the encoder too",
+    "use_xy": "add the grasp's x, y to the action token",
+    "epochs": "epochs in total",
+    "batch_size": "samples per optimisation step",
+    "lr": "AdamW learning rate",
+    "weight_decay": "AdamW weight decay",
+    "val_fraction": "share of piles held out",
+    "seed": "seed of the split by pile, the model initialisation and the sample order",
+    "max_steps": "stop after this many optimisation steps in total (0: no limit)",
+    "max_samples": "at most this many training samples per epoch (0: all)",
+    "grad_clip": "clip the gradient norm to this (0: no clipping)",
+    "num_threads": "torch threads",
+}
+# An estimator takes the split of its autoencoder run unless told otherwise.
+DEFAULT_SHOWN_OF_KIND = {
+    "estimator": {
+        "val_fraction": f"the autoencoder run's, else {ESTIMATOR_TRAIN.val_fraction}",
+        "seed": f"the autoencoder run's, else {ESTIMATOR_TRAIN.seed}",
+    },
+}
+HELP_OF_KIND = {
+    "autoencoder": {"preset": "model preset of a fresh run"},
+    "estimator": {
+        "preset": "must be the autoencoder run's, if given; end-to-end without one: the new encoder's (fast)"
+    },
+}
+# Order of the job fields on the command line; the TrainConfig fields follow "out".
+_JOB_ORDER = (
+    "data",
+    "out",
+    "train",
+    "preset",
+    "resume",
+    "autoencoder",
+    "autoencoder_checkpoint",
+    "end_to_end",
+    "use_xy",
+)
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
+    """The parser made from the job classes (options absent from the namespace unless given) and the
+    option of every field it sets (``train.lr`` -> ``--lr``), for the errors of the configs."""
     ap = argparse.ArgumentParser(prog="python -m learn.train", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("autoencoder", "estimator"):
-        p = sub.add_parser(name)
-        p.add_argument("--data", required=True, help="dataset directory (DIR/data/*.parquet)")
-        p.add_argument("--out", required=True, help="run directory")
-        p.add_argument("--preset", choices=PRESETS, default="fast" if name == "autoencoder" else None)
-        p.add_argument("--epochs", type=int)
-        p.add_argument("--batch-size", type=int)
-        p.add_argument("--lr", type=float)
-        p.add_argument("--weight-decay", type=float)
-        p.add_argument("--val-fraction", type=float, help="share of piles held out (default 0.2)")
-        p.add_argument("--seed", type=int)
-        p.add_argument("--max-steps", type=int, help="stop after this many optimisation steps in total")
-        p.add_argument("--max-samples", type=int, help="at most this many training samples per epoch")
-        p.add_argument("--num-threads", type=int, help="torch threads (default 1)")
-        p.add_argument("--resume", action="store_true", help="continue from RUN/last.safetensors")
-        if name == "estimator":
-            p.add_argument("--autoencoder", help="autoencoder run directory (its codes are the input)")
-            p.add_argument("--autoencoder-checkpoint", default="best", choices=("best", "last"))
-            p.add_argument("--end-to-end", action="store_true", help="train through the encoder too")
-            p.add_argument("--use-xy", action="store_true", help="add the grasp's x, y to the action token")
-    return ap
+    flags: dict[str, str] = {}
+    for what, job_cls in JOBS.items():
+        p = sub.add_parser(what)
+        names = [f.name for f in dataclasses.fields(job_cls) if f.name != "train_set"]
+        for name in sorted(names, key=_JOB_ORDER.index):
+            if name == "train":
+                defaults = field_spec(job_cls, "train").default
+                for tname in (f.name for f in dataclasses.fields(TrainConfig)):
+                    shown = DEFAULT_SHOWN_OF_KIND.get(what, {}).get(tname, getattr(defaults, tname))
+                    action = add_argument(p, TrainConfig, tname, help=HELP[tname], default=shown, dest=f"train.{tname}")
+                    flags[action.dest] = action.option_strings[0]
+            else:
+                action = add_argument(p, job_cls, name, help=HELP_OF_KIND[what].get(name) or HELP[name])
+                flags[action.dest] = action.option_strings[0]
+    return ap, flags
+
+
+def job_from_args(values: dict[str, Any]) -> TrainingJob:
+    """The job of parsed options (``vars`` of the namespace; an option not given is absent)."""
+    values = dict(values)
+    job_cls = JOBS[values.pop("what")]
+    given = {k.removeprefix("train."): values.pop(k) for k in list(values) if k.startswith("train.")}
+    train = dataclasses.replace(field_spec(job_cls, "train").default, **given)
+    return job_cls(**values, train=train, train_set=frozenset(given))
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = build_parser()
+    ap, flags = build_parser()
     args = ap.parse_args(argv)
-    defaults = {
-        "autoencoder": {"epochs": 2, "batch_size": 64, "lr": 1e-3},
-        "estimator": {"epochs": 30, "batch_size": 128, "lr": 3e-4},
-    }[args.what]
-    if not args.resume:
-        for k, v in defaults.items():
-            if getattr(args, k) is None:
-                setattr(args, k, v)
     try:
-        if args.what == "autoencoder":
-            train_autoencoder(args)
+        job = job_from_args(vars(args))
+        if isinstance(job, AutoencoderJob):
+            train_autoencoder(job)
         else:
-            train_estimator(args)
-    except (ConfigError, DatasetError, RunError, UsageError) as e:
+            assert isinstance(job, EstimatorJob)
+            train_estimator(job)
+    except ConfigError as e:
+        flag = flags.get(e.field)
+        print(f"error: {flag + ': ' if flag else ''}{e}", file=sys.stderr)
+        return 2
+    except (DatasetError, RunError, UsageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

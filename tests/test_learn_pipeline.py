@@ -322,3 +322,30 @@ def test_estimator_keeps_the_autoencoder_split_when_the_dataset_grew(tmp_path):
         )
         == 0
     )
+
+
+def test_the_train_command_line_is_made_from_the_jobs():
+    import dataclasses
+
+    from noodlesim.config import ConfigError
+
+    from learn.config import AUTOENCODER_TRAIN, ESTIMATOR_TRAIN, AutoencoderJob, EstimatorJob, TrainConfig
+    from learn.train import build_parser, job_from_args
+
+    ap, flags = build_parser()
+    job = job_from_args(vars(ap.parse_args(["estimator", "--data", "d", "--out", "o", "--seed", "4", "--use-xy"])))
+    assert job == EstimatorJob(
+        data="d",
+        out="o",
+        use_xy=True,
+        train=dataclasses.replace(ESTIMATOR_TRAIN, seed=4),
+        train_set=frozenset({"seed"}),
+    )
+    assert job_from_args(vars(ap.parse_args(["autoencoder", "--data", "d", "--out", "o"]))) == AutoencoderJob("d", "o")
+    assert AutoencoderJob("d", "o").train == AUTOENCODER_TRAIN
+    for f in dataclasses.fields(TrainConfig):
+        assert flags[f"train.{f.name}"] == "--" + f.name.replace("_", "-")
+    with pytest.raises(ConfigError, match="preset"):
+        EstimatorJob(data="d", out="o", preset="huge")
+    with pytest.raises(ConfigError, match="train_set"):
+        AutoencoderJob("d", "o", train_set=frozenset({"colour"}))
