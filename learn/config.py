@@ -22,7 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from noodlesim.config import ConfigError, check_choice, check_range, literal_values
+from noodlesim.config import CameraConfig, ConfigError, check_choice, check_range, literal_values
+
+from learn.normalize import DEFAULT_RANGES
 
 AutoencoderPreset = Literal["fast", "paper"]
 PRESETS = literal_values(AutoencoderPreset)
@@ -49,7 +51,7 @@ class AutoencoderConfig:
     """
 
     preset: AutoencoderPreset = "fast"
-    crop_px: int = 50
+    crop_px: int = CameraConfig().crop_px
     image_size: int = 50  # the crop is resized to this before the encoder (paper: 224)
     patch_size: int = 10
     num_layers: int = 4
@@ -134,13 +136,16 @@ class EstimatorConfig:
     std_floor_g: float = 0.05
     label_mean_g: float = 0.0
     label_scale_g: float = 1.0
-    # Fixed action normalisation ranges (noodlesim.action.ActionSpace; the bin's half extents for x, y).
-    width_min_mm: float = 30.0
-    width_max_mm: float = 80.0
-    depth_min_m: float = 0.0025
-    depth_max_m: float = 0.020
-    x_half_m: float = 0.100
-    y_half_m: float = 0.080
+    # Fixed action normalisation ranges. Training sets them from the dataset's meta/info.json
+    # (learn.normalize.action_ranges_from_info) and every run stores them; these defaults are the
+    # simulator's: noodlesim.action.ActionSpace (30-80 mm, 2.5-55 mm deep) and the bin's inner half
+    # extents (0.075, 0.060 m), the same in scenes 0.2 and 0.3.
+    width_min_mm: float = DEFAULT_RANGES["width_min_mm"]
+    width_max_mm: float = DEFAULT_RANGES["width_max_mm"]
+    depth_min_m: float = DEFAULT_RANGES["depth_min_m"]
+    depth_max_m: float = DEFAULT_RANGES["depth_max_m"]
+    x_half_m: float = DEFAULT_RANGES["x_half_m"]
+    y_half_m: float = DEFAULT_RANGES["y_half_m"]
 
     def __post_init__(self) -> None:
         check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
