@@ -188,7 +188,8 @@ class EstimatorConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> EstimatorConfig:
-        return _from_dict(cls, values)
+        # A run saved before isolate_code_tokens existed was trained unmasked: it loads as it was trained.
+        return _from_dict(cls, {"isolate_code_tokens": False, **values})
 
 
 @dataclass(frozen=True)

@@ -154,3 +154,10 @@ def test_configs_name_the_field():
     with pytest.raises(ConfigError, match="unknown"):
         EstimatorConfig.from_dict({"bogus": 1})
     assert EstimatorConfig.from_dict(EstimatorConfig().to_dict()) == EstimatorConfig()
+
+
+def test_an_estimator_saved_before_isolated_code_tokens_loads_unmasked():
+    old = EstimatorConfig().to_dict()
+    del old["isolate_code_tokens"]  # a run saved before the mask existed was trained without it
+    assert EstimatorConfig.from_dict(old).isolate_code_tokens is False
+    assert EstimatorConfig.from_dict(EstimatorConfig().to_dict()).isolate_code_tokens is True
