@@ -1,11 +1,12 @@
-"""Grasp-episode throughput at full and default (local) fidelity, and the local model's validation.
+"""Grasp-episode throughput at full (the default) and local fidelity, and the local model's validation.
 
 For each of --piles settled piles (fresh seeds) the same --episodes random actions run at full
-fidelity (the whole pile simulated) and at the default fidelity (only the strips the grasp can move;
-the rest frozen as static geometry). Prints samples/s for both, the speed-up, the per-phase wall-time
-split, and the validation figures of the approximation against full simulation on the same snapshots
-and actions: mean and 90th percentile of |difference| in lifted mass and the share of samples that
-differ by more than 2 g. One process, one core; both fidelities measured in the same run.
+fidelity (the whole pile simulated, EpisodeConfig's default) and at local fidelity (only the strips
+the grasp can move; the rest frozen as static geometry). Prints samples/s for both, the speed-up, the
+per-phase wall-time split, and the validation figures of the approximation against full simulation on
+the same snapshots and actions: mean and 90th percentile of |difference| in lifted mass and the share
+of samples that differ by more than 2 g. One process, one core; both fidelities measured in the same
+run.
 
     python experiments/bench_episode.py --piles 2 --episodes 6          # README figures
     python experiments/bench_episode.py --strips 60 --piles 1 --episodes 3   # quick look
@@ -25,7 +26,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import noodlesim  # noqa: E402,F401
 from noodlesim import snapshot  # noqa: E402
 from noodlesim.action import Action  # noqa: E402
-from noodlesim.config import PileConfig, SceneConfig, StripConfig  # noqa: E402
+from noodlesim.config import SECTIONS, PileConfig, SceneConfig, StripConfig  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
 
@@ -47,7 +48,7 @@ def random_action(rng: np.random.Generator, cfg: EpisodeConfig, scene_config: Sc
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--strips", type=int, default=SceneConfig().strips)
-    parser.add_argument("--section", choices=["box", "circle"], default=StripConfig().section)
+    parser.add_argument("--section", choices=SECTIONS, default=StripConfig().section)
     parser.add_argument("--piles", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=6, help="random actions per pile")
     parser.add_argument("--seed", type=int, default=1000, help="first pile seed (and action seed)")
