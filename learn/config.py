@@ -3,6 +3,8 @@
 Construction validates every field and raises :class:`noodlesim.config.ConfigError` naming the field
 and its range, as the simulator's configs do. ``to_dict``/``from_dict`` give the resolved values that
 are written as ``config.json`` beside every checkpoint; ``from_dict`` refuses unknown keys.
+``AutoencoderJob`` and ``EstimatorJob`` are what ``python -m learn.train`` is asked to do; its
+command line is built from their fields.
 
 Two presets share all code (``autoencoder_preset``):
 
@@ -17,19 +19,25 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Literal
 
-from noodlesim.config import ConfigError, _check_choice, _check_range
+from noodlesim.config import CameraConfig, ConfigError, check_choice, check_range, literal_values
 
-PRESETS = ("fast", "paper")
+from learn.normalize import DEFAULT_RANGES
+
+AutoencoderPreset = Literal["fast", "paper"]
+PRESETS = literal_values(AutoencoderPreset)
 ENCODERS = ("vit",)
+# The checkpoint of a run that another run reads (learn.runs.checkpoint_path).
+Checkpoint = Literal["best", "last"]
 
 
 def _from_dict(cls: type, values: Mapping[str, Any]):
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}")
+        raise ConfigError(cls.__name__, f"unknown field(s) {', '.join(unknown)}")
     return cls(**dict(values))
 
 
@@ -42,8 +50,8 @@ class AutoencoderConfig:
     the 64 x 64 output is centre-cropped to ``crop_px``.
     """
 
-    preset: str = "fast"
-    crop_px: int = 50
+    preset: AutoencoderPreset = "fast"
+    crop_px: int = CameraConfig().crop_px
     image_size: int = 50  # the crop is resized to this before the encoder (paper: 224)
     patch_size: int = 10
     num_layers: int = 4
@@ -55,25 +63,27 @@ class AutoencoderConfig:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_choice("autoencoder.preset", self.preset, PRESETS)
-        _check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
-        _check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
-        _check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
+        check_choice("autoencoder.preset", self.preset, AutoencoderPreset)
+        check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
+        check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
+        check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
         if self.image_size % self.patch_size:
             raise ConfigError(
-                f"autoencoder.patch_size: must divide image_size {self.image_size}, got {self.patch_size}"
+                "autoencoder.patch_size", f"must divide image_size {self.image_size}, got {self.patch_size}"
             )
-        _check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
-        _check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
-        _check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
+        check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
+        check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
+        check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
         if self.hidden_dim % self.num_heads:
-            raise ConfigError(f"autoencoder.num_heads: must divide hidden_dim {self.hidden_dim}, got {self.num_heads}")
-        _check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
-        _check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
+            raise ConfigError(
+                "autoencoder.num_heads", f"must divide hidden_dim {self.hidden_dim}, got {self.num_heads}"
+            )
+        check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
+        check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
         if self.code_dim % 2:
-            raise ConfigError(f"autoencoder.code_dim: must be even (two modalities), got {self.code_dim}")
-        _check_range("autoencoder.dec_channels", self.dec_channels, 4, 1024, integer=True)
-        _check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
+            raise ConfigError("autoencoder.code_dim", f"must be even (two modalities), got {self.code_dim}")
+        check_range("autoencoder.dec_channels", self.dec_channels, 4, 1024, integer=True)
+        check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -84,7 +94,7 @@ class AutoencoderConfig:
 
 
 def autoencoder_preset(name: str) -> AutoencoderConfig:
-    _check_choice("preset", name, PRESETS)
+    check_choice("preset", name, AutoencoderPreset)
     if name == "paper":
         # torchvision vit_b_16: patch 16, 12 layers, 12 heads, width 768, MLP 3072 at 224 x 224 px.
         return AutoencoderConfig(
@@ -126,41 +136,48 @@ class EstimatorConfig:
     std_floor_g: float = 0.05
     label_mean_g: float = 0.0
     label_scale_g: float = 1.0
-    # Fixed action normalisation ranges (noodlesim.action.ActionSpace; the bin's half extents for x, y).
-    width_min_mm: float = 30.0
-    width_max_mm: float = 80.0
-    depth_min_m: float = 0.0025
-    depth_max_m: float = 0.020
-    x_half_m: float = 0.100
-    y_half_m: float = 0.080
+    # Fixed action normalisation ranges. Training sets them from the dataset's meta/info.json
+    # (learn.normalize.action_ranges_from_info) and every run stores them; these defaults are the
+    # simulator's: noodlesim.action.ActionSpace (30-80 mm, 2.5-55 mm deep) and the bin's inner half
+    # extents (0.075, 0.060 m), the same in scenes 0.2 and 0.3.
+    width_min_mm: float = DEFAULT_RANGES["width_min_mm"]
+    width_max_mm: float = DEFAULT_RANGES["width_max_mm"]
+    depth_min_m: float = DEFAULT_RANGES["depth_min_m"]
+    depth_max_m: float = DEFAULT_RANGES["depth_max_m"]
+    x_half_m: float = DEFAULT_RANGES["x_half_m"]
+    y_half_m: float = DEFAULT_RANGES["y_half_m"]
 
     def __post_init__(self) -> None:
-        _check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
-        _check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
+        check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
+        check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
         if self.code_dim % self.n_code_tokens:
             raise ConfigError(
-                f"estimator.n_code_tokens: must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
+                "estimator.n_code_tokens", f"must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
             )
-        _check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
-        _check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
-        _check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
+        check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
+        check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
+        check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
         if self.d_model % self.n_heads:
-            raise ConfigError(f"estimator.n_heads: must divide d_model {self.d_model}, got {self.n_heads}")
-        _check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
-        _check_range("estimator.dropout", self.dropout, 0.0, 0.9)
+            raise ConfigError("estimator.n_heads", f"must divide d_model {self.d_model}, got {self.n_heads}")
+        check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
+        check_range("estimator.dropout", self.dropout, 0.0, 0.9)
         if not isinstance(self.use_xy, bool):
-            raise ConfigError(f"estimator.use_xy: must be true or false, got {self.use_xy!r}")
+            raise ConfigError("estimator.use_xy", f"must be true or false, got {self.use_xy!r}", "true or false")
         if not isinstance(self.isolate_code_tokens, bool):
-            raise ConfigError(f"estimator.isolate_code_tokens: must be true or false, got {self.isolate_code_tokens!r}")
-        _check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
-        _check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
-        _check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
-        _check_range("estimator.width_min_mm", self.width_min_mm, 0.0, 200.0)
-        _check_range("estimator.width_max_mm", self.width_max_mm, self.width_min_mm + 1e-9, 200.0)
-        _check_range("estimator.depth_min_m", self.depth_min_m, 0.0, 0.2)
-        _check_range("estimator.depth_max_m", self.depth_max_m, self.depth_min_m + 1e-12, 0.2)
-        _check_range("estimator.x_half_m", self.x_half_m, 1e-3, 2.0)
-        _check_range("estimator.y_half_m", self.y_half_m, 1e-3, 2.0)
+            raise ConfigError(
+                "estimator.isolate_code_tokens",
+                f"must be true or false, got {self.isolate_code_tokens!r}",
+                "true or false",
+            )
+        check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
+        check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
+        check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
+        check_range("estimator.width_min_mm", self.width_min_mm, 0.0, 200.0)
+        check_range("estimator.width_max_mm", self.width_max_mm, self.width_min_mm + 1e-9, 200.0)
+        check_range("estimator.depth_min_m", self.depth_min_m, 0.0, 0.2)
+        check_range("estimator.depth_max_m", self.depth_max_m, self.depth_min_m + 1e-12, 0.2)
+        check_range("estimator.x_half_m", self.x_half_m, 1e-3, 2.0)
+        check_range("estimator.y_half_m", self.y_half_m, 1e-3, 2.0)
 
     @property
     def action_dim(self) -> int:
@@ -171,7 +188,8 @@ class EstimatorConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> EstimatorConfig:
-        return _from_dict(cls, values)
+        # A run saved before isolate_code_tokens existed was trained unmasked: it loads as it was trained.
+        return _from_dict(cls, {"isolate_code_tokens": False, **values})
 
 
 @dataclass(frozen=True)
@@ -190,16 +208,16 @@ class TrainConfig:
     num_threads: int = 1
 
     def __post_init__(self) -> None:
-        _check_range("train.epochs", self.epochs, 1, 100000, integer=True)
-        _check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
-        _check_range("train.lr", self.lr, 1e-8, 1.0)
-        _check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
-        _check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
-        _check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
-        _check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
-        _check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
-        _check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
-        _check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
+        check_range("train.epochs", self.epochs, 1, 100000, integer=True)
+        check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
+        check_range("train.lr", self.lr, 1e-8, 1.0)
+        check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
+        check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
+        check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
+        check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
+        check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
+        check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
+        check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -207,3 +225,86 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
         return _from_dict(cls, values)
+
+
+# Training defaults of each kind of run (the command line shows them): the estimator is smaller and
+# trains longer, in larger batches, at a lower rate.
+AUTOENCODER_TRAIN = TrainConfig()
+ESTIMATOR_TRAIN = TrainConfig(epochs=30, batch_size=128, lr=3e-4)
+TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig))
+# The TrainConfig fields that a resumed run takes from its job (only the length of training may change).
+RESUMABLE_TRAIN_FIELDS = frozenset({"epochs", "max_steps"})
+
+
+@dataclass(frozen=True)
+class TrainingJob:
+    """What a training run is asked to do: train on dataset ``data`` (a dataset directory) into run
+    directory ``out``, fresh or (``resume``) continuing its ``last.safetensors``.
+
+    ``train`` is a fresh run's TrainConfig; ``train_set`` names the fields of it that the caller set (on
+    the command line: the options given). A resumed run keeps its saved TrainConfig but for the set
+    ``epochs`` and ``max_steps``; an estimator takes an unset ``val_fraction`` and ``seed`` from its
+    autoencoder run."""
+
+    data: str
+    out: str
+    train: TrainConfig = AUTOENCODER_TRAIN
+    resume: bool = False
+    train_set: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        for name in ("data", "out"):
+            value = getattr(self, name)
+            if isinstance(value, Path):  # a path is welcome; the job holds its text
+                object.__setattr__(self, name, str(value))
+            elif not isinstance(value, str) or not value:
+                raise ConfigError(name, f"must be a directory path, got {value!r}")
+        if not isinstance(self.train, TrainConfig):
+            raise ConfigError("train", f"must be a TrainConfig, got {type(self.train).__name__}")
+        if not isinstance(self.resume, bool):
+            raise ConfigError("resume", f"must be true or false, got {self.resume!r}", "true or false")
+        object.__setattr__(self, "train_set", frozenset(self.train_set))
+        unknown = sorted(self.train_set - TRAIN_FIELDS)
+        if unknown:
+            raise ConfigError("train_set", f"unknown TrainConfig field(s) {', '.join(unknown)}")
+
+
+@dataclass(frozen=True)
+class AutoencoderJob(TrainingJob):
+    """``python -m learn.train autoencoder``: a fresh run builds the ``preset`` autoencoder (a resumed
+    run keeps its saved model)."""
+
+    preset: AutoencoderPreset = "fast"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice("preset", self.preset, AutoencoderPreset)
+
+
+@dataclass(frozen=True)
+class EstimatorJob(TrainingJob):
+    """``python -m learn.train estimator``: a weight estimator on the codes of ``autoencoder`` (a run
+    directory; its ``autoencoder_checkpoint``), frozen, or trained through the encoder too
+    (``end_to_end``; without an autoencoder run, from a fresh ``preset`` encoder, "fast" if None).
+    ``preset``, when given, must be the autoencoder run's. ``use_xy`` adds the grasp's x, y to the
+    action token. A resumed run keeps its saved autoencoder, mode and model."""
+
+    train: TrainConfig = ESTIMATOR_TRAIN
+    autoencoder: str | None = None
+    autoencoder_checkpoint: Checkpoint = "best"
+    preset: AutoencoderPreset | None = None
+    end_to_end: bool = False
+    use_xy: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.autoencoder, Path):
+            object.__setattr__(self, "autoencoder", str(self.autoencoder))
+        if self.autoencoder is not None and (not isinstance(self.autoencoder, str) or not self.autoencoder):
+            raise ConfigError("autoencoder", f"must be a run directory or None, got {self.autoencoder!r}")
+        check_choice("autoencoder_checkpoint", self.autoencoder_checkpoint, Checkpoint)
+        if self.preset is not None:
+            check_choice("preset", self.preset, AutoencoderPreset)
+        for name in ("end_to_end", "use_xy"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}", "true or false")

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from noodlesim.action import Action, ActionSpace
-from noodlesim.config import _check_choice, _check_range
+from noodlesim.config import Fidelity, check_choice, check_range, literal_values
 from noodlesim.rendering import RgbdFrame
 
 import numpy as np
 
-FIDELITIES = ("full", "local")
+FIDELITIES = literal_values(Fidelity)  # ("full", "local")
 
 
 @dataclass(frozen=True)
@@ -19,7 +19,7 @@ class EpisodeConfig:
     # full: in the default 150 x 120 mm bin a 100 mm strip under or beside any grasp reaches most of
     # the pile, so the validated local model (see local_below_m) simulates ~98% of the strips and is
     # no faster; local pays off in larger bins (experiments/bench_episode.py measures both).
-    fidelity: str = "full"
+    fidelity: Fidelity = "full"
     local_margin_m: float = 0.02
     # Strips under the fingertips must move too: frozen, they form a rigid bed that squeezes the
     # bundle up into the fingers (5 mm: mean |diff| to full 4.0 g, 64% of grasps > 2 g off). 0.1 m
@@ -47,24 +47,24 @@ class EpisodeConfig:
     clear_margin_m: float = 0.010
 
     def __post_init__(self) -> None:
-        _check_choice("episode.fidelity", self.fidelity, FIDELITIES)
-        _check_range("episode.local_margin_m", self.local_margin_m, 0.0, 1.0)
-        _check_range("episode.local_below_m", self.local_below_m, 0.0, 1.0)
-        _check_range("episode.approach_clearance_m", self.approach_clearance_m, 0.0, 0.1)
-        _check_range("episode.descend_speed_m_s", self.descend_speed_m_s, 0.005, 2.0)
-        _check_range("episode.close_time_s", self.close_time_s, 0.01, 5.0)
-        _check_range("episode.close_width_mm", self.close_width_mm, 20.0, 92.0)
-        _check_range("episode.lift_speed_m_s", self.lift_speed_m_s, 0.005, 2.0)
-        _check_range("episode.lift_clearance_m", self.lift_clearance_m, 0.0, 0.2)
-        _check_range("episode.hold_time_s", self.hold_time_s, 0.01, 5.0)
-        _check_range("episode.measure_time_s", self.measure_time_s, 0.004, self.hold_time_s)
-        _check_range("episode.surface_radius_m", self.surface_radius_m, 0.002, 0.1)
-        _check_range("episode.surface_quantile", self.surface_quantile, 0.0, 1.0)
-        _check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
+        check_choice("episode.fidelity", self.fidelity, Fidelity)
+        check_range("episode.local_margin_m", self.local_margin_m, 0.0, 1.0)
+        check_range("episode.local_below_m", self.local_below_m, 0.0, 1.0)
+        check_range("episode.approach_clearance_m", self.approach_clearance_m, 0.0, 0.1)
+        check_range("episode.descend_speed_m_s", self.descend_speed_m_s, 0.005, 2.0)
+        check_range("episode.close_time_s", self.close_time_s, 0.01, 5.0)
+        check_range("episode.close_width_mm", self.close_width_mm, 20.0, 92.0)
+        check_range("episode.lift_speed_m_s", self.lift_speed_m_s, 0.005, 2.0)
+        check_range("episode.lift_clearance_m", self.lift_clearance_m, 0.0, 0.2)
+        check_range("episode.hold_time_s", self.hold_time_s, 0.01, 5.0)
+        check_range("episode.measure_time_s", self.measure_time_s, 0.004, self.hold_time_s)
+        check_range("episode.surface_radius_m", self.surface_radius_m, 0.002, 0.1)
+        check_range("episode.surface_quantile", self.surface_quantile, 0.0, 1.0)
+        check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
         if self.solver_tolerance is not None:
-            _check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
+            check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
         if self.timestep_s is not None:
-            _check_range("episode.timestep_s", self.timestep_s, 1e-4, 0.01)
+            check_range("episode.timestep_s", self.timestep_s, 1e-4, 0.01)
 
     def to_dict(self) -> dict:
         return asdict(self)
