@@ -9,7 +9,7 @@ Prints, on the machine it runs on:
 Stops starting new batches once --max-s has passed, and says what it skipped.
 
     bash experiments/device_check.sh --dry-run --out DIR    # Warp's CPU device: 2 + 1 worlds, minutes
-    bash experiments/device_check.sh --wheels /tmp/nsw      # GPU: agreement on 100 grasps, 64/256/1024 worlds
+    bash experiments/device_check.sh --wheels .device/staged      # GPU: agreement on 100 grasps, 64/256/1024 worlds
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 # 256 and 1,024 worlds, with GPU memory. Runs in under 8 minutes on an H100-class GPU.
 #
 #   bash experiments/device_check.sh --dry-run            # here, on Warp's CPU device: the same path, a few worlds
-#   bash experiments/device_check.sh --wheels /tmp/nsw    # on the GPU machine (wheels: experiments/device_wheels.sh)
+#   bash experiments/device_check.sh --wheels .device/staged    # on the GPU machine (wheels: experiments/device_wheels.sh)
 #
 # Extra arguments go to experiments/device_check.py (--out DIR writes device_check.json there).
 # Python: .venv/bin/python when there is one (this checkout's install), else python3 with the wheels of
@@ -24,8 +24,8 @@ if [ -n "$WHEELS" ]; then
   # parts of one tar, carried in several calls (a call carries at most 64 MiB)
   cat "$WHEELS"/wheels.tar.part-* | tar -C "$WHEELS" -xf -
   (cd "$WHEELS/wheels" && sha256sum -c --quiet ../wheels.sha256)
-  "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/noodlesim-site "$WHEELS"/wheels/*.whl
-  export PYTHONPATH="/tmp/noodlesim-site${PYTHONPATH:+:$PYTHONPATH}"
+  "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .device/site "$WHEELS"/wheels/*.whl
+  export PYTHONPATH="$PWD/.device/site${PYTHONPATH:+:$PYTHONPATH}"
 fi
 if ! "$PY" -c "import mujoco_warp, warp" 2>/dev/null; then
   echo "MuJoCo Warp does not import with $PY: install the extra (pip install -e '.[warp]') or pass --wheels DIR" >&2

@@ -8,9 +8,9 @@
 #   bash experiments/device_wheels.sh          # -> .device/part-1 ... .device/part-N (git-ignored)
 #
 # Then, on a warm device machine, one call per part carrying .device/part-K:
-#   mkdir -p /tmp/nsw && cp .device/part-K/* /tmp/nsw/
+#   mkdir -p .device/staged && cp .device/part-K/* .device/staged/
 # and the check itself (carrying the last part too):
-#   bash experiments/device_check.sh --wheels /tmp/nsw
+#   bash experiments/device_check.sh --wheels .device/staged
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # .device/ is git-ignored (.gitignore): it travels only where a call carries it
