@@ -7,19 +7,20 @@ A snapshot is one ``.npz`` file (readable with plain numpy) holding
 - ``scene_config`` and ``pile_config``: the resolved configs as JSON;
 - ``model_hash``: SHA-256 of the compiled model, checked on restore;
 - ``mujoco_version``, ``settle_report`` (JSON) and ``format_version``.
-Files are written atomically (temporary file, then rename): an interrupted save leaves no half file.
+Files are written atomically (:func:`noodlesim.io.atomic_write`): an interrupted save leaves no half file.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
+from io import BytesIO
 from pathlib import Path
 
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, from_dict
+from noodlesim.io import atomic_write, normalize_zip
 from noodlesim.scene import Scene, build_scene
 
 import mujoco
@@ -50,30 +51,30 @@ def capture(scene: Scene, data: mujoco.MjData, pile_config: PileConfig, settle_r
     return Snapshot(scene.config, pile_config, state, scene.model_hash, mujoco.__version__, settle_report or {})
 
 
-def save(path: str | os.PathLike, snapshot: Snapshot) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(
-                f,
-                format_version=np.int64(FORMAT_VERSION),
-                state=snapshot.state,
-                state_spec=np.int64(int(STATE_SPEC)),
-                scene_config=np.array(snapshot.scene_config.to_json()),
-                pile_config=np.array(json.dumps(snapshot.pile_config.to_dict(), sort_keys=True)),
-                model_hash=np.array(snapshot.model_hash),
-                mujoco_version=np.array(snapshot.mujoco_version),
-                settle_report=np.array(json.dumps(snapshot.settle_report, sort_keys=True)),
-            )
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+def save(path: str | os.PathLike, snapshot: Snapshot, reproducible: bool = False) -> Path:
+    """Writes the snapshot atomically. ``reproducible``: the zip members get fixed timestamps, so equal
+    snapshots give equal bytes (keep wall times out of ``settle_report`` for that too)."""
+
+    def write(tmp: Path) -> None:
+        buf = BytesIO()
+        np.savez_compressed(
+            buf,
+            format_version=np.int64(FORMAT_VERSION),
+            state=snapshot.state,
+            state_spec=np.int64(int(STATE_SPEC)),
+            scene_config=np.array(snapshot.scene_config.to_json()),
+            pile_config=np.array(json.dumps(snapshot.pile_config.to_dict(), sort_keys=True)),
+            model_hash=np.array(snapshot.model_hash),
+            mujoco_version=np.array(snapshot.mujoco_version),
+            settle_report=np.array(json.dumps(snapshot.settle_report, sort_keys=True)),
+        )
+        if reproducible:
+            buf.seek(0)
+            normalize_zip(buf, tmp)
+        else:
+            tmp.write_bytes(buf.getvalue())
+
+    return atomic_write(path, write)
 
 
 def load(path: str | os.PathLike) -> Snapshot:
