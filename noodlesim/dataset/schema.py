@@ -1,7 +1,9 @@
-"""The dataset's on-disk layout, its columns (arrow types, units) and the image encodings.
+"""The dataset's on-disk layout and its columns (arrow types, units) per schema version.
 
 See ``docs/dataset_format.md``. Everything here is readable without noodlesim: Parquet shards
-(pyarrow), PNG images (8-bit RGB, 16-bit depth in 0.1 mm), JSON metadata.
+(pyarrow), PNG images (8-bit RGB, 16-bit depth in 0.1 mm), JSON metadata. A row is a
+:class:`noodlesim.sample.SampleRow`; the PNG codecs are in :mod:`noodlesim.sample` (their old names
+here still import).
 """
 
 from __future__ import annotations
@@ -9,21 +11,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-import numpy as np
+from noodlesim.sample import (  # noqa: F401  (moved to noodlesim.sample; the old names still import)
+    DEPTH_MAX_VALUE,
+    DEPTH_UNITS_PER_M,
+    PNG_PARAMS,
+    crop_to_uint8_rgb,
+    decode_depth_png,
+    decode_rgb_png,
+    depth_to_uint16,
+    encode_depth_png,
+    encode_rgb_png,
+)
+
 import pyarrow as pa
 
 # v2 (noodlesim 0.3) adds the action_sampler column; v1 datasets (0.2) are still read, validated and
 # replayed with their own columns (see columns_of).
 SCHEMA_VERSION = 2
 SCHEMA_VERSIONS_KNOWN = (1, 2)
-
-# Depth PNGs: uint16 value = round(depth_m * DEPTH_UNITS_PER_M), i.e. 0.1 mm per unit. 65535 (6.5535 m)
-# is the largest storable depth: farther pixels (the background beyond the camera's far plane) are
-# clamped to it.
-DEPTH_UNITS_PER_M = 10_000
-DEPTH_MAX_VALUE = 65535
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 6]
 
 
 @dataclass(frozen=True)
@@ -156,52 +161,9 @@ class Layout:
     def pile_depth(self, p: int) -> Path:
         return self.piles / f"pile-{p:06d}_depth.png"
 
+    def pile_files(self, p: int) -> dict[str, Path]:
+        """The files of pile ``p`` whose sha256 its ``.json`` records, by their key there."""
+        return {"npz": self.pile_npz(p), "rgb_png": self.pile_rgb(p), "depth_png": self.pile_depth(p)}
+
     def pile_lock(self, p: int) -> Path:
         return self.locks / f"pile-{p:06d}.lock"
-
-
-def encode_rgb_png(rgb: np.ndarray) -> bytes:
-    """(H, W, 3) uint8 RGB -> PNG bytes (RGB order inside the PNG, as every viewer expects)."""
-    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"expected (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), PNG_PARAMS)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
-def depth_to_uint16(depth_m: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(np.asarray(depth_m, np.float64) * DEPTH_UNITS_PER_M), 0, DEPTH_MAX_VALUE).astype(np.uint16)
-
-
-def encode_depth_png(depth_m: np.ndarray) -> bytes:
-    """(H, W) depth in m -> 16-bit grey PNG in units of 0.1 mm (clamped to [0, 6.5535] m)."""
-    if depth_m.ndim != 2:
-        raise ValueError(f"expected (H, W) depth, got {depth_m.shape}")
-    ok, buf = cv2.imencode(".png", depth_to_uint16(depth_m), PNG_PARAMS)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
-def decode_rgb_png(data: bytes) -> np.ndarray:
-    """PNG bytes -> (H, W, 3) uint8 RGB; raises ValueError if they do not decode to that."""
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    if img is None or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
-        desc = "undecodable" if img is None else f"{img.shape} {img.dtype}"
-        raise ValueError(f"not an 8-bit RGB PNG ({desc})")
-    return img[..., ::-1]
-
-
-def decode_depth_png(data: bytes) -> np.ndarray:
-    """PNG bytes -> (H, W) float32 depth in m; raises ValueError if not a 16-bit grey PNG."""
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    if img is None or img.dtype != np.uint16 or img.ndim != 2:
-        desc = "undecodable" if img is None else f"{img.shape} {img.dtype}"
-        raise ValueError(f"not a 16-bit grey PNG ({desc})")
-    return img.astype(np.float32) / DEPTH_UNITS_PER_M
-
-
-def crop_to_uint8_rgb(crop: np.ndarray) -> np.ndarray:
-    """The float RGB channels (0-1) of an RGB-D crop as uint8 (nearest)."""
-    return np.clip(np.rint(crop[..., :3].astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
