@@ -1,27 +1,24 @@
 """Dataset generation: planning, piles on demand, shard tasks, local and Ray backends.
 
 Unit of work: the shard. Shard ``i`` holds samples ``[i*S, (i+1)*S)``; it is complete iff
-``data/shard-{i:06d}.parquet`` exists (written atomically, after its sidecar
-``meta/shards/shard-{i:06d}.json`` with its sha256 and row count), so ``--resume`` regenerates exactly the missing shards. A task needs only the
-dataset directory and the shard index: it reads the config from ``meta/info.json``.
+``data/shard-{i:06d}.parquet`` exists (written by :mod:`noodlesim.dataset.writer`: atomically, after
+its sidecar ``meta/shards/shard-{i:06d}.json`` with its sha256 and row count), so ``--resume``
+regenerates exactly the missing shards. A task needs only the dataset directory and the shard index:
+it reads the config from ``meta/info.json``. A sample is a :class:`noodlesim.sample.SampleRow`.
 
 Randomness: sample ``k``'s action comes from ``np.random.default_rng(sample_seed(seed, k))``, pile
 ``p``'s PileConfig seed is ``pile_seed(seed, p)``, both from ``numpy.random.SeedSequence(seed,
-spawn_key=(stream, index))``. Nothing depends on the worker count, the order in which shards run,
-or whether a pile was built by this process or loaded from disk, so any schedule and any number of
-interruptions give the same rows (``wall_time_s`` aside).
+spawn_key=(stream, index))`` (the streams of :mod:`noodlesim.io`). Nothing depends on the worker
+count, the order in which shards run, or whether a pile was built by this process or loaded from
+disk, so any schedule and any number of interruptions give the same rows (``wall_time_s`` aside).
 
-Piles: built on demand by whichever task needs one first, under a per-pile file lock (others wait,
-then load it). Its files are written atomically, the ``.json`` (with every file's sha256) last, so a
-pile is reused iff its ``.json`` exists and the hashes match. Pile files are byte-reproducible (fixed
-zip timestamps, no wall times inside the snapshot), so even two builders racing without the lock
-(e.g. on a shared file system without ``flock``) write identical bytes.
+Piles: :class:`noodlesim.dataset.piles.DatasetPiles` (built on demand under a per-pile lock, files
+byte-reproducible, reused iff their recorded hashes match).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import multiprocessing as mp
 import os
 import queue as queue_mod
@@ -29,21 +26,17 @@ import signal
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import noodlesim  # noqa: F401  (MUJOCO_GL=egl before mujoco)
+from noodlesim import io, sample
 from noodlesim.action import Action, ActionSpace
 from noodlesim.config import BinConfig, ConfigError, preset_name
 from noodlesim.dataset import actions, schema, writer
 from noodlesim.dataset.config import GenerationConfig
-
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
-
-SAMPLE_STREAM, PILE_STREAM = 0, 1
+from noodlesim.dataset.piles import DatasetPiles, pile_seed
+from noodlesim.sample import SampleContext, SampleRow
 
 
 class GenerationError(RuntimeError):
@@ -55,17 +48,9 @@ class GenerationFailed(GenerationError):
 
 
 # ----------------------------------------------------------------------------------------- seeds
-def _seed63(seed: int, stream: int, index: int) -> int:
-    state = np.random.SeedSequence(entropy=seed, spawn_key=(stream, index)).generate_state(1, np.uint64)[0]
-    return int(state) >> 1  # 63 bits: fits int64 and PileConfig.seed
-
-
 def sample_seed(seed: int, sample_index: int) -> int:
-    return _seed63(seed, SAMPLE_STREAM, sample_index)
-
-
-def pile_seed(seed: int, pile_index: int) -> int:
-    return _seed63(seed, PILE_STREAM, pile_index)
+    """Seed of sample ``sample_index``'s action draw (:data:`noodlesim.io.SAMPLE_ACTION_STREAM`)."""
+    return io.stream_seed(seed, io.SAMPLE_ACTION_STREAM, sample_index)
 
 
 def sample_action(space: ActionSpace, bin_: BinConfig, seed: int) -> Action:
@@ -117,7 +102,7 @@ def asset_hashes() -> dict[str, str]:
 
     root = Path(assets.ASSETS_DIR)
     return {
-        str(p.relative_to(root)): writer.sha256_file(p)
+        str(p.relative_to(root)): io.sha256_file(p)
         for p in sorted(root.rglob("*"))
         if p.is_file() and not any(part.startswith(".") for part in p.relative_to(root).parts)
     }
@@ -155,7 +140,7 @@ def build_info(cfg: GenerationConfig) -> dict:
         "camera": camera,
         "strip_mass_g": strip_mass_g,
         "pile_mass_g": strip_mass_g * cfg.scene.strips,
-        "depth_png": {"units_per_m": schema.DEPTH_UNITS_PER_M, "max_value": schema.DEPTH_MAX_VALUE},
+        "depth_png": {"units_per_m": sample.DEPTH_UNITS_PER_M, "max_value": sample.DEPTH_MAX_VALUE},
         "columns": schema.columns_info(),
         "nondeterministic_columns": list(schema.NONDETERMINISTIC_COLUMNS),
     }
@@ -179,51 +164,34 @@ def config_from_info(info: dict) -> GenerationConfig:
     return GenerationConfig.from_dict(info["generation"])
 
 
-def _differences(a, b, prefix="") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        out = []
-        for k in sorted(set(a) | set(b)):
-            out += _differences(a.get(k, "<missing>"), b.get(k, "<missing>"), f"{prefix}.{k}" if prefix else k)
-        return out
-    return [] if a == b else [f"{prefix}: stored {a!r}, requested {b!r}"]
+def _resume_differences(stored: dict, info: dict) -> list[str]:
+    """Differences of the RESUME_KEYS between a stored info.json and this run's."""
+    stored = dict(stored)
+    try:  # the stored config resolved: fields added since it was written take their defaults
+        stored["generation"] = config_from_info(stored).to_dict()
+    except Exception:  # noqa: BLE001  (an unreadable stored config shows up as a difference)
+        pass
+    diffs = []
+    for key in RESUME_KEYS:
+        diffs += io.config_differences(
+            json.loads(json.dumps(stored.get(key, "<missing>"))), json.loads(json.dumps(info[key])), key
+        )
+    return diffs
 
 
 def prepare(root: str | Path, cfg: GenerationConfig, resume: bool) -> tuple[dict, list[int]]:
     """Creates (or, with ``resume``, checks) the dataset directory; returns info and the shards to do."""
     lay = schema.Layout(root)
     info = build_info(cfg)
-    # A directory holding only empty folders (a run killed before it wrote info.json) counts as empty.
-    existing = lay.root.is_dir() and any(p.is_file() for p in lay.root.rglob("*"))
-    if existing and not resume:
-        raise GenerationError(
-            f"{lay.root} exists and is not empty: pass --resume to continue that dataset, "
-            "or choose a new --out (existing data is never overwritten)"
-        )
-    if lay.root.exists() and not lay.root.is_dir():
-        raise GenerationError(f"{lay.root} is not a directory")
-    if existing:
-        stored = read_info(lay.root)
-        diffs = []
-        stored = dict(stored)
-        try:  # the stored config resolved: fields added since it was written take their defaults
-            stored["generation"] = config_from_info(stored).to_dict()
-        except Exception:  # noqa: BLE001  (an unreadable stored config shows up as a difference)
-            pass
-        for key in RESUME_KEYS:
-            diffs += _differences(
-                json.loads(json.dumps(stored.get(key, "<missing>"))), json.loads(json.dumps(info[key])), key
-            )
-        if diffs:
-            raise GenerationError(
-                f"cannot resume {lay.root}: it was made with a different config or installation:\n  "
-                + "\n  ".join(diffs[:20])
-                + ("\n  ..." if len(diffs) > 20 else "")
-            )
-        writer.remove_stray_temps(lay.meta, lay.meta / "shards", lay.data, lay.piles)
-    else:
-        for d in (lay.meta, lay.data, lay.piles):
-            d.mkdir(parents=True, exist_ok=True)
-        writer.atomic_write_json(lay.info, info)
+    run_dir = io.RunDir(lay.root, "meta/info.json", noun="dataset")
+    try:
+        stored = run_dir.open(info, resume, differences=_resume_differences, why="a different config or installation")
+    except io.RunDirError as e:
+        raise GenerationError(str(e)) from None
+    if stored is not None:
+        io.remove_stray_temps(lay.meta, lay.meta / "shards", lay.data, lay.piles)
+    for d in (lay.meta, lay.data, lay.piles):
+        d.mkdir(parents=True, exist_ok=True)
     todo = [i for i in range(cfg.n_shards) if not lay.shard(i).exists()]
     return info, todo
 
@@ -252,180 +220,26 @@ def _scene_and_camera(cfg: GenerationConfig):
     return _WORKER["scene"], _WORKER["camera"]
 
 
-def _pile_files(lay: schema.Layout, p: int) -> dict[str, Path]:
-    return {"npz": lay.pile_npz(p), "rgb_png": lay.pile_rgb(p), "depth_png": lay.pile_depth(p)}
+def sample_context(cfg: GenerationConfig, k: int) -> SampleContext:
+    """Sample ``k``'s indices, seeds and drawn action: everything of its row but the episode."""
+    p = k // cfg.samples_per_pile
+    sampler, action = dataset_action(cfg, k)
+    return SampleContext(k, p, pile_seed(cfg.seed, p), sample_seed(cfg.seed, k), action, sampler)
 
 
-def load_valid_pile(lay: schema.Layout, p: int, expected_seed: int, model_hash: str):
-    """The pile's snapshot if its files are complete and match their recorded hashes, else None."""
-    from noodlesim import snapshot
-
-    try:
-        meta = json.loads(lay.pile_json(p).read_text())
-        for key, path in _pile_files(lay, p).items():
-            if writer.sha256_file(path) != meta["sha256"][key]:
-                return None
-        snap = snapshot.load(lay.pile_npz(p))
-    except (OSError, ValueError, KeyError, TypeError, snapshot.SnapshotError):
-        return None
-    if (
-        snap.pile_config.seed != expected_seed
-        or meta.get("pile_seed") != expected_seed
-        or snap.model_hash != model_hash
-    ):
-        return None
-    return snap
-
-
-def ensure_pile(lay: schema.Layout, cfg: GenerationConfig, p: int, scene, camera, model_hash: str):
-    """Loads pile ``p`` or, if it is missing or invalid, builds and saves it. Returns (snapshot, built)."""
-    from noodlesim import snapshot
-    from noodlesim.episode import Episode
-    from noodlesim.pile import make_pile
-
-    seed = pile_seed(cfg.seed, p)
-    with writer.file_lock(lay.pile_lock(p)):
-        snap = load_valid_pile(lay, p, seed, model_hash)
-        if snap is not None:
-            return snap, False
-        t0 = time.perf_counter()
-        pile_config = replace(cfg.pile, seed=seed)
-        pile = make_pile(scene=scene, pile=pile_config, progress=False)
-        report = pile.report.to_dict()
-        wall = report.pop("wall_time_s")  # kept out of the snapshot: its bytes are reproducible
-        snap = snapshot.capture(pile.scene, pile.data, pile_config, report)
-
-        def save_npz(tmp: Path) -> None:
-            raw = tmp.with_name(tmp.name + ".raw.npz")
-            try:
-                snapshot.save(raw, snap)
-                writer.normalize_zip(raw, tmp)
-            finally:
-                raw.unlink(missing_ok=True)
-
-        writer.atomic_write(lay.pile_npz(p), save_npz)
-        with Episode(snap, cfg.episode, scene=scene, camera=camera) as ep:
-            frame = ep.frame
-        writer.atomic_write_bytes(lay.pile_rgb(p), schema.encode_rgb_png(frame.rgb))
-        writer.atomic_write_bytes(lay.pile_depth(p), schema.encode_depth_png(frame.depth_m))
-        meta = {
-            "pile_index": p,
-            "pile_seed": seed,
-            "pile_config": pile_config.to_dict(),
-            "strips": cfg.scene.strips,
-            "model_hash": snap.model_hash,
-            "settle_report": {**report, "wall_time_s": wall},
-            "build_wall_s": time.perf_counter() - t0,
-            "sha256": {k: writer.sha256_file(path) for k, path in _pile_files(lay, p).items()},
-        }
-        writer.atomic_write_json(lay.pile_json(p), meta)  # last: the pile is complete
-        return snap, True
-
-
-def _row(
-    k: int,
-    p: int,
-    cfg: GenerationConfig,
-    action: Action,
-    result,
-    crop: np.ndarray,
-    wall_s: float,
-    sampler: str = "uniform",
-) -> dict:
-    row = {
-        "sample_index": k,
-        "pile_index": p,
-        "pile_seed": pile_seed(cfg.seed, p),
-        "sample_seed": sample_seed(cfg.seed, k),
-        "action_sampler": sampler,
-        "x_m": action.x_m,
-        "y_m": action.y_m,
-        "width_mm": action.width_mm,
-        "depth_m": action.depth_m,
-    }
-    if isinstance(result, BaseException):
-        # Kept and flagged, never dropped: an exception outside MuJoCo's own failures (which the
-        # episode already catches) still gives a row, with NaN labels.
-        nan = math.nan
-        row.update(
-            lifted_mass_g=nan,
-            load_mass_g=nan,
-            n_clear=0,
-            n_dangling=0,
-            dangling_mass_g=nan,
-            surface_z_m=nan,
-            target_z_m=nan,
-            depth_clamped=False,
-            final_width_mm=nan,
-            flagged=True,
-            unstable=True,
-            warnings=json.dumps({"exception": f"{type(result).__name__}: {result}"[:400]}),
-            n_simulated_strips=0,
-            sim_time_s=0.0,
-            wall_time_s=wall_s,
-        )
-    else:
-        r = result
-        row.update(
-            lifted_mass_g=r.lifted_mass_g,
-            load_mass_g=r.load_mass_g,
-            n_clear=r.n_clear,
-            n_dangling=r.n_dangling,
-            dangling_mass_g=r.dangling_mass_g,
-            surface_z_m=r.surface_z_m,
-            target_z_m=r.target_z_m,
-            depth_clamped=r.depth_clamped,
-            final_width_mm=r.final_width_mm,
-            flagged=r.flagged,
-            unstable=r.unstable,
-            warnings=json.dumps(r.warnings, sort_keys=True),
-            n_simulated_strips=r.n_simulated_strips,
-            sim_time_s=r.sim_time_s,
-            wall_time_s=r.wall_time_s,
-        )
-    row["crop_rgb_png"] = schema.encode_rgb_png(schema.crop_to_uint8_rgb(crop))
-    row["crop_depth_png"] = schema.encode_depth_png(crop[..., 3])
-    return row
-
-
-def run_sample(ep, cfg: GenerationConfig, k: int) -> dict:
+def run_sample(ep, cfg: GenerationConfig, k: int) -> SampleRow:
     """One sample on an open Episode of its pile: the action from its seed, the episode, the row."""
     from noodlesim.rendering import crop_rgbd
 
-    p = k // cfg.samples_per_pile
-    sampler, action = dataset_action(cfg, k)
+    context = sample_context(cfg, k)
+    action = context.action
     t0 = time.perf_counter()
     try:
         result = ep.run(action)
-        crop = result.crop
     except Exception as e:  # noqa: BLE001  (recorded in the row's warnings)
-        result = e
         crop = crop_rgbd(ep.frame, action.x_m, action.y_m, cfg.scene.camera)
-    return _row(k, p, cfg, action, result, crop, time.perf_counter() - t0, sampler)
-
-
-def write_shard(lay: schema.Layout, shard: int, rows: list[dict], extra: dict | None = None) -> dict:
-    """Writes the shard: parquet to a temporary file, its sidecar (sha256, rows) atomically, then the
-    parquet renamed into place. So a shard's parquet never exists without its own sidecar."""
-    table = pa.Table.from_pylist(rows, schema=schema.ARROW_SCHEMA)
-    final = lay.shard(shard)
-    tmp = writer.temp_path(final)
-    try:
-        pq.write_table(table, tmp, compression="zstd")
-        sidecar = {
-            "shard_index": shard,
-            "file": final.name,
-            "rows": table.num_rows,
-            "first_sample": rows[0]["sample_index"] if rows else None,
-            "sha256": writer.sha256_file(tmp),
-            **(extra or {}),
-        }
-        writer.atomic_write_json(lay.shard_sidecar(shard), sidecar)
-        writer.commit(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return sidecar
+        return SampleRow.failed(context, e, crop, time.perf_counter() - t0)
+    return SampleRow.from_episode(context, result)
 
 
 def run_shard(root: str, shard: int) -> dict:
@@ -438,12 +252,13 @@ def run_shard(root: str, shard: int) -> dict:
     info = read_info(root)
     cfg = config_from_info(info)
     scene, camera = _scene_and_camera(cfg)
+    piles = DatasetPiles(lay, cfg, scene, camera, info["model_hash"])
     t0 = time.perf_counter()
     samples = cfg.shard_range(shard)
-    rows: list[dict] = []
+    rows: list[SampleRow] = []
     piles_built = []
     for p in sorted({k // cfg.samples_per_pile for k in samples}):
-        snap, built = ensure_pile(lay, cfg, p, scene, camera, info["model_hash"])
+        snap, built = piles.ensure(p)
         if built:
             piles_built.append(p)
         with Episode(snap, cfg.episode, scene=scene, camera=camera) as ep:
@@ -453,7 +268,7 @@ def run_shard(root: str, shard: int) -> dict:
                     if _PROGRESS is not None:
                         _PROGRESS.put(1)
     wall = time.perf_counter() - t0
-    sidecar = write_shard(lay, shard, rows, {"piles_built": piles_built, "wall_s": wall, "pid": os.getpid()})
+    sidecar = writer.write_shard(lay, shard, rows, {"piles_built": piles_built, "wall_s": wall, "pid": os.getpid()})
     return {"shard_index": shard, "rows": sidecar["rows"], "skipped": False, "wall_s": wall}
 
 

@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
-from noodlesim.dataset import schema, writer
+from noodlesim import io
+from noodlesim.dataset import schema
 from noodlesim.dataset.generate import asset_hashes, config_from_info, dataset_action, read_info
+from noodlesim.sample import SampleRow
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -56,9 +58,12 @@ class ReplayError(RuntimeError):
 
 @dataclass
 class ReplayResult:
+    """``stored``: the row as read from its shard; ``replayed``: the row the episode gives now, with the
+    stored row's context (indices, seeds, action, sampler)."""
+
     sample_index: int
-    stored: dict
-    replayed: dict
+    stored: SampleRow
+    replayed: SampleRow
     differences: list[str]
     notes: list[str] = field(default_factory=list)
     video: Path | None = None
@@ -69,7 +74,7 @@ class ReplayResult:
         return not self.differences
 
 
-def read_sample(root: str | Path, k: int) -> tuple[dict, dict]:
+def read_sample(root: str | Path, k: int) -> tuple[dict, SampleRow]:
     """(info, row) of sample ``k``, read straight from its shard."""
     info = read_info(root)
     cfg = config_from_info(info)
@@ -88,7 +93,12 @@ def read_sample(root: str | Path, k: int) -> tuple[dict, dict]:
     match = [r for r in rows if r["sample_index"] == k]
     if len(match) != 1:
         raise ReplayError(f"{path}: holds {len(match)} rows for sample {k}; run noodlesim validate")
-    return info, match[0]
+    try:
+        return info, SampleRow.from_arrow(match[0])
+    except KeyError as e:
+        raise ReplayError(
+            f"{path}: no column {e} (schema v{info.get('schema_version')}?); run noodlesim validate"
+        ) from e
 
 
 def _same(a, b) -> bool:
@@ -173,7 +183,6 @@ def write_video(frames: list[tuple[str, float, np.ndarray]], path: Path, fps: fl
 def replay(root: str | Path, k: int, video: str | Path | None = None, every: int = 5) -> ReplayResult:
     import noodlesim
     from noodlesim import snapshot
-    from noodlesim.action import Action
     from noodlesim.episode import Episode
     from noodlesim.scene import build_scene
 
@@ -200,12 +209,12 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
             f"{mujoco.__version__}, noodlesim {noodlesim.__version__}): the compiled model is not the one that made "
             "the dataset, so its samples cannot be replayed exactly" + (f" ({'; '.join(notes)})" if notes else "")
         )
-    p = row["pile_index"]
+    p = row.pile_index
     try:
         pile_meta = json.loads(lay.pile_json(p).read_text())
     except (OSError, ValueError) as e:
         raise ReplayError(f"{lay.pile_json(p)}: unreadable ({e})") from e
-    sha = writer.sha256_file(lay.pile_npz(p)) if lay.pile_npz(p).exists() else None
+    sha = io.sha256_file(lay.pile_npz(p)) if lay.pile_npz(p).exists() else None
     if sha != pile_meta.get("sha256", {}).get("npz"):
         raise ReplayError(
             f"{lay.pile_npz(p)}: sha256 {str(sha)[:12]} is not the recorded "
@@ -215,15 +224,15 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
         snap = snapshot.load(lay.pile_npz(p))
     except snapshot.SnapshotError as e:
         raise ReplayError(str(e)) from e
-    action = Action(row["x_m"], row["y_m"], row["width_mm"], row["depth_m"])
+    action = row.action
     sampler, drawn = dataset_action(cfg, k)
     if action != drawn:
         notes.append(
             f"the stored action is not the one its sample_seed draws with the {sampler} sampler "
             "(replaying the stored one)"
         )
-    if row.get("action_sampler", "uniform") != sampler:
-        notes.append(f"the row says action_sampler {row.get('action_sampler')!r}, its config draws it with {sampler!r}")
+    if row.action_sampler != sampler:
+        notes.append(f"the row says action_sampler {row.action_sampler!r}, its config draws it with {sampler!r}")
     recorder = SideRecorder(every) if video is not None else None
     try:
         with Episode(snap, cfg.episode, scene=scene) as ep:
@@ -231,26 +240,7 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
     finally:
         if recorder is not None:
             recorder.close()
-    assert result.crop is not None  # ep.run keeps images by default
-    replayed = {
-        "lifted_mass_g": result.lifted_mass_g,
-        "load_mass_g": result.load_mass_g,
-        "n_clear": result.n_clear,
-        "n_dangling": result.n_dangling,
-        "dangling_mass_g": result.dangling_mass_g,
-        "surface_z_m": result.surface_z_m,
-        "target_z_m": result.target_z_m,
-        "depth_clamped": result.depth_clamped,
-        "final_width_mm": result.final_width_mm,
-        "flagged": result.flagged,
-        "unstable": result.unstable,
-        "warnings": json.dumps(result.warnings, sort_keys=True),
-        "n_simulated_strips": result.n_simulated_strips,
-        "sim_time_s": result.sim_time_s,
-        "crop_rgb_png": schema.encode_rgb_png(schema.crop_to_uint8_rgb(result.crop)),
-        "crop_depth_png": schema.encode_depth_png(result.crop[..., 3]),
-        "wall_time_s": result.wall_time_s,
-    }
+    replayed = SampleRow.from_episode(row.context, result)
     diffs = [name for name in COMPARED if not _same(row[name], replayed[name])]
     out = ReplayResult(k, row, replayed, diffs, notes)
     if recorder is not None:

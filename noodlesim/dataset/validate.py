@@ -17,7 +17,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from noodlesim.dataset import schema, writer
+from noodlesim import io, sample
+from noodlesim.dataset import schema
 from noodlesim.dataset.generate import (
     GenerationError,
     asset_hashes,
@@ -48,13 +49,13 @@ class Report:
 def _decode_checks(tag: str, rgb_b: bytes, depth_b: bytes, px: int) -> list[str]:
     out = []
     try:
-        rgb = schema.decode_rgb_png(rgb_b)
+        rgb = sample.decode_rgb_png(rgb_b)
         if rgb.shape != (px, px, 3):
             out.append(f"{tag}: crop_rgb_png is {rgb.shape}, expected ({px}, {px}, 3)")
     except ValueError as e:
         out.append(f"{tag}: crop_rgb_png {e}")
     try:
-        depth = schema.decode_depth_png(depth_b)
+        depth = sample.decode_depth_png(depth_b)
         if depth.shape != (px, px):
             out.append(f"{tag}: crop_depth_png is {depth.shape}, expected ({px}, {px})")
         elif not (depth > 0).all():
@@ -123,7 +124,7 @@ def _check_shard(lay: schema.Layout, i: int, info: dict, cfg, rep: Report) -> No
     sidecar_path = lay.shard_sidecar(i)
     try:
         sidecar = json.loads(sidecar_path.read_text())
-        sha = writer.sha256_file(path)
+        sha = io.sha256_file(path)
         if sidecar.get("sha256") != sha:
             rep.problems.append(
                 f"{name}: sha256 {sha[:12]}... does not match the recorded "
@@ -206,12 +207,12 @@ def _check_pile(lay: schema.Layout, p: int, info: dict, cfg, rep: Report) -> Non
     seed = pile_seed(cfg.seed, p)
     if meta.get("pile_seed") != seed:
         rep.problems.append(f"{name}: pile_seed {meta.get('pile_seed')}, expected {seed} from the dataset seed")
-    files = {"npz": lay.pile_npz(p), "rgb_png": lay.pile_rgb(p), "depth_png": lay.pile_depth(p)}
+    files = lay.pile_files(p)
     for key, path in files.items():
         if not path.exists():
             rep.problems.append(f"piles/{path.name}: missing")
             continue
-        sha = writer.sha256_file(path)
+        sha = io.sha256_file(path)
         recorded = meta.get("sha256", {}).get(key)
         if sha != recorded:
             rep.problems.append(
@@ -233,8 +234,8 @@ def _check_pile(lay: schema.Layout, p: int, info: dict, cfg, rep: Report) -> Non
             rep.problems.append(f"piles/{files['npz'].name}: {e}")
     cam = cfg.scene.camera
     for key, decode, shape in (
-        ("rgb_png", schema.decode_rgb_png, (cam.height_px, cam.width_px, 3)),
-        ("depth_png", schema.decode_depth_png, (cam.height_px, cam.width_px)),
+        ("rgb_png", sample.decode_rgb_png, (cam.height_px, cam.width_px, 3)),
+        ("depth_png", sample.decode_depth_png, (cam.height_px, cam.width_px)),
     ):
         if files[key].exists():
             try:
@@ -291,14 +292,14 @@ def validate(root: str | Path) -> Report:
         _check_shard(lay, i, info, cfg, rep)
     expected_names = {lay.shard(i).name for i in range(cfg.n_shards)}
     for p in sorted(lay.data.glob("*")) if lay.data.is_dir() else []:
-        if p.name not in expected_names and not p.name.endswith(writer.TMP_SUFFIX):
+        if p.name not in expected_names and not p.name.endswith(io.TMP_SUFFIX):
             rep.problems.append(f"data/{p.name}: unexpected file (the dataset has {cfg.n_shards} shards)")
     if rep.samples != cfg.samples and not any("missing" in x or "unreadable" in x for x in rep.problems):
         rep.problems.append(f"{rep.samples} rows in the shards, meta/info.json says n_samples = {cfg.samples}")
     for pile in range(cfg.n_piles):
         _check_pile(lay, pile, info, cfg, rep)
     for folder in (lay.meta, lay.meta / "shards", lay.data, lay.piles):
-        for t in sorted(folder.glob(f".*{writer.TMP_SUFFIX}")) if folder.is_dir() else []:
+        for t in sorted(folder.glob(f".*{io.TMP_SUFFIX}")) if folder.is_dir() else []:
             rep.problems.append(
                 f"{t.relative_to(lay.root)}: temporary file left by an interrupted run (generate --resume removes it)"
             )

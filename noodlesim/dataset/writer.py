@@ -1,112 +1,39 @@
-"""Atomic file writes, hashes and a cross-process file lock.
+"""Writing a dataset's shards: :class:`~noodlesim.sample.SampleRow` s to Parquet, with their sidecars.
 
-Every file of a dataset appears whole or not at all: it is written to a temporary file in the same
-folder (named ``.NAME.*.tmp``), flushed to disk, then renamed over the final name with ``os.replace``.
-A process killed at any moment leaves at most a stray temporary file, which ``generate --resume``
-removes.
+Shard ``i`` (``data/shard-{i:06d}.parquet``, zstd) is complete iff it exists: it is written to a
+temporary file, its sidecar ``meta/shards/shard-{i:06d}.json`` (sha256, row count, first sample, and
+what the caller adds) is written atomically, then the Parquet file is renamed into place
+(:func:`noodlesim.io.write_with_sidecar`). Generation and :mod:`learn.synthetic` both write here.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import hashlib
-import json
-import os
-import tempfile
-import zipfile
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Sequence
 
-TMP_SUFFIX = ".tmp"
+from noodlesim import io
+from noodlesim.dataset import schema
+from noodlesim.sample import SampleRow
+
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def shard_table(rows: Sequence[SampleRow]) -> pa.Table:
+    """The rows as an Arrow table of the current schema (:data:`schema.ARROW_SCHEMA`)."""
+    return pa.Table.from_pylist([r.to_arrow() for r in rows], schema=schema.ARROW_SCHEMA)
 
 
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def temp_path(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
-    os.close(fd)
-    return Path(tmp)
-
-
-def commit(tmp: Path, path: Path) -> None:
-    """fsyncs ``tmp`` and renames it to ``path`` (atomic on POSIX file systems)."""
-    with open(tmp, "rb+") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Path:
-    """Calls ``write(tmp_path)`` then atomically moves the result to ``path``."""
-    path = Path(path)
-    tmp = temp_path(path)
-    try:
-        write(tmp)
-        commit(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
-
-
-def atomic_write_json(path: str | os.PathLike, obj) -> Path:
-    text = json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n"
-    return atomic_write(path, lambda tmp: tmp.write_text(text))
-
-
-def normalize_zip(src: Path, dst: Path) -> None:
-    """Rewrites a zip (an ``.npz``) with fixed member timestamps, so equal contents give equal bytes."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for item in zin.infolist():
-            info = zipfile.ZipInfo(item.filename, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zout.writestr(info, zin.read(item.filename))
-
-
-@contextlib.contextmanager
-def file_lock(path: str | os.PathLike) -> Iterator[None]:
-    """Exclusive advisory lock (flock) held for the block; released by the OS if the process dies."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
-def remove_stray_temps(*folders: Path) -> list[Path]:
-    """Deletes the temporary files an interrupted run left behind; returns them."""
-    removed = []
-    for folder in folders:
-        if folder.is_dir():
-            for p in folder.glob(f".*{TMP_SUFFIX}"):
-                p.unlink(missing_ok=True)
-                removed.append(p)
-    return removed
+def write_shard(lay: schema.Layout, shard: int, rows: Sequence[SampleRow], extra: dict | None = None) -> dict:
+    """Writes shard ``shard`` of the dataset at ``lay`` and its sidecar; returns the sidecar."""
+    table = shard_table(rows)
+    final = lay.shard(shard)
+    fields = {
+        "shard_index": shard,
+        "file": final.name,
+        "rows": table.num_rows,
+        "first_sample": rows[0].sample_index if rows else None,
+        **(extra or {}),
+    }
+    return io.write_with_sidecar(
+        final, lambda tmp: pq.write_table(table, tmp, compression="zstd"), lay.shard_sidecar(shard), fields
+    )
