@@ -4,10 +4,10 @@ For each target T and trial k: the held-out pile k (built from its seed, see bel
 decision on the pile's top-down RGB-D view, and the grasp executed from the pile's exact snapshot.
 One row per trial: the executed action, the predicted mean/std, the lifted mass.
 
-Held-out piles: pile k's PileConfig seed is ``SeedSequence(seed, spawn_key=(2, k))`` (63 bits, as
-:func:`noodlesim.dataset.generate.pile_seed`). ``noodlesim generate`` uses spawn-key streams 0
-(actions) and 1 (piles) only, so no benchmark pile is a training pile whatever the dataset's
-``--seed`` (collisions of the 63-bit seeds aside). Paired design: trial k of every target uses the
+Held-out piles: pile k's PileConfig seed is ``SeedSequence(seed, spawn_key=(2, k))`` (63 bits,
+:func:`noodlesim.io.stream_seed`). ``noodlesim generate`` uses spawn-key streams 0 (actions) and 1
+(piles) only (:data:`noodlesim.io.SEED_STREAMS`), so no benchmark pile is a training pile whatever the
+dataset's ``--seed`` (collisions of the 63-bit seeds aside). Paired design: trial k of every target uses the
 same pile k (from the same snapshot), so differences between targets and between policies on the same
 ``--seed`` are not pile-to-pile noise. Random and oracle decisions draw from
 ``SeedSequence(seed, spawn_key=(3, k, T_index))``.
@@ -30,13 +30,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
-from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, _check_choice, _check_range
-from noodlesim.dataset.writer import atomic_write
+from noodlesim import io, sample
+from noodlesim.config import ConfigError, SceneConfig, StripConfig, _check_choice, _check_range
+from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write, atomic_write_text
 from noodlesim.policy import ORACLE_SEARCHES, POLICIES, PolicyContext, default_depths_m, make_policy
 
 import numpy as np
 
-BENCH_PILE_STREAM, BENCH_DECISION_STREAM = 2, 3
 PAPER_TARGETS_G = (10, 20, 30, 40, 50, 60, 70, 80)
 PAPER_MEAN_G = (12.3, 23.1, 31.9, 43.9, 52.6, 66.2, 73.8, 82.5)
 PAPER_SD_G = (11.9, 14.7, 17.4, 18.2, 18.5, 18.1, 19.7, 18.0)
@@ -111,25 +111,16 @@ class BenchConfig:
         return cls(**d)
 
 
-def _seed63(seed: int, *key: int) -> int:
-    state = np.random.SeedSequence(entropy=seed, spawn_key=key).generate_state(1, np.uint64)[0]
-    return int(state) >> 1
-
-
 def bench_pile_seed(seed: int, k: int) -> int:
-    return _seed63(seed, BENCH_PILE_STREAM, k)
+    return io.stream_seed(seed, BENCH_PILE_STREAM, k)
 
 
 def decision_seed(seed: int, k: int, target_index: int) -> int:
-    return _seed63(seed, BENCH_DECISION_STREAM, k, target_index)
+    return io.stream_seed(seed, BENCH_DECISION_STREAM, k, target_index)
 
 
 def trial_path(out: Path, target_g: float, k: int) -> Path:
     return out / "trials" / f"T{target_g:g}-K{k:05d}.json"
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 # ----------------------------------------------------------------------------------------- worker
@@ -169,45 +160,11 @@ def _policy(cfg: BenchConfig, estimator=None):
     return _WORKER["policy"]
 
 
-def _load_pile(path: Path, seed: int, scene_config):
-    from noodlesim import snapshot
-
-    if not path.is_file():
-        return None
-    try:
-        snap = snapshot.load(path)
-    except Exception:  # noqa: BLE001  (a corrupt cache is rebuilt)
-        return None
-    if snap.pile_config.seed != seed or snap.scene_config.to_dict() != scene_config.to_dict():
-        return None
-    return snap
-
-
-def _save_pile(path: Path, snap) -> None:
-    from noodlesim import snapshot
-
-    snapshot.save(path, snap)  # atomic itself (temporary file in the same folder, then a rename)
-
-
 def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
     """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
     benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
-    from noodlesim import snapshot
-    from noodlesim.pile import make_pile
-
-    name = f"pile-{k:05d}.npz"
-    seed, scene_config = bench_pile_seed(cfg.seed, k), cfg.scene_config()
-    snap = _load_pile(out / "piles" / name, seed, scene_config)
-    if snap is not None:
-        return snap
-    snap = _load_pile(Path(pile_cache) / name, seed, scene_config) if pile_cache else None
-    if snap is None:
-        pile = make_pile(scene_config, PileConfig(seed=seed), progress=False)
-        snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
-        if pile_cache:
-            _save_pile(Path(pile_cache) / name, snap)
-    _save_pile(out / "piles" / name, snap)
-    return snap
+    store = io.PileStore(cfg.scene_config(), [out / "piles", pile_cache])
+    return store.get(bench_pile_seed(cfg.seed, k), k)
 
 
 def run_pile(
@@ -256,7 +213,7 @@ def run_pile(
                     n_clear=r.n_clear,
                     n_dangling=r.n_dangling,
                     flagged=bool(r.flagged),
-                    warnings=json.dumps(r.warnings, sort_keys=True),
+                    warnings=sample.warnings_json(r.warnings),
                     outcome_stored=stored,
                     episode_wall_s=r.wall_time_s if (d.result is not None or stored) else time.perf_counter() - t0,
                 )
@@ -267,9 +224,9 @@ def run_pile(
                     lifted_mass_g=math.nan,
                     load_mass_g=math.nan,
                     flagged=True,
-                    warnings=json.dumps({"exception": f"{type(e).__name__}: {e}"[:400]}),
+                    warnings=sample.exception_json(e),
                 )
-            _atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
+            atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
     return len(todo)
 
 
@@ -288,19 +245,17 @@ def _upgrade_config(d: dict) -> dict:
 
 
 def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path = out / "config.json"
-    if cfg_path.is_file():
-        if not resume:
-            raise BenchError(f"--out: {out} already holds a benchmark (pass --resume to complete it)")
-        old = _upgrade_config(json.loads(cfg_path.read_text()))
-        if old != cfg.to_dict():
-            diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
-            raise BenchError(f"--resume: {out} was made with another config (differs in: {', '.join(diff)})")
-    elif any(out.iterdir()):
-        raise BenchError(f"--out: {out} is not empty and holds no benchmark")
-    else:
-        _atomic_write_text(cfg_path, json.dumps(cfg.to_dict(), indent=2))
+    """Starts the benchmark in ``out`` (no file there yet) or, with ``resume``, checks it holds this config."""
+
+    def differences(stored: dict, requested: dict) -> list[str]:
+        return io.config_differences(_upgrade_config(stored), requested)
+
+    try:
+        io.RunDir(out, "config.json", noun="benchmark").open(
+            cfg.to_dict(), resume, differences=differences, text=json.dumps(cfg.to_dict(), indent=2)
+        )
+    except io.RunDirError as e:
+        raise BenchError(str(e)) from None
 
 
 def report_bench(out: str | Path) -> dict:
@@ -362,7 +317,7 @@ def run_bench(
     summary = write_reports(out, cfg)
     summary["wall_s"] = time.perf_counter() - t0
     summary["piles_run_now"] = len(piles)
-    _atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
     return summary
 
 
@@ -600,9 +555,9 @@ def write_reports(out: Path, cfg: BenchConfig) -> dict:
     table = df.sort_values(["target_g", "trial"])[cols]
     atomic_write(out / "trials.csv", lambda tmp: table.to_csv(tmp, index=False))
     summary = summarize(df, cfg)
-    _atomic_write_text(out / "table.md", table_markdown(summary))
+    atomic_write_text(out / "table.md", table_markdown(summary))
     figure5(df, summary, out / "figure5.png")
-    _atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
     return summary
 
 

@@ -16,7 +16,7 @@ so a stored outcome is only ever returned for the exact episode that produced it
 machine: on another CPU (a cache on a shared file system) MuJoCo's floating point may differ in the
 last bits and a chaotic grasp may then come out a strip apart, so a stored outcome is what *a*
 simulation of that episode gave, bit-identical to a new one on the machine that stored it. One JSON file
-per outcome, written atomically (``DIR/ab/abcdef....json``, :func:`noodlesim.dataset.writer.atomic_write`);
+per outcome, written atomically (``DIR/ab/abcdef....json``, :func:`noodlesim.io.atomic_write`);
 a corrupt or unreadable file is a miss and is overwritten. Safe to share between concurrent processes
 (same key, same content). Without a directory the cache lives in memory only (one process, e.g. the
 targets of one pile).
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import noodlesim
 from noodlesim.action import Action
-from noodlesim.dataset.writer import atomic_write
+from noodlesim.io import atomic_write
 
 import mujoco
 

@@ -18,11 +18,10 @@ from __future__ import annotations
 import collections
 
 import noodlesim  # noqa: F401  (selects headless EGL before dm_control imports mujoco)
-from noodlesim import snapshot
 from noodlesim.action import Action
-from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
+from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
 from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, FinalState
-from noodlesim.pile import make_pile
+from noodlesim.io import PileStore
 
 import mujoco
 import numpy as np
@@ -46,6 +45,7 @@ class PilePhysics(dm_mujoco.Physics):
         scene = build_scene(scene_config)
         physics = cls.from_model(wrapper.MjModel(scene.model))
         physics._scene = scene
+        physics._piles = PileStore(scene=scene)
         physics._episode_config = episode_config
         physics._episodes = {}
         physics._current = None
@@ -62,8 +62,7 @@ class PilePhysics(dm_mujoco.Physics):
     def load_pile(self, pile_seed: int) -> None:
         """Restores the settled pile of ``pile_seed`` (built once, then kept) into this physics."""
         if pile_seed not in self._episodes:
-            pile = make_pile(self._scene.config, PileConfig(seed=pile_seed), scene=self._scene, progress=False)
-            snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
+            snap = self._piles.get(pile_seed)
             camera = next(iter(self._episodes.values())).camera if self._episodes else None
             self._episodes[pile_seed] = Episode(snap, self._episode_config, scene=self._scene, camera=camera)
         self._current = self._episodes[pile_seed]

@@ -16,13 +16,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from noodlesim import snapshot
 from noodlesim.action import Action
-from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
+from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
 from noodlesim.episode import Episode, EpisodeConfig
-from noodlesim.pile import make_pile
+from noodlesim.io import PileStore
 from noodlesim.rendering import RgbdCamera
-from noodlesim.scene import Scene
 
 import gymnasium as gym
 import numpy as np
@@ -68,19 +66,17 @@ class PickTargetWeightEnv(gym.Env):
                 ),  # m; background = far plane
             }
         )
+        self._piles = PileStore(self.scene_config)  # settles a new seed's pile in one reused scene
         self._episodes: dict[int, Episode] = {}
         self._episode: Episode | None = None
-        self._scene: Scene | None = None
         self._camera: RgbdCamera | None = None
         self.target_g = float(np.mean(target_range_g))
         self.last_result = None
 
     def _pile_episode(self, pile_seed: int) -> Episode:
         if pile_seed not in self._episodes:
-            pile = make_pile(self.scene_config, PileConfig(seed=pile_seed), scene=self._scene, progress=False)
-            self._scene = pile.scene
-            snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
-            ep = Episode(snap, self.episode_config, scene=self._scene, camera=self._camera)
+            snap = self._piles.get(pile_seed)
+            ep = Episode(snap, self.episode_config, scene=self._piles.scene, camera=self._camera)
             self._camera = ep.camera
             self._episodes[pile_seed] = ep
         return self._episodes[pile_seed]
