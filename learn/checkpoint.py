@@ -7,17 +7,18 @@
   ``exp_avg_sq``), with its ``param_groups`` (hyperparameters, JSON) in the file's metadata,
 - ``rng.torch``: the torch CPU generator state (uint8), so dropout continues identically on resume,
 
-and ``meta`` (epoch, step, best validation loss, ...) as JSON in the metadata. The write is atomic
-(temporary file, then ``os.replace``). ``load`` reads with ``safetensors.torch.load_file`` only: the
+and ``meta`` (epoch, step, best validation loss, ...) as JSON in the metadata. Both files are written
+atomically (:func:`noodlesim.io.atomic_write`). ``load`` reads with ``safetensors.torch.load_file`` only: the
 format holds tensors and strings, so loading a checkpoint never runs code.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
+
+from noodlesim import io
 
 import torch
 from safetensors import safe_open
@@ -47,14 +48,9 @@ def save(
     tensors["rng.torch"] = torch.get_rng_state().clone()
     if config is not None:
         metadata["config"] = json.dumps(config)
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=metadata)
-    os.replace(tmp, path)
+    io.atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
     if config is not None:
-        cfg_path = path.with_suffix(".json")
-        tmpc = cfg_path.with_name(cfg_path.name + ".tmp")
-        tmpc.write_text(json.dumps(config, indent=2))
-        os.replace(tmpc, cfg_path)
+        io.atomic_write_text(path.with_suffix(".json"), json.dumps(config, indent=2))
     return path
 
 

@@ -1,10 +1,11 @@
-"""Reading a noodlesim dataset directory (``docs/dataset_format.md``, schema versions 1 and 2).
+"""Reading a noodlesim dataset directory (schema versions 1 and 2; ``docs/dataset_format.md``).
 
 ``load_samples(DIR)`` reads every ``DIR/data/*.parquet`` with pyarrow, drops the rows that are
-``flagged`` or have a NaN label (the counts are returned and printed), decodes the PNG crops with cv2
-and returns a :class:`Samples` (numpy arrays, sorted by ``sample_index``). ``NoodleDataset`` wraps it
-as a torch ``Dataset`` yielding ``(rgb[3,50,50], depth[1,50,50], action[4], label)``: crops normalised
-as in :mod:`learn.normalize`, the action raw (width_mm, depth_m, x_m, y_m; the estimator normalises it
+``flagged`` or have a NaN label (the counts are returned and printed), decodes the PNG crops with the
+codecs of :mod:`noodlesim.sample` (the columns are those of :class:`noodlesim.sample.SampleRow`) and
+returns a :class:`Samples` (numpy arrays, sorted by ``sample_index``). ``NoodleDataset`` wraps it as a
+torch ``Dataset`` yielding ``(rgb[3,50,50], depth[1,50,50], action[4], label)``: crops normalised as
+in :mod:`learn.normalize`, the action raw (width_mm, depth_m, x_m, y_m; the estimator normalises it
 and uses x, y only when configured), the label the lifted mass in grams. ``split_by_pile`` splits
 deterministically by ``pile_index``: no pile is in both parts.
 """
@@ -17,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
+from noodlesim import sample
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -60,17 +62,19 @@ class Samples:
 
 
 def decode_rgb(b: bytes) -> np.ndarray:
-    img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DatasetError("crop_rgb_png: not a decodable PNG")
-    return np.ascontiguousarray(img[..., ::-1])
+    """A ``crop_rgb_png`` -> (H, W, 3) uint8 RGB (:func:`noodlesim.sample.decode_rgb_png`)."""
+    try:
+        return sample.decode_rgb_png(b)
+    except ValueError as e:
+        raise DatasetError(f"crop_rgb_png: {e}") from None
 
 
 def decode_depth(b: bytes) -> np.ndarray:
-    img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None or img.dtype != np.uint16:
-        raise DatasetError("crop_depth_png: not a decodable 16-bit PNG")
-    return img.astype(np.float32) / 1e4
+    """A ``crop_depth_png`` -> (H, W) float32 depth in m (:func:`noodlesim.sample.decode_depth_png`)."""
+    try:
+        return sample.decode_depth_png(b)
+    except ValueError as e:
+        raise DatasetError(f"crop_depth_png: {e}") from None
 
 
 def read_info(data_dir: str | Path) -> dict:

@@ -7,15 +7,18 @@ Depth (per crop, relative to the local surface)
     ``h = (median(depth_m) - depth_m) / DEPTH_SCALE_M``, clipped to [-1, 1]. The camera looks straight
     down, so ``median - depth`` is the height in metres above the crop's median surface (positive =
     higher than the typical point, e.g. a strip lying on top). ``DEPTH_SCALE_M`` = 0.02 m maps +-20 mm
-    to +-1: the grasp reaches at most 20 mm below the local surface and a strip is 1.5 mm thick
-    (0.075 per layer), so the clip bites only on bin walls (80 mm high) and deep holes. Pixels with depth 0 (no return) are
-    replaced by the median first. The crop's absolute level (median depth) is dropped here; it is kept
-    in :func:`depth_stats` for the baselines.
+    of relief to +-1 (a strip of the default 3 mm thickness is 0.15 per layer); relief beyond that (bin
+    walls, deep holes between strips) is clipped. The scale is fixed, not tied to the action's depth
+    range (2.5-55 mm in the default ActionSpace): trained runs depend on it. Pixels with depth 0 (no
+    return) are replaced by the median first. The crop's absolute level (median depth) is dropped here;
+    it is kept in :func:`depth_stats` for the baselines.
 
 Action
-    ``2 * (v - lo) / (hi - lo) - 1`` with fixed ranges: width 30-80 mm and depth 2.5-20 mm
-    (``noodlesim.action.ActionSpace``), x and y by the bin's inner half extents (0.100, 0.080 m).
-    :func:`action_ranges_from_info` reads the ranges of a dataset's ``meta/info.json`` when present.
+    ``2 * (v - lo) / (hi - lo) - 1`` for width and depth, ``v / half extent`` for x and y, with the
+    ranges of the dataset: :func:`action_ranges_from_info` reads its ``meta/info.json``
+    (``generation.episode.action_space`` and ``generation.scene.bin``, the layout every noodlesim
+    dataset, synthetic ones included, writes); :data:`DEFAULT_RANGES` (the default ActionSpace and
+    BinConfig: width 30-80 mm, depth 2.5-55 mm, x and y within 0.075 and 0.060 m) without one.
 
 Label
     The estimator standardises the lifted mass with the training labels' mean and std (stored in its
@@ -34,12 +37,8 @@ import numpy as np
 DEPTH_SCALE_M = 0.02
 
 
-def _default_ranges() -> dict[str, float]:
-    """The simulator's default action space and bin (used when a dataset has no meta/info.json)."""
-    from noodlesim.action import ActionSpace
-    from noodlesim.config import BinConfig
-
-    space, bin_ = ActionSpace(), BinConfig()
+def _ranges(space: Any, bin_: Any) -> dict[str, float]:
+    """The normalisation ranges of an ActionSpace and a BinConfig."""
     return {
         "width_min_mm": space.width_min_mm,
         "width_max_mm": space.width_max_mm,
@@ -48,6 +47,14 @@ def _default_ranges() -> dict[str, float]:
         "x_half_m": bin_.inner_length_m / 2,
         "y_half_m": bin_.inner_width_m / 2,
     }
+
+
+def _default_ranges() -> dict[str, float]:
+    """The simulator's default action space and bin (used when a dataset has no meta/info.json)."""
+    from noodlesim.action import ActionSpace
+    from noodlesim.config import BinConfig
+
+    return _ranges(ActionSpace(), BinConfig())
 
 
 DEFAULT_RANGES = _default_ranges()
@@ -115,39 +122,26 @@ def normalize_actions(actions: Any, ranges: dict, use_xy: bool) -> Any:
     return torch.stack(cols, dim=-1)
 
 
-def _find_key(obj: Any, key: str) -> Any:
-    if isinstance(obj, dict):
-        if key in obj:
-            return obj[key]
-        for v in obj.values():
-            found = _find_key(v, key)
-            if found is not None:
-                return found
-    elif isinstance(obj, list):
-        for v in obj:
-            found = _find_key(v, key)
-            if found is not None:
-                return found
-    return None
-
-
 def action_ranges_from_info(data_dir: str | Path | None) -> dict:
-    """Action normalisation ranges: the dataset's ``meta/info.json`` values where present
-    (``action_space`` keys of the episode config, ``bin.inner_length_m/inner_width_m`` of the scene
-    config, searched anywhere in the file), else :data:`DEFAULT_RANGES`."""
-    ranges = dict(DEFAULT_RANGES)
+    """Action normalisation ranges of the dataset in ``data_dir``: the ``action_space`` of its episode
+    config and the inner half extents of its scene's bin, read from ``meta/info.json`` (``generation``;
+    fields it lacks take the config defaults); :data:`DEFAULT_RANGES` when there is no info.json.
+    ValueError if the file is not a dataset's info.json."""
+    from noodlesim.action import ActionSpace
+    from noodlesim.config import BinConfig, ConfigError, from_dict
+
     if data_dir is None:
-        return ranges
+        return dict(DEFAULT_RANGES)
     path = Path(data_dir) / "meta" / "info.json"
     if not path.is_file():
-        return ranges
+        return dict(DEFAULT_RANGES)
     info = json.loads(path.read_text())
-    for k in ("width_min_mm", "width_max_mm", "depth_min_m", "depth_max_m"):
-        v = _find_key(info, k)
-        if isinstance(v, (int, float)):
-            ranges[k] = float(v)
-    for k, out in (("inner_length_m", "x_half_m"), ("inner_width_m", "y_half_m")):
-        v = _find_key(info, k)
-        if isinstance(v, (int, float)):
-            ranges[out] = float(v) / 2
-    return ranges
+    if not isinstance(info, dict) or not isinstance(info.get("generation"), dict):
+        raise ValueError(f"{path}: no 'generation' config (not a noodlesim dataset's meta/info.json)")
+    gen = info["generation"]
+    try:
+        space = from_dict(ActionSpace, gen.get("episode", {}).get("action_space", {}))
+        bin_ = from_dict(BinConfig, gen.get("scene", {}).get("bin", {}))
+    except ConfigError as e:
+        raise ValueError(f"{path}: generation config: {e}") from e
+    return _ranges(space, bin_)
