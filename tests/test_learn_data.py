@@ -89,10 +89,14 @@ def test_action_ranges_and_normalisation(tmp_path, syn):
     r = action_ranges_from_info(syn)
     assert r["width_min_mm"] == 30 and r["depth_max_m"] == 0.02 and r["x_half_m"] == pytest.approx(0.1)
     (tmp_path / "meta").mkdir()
-    (tmp_path / "meta" / "info.json").write_text(
-        json.dumps({"configs": {"episode": {"action_space": {"width_max_mm": 70.0}}}})
-    )
-    assert action_ranges_from_info(tmp_path)["width_max_mm"] == 70.0
+    info = tmp_path / "meta" / "info.json"
+    info.write_text(json.dumps({"generation": {"episode": {"action_space": {"width_max_mm": 70.0}}}}))
+    assert action_ranges_from_info(tmp_path)["width_max_mm"] == 70.0  # the rest: the config defaults
+    assert action_ranges_from_info(tmp_path)["width_min_mm"] == 30.0
+    # one layout (the dataset's): the same keys elsewhere in the file are not read
+    info.write_text(json.dumps({"configs": {"episode": {"action_space": {"width_max_mm": 70.0}}}}))
+    with pytest.raises(ValueError, match="no 'generation' config"):
+        action_ranges_from_info(tmp_path)
     d = action_ranges_from_info(None)  # the simulator's defaults
     a = np.array(
         [
