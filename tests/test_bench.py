@@ -6,7 +6,8 @@ import json
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
 from noodlesim.cli import main
 from noodlesim.config import ConfigError
-from noodlesim.dataset.generate import PILE_STREAM, SAMPLE_STREAM, pile_seed
+from noodlesim.dataset.generate import pile_seed
+from noodlesim.io import DATASET_PILE_STREAM, SAMPLE_ACTION_STREAM
 
 import numpy as np
 import pandas as pd
@@ -120,7 +121,7 @@ def test_bench_option_errors_name_the_option(tmp_path):
 
 
 def test_bench_piles_are_never_training_piles():
-    assert BENCH_PILE_STREAM not in (SAMPLE_STREAM, PILE_STREAM)
+    assert BENCH_PILE_STREAM not in (SAMPLE_ACTION_STREAM, DATASET_PILE_STREAM)
     train = {pile_seed(s, p) for s in range(3) for p in range(200)}
     bench = {bench_pile_seed(s, k) for s in range(3) for k in range(200)}
     assert not train & bench

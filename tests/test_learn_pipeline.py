@@ -326,18 +326,16 @@ def test_estimator_keeps_the_autoencoder_split_when_the_dataset_grew(tmp_path):
 
 
 def test_learn_trains_one_step_on_a_real_generate_output(tmp_path):
-    """The contract end to end: `noodlesim generate` (4 samples, 2 piles of 12 strips) writes SampleRows,
-    learn reads them (crops decoded by noodlesim.sample, ranges from the dataset's info.json) and trains
-    one autoencoder step and one estimator step."""
+    """The contract end to end: `noodlesim generate` (4 samples on one pile of 12 strips) writes SampleRows,
+    learn reads them (crops decoded by noodlesim.sample, action ranges from the dataset's info.json) and
+    trains one step of the end-to-end estimator (encoder and estimator)."""
     from noodlesim.cli import main as noodlesim_main
     from noodlesim.dataset.generate import config_from_info, read_info
 
     from click.testing import CliRunner
 
-    from learn.normalize import action_ranges_from_info
-
     data = tmp_path / "ds"
-    args = ["generate", "--samples", "4", "--strips", "12", "--samples-per-pile", "2", "--samples-per-shard", "2"]
+    args = ["generate", "--samples", "4", "--strips", "12", "--samples-per-pile", "4", "--samples-per-shard", "2"]
     res = CliRunner().invoke(
         noodlesim_main, [*args, "--seed", "7", "--workers", "1", "--no-progress", "--out", str(data)]
     )
@@ -345,13 +343,11 @@ def test_learn_trains_one_step_on_a_real_generate_output(tmp_path):
     s = load_samples(data, verbose=False)
     assert s.report["rows"] == 4 and s.report["shards"] == 2 and len(s) >= 1
     assert s.rgb.shape == (len(s), 50, 50, 3) and 0.3 < float(np.median(s.depth_m)) <= 0.5
+    run = tmp_path / "e2e"
+    one_step = ["--end-to-end", "--epochs", "1", "--batch-size", "2", "--max-steps", "1", "--val-fraction", "0"]
+    assert train_main(["estimator", "--data", str(data), "--out", str(run), *one_step]) == 0
+    steps = list(csv.DictReader((run / "steps.csv").open()))
+    assert len(steps) == 1 and np.isfinite(float(steps[0]["loss"])), steps
     space = config_from_info(read_info(data)).episode.action_space
-    ranges = action_ranges_from_info(data)
-    assert (ranges["width_min_mm"], ranges["depth_max_m"]) == (space.width_min_mm, space.depth_max_m)
-    ae, est = tmp_path / "ae", tmp_path / "est"
-    one_step = ["--epochs", "1", "--batch-size", "2", "--max-steps", "1", "--val-fraction", "0"]
-    assert train_main(["autoencoder", "--data", str(data), "--out", str(ae), *one_step]) == 0
-    assert train_main(["estimator", "--data", str(data), "--autoencoder", str(ae), "--out", str(est), *one_step]) == 0
-    for run in (ae, est):
-        steps = list(csv.DictReader((run / "steps.csv").open()))
-        assert len(steps) == 1 and np.isfinite(float(steps[0]["loss"])), steps
+    model = json.loads((run / "config.json").read_text())["model"]
+    assert (model["width_min_mm"], model["depth_max_m"]) == (space.width_min_mm, space.depth_max_m)
