@@ -283,8 +283,8 @@ class RunDir:
 
 
 # ----------------------------------------------------------------------------------------- piles
-def npz_name(index: int) -> str:
-    """A benchmark's pile file name (5 digits; a dataset's piles have 6, see dataset.schema.Layout)."""
+def pile_file_name(index: int) -> str:
+    """A benchmark's pile file name (5 digits; a dataset's have 6, see noodlesim.dataset.schema.Layout)."""
     return f"pile-{index:05d}.npz"
 
 
@@ -306,13 +306,15 @@ class PileStore:
         *,
         scene: Scene | None = None,
         pile_config: PileConfig | None = None,
-        name: Callable[[int], str] = npz_name,
+        name: Callable[[int], str] = pile_file_name,
         memory: bool = False,
         reproducible: bool = False,
     ):
-        if scene_config is None and scene is None:
+        if scene is not None:
+            scene_config = scene.config
+        elif scene_config is None:
             raise ValueError("PileStore: give a scene_config or a scene")
-        self.scene_config = scene.config if scene is not None else scene_config
+        self.scene_config: SceneConfig = scene_config
         self.folders = [Path(f) for f in folders if f]
         self.pile_config = pile_config
         self.name = name
@@ -326,7 +328,6 @@ class PileStore:
         if self._scene is None:
             from noodlesim.scene import build_scene
 
-            assert self.scene_config is not None  # __init__ requires a config or a scene
             self._scene = build_scene(self.scene_config)
         return self._scene
 
@@ -354,7 +355,6 @@ class PileStore:
             snap = snapshot.load(path)
         except Exception:  # noqa: BLE001  (a corrupt file is settled again)
             return None
-        assert self.scene_config is not None  # __init__ requires a config or a scene
         if snap.pile_config.seed != seed or snap.scene_config.to_dict() != self.scene_config.to_dict():
             return None
         return snap
