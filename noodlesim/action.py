@@ -11,8 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from noodlesim.config import BinConfig, ConfigError
-from noodlesim.config import check_range as _check_range
+from noodlesim.config import BinConfig, ConfigError, check_range
 
 # Radial thickness of a finger pad (m), assets/gripper6/gripper6.xml.
 FINGER_THICKNESS_M = 0.006
@@ -38,11 +37,11 @@ class ActionSpace:
     wall_margin_m: float = 0.002
 
     def __post_init__(self) -> None:
-        _check_range("action_space.width_min_mm", self.width_min_mm, 8.0, 92.0)
-        _check_range("action_space.width_max_mm", self.width_max_mm, self.width_min_mm, 92.0)
-        _check_range("action_space.depth_min_m", self.depth_min_m, 0.0, 0.1)
-        _check_range("action_space.depth_max_m", self.depth_max_m, self.depth_min_m, 0.1)
-        _check_range("action_space.wall_margin_m", self.wall_margin_m, 0.0, 0.05)
+        check_range("action_space.width_min_mm", self.width_min_mm, 8.0, 92.0)
+        check_range("action_space.width_max_mm", self.width_max_mm, self.width_min_mm, 92.0)
+        check_range("action_space.depth_min_m", self.depth_min_m, 0.0, 0.1)
+        check_range("action_space.depth_max_m", self.depth_max_m, self.depth_min_m, 0.1)
+        check_range("action_space.wall_margin_m", self.wall_margin_m, 0.0, 0.05)
 
     def xy_limits_m(self, bin_: BinConfig, width_mm: float) -> tuple[float, float]:
         """Largest |x| and |y| of a grasp centre at this width that keeps the fingers inside the walls."""
@@ -67,8 +66,8 @@ class Action:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ActionError(f"{name}: must be a finite number, got {v!r}")
         try:
-            _check_range("width_mm", self.width_mm, space.width_min_mm, space.width_max_mm)
-            _check_range("depth_m", self.depth_m, space.depth_min_m, space.depth_max_m)
+            check_range("width_mm", self.width_mm, space.width_min_mm, space.width_max_mm)
+            check_range("depth_m", self.depth_m, space.depth_min_m, space.depth_max_m)
         except ConfigError as e:
             raise ActionError(str(e)) from None
         hx, hy = space.xy_limits_m(bin_, self.width_mm)

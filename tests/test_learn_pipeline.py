@@ -1,4 +1,5 @@
-"""learn.checkpoint, learn.train, learn.evaluate, learn.runs end to end on a tiny synthetic dataset."""
+"""learn.checkpoint, learn.train, learn.evaluate, learn.runs end to end on tiny synthetic datasets, and one
+training step on a real `noodlesim generate` output."""
 
 import csv
 import json
@@ -362,3 +363,31 @@ def test_the_train_command_line_is_made_from_the_jobs():
         EstimatorJob(data="d", out="o", preset="huge")
     with pytest.raises(ConfigError, match="train_set"):
         AutoencoderJob("d", "o", train_set=frozenset({"colour"}))
+
+
+def test_learn_trains_one_step_on_a_real_generate_output(tmp_path):
+    """The contract end to end: `noodlesim generate` (4 samples on one pile of 12 strips) writes SampleRows,
+    learn reads them (crops decoded by noodlesim.sample, action ranges from the dataset's info.json) and
+    trains one step of the end-to-end estimator (encoder and estimator)."""
+    from noodlesim.cli import main as noodlesim_main
+    from noodlesim.dataset.generate import config_from_info, read_info
+
+    from click.testing import CliRunner
+
+    data = tmp_path / "ds"
+    args = ["generate", "--samples", "4", "--strips", "12", "--samples-per-pile", "4", "--samples-per-shard", "2"]
+    res = CliRunner().invoke(
+        noodlesim_main, [*args, "--seed", "7", "--workers", "1", "--no-progress", "--out", str(data)]
+    )
+    assert res.exit_code == 0, res.output
+    s = load_samples(data, verbose=False)
+    assert s.report["rows"] == 4 and s.report["shards"] == 2 and len(s) >= 1
+    assert s.rgb.shape == (len(s), 50, 50, 3) and 0.3 < float(np.median(s.depth_m)) <= 0.5
+    run = tmp_path / "e2e"
+    one_step = ["--end-to-end", "--epochs", "1", "--batch-size", "2", "--max-steps", "1", "--val-fraction", "0"]
+    assert train_main(["estimator", "--data", str(data), "--out", str(run), *one_step]) == 0
+    steps = list(csv.DictReader((run / "steps.csv").open()))
+    assert len(steps) == 1 and np.isfinite(float(steps[0]["loss"])), steps
+    space = config_from_info(read_info(data)).episode.action_space
+    model = json.loads((run / "config.json").read_text())["model"]
+    assert (model["width_min_mm"], model["depth_max_m"]) == (space.width_min_mm, space.depth_max_m)
