@@ -25,24 +25,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import noodlesim  # noqa: E402,F401
 from noodlesim import snapshot  # noqa: E402
-from noodlesim.action import Action  # noqa: E402
 from noodlesim.config import SECTIONS, PileConfig, SceneConfig, StripConfig  # noqa: E402
+from noodlesim.dataset.actions import sample_uniform  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-
-def random_action(rng: np.random.Generator, cfg: EpisodeConfig, scene_config: SceneConfig) -> Action:
-    space = cfg.action_space
-    width = float(rng.uniform(space.width_min_mm, space.width_max_mm))
-    hx, hy = space.xy_limits_m(scene_config.bin, width)
-    return Action(
-        float(rng.uniform(-hx, hx)),
-        float(rng.uniform(-hy, hy)),
-        width,
-        float(rng.uniform(space.depth_min_m, space.depth_max_m)),
-    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     for p in range(args.piles):
         pile = make_pile(scene_config, PileConfig(seed=args.seed + p), progress=False)
         snap = snapshot.capture(pile.scene, pile.data, pile.pile_config, pile.report.to_dict())
-        actions = [random_action(rng, fidelities["local"], scene_config) for _ in range(args.episodes)]
+        space, bin_ = fidelities["full"].action_space, scene_config.bin
+        actions = [sample_uniform(space, bin_, int(rng.integers(2**63))) for _ in range(args.episodes)]
         for name, cfg in fidelities.items():
             with Episode(snap, cfg, scene=pile.scene) as ep:
                 for k, action in enumerate(actions):

@@ -20,15 +20,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from noodlesim.bench.report import compare_figure5, compare_metrics, compare_table1, fmt
+
 ROOT = Path(__file__).resolve().parent.parent
-PAPER_MEAN_G = (12.3, 23.1, 31.9, 43.9, 52.6, 66.2, 73.8, 82.5)
-PAPER_SD_G = (11.9, 14.7, 17.4, 18.2, 18.5, 18.1, 19.7, 18.0)
 POLICIES = ("paper", "tolerance", "random", "oracle")
 
 
@@ -51,80 +50,6 @@ def step(name: str, cmd: list[str], log: Path) -> float:
     return wall
 
 
-def _fmt(v, nd=1) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
-
-
-def table1(summaries: dict[str, dict]) -> str:
-    """Table 1 layout: one column per target, mean and SD rows per policy, the paper's beside them."""
-    targets = sorted(next(iter(summaries.values()))["per_target"], key=float)
-    head = "| | " + " | ".join(f"{float(t):g} g" for t in targets) + " |"
-    lines = [head, "|---" * (len(targets) + 1) + "|"]
-    paper = {f"{float(t):g}": (m, sd) for t, m, sd in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G, PAPER_SD_G)}
-    lines.append(
-        "| Mean (published) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[0]) for t in targets) + " |"
-    )
-    lines.append(
-        "| S.D. (published) | " + " | ".join(_fmt(paper.get(f"{float(t):g}", (None, None))[1]) for t in targets) + " |"
-    )
-    for name, s in summaries.items():
-        pt = s["per_target"]
-        lines.append(f"| Mean (ours, {name}) | " + " | ".join(_fmt(pt[t]["mean_g"]) for t in targets) + " |")
-        lines.append(f"| S.D. (ours, {name}) | " + " | ".join(_fmt(pt[t]["sd_g"]) for t in targets) + " |")
-    return "\n".join(lines)
-
-
-def metrics_table(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
-    lines = [
-        "| policy | trials | mean abs bias (g) | max abs bias (g) | mean SD (g) | max SD (g) | MAE (g) | MAE (% of target) "
-        "| RMSE (g) | within +/-10% | within +/-5 g | empty | s per decision |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, s in summaries.items():
-        pt, o = s["per_target"], s["overall"]
-        bias = [abs(v["bias_g"]) for v in pt.values()]
-        sd = [v["sd_g"] for v in pt.values()]
-        lines.append(
-            f"| {name}{budgets.get(name, '')} | {s['trials_done']} | {_fmt(float(sum(bias) / len(bias)))} | "
-            f"{_fmt(float(max(bias)))} | {_fmt(float(sum(sd) / len(sd)))} | {_fmt(float(max(sd)))} | "
-            f"{_fmt(o['mae_g'])} | {_fmt(o['mae_pct'], 0)}% | "
-            f"{_fmt(o['rmse_g'])} | {100 * o['within_10pct']:.0f}% | {100 * o['within_5g']:.0f}% | "
-            f"{100 * o['empty_rate']:.0f}% | {_fmt(o['decision_wall_s'], 2)} |"
-        )
-    return "\n".join(lines)
-
-
-def figure_all(bench_dirs: dict[str, Path], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import pandas as pd
-
-    fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
-    for ax, (name, d) in zip(axes[0], bench_dirs.items()):
-        df = pd.read_csv(d / "trials.csv")
-        targets = sorted(df["target_g"].unique())
-        data = [df[df.target_g == t]["lifted_mass_g"].dropna().to_numpy() for t in targets]
-        ax.boxplot(data, positions=targets, widths=5, showfliers=True, manage_ticks=False)
-        ax.plot([0, 90], [0, 90], "k:", lw=0.8, label="picked = target")
-        pm = [m for t, m in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_MEAN_G) if t in targets]
-        ps = [s for t, s in zip((10, 20, 30, 40, 50, 60, 70, 80), PAPER_SD_G) if t in targets]
-        pt = [t for t in (10, 20, 30, 40, 50, 60, 70, 80) if t in targets]
-        ax.errorbar(
-            [t + 2.5 for t in pt], pm, yerr=ps, fmt="o", color="tab:red", ms=3, capsize=2, label="paper mean +/- SD"
-        )
-        ax.set(title=f"{name} ({df.trial.nunique()} trials/target)", xlabel="target (g)", xlim=(0, 90))
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("picked weight (g)")
-    axes[0][0].legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-
-
 def _run_cfg(run: Path) -> dict:
     """A learn.train run's resolved config ({} if the run is missing)."""
     p = run / "config.json"
@@ -139,7 +64,7 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
         c = sm.get("config", {})
         if c.get("policy") == "oracle":
             budgets[n] = f" ({c.get('oracle_search', 'random')} search, budget {c.get('oracle_budget')})"
-    figure_all(bench_dirs, out / "figure5_all.png")
+    compare_figure5(bench_dirs, out / "figure5_all.png")
     info = json.loads((data / "meta" / "info.json").read_text())
     import pyarrow.parquet as pq
 
@@ -179,8 +104,8 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
         ]
         for name, m in ev["metrics"].items():
             lines.append(
-                f"| {name} | {_fmt(m['nll'], 2)} | {_fmt(m['mae_g'], 2)} | {_fmt(m['rmse_g'], 2)} | "
-                f"{_fmt(m['bias_g'], 2)} | {_fmt(m['coverage_68'], 2)} | {_fmt(m['coverage_95'], 2)} |"
+                f"| {name} | {fmt(m['nll'], 2)} | {fmt(m['mae_g'], 2)} | {fmt(m['rmse_g'], 2)} | "
+                f"{fmt(m['bias_g'], 2)} | {fmt(m['coverage_68'], 2)} | {fmt(m['coverage_95'], 2)} |"
             )
         lines += ["", f"{ev['n_test']} held-out samples ({ev['rows']}); {ev['verdict']}.", ""]
         ranges = ev.get("by_label_range")  # evaluations from before it was reported have none
@@ -196,18 +121,18 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
             for name, rs in ranges.items():
                 lines.append(
                     f"| {name} | "
-                    + " | ".join(f"{_fmt(v['mae_g'], 2)} ({v['bias_g']:+.2f})" if v["n"] else "-" for v in rs.values())
+                    + " | ".join(f"{fmt(v['mae_g'], 2)} ({v['bias_g']:+.2f})" if v["n"] else "-" for v in rs.values())
                     + " |"
                 )
             lines.append("")
     lines += [
         "## Table 1 (picked weight per target, g)",
         "",
-        table1(summaries),
+        compare_table1(summaries),
         "",
         "## Our metrics (all targets together)",
         "",
-        metrics_table(summaries, budgets),
+        compare_metrics(summaries, budgets),
         "",
         "![Figure 5 for every policy](figure5_all.png)",
         "",

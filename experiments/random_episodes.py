@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_episode import random_action  # noqa: E402
+from noodlesim.dataset.actions import sample_uniform  # noqa: E402
 
 
 def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
@@ -178,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         with Episode(snap, cfg, scene=scene) as ep:
             for k in range(n):
                 t0 = time.perf_counter()
-                r = ep.run(random_action(rng, cfg, scene_config), keep_images=False)
+                r = ep.run(
+                    sample_uniform(cfg.action_space, scene_config.bin, int(rng.integers(2**63))), keep_images=False
+                )
                 episode_wall += time.perf_counter() - t0
                 row = {
                     "pile": p,

@@ -1,0 +1,278 @@
+"""The benchmark's reports: trials.csv, summary.json, table.md (the paper's Table 1 layout) and
+figure5.png, rewritten from the trial files finished so far."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+from noodlesim.bench.config import BenchConfig, BenchError, trial_path
+from noodlesim.bench.metrics import summarize
+from noodlesim.io import atomic_write, atomic_write_text
+from noodlesim.paper import TABLE1_MEAN_G as PAPER_MEAN_G
+from noodlesim.paper import TABLE1_SD_G as PAPER_SD_G
+from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
+
+import numpy as np
+
+CSV_COLUMNS = [
+    "target_g",
+    "trial",
+    "pile_seed",
+    "policy",
+    "x_m",
+    "y_m",
+    "width_mm",
+    "depth_m",
+    "predicted_mean_g",
+    "predicted_std_g",
+    "objective",
+    "n_candidates",
+    "decision_wall_s",
+    "lifted_mass_g",
+    "load_mass_g",
+    "n_clear",
+    "n_dangling",
+    "flagged",
+    "warnings",
+    "episode_wall_s",
+    "outcome_stored",
+]
+
+
+def load_trials(out: Path, cfg: BenchConfig):
+    import pandas as pd
+
+    rows = []
+    for t in cfg.targets_g:
+        for k in range(cfg.trials):
+            p = trial_path(out, t, k)
+            if p.is_file():
+                rows.append(json.loads(p.read_text()))
+    df = pd.DataFrame(rows)
+    for c in CSV_COLUMNS:
+        if c not in df:
+            df[c] = np.nan
+    return df
+
+
+def _f(x, nd=1) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def table_markdown(summary: dict) -> str:
+    cfg = summary["config"]
+    per = summary["per_target"]
+    keys = list(per)
+    search = cfg.get("oracle_search", "random")
+    budget = (
+        (
+            f", oracle budget {cfg['oracle_budget']} simulated candidates per decision ({search} search"
+            + (
+                ": half a width x depth stratified design shared by a pile's targets, half directed at the target"
+                if search == "adaptive"
+                else ": a random subset of the grid, shared by a pile's targets"
+            )
+            + ")"
+        )
+        if cfg["policy"] == "oracle"
+        else ""
+    )
+    lines = [
+        f"Policy `{cfg['policy']}`{budget}; {cfg['trials']} trials per target on held-out piles "
+        f"({cfg['strips']} strips, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
+        f"{summary['trials_done']}/{summary['trials_expected']} trials done.",
+        "",
+        "Table 1 layout (picked weight, g; flagged episodes left out):",
+        "",
+        "| | " + " | ".join(f"{k} g" for k in keys) + " |",
+        "|---|" + "---|" * len(keys),
+        "| Mean (ours) | " + " | ".join(_f(per[k].get("mean_g")) for k in keys) + " |",
+        "| S.D. (ours) | " + " | ".join(_f(per[k].get("sd_g")) for k in keys) + " |",
+        "| Mean (paper) | " + " | ".join(_f(per[k].get("paper_mean_g")) for k in keys) + " |",
+        "| S.D. (paper) | " + " | ".join(_f(per[k].get("paper_sd_g")) for k in keys) + " |",
+        "",
+        "Our metrics:",
+        "",
+        "| target (g) | n | flagged | bias (g) | MAE (g) | MAE (%) | RMSE (g) | within +/-10% | within +/-5 g | empty | mean predicted (g) | s per decision |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k in keys:
+        m = per[k]
+        if not m.get("n"):
+            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 10)
+            continue
+        lines.append(
+            f"| {k} | {m['n']} | {m['flagged']} | {_f(m['bias_g'])} | {_f(m['mae_g'])} | {_f(m['mae_pct'])} | "
+            f"{_f(m['rmse_g'])} | {_f(100 * m['within_10pct'], 0)}% | {_f(100 * m['within_5g'], 0)}% | "
+            f"{_f(100 * m['empty_rate'], 0)}% | {_f(m['predicted_mean_g'])} | {_f(m['decision_wall_s'], 2)} |"
+        )
+    o = summary["overall"]
+    if o:
+        lines.append(
+            f"| all | {o['n']} | {o['flagged']} | {_f(o['bias_g'])} | {_f(o['mae_g'])} | {_f(o['mae_pct'])} | "
+            f"{_f(o['rmse_g'])} | {_f(100 * o['within_10pct'], 0)}% | {_f(100 * o['within_5g'], 0)}% | "
+            f"{_f(100 * o['empty_rate'], 0)}% | - | {_f(o['decision_wall_s'], 2)} |"
+        )
+    lines += [
+        "",
+        f"Empty: lifted < {summary['empty_below_g']} g. Piles: {summary['pile_seed_namespace']} "
+        "(never a `noodlesim generate` pile); trial k of every target uses pile k.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def figure5(df, summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cfg = summary["config"]
+    targets = [float(t) for t in cfg["targets_g"]]
+    ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
+    data = [ok[ok["target_g"] == t]["lifted_mass_g"].to_numpy(float) for t in targets]
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    spacing = min(np.diff(sorted(targets))) if len(targets) > 1 else 10.0
+    width = 0.4 * spacing
+    nonempty = [i for i, d in enumerate(data) if len(d)]
+    if nonempty:
+        ax.boxplot(
+            [data[i] for i in nonempty],
+            positions=[targets[i] for i in nonempty],
+            widths=width,
+            manage_ticks=False,
+            showfliers=True,
+        )
+        rng = np.random.default_rng(0)
+        for i in nonempty:
+            ax.scatter(
+                targets[i] + rng.uniform(-width / 4, width / 4, len(data[i])), data[i], s=6, alpha=0.4, color="tab:blue"
+            )
+    lo, hi = min(targets) - width, max(targets) + width
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="y = target")
+    pt = [t for t in targets if t in PAPER_TARGETS_G]
+    if pt:
+        idx = [PAPER_TARGETS_G.index(t) for t in pt]
+        ax.errorbar(
+            np.array(pt) + 0.35 * spacing,
+            [PAPER_MEAN_G[i] for i in idx],
+            yerr=[PAPER_SD_G[i] for i in idx],
+            fmt="o",
+            color="tab:red",
+            ms=4,
+            capsize=3,
+            label="paper mean +/- SD",
+        )
+    ax.set_xlim(lo, hi + 0.2 * spacing)
+    ax.set_xticks(targets)
+    ax.set_xlabel("target weight (g)")
+    ax.set_ylabel("picked weight (g)")
+    ax.set_title(f"Picked weight per target: policy {cfg['policy']}, {cfg['trials']} trials/target")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_reports(out: Path, cfg: BenchConfig) -> dict:
+    df = load_trials(out, cfg)
+    cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c != "oracle_tried"]
+    table = df.sort_values(["target_g", "trial"])[cols]
+    atomic_write(out / "trials.csv", lambda tmp: table.to_csv(tmp, index=False))
+    summary = summarize(df, cfg)
+    atomic_write_text(out / "table.md", table_markdown(summary))
+    figure5(df, summary, out / "figure5.png")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+def fmt(v, nd=1) -> str:
+    """A number for a Markdown table: "-" for None or not finite, integers as they are."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def compare_table1(summaries: dict[str, dict]) -> str:
+    """Table 1 layout for several benchmarks (``{name: summary.json}``, e.g. one per policy on the same
+    piles): one column per target, mean and SD rows per benchmark, the published ones first."""
+    targets = sorted(next(iter(summaries.values()))["per_target"], key=float)
+    head = "| | " + " | ".join(f"{float(t):g} g" for t in targets) + " |"
+    lines = [head, "|---" * (len(targets) + 1) + "|"]
+    paper = {f"{float(t):g}": (m, sd) for t, m, sd in zip(PAPER_TARGETS_G, PAPER_MEAN_G, PAPER_SD_G)}
+    lines.append(
+        "| Mean (published) | " + " | ".join(fmt(paper.get(f"{float(t):g}", (None, None))[0]) for t in targets) + " |"
+    )
+    lines.append(
+        "| S.D. (published) | " + " | ".join(fmt(paper.get(f"{float(t):g}", (None, None))[1]) for t in targets) + " |"
+    )
+    for name, s in summaries.items():
+        pt = s["per_target"]
+        lines.append(f"| Mean (ours, {name}) | " + " | ".join(fmt(pt[t]["mean_g"]) for t in targets) + " |")
+        lines.append(f"| S.D. (ours, {name}) | " + " | ".join(fmt(pt[t]["sd_g"]) for t in targets) + " |")
+    return "\n".join(lines)
+
+
+def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
+    """One row of pooled metrics per benchmark; ``budgets`` adds a note to a benchmark's name."""
+    lines = [
+        "| policy | trials | mean abs bias (g) | max abs bias (g) | mean SD (g) | max SD (g) | MAE (g) | MAE (% of target) "
+        "| RMSE (g) | within +/-10% | within +/-5 g | empty | s per decision |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summaries.items():
+        pt, o = s["per_target"], s["overall"]
+        bias = [abs(v["bias_g"]) for v in pt.values()]
+        sd = [v["sd_g"] for v in pt.values()]
+        lines.append(
+            f"| {name}{budgets.get(name, '')} | {s['trials_done']} | {fmt(float(sum(bias) / len(bias)))} | "
+            f"{fmt(float(max(bias)))} | {fmt(float(sum(sd) / len(sd)))} | {fmt(float(max(sd)))} | "
+            f"{fmt(o['mae_g'])} | {fmt(o['mae_pct'], 0)}% | "
+            f"{fmt(o['rmse_g'])} | {100 * o['within_10pct']:.0f}% | {100 * o['within_5g']:.0f}% | "
+            f"{100 * o['empty_rate']:.0f}% | {fmt(o['decision_wall_s'], 2)} |"
+        )
+    return "\n".join(lines)
+
+
+def compare_figure5(bench_dirs: dict[str, Path], out: Path) -> None:
+    """Figure 5 of several benchmark directories side by side (one panel each), the paper's points in each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
+    for ax, (name, d) in zip(axes[0], bench_dirs.items()):
+        df = pd.read_csv(d / "trials.csv")
+        targets = sorted(df["target_g"].unique())
+        data = [df[df.target_g == t]["lifted_mass_g"].dropna().to_numpy() for t in targets]
+        ax.boxplot(data, positions=targets, widths=5, showfliers=True, manage_ticks=False)
+        ax.plot([0, 90], [0, 90], "k:", lw=0.8, label="picked = target")
+        pm = [m for t, m in zip(PAPER_TARGETS_G, PAPER_MEAN_G) if t in targets]
+        ps = [s for t, s in zip(PAPER_TARGETS_G, PAPER_SD_G) if t in targets]
+        pt = [t for t in PAPER_TARGETS_G if t in targets]
+        ax.errorbar(
+            [t + 2.5 for t in pt], pm, yerr=ps, fmt="o", color="tab:red", ms=3, capsize=2, label="paper mean +/- SD"
+        )
+        ax.set(title=f"{name} ({df.trial.nunique()} trials/target)", xlabel="target (g)", xlim=(0, 90))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("picked weight (g)")
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def report_bench(out: str | Path) -> dict:
+    """Rewrites the reports of the benchmark in ``out`` from the trials finished so far (an interrupted
+    run reports what it has; ``--resume`` completes it)."""
+    out = Path(out)
+    cfg_path = out / "config.json"
+    if not cfg_path.is_file():
+        raise BenchError(f"--out: {out} holds no benchmark (no config.json)")
+    cfg = BenchConfig.from_dict(json.loads(cfg_path.read_text()))
+    return write_reports(out, cfg)

@@ -1,0 +1,195 @@
+"""Running a benchmark: held-out piles, the policy's decisions, the executed grasps, one trial file each
+(resumable, a process pool over piles). See :mod:`noodlesim.bench` for the design."""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+from noodlesim import io, sample
+from noodlesim.bench.config import BenchConfig, BenchError, trial_path, upgrade_config
+from noodlesim.bench.report import write_reports
+from noodlesim.estimator import WeightEstimator, load_weight_estimator
+from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
+from noodlesim.policy import PolicyContext, make_policy
+
+
+def bench_pile_seed(seed: int, k: int) -> int:
+    return io.stream_seed(seed, BENCH_PILE_STREAM, k)
+
+
+def decision_seed(seed: int, k: int, target_index: int) -> int:
+    return io.stream_seed(seed, BENCH_DECISION_STREAM, k, target_index)
+
+
+# ----------------------------------------------------------------------------------------- worker
+_WORKER: dict = {}
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
+    """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
+    in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
+    key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
+    if _WORKER.get("policy_key") != key:
+        if estimator is None and cfg.policy in ("paper", "tolerance"):
+            # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
+            assert cfg.run is not None  # BenchConfig requires a run for these policies
+            estimator = load_weight_estimator(cfg.run)
+        assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
+        _WORKER.update(
+            policy_key=key,
+            policy=make_policy(cfg.policy, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search),
+        )
+    return _WORKER["policy"]
+
+
+def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
+    """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
+    benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
+    store = io.PileStore(cfg.scene_config(), [out / "piles", pile_cache])
+    return store.get(bench_pile_seed(cfg.seed, k), k)
+
+
+def run_pile(
+    out: str | Path, k: int, estimator=None, pile_cache: str | None = None, outcome_cache: str | None = None
+) -> int:
+    """Runs every unfinished trial on pile k; returns how many it ran. A grasp already simulated on this
+    pile's snapshot with the same episode config (by an earlier target here, or by any benchmark sharing
+    ``outcome_cache``, see :mod:`noodlesim.outcome_cache`) is not simulated again: its stored outcome is
+    the one the simulation gives (episodes are deterministic), and the row says ``outcome_stored``."""
+    from noodlesim.episode import Episode, EpisodeConfig
+    from noodlesim.outcome_cache import OutcomeCache
+
+    out = Path(out)
+    cfg = BenchConfig.from_dict(json.loads((out / "config.json").read_text()))
+    todo = [(i, t) for i, t in enumerate(cfg.targets_g) if not trial_path(out, t, k).is_file()]
+    if not todo:
+        return 0
+    policy = _policy(cfg, estimator)
+    snap = _pile_snapshot(out, cfg, k, pile_cache)
+    ecfg = EpisodeConfig(fidelity=cfg.fidelity)
+    scene = cfg.scene_config()
+    with Episode(snap, ecfg) as ep:
+        cache = OutcomeCache(outcome_cache)  # in memory only when no directory is shared
+        for i, target in todo:
+            ctx = PolicyContext(
+                action_space=ecfg.action_space,
+                bin=scene.bin,
+                camera=scene.camera,
+                seed=decision_seed(cfg.seed, k, i),
+                episode=ep,
+            )
+            row = {"target_g": float(target), "trial": k, "pile_seed": snap.pile_config.seed, "policy": cfg.policy}
+            try:
+                d = policy.choose(float(target), ep.frame, ctx)
+                t0 = time.perf_counter()
+                r, stored = (d.result, False) if d.result is not None else cache.run(ep, d.action)
+                row.update(
+                    d.action.to_dict(),
+                    predicted_mean_g=d.predicted_mean_g,
+                    predicted_std_g=d.predicted_std_g,
+                    objective=d.objective,
+                    n_candidates=d.n_candidates,
+                    decision_wall_s=d.wall_s,
+                    lifted_mass_g=r.lifted_mass_g,
+                    load_mass_g=r.load_mass_g,
+                    n_clear=r.n_clear,
+                    n_dangling=r.n_dangling,
+                    flagged=bool(r.flagged),
+                    warnings=sample.warnings_json(r.warnings),
+                    outcome_stored=stored,
+                    episode_wall_s=r.wall_time_s if (d.result is not None or stored) else time.perf_counter() - t0,
+                )
+                if d.tried:
+                    row["oracle_tried"] = [[a.x_m, a.y_m, a.width_mm, a.depth_m, m, f] for a, m, f in d.tried]
+            except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
+                row.update(
+                    lifted_mass_g=math.nan,
+                    load_mass_g=math.nan,
+                    flagged=True,
+                    warnings=sample.exception_json(e),
+                )
+            atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
+    return len(todo)
+
+
+def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
+    """Starts the benchmark in ``out`` (no file there yet) or, with ``resume``, checks it holds this config."""
+
+    def differences(stored: dict, requested: dict) -> list[str]:
+        return io.config_differences(upgrade_config(stored), requested)
+
+    try:
+        io.RunDir(out, "config.json", noun="benchmark").open(
+            cfg.to_dict(), resume, differences=differences, text=json.dumps(cfg.to_dict(), indent=2)
+        )
+    except io.RunDirError as e:
+        raise BenchError(str(e)) from None
+
+
+def run_bench(
+    out: str | Path,
+    cfg: BenchConfig,
+    workers: int = 1,
+    resume: bool = False,
+    estimator: WeightEstimator | None = None,
+    progress: bool = False,
+    pile_cache: str | Path | None = None,
+    outcome_cache: str | Path | None = None,
+) -> dict:
+    """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
+    :class:`~noodlesim.estimator.WeightEstimator` instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
+    a directory where settled piles are looked up and stored, shared between benchmarks (results do
+    not depend on it: a cached pile is used only if its seed and scene config match). ``outcome_cache``: a
+    directory of episode outcomes shared between benchmarks on the same piles (results do not depend on it
+    either: an outcome is keyed by snapshot, episode config, action and versions)."""
+    cache = str(pile_cache) if pile_cache else None
+    outcomes = str(outcome_cache) if outcome_cache else None
+    out = Path(out)
+    prepare(out, cfg, resume)
+    piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
+    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=cfg.trials,
+        initial=cfg.trials - len(piles),
+        unit="pile",
+        disable=not progress,
+        desc=f"bench {cfg.policy} ({len(cfg.targets_g)} targets per pile)",
+    )
+    if workers <= 1 or len(piles) <= 1:
+        for k in piles:
+            run_pile(str(out), k, estimator, cache, outcomes)
+            bar.update(1)
+    else:
+        if estimator is not None:
+            raise BenchError("--workers: an in-memory estimator needs workers=1")
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+            futs = {pool.submit(run_pile, str(out), k, None, cache, outcomes): k for k in piles}
+            for f in as_completed(futs):
+                f.result()
+                bar.update(1)
+    bar.close()
+    summary = write_reports(out, cfg)
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["piles_run_now"] = len(piles)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    return summary
