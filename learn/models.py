@@ -27,7 +27,7 @@ from torchvision.models import VisionTransformer
 from learn.config import AutoencoderConfig, EstimatorConfig
 
 
-def _vit(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
+def vit_encoder(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
     vit = VisionTransformer(
         image_size=cfg.image_size,
         patch_size=cfg.patch_size,
@@ -74,8 +74,8 @@ class Autoencoder(nn.Module):
     def __init__(self, cfg: AutoencoderConfig):
         super().__init__()
         self.cfg = cfg
-        self.enc_rgb = _vit(cfg, 3)
-        self.enc_depth = _vit(cfg, 1)
+        self.enc_rgb = vit_encoder(cfg, 3)
+        self.enc_depth = vit_encoder(cfg, 1)
         self.dec_rgb = Decoder(cfg.code_dim, cfg.dec_channels, 3, cfg.crop_px)
         self.dec_depth = Decoder(cfg.code_dim, cfg.dec_channels, 1, cfg.crop_px)
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import hashlib
 import json
 import math
 import sys
@@ -39,6 +38,7 @@ from typing import Any
 
 from noodlesim.cli_options import add_argument, field_spec
 from noodlesim.config import ConfigError
+from noodlesim.io import atomic_write_text, sha256_file
 
 import numpy as np
 import torch
@@ -130,14 +130,6 @@ def plot_curves(run: Path, title: str) -> Path:
     return out
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _prepare_run(out: Path, resume: bool) -> dict | None:
     """The saved run config when resuming, None for a fresh run."""
     last = out / "last.safetensors"
@@ -201,7 +193,7 @@ def _loop(
             group["lr"] = tcfg.lr
         print(f"resumed {run} at epoch {start_epoch}, step {step}")
     run_config = {**run_config, "train": tcfg.to_dict()}
-    (run / "config.json").write_text(json.dumps(run_config, indent=2))
+    atomic_write_text(run / "config.json", json.dumps(run_config, indent=2))
     n_epoch = min(n_train, tcfg.max_samples) if tcfg.max_samples else n_train
     summary: dict = {}
     for epoch in range(start_epoch, tcfg.epochs):
@@ -320,7 +312,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
         raise DatasetError(f"--data: {job.data} has no usable samples")
     tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
     _check_resumed_split(run, saved, split)
-    (run / "split.json").write_text(json.dumps(split, indent=2))
+    atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
     model = Autoencoder(mcfg)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -413,7 +405,7 @@ def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torc
     from safetensors.torch import load_file, save_file
 
     ck = checkpoint_path(ae_run, which)
-    key = _sha256(ck)
+    key = sha256_file(ck)
     cache = run / "codes.safetensors"
     sidx = torch.from_numpy(ds.samples.sample_index.copy())
     if cache.exists():
@@ -486,7 +478,7 @@ def train_estimator(job: EstimatorJob) -> dict:
                 "--val-fraction/--seed: the autoencoder was trained on piles that this split validates on; "
                 "use the autoencoder run's split (the default)"
             )
-    (run / "split.json").write_text(json.dumps(split, indent=2))
+    atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     ds = NoodleDataset(samples)
     ytr = samples.labels[tr]
     ranges = action_ranges_from_info(job.data)

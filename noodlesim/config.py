@@ -163,9 +163,11 @@ class StripConfig:
         ``curl_seed`` and the strip index only, so the same config always compiles the same model."""
         if self.curl_radius_m is None:
             return None
+        from noodlesim.io import STRIP_CURL_STREAM, seed_sequence  # io imports config only for types
+
         import numpy as np
 
-        rng = np.random.default_rng(np.random.SeedSequence(entropy=self.curl_seed, spawn_key=(7,)))
+        rng = np.random.default_rng(seed_sequence(self.curl_seed, STRIP_CURL_STREAM))
         return [float(self.curl_radius_m * (1.0 + self.curl_spread * u)) for u in rng.uniform(-1.0, 1.0, count)]
 
     @property

@@ -170,7 +170,7 @@ SAMPLE_ACTION_STREAM = 0  # generate: sample k's action draw, index (k,)
 DATASET_PILE_STREAM = 1  # generate: pile p's PileConfig.seed, index (p,)
 BENCH_PILE_STREAM = 2  # bench: held-out pile k's PileConfig.seed, index (k,)
 BENCH_DECISION_STREAM = 3  # bench: the random/oracle decision of trial k at target i, index (k, i)
-STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index (noodlesim/config.py spells 7)
+STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index
 SEED_STREAMS: dict[int, str] = {
     SAMPLE_ACTION_STREAM: "generate: sample k's action draw (k)",
     DATASET_PILE_STREAM: "generate: pile p's PileConfig.seed (p)",

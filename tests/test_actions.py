@@ -86,12 +86,12 @@ def test_bad_samplers_and_fits_name_the_field():
 
 
 def test_the_fit_is_monotone_and_pools_noisy_cells_instead_of_taking_their_maximum():
-    from noodlesim.dataset.actions import _isotonic
+    from noodlesim.dataset.actions import isotonic_fit
 
     np.testing.assert_allclose(
-        _isotonic(np.array([1.0, 3.0, 2.0, 0.0, 5.0]), np.array([1.0, 1, 1, 0, 1])), [1, 2.5, 2.5, 2.5, 5]
+        isotonic_fit(np.array([1.0, 3.0, 2.0, 0.0, 5.0]), np.array([1.0, 1, 1, 0, 1])), [1, 2.5, 2.5, 2.5, 5]
     )
-    np.testing.assert_allclose(_isotonic(np.array([9.0, 0.0, 2.0]), np.array([0.0, 1, 1])), [0, 0, 2])  # empty lead
+    np.testing.assert_allclose(isotonic_fit(np.array([9.0, 0.0, 2.0]), np.array([0.0, 1, 1])), [0, 0, 2])  # empty lead
     fit = fit_covering(*_pilot(400), SPACE)
     grid = np.array(fit.mean_lift_g)
     assert np.all(np.diff(grid, axis=0) >= 0) and np.all(np.diff(grid, axis=1) >= 0)

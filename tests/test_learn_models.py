@@ -10,7 +10,7 @@ torch.set_num_threads(1)
 from noodlesim.config import ConfigError
 
 from learn.config import AutoencoderConfig, EstimatorConfig, autoencoder_preset
-from learn.models import Autoencoder, Estimator, _vit, gaussian_nll
+from learn.models import Autoencoder, Estimator, gaussian_nll, vit_encoder
 
 TINY = AutoencoderConfig(hidden_dim=32, num_layers=1, num_heads=2, mlp_dim=64, dec_channels=16)
 
@@ -37,7 +37,7 @@ def test_paper_preset_is_vit_b_16_at_224():
 
     cfg = autoencoder_preset("paper")
     assert (cfg.image_size, cfg.patch_size, cfg.num_layers, cfg.hidden_dim, cfg.mlp_dim) == (224, 16, 12, 768, 3072)
-    ours = {k: v.shape for k, v in _vit(cfg, 3).state_dict().items()}
+    ours = {k: v.shape for k, v in vit_encoder(cfg, 3).state_dict().items()}
     ref = {k: v.shape for k, v in vit_b_16(weights=None, num_classes=512).state_dict().items()}
     assert ours == ref
     # the resize path 50 -> 224 on a shallow variant of the same configuration

@@ -162,7 +162,7 @@ def fit_covering(
     # Monotone in depth: the weighted isotonic (least-squares) fit of each width row, pooling cells
     # that violate the order instead of taking running maxima (which would pick up the noise of small
     # cells). Monotone in width: then the running maximum over rows, already pooled.
-    grid = np.stack([_isotonic(means[i], counts[i]) for i in range(width_bins)])
+    grid = np.stack([isotonic_fit(means[i], counts[i]) for i in range(width_bins)])
     grid = np.maximum.accumulate(grid, axis=0)
     return CoveringFit(
         tuple(map(float, w_edges)),
@@ -174,7 +174,7 @@ def fit_covering(
     )
 
 
-def _isotonic(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def isotonic_fit(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The non-decreasing sequence closest to ``values`` in weighted least squares (pool adjacent
     violators). Cells of weight 0 take their neighbours' pooled value."""
     blocks: list[list[float]] = []  # [value, weight, length]
