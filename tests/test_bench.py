@@ -368,3 +368,29 @@ def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path):
     assert "| oracle (adaptive search, budget 3) | 4 |" in text
     assert "| random | 4 |" in text and "## Goal check (issue 6)" in text
     assert (tmp_path / "t1" / "figure5_all.png").is_file()
+
+
+def test_portioning_figures_on_known_trials():
+    """The food-industry figures of noodlesim.bench.metrics on hand-made trials: 4 portions for 20 g."""
+    from noodlesim.bench.metrics import figures
+
+    trials = pd.DataFrame(
+        {
+            "decision_wall_s": [0.5, 0.5, 1.0, 1.0],
+            "episode_wall_s": [8.0, 8.0, 9.0, 9.0],
+            "lifted_mass_g": [19.0, 21.5, 23.0, 10.0],
+        }
+    )
+    picked = trials["lifted_mass_g"].to_numpy(float)
+    f = figures(np.full(4, 20.0), picked, trials)
+    assert f["n"] == 4 and f["bias_g"] == pytest.approx((-1 + 1.5 + 3 - 10) / 4)
+    assert f["within_2g"] == 0.5 and f["within_5pct"] == 0.25 and f["within_10pct"] == 0.5
+    assert f["giveaway_g"] == pytest.approx((0 + 1.5 + 3 + 0) / 4)
+    assert f["giveaway_pct"] == pytest.approx(100 * 4.5 / 80)
+    assert f["underweight_rate"] == 0.5 and f["grasps_per_portion"] == 1.0
+    assert f["decision_wall_s"] == pytest.approx(0.75) and f["portion_wall_s"] == pytest.approx(9.25)
+    # a multi-grasp policy's rows carry their grasps and the portion's wall time
+    multi = trials.assign(grasps=[1, 2, 3, 2], portion_wall_s=[9.0, 20.0, 31.0, 19.0])
+    g = figures(np.full(4, 20.0), picked, multi)
+    assert g["grasps_per_portion"] == 2.0 and g["portion_wall_s"] == pytest.approx(19.75)
+    assert figures(np.zeros(0), np.zeros(0), trials.iloc[:0]) == {"n": 0}

@@ -1,4 +1,5 @@
-"""The benchmark's figures of merit, per target and pooled (grams and shares of trials)."""
+"""The benchmark's figures of merit, per target and pooled (grams, shares of trials, seconds): one
+formula set (:func:`figures`) for both."""
 
 from __future__ import annotations
 
@@ -14,23 +15,47 @@ import numpy as np
 EMPTY_BELOW_G = 0.5  # a grasp that lifts less than this (no strip clear) is empty
 
 
-def _metrics(target, lifted: np.ndarray, empty: np.ndarray, wall: np.ndarray) -> dict:
-    n = len(lifted)
+def _mean(x: np.ndarray) -> float:
+    return float(np.nanmean(x)) if np.isfinite(x).any() else math.nan
+
+
+def figures(target_g: np.ndarray, picked_g: np.ndarray, trials) -> dict:
+    """The figures of a set of trials (one target or pooled: each trial against its own target).
+
+    ``target_g`` and ``picked_g``: (n,) grams; ``trials``: the rows (a DataFrame) for the timing columns
+    (``decision_wall_s``, ``episode_wall_s``, optionally ``grasps`` and ``portion_wall_s`` of multi-grasp
+    policies). Error figures as the paper's benchmark reads them (bias, MAE, RMSE, within +/-10%,
+    within +/-5 g, empty) and as portioning lines report them: the share within +/-2 g and +/-5%, the
+    mean giveaway (grams over the target, 0 for a portion under it) and its share of the target, the
+    underweight rate (below the target), grasps per portion and seconds per decision and per portion."""
+    n = len(picked_g)
     if n == 0:
         return {"n": 0}
-    err = lifted - target
+    err = picked_g - target_g
+    over = np.maximum(err, 0.0)
+    decision_s = trials["decision_wall_s"].to_numpy(float)
+    if "portion_wall_s" in trials and trials["portion_wall_s"].notna().any():
+        portion_s = trials["portion_wall_s"].to_numpy(float)
+    else:  # one grasp per portion: its decision and its execution
+        portion_s = decision_s + trials["episode_wall_s"].to_numpy(float)
+    grasps = trials["grasps"].to_numpy(float) if "grasps" in trials else np.ones(n)
     return {
         "n": int(n),
-        "mean_g": float(lifted.mean()),
-        "sd_g": float(lifted.std(ddof=1)) if n > 1 else math.nan,
         "bias_g": float(err.mean()),
         "mae_g": float(np.abs(err).mean()),
-        "mae_pct": float((np.abs(err) / target * 100).mean()),
+        "mae_pct": float((np.abs(err) / target_g * 100).mean()),
         "rmse_g": float(np.sqrt((err**2).mean())),
-        "within_10pct": float((np.abs(err) <= 0.10 * target + 1e-12).mean()),
+        "within_10pct": float((np.abs(err) <= 0.10 * target_g + 1e-12).mean()),
         "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
-        "empty_rate": float(empty.mean()),
-        "decision_wall_s": float(np.nanmean(wall)) if np.isfinite(wall).any() else math.nan,
+        "within_5pct": float((np.abs(err) <= 0.05 * target_g + 1e-12).mean()),
+        "within_2g": float((np.abs(err) <= 2.0 + 1e-12).mean()),
+        "giveaway_g": float(over.mean()),
+        "giveaway_pct": float(100 * over.sum() / target_g.sum()),
+        "underweight_rate": float((err < -1e-12).mean()),
+        "empty_rate": float((picked_g < EMPTY_BELOW_G).mean()),
+        "grasps_per_portion": _mean(grasps),
+        "decision_wall_s": _mean(decision_s),
+        "portion_wall_s": _mean(portion_s),
     }
 
 
@@ -40,7 +65,11 @@ def summarize(df, cfg: BenchConfig) -> dict:
     for t in cfg.targets_g:
         d = ok[ok["target_g"] == float(t)]
         lifted = d["lifted_mass_g"].to_numpy(float)
-        m = _metrics(float(t), lifted, lifted < EMPTY_BELOW_G, d["decision_wall_s"].to_numpy(float))
+        m = figures(np.full(len(d), float(t)), lifted, d)
+        if m["n"]:
+            m["mean_g"] = float(lifted.mean())
+            m["sd_g"] = float(lifted.std(ddof=1)) if len(lifted) > 1 else math.nan
+            m["cv"] = m["sd_g"] / m["mean_g"] if m["mean_g"] > 0 else math.nan
         m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
         m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
         paper = table1(t)
@@ -50,23 +79,12 @@ def summarize(df, cfg: BenchConfig) -> dict:
     # pooled over targets: each trial's error against its own target
     tg = ok["target_g"].to_numpy(float)
     lifted = ok["lifted_mass_g"].to_numpy(float)
-    overall = {}
+    overall: dict = {}
     if len(ok):
-        err = lifted - tg
-        overall = {
-            "n": int(len(ok)),
-            "flagged": int(df["flagged"].astype(bool).sum()),
-            "bias_g": float(err.mean()),
-            "mae_g": float(np.abs(err).mean()),
-            "mae_pct": float((np.abs(err) / tg * 100).mean()),
-            "rmse_g": float(np.sqrt((err**2).mean())),
-            "within_10pct": float((np.abs(err) <= 0.10 * tg + 1e-12).mean()),
-            "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
-            "empty_rate": float((lifted < EMPTY_BELOW_G).mean()),
-            "decision_wall_s": float(np.nanmean(ok["decision_wall_s"].to_numpy(float))),
-            # grasps not simulated again: an earlier target on the pile or a shared --outcome-cache had them
-            "outcomes_stored": int(ok["outcome_stored"].fillna(False).astype(bool).sum()),
-        }
+        overall = figures(tg, lifted, ok)
+        overall["flagged"] = int(df["flagged"].astype(bool).sum())
+        # grasps not simulated again: an earlier target on the pile or a shared --outcome-cache had them
+        overall["outcomes_stored"] = int(ok["outcome_stored"].fillna(False).astype(bool).sum())
     assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
     depths = list(cfg.depths_m)
     return {

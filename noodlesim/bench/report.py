@@ -116,12 +116,37 @@ def table_markdown(summary: dict) -> str:
             f"{_f(o['rmse_g'])} | {_f(100 * o['within_10pct'], 0)}% | {_f(100 * o['within_5g'], 0)}% | "
             f"{_f(100 * o['empty_rate'], 0)}% | - | {_f(o['decision_wall_s'], 2)} |"
         )
+    lines += ["", portioning_markdown(summary)]
     lines += [
         "",
         f"Empty: lifted < {summary['empty_below_g']} g. Piles: {summary['pile_seed_namespace']} "
         "(never a `noodlesim generate` pile); trial k of every target uses pile k.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def portioning_markdown(summary: dict) -> str:
+    """The figures portioning lines report, per target and over all: shares within +/-2 g, +/-5% and
+    +/-10%, mean giveaway (g over target), underweight rate, CV, grasps, seconds per decision / portion."""
+    per = summary["per_target"]
+    lines = [
+        "Portioning metrics (giveaway: grams over the target, 0 for a portion under it; CV = SD / mean):",
+        "",
+        "| target (g) | n | within +/-2 g | within +/-5% | within +/-10% | giveaway (g) | underweight | CV | grasps | s per decision | s per portion |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    rows = [(k, per[k]) for k in per] + ([("all", summary["overall"])] if summary["overall"] else [])
+    for k, m in rows:
+        if not m.get("n"):
+            lines.append(f"| {k} | 0 |" + " - |" * 9)
+            continue
+        lines.append(
+            f"| {k} | {m['n']} | {_f(100 * m['within_2g'], 0)}% | {_f(100 * m['within_5pct'], 0)}% | "
+            f"{_f(100 * m['within_10pct'], 0)}% | {_f(m['giveaway_g'])} | {_f(100 * m['underweight_rate'], 0)}% | "
+            f"{_f(m.get('cv'), 2)} | {_f(m['grasps_per_portion'], 1)} | {_f(m['decision_wall_s'], 2)} | "
+            f"{_f(m['portion_wall_s'], 1)} |"
+        )
+    return "\n".join(lines)
 
 
 def figure5(df, summary: dict, path: Path) -> None:
