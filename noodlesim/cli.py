@@ -37,6 +37,7 @@ from noodlesim.config import (
 from noodlesim.config import preset_name as scene_preset_name
 from noodlesim.dataset.config import DEFAULT_BACKEND, Backend, GenerationConfig
 from noodlesim.episode import EpisodeConfig
+from noodlesim.policy import LEARNED_POLICIES
 
 import click
 
@@ -567,8 +568,9 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click_option(
     BenchConfig,
     "policy",
-    help="paper: max likelihood of the target; tolerance: max P(within +/-10%); "
-    "random: uniform action; oracle: best of --oracle-budget simulated candidates.",
+    help="paper: max likelihood of the target; tolerance: max P(within +/-10%); robust: max P(within "
+    "+/-10%) under the ensemble's mixture, out-of-support candidates discounted; random: uniform action; "
+    "oracle: best of --oracle-budget simulated candidates.",
 )
 @click_option(
     BenchConfig,
@@ -576,7 +578,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     "--run",
     "run_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Estimator run directory (learn.train estimator), for --policy paper/tolerance.",
+    help="Estimator run directory (learn.train estimator), for --policy paper/tolerance/robust.",
 )
 @click_option(
     BenchConfig,
@@ -678,7 +680,7 @@ def bench(
     with options_of_config_errors():
         target_values = parse_targets(targets)
         depth_values = parse_depths_mm(depths)
-    if policy in ("paper", "tolerance"):
+    if policy in LEARNED_POLICIES:
         if run_dir is None:
             raise click.BadParameter(f"the {policy!r} policy needs an estimator run", param_hint="--run")
         if not (run_dir / "config.json").is_file():

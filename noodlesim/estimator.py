@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -36,6 +36,25 @@ class WeightEstimator(Protocol):
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> Any: ...
 
     def score(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class EnsembleEstimator(WeightEstimator, Protocol):
+    """A :class:`WeightEstimator` made of M members (a deep ensemble): besides the pooled ``score``,
+    ``score_members(code, actions)`` -> (mean_g (M, N), std_g (M, N)), each member's Gaussian of the
+    lifted mass in grams for the same (N, 4) actions as ``score``. The members' disagreement is the
+    estimator's epistemic uncertainty: large where the training data did not reach."""
+
+    def score_members(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class SupportAware(Protocol):
+    """An estimator that knows its training support: ``support_distance(code, actions)`` -> (N,) >= 0,
+    the distance of each candidate (this crop's code, the (N, 4) actions) to the training samples in the
+    estimator's own normalised units, 0 inside the support and about 1 at its edge."""
+
+    def support_distance(self, code: Any, actions: np.ndarray) -> np.ndarray: ...
 
 
 def resolve_loader(spec: str) -> Callable[[str], WeightEstimator]:

@@ -44,8 +44,9 @@ from noodlesim.estimator import WeightEstimator
 
 import numpy as np
 
-PolicyName = Literal["random", "paper", "tolerance", "oracle"]
+PolicyName = Literal["random", "paper", "tolerance", "robust", "oracle"]
 POLICIES = literal_values(PolicyName)
+LEARNED_POLICIES = ("paper", "tolerance", "robust")  # the policies that score with an estimator (--run)
 TOLERANCE_REL = 0.10
 # Columns of the candidate array returned by candidate_grid.
 X, Y, WIDTH, DEPTH = 0, 1, 2, 3
@@ -293,6 +294,89 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
         return int(np.argmax(obj))
 
 
+def mixture_tolerance_probability(
+    target_g: float, member_mean_g: np.ndarray, member_std_g: np.ndarray, rel: float = TOLERANCE_REL
+) -> np.ndarray:
+    """P((1 - rel) T <= m <= (1 + rel) T) under the equal-weight mixture of the members' Gaussians:
+    ``member_mean_g`` and ``member_std_g`` (M, N) -> (N,). Members that disagree spread the mixture, so
+    a candidate only some members like scores low even where the pooled mean is on the target."""
+    return tolerance_probability(target_g, member_mean_g, member_std_g, rel).mean(axis=0)
+
+
+ROBUST_SUPPORT_SCALE = 1.0  # support_distance at which a candidate's probability is discounted by e^-1/2
+
+
+class RobustPolicy(LikelihoodPolicy):
+    """Ours, against the optimiser's curse: the paper's argmax over 18,810 candidates picks the ones the
+    estimator over-predicts most (on 0.2 data the chosen grasps lifted 2-11 g less than predicted).
+
+    It maximises the probability of landing within +/-``rel`` of the target under the ensemble's
+    *mixture* (:func:`mixture_tolerance_probability`; a plain estimator is a one-member ensemble), times
+    ``exp(-d^2 / (2 support_scale^2))`` where the estimator reports a support distance d
+    (:class:`~noodlesim.estimator.SupportAware`): candidates outside the training support, or where the
+    members disagree, lose to supported ones of the same mean. ``predicted_std_g`` of the decision is
+    the mixture's (members' variance plus the spread of their means)."""
+
+    name = "robust"
+
+    def __init__(
+        self,
+        estimator: WeightEstimator,
+        depths_m: list[float] | None = None,
+        xy_step_m: float = 0.01,
+        width_step_mm: float = 2.5,
+        rel: float = TOLERANCE_REL,
+        support_scale: float = ROBUST_SUPPORT_SCALE,
+    ):
+        super().__init__(estimator, depths_m, xy_step_m, width_step_mm)
+        if not support_scale > 0:
+            raise PolicyError(f"support_scale: must be > 0, got {support_scale!r}")
+        self.rel = rel
+        self.support_scale = support_scale
+        self._members: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (M, N) means, stds; (N,) weights
+
+    def score_grid(self, frame, context: PolicyContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As the paper's, plus each member's scores and the support weight of every candidate; returns
+        the mixture's mean and std."""
+        from noodlesim.estimator import EnsembleEstimator, SupportAware
+
+        grid = self.grid(context)
+        positions, starts = np.unique(grid[:, :2], axis=0, return_index=True)
+        order = np.argsort(starts)
+        positions, starts = positions[order], starts[order]
+        ends = np.append(starts[1:], len(grid))
+        codes = crop_codes(self.estimator, frame, positions, context.camera)
+        cols = [WIDTH, DEPTH, X, Y]
+        means, stds, weight = [], [], np.ones(len(grid))
+        for i, (a, b) in enumerate(zip(starts, ends)):
+            code, actions = codes[i : i + 1], grid[a:b][:, cols].astype(np.float32)
+            if isinstance(self.estimator, EnsembleEstimator):
+                m, sd = self.estimator.score_members(code, actions)
+            else:
+                m, sd = self.estimator.score(code, actions)
+            means.append(np.atleast_2d(np.asarray(m, dtype=np.float64)))
+            stds.append(np.atleast_2d(np.asarray(sd, dtype=np.float64)))
+            if isinstance(self.estimator, SupportAware):
+                d = np.asarray(self.estimator.support_distance(code, actions), dtype=np.float64).reshape(-1)
+                weight[a:b] = np.exp(-0.5 * (d / self.support_scale) ** 2)
+        mm, ss = np.concatenate(means, axis=1), np.concatenate(stds, axis=1)
+        self._members = (mm, ss, weight)
+        mean = mm.mean(axis=0)
+        std = np.sqrt((ss**2).mean(axis=0) + mm.var(axis=0))
+        return grid, mean, std
+
+    def objective(self, target_g, mean_g, std_g):
+        assert self._members is not None  # set by score_grid, which choose calls first
+        mm, ss, weight = self._members
+        return mixture_tolerance_probability(target_g, mm, ss, self.rel) * weight
+
+    def _argmax(self, target_g, obj, mean, std) -> int:
+        obj = np.where(np.isfinite(obj), obj, -np.inf)
+        if not np.max(obj) > 0:  # every probability underflowed: the mixture's likelihood decides
+            return super()._argmax(target_g, gaussian_logpdf(target_g, mean, std), mean, std)
+        return int(np.argmax(obj))
+
+
 OracleSearch = Literal["adaptive", "random"]
 ORACLE_SEARCHES = literal_values(OracleSearch)
 # The directed search stops this close to the target: about half a strip (a default strip weighs 2.76 g,
@@ -531,9 +615,9 @@ def make_policy(
         return RandomPolicy()
     if name == "oracle":
         return OraclePolicy(oracle_budget, depths_m, search=oracle_search)
-    if name in ("paper", "tolerance"):
+    if name in LEARNED_POLICIES:
         if estimator is None:
             raise PolicyError(f"--run: the {name!r} policy needs an estimator run")
-        cls = LikelihoodPolicy if name == "paper" else ToleranceLikelihoodPolicy
+        cls = {"paper": LikelihoodPolicy, "tolerance": ToleranceLikelihoodPolicy, "robust": RobustPolicy}[name]
         return cls(estimator, depths_m)
     raise PolicyError(f"--policy: must be one of {', '.join(POLICIES)}, got {name!r}")

@@ -291,3 +291,76 @@ def test_adaptive_oracle_refines_between_adjacent_diagonal_grasps():
         t_d = [np.searchsorted(depths, r[3]) / (len(depths) - 1) for r in searched]
         assert any(abs(a - b) > 0.06 or r[:2] != searched[0][:2] for a, b, r in zip(t_w, t_d, searched)), searched
         assert abs(d.result.lifted_mass_g - target) <= min(abs(m - target) for _, m, _ in d.tried[:5])
+
+
+class TwoCandidates:
+    """An ensemble of 3 members over the paper's grid: every candidate's pooled mean is ``target`` g.
+    The members agree (std 1 g each) on the candidates with width >= 50 mm and disagree (means
+    target -/+ 8 g, target) below it; the grid lists the narrow, disagreeing ones first, so a policy
+    that reads only the pooled Gaussian picks one of those."""
+
+    def __init__(self, target_g, support=False):
+        self.target_g = target_g
+        self.support = support
+
+    def encode(self, rgb, depth_m):
+        return np.zeros((len(rgb), 4), np.float32)
+
+    def _spread(self, actions):
+        return np.where(np.asarray(actions)[:, 0] >= 50.0, 0.0, 8.0)
+
+    def score_members(self, code, actions):
+        spread = self._spread(actions)
+        means = self.target_g + np.stack([-spread, spread, 0 * spread])
+        return means, np.ones_like(means)
+
+    def score(self, code, actions):  # the pooled Gaussian with the members' mean and a fixed std
+        n = len(actions)
+        return np.full(n, self.target_g), np.full(n, 1.0)
+
+
+class OneMemberWithSupport(TwoCandidates):
+    """No ensemble; the same mean and std everywhere, but candidates narrower than 50 mm are reported
+    outside the training support."""
+
+    score_members = None  # type: ignore[assignment]
+
+    def __getattribute__(self, name):
+        if name == "score_members":
+            raise AttributeError(name)
+        return super().__getattribute__(name)
+
+    def support_distance(self, code, actions):
+        return np.where(np.asarray(actions)[:, 0] >= 50.0, 0.0, 3.0)
+
+
+def test_robust_prefers_a_supported_candidate_over_an_out_of_support_one_with_the_same_mean(episode):
+    from noodlesim.estimator import EnsembleEstimator, SupportAware
+    from noodlesim.policy import WIDTH, RobustPolicy, mixture_tolerance_probability
+
+    frame = episode.frame
+    ctx = PolicyContext()
+    est = TwoCandidates(20.0)
+    assert isinstance(est, EnsembleEstimator) and not isinstance(est, SupportAware)
+    paper = LikelihoodPolicy(est).choose(20.0, frame, ctx)
+    robust = RobustPolicy(est).choose(20.0, frame, ctx)
+    assert paper.action.width_mm < 50.0  # the pooled Gaussian cannot tell them apart: the first wins
+    assert robust.action.width_mm >= 50.0 and robust.predicted_mean_g == pytest.approx(20.0)
+    assert robust.objective == pytest.approx(
+        float(mixture_tolerance_probability(20.0, np.full((3, 1), 20.0), np.ones((3, 1)))[0])
+    )
+    # the mixture of members 8 g apart is wide: its std says so
+    bad = RobustPolicy(est)
+    grid, mean, std = bad.score_grid(frame, ctx)
+    narrow = grid[:, WIDTH].astype(np.float32) < 50.0  # as the estimator sees the widths (float32)
+    assert (
+        np.allclose(mean, 20.0) and np.allclose(std[narrow], math.sqrt(1 + 128 / 3)) and np.allclose(std[~narrow], 1.0)
+    )
+    # a one-member estimator that reports its support: the supported candidate wins too
+    one = OneMemberWithSupport(20.0)
+    assert isinstance(one, SupportAware) and not isinstance(one, EnsembleEstimator)
+    assert LikelihoodPolicy(one).choose(20.0, frame, ctx).action.width_mm < 50.0
+    assert RobustPolicy(one).choose(20.0, frame, ctx).action.width_mm >= 50.0
+    assert make_policy("robust", est).name == "robust"
+    with pytest.raises(PolicyError, match="support_scale"):
+        RobustPolicy(est, support_scale=0.0)

@@ -17,7 +17,7 @@ from noodlesim.config import (
     check_range,
 )
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
-from noodlesim.policy import OracleSearch, PolicyName, default_depths_m
+from noodlesim.policy import LEARNED_POLICIES, OracleSearch, PolicyName, default_depths_m
 
 
 class BenchError(RuntimeError):
@@ -44,7 +44,7 @@ class BenchConfig:
 
     def __post_init__(self) -> None:
         check_choice("policy", self.policy, PolicyName)
-        if self.policy in ("paper", "tolerance") and not self.run:
+        if self.policy in LEARNED_POLICIES and not self.run:
             raise ConfigError("run", f"the {self.policy!r} policy needs an estimator run")
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")

@@ -17,7 +17,7 @@ from noodlesim.bench.config import BenchConfig, BenchError, trial_path, upgrade_
 from noodlesim.bench.report import write_reports
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
-from noodlesim.policy import PolicyContext, make_policy
+from noodlesim.policy import LEARNED_POLICIES, PolicyContext, make_policy
 
 
 def bench_pile_seed(seed: int, k: int) -> int:
@@ -47,7 +47,7 @@ def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
     in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
     key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
     if _WORKER.get("policy_key") != key:
-        if estimator is None and cfg.policy in ("paper", "tolerance"):
+        if estimator is None and cfg.policy in LEARNED_POLICIES:
             # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
             assert cfg.run is not None  # BenchConfig requires a run for these policies
             estimator = load_weight_estimator(cfg.run)
