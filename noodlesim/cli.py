@@ -73,6 +73,10 @@ FLAG_OF_FIELD = {
     "oracle_budget": "--oracle-budget",
     "oracle_search": "--oracle-search",
     "depths_m": "--depths",
+    "portion_inner": "--portion-inner",
+    "portion_tolerance_g": "--portion-tolerance-g",
+    "portion_max_grasps": "--portion-max-grasps",
+    "portion_undershoot": "--portion-undershoot",
 }
 
 
@@ -570,7 +574,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     "policy",
     help="paper: max likelihood of the target; tolerance: max P(within +/-10%); robust: max P(within "
     "+/-10%) under the ensemble's mixture, out-of-support candidates discounted; random: uniform action; "
-    "oracle: best of --oracle-budget simulated candidates.",
+    "oracle: best of --oracle-budget simulated candidates; portion: several grasps of --portion-inner toward "
+    "the target, the z-stage scale read after each (noodlesim.portion).",
 )
 @click_option(
     BenchConfig,
@@ -623,6 +628,16 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     type=str,
     help="Candidate depths in mm, comma-separated (default: 2.5 mm steps over the action space's 2.5-55 mm).",
 )
+@click_option(BenchConfig, "portion_inner", help="--policy portion: the policy that chooses each grasp.")
+@click_option(
+    BenchConfig, "portion_tolerance_g", help="--policy portion: stop once the scale is this close to the target (g)."
+)
+@click_option(BenchConfig, "portion_max_grasps", help="--policy portion: grasps per portion at most.")
+@click_option(
+    BenchConfig,
+    "portion_undershoot",
+    help="--policy portion: each grasp aims at the remainder times (1 - this), at least one strip.",
+)
 @click.option(
     "--pile-cache",
     type=click.Path(file_okay=False, path_type=Path),
@@ -655,6 +670,10 @@ def bench(
     oracle_budget,
     oracle_search,
     depths,
+    portion_inner,
+    portion_tolerance_g,
+    portion_max_grasps,
+    portion_undershoot,
     pile_cache,
     outcome_cache,
     strips,
@@ -680,9 +699,10 @@ def bench(
     with options_of_config_errors():
         target_values = parse_targets(targets)
         depth_values = parse_depths_mm(depths)
-    if policy in LEARNED_POLICIES:
+    grasp_policy = portion_inner if policy == "portion" else policy
+    if grasp_policy in LEARNED_POLICIES:
         if run_dir is None:
-            raise click.BadParameter(f"the {policy!r} policy needs an estimator run", param_hint="--run")
+            raise click.BadParameter(f"the {grasp_policy!r} policy needs an estimator run", param_hint="--run")
         if not (run_dir / "config.json").is_file():
             raise click.BadParameter(f"{run_dir} is not a learn.train run (no config.json)", param_hint="--run")
     with options_of_config_errors():
@@ -699,6 +719,10 @@ def bench(
             oracle_budget=oracle_budget,
             depths_m=depth_values,
             oracle_search=oracle_search,
+            portion_inner=portion_inner,
+            portion_tolerance_g=portion_tolerance_g,
+            portion_max_grasps=portion_max_grasps,
+            portion_undershoot=portion_undershoot,
         )
     try:
         summary = run_bench(

@@ -170,12 +170,14 @@ SAMPLE_ACTION_STREAM = 0  # generate: sample k's action draw, index (k,)
 DATASET_PILE_STREAM = 1  # generate: pile p's PileConfig.seed, index (p,)
 BENCH_PILE_STREAM = 2  # bench: held-out pile k's PileConfig.seed, index (k,)
 BENCH_DECISION_STREAM = 3  # bench: the random/oracle decision of trial k at target i, index (k, i)
+PORTION_GRASP_STREAM = 4  # portion: grasp j of a portion seeded s: the policy's seed, index (j,)
 STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index
 SEED_STREAMS: dict[int, str] = {
     SAMPLE_ACTION_STREAM: "generate: sample k's action draw (k)",
     DATASET_PILE_STREAM: "generate: pile p's PileConfig.seed (p)",
     BENCH_PILE_STREAM: "bench: held-out pile k's PileConfig.seed (k)",
     BENCH_DECISION_STREAM: "bench: random/oracle decision of trial k at target index i (k, i)",
+    PORTION_GRASP_STREAM: "portion: grasp j's policy seed, from the portion's own seed (j)",
     STRIP_CURL_STREAM: "StripConfig.curl_seed: the strips' rest curl radii ()",
 }
 

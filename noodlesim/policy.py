@@ -44,9 +44,11 @@ from noodlesim.estimator import WeightEstimator
 
 import numpy as np
 
-PolicyName = Literal["random", "paper", "tolerance", "robust", "oracle"]
+PolicyName = Literal["random", "paper", "tolerance", "robust", "oracle", "portion"]
 POLICIES = literal_values(PolicyName)
 LEARNED_POLICIES = ("paper", "tolerance", "robust")  # the policies that score with an estimator (--run)
+# portion (noodlesim.portion) is several grasps, each chosen by one of the single-grasp policies
+SINGLE_GRASP_POLICIES = tuple(p for p in POLICIES if p != "portion")
 TOLERANCE_REL = 0.10
 # Columns of the candidate array returned by candidate_grid.
 X, Y, WIDTH, DEPTH = 0, 1, 2, 3
@@ -620,4 +622,4 @@ def make_policy(
             raise PolicyError(f"--run: the {name!r} policy needs an estimator run")
         cls = {"paper": LikelihoodPolicy, "tolerance": ToleranceLikelihoodPolicy, "robust": RobustPolicy}[name]
         return cls(estimator, depths_m)
-    raise PolicyError(f"--policy: must be one of {', '.join(POLICIES)}, got {name!r}")
+    raise PolicyError(f"--policy: must be one of {', '.join(SINGLE_GRASP_POLICIES)}, got {name!r}")

@@ -17,7 +17,7 @@ from noodlesim.config import (
     check_range,
 )
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
-from noodlesim.policy import LEARNED_POLICIES, OracleSearch, PolicyName, default_depths_m
+from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
 
 
 class BenchError(RuntimeError):
@@ -41,11 +41,25 @@ class BenchConfig:
     # depths a run really used and a resume under another default action space is refused
     depths_m: tuple | None = None
     oracle_search: OracleSearch = "adaptive"
+    # policy portion (noodlesim.portion): the single-grasp policy of each grasp, and when to stop
+    portion_inner: PolicyName = "robust"
+    portion_tolerance_g: float = 2.0
+    portion_max_grasps: int = 6
+    portion_undershoot: float = 0.3
+
+    @property
+    def grasp_policy(self) -> str:
+        """The policy that chooses each grasp: ``portion_inner`` for a portion, else ``policy``."""
+        return self.portion_inner if self.policy == "portion" else self.policy
 
     def __post_init__(self) -> None:
         check_choice("policy", self.policy, PolicyName)
-        if self.policy in LEARNED_POLICIES and not self.run:
-            raise ConfigError("run", f"the {self.policy!r} policy needs an estimator run")
+        check_choice("portion_inner", self.portion_inner, SINGLE_GRASP_POLICIES)
+        if self.grasp_policy in LEARNED_POLICIES and not self.run:
+            raise ConfigError("run", f"the {self.grasp_policy!r} policy needs an estimator run")
+        check_range("portion_tolerance_g", self.portion_tolerance_g, 0.0, 1000.0)
+        check_range("portion_max_grasps", self.portion_max_grasps, 1, 100, integer=True)
+        check_range("portion_undershoot", self.portion_undershoot, 0.0, 0.9)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
@@ -95,13 +109,15 @@ class BenchConfig:
 def upgrade_config(d: dict) -> dict:
     """A config.json of noodlesim 0.1: its null ``depths_m`` meant 0.1's default grid (2.5-45 mm), and without
     ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
-    resume under the current default)."""
+    resume under the current default). Configs from before the portion policy get its defaults."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
         d["depths_m"] = [round(0.0025 * i, 6) for i in range(1, 19)]
     if "oracle_search" not in d:
         d["oracle_search"] = "random" if d.get("policy") == "oracle" else BenchConfig.oracle_search
+    for name in ("portion_inner", "portion_tolerance_g", "portion_max_grasps", "portion_undershoot"):
+        d.setdefault(name, getattr(BenchConfig, name))  # before 0.3's portion policy: never read
     return d
 
 

@@ -204,7 +204,7 @@ def figure5(df, summary: dict, path: Path) -> None:
 
 def write_reports(out: Path, cfg: BenchConfig) -> dict:
     df = load_trials(out, cfg)
-    cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c != "oracle_tried"]
+    cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c not in ("oracle_tried", "portion")]
     table = df.sort_values(["target_g", "trial"])[cols]
     atomic_write(out / "trials.csv", lambda tmp: table.to_csv(tmp, index=False))
     summary = summarize(df, cfg)

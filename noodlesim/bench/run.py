@@ -19,6 +19,8 @@ from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
 from noodlesim.policy import LEARNED_POLICIES, PolicyContext, make_policy
 
+import numpy as np
+
 
 def bench_pile_seed(seed: int, k: int) -> int:
     return io.stream_seed(seed, BENCH_PILE_STREAM, k)
@@ -45,16 +47,17 @@ def _init_worker() -> None:
 def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
     """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
     in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
-    key = (cfg.policy, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
+    name = cfg.grasp_policy  # a portion's grasps are chosen by its single-grasp policy
+    key = (name, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
     if _WORKER.get("policy_key") != key:
-        if estimator is None and cfg.policy in LEARNED_POLICIES:
+        if estimator is None and name in LEARNED_POLICIES:
             # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
             assert cfg.run is not None  # BenchConfig requires a run for these policies
             estimator = load_weight_estimator(cfg.run)
         assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
         _WORKER.update(
             policy_key=key,
-            policy=make_policy(cfg.policy, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search),
+            policy=make_policy(name, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search),
         )
     return _WORKER["policy"]
 
@@ -96,6 +99,10 @@ def run_pile(
                 episode=ep,
             )
             row = {"target_g": float(target), "trial": k, "pile_seed": snap.pile_config.seed, "policy": cfg.policy}
+            if cfg.policy == "portion":
+                row.update(_portion_row(cfg, snap, ep, policy, float(target), decision_seed(cfg.seed, k, i)))
+                atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
+                continue
             try:
                 d = policy.choose(float(target), ep.frame, ctx)
                 t0 = time.perf_counter()
@@ -127,6 +134,57 @@ def run_pile(
                 )
             atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
     return len(todo)
+
+
+def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int) -> dict:
+    """One portion (noodlesim.portion) toward ``target_g`` on the pile, as a trial row: ``lifted_mass_g``
+    is the tray's mass (the outcome), ``load_mass_g`` the scale's sum (what the policy believed),
+    ``grasps`` and ``portion_wall_s`` the portion's cost; ``portion`` lists the grasps."""
+    from noodlesim.portion import PortionConfig, run_portion
+
+    try:
+        pcfg = PortionConfig(
+            target_g=target_g,
+            tolerance_g=min(cfg.portion_tolerance_g, target_g),
+            max_grasps=cfg.portion_max_grasps,
+            undershoot=cfg.portion_undershoot,
+        )
+        res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
+    except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
+        return {
+            "lifted_mass_g": math.nan,
+            "load_mass_g": math.nan,
+            "flagged": True,
+            "warnings": sample.exception_json(e),
+        }
+    first = res.grasps[0] if res.grasps else None
+    warnings: dict = {}
+    for g in res.grasps:
+        warnings.update(g.warnings)
+    return {
+        **(first.action if first else {}),
+        "predicted_mean_g": first.predicted_mean_g if first else math.nan,
+        "predicted_std_g": math.nan,
+        "objective": math.nan,
+        "n_candidates": 0,
+        "decision_wall_s": float(np.mean([g.decision_wall_s for g in res.grasps])) if res.grasps else 0.0,
+        "lifted_mass_g": res.tray_mass_g,
+        "load_mass_g": res.scale_total_g,
+        "n_clear": sum(len(g.tray_rows) for g in res.grasps),
+        "n_dangling": 0,
+        "flagged": res.flagged,
+        "warnings": sample.warnings_json(warnings),
+        "outcome_stored": False,
+        "episode_wall_s": float(sum(g.episode_wall_s for g in res.grasps)),
+        "grasps": len(res.grasps),
+        "portion_wall_s": res.wall_s,
+        "portion_stop": res.stop,
+        "portion": [
+            {k: v for k, v in vars(g).items() if k not in ("warnings",)}
+            | {"warnings": sample.warnings_json(g.warnings)}
+            for g in res.grasps
+        ],
+    }
 
 
 def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:

@@ -1,0 +1,223 @@
+"""Portioning with a scale in the loop (beyond the paper): several grasps toward one target weight.
+
+Industrial portioners weigh after every pick and re-target the remainder. Here the z-stage's load
+reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) is that scale:
+
+1. observe the pile (top-down RGB-D of the current state) and let a single-grasp policy (paper,
+   robust, oracle, random: any :class:`noodlesim.policy.Policy`) choose a grasp for a *sub-target*:
+   the remainder ``target - scale`` reduced by ``undershoot`` (a tray cannot give strips back, so the
+   first grasps aim below), never below one strip;
+2. execute it (:class:`noodlesim.episode.Episode`, full fidelity) and read the scale;
+3. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
+   pile (parked below the bin floor, without gravity or contact, hidden from the camera); dangling
+   strips fall back as the fingers open; the pile resettles for ``resettle_s``;
+4. stop once the scale reads within ``tolerance_g`` of the target or above it, or after ``max_grasps``.
+
+The policy never reads the body-mass label: only the scale. The portion's outcome, ``tray_mass_g``, is
+the body mass of the strips in the tray (what a check-weigher after the line would read). Everything is
+a function of the pile snapshot, the config and the seed: a portion is deterministic per seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+from noodlesim import io
+from noodlesim import snapshot as snapshot_mod
+from noodlesim.config import ConfigError, check_range
+from noodlesim.policy import Policy, PolicyContext
+from noodlesim.scene import GRIPPER_HOME_WIDTH_MM, GRIPPER_PREFIX, Scene
+
+import mujoco
+import numpy as np
+
+PARK_DEPTH_M = 0.3  # parked (tray) strips float this far below the bin floor, under it, out of view
+
+
+@dataclass(frozen=True)
+class PortionConfig:
+    """How a portion is picked (grams and seconds)."""
+
+    target_g: float = 40.0
+    tolerance_g: float = 2.0  # stop once the scale reads within this of the target (or above it)
+    max_grasps: int = 6
+    undershoot: float = 0.3  # each grasp aims at the remainder times (1 - undershoot), at least a strip
+    release_s: float = 0.2  # fingers open in place before the gripper goes home
+    resettle_s: float = 0.5  # the pile settles this long before the next view
+
+    def __post_init__(self) -> None:
+        check_range("portion.target_g", self.target_g, 0.1, 10_000.0)
+        check_range("portion.tolerance_g", self.tolerance_g, 0.0, self.target_g)
+        check_range("portion.max_grasps", self.max_grasps, 1, 100, integer=True)
+        check_range("portion.undershoot", self.undershoot, 0.0, 0.9)
+        check_range("portion.release_s", self.release_s, 0.0, 5.0)
+        check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
+
+    def sub_target_g(self, remaining_g: float, strip_mass_g: float) -> float:
+        """The next grasp's target for ``remaining_g`` still to pick."""
+        return max(strip_mass_g, remaining_g * (1.0 - self.undershoot))
+
+
+@dataclass
+class PortionGrasp:
+    """One grasp of a portion: what was asked, done and read (g), and the strips it sent to the tray."""
+
+    sub_target_g: float
+    action: dict
+    scale_reading_g: float  # the z-stage load reading: the policy's only measurement
+    scale_total_g: float  # the readings so far, this one included
+    tray_rows: list[int]  # strips (rows) this grasp put in the tray
+    flagged: bool
+    warnings: dict
+    decision_wall_s: float
+    episode_wall_s: float
+    predicted_mean_g: float = math.nan
+
+
+@dataclass
+class PortionResult:
+    """A finished portion: the tray's true mass, the scale's sum, the grasps (each with its own record)."""
+
+    target_g: float
+    tray_mass_g: float  # body mass of the strips in the tray: the portion's outcome
+    scale_total_g: float  # what the policy believed it had
+    grasps: list[PortionGrasp] = field(default_factory=list)
+    stop: str = ""  # "tolerance", "over", "budget" or "flagged"
+    wall_s: float = 0.0
+
+    @property
+    def flagged(self) -> bool:
+        return any(g.flagged for g in self.grasps)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["n_grasps"] = len(self.grasps)
+        d["flagged"] = self.flagged
+        return d
+
+
+def held_rows(scene: Scene, data: mujoco.MjData, pile_top_z_m: float, margin_m: float, exclude) -> np.ndarray:
+    """Strip rows the gripper holds clear of the pile in ``data`` (lowest vertex above the pile top plus
+    ``margin_m``), without the rows in ``exclude`` (already in the tray)."""
+    low = scene.vertex_positions(data)[..., 2].min(axis=1)
+    held = np.flatnonzero(low > pile_top_z_m + margin_m)
+    return np.setdiff1d(held, np.asarray(list(exclude), dtype=np.int64))
+
+
+def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: int) -> None:
+    """Moves strip ``rows`` out of the pile: their shapes translated under the bin floor (each tray strip
+    at its own depth, ``already`` strips being there before), at rest, without gravity or contact. This
+    changes the scene's model (see :meth:`Scene.set_strips_parked`); :func:`run_portion` un-parks all
+    strips when it starts."""
+    rows = np.asarray(rows, dtype=np.int64)
+    if not rows.size:
+        return
+    pos = scene.vertex_positions(data)[rows]
+    centre = pos.mean(axis=1, keepdims=True)
+    depth = -PARK_DEPTH_M - 0.01 * (already + np.arange(len(rows)))
+    target = pos - centre + np.stack([np.zeros(len(rows)), np.zeros(len(rows)), depth], axis=1)[:, None, :]
+    scene.set_strip_positions(data, rows, target)
+    adr = scene.strip_vertex_dof_adr[rows]
+    data.qvel[adr[..., None] + np.arange(3)] = 0.0
+    scene.set_strips_parked(rows, True)
+
+
+def release_and_resettle(scene: Scene, data: mujoco.MjData, config: PortionConfig) -> None:
+    """Opens the fingers where they are (dangling strips fall back), sends the gripper home and lets the
+    pile settle: ``release_s`` + ``resettle_s`` of simulated time."""
+    m = scene.model
+    width = m.actuator(GRIPPER_PREFIX + "width").id
+    data.ctrl[width] = GRIPPER_HOME_WIDTH_MM
+    for _ in range(int(round(config.release_s / m.opt.timestep))):
+        mujoco.mj_step(m, data)
+    scene.gripper_home(data)
+    mujoco.mj_forward(m, data)
+    for _ in range(int(round(config.resettle_s / m.opt.timestep))):
+        mujoco.mj_step(m, data)
+
+
+def run_portion(
+    snap: snapshot_mod.Snapshot,
+    policy: Policy,
+    config: PortionConfig,
+    seed: int,
+    episode_config=None,
+    scene: Scene | None = None,
+    observe=None,
+) -> PortionResult:
+    """Picks one portion from the pile ``snap`` with ``policy`` (see the module docstring). ``seed`` fixes
+    the policy's per-grasp seeds (stream :data:`noodlesim.io.PORTION_GRASP_STREAM`); ``observe(k, frame)``
+    is called with each view before its grasp (tests, films)."""
+    from noodlesim.episode import Episode, EpisodeConfig, FinalState
+
+    ecfg = episode_config or EpisodeConfig()
+    if ecfg.fidelity != "full":
+        raise ConfigError("episode.fidelity", "a portion simulates the whole pile ('full')", "full")
+    t0 = time.perf_counter()
+    scene_cfg = snap.scene_config
+    strip_g = scene_cfg.strip.mass_kg * 1e3
+    result = PortionResult(target_g=float(config.target_g), tray_mass_g=0.0, scale_total_g=0.0)
+    tray: list[int] = []
+    current = snap
+    if scene is not None:
+        scene.set_strips_parked(np.arange(scene_cfg.strips), False)
+    for k in range(config.max_grasps):
+        remaining = config.target_g - result.scale_total_g
+        if remaining <= config.tolerance_g:
+            result.stop = "tolerance" if remaining >= -config.tolerance_g else "over"
+            break
+        sub = config.sub_target_g(remaining, strip_g)
+        with Episode(current, ecfg, scene=scene) as ep:
+            scene = ep.scene  # compiled once, for the whole portion (the tray strips parked in it)
+            if observe is not None:
+                observe(k, ep.frame)
+            ctx = PolicyContext(
+                action_space=ecfg.action_space,
+                bin=scene_cfg.bin,
+                camera=scene_cfg.camera,
+                seed=io.stream_seed(seed, io.PORTION_GRASP_STREAM, k),
+                episode=ep,
+            )
+            d = policy.choose(sub, ep.frame, ctx)
+            rec = FinalState()
+            t1 = time.perf_counter()
+            r = ep.run(d.action, keep_images=False, recorder=rec)
+            episode_s = time.perf_counter() - t1
+            pile_top = ep.pile_top_z_m
+        reading = float(r.load_mass_g)  # the scale; the body-mass label is never read here
+        grasp = PortionGrasp(
+            sub_target_g=float(sub),
+            action=d.action.to_dict(),
+            scale_reading_g=reading,
+            scale_total_g=result.scale_total_g + (reading if math.isfinite(reading) else 0.0),
+            tray_rows=[],
+            flagged=bool(r.flagged) or rec.data is None,
+            warnings=dict(r.warnings),
+            decision_wall_s=float(d.wall_s),
+            episode_wall_s=episode_s,
+            predicted_mean_g=float(d.predicted_mean_g),
+        )
+        result.grasps.append(grasp)
+        if grasp.flagged or rec.data is None or not math.isfinite(reading):
+            result.stop = "flagged"
+            break
+        data = rec.data
+        rows = held_rows(scene, data, pile_top, ecfg.clear_margin_m, tray)
+        park_in_tray(scene, data, rows, len(tray))
+        tray += [int(i) for i in rows]
+        grasp.tray_rows = [int(i) for i in rows]
+        result.scale_total_g = grasp.scale_total_g
+        release_and_resettle(scene, data, config)
+        current = snapshot_mod.capture(scene, data, snap.pile_config)
+    else:
+        result.stop = "budget"
+    if result.stop == "" and result.grasps:
+        result.stop = "budget"
+    assert scene is not None or not result.grasps
+    if scene is not None:
+        result.tray_mass_g = float(scene.strip_mass_kg[np.asarray(tray, dtype=np.int64)].sum() * 1e3) if tray else 0.0
+        scene.set_strips_parked(np.arange(scene_cfg.strips), False)  # the compiled model as it was
+    result.wall_s = time.perf_counter() - t0
+    return result

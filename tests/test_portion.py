@@ -1,0 +1,151 @@
+"""noodlesim.portion: several grasps toward one target with the z-stage scale in the loop, on a tiny
+pile with a fixed-action stub policy (seconds); and `noodlesim bench --policy portion`."""
+
+import dataclasses
+import json
+
+from noodlesim import snapshot
+from noodlesim.action import Action
+from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.episode import run as episode_run
+from noodlesim.pile import make_pile
+from noodlesim.policy import Decision
+from noodlesim.portion import PortionConfig, park_in_tray, run_portion
+
+import numpy as np
+import pytest
+
+
+class FixedGrasp:
+    """Always the same grasp; records the sub-targets it is asked for."""
+
+    name = "fixed"
+
+    def __init__(self, action):
+        self.action = action
+        self.asked = []
+
+    def choose(self, target_g, frame, context):
+        self.asked.append(float(target_g))
+        return Decision(action=self.action, n_candidates=1)
+
+
+@pytest.fixture(scope="module")
+def pile20():
+    pile = make_pile(SceneConfig(strips=20), PileConfig(seed=3), progress=False)
+    pos = pile.scene.vertex_positions(pile.data)
+    grasp = Action(float(pos[..., 0].mean()), float(pos[..., 1].mean()), 80.0, 0.03)
+    return snapshot.capture(pile.scene, pile.data, pile.pile_config), grasp
+
+
+def _summary(r):
+    return (r.stop, r.tray_mass_g, r.scale_total_g, [(g.action, g.scale_reading_g, g.tray_rows) for g in r.grasps])
+
+
+def test_a_portion_stops_once_the_scale_is_within_tolerance(pile20):
+    snap, grasp = pile20
+    one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1), seed=0)
+    (first,) = one.grasps
+    assert one.stop == "budget" and first.scale_reading_g > 5.0 and first.tray_rows  # the grasp lifts strips
+    reading = first.scale_reading_g
+    # a target the first reading already meets (within 1 g): one grasp, stopped on tolerance
+    near = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=reading + 0.5, tolerance_g=1.0), seed=0)
+    assert near.stop == "tolerance" and len(near.grasps) == 1
+    assert near.grasps[0].scale_reading_g == pytest.approx(reading)  # the same first grasp
+    # a target it does not meet: the policy is asked again, for the remainder reduced by the undershoot
+    policy = FixedGrasp(grasp)
+    far = run_portion(snap, policy, PortionConfig(target_g=reading + 20.0, tolerance_g=1.0, max_grasps=3), seed=0)
+    assert len(far.grasps) >= 2 and policy.asked[0] == pytest.approx((reading + 20.0) * 0.7)
+    assert policy.asked[1] == pytest.approx(max(2.76, (reading + 20.0 - reading) * 0.7), rel=1e-6)
+    # the tray holds what the grasps sent there, each strip once
+    rows = [r for g in far.grasps for r in g.tray_rows]
+    assert len(rows) == len(set(rows)) and far.tray_mass_g == pytest.approx(2.76 * len(rows))
+
+
+def test_a_portion_never_reads_the_body_mass_label(pile20, monkeypatch):
+    snap, grasp = pile20
+    cfg = PortionConfig(target_g=30.0, tolerance_g=1.0, max_grasps=3)
+    honest = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
+    real_run = episode_run.Episode.run
+
+    def poisoned(self, action, keep_images=True, recorder=None):  # the body-mass labels become nonsense
+        r = real_run(self, action, keep_images, recorder)
+        return dataclasses.replace(r, lifted_mass_g=float("nan"), n_clear=-1, dangling_mass_g=1e9, n_dangling=-1)
+
+    monkeypatch.setattr(episode_run.Episode, "run", poisoned)
+    blind = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
+    assert _summary(blind) == _summary(honest) and len(honest.grasps) >= 2
+
+
+def test_strips_in_the_tray_are_gone_from_the_next_view(pile20):
+    from noodlesim.rendering import RgbdCamera
+
+    snap, grasp = pile20
+    scene, data = snapshot.restore(snap)
+    with RgbdCamera(scene.model, scene.config.camera) as cam:
+        before = cam.render(data)
+        park_in_tray(scene, data, np.arange(20), 0)  # every strip to the tray
+        import mujoco
+
+        mujoco.mj_forward(scene.model, data)
+        after = cam.render(data)
+    scene.set_strips_parked(np.arange(20), False)
+    # the empty bin: no surface above the floor anywhere inside the walls (the pile rose > 1 cm before)
+    b = scene.config.bin
+    h, w = after.depth_m.shape
+    v, u = np.mgrid[0:h, 0:w]
+    uv = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
+
+    def heights(frame):  # world z of every pixel's surface, and whether it lies inside the walls
+        p = frame.camera.unproject(uv, frame.depth_m.ravel().astype(np.float64))
+        inside = (np.abs(p[:, 0]) < b.inner_length_m / 2 - 0.005) & (np.abs(p[:, 1]) < b.inner_width_m / 2 - 0.005)
+        return p[:, 2][inside]
+
+    assert heights(after).max() < 1e-3 and heights(before).max() > 0.01
+    # in a portion, the second view misses the strips the first grasp sent to the tray
+    frames = []
+    r = run_portion(
+        snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=2), 0, observe=lambda k, f: frames.append(f)
+    )
+    assert len(frames) == 2 and r.grasps[0].tray_rows
+    assert np.abs(frames[0].depth_m - frames[1].depth_m).max() > 0.005
+
+
+def test_a_resumed_portion_benchmark_equals_an_uninterrupted_one(tmp_path):
+    from noodlesim.cli import main
+
+    from click.testing import CliRunner
+
+    args = ["bench", "--policy", "portion", "--portion-inner", "random", "--strips", "20", "--targets", "10,20"]
+    args += ["--trials", "2", "--no-progress"]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert CliRunner().invoke(main, [*args, "--out", str(full)]).exit_code == 0
+    assert CliRunner().invoke(main, [*args, "--out", str(cut)]).exit_code == 0
+    (cut / "trials" / "T20-K00001.json").unlink()  # as if stopped before this portion
+    (cut / "trials" / "T10-K00001.json").unlink()
+    res = CliRunner().invoke(main, [*args, "--out", str(cut), "--resume"])
+    assert res.exit_code == 0, res.output
+    wall = {"decision_wall_s", "episode_wall_s", "portion_wall_s"}
+    for f in sorted((full / "trials").glob("*.json")):
+        a, b = json.loads(f.read_text()), json.loads((cut / "trials" / f.name).read_text())
+        for g in a["portion"] + b["portion"]:
+            for key in ("decision_wall_s", "episode_wall_s"):
+                g.pop(key)
+        assert {k: v for k, v in a.items() if k not in wall} == {k: v for k, v in b.items() if k not in wall}, f.name
+    s = json.loads((full / "summary.json").read_text())
+    assert s["overall"]["grasps_per_portion"] >= 1 and "within_2g" in s["per_target"]["10"]
+
+
+def test_portion_options_are_checked():
+    from noodlesim.cli import main
+
+    from click.testing import CliRunner
+
+    r = CliRunner().invoke(main, ["bench", "--policy", "portion", "--out", "x", "--no-progress"])
+    assert r.exit_code == 2 and "--run" in r.output  # its default grasp policy, robust, needs an estimator
+    r = CliRunner().invoke(main, ["bench", "--policy", "portion", "--portion-inner", "portion", "--out", "x"])
+    assert r.exit_code == 2 and "--portion-inner" in r.output
+    r = CliRunner().invoke(
+        main, ["bench", "--policy", "portion", "--portion-inner", "random", "--portion-undershoot", "2", "--out", "x"]
+    )
+    assert r.exit_code == 2 and "--portion-undershoot" in r.output
