@@ -2,8 +2,9 @@
 
 Importing the package selects headless EGL rendering unless ``MUJOCO_GL`` is already set: MuJoCo reads
 the variable once, when it is first imported, so this must run before ``import mujoco``. It also
-registers the Gymnasium environment ``noodlesim/PickTargetWeight-v0`` (lazily: the environment's
-module is imported only by ``gymnasium.make``).
+registers the Gymnasium environments ``noodlesim/PickTargetWeight-v0`` (one grasp) and
+``noodlesim/PickPortion-v0`` (a portion of several grasps) lazily: an environment's module is imported
+only by ``gymnasium.make``.
 """
 
 import os
@@ -13,13 +14,19 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 __version__ = "0.3.0"
 
 ENV_ID = "noodlesim/PickTargetWeight-v0"
+PORTION_ENV_ID = "noodlesim/PickPortion-v0"
 
 
 def _register_env() -> None:
     import gymnasium
 
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="noodlesim.envs.pick_target_weight:PickTargetWeightEnv")
+    entry_points = {
+        ENV_ID: "noodlesim.envs.pick_target_weight:PickTargetWeightEnv",
+        PORTION_ENV_ID: "noodlesim.envs.pick_portion:PickPortionEnv",
+    }
+    for env_id, entry_point in entry_points.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)
 
 
 _register_env()

@@ -138,6 +138,134 @@ def release_and_resettle(scene: Scene, data: mujoco.MjData, config: PortionConfi
         mujoco.mj_step(m, data)
 
 
+class Portion:
+    """One portion in progress on a pile: the state behind :func:`run_portion` and the Gymnasium
+    ``noodlesim/PickPortion-v0`` environment (an episode is a portion, a step a grasp).
+
+    ``frame`` is the current top-down view, ``episode`` an open :class:`~noodlesim.episode.Episode` on
+    the current pile state (the oracle simulates on it), ``sub_target_g`` the next grasp's target,
+    ``grasp(action)`` executes one grasp (scale read, held strips to the tray, resettle), ``done`` and
+    ``stop`` say whether and why the portion ended, ``result()`` the outcome."""
+
+    def __init__(self, snap: snapshot_mod.Snapshot, config: PortionConfig, episode_config=None, scene=None):
+        from noodlesim.episode import EpisodeConfig
+
+        self.config = config
+        self.episode_config = episode_config or EpisodeConfig()
+        if self.episode_config.fidelity != "full":
+            raise ConfigError("episode.fidelity", "a portion simulates the whole pile ('full')", "full")
+        self.snap = snap
+        self.strip_mass_g = snap.scene_config.strip.mass_kg * 1e3
+        self.tray: list[int] = []
+        self.result_ = PortionResult(target_g=float(config.target_g), tray_mass_g=0.0, scale_total_g=0.0)
+        self._t0 = time.perf_counter()
+        self._scene = scene
+        if scene is not None:
+            scene.set_strips_parked(np.arange(snap.scene_config.strips), False)
+        self._episode = None
+        self._current = snap
+        self.done = False
+        self._check_done()
+
+    @property
+    def remaining_g(self) -> float:
+        return self.config.target_g - self.result_.scale_total_g
+
+    @property
+    def sub_target_g(self) -> float:
+        return self.config.sub_target_g(self.remaining_g, self.strip_mass_g)
+
+    @property
+    def stop(self) -> str:
+        return self.result_.stop
+
+    @property
+    def episode(self):
+        """An open Episode on the current pile state (made on first use, closed by :meth:`grasp`)."""
+        from noodlesim.episode import Episode
+
+        if self.done:
+            raise RuntimeError(f"the portion is done ({self.stop})")
+        if self._episode is None:
+            self._episode = Episode(self._current, self.episode_config, scene=self._scene)
+            self._scene = self._episode.scene  # one compiled scene for the whole portion
+        return self._episode
+
+    @property
+    def frame(self):
+        return self.episode.frame
+
+    def _check_done(self) -> None:
+        remaining = self.remaining_g
+        if remaining <= self.config.tolerance_g:
+            self.result_.stop = "tolerance" if remaining >= -self.config.tolerance_g else "over"
+        elif len(self.result_.grasps) >= self.config.max_grasps:
+            self.result_.stop = "budget"
+        self.done = bool(self.result_.stop)
+
+    def grasp(self, action, decision=None) -> PortionGrasp:
+        """Executes ``action`` (an :class:`~noodlesim.action.Action`) on the current pile; ``decision`` (the
+        policy's :class:`~noodlesim.policy.Decision`, optional) adds its timing and prediction."""
+        from noodlesim.episode import FinalState
+
+        ep = self.episode
+        sub = self.sub_target_g
+        rec = FinalState()
+        t1 = time.perf_counter()
+        r = ep.run(action, keep_images=False, recorder=rec)
+        episode_s = time.perf_counter() - t1
+        pile_top = ep.pile_top_z_m
+        ep.close()
+        self._episode = None
+        reading = float(r.load_mass_g)  # the scale; the body-mass label is never read here
+        grasp = PortionGrasp(
+            sub_target_g=float(sub),
+            action=action.to_dict(),
+            scale_reading_g=reading,
+            scale_total_g=self.result_.scale_total_g + (reading if math.isfinite(reading) else 0.0),
+            tray_rows=[],
+            flagged=bool(r.flagged) or rec.data is None,
+            warnings=dict(r.warnings),
+            decision_wall_s=float(decision.wall_s) if decision is not None else 0.0,
+            episode_wall_s=episode_s,
+            predicted_mean_g=float(decision.predicted_mean_g) if decision is not None else math.nan,
+        )
+        self.result_.grasps.append(grasp)
+        if grasp.flagged or rec.data is None or not math.isfinite(reading):
+            self.result_.stop, self.done = "flagged", True
+            return grasp
+        scene, data = self._scene, rec.data
+        assert scene is not None  # set by the episode property
+        rows = held_rows(scene, data, pile_top, self.episode_config.clear_margin_m, self.tray)
+        park_in_tray(scene, data, rows, len(self.tray))
+        self.tray += [int(i) for i in rows]
+        grasp.tray_rows = [int(i) for i in rows]
+        self.result_.scale_total_g = grasp.scale_total_g
+        release_and_resettle(scene, data, self.config)
+        self._current = snapshot_mod.capture(scene, data, self.snap.pile_config)
+        self._check_done()
+        return grasp
+
+    @property
+    def tray_mass_g(self) -> float:
+        if not self.tray or self._scene is None:
+            return 0.0
+        return float(self._scene.strip_mass_kg[np.asarray(self.tray, dtype=np.int64)].sum() * 1e3)
+
+    def result(self) -> PortionResult:
+        self.result_.tray_mass_g = self.tray_mass_g
+        self.result_.wall_s = time.perf_counter() - self._t0
+        return self.result_
+
+    def close(self) -> None:
+        """Closes the open episode and un-parks the tray strips (the compiled model as it was)."""
+        if self._episode is not None:
+            self._episode.close()
+            self._episode = None
+        if self._scene is not None:
+            self._scene.set_strips_parked(np.arange(self.snap.scene_config.strips), False)
+
+
 def run_portion(
     snap: snapshot_mod.Snapshot,
     policy: Policy,
@@ -150,74 +278,24 @@ def run_portion(
     """Picks one portion from the pile ``snap`` with ``policy`` (see the module docstring). ``seed`` fixes
     the policy's per-grasp seeds (stream :data:`noodlesim.io.PORTION_GRASP_STREAM`); ``observe(k, frame)``
     is called with each view before its grasp (tests, films)."""
-    from noodlesim.episode import Episode, EpisodeConfig, FinalState
-
-    ecfg = episode_config or EpisodeConfig()
-    if ecfg.fidelity != "full":
-        raise ConfigError("episode.fidelity", "a portion simulates the whole pile ('full')", "full")
-    t0 = time.perf_counter()
-    scene_cfg = snap.scene_config
-    strip_g = scene_cfg.strip.mass_kg * 1e3
-    result = PortionResult(target_g=float(config.target_g), tray_mass_g=0.0, scale_total_g=0.0)
-    tray: list[int] = []
-    current = snap
-    if scene is not None:
-        scene.set_strips_parked(np.arange(scene_cfg.strips), False)
-    for k in range(config.max_grasps):
-        remaining = config.target_g - result.scale_total_g
-        if remaining <= config.tolerance_g:
-            result.stop = "tolerance" if remaining >= -config.tolerance_g else "over"
-            break
-        sub = config.sub_target_g(remaining, strip_g)
-        with Episode(current, ecfg, scene=scene) as ep:
-            scene = ep.scene  # compiled once, for the whole portion (the tray strips parked in it)
+    p = Portion(snap, config, episode_config, scene)
+    try:
+        while not p.done:
+            k = len(p.result_.grasps)
+            ep = p.episode
             if observe is not None:
                 observe(k, ep.frame)
+            cfg = snap.scene_config
             ctx = PolicyContext(
-                action_space=ecfg.action_space,
-                bin=scene_cfg.bin,
-                camera=scene_cfg.camera,
+                action_space=p.episode_config.action_space,
+                bin=cfg.bin,
+                camera=cfg.camera,
                 seed=io.stream_seed(seed, io.PORTION_GRASP_STREAM, k),
                 episode=ep,
             )
-            d = policy.choose(sub, ep.frame, ctx)
-            rec = FinalState()
-            t1 = time.perf_counter()
-            r = ep.run(d.action, keep_images=False, recorder=rec)
-            episode_s = time.perf_counter() - t1
-            pile_top = ep.pile_top_z_m
-        reading = float(r.load_mass_g)  # the scale; the body-mass label is never read here
-        grasp = PortionGrasp(
-            sub_target_g=float(sub),
-            action=d.action.to_dict(),
-            scale_reading_g=reading,
-            scale_total_g=result.scale_total_g + (reading if math.isfinite(reading) else 0.0),
-            tray_rows=[],
-            flagged=bool(r.flagged) or rec.data is None,
-            warnings=dict(r.warnings),
-            decision_wall_s=float(d.wall_s),
-            episode_wall_s=episode_s,
-            predicted_mean_g=float(d.predicted_mean_g),
-        )
-        result.grasps.append(grasp)
-        if grasp.flagged or rec.data is None or not math.isfinite(reading):
-            result.stop = "flagged"
-            break
-        data = rec.data
-        rows = held_rows(scene, data, pile_top, ecfg.clear_margin_m, tray)
-        park_in_tray(scene, data, rows, len(tray))
-        tray += [int(i) for i in rows]
-        grasp.tray_rows = [int(i) for i in rows]
-        result.scale_total_g = grasp.scale_total_g
-        release_and_resettle(scene, data, config)
-        current = snapshot_mod.capture(scene, data, snap.pile_config)
-    else:
-        result.stop = "budget"
-    if result.stop == "" and result.grasps:
-        result.stop = "budget"
-    assert scene is not None or not result.grasps
-    if scene is not None:
-        result.tray_mass_g = float(scene.strip_mass_kg[np.asarray(tray, dtype=np.int64)].sum() * 1e3) if tray else 0.0
-        scene.set_strips_parked(np.arange(scene_cfg.strips), False)  # the compiled model as it was
-    result.wall_s = time.perf_counter() - t0
+            d = policy.choose(p.sub_target_g, ep.frame, ctx)
+            p.grasp(d.action, d)
+        result = p.result()
+    finally:
+        p.close()
     return result

@@ -39,3 +39,27 @@ def test_normalized_actions_map_the_unit_box_onto_the_action_ranges():
     assert info["action"]["width_mm"] == 80.0 and info["action"]["depth_m"] == 0.0025
     assert info["action"]["x_m"] == 0.0 and info["action"]["y_m"] == 0.0
     env.close()
+
+
+def test_the_portion_env_is_a_portion_per_episode_and_a_grasp_per_step():
+    env = gymnasium.make(
+        "noodlesim/PickPortion-v0", scene_config=SceneConfig(strips=20), pile_seeds=1, max_grasps=3, tolerance_g=1.0
+    )
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0, options={"target_g": 30.0, "pile_seed": 0})
+    assert obs["scale_g"].tolist() == [0.0] and obs["target_g"].tolist() == [30.0]
+    steps, done, total = 0, False, 0.0
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0, 80.0, 0.03], dtype=np.float32))
+        steps, done = steps + 1, terminated or truncated
+        assert obs["scale_g"][0] == np.float32(info["scale_total_g"]) and info["scale_total_g"] >= total
+        total = info["scale_total_g"]
+        assert (reward == 0.0) != done  # the reward comes with the end of the portion
+    assert steps <= 3 and truncated == (info["stop"] == "budget") and terminated == (info["stop"] != "budget")
+    assert reward == -abs(info["tray_mass_g"] - 30.0) and info["tray_mass_g"] > 0
+    # the next portion on the same pile starts from the full pile again: the same first reading
+    env.reset(seed=0, options={"target_g": 30.0, "pile_seed": 0})
+    _, _, _, _, again = env.step(np.array([0.0, 0.0, 80.0, 0.03], dtype=np.float32))
+    first = env.unwrapped.portion.result_.grasps[0]
+    assert again["scale_reading_g"] == first.scale_reading_g
+    env.close()

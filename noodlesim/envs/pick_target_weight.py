@@ -101,9 +101,9 @@ class PickTargetWeightEnv(gym.Env):
             "camera": self._episode.frame.camera.to_dict(),
         }
 
-    def step(self, action):
-        if self._episode is None:
-            raise RuntimeError("call reset() before step()")
+    def _executed_action(self, action) -> Action:
+        """The action as executed: from [-1, 1] when normalised, clipped into the action space and to the
+        x, y range that keeps the fingers inside the walls at its width."""
         a = np.asarray(action, dtype=np.float64).reshape(4)
         if self.normalized_actions:
             a = self._action_low + 0.5 * (np.clip(a, -1.0, 1.0) + 1.0) * (self._action_high - self._action_low)
@@ -111,7 +111,12 @@ class PickTargetWeightEnv(gym.Env):
         width = float(np.clip(a[2], space.width_min_mm, space.width_max_mm))
         depth = float(np.clip(a[3], space.depth_min_m, space.depth_max_m))
         hx, hy = space.xy_limits_m(self.scene_config.bin, width)
-        executed = Action(float(np.clip(a[0], -hx, hx)), float(np.clip(a[1], -hy, hy)), width, depth)
+        return Action(float(np.clip(a[0], -hx, hx)), float(np.clip(a[1], -hy, hy)), width, depth)
+
+    def step(self, action):
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        executed = self._executed_action(action)
         result = self._episode.run(executed, keep_images=False)
         reward = -abs(result.lifted_mass_g - self.target_g)
         # Wall-clock timings stay out of info (it must be deterministic); see self.last_result.

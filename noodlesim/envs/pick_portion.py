@@ -1,0 +1,101 @@
+"""``noodlesim/PickPortion-v0``: a portion per episode, a grasp per step, the scale in the loop.
+
+The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
+
+- reset(seed, options={"target_g": float, "pile_seed": int}): a pile (made or reused) and an empty tray.
+- observation: {"rgb": (H, W, 3) uint8, "depth": (H, W) float32 m, "target_g": (1,), "scale_g": (1,)}:
+  the top-down view of the pile as it is now, the target and the scale's sum so far (the z-stage load
+  readings: never the strips' true mass).
+- action: Box[x_m, y_m, width_mm, depth_m] (or each in [-1, 1] with ``normalized_actions=True``),
+  clipped as in ``PickTargetWeight-v0``.
+- step: one grasp; the strips held clear go to the tray, the pile resettles. The episode terminates
+  when the scale reads within ``tolerance_g`` of the target or above it, and is truncated at
+  ``max_grasps``; the reward is 0 until then and -|tray mass - target| (g, the true mass) at the end.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from noodlesim.envs.pick_target_weight import PickTargetWeightEnv
+from noodlesim.portion import Portion, PortionConfig
+
+import numpy as np
+from gymnasium import spaces
+
+
+class PickPortionEnv(PickTargetWeightEnv):
+    def __init__(self, *args, tolerance_g: float = 2.0, max_grasps: int = 6, undershoot: float = 0.3, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.portion_defaults = PortionConfig(tolerance_g=tolerance_g, max_grasps=max_grasps, undershoot=undershoot)
+        assert isinstance(self.observation_space, spaces.Dict)
+        obs = dict(self.observation_space.spaces)
+        obs["target_g"] = spaces.Box(0.0, 10_000.0, (1,), dtype=np.float32)
+        obs["scale_g"] = spaces.Box(-10_000.0, 10_000.0, (1,), dtype=np.float32)
+        self.observation_space = spaces.Dict(obs)
+        self.portion: Portion | None = None
+
+    def _obs(self) -> dict:
+        if self.portion is None:  # the parent's reset, before this one makes the portion
+            assert self._episode is not None
+            frame, scale = self._episode.frame, 0.0
+        else:
+            frame, scale = self._frame, self.portion.result_.scale_total_g
+        return {
+            "rgb": frame.rgb.copy(),
+            "depth": frame.depth_m.copy(),
+            "target_g": np.array([self.target_g], dtype=np.float32),
+            "scale_g": np.array([scale], dtype=np.float32),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if self.portion is not None:
+            self.portion.close()
+            self.portion = None
+        _, info = super().reset(seed=seed, options=options)
+        assert self._episode is not None
+        cfg = PortionConfig(
+            target_g=max(self.target_g, 0.1),
+            tolerance_g=min(self.portion_defaults.tolerance_g, max(self.target_g, 0.1)),
+            max_grasps=self.portion_defaults.max_grasps,
+            undershoot=self.portion_defaults.undershoot,
+        )
+        self.portion = Portion(self._episode.snapshot, cfg, self.episode_config, scene=self._piles.scene)
+        self._frame = self._episode.frame
+        return self._obs(), info
+
+    def step(self, action):
+        if self.portion is None:
+            raise RuntimeError("call reset() before step()")
+        if self.portion.done:
+            raise RuntimeError(f"the portion is done ({self.portion.stop}): call reset()")
+        executed = self._executed_action(action)
+        grasp = self.portion.grasp(executed)
+        done = self.portion.done
+        truncated = done and self.portion.stop == "budget"
+        terminated = done and not truncated
+        if not done:
+            self._frame = self.portion.frame
+        result = self.portion.result()
+        reward = -abs(result.tray_mass_g - self.target_g) if done else 0.0
+        info = {
+            "target_g": self.target_g,
+            "scale_reading_g": grasp.scale_reading_g,
+            "scale_total_g": grasp.scale_total_g,
+            "grasps": len(result.grasps),
+            "stop": self.portion.stop,
+            "action": executed.to_dict(),
+            "flagged": grasp.flagged,
+        }
+        if done:
+            info["tray_mass_g"] = result.tray_mass_g
+        return self._obs(), float(reward), terminated, truncated, info
+
+    def render(self):
+        return None if self.portion is None else self._frame.rgb.copy()
+
+    def close(self):
+        if self.portion is not None:
+            self.portion.close()
+            self.portion = None
+        super().close()
