@@ -202,6 +202,9 @@ class TrainConfig:
     weight_decay: float = 1e-4
     val_fraction: float = 0.2
     seed: int = 0
+    # the model initialisation and the sample order (-1: ``seed``); deep-ensemble members differ in it
+    # alone, so that they share the split (learn.ensemble)
+    init_seed: int = -1
     max_steps: int = 0  # stop after this many optimisation steps in total (0: no limit)
     max_samples: int = 0  # use at most this many training samples per epoch (0: all)
     grad_clip: float = 1.0
@@ -214,10 +217,16 @@ class TrainConfig:
         check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
         check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
         check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
+        check_range("train.init_seed", self.init_seed, -1, 2**31 - 1, integer=True)
         check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
         check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
         check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
         check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
+
+    @property
+    def model_seed(self) -> int:
+        """The seed of the model initialisation and the sample order."""
+        return self.seed if self.init_seed < 0 else self.init_seed
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -198,7 +198,7 @@ def _loop(
     summary: dict = {}
     for epoch in range(start_epoch, tcfg.epochs):
         model.train()
-        g = _epoch_generator(tcfg.seed, epoch)
+        g = _epoch_generator(tcfg.model_seed, epoch)
         order = torch.randperm(n_train, generator=g)[:n_epoch]
         t0 = time.perf_counter()
         tot, seen = 0.0, 0
@@ -302,7 +302,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     saved = _prepare_run(run, job.resume)
     tcfg = _train_config(job, saved)
     torch.set_num_threads(tcfg.num_threads)
-    torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
+    torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
     if saved:
         mcfg = AutoencoderConfig.from_dict(saved["model"])
     else:
@@ -465,7 +465,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         inherited = {k: ae_saved["train"][k] for k in ("val_fraction", "seed")}
     tcfg = _train_config(job, saved, inherited)
     torch.set_num_threads(tcfg.num_threads)
-    torch.manual_seed(tcfg.seed)  # model initialisation (a resumed run then restores its RNG state)
+    torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
     samples = load_samples(job.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {job.data} has no usable samples")
@@ -581,6 +581,7 @@ HELP = {
     "weight_decay": "AdamW weight decay",
     "val_fraction": "share of piles held out",
     "seed": "seed of the split by pile, the model initialisation and the sample order",
+    "init_seed": "seed of the model initialisation and the sample order only (-1: --seed)",
     "max_steps": "stop after this many optimisation steps in total (0: no limit)",
     "max_samples": "at most this many training samples per epoch (0: all)",
     "grad_clip": "clip the gradient norm to this (0: no clipping)",

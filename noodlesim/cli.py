@@ -703,8 +703,11 @@ def bench(
     if grasp_policy in LEARNED_POLICIES:
         if run_dir is None:
             raise click.BadParameter(f"the {grasp_policy!r} policy needs an estimator run", param_hint="--run")
-        if not (run_dir / "config.json").is_file():
-            raise click.BadParameter(f"{run_dir} is not a learn.train run (no config.json)", param_hint="--run")
+        if not (run_dir / "config.json").is_file() and not (run_dir / "ensemble.json").is_file():
+            raise click.BadParameter(
+                f"{run_dir} is not a learn.train run (no config.json) nor a learn.ensemble (no ensemble.json)",
+                param_hint="--run",
+            )
     with options_of_config_errors():
         cfg = BenchConfig(
             policy=policy,

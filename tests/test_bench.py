@@ -394,3 +394,41 @@ def test_portioning_figures_on_known_trials():
     g = figures(np.full(4, 20.0), picked, multi)
     assert g["grasps_per_portion"] == 2.0 and g["portion_wall_s"] == pytest.approx(19.75)
     assert figures(np.zeros(0), np.zeros(0), trials.iloc[:0]) == {"n": 0}
+
+
+def test_a_deep_ensemble_shares_its_split_and_drives_the_robust_policy(tmp_path, tiny_run):
+    """learn.ensemble trains 3 members that differ only in --init-seed (same split as the autoencoder's),
+    loads as an EnsembleEstimator, and `bench --policy robust --run ENS` runs on it."""
+    from noodlesim.estimator import EnsembleEstimator, load_weight_estimator
+
+    from learn.ensemble import EnsembleModel, train_ensemble
+
+    root = tiny_run.parent
+    ens = tmp_path / "ens"
+    args = ["--data", str(root / "ds"), "--autoencoder", str(root / "ae"), "--epochs", "1", "--batch-size", "8"]
+    assert train_ensemble(["--out", str(ens), "--members", "3", *args, "--max-steps", "2"]) == 0
+    splits = [json.loads((ens / f"member-{k}" / "split.json").read_text()) for k in range(3)]
+    assert splits[0]["val_piles"] == splits[1]["val_piles"] == splits[2]["val_piles"]
+    seeds = [json.loads((ens / f"member-{k}" / "config.json").read_text())["train"]["init_seed"] for k in range(3)]
+    assert seeds == [0, 1, 2]
+    model = load_weight_estimator(ens)
+    assert isinstance(model, EnsembleModel) and isinstance(model, EnsembleEstimator)
+    rgb = np.zeros((2, 50, 50, 3), np.uint8)
+    codes = model.encode(rgb, np.full((2, 50, 50), 0.45, np.float32))
+    actions = np.array([[40.0, 0.01, 0.0, 0.0], [70.0, 0.03, 0.0, 0.0]], np.float32)
+    means, stds = model.score_members(codes[0:1], actions)
+    assert means.shape == stds.shape == (3, 2) and not np.allclose(means[0], means[1])  # members differ
+    m, s = model.score(codes[0:1], actions)
+    np.testing.assert_allclose(m, means.mean(axis=0), rtol=1e-6)
+    assert (s >= stds.min(axis=0)).all()
+    # a second call resumes: finished members are kept
+    before = (ens / "member-0" / "best.safetensors").read_bytes()
+    assert train_ensemble(["--out", str(ens), "--members", "3", *args, "--max-steps", "2"]) == 0
+    assert (ens / "member-0" / "best.safetensors").read_bytes() == before
+    out = tmp_path / "rob"
+    r = CliRunner().invoke(
+        main, ["bench", "--policy", "robust", "--run", str(ens), "--out", str(out), "--depths", "5,15", *TINY]
+    )
+    assert r.exit_code == 0, r.output
+    df, _ = _check_outputs(out, policy="robust")
+    assert (df["predicted_std_g"] > 0).all() and df["objective"].between(0, 1).all()
