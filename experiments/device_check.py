@@ -59,6 +59,14 @@ def main(argv=None) -> int:
     ap.add_argument("--fixture", type=Path, default=FIXTURE, help="piles and C labels (experiments/warp_fixture.py)")
     ap.add_argument("--device", default=None, help="Warp device (default cuda:0; cpu with --dry-run)")
     ap.add_argument("--worlds", default=None, help="batch sizes, comma-separated (default 64,256,1024; 1 dry)")
+    ap.add_argument(
+        "--select",
+        choices=["first", "light", "heavy"],
+        default=None,
+        help="which stored grasps the agreement runs: all (first, default), 2 light ones per pile (dry run), "
+        "or every heavy one (C >= 25 g: the heavy-grasp bias study)",
+    )
+    ap.add_argument("--no-throughput", action="store_true", help="agreement only (no batches of --worlds)")
     ap.add_argument("--max-s", type=float, default=420.0, help="start no new batch after this many seconds")
     ap.add_argument("--out", type=Path, default=None, help="directory for device_check.json")
     args = ap.parse_args(argv)
@@ -77,7 +85,7 @@ def main(argv=None) -> int:
     # Kernels compile on the first batch of a process: a one-world warm-up, timed apart (not in a
     # dry run, whose timings are not figures: the CPU kernels are cached after the first run anyway).
     report["warmup_s"] = None
-    if not args.dry_run:
+    if not args.dry_run and not args.no_throughput:
         t = time.perf_counter()
         warm = warp_check.throughput(fixture, worlds=1, device=device)
         report["warmup_s"] = time.perf_counter() - t
@@ -87,13 +95,14 @@ def main(argv=None) -> int:
     c_rate = report["c_baseline"]["samples_per_s"]
     print(f"C MuJoCo: {report['c_baseline']['s_per_sample']:.2f} s per grasp (one process)", flush=True)
 
-    piles = [sorted(fixture.piles)[0]] if args.dry_run else None
+    select = args.select or ("light" if args.dry_run else "first")
+    piles = [sorted(fixture.piles)[0]] if args.dry_run and select == "light" else None
     rows = warp_check.agreement_rows(
         fixture,
         device=device,
         piles=piles,
-        per_pile=2 if args.dry_run else None,
-        select="light" if args.dry_run else "first",
+        per_pile=2 if select == "light" else None,
+        select=select,
         progress=lambda p, n, s: print(f"  agreement: pile {p}, {n} worlds in {s:.1f} s", flush=True),
     )
     agree = warp_check.agreement(rows, fixture.strip_mass_g)
@@ -103,7 +112,7 @@ def main(argv=None) -> int:
         print(_fmt_stats(name, agree[name]), flush=True)
 
     report["throughput"], report["skipped_worlds"] = [], []
-    for n in worlds:
+    for n in [] if args.no_throughput else worlds:
         if elapsed() > args.max_s:
             report["skipped_worlds"].append(n)
             print(f"  {n} worlds: skipped (past --max-s {args.max_s:.0f} s)", flush=True)

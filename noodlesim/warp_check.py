@@ -104,7 +104,8 @@ def agreement_rows(
 ) -> list[dict]:
     """Runs stored grasps in Warp, one batch per pile, one world per grasp; returns a row per grasp
     with both labels. ``per_pile`` caps the grasps per pile: its first ones, or (``select='light'``)
-    its lightest non-empty ones by C's label (below :data:`HEAVY_G`). ``progress(pile, n, seconds)`` is
+    its lightest non-empty ones by C's label (below :data:`HEAVY_G`), or (``select='heavy'``) those of
+    :data:`HEAVY_G` or more. ``progress(pile, n, seconds)`` is
     called after each batch."""
     from noodlesim.warp_episodes import WarpEpisodes
 
@@ -114,8 +115,10 @@ def agreement_rows(
         if select == "light":
             grasps = [g for g in grasps if 0 < g.lifted_mass_g < HEAVY_G]
             grasps = sorted(grasps, key=lambda g: (g.lifted_mass_g, g.sample_index))
+        elif select == "heavy":
+            grasps = [g for g in grasps if g.lifted_mass_g >= HEAVY_G]
         elif select != "first":
-            raise ValueError(f"select: 'first' or 'light', got {select!r}")
+            raise ValueError(f"select: 'first', 'light' or 'heavy', got {select!r}")
         grasps = grasps[:per_pile] if per_pile else grasps
         if not grasps:
             continue
