@@ -192,6 +192,11 @@ class EstimatorConfig:
         return _from_dict(cls, {"isolate_code_tokens": False, **values})
 
 
+# crop augmentation while training (learn.augment): none, mirror flips with x/y negated, or flips and
+# 90-degree turns (only without x/y in the action)
+Augment = Literal["none", "flips", "dihedral"]
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. Epoch count, batch, optimiser (AdamW), split (by pile) and seed."""
@@ -205,6 +210,7 @@ class TrainConfig:
     # the model initialisation and the sample order (-1: ``seed``); deep-ensemble members differ in it
     # alone, so that they share the split (learn.ensemble)
     init_seed: int = -1
+    augment: Augment = "none"
     max_steps: int = 0  # stop after this many optimisation steps in total (0: no limit)
     max_samples: int = 0  # use at most this many training samples per epoch (0: all)
     grad_clip: float = 1.0
@@ -218,6 +224,7 @@ class TrainConfig:
         check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
         check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
         check_range("train.init_seed", self.init_seed, -1, 2**31 - 1, integer=True)
+        check_choice("train.augment", self.augment, Augment)
         check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
         check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
         check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)

@@ -45,6 +45,7 @@ import torch
 from tqdm import tqdm
 
 from learn import checkpoint
+from learn.augment import augment_batch
 from learn.config import (
     ESTIMATOR_TRAIN,
     RESUMABLE_TRAIN_FIELDS,
@@ -301,6 +302,8 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     run = Path(job.out)
     saved = _prepare_run(run, job.resume)
     tcfg = _train_config(job, saved)
+    if tcfg.augment != "none":
+        raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
     torch.set_num_threads(tcfg.num_threads)
     torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
     if saved:
@@ -519,11 +522,24 @@ def train_estimator(job: EstimatorJob) -> dict:
         def predict(rows):
             return est(codes[rows], actions[rows])
 
+    if tcfg.augment != "none" and not end_to_end:
+        raise ConfigError(
+            "train.augment", "needs --end-to-end (frozen codes are computed once per crop)", "none without it"
+        )
+    if tcfg.augment == "dihedral" and ecfg.use_xy:
+        raise ConfigError("train.augment", "dihedral turns have no matching x, y: use flips with --use-xy", "flips")
+
+    def train_predict(rows):  # as predict, on an augmented variant of each crop (learn.augment)
+        if tcfg.augment == "none":
+            return predict(rows)
+        rgb, depth, act = augment_batch(ds.rgb[rows], ds.depth[rows], actions[rows], tcfg.augment)
+        return model(rgb, depth, act)
+
     params = [p for p in model.parameters() if p.requires_grad]
 
     def step_fn(idx):
         rows = tr_t[idx]
-        mean, std = predict(rows)
+        mean, std = train_predict(rows)
         nll = gaussian_nll(labels[rows], mean, std).mean()
         return nll, {"mae_g": float((mean.detach() - labels[rows]).abs().mean())}
 
@@ -582,6 +598,7 @@ HELP = {
     "val_fraction": "share of piles held out",
     "seed": "seed of the split by pile, the model initialisation and the sample order",
     "init_seed": "seed of the model initialisation and the sample order only (-1: --seed)",
+    "augment": "crop augmentation (learn.augment): none, flips (x/y mirrored too) or dihedral (no --use-xy); end to end only",
     "max_steps": "stop after this many optimisation steps in total (0: no limit)",
     "max_samples": "at most this many training samples per epoch (0: all)",
     "grad_clip": "clip the gradient norm to this (0: no clipping)",
