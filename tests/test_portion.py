@@ -3,6 +3,7 @@ pile with a fixed-action stub policy (seconds); and `noodlesim bench --policy po
 
 import dataclasses
 import json
+import shutil
 
 from noodlesim import snapshot
 from noodlesim.action import Action
@@ -117,12 +118,14 @@ def test_a_resumed_portion_benchmark_equals_an_uninterrupted_one(tmp_path):
     from click.testing import CliRunner
 
     args = ["bench", "--policy", "portion", "--portion-inner", "random", "--strips", "20", "--targets", "10,20"]
-    args += ["--trials", "2", "--no-progress"]
+    args += ["--trials", "1", "--no-progress"]
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert CliRunner().invoke(main, [*args, "--out", str(full)]).exit_code == 0
-    assert CliRunner().invoke(main, [*args, "--out", str(cut)]).exit_code == 0
-    (cut / "trials" / "T20-K00001.json").unlink()  # as if stopped before this portion
-    (cut / "trials" / "T10-K00001.json").unlink()
+    # as if stopped before the second portion on the pile: only the first target's trial is there
+    shutil.copytree(full / "piles", cut / "piles")
+    (cut / "trials").mkdir()
+    shutil.copy(full / "trials" / "T10-K00000.json", cut / "trials")
+    shutil.copy(full / "config.json", cut / "config.json")
     res = CliRunner().invoke(main, [*args, "--out", str(cut), "--resume"])
     assert res.exit_code == 0, res.output
     wall = {"decision_wall_s", "episode_wall_s", "portion_wall_s"}
