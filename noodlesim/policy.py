@@ -187,6 +187,15 @@ def crop_codes(estimator: WeightEstimator, frame, positions: np.ndarray, camera:
     return estimator.encode(rgb, np.ascontiguousarray(crops[..., 3]))
 
 
+def grid_positions(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate grid's (x, y) positions in grid order (P, 2), and each one's rows
+    ``grid[starts[i] : ends[i]]`` (the grid lists a position's candidates together)."""
+    positions, starts = np.unique(grid[:, :2], axis=0, return_index=True)
+    order = np.argsort(starts)
+    positions, starts = positions[order], starts[order]
+    return positions, starts, np.append(starts[1:], len(grid))
+
+
 class LikelihoodPolicy:
     """The paper's policy: the grid candidate with the highest Gaussian log-density of the target."""
 
@@ -224,11 +233,7 @@ class LikelihoodPolicy:
     def score_grid(self, frame, context: PolicyContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(grid (N, 4), mean_g (N,), std_g (N,)): every candidate scored, one encode per position."""
         grid = self.grid(context)
-        xy = grid[:, :2]
-        positions, starts = np.unique(xy, axis=0, return_index=True)
-        order = np.argsort(starts)
-        positions, starts = positions[order], starts[order]
-        ends = np.append(starts[1:], len(grid))
+        positions, starts, ends = grid_positions(grid)
         codes = crop_codes(self.estimator, frame, positions, context.camera)
         mean = np.empty(len(grid))
         std = np.empty(len(grid))
@@ -343,10 +348,7 @@ class RobustPolicy(LikelihoodPolicy):
         from noodlesim.estimator import EnsembleEstimator, SupportAware
 
         grid = self.grid(context)
-        positions, starts = np.unique(grid[:, :2], axis=0, return_index=True)
-        order = np.argsort(starts)
-        positions, starts = positions[order], starts[order]
-        ends = np.append(starts[1:], len(grid))
+        positions, starts, ends = grid_positions(grid)
         codes = crop_codes(self.estimator, frame, positions, context.camera)
         cols = [WIDTH, DEPTH, X, Y]
         means, stds, weight = [], [], np.ones(len(grid))
