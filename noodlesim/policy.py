@@ -313,7 +313,7 @@ def mixture_tolerance_probability(
 ROBUST_SUPPORT_SCALE = 1.0  # support_distance at which a candidate's probability is discounted by e^-1/2
 
 
-class RobustPolicy(LikelihoodPolicy):
+class RobustPolicy(ToleranceLikelihoodPolicy):
     """Ours, against the optimiser's curse: the paper's argmax over 18,810 candidates picks the ones the
     estimator over-predicts most (on 0.2 data the chosen grasps lifted 2-11 g less than predicted).
 
@@ -335,10 +335,9 @@ class RobustPolicy(LikelihoodPolicy):
         rel: float = TOLERANCE_REL,
         support_scale: float = ROBUST_SUPPORT_SCALE,
     ):
-        super().__init__(estimator, depths_m, xy_step_m, width_step_mm)
+        super().__init__(estimator, depths_m, xy_step_m, width_step_mm, rel)
         if not support_scale > 0:
             raise PolicyError(f"support_scale: must be > 0, got {support_scale!r}")
-        self.rel = rel
         self.support_scale = support_scale
         self._members: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (M, N) means, stds; (N,) weights
 
@@ -373,12 +372,6 @@ class RobustPolicy(LikelihoodPolicy):
         assert self._members is not None  # set by score_grid, which choose calls first
         mm, ss, weight = self._members
         return mixture_tolerance_probability(target_g, mm, ss, self.rel) * weight
-
-    def _argmax(self, target_g, obj, mean, std) -> int:
-        obj = np.where(np.isfinite(obj), obj, -np.inf)
-        if not np.max(obj) > 0:  # every probability underflowed: the mixture's likelihood decides
-            return super()._argmax(target_g, gaussian_logpdf(target_g, mean, std), mean, std)
-        return int(np.argmax(obj))
 
 
 OracleSearch = Literal["adaptive", "random"]
