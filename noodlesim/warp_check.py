@@ -238,3 +238,83 @@ def c_baseline(fixture: Fixture, pile: int | None = None, grasps: int = 1) -> di
             ep.run(g.action, keep_images=False)
         s = (time.perf_counter() - t) / len(todo)
     return {"pile": p, "grasps": len(todo), "s_per_sample": s, "samples_per_s": 1.0 / s}
+
+
+def _contact_keys(flex: np.ndarray, elem: np.ndarray, geom: np.ndarray) -> list[tuple]:
+    """One key per contact: its two sides, each (flex id, element id) or (-1, geom id), sorted."""
+    keys = []
+    for f, e, g in zip(flex, elem, geom, strict=True):
+        a = (int(f[0]), int(e[0])) if f[0] >= 0 else (-1, int(g[0]))
+        b = (int(f[1]), int(e[1])) if f[1] >= 0 else (-1, int(g[1]))
+        keys.append(tuple(sorted((a, b))))
+    return keys
+
+
+def rest_contacts(
+    snap: snapshot_mod.Snapshot, device: str | None = None, flex_dedup_m: float = 0.0, config=None
+) -> dict:
+    """The contacts of a pile at rest (its restored state, one forward pass with the episode's
+    options) in C MuJoCo and in MuJoCo Warp, compared pair by pair: the minimal reproduction of the
+    heavy-grasp bias of issue 18. ``flex_dedup_m`` is MuJoCo Warp's flex-contact merge distance (0:
+    :class:`noodlesim.warp_episodes.WarpEpisodes`' default; 0.001: MuJoCo Warp 4.0.0's own).
+
+    Returns counts (``c``, ``warp``), the element pairs in contact in only one of them, the contacts
+    of element pairs C has more of, and ``max_pos_mismatch_m``: the largest distance from a Warp
+    contact to the nearest C contact of the same element pair (0 when Warp's are a subset of C's)."""
+    from noodlesim.episode import Episode, EpisodeConfig, grasp_solver_options
+    from noodlesim.warp_episodes import flex_dedup, import_warp
+
+    import mujoco
+
+    wp, mjw = import_warp()
+    if device is not None:
+        wp.set_device(device)
+    cfg = config or EpisodeConfig()
+    with Episode(snap, cfg) as ep:
+        m = ep.scene.model
+        d = mujoco.MjData(m)
+        mujoco.mj_copyData(d, m, ep.start_data)
+        with grasp_solver_options(m, cfg):
+            mujoco.mj_forward(m, d)
+            mw = mjw.put_model(m)
+        nc = d.ncon
+        cc = d.contact
+        c_active = cc.efc_address[:nc] >= 0
+        c_keys = _contact_keys(cc.flex[:nc][c_active], cc.elem[:nc][c_active], cc.geom[:nc][c_active])
+        c_pos = cc.pos[:nc][c_active]
+        dw = mjw.put_data(m, d, nworld=1, nconmax=max(4 * nc, 64), njmax=max(16 * nc, 64))
+        with flex_dedup(mjw, flex_dedup_m):
+            mjw.forward(mw, dw)
+        wp.synchronize()
+    n = int(dw.nacon.numpy()[0])
+    wc = dw.contact
+    keep = ((wc.type.numpy()[:n] & 1) != 0) & (wc.efc_address.numpy()[:n, 0] >= 0)
+    w_keys = _contact_keys(wc.flex.numpy()[:n][keep], wc.elem.numpy()[:n][keep], wc.geom.numpy()[:n][keep])
+    w_pos = wc.pos.numpy()[:n][keep]
+    by_c: dict[tuple, list[int]] = {}
+    by_w: dict[tuple, list[int]] = {}
+    for i, k in enumerate(c_keys):
+        by_c.setdefault(k, []).append(i)
+    for i, k in enumerate(w_keys):
+        by_w.setdefault(k, []).append(i)
+    mismatch = 0.0
+    for k, iw in by_w.items():
+        ic = by_c.get(k)
+        if not ic:
+            mismatch = float("inf")
+            continue
+        dist = np.linalg.norm(w_pos[iw][:, None] - c_pos[ic][None], axis=2)
+        mismatch = max(mismatch, float(dist.min(axis=1).max()))
+    strip_strip = sum(1 for k in c_keys if k[0][0] >= 0 and k[1][0] >= 0)
+    return {
+        "flex_dedup_m": flex_dedup_m,
+        "c": len(c_keys),
+        "warp": len(w_keys),
+        "c_strip_strip": strip_strip,
+        "warp_strip_strip": sum(1 for k in w_keys if k[0][0] >= 0 and k[1][0] >= 0),
+        "elem_pairs_only_c": sum(1 for k in by_c if k not in by_w),
+        "elem_pairs_only_warp": sum(1 for k in by_w if k not in by_c),
+        "elem_pairs_c_more": sum(1 for k, ic in by_c.items() if k in by_w and len(ic) > len(by_w[k])),
+        "elem_pairs_warp_more": sum(1 for k, iw in by_w.items() if k in by_c and len(iw) > len(by_c[k])),
+        "max_pos_mismatch_m": mismatch,
+    }

@@ -19,10 +19,18 @@ Needs the optional packages ``mujoco-warp`` and ``warp-lang`` (``pip install -e 
 is flagged when its contact or constraint buffers overflowed (``warp_overflow`` with Warp's bitmask;
 reaching the solver's iteration limit is not flagged, as in C MuJoCo),
 when its state is not finite, or by the same plausibility checks as the C episodes.
+
+Flex contacts as C makes them: MuJoCo Warp 4.0.0 merges the candidate contacts of one flex pair that
+lie within 1 mm of each other (``collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE``, keeping the deepest),
+which C MuJoCo does not do. On a resting scene-0.3 pile that drops 22% of the contacts (2,019 of C's
+2,583: every one Warp keeps is one of C's to 1e-8 m), mostly strip-strip, and grasps lift ~10% less
+(issue 18; ``experiments/warp_contacts.py``). ``WarpEpisodes`` sets that tolerance to
+``flex_dedup_m`` (0 by default: every contact C makes, exactly) while it steps.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 from noodlesim import snapshot as snapshot_mod
@@ -32,12 +40,15 @@ from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, grasp_solve
 import mujoco
 import numpy as np
 
+# The MuJoCo Warp release whose private flex-contact deduplication constant WarpEpisodes overrides.
+FLEX_DEDUP_VERSIONS = ("4.0.0",)
+
 
 class WarpUnavailable(RuntimeError):
     """mujoco_warp / warp are not installed, or the requested device does not exist."""
 
 
-def _import_warp():
+def import_warp():
     try:
         import mujoco_warp as mjw
         import warp as wp
@@ -50,8 +61,9 @@ class WarpEpisodes:
     """Runs batches of grasp episodes on one pile snapshot in MuJoCo Warp.
 
     ``contacts_per_world`` and ``constraints_per_world`` size Warp's fixed buffers (the default pile has
-    ~2,700 contacts at rest and up to ~4,100 during a grasp, 11-17k constraint rows); a world that
-    overflows them is flagged, never silently truncated."""
+    ~2,600 contacts at rest and up to ~5,700 during a grasp, 10-24k constraint rows); a world that
+    overflows them is flagged, never silently truncated. ``flex_dedup_m``: the distance (m) within
+    which MuJoCo Warp merges one flex pair's contact candidates (0: none merged, as C MuJoCo)."""
 
     def __init__(
         self,
@@ -61,8 +73,9 @@ class WarpEpisodes:
         contacts_per_world: int = 24_000,
         constraints_per_world: int = 32_000,
         nnz_per_constraint: int = 48,
+        flex_dedup_m: float = 0.0,
     ):
-        self.wp, self.mjw = _import_warp()
+        self.wp, self.mjw = import_warp()
         self.config = config or EpisodeConfig()
         if self.config.fidelity != "full":
             raise ValueError(
@@ -81,6 +94,11 @@ class WarpEpisodes:
         self.contacts_per_world = int(contacts_per_world)
         self.constraints_per_world = int(constraints_per_world)
         self.nnz_per_constraint = int(nnz_per_constraint)
+        if not 0.0 <= flex_dedup_m <= 0.01:
+            raise ValueError(f"flex_dedup_m: must be in [0, 0.01] m, got {flex_dedup_m!r}")
+        self.flex_dedup_m = float(flex_dedup_m)
+        with flex_dedup(self.mjw, self.flex_dedup_m):  # refuses a release whose constant is not known
+            pass
         with grasp_solver_options(self.episode.scene.model, self.config) as m:
             self.model = self.mjw.put_model(m)
         self.model.opt.warn_overflow = 0  # overflows are read per world and flagged instead of printed
@@ -98,9 +116,12 @@ class WarpEpisodes:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def run(self, actions: list[Action], keep_images: bool = False) -> list[EpisodeResult]:
+    def run(self, actions: list[Action], keep_images: bool = False, probe=None) -> list[EpisodeResult]:
         """One world per action; returns their results in order. ``wall_time_s`` of each result is the
-        batch's wall time divided by the number of worlds (the cost per sample)."""
+        batch's wall time divided by the number of worlds (the cost per sample).
+
+        ``probe(k, data)``, when given, is called after every step ``k`` (0-based) with Warp's batched
+        data (diagnostics only: ``experiments/warp_contacts.py`` counts contacts with it)."""
         wp, mjw = self.wp, self.mjw
         ep = self.episode
         scene = ep.scene
@@ -144,27 +165,30 @@ class WarpEpisodes:
         iz, iw = act["stage_z"], act["width"]
 
         t_sim = time.perf_counter()
-        for k in range(horizon):
-            ctrl[:, iz], ctrl[:, iw] = ctrl_z[k], ctrl_w[k]
-            dw.ctrl.assign(ctrl)
-            mjw.step(self.model, dw)
-            if measure[k].any():
-                f = dw.actuator_force.numpy()[:, iz]
-                for w in np.flatnonzero(measure[k]):
-                    forces[w].append(float(f[w]))
-            done = np.flatnonzero(steps == k + 1)
-            if done.size:
-                qpos, qvel = dw.qpos.numpy(), dw.qvel.numpy()
-                length, overflow = dw.actuator_length.numpy(), dw.overflow.numpy()
-                time_w = dw.time.numpy()
-                for w in done:
-                    end_state[w] = (
-                        qpos[w].copy(),
-                        qvel[w].copy(),
-                        length[w].copy(),
-                        int(overflow[w]),
-                        float(time_w[w]),
-                    )
+        with flex_dedup(mjw, self.flex_dedup_m):
+            for k in range(horizon):
+                ctrl[:, iz], ctrl[:, iw] = ctrl_z[k], ctrl_w[k]
+                dw.ctrl.assign(ctrl)
+                mjw.step(self.model, dw)
+                if probe is not None:
+                    probe(k, dw)
+                if measure[k].any():
+                    f = dw.actuator_force.numpy()[:, iz]
+                    for w in np.flatnonzero(measure[k]):
+                        forces[w].append(float(f[w]))
+                done = np.flatnonzero(steps == k + 1)
+                if done.size:
+                    qpos, qvel = dw.qpos.numpy(), dw.qvel.numpy()
+                    length, overflow = dw.actuator_length.numpy(), dw.overflow.numpy()
+                    time_w = dw.time.numpy()
+                    for w in done:
+                        end_state[w] = (
+                            qpos[w].copy(),
+                            qvel[w].copy(),
+                            length[w].copy(),
+                            int(overflow[w]),
+                            float(time_w[w]),
+                        )
         wp.synchronize()
         sim_s = time.perf_counter() - t_sim
 
@@ -198,10 +222,31 @@ class WarpEpisodes:
         return results
 
 
+@contextlib.contextmanager
+def flex_dedup(mjw, tolerance_m: float):
+    """MuJoCo Warp's flex-contact merge distance set to ``tolerance_m`` while the block runs (its own
+    again afterwards). Refuses a MuJoCo Warp release other than :data:`FLEX_DEDUP_VERSIONS`: the
+    constant is private, and a release that renames or removes it must be checked again against C."""
+    from mujoco_warp._src import collision_flex
+
+    version = getattr(mjw, "__version__", "unknown")
+    if version not in FLEX_DEDUP_VERSIONS or not hasattr(collision_flex, "_FLEX_CONTACT_DEDUP_TOLERANCE"):
+        raise WarpUnavailable(
+            f"mujoco_warp {version}: WarpEpisodes sets the flex-contact deduplication of releases "
+            f"{', '.join(FLEX_DEDUP_VERSIONS)} only (check experiments/warp_contacts.py against C, then add it)"
+        )
+    saved = collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE
+    collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE = float(tolerance_m)
+    try:
+        yield
+    finally:
+        collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE = saved
+
+
 def warp_available() -> bool:
     """True when mujoco_warp and warp import."""
     try:
-        _import_warp()
+        import_warp()
     except WarpUnavailable:
         return False
     return True
