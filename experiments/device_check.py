@@ -67,6 +67,13 @@ def main(argv=None) -> int:
         "or every heavy one (C >= 25 g: the heavy-grasp bias study)",
     )
     ap.add_argument("--no-throughput", action="store_true", help="agreement only (no batches of --worlds)")
+    ap.add_argument(
+        "--c-shift-mm",
+        default=None,
+        help="also rerun the selected grasps in C MuJoCo moved in x by these offsets (mm, comma-separated, "
+        "e.g. 0.1,-0.1): C's own spread, the floor of Warp's mean |diff|",
+    )
+    ap.add_argument("--no-warp", action="store_true", help="skip the Warp agreement (with --c-shift-mm: C only)")
     ap.add_argument("--max-s", type=float, default=420.0, help="start no new batch after this many seconds")
     ap.add_argument("--out", type=Path, default=None, help="directory for device_check.json")
     args = ap.parse_args(argv)
@@ -97,19 +104,39 @@ def main(argv=None) -> int:
 
     select = args.select or ("light" if args.dry_run else "first")
     piles = [sorted(fixture.piles)[0]] if args.dry_run and select == "light" else None
-    rows = warp_check.agreement_rows(
-        fixture,
-        device=device,
-        piles=piles,
-        per_pile=2 if select == "light" else None,
-        select=select,
-        progress=lambda p, n, s: print(f"  agreement: pile {p}, {n} worlds in {s:.1f} s", flush=True),
-    )
-    agree = warp_check.agreement(rows, fixture.strip_mass_g)
-    report["agreement"], report["agreement_rows"] = agree, rows
-    print(f"Warp vs C on {agree['grasps']} stored grasps ({agree['flagged']} flagged):", flush=True)
-    for name in ("all", "light", "heavy"):
-        print(_fmt_stats(name, agree[name]), flush=True)
+    if args.c_shift_mm:
+        offsets = tuple(float(v) for v in args.c_shift_mm.split(",") if v.strip())
+        shift = warp_check.c_shift_rows(
+            fixture,
+            offsets,
+            select,
+            per_pile=2 if select == "light" else None,
+            progress=lambda p, n, s: print(f"  C shifted: pile {p}, {n} grasps in {s:.1f} s", flush=True),
+        )
+        spread = warp_check.shift_spread(shift, fixture.strip_mass_g)
+        report["c_shift"], report["c_shift_rows"] = spread, shift
+        a = spread["all"]
+        print(
+            f"C MuJoCo moved by {args.c_shift_mm} mm ({select} grasps, n={a.get('n', 0)}, {spread['flagged']} flagged): "
+            f"mean |diff| {a.get('mean_abs_diff_g', float('nan')):.2f} g, bias {a.get('bias_g', float('nan')):+.2f} g, "
+            f"within one strip {100 * a.get('within_one_strip', float('nan')):.0f}%",
+            flush=True,
+        )
+    agree = {"flagged": 0, "light": {}}
+    if not args.no_warp:
+        rows = warp_check.agreement_rows(
+            fixture,
+            device=device,
+            piles=piles,
+            per_pile=2 if select == "light" else None,
+            select=select,
+            progress=lambda p, n, s: print(f"  agreement: pile {p}, {n} worlds in {s:.1f} s", flush=True),
+        )
+        agree = warp_check.agreement(rows, fixture.strip_mass_g)
+        report["agreement"], report["agreement_rows"] = agree, rows
+        print(f"Warp vs C on {agree['grasps']} stored grasps ({agree['flagged']} flagged):", flush=True)
+        for name in ("all", "light", "heavy"):
+            print(_fmt_stats(name, agree[name]), flush=True)
 
     report["throughput"], report["skipped_worlds"] = [], []
     for n in [] if args.no_throughput else worlds:

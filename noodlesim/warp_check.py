@@ -111,15 +111,7 @@ def agreement_rows(
 
     rows = []
     for p in piles if piles is not None else sorted(fixture.piles):
-        grasps = fixture.of_pile(p)
-        if select == "light":
-            grasps = [g for g in grasps if 0 < g.lifted_mass_g < HEAVY_G]
-            grasps = sorted(grasps, key=lambda g: (g.lifted_mass_g, g.sample_index))
-        elif select == "heavy":
-            grasps = [g for g in grasps if g.lifted_mass_g >= HEAVY_G]
-        elif select != "first":
-            raise ValueError(f"select: 'first', 'light' or 'heavy', got {select!r}")
-        grasps = grasps[:per_pile] if per_pile else grasps
+        grasps = select_grasps(fixture, p, select, per_pile)
         if not grasps:
             continue
         t = time.perf_counter()
@@ -143,6 +135,83 @@ def agreement_rows(
                 }
             )
     return rows
+
+
+def select_grasps(fixture: Fixture, pile: int, select: str = "first", per_pile: int | None = None) -> list[StoredGrasp]:
+    """The stored grasps of ``pile`` that a study runs: all (``first``), the lightest non-empty ones
+    (``light``: C below :data:`HEAVY_G`, lightest first) or the heavy ones (``heavy``: :data:`HEAVY_G`
+    or more), at most ``per_pile``."""
+    grasps = fixture.of_pile(pile)
+    if select == "light":
+        grasps = [g for g in grasps if 0 < g.lifted_mass_g < HEAVY_G]
+        grasps = sorted(grasps, key=lambda g: (g.lifted_mass_g, g.sample_index))
+    elif select == "heavy":
+        grasps = [g for g in grasps if g.lifted_mass_g >= HEAVY_G]
+    elif select != "first":
+        raise ValueError(f"select: 'first', 'light' or 'heavy', got {select!r}")
+    return grasps[:per_pile] if per_pile else grasps
+
+
+def c_shift_rows(
+    fixture: Fixture,
+    offsets_mm: tuple[float, ...] = (0.1, -0.1),
+    select: str = "heavy",
+    per_pile: int | None = None,
+    progress=None,
+) -> list[dict]:
+    """C MuJoCo's own spread, the floor any other simulator is judged against: each selected stored
+    grasp rerun in C with its x moved by each offset (mm), one row per grasp and offset with the
+    stored and the moved label. ``progress(pile, n, seconds)`` is called after each pile."""
+    from dataclasses import replace
+
+    from noodlesim.episode import Episode
+
+    rows = []
+    for p in sorted(fixture.piles):
+        grasps = select_grasps(fixture, p, select, per_pile)
+        if not grasps:
+            continue
+        t = time.perf_counter()
+        with Episode(fixture.piles[p]) as ep:
+            for g in grasps:
+                for dx in offsets_mm:
+                    r = ep.run(replace(g.action, x_m=g.action.x_m + 1e-3 * dx), keep_images=False)
+                    rows.append(
+                        {
+                            "pile": p,
+                            "sample_index": g.sample_index,
+                            "dx_mm": dx,
+                            "c_lifted_mass_g": g.lifted_mass_g,
+                            "moved_lifted_mass_g": float(r.lifted_mass_g),
+                            "moved_flagged": bool(r.flagged),
+                        }
+                    )
+        if progress:
+            progress(p, len(grasps), time.perf_counter() - t)
+    return rows
+
+
+def shift_spread(rows: list[dict], strip_mass_g: float) -> dict:
+    """C's spread over :func:`c_shift_rows` (unflagged rows): mean |moved - stored| (g), its bias and
+    the share within one strip, pooled over the offsets and per offset."""
+
+    def stats(rs: list[dict]) -> dict:
+        d = np.array([r["moved_lifted_mass_g"] - r["c_lifted_mass_g"] for r in rs], dtype=float)
+        if not d.size:
+            return {"n": 0}
+        return {
+            "n": int(d.size),
+            "mean_abs_diff_g": float(np.abs(d).mean()),
+            "bias_g": float(d.mean()),
+            "within_one_strip": float(np.mean(np.abs(d) <= strip_mass_g + 1e-6)),
+        }
+
+    ok = [r for r in rows if not r["moved_flagged"]]
+    return {
+        "all": stats(ok),
+        "flagged": len(rows) - len(ok),
+        "per_offset": {str(dx): stats([r for r in ok if r["dx_mm"] == dx]) for dx in sorted({r["dx_mm"] for r in ok})},
+    }
 
 
 def _class_stats(c: np.ndarray, w: np.ndarray, strip_mass_g: float) -> dict:

@@ -71,3 +71,42 @@ def test_warp_labels_of_the_fixture_light_grasps_are_within_one_strip_of_c():
     for r in rows:
         assert not r["warp_flagged"], r["warp_warnings"]
         assert abs(r["warp_lifted_mass_g"] - r["c_lifted_mass_g"]) <= f.strip_mass_g + 1e-6, r
+
+
+@pytest.mark.skipif(not warp_available(), reason="optional extra .[warp] not installed")
+def test_warp_makes_the_resting_contacts_c_makes():
+    """The heavy-grasp bias of issue 18 at its root: MuJoCo Warp 4.0.0 merges one flex pair's contact
+    candidates within 1 mm of each other, C MuJoCo keeps them all. With WarpEpisodes' setting (no
+    merging) a resting 150-strip pile has C's contacts, point for point (float32: < 0.01 mm); with
+    Warp's own 1 mm it loses more than 15% of them, all strip-strip or strip-bin ones C has."""
+    f = warp_check.load_fixture(FIXTURE)
+    same = warp_check.rest_contacts(f.piles[1], device="cpu")
+    assert abs(same["warp"] - same["c"]) <= 2 and same["c"] > 2000, same
+    assert same["elem_pairs_only_c"] == 0 and same["elem_pairs_only_warp"] == 0, same
+    assert same["elem_pairs_warp_more"] == 0 and same["max_pos_mismatch_m"] < 1e-5, same
+    merged = warp_check.rest_contacts(f.piles[1], device="cpu", flex_dedup_m=1e-3)
+    assert merged["c"] == same["c"] and merged["warp"] < 0.85 * merged["c"], merged
+    assert merged["elem_pairs_only_c"] > 0 and merged["elem_pairs_only_warp"] == 0, merged
+    assert merged["max_pos_mismatch_m"] < 1e-5, merged  # the points Warp keeps are C's
+
+
+def test_c_shift_spread_pools_offsets_and_leaves_flagged_rows_out():
+    rows = [
+        {"dx_mm": 0.1, "c_lifted_mass_g": 27.6, "moved_lifted_mass_g": 30.36, "moved_flagged": False},
+        {"dx_mm": -0.1, "c_lifted_mass_g": 27.6, "moved_lifted_mass_g": 27.6, "moved_flagged": False},
+        {"dx_mm": -0.1, "c_lifted_mass_g": 55.2, "moved_lifted_mass_g": 46.92, "moved_flagged": False},
+        {"dx_mm": 0.1, "c_lifted_mass_g": 55.2, "moved_lifted_mass_g": 0.0, "moved_flagged": True},
+    ]
+    s = warp_check.shift_spread(rows, strip_mass_g=2.76)
+    assert s["flagged"] == 1 and s["all"]["n"] == 3
+    assert s["all"]["mean_abs_diff_g"] == pytest.approx((2.76 + 0 + 8.28) / 3)
+    assert s["all"]["within_one_strip"] == pytest.approx(2 / 3)
+    assert s["per_offset"]["0.1"]["n"] == 1 and s["per_offset"]["-0.1"]["bias_g"] == pytest.approx(-8.28 / 2)
+
+
+def test_select_grasps_refuses_an_unknown_selection():
+    f = warp_check.load_fixture(FIXTURE)
+    heavy = warp_check.select_grasps(f, 1, "heavy")
+    assert heavy and all(g.lifted_mass_g >= warp_check.HEAVY_G for g in heavy)
+    with pytest.raises(ValueError, match="select"):
+        warp_check.select_grasps(f, 1, "heaviest")

@@ -110,3 +110,22 @@ def test_a_world_that_overflows_its_contact_buffer_is_flagged(pile20):
     with WarpEpisodes(snap, device="cpu", contacts_per_world=rest.ncon + 4) as small:
         (r,) = small.run([Action(x_m=x, y_m=y, width_mm=70.0, depth_m=0.02)])
     assert r.flagged and "warp_overflow" in r.warnings, r.warnings
+
+
+def test_the_flex_contact_merge_distance_is_checked_and_restored(pile20, monkeypatch):
+    """WarpEpisodes overrides a private constant of MuJoCo Warp: only for the release it was checked
+    on, restored after each run, and a distance outside [0, 10 mm] is refused by name."""
+    from noodlesim.warp_episodes import WarpEpisodes, WarpUnavailable, flex_dedup
+
+    import mujoco_warp
+    from mujoco_warp._src import collision_flex
+
+    own = collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE
+    with flex_dedup(mujoco_warp, 0.0):
+        assert collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE == 0.0
+    assert collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE == own
+    with pytest.raises(ValueError, match="flex_dedup_m"):
+        WarpEpisodes(pile20[0], device="cpu", flex_dedup_m=-1e-3)
+    monkeypatch.setattr(mujoco_warp, "__version__", "9.9.9")
+    with pytest.raises(WarpUnavailable, match="9.9.9"):
+        WarpEpisodes(pile20[0], device="cpu")
