@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 from noodlesim.config import CameraConfig, ConfigError, check_choice, check_range, literal_values
 
-from learn.normalize import DEFAULT_RANGES
+from learn.normalize import DEFAULT_RANGES, N_DEPTH_STATS
 
 AutoencoderPreset = Literal["fast", "paper"]
 PRESETS = literal_values(AutoencoderPreset)
@@ -119,6 +119,11 @@ class EstimatorConfig:
     with the ranges below) goes through a 2-layer MLP. Mean and std are read out of the action token;
     std = softplus(.) * label_scale_g + ``std_floor_g``. ``label_mean_g``/``label_scale_g`` standardise
     the target and are set from the training labels.
+
+    ``depth_token`` adds one more code-side token: the crop's 7 depth statistics
+    (:func:`learn.normalize.depth_stats`, metric), standardised with the training samples' mean and std
+    and projected by a 2-layer MLP. The estimator's input is then the code followed by those statistics,
+    (B, ``input_dim``) = (B, code_dim + 7) (:func:`learn.models.estimator_input`).
     """
 
     code_dim: int = 1024
@@ -133,6 +138,9 @@ class EstimatorConfig:
     # depend on the action, so Estimator.score computes them once per crop and runs only the action
     # token per candidate. False: a plain, unmasked encoder (score runs the full forward per action).
     isolate_code_tokens: bool = True
+    # One more code-side token from the crop's depth statistics (absolute level and spread, which the
+    # crop's depth normalisation drops). A run saved before the field existed loads without it.
+    depth_token: bool = False
     std_floor_g: float = 0.05
     label_mean_g: float = 0.0
     label_scale_g: float = 1.0
@@ -161,14 +169,11 @@ class EstimatorConfig:
             raise ConfigError("estimator.n_heads", f"must divide d_model {self.d_model}, got {self.n_heads}")
         check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
         check_range("estimator.dropout", self.dropout, 0.0, 0.9)
-        if not isinstance(self.use_xy, bool):
-            raise ConfigError("estimator.use_xy", f"must be true or false, got {self.use_xy!r}", "true or false")
-        if not isinstance(self.isolate_code_tokens, bool):
-            raise ConfigError(
-                "estimator.isolate_code_tokens",
-                f"must be true or false, got {self.isolate_code_tokens!r}",
-                "true or false",
-            )
+        for name in ("use_xy", "isolate_code_tokens", "depth_token"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"estimator.{name}", f"must be true or false, got {getattr(self, name)!r}", "true or false"
+                )
         check_range("estimator.std_floor_g", self.std_floor_g, 1e-6, 100.0)
         check_range("estimator.label_mean_g", self.label_mean_g, -1e4, 1e4)
         check_range("estimator.label_scale_g", self.label_scale_g, 1e-6, 1e4)
@@ -182,6 +187,11 @@ class EstimatorConfig:
     @property
     def action_dim(self) -> int:
         return 4 if self.use_xy else 2
+
+    @property
+    def input_dim(self) -> int:
+        """Width of the estimator's input: the code, then the depth statistics with ``depth_token``."""
+        return self.code_dim + (N_DEPTH_STATS if self.depth_token else 0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -303,7 +313,8 @@ class EstimatorJob(TrainingJob):
     directory; its ``autoencoder_checkpoint``), frozen, or trained through the encoder too
     (``end_to_end``; without an autoencoder run, from a fresh ``preset`` encoder, "fast" if None).
     ``preset``, when given, must be the autoencoder run's. ``use_xy`` adds the grasp's x, y to the
-    action token. A resumed run keeps its saved autoencoder, mode and model."""
+    action token; ``depth_token`` adds the crop's depth statistics as a token. A resumed run keeps its
+    saved autoencoder, mode and model."""
 
     train: TrainConfig = ESTIMATOR_TRAIN
     autoencoder: str | None = None
@@ -311,6 +322,7 @@ class EstimatorJob(TrainingJob):
     preset: AutoencoderPreset | None = None
     end_to_end: bool = False
     use_xy: bool = False
+    depth_token: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -321,6 +333,6 @@ class EstimatorJob(TrainingJob):
         check_choice("autoencoder_checkpoint", self.autoencoder_checkpoint, Checkpoint)
         if self.preset is not None:
             check_choice("preset", self.preset, AutoencoderPreset)
-        for name in ("end_to_end", "use_xy"):
+        for name in ("end_to_end", "use_xy", "depth_token"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}", "true or false")

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from learn.data import DatasetError, Samples, load_samples
+from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
 from learn.runs import RunError, load_estimator, read_run_config
 from learn.train import gaussian_metrics
@@ -51,10 +52,12 @@ def features(s: Samples) -> np.ndarray:
 def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
     ms, ss = [], []
     for k in range(0, len(s), batch_size):
+        depth_m = s.depth_m[k : k + batch_size]
         r = torch.from_numpy(rgb_to_float(s.rgb[k : k + batch_size]))
-        d = torch.from_numpy(normalize_depth(s.depth_m[k : k + batch_size]))
+        d = torch.from_numpy(normalize_depth(depth_m))
         a = torch.from_numpy(s.actions[k : k + batch_size].astype(np.float32))
-        m, sd = est(ae.encode(r, d), a)
+        stats = depth_stats_tensor(depth_m) if est.cfg.depth_token else None
+        m, sd = est(estimator_input(ae, r, d, stats), a)
         ms.append(m.numpy())
         ss.append(sd.numpy())
     return np.concatenate(ms).astype(np.float64), np.concatenate(ss).astype(np.float64)

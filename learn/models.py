@@ -10,21 +10,25 @@ Conv2d(k=3) -> centre crop 50 x 50. RGB output through a sigmoid (targets in [0,
 tanh (targets in [-1, 1]). Loss: MSE(RGB) + MSE(depth).
 
 ``Estimator``: tokens = [action token] + ``n_code_tokens`` pieces of the code (standardised per
-dimension with the training codes' statistics); a pre-norm ``nn.TransformerEncoder`` in which the code
-tokens do not attend to the action token (``isolate_code_tokens``); (mean, std) in grams read from the
-action token.
+dimension with the training codes' statistics) [+ one depth-statistics token, ``depth_token``]; a
+pre-norm ``nn.TransformerEncoder`` in which the code-side tokens do not attend to the action token
+(``isolate_code_tokens``); (mean, std) in grams read from the action token. Its input is what
+:func:`estimator_input` builds from a crop: the code, followed by the crop's 7 depth statistics
+(:func:`learn.normalize.depth_stats`, metres) with ``depth_token``.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 from torchvision.models import VisionTransformer
 
 from learn.config import AutoencoderConfig, EstimatorConfig
+from learn.normalize import N_DEPTH_STATS, depth_stats
 
 
 def vit_encoder(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
@@ -110,10 +114,38 @@ def gaussian_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torc
     return 0.5 * torch.log(2 * math.pi * std**2) + (y - mean) ** 2 / (2 * std**2)
 
 
+def depth_stats_tensor(depth_m: np.ndarray) -> torch.Tensor:
+    """Raw metric depth crops (N, H, W) -> their depth statistics (N, 7) float32
+    (:func:`learn.normalize.depth_stats`), the input of the estimator's depth token."""
+    return torch.from_numpy(depth_stats(depth_m).astype(np.float32))
+
+
+def append_depth_stats(code: torch.Tensor, stats: torch.Tensor | None) -> torch.Tensor:
+    """The estimator input of codes (B, code_dim) and their crops' depth statistics (B, 7) or None:
+    (B, code_dim + 7), or the code itself for an estimator without ``depth_token``."""
+    if stats is None:
+        return code
+    if stats.dim() != 2 or stats.shape != (code.shape[0], N_DEPTH_STATS):
+        raise ValueError(f"depth stats: expected shape ({code.shape[0]}, {N_DEPTH_STATS}), got {tuple(stats.shape)}")
+    return torch.cat([code, stats.to(device=code.device, dtype=code.dtype)], dim=1)
+
+
+def estimator_input(
+    autoencoder: Autoencoder, rgb: torch.Tensor, depth: torch.Tensor, stats: torch.Tensor | None
+) -> torch.Tensor:
+    """The estimator's input of a batch of crops, the one place its layout is made: rgb (B, 3, 50, 50) in
+    [0, 1] and depth (B, 1, 50, 50) normalised (:mod:`learn.normalize`) are encoded to (B, code_dim);
+    ``stats`` (B, 7), the raw crops' :func:`depth_stats_tensor` (metres), follow for an estimator with
+    ``depth_token`` (None without): (B, ``EstimatorConfig.input_dim``)."""
+    return append_depth_stats(autoencoder.encode(rgb, depth), stats)
+
+
 class Estimator(nn.Module):
     # buffers registered in __init__ (register_buffer); declared here for the type checker
     code_mean: torch.Tensor
     code_std: torch.Tensor
+    stats_mean: torch.Tensor
+    stats_std: torch.Tensor
 
     def __init__(self, cfg: EstimatorConfig):
         super().__init__()
@@ -140,6 +172,28 @@ class Estimator(nn.Module):
             k: getattr(cfg, k)
             for k in ("width_min_mm", "width_max_mm", "depth_min_m", "depth_max_m", "x_half_m", "y_half_m")
         }
+        if cfg.depth_token:
+            # Created last, so the other parameters are initialised as without the token (same seed,
+            # same draws); without it the module and its state dict are exactly the plain estimator's.
+            self.stats_mlp = nn.Sequential(nn.Linear(N_DEPTH_STATS, d), nn.GELU(), nn.Linear(d, d))
+            self.stats_type = nn.Parameter(torch.zeros(1, 1, d))
+            nn.init.normal_(self.stats_type, std=0.02)
+            # standardisation of the 7 statistics (metres and a share), set with the code's
+            self.register_buffer("stats_mean", torch.zeros(N_DEPTH_STATS))
+            self.register_buffer("stats_std", torch.ones(N_DEPTH_STATS))
+
+    @property
+    def n_tokens(self) -> int:
+        """Tokens per sample: the action token, the code tokens and the depth token if any."""
+        return 1 + self.cfg.n_code_tokens + int(self.cfg.depth_token)
+
+    def _input_shape(self, batch: int | str = "B") -> str:
+        what = f"code_dim {self.cfg.code_dim}" + (f" + {N_DEPTH_STATS} depth stats" if self.cfg.depth_token else "")
+        return f"({batch}, {self.cfg.input_dim}) ({what}; learn.models.estimator_input)"
+
+    def _check_input(self, code: torch.Tensor) -> None:
+        if code.dim() != 2 or code.shape[1] != self.cfg.input_dim:
+            raise ValueError(f"code: expected shape {self._input_shape()}, got {tuple(code.shape)}")
 
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
         from learn.normalize import normalize_actions
@@ -154,20 +208,33 @@ class Estimator(nn.Module):
     def _mask(self, device) -> torch.Tensor | None:
         if not self.cfg.isolate_code_tokens:
             return None
-        n = 1 + self.cfg.n_code_tokens
+        n = self.n_tokens
         mask = torch.zeros(n, n, dtype=torch.bool, device=device)
-        mask[1:, 0] = True  # code tokens do not attend to the action token
+        mask[1:, 0] = True  # code-side tokens do not attend to the action token
         return mask
 
     @torch.no_grad()
-    def set_code_stats(self, codes: torch.Tensor) -> None:
-        """codes (N, code_dim) of the training samples -> the standardisation buffers."""
-        self.code_mean.copy_(codes.mean(0))
-        self.code_std.copy_(codes.std(0) + 1e-6 if len(codes) > 1 else torch.ones_like(self.code_std))
+    def set_code_stats(self, inputs: torch.Tensor) -> None:
+        """The estimator inputs (N, input_dim) of the training samples -> the standardisation buffers of
+        the code and, with ``depth_token``, of the depth statistics (per column: mean, std + 1e-6)."""
+        self._check_input(inputs)
+        bufs, widths = [(self.code_mean, self.code_std)], [self.cfg.code_dim]
+        if self.cfg.depth_token:
+            bufs.append((self.stats_mean, self.stats_std))
+            widths.append(N_DEPTH_STATS)
+        for (mean, std), x in zip(bufs, inputs.split(widths, dim=1)):
+            mean.copy_(x.mean(0))
+            std.copy_(x.std(0) + 1e-6 if len(x) > 1 else torch.ones_like(std))
 
     def _code_tokens(self, code: torch.Tensor) -> torch.Tensor:
-        code = (code - self.code_mean) / self.code_std
-        return self.code_proj(code.reshape(code.shape[0], self.cfg.n_code_tokens, self.piece)) + self.code_pos
+        """Inputs (B, input_dim) -> the code-side tokens (B, n_tokens - 1, d_model)."""
+        c = code[:, : self.cfg.code_dim]
+        c = (c - self.code_mean) / self.code_std
+        tokens = self.code_proj(c.reshape(c.shape[0], self.cfg.n_code_tokens, self.piece)) + self.code_pos
+        if not self.cfg.depth_token:
+            return tokens
+        stats = (code[:, self.cfg.code_dim :] - self.stats_mean) / self.stats_std
+        return torch.cat([tokens, self.stats_mlp(stats).unsqueeze(1) + self.stats_type], dim=1)
 
     def _action_token(self, actions: torch.Tensor) -> torch.Tensor:
         return self.action_mlp(self.normalize_actions(actions)).unsqueeze(1) + self.action_type
@@ -179,14 +246,17 @@ class Estimator(nn.Module):
         return mean, std
 
     def forward(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """code (B, code_dim), raw actions (B, >=2): width_mm, depth_m[, x_m, y_m] -> mean, std (B,) in g."""
+        """code (B, input_dim): the :func:`estimator_input` (the code, then the depth statistics with
+        ``depth_token``); raw actions (B, >=2): width_mm, depth_m[, x_m, y_m] -> mean, std (B,) in g.
+        ValueError for an input of another width."""
+        self._check_input(code)
         x = torch.cat([self._action_token(actions), self._code_tokens(code)], dim=1)
         h = self.encoder(x, mask=self._mask(x.device))
         return self._gaussian(h[:, 0])
 
     def _score_isolated(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Eval-mode forward for one code and N actions with the code tokens' states computed once:
-        per layer, only the action token's query attends to [itself, the fixed code tokens]."""
+        """Eval-mode forward for one code and N actions with the code-side tokens' states computed once:
+        per layer, only the action token's query attends to [itself, the fixed code-side tokens]."""
         c = self._code_tokens(code)  # (1, T, d)
         a = self._action_token(actions)[:, 0]  # (N, d)
         d, nh = self.cfg.d_model, self.cfg.n_heads
@@ -215,14 +285,14 @@ class Estimator(nn.Module):
 
     @torch.no_grad()
     def score(self, code: torch.Tensor, actions: torch.Tensor, batch_size: int = 4096):
-        """One crop's code (1, code_dim) against N candidate actions (N, >=2) -> mean (N,), std (N,) in g.
+        """One crop's input (1, input_dim) against N candidate actions (N, >=2) -> mean (N,), std (N,) in g.
 
-        Eval mode (no dropout), in batches of ``batch_size``. With ``isolate_code_tokens`` the code
+        Eval mode (no dropout), in batches of ``batch_size``. With ``isolate_code_tokens`` the code-side
         tokens are run once and only the action token per candidate (same result as ``forward``)."""
         if code.dim() == 1:
             code = code.unsqueeze(0)
-        if code.shape[0] != 1:
-            raise ValueError(f"code: expected shape (1, {self.cfg.code_dim}), got {tuple(code.shape)}")
+        if code.dim() != 2 or code.shape[0] != 1 or code.shape[1] != self.cfg.input_dim:
+            raise ValueError(f"code: expected shape {self._input_shape(1)}, got {tuple(code.shape)}")
         was_training = self.training
         self.eval()
         means, stds = [], []
@@ -246,5 +316,7 @@ class EndToEnd(nn.Module):
         self.autoencoder = autoencoder
         self.estimator = estimator
 
-    def forward(self, rgb, depth, actions):
-        return self.estimator(self.autoencoder.encode(rgb, depth), actions)
+    def forward(self, rgb, depth, actions, stats: torch.Tensor | None = None):
+        """Crops as for :func:`estimator_input` (``stats``: the raw crops' depth statistics (B, 7), for
+        an estimator with ``depth_token``), raw actions (B, >=2) -> mean, std (B,) in g."""
+        return self.estimator(estimator_input(self.autoencoder, rgb, depth, stats), actions)

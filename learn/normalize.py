@@ -11,7 +11,7 @@ Depth (per crop, relative to the local surface)
     walls, deep holes between strips) is clipped. The scale is fixed, not tied to the action's depth
     range (2.5-55 mm in the default ActionSpace): trained runs depend on it. Pixels with depth 0 (no
     return) are replaced by the median first. The crop's absolute level (median depth) is dropped here;
-    it is kept in :func:`depth_stats` for the baselines.
+    it is kept in :func:`depth_stats` for the baselines and the estimator's optional depth token.
 
 Action
     ``2 * (v - lo) / (hi - lo) - 1`` for width and depth, ``v / half extent`` for x and y, with the
@@ -81,11 +81,26 @@ def normalize_depth(depth_m: np.ndarray) -> np.ndarray:
     return h[..., None, :, :].astype(np.float32)
 
 
+# The columns of depth_stats, in order (heights are above the crop's median surface, positive up).
+DEPTH_STATS = (
+    "median_depth_m",
+    "std_depth_m",
+    "p10_height_m",
+    "p90_height_m",
+    "share_above_3mm",
+    "centre_mean_height_m",
+    "centre_p90_height_m",
+)
+N_DEPTH_STATS = len(DEPTH_STATS)
+
+
 def depth_stats(depth_m: np.ndarray) -> np.ndarray:
-    """Simple per-crop depth features for the baselines, (N, 7):
+    """Simple per-crop depth features, (N, H, W) metric depth -> (N, 7) float64 (:data:`DEPTH_STATS`):
 
     median depth (m), std (m), p10 and p90 of the height above the median (m), share of pixels more
-    than 3 mm above the median, and the same height statistics in the central 20 x 20 px (40 mm).
+    than 3 mm above the median, and the mean and p90 height in the central 20 x 20 px (40 mm). The
+    baselines' features (learn.evaluate) and the estimator's depth token (``depth_token``) read them;
+    all seven are invariant under flips and 90-degree turns of a 50 x 50 crop (learn.augment).
     """
     d = np.asarray(depth_m, dtype=np.float64)
     n, h, w = d.shape
@@ -95,7 +110,7 @@ def depth_stats(depth_m: np.ndarray) -> np.ndarray:
     c0, c1 = h // 2 - 10, h // 2 + 10
     centre = (med[:, None, None] - d[:, c0:c1, c0:c1]).reshape(n, -1)
     return np.stack(
-        [
+        [  # the order of DEPTH_STATS
             med,
             flat.std(axis=1),
             np.percentile(rel, 10, axis=1),

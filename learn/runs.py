@@ -6,7 +6,8 @@ A run directory holds ``config.json`` (kind, model, train, data, split), ``split
 
 ``WeightModel.from_run(ESTIMATOR_RUN)`` loads the estimator and the autoencoder it was trained on
 (its ``autoencoder_run``, or the encoder inside an end-to-end checkpoint). ``encode(rgb, depth_m)``
-turns one raw crop (uint8 50x50x3, metres 50x50) into its code once; ``score(code, actions)`` rates
+turns one raw crop (uint8 50x50x3, metres 50x50) into its code (and depth statistics, for an estimator
+with ``depth_token``) once; ``score(code, actions)`` rates
 N candidate (width_mm, depth_m[, x_m, y_m]) actions in batches with the code fixed: the
 :class:`noodlesim.estimator.WeightEstimator` interface. :func:`load_weight_model` is the loader
 ``noodlesim bench --run DIR`` imports by name (:data:`noodlesim.estimator.DEFAULT_LOADER`).
@@ -23,7 +24,7 @@ import torch
 
 from learn import checkpoint
 from learn.config import AutoencoderConfig, EstimatorConfig
-from learn.models import Autoencoder, EndToEnd, Estimator
+from learn.models import Autoencoder, EndToEnd, Estimator, depth_stats_tensor, estimator_input
 from learn.normalize import normalize_depth, rgb_to_float
 
 if TYPE_CHECKING:
@@ -89,14 +90,16 @@ class WeightModel:
 
     @torch.no_grad()
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> torch.Tensor:
-        """Raw crop(s): rgb uint8 (H,W,3) or (B,H,W,3), depth in m (H,W) or (B,H,W) -> code (B, 1024)."""
+        """Raw crop(s): rgb uint8 (H,W,3) or (B,H,W,3), depth in m (H,W) or (B,H,W) -> the estimator's
+        input (B, input_dim): the code (B, 1024), then the crop's 7 depth statistics with ``depth_token``."""
         rgb = np.asarray(rgb)
         depth_m = np.asarray(depth_m)
         if rgb.ndim == 3:
             rgb, depth_m = rgb[None], depth_m[None]
         r = torch.from_numpy(rgb_to_float(rgb))
         d = torch.from_numpy(normalize_depth(depth_m))
-        return self.autoencoder.encode(r, d)
+        stats = depth_stats_tensor(depth_m) if self.estimator.cfg.depth_token else None
+        return estimator_input(self.autoencoder, r, d, stats)
 
     def score(self, code: torch.Tensor, actions, batch_size: int = 4096) -> tuple[np.ndarray, np.ndarray]:
         a = torch.as_tensor(np.asarray(actions, dtype=np.float32))

@@ -1,7 +1,7 @@
 """Training CLI.
 
     python -m learn.train autoencoder --data DIR --preset fast|paper --out RUN [--epochs N] [--resume]
-    python -m learn.train estimator --data DIR --autoencoder AE_RUN --out RUN [--end-to-end] [--use-xy]
+    python -m learn.train estimator --data DIR --autoencoder AE_RUN --out RUN [--end-to-end] [--use-xy] [--depth-token]
 
 Both split the kept samples by pile (``learn.data.split_by_pile``, seeded; no pile in both parts;
 the estimator takes the autoencoder run's split unless told otherwise, and refuses a different one),
@@ -58,7 +58,7 @@ from learn.config import (
     autoencoder_preset,
 )
 from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile
-from learn.models import Autoencoder, EndToEnd, Estimator, gaussian_nll
+from learn.models import Autoencoder, EndToEnd, Estimator, append_depth_stats, depth_stats_tensor, gaussian_nll
 from learn.normalize import action_ranges_from_info
 from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
 
@@ -490,6 +490,7 @@ def train_estimator(job: EstimatorJob) -> dict:
     else:
         ecfg = EstimatorConfig(
             use_xy=job.use_xy,
+            depth_token=job.depth_token,
             label_mean_g=float(ytr.mean()),
             label_scale_g=float(max(ytr.std(), 0.1)),
             **ranges,
@@ -498,6 +499,13 @@ def train_estimator(job: EstimatorJob) -> dict:
     labels = ds.labels
     actions = ds.actions
     tr_t, va_t = torch.from_numpy(tr), torch.from_numpy(va)
+    # the depth token's input: every sample's depth statistics of its metric crop, computed once (they
+    # are invariant under the flips and turns of learn.augment, so augmented crops keep them)
+    stats = depth_stats_tensor(samples.depth_m) if ecfg.depth_token else None
+
+    def stats_of(rows):
+        return None if stats is None else stats[rows]
+
     if end_to_end:
         if ae_run:
             ae = load_autoencoder(ae_run, ae_which)
@@ -506,21 +514,22 @@ def train_estimator(job: EstimatorJob) -> dict:
         model: torch.nn.Module = EndToEnd(ae, est)
         ae_model_cfg = ae.cfg.to_dict()
         if not saved:  # code statistics of the starting encoder, then fixed
-            est.set_code_stats(compute_codes(ae, NoodleDataset(samples, tr), desc="code stats"))
+            tr_codes = compute_codes(ae, NoodleDataset(samples, tr), desc="code stats")
+            est.set_code_stats(append_depth_stats(tr_codes, stats_of(tr_t)))
 
         def predict(rows):
-            return model(ds.rgb[rows], ds.depth[rows], actions[rows])
+            return model(ds.rgb[rows], ds.depth[rows], actions[rows], stats_of(rows))
     else:
         # frozen codes: an autoencoder run is required above, and ae_saved was read from it
         assert ae_run is not None and ae_saved is not None
-        codes = cached_codes(run, Path(ae_run), ae_which, ds)
+        inputs = append_depth_stats(cached_codes(run, Path(ae_run), ae_which, ds), stats)
         model = est
         if not saved:
-            est.set_code_stats(codes[tr_t])
+            est.set_code_stats(inputs[tr_t])
         ae_model_cfg = ae_saved["model"]
 
         def predict(rows):
-            return est(codes[rows], actions[rows])
+            return est(inputs[rows], actions[rows])
 
     if tcfg.augment != "none" and not end_to_end:
         raise ConfigError(
@@ -533,7 +542,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         if tcfg.augment == "none":
             return predict(rows)
         rgb, depth, act = augment_batch(ds.rgb[rows], ds.depth[rows], actions[rows], tcfg.augment)
-        return model(rgb, depth, act)
+        return model(rgb, depth, act, stats_of(rows))
 
     params = [p for p in model.parameters() if p.requires_grad]
 
@@ -576,7 +585,8 @@ def train_estimator(job: EstimatorJob) -> dict:
         "train_label_mean_g": float(ytr.mean()),
         "train_label_std_g": float(ytr.std()),
     }
-    title = f"estimator[{'end-to-end' if end_to_end else 'frozen'}, {ae_model_cfg['preset']}]"
+    token = ", depth token" if ecfg.depth_token else ""
+    title = f"estimator[{'end-to-end' if end_to_end else 'frozen'}, {ae_model_cfg['preset']}{token}]"
     return _loop(run, model, params, tcfg, len(tr), step_fn, val_fn, run_config, title, job.resume)
 
 
@@ -591,6 +601,7 @@ HELP = {
     "autoencoder_checkpoint": "checkpoint of the autoencoder run to read",
     "end_to_end": "train through the encoder too",
     "use_xy": "add the grasp's x, y to the action token",
+    "depth_token": "add the crop's 7 depth statistics (learn.normalize.depth_stats) as a token",
     "epochs": "epochs in total",
     "batch_size": "samples per optimisation step",
     "lr": "AdamW learning rate",
@@ -628,6 +639,7 @@ _JOB_ORDER = (
     "autoencoder_checkpoint",
     "end_to_end",
     "use_xy",
+    "depth_token",
 )
 
 
