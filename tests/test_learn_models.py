@@ -1,7 +1,9 @@
-"""learn.models: shapes, the Gaussian NLL, positive std, a few steps reduce the loss, the score API."""
+"""learn.models: shapes, the Gaussian NLL, positive std, a few steps reduce the loss, the score API, the
+depth-statistics token."""
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -10,7 +12,16 @@ torch.set_num_threads(1)
 from noodlesim.config import ConfigError
 
 from learn.config import AutoencoderConfig, EstimatorConfig, autoencoder_preset
-from learn.models import Autoencoder, Estimator, gaussian_nll, vit_encoder
+from learn.models import (
+    Autoencoder,
+    Estimator,
+    append_depth_stats,
+    depth_stats_tensor,
+    estimator_input,
+    gaussian_nll,
+    vit_encoder,
+)
+from learn.normalize import N_DEPTH_STATS, depth_stats
 
 TINY = AutoencoderConfig(hidden_dim=32, num_layers=1, num_heads=2, mlp_dim=64, dec_channels=16)
 
@@ -161,3 +172,139 @@ def test_an_estimator_saved_before_isolated_code_tokens_loads_unmasked():
     del old["isolate_code_tokens"]  # a run saved before the mask existed was trained without it
     assert EstimatorConfig.from_dict(old).isolate_code_tokens is False
     assert EstimatorConfig.from_dict(EstimatorConfig().to_dict()).isolate_code_tokens is True
+
+
+def _depth_token_estimator(isolate=True, seed=0, **kw):
+    torch.manual_seed(seed)
+    cfg = EstimatorConfig(
+        d_model=32, n_heads=2, ff_dim=64, n_layers=2, dropout=0.0, label_scale_g=5.0, isolate_code_tokens=isolate, **kw
+    )
+    return Estimator(cfg)
+
+
+def _inputs(n=8, seed=1):
+    """Estimator inputs (n, 1024 + 7): a code and depth statistics of plausible scale (metres)."""
+    g = torch.Generator().manual_seed(seed)
+    code = torch.randn(n, 1024, generator=g)
+    stats = torch.rand(n, N_DEPTH_STATS, generator=g) * 0.01
+    stats[:, 0] += 0.45  # the median depth: ~0.45 m below the camera
+    return append_depth_stats(code, stats)
+
+
+@pytest.mark.parametrize("isolate", [True, False], ids=["isolated-code-tokens", "unmasked"])
+def test_depth_token_score_equals_forward(isolate):
+    est = _depth_token_estimator(isolate, depth_token=True)
+    x = _inputs(16)
+    est.set_code_stats(x)
+    assert est.n_tokens == 1 + 16 + 1 and est.cfg.input_dim == 1024 + N_DEPTH_STATS
+    a = torch.stack([torch.rand(16) * 50 + 30, torch.rand(16) * 0.0175 + 0.0025], dim=1)
+    m1, s1 = est.score(x[3:4], a, batch_size=5)
+    est.eval()
+    with torch.no_grad():
+        m2, s2 = est(x[3:4].expand(16, -1), a)
+    torch.testing.assert_close(m1, m2, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(s1, s2, rtol=1e-5, atol=1e-5)
+
+
+def test_depth_token_is_read_and_absent_without_the_option():
+    est = _depth_token_estimator(depth_token=True).eval()
+    x = _inputs(8)
+    est.set_code_stats(x)
+    a = torch.tensor([[50.0, 0.01]] * 8)
+    shifted = x.clone()
+    shifted[:, 1024] += 0.02  # only the median depth changes: 2 cm lower pile
+    with torch.no_grad():
+        m, _ = est(x, a)
+        m_shifted, _ = est(shifted, a)
+    assert (m - m_shifted).abs().min() > 1e-4  # the token is read
+    # without the option the input is the code alone: the statistics cannot reach the model
+    plain = _depth_token_estimator().eval()
+    assert plain.n_tokens == 17 and plain.cfg.input_dim == 1024
+    assert torch.equal(append_depth_stats(x[:, :1024], None), x[:, :1024])
+    with torch.no_grad():
+        plain(x[:, :1024], a)
+    assert not any("stats" in k for k in plain.state_dict())
+
+
+def test_depth_token_keeps_the_plain_initialisation():
+    """The token's parameters are made last: with the same seed every shared parameter starts equal."""
+    plain = _depth_token_estimator(seed=3).state_dict()
+    with_token = _depth_token_estimator(seed=3, depth_token=True).state_dict()
+    assert set(with_token) - set(plain) == {
+        "stats_mlp.0.weight",
+        "stats_mlp.0.bias",
+        "stats_mlp.2.weight",
+        "stats_mlp.2.bias",
+        "stats_type",
+        "stats_mean",
+        "stats_std",
+    }
+    for k, v in plain.items():
+        assert torch.equal(v, with_token[k]), k
+
+
+def test_set_code_stats_standardises_the_depth_statistics():
+    est = _depth_token_estimator(depth_token=True)
+    x = _inputs(32)
+    est.set_code_stats(x)
+    torch.testing.assert_close(est.code_mean, x[:, :1024].mean(0))
+    torch.testing.assert_close(est.stats_mean, x[:, 1024:].mean(0))
+    torch.testing.assert_close(est.stats_std, x[:, 1024:].std(0) + 1e-6)
+
+
+def test_estimator_input_of_the_wrong_width_is_refused():
+    est = _depth_token_estimator(depth_token=True)
+    a = torch.tensor([[50.0, 0.01]] * 2)
+    with pytest.raises(ValueError, match=r"expected shape \(B, 1031\) \(code_dim 1024 \+ 7 depth stats"):
+        est(torch.randn(2, 1024), a)
+    with pytest.raises(ValueError, match=r"expected shape \(1, 1031\)"):
+        est.score(torch.randn(1, 1024), a)
+    with pytest.raises(ValueError, match=r"expected shape \(B, 1031\)"):
+        est.set_code_stats(torch.randn(4, 1024))
+    plain = _depth_token_estimator()
+    with pytest.raises(ValueError, match=r"expected shape \(B, 1024\) \(code_dim 1024;"):
+        plain(_inputs(2), a)
+    with pytest.raises(ValueError, match=r"depth stats: expected shape \(2, 7\)"):
+        append_depth_stats(torch.randn(2, 1024), torch.zeros(2, 6))
+
+
+def test_estimator_input_encodes_and_appends_the_statistics():
+    torch.manual_seed(0)
+    ae = Autoencoder(TINY).eval()
+    r, d = _batch(3)
+    depth_m = 0.45 + 0.003 * torch.rand(3, 50, 50).numpy()
+    stats = depth_stats_tensor(depth_m)
+    assert stats.shape == (3, N_DEPTH_STATS) and stats.dtype == torch.float32
+    np.testing.assert_allclose(stats.numpy(), depth_stats(depth_m), rtol=1e-6)
+    with torch.no_grad():
+        x = estimator_input(ae, r, d, stats)
+        code = ae.encode(r, d)
+        assert torch.equal(estimator_input(ae, r, d, None), code)
+    assert x.shape == (3, 1024 + N_DEPTH_STATS)
+    assert torch.equal(x[:, :1024], code) and torch.equal(x[:, 1024:], stats)
+
+
+def test_an_estimator_saved_before_the_depth_token_loads_without_it():
+    old = EstimatorConfig().to_dict()
+    del old["depth_token"]
+    assert EstimatorConfig.from_dict(old).depth_token is False
+    assert EstimatorConfig.from_dict(EstimatorConfig(depth_token=True).to_dict()).depth_token is True
+    assert EstimatorConfig().depth_token is False
+    with pytest.raises(ConfigError, match="estimator.depth_token"):
+        EstimatorConfig(depth_token=1)
+
+
+def test_depth_token_checkpoint_round_trip_restores_the_statistics(tmp_path):
+    from learn import checkpoint
+
+    est = _depth_token_estimator(depth_token=True)
+    x = _inputs(16)
+    est.set_code_stats(x)
+    path = checkpoint.save(tmp_path / "c.safetensors", est)
+    back = _depth_token_estimator(seed=9, depth_token=True)
+    checkpoint.load(path, back)
+    assert torch.equal(back.stats_mean, est.stats_mean) and torch.equal(back.stats_std, est.stats_std)
+    a = torch.tensor([[40.0, 0.005], [70.0, 0.015]])
+    torch.testing.assert_close(back.eval().score(x[:1], a), est.eval().score(x[:1], a), rtol=0, atol=0)
+    with pytest.raises(RuntimeError, match="stats"):  # strict: a plain estimator has no such tensors
+        checkpoint.load(path, _depth_token_estimator())

@@ -391,3 +391,81 @@ def test_learn_trains_one_step_on_a_real_generate_output(tmp_path):
     space = config_from_info(read_info(data)).episode.action_space
     model = json.loads((run / "config.json").read_text())["model"]
     assert (model["width_min_mm"], model["depth_max_m"]) == (space.width_min_mm, space.depth_max_m)
+
+
+def _lower_pile(depth_m: np.ndarray, shift_m: float = 0.05) -> np.ndarray:
+    """The same crop 5 cm further from the camera: same normalised depth, other depth statistics."""
+    return (depth_m.astype(np.float64) + shift_m).astype(np.float32)
+
+
+@pytest.mark.parametrize("mode", ["frozen", "end-to-end"])
+def test_estimator_with_depth_token_trains_resumes_and_predicts(runs, tmp_path, mode):
+    from learn.models import depth_stats_tensor, estimator_input
+    from learn.normalize import N_DEPTH_STATS, normalize_depth, rgb_to_float
+
+    data, ae, est = runs
+    run = tmp_path / "est"
+    extra = ["--end-to-end", "--augment", "flips"] if mode == "end-to-end" else []
+    base = ["estimator", "--data", str(data), "--out", str(run), "--batch-size", "16"]
+    assert (
+        train_main([*base, "--autoencoder", str(ae), "--depth-token", "--epochs", "1", "--max-steps", "2", *extra]) == 0
+    )
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["model"]["depth_token"] is True and cfg["end_to_end"] == (mode == "end-to-end")
+    assert train_main([*base, "--epochs", "2", "--max-steps", "3", "--resume"]) == 0  # keeps the saved model
+    assert int(list(csv.DictReader((run / "log.csv").open()))[-1]["step"]) == 3
+
+    e, a = load_estimator(run)
+    s = load_samples(data, verbose=False)
+    tr = np.isin(s.pile_index, json.loads((run / "split.json").read_text())["train_piles"])
+    stats = depth_stats_tensor(s.depth_m[tr])
+    torch.testing.assert_close(e.stats_mean, stats.mean(0))  # the training samples' statistics, then fixed
+    torch.testing.assert_close(e.stats_std, stats.std(0) + 1e-6)
+    wm = WeightModel.from_run(run)
+    acts = np.array([[30.0, 0.0025], [55.0, 0.01], [80.0, 0.02]])
+    code = wm.encode(s.rgb[0], s.depth_m[0])
+    assert code.shape == (1, 1024 + N_DEPTH_STATS)
+    mean, std = wm.predict(s.rgb[0], s.depth_m[0], acts)
+    assert mean.shape == std.shape == (3,) and np.all(std > 0) and np.isfinite(mean).all()
+    with torch.no_grad():
+        r = torch.from_numpy(rgb_to_float(s.rgb[:1]))
+        d = torch.from_numpy(normalize_depth(s.depth_m[:1]))
+        x = estimator_input(a, r, d, depth_stats_tensor(s.depth_m[:1]))
+        m2, _ = e(x.expand(3, -1), torch.tensor(acts, dtype=torch.float32))
+    np.testing.assert_allclose(mean, m2.numpy(), rtol=1e-5, atol=1e-5)
+    # the absolute pile height reaches the prediction through the token (the normalised crop drops it)
+    np.testing.assert_allclose(normalize_depth(_lower_pile(s.depth_m[0])), normalize_depth(s.depth_m[0]), atol=1e-5)
+    lower, _ = wm.predict(s.rgb[0], _lower_pile(s.depth_m[0]), acts)
+    assert np.abs(lower - mean).min() > 1e-4
+    out = tmp_path / "eval"
+    assert evaluate_main(["--run", str(run), "--data", str(data), "--out", str(out)]) == 0
+    assert np.isfinite(json.loads((out / "metrics.json").read_text())["metrics"]["learned"]["mae_g"])
+
+
+def test_an_estimator_without_the_depth_token_ignores_the_pile_height(runs):
+    data, _, est = runs
+    assert json.loads((est / "config.json").read_text())["model"]["depth_token"] is False
+    wm = WeightModel.from_run(est)
+    s = load_samples(data, verbose=False)
+    assert wm.encode(s.rgb[0], s.depth_m[0]).shape == (1, 1024)
+    acts = np.array([[30.0, 0.0025], [80.0, 0.02]])
+    mean, _ = wm.predict(s.rgb[0], s.depth_m[0], acts)
+    lower, _ = wm.predict(s.rgb[0], _lower_pile(s.depth_m[0]), acts)
+    np.testing.assert_allclose(lower, mean, rtol=1e-4, atol=1e-4)
+
+
+def test_an_ensemble_passes_the_depth_token_to_its_members(runs, tmp_path):
+    from learn.ensemble import EnsembleModel, train_ensemble
+
+    data, ae, _ = runs
+    ens = tmp_path / "ens"
+    args = ["--data", str(data), "--autoencoder", str(ae), "--epochs", "1", "--batch-size", "16", "--max-steps", "1"]
+    assert train_ensemble(["--out", str(ens), "--members", "2", *args, "--depth-token"]) == 0
+    for k in range(2):
+        assert json.loads((ens / f"member-{k}" / "config.json").read_text())["model"]["depth_token"] is True
+    model = EnsembleModel.from_dir(ens)
+    s = load_samples(data, verbose=False)
+    codes = model.encode(s.rgb[:2], s.depth_m[:2])
+    assert all(c.shape == (2, 1031) for c in codes.codes)
+    means, stds = model.score_members(codes[0:1], np.array([[40.0, 0.01], [70.0, 0.015]]))
+    assert means.shape == stds.shape == (2, 2) and np.isfinite(means).all() and (stds > 0).all()
