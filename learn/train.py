@@ -13,7 +13,8 @@ train with AdamW, validate after every epoch, and write to RUN:
 - ``log.csv`` (one row per epoch), ``steps.csv`` (one row per optimisation step), ``curve.png``
 - autoencoder: ``recon.png`` (validation crops and reconstructions); estimator on frozen codes:
   ``codes.safetensors`` (the codes of every kept sample, computed once with the autoencoder's best
-  checkpoint; reused on resume)
+  checkpoint; reused on resume; a ``--depth-token`` run's depth statistics are not in it, they are
+  computed from the crops at the start of every run)
 
 ``--resume`` continues from ``last.safetensors`` (model, optimizer, RNG, epoch counter; an epoch cut
 short by ``--max-steps`` is redone from its start). Without ``--resume`` an existing checkpoint is
