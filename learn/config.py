@@ -216,6 +216,9 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     val_fraction: float = 0.2
+    # share of piles held out as test piles (learn.data.test_pile_mask: by pile index, seed-independent),
+    # never trained or selected on; learn.evaluate --split test reports on them
+    test_fraction: float = 0.0
     seed: int = 0
     # the model initialisation and the sample order (-1: ``seed``); deep-ensemble members differ in it
     # alone, so that they share the split (learn.ensemble)
@@ -232,6 +235,7 @@ class TrainConfig:
         check_range("train.lr", self.lr, 1e-8, 1.0)
         check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
         check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
+        check_range("train.test_fraction", self.test_fraction, 0.0, 0.5)
         check_range("train.seed", self.seed, 0, 2**31 - 1, integer=True)
         check_range("train.init_seed", self.init_seed, -1, 2**31 - 1, integer=True)
         check_choice("train.augment", self.augment, Augment)

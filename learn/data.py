@@ -12,6 +12,7 @@ deterministically by ``pile_index``: no pile is in both parts.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -141,6 +142,22 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
         depth,
         report,
     )
+
+
+def test_pile_mask(pile_index: np.ndarray, test_fraction: float) -> np.ndarray:
+    """True for the rows whose pile is a **test pile**: a fixed share of a dataset's piles that no
+    training seed, model or hyperparameter choice depends on. A pile is a test pile when the hash of
+    its index (sha256 of ``noodlesim-test-pile-<index>``) falls below ``test_fraction`` of the hash
+    range, so a pile's status never changes as a dataset grows (a generation still running) and the
+    same piles are held out for every run of a study that uses the same ``test_fraction``."""
+    pile_index = np.asarray(pile_index, dtype=np.int64)
+    if test_fraction <= 0 or pile_index.size == 0:
+        return np.zeros(pile_index.shape, dtype=bool)
+    piles = np.unique(pile_index)
+    frac = np.array(
+        [int(hashlib.sha256(f"noodlesim-test-pile-{int(p)}".encode()).hexdigest()[:8], 16) / 2**32 for p in piles]
+    )
+    return np.isin(pile_index, piles[frac < test_fraction])
 
 
 def split_by_pile(pile_index: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,6 +1,8 @@
 """Evaluate an estimator run on held-out piles against baselines computed in the same run.
 
-    python -m learn.evaluate --run EST_RUN --data DIR [--out RUN/eval] [--all]
+    python -m learn.evaluate --run EST_RUN --data DIR [--out RUN/eval] [--all] [--split val|test]
+
+EST_RUN is an estimator run or a deep ensemble of them (``learn.ensemble``: its members' mixture).
 
 Held-out rows: when DIR is the run's own dataset, its validation piles (``split.json``); for another
 dataset (or with ``--all``), every kept row. Reports, for the learned model and each baseline:
@@ -38,6 +40,7 @@ import numpy as np
 import torch
 
 from learn.data import DatasetError, Samples, load_samples
+from learn.ensemble import is_ensemble, member_runs
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
 from learn.runs import RunError, load_estimator, read_run_config
@@ -61,6 +64,16 @@ def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndar
         ms.append(m.numpy())
         ss.append(sd.numpy())
     return np.concatenate(ms).astype(np.float64), np.concatenate(ss).astype(np.float64)
+
+
+def predict_mixture(models: list, s: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """The equal-weight mixture of the (estimator, autoencoder) ``models`` (one: that model's own
+    Gaussian): mean (N,) and standard deviation (N,) in grams, the members' variance plus the spread
+    of their means, as :class:`learn.ensemble.EnsembleModel` scores."""
+    out = [predict_learned(est, ae, s) for est, ae in models]
+    means = np.stack([m for m, _ in out])
+    stds = np.stack([sd for _, sd in out])
+    return means.mean(axis=0), np.sqrt((stds**2).mean(axis=0) + means.var(axis=0))
 
 
 def fit_baselines(train: Samples, seed: int = 0) -> dict:
@@ -139,31 +152,50 @@ def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
 
 
 def evaluate(
-    run: str | Path, data: str | Path, out: str | Path | None = None, all_rows: bool = False, which: str = "best"
+    run: str | Path,
+    data: str | Path,
+    out: str | Path | None = None,
+    all_rows: bool = False,
+    which: str = "best",
+    split_name: str = "val",
 ) -> dict:
+    """``split_name``: the held-out rows of the run's own dataset to report on: ``val`` (its validation
+    piles, which model selection has seen) or ``test`` (its test piles, ``--test-fraction``, which no
+    choice has seen: the figures to publish)."""
+    if split_name not in ("val", "test"):
+        raise RunError(f"--split: 'val' or 'test', got {split_name!r}")
     run = Path(run)
-    cfg = read_run_config(run)
+    member_dirs = member_runs(run) if is_ensemble(run) else [run]
+    cfg = read_run_config(member_dirs[0])
     if cfg.get("kind") != "estimator":
-        raise RunError(f"--run: {run} is a {cfg.get('kind')!r} run; evaluate an estimator run")
+        raise RunError(f"--run: {member_dirs[0]} is a {cfg.get('kind')!r} run; evaluate an estimator run or ensemble")
+    split = json.loads((member_dirs[0] / "split.json").read_text())
+    for member in member_dirs[1:]:
+        if json.loads((member / "split.json").read_text()) != split:
+            raise RunError(f"--run: ensemble member {member} was trained on another split than {member_dirs[0]}")
     out = Path(out) if out else run / "eval"
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
-    est, ae = load_estimator(run, which)
     samples = load_samples(data)
-    split = json.loads((run / "split.json").read_text())
     same = Path(data).resolve() == Path(cfg["data"]).resolve()
     train_src = samples if same else load_samples(cfg["data"])
     train = train_src.subset(np.flatnonzero(np.isin(train_src.pile_index, split["train_piles"])))
     if same and not all_rows:
-        test = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
-        which_rows = f"held-out piles {split['val_piles']} of the run's dataset"
+        key = f"{split_name}_piles"
+        if not split.get(key):
+            raise RunError(
+                f"--split {split_name}: the run holds out no {split_name} piles"
+                + (" (train it with --test-fraction)" if split_name == "test" else "")
+            )
+        test = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split[key])))
+        which_rows = f"{'test' if split_name == 'test' else 'validation'} piles {split[key]} of the run's dataset"
     else:
         test = samples
         which_rows = "every kept row of --data"
     if len(test) == 0:
         raise DatasetError("--data: no held-out rows to evaluate (validation split empty?)")
     y = test.labels
-    preds = {"learned": predict_learned(est, ae, test)}
+    preds = {"learned": predict_mixture([load_estimator(d, which) for d in member_dirs], test)}
     for name, f in fit_baselines(train, seed=int(cfg["train"]["seed"])).items():
         m, s = f(test)
         preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
@@ -189,9 +221,11 @@ def evaluate(
         verdict = "the learned model does NOT beat every baseline: not better than " + "; ".join(lost)
     result = {
         "run": str(run.resolve()),
+        "members": len(member_dirs),
         "data": str(Path(data).resolve()),
         "checkpoint": which,
         "rows": which_rows,
+        "split": split_name if same and not all_rows else "all",
         "n_test": int(len(test)),
         "n_train_baselines": int(len(train)),
         "test_label_mean_g": float(y.mean()),
@@ -256,10 +290,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True, help="dataset directory")
     ap.add_argument("--out", help="output folder (default RUN/eval)")
     ap.add_argument("--all", action="store_true", help="evaluate every kept row, not only held-out piles")
+    ap.add_argument(
+        "--split",
+        default="val",
+        choices=("val", "test"),
+        help="held-out piles of the run's dataset: val (model selection has seen them) or test (no choice has)",
+    )
     ap.add_argument("--checkpoint", default="best", choices=("best", "last"))
     a = ap.parse_args(argv)
     try:
-        evaluate(a.run, a.data, a.out, a.all, a.checkpoint)
+        evaluate(a.run, a.data, a.out, a.all, a.checkpoint, a.split)
     except (RunError, DatasetError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -58,7 +58,7 @@ from learn.config import (
     TrainingJob,
     autoencoder_preset,
 )
-from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile
+from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile, test_pile_mask
 from learn.models import Autoencoder, EndToEnd, Estimator, append_depth_stats, depth_stats_tensor, gaussian_nll
 from learn.normalize import action_ranges_from_info
 from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
@@ -143,13 +143,21 @@ def _prepare_run(out: Path, resume: bool) -> dict | None:
     return read_run_config(out) if resume else None
 
 
-def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None = None):
-    """Train/validation rows by pile: seeded (``split_by_pile``), or exactly ``val_piles`` validating."""
+def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None = None, test_fraction: float = 0.0):
+    """Train/validation rows by pile: the test piles (``test_pile_mask``) left out of both, then
+    seeded (``split_by_pile``) over the rest, or exactly ``val_piles`` validating."""
+    is_test = test_pile_mask(samples.pile_index, test_fraction)
+    rest = np.flatnonzero(~is_test)
     if val_piles is None:
-        tr, va = split_by_pile(samples.pile_index, val_fraction, seed)
+        tr, va = split_by_pile(samples.pile_index[rest], val_fraction, seed)
+        tr, va = rest[tr], rest[va]
     else:
         is_val = np.isin(samples.pile_index, np.asarray(val_piles, dtype=np.int64))
-        tr, va = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+        if (is_val & is_test).any():
+            raise UsageError(
+                "the validation piles include test piles (another --test-fraction than the autoencoder's?)"
+            )
+        tr, va = np.flatnonzero(~is_val & ~is_test), np.flatnonzero(is_val)
     split = {
         "val_fraction": val_fraction,
         "seed": seed,
@@ -158,6 +166,10 @@ def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None 
         "n_train": int(len(tr)),
         "n_val": int(len(va)),
     }
+    if test_fraction > 0:
+        split["test_fraction"] = test_fraction
+        split["test_piles"] = sorted(int(p) for p in np.unique(samples.pile_index[is_test]))
+        split["n_test"] = int(is_test.sum())
     return tr, va, split
 
 
@@ -314,7 +326,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     samples = load_samples(job.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed)
+    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, test_fraction=tcfg.test_fraction)
     _check_resumed_split(run, saved, split)
     atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
@@ -464,16 +476,18 @@ def train_estimator(job: EstimatorJob) -> dict:
     inherited: dict[str, Any] = {}
     if ae_saved and not saved:
         assert ae_run is not None  # ae_saved was read from it
-        if not job.train_set & {"val_fraction", "seed"}:
+        if not job.train_set & {"val_fraction", "seed", "test_fraction"}:
             ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
-        inherited = {k: ae_saved["train"][k] for k in ("val_fraction", "seed")}
+        inherited = {
+            k: ae_saved["train"][k] for k in ("val_fraction", "seed", "test_fraction") if k in ae_saved["train"]
+        }
     tcfg = _train_config(job, saved, inherited)
     torch.set_num_threads(tcfg.num_threads)
     torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
     samples = load_samples(job.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles)
+    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles, tcfg.test_fraction)
     _check_resumed_split(run, saved, split)
     if ae_run:
         ae_split = json.loads((Path(ae_run) / "split.json").read_text())
@@ -481,6 +495,11 @@ def train_estimator(job: EstimatorJob) -> dict:
             raise UsageError(
                 "--val-fraction/--seed: the autoencoder was trained on piles that this split validates on; "
                 "use the autoencoder run's split (the default)"
+            )
+        if not set(ae_split["train_piles"]).isdisjoint(split.get("test_piles", [])):
+            raise UsageError(
+                "--test-fraction: the autoencoder was trained on piles that this run holds out as test piles; "
+                "train the autoencoder with the same --test-fraction"
             )
     atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     ds = NoodleDataset(samples)
@@ -607,7 +626,8 @@ HELP = {
     "batch_size": "samples per optimisation step",
     "lr": "AdamW learning rate",
     "weight_decay": "AdamW weight decay",
-    "val_fraction": "share of piles held out",
+    "val_fraction": "share of piles held out for validation (model selection)",
+    "test_fraction": "share of piles held out as test piles, by pile index (learn.data.test_pile_mask); never trained or selected on",
     "seed": "seed of the split by pile, the model initialisation and the sample order",
     "init_seed": "seed of the model initialisation and the sample order only (-1: --seed)",
     "augment": "crop augmentation (learn.augment): none, flips (x/y mirrored too) or dihedral (no --use-xy); end to end only",
@@ -621,6 +641,7 @@ DEFAULT_SHOWN_OF_KIND = {
     "estimator": {
         "val_fraction": f"the autoencoder run's, else {ESTIMATOR_TRAIN.val_fraction}",
         "seed": f"the autoencoder run's, else {ESTIMATOR_TRAIN.seed}",
+        "test_fraction": f"the autoencoder run's, else {ESTIMATOR_TRAIN.test_fraction}",
     },
 }
 HELP_OF_KIND = {

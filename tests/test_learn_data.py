@@ -107,3 +107,17 @@ def test_action_ranges_and_normalisation(tmp_path, syn):
     n = normalize_actions(a, d, use_xy=True)
     np.testing.assert_allclose(n, [[-1, -1, -1, 1], [1, 1, 0, 0]], atol=1e-6)
     assert normalize_actions(a, action_ranges_from_info(None), use_xy=False).shape == (2, 2)
+
+
+def test_test_piles_are_fixed_by_pile_index_alone():
+    """A pile is a test pile or not by its index: the same for every seed, unchanged as a dataset grows
+    (a generation still running), about the asked share of many piles, none at 0."""
+    from learn.data import test_pile_mask
+
+    piles = np.repeat(np.arange(400), 2)
+    mask = test_pile_mask(piles, 0.1)
+    assert 0.06 < mask[::2].mean() < 0.14
+    assert np.array_equal(mask[: 2 * 100], test_pile_mask(piles[: 2 * 100], 0.1))  # growing keeps status
+    assert not test_pile_mask(piles, 0.0).any()
+    assert (test_pile_mask(piles, 0.1) <= test_pile_mask(piles, 0.2)).all()  # a larger share adds piles
+    assert np.array_equal(mask[0::2], mask[1::2])  # whole piles

@@ -469,3 +469,63 @@ def test_an_ensemble_passes_the_depth_token_to_its_members(runs, tmp_path):
     assert all(c.shape == (2, 1031) for c in codes.codes)
     means, stds = model.score_members(codes[0:1], np.array([[40.0, 0.01], [70.0, 0.015]]))
     assert means.shape == stds.shape == (2, 2) and np.isfinite(means).all() and (stds > 0).all()
+
+
+def test_test_piles_are_held_out_of_training_and_validation_and_evaluated_apart(tmp_path, capsys):
+    """--test-fraction: its piles are in neither the autoencoder's nor the estimator's training or
+    validation piles (the estimator inherits the autoencoder's share); learn.evaluate --split test
+    reports on exactly them; --split test of a run without test piles is refused by name."""
+    data = write_synthetic_dataset(tmp_path / "ds", piles=12, per_pile=6, seed=4, samples_per_shard=24)
+    ae, est = tmp_path / "ae", tmp_path / "est"
+    common = ["--data", str(data), "--epochs", "1", "--batch-size", "16", "--max-steps", "1"]
+    assert (
+        train_main(["autoencoder", *common, "--out", str(ae), "--test-fraction", "0.3", "--val-fraction", "0.2"]) == 0
+    )
+    assert train_main(["estimator", *common, "--autoencoder", str(ae), "--out", str(est)]) == 0
+    from learn.data import test_pile_mask
+
+    s = load_samples(data, verbose=False)
+    expected = sorted(int(p) for p in np.unique(s.pile_index[test_pile_mask(s.pile_index, 0.3)]))
+    assert expected  # the synthetic dataset has test piles at this share
+    for run in (ae, est):
+        split = json.loads((run / "split.json").read_text())
+        assert split["test_piles"] == expected and split["test_fraction"] == 0.3
+        assert set(expected).isdisjoint(split["train_piles"]) and set(expected).isdisjoint(split["val_piles"])
+    out = tmp_path / "eval-test"
+    assert evaluate_main(["--run", str(est), "--data", str(data), "--out", str(out), "--split", "test"]) == 0
+    res = json.loads((out / "metrics.json").read_text())
+    assert res["split"] == "test" and res["n_test"] == int(np.isin(s.pile_index, expected).sum())
+    with (out / "predictions.csv").open() as f:
+        assert {int(r["pile_index"]) for r in csv.DictReader(f)} == set(expected)
+    plain = tmp_path / "est-plain"
+    assert train_main(["estimator", *common, "--end-to-end", "--out", str(plain)]) == 0
+    capsys.readouterr()
+    assert evaluate_main(["--run", str(plain), "--data", str(data), "--split", "test"]) == 2
+    assert "--split test" in capsys.readouterr().err
+
+
+def test_evaluate_scores_an_ensemble_by_its_mixture(runs, tmp_path):
+    """learn.evaluate on an ensemble directory: the learned row is the members' equal-weight mixture
+    (mean of means; variance = mean variance + variance of means), on the members' shared split."""
+    from learn.ensemble import member_runs, train_ensemble
+    from learn.evaluate import predict_mixture
+
+    data, ae, _ = runs
+    ens = tmp_path / "ens"
+    args = ["--data", str(data), "--autoencoder", str(ae), "--epochs", "1", "--batch-size", "16", "--max-steps", "2"]
+    assert train_ensemble(["--out", str(ens), "--members", "2", *args]) == 0
+    out = tmp_path / "eval"
+    assert evaluate_main(["--run", str(ens), "--data", str(data), "--out", str(out)]) == 0
+    res = json.loads((out / "metrics.json").read_text())
+    assert res["members"] == 2
+    s = load_samples(data, verbose=False)
+    split = json.loads((ens / "member-0" / "split.json").read_text())
+    held = s.subset(np.flatnonzero(np.isin(s.pile_index, split["val_piles"])))
+    members = [load_estimator(m) for m in member_runs(ens)]
+    mean, std = predict_mixture(members, held)
+    from learn.evaluate import predict_learned
+
+    (m0, s0), (m1, s1) = (predict_learned(e, a, held) for e, a in members)
+    np.testing.assert_allclose(mean, (m0 + m1) / 2, rtol=1e-6)
+    np.testing.assert_allclose(std**2, (s0**2 + s1**2) / 2 + ((m0 - m1) / 2) ** 2, rtol=1e-5)
+    assert res["metrics"]["learned"]["mae_g"] == pytest.approx(float(np.abs(mean - held.labels).mean()), rel=1e-6)
