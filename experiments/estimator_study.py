@@ -1,0 +1,254 @@
+"""The estimator study of issue 17: which lever makes the learned weight estimator beat the constant,
+ridge and gradient-boosting baselines on both MAE and NLL, overall and in every label range above 10 g.
+
+    python experiments/estimator_study.py --data DATA/noodlesim-20k-0.3 --out RUNS/study
+
+Steps (each resumable: a finished run is kept, an unfinished one resumes):
+
+1. one ``fast`` autoencoder, with ``--test-fraction`` of the piles held out as test piles (by pile
+   index: ``learn.data.test_pile_mask``) and ``--val-fraction`` of the rest for validation;
+2. one estimator per variant (``--variants``): ``paper`` (frozen codes, the paper's architecture),
+   ``e2e`` (trained through the encoder), ``e2e-dihedral`` (plus flips and 90-degree turns),
+   ``e2e-depth`` / ``paper-depth`` (plus the depth-statistics token), ``e2e-dihedral-depth``;
+3. the variant with the lowest **validation** NLL (MAE breaks ties) is chosen, and a deep ensemble of
+   ``--members`` of it is trained (seeds 0..M-1, the same split);
+4. every variant and the ensemble are evaluated on the **test** piles, which no choice above has seen,
+   against the baselines fitted on the training piles.
+
+Writes ``OUT/study.json`` (every figure), ``OUT/study.md`` (the tables) and ``OUT/study.png`` (test MAE
+and NLL per label range, learned vs baselines). ``--max-steps`` caps every training run (smoke runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+VARIANTS: dict[str, list[str]] = {
+    "paper": [],
+    "paper-depth": ["--depth-token"],
+    "e2e": ["--end-to-end"],
+    "e2e-dihedral": ["--end-to-end", "--augment", "dihedral"],
+    "e2e-depth": ["--end-to-end", "--depth-token"],
+    "e2e-dihedral-depth": ["--end-to-end", "--augment", "dihedral", "--depth-token"],
+}
+DEFAULT_VARIANTS = "paper,paper-depth,e2e,e2e-dihedral,e2e-depth,e2e-dihedral-depth"
+BASELINES = ("constant", "linear", "gbm")
+HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
+
+
+def _done(run: Path) -> bool:
+    return (run / "best.safetensors").is_file() and (run / "last.json").is_file() and _finished(run)
+
+
+def _finished(run: Path) -> bool:
+    """The run's last checkpoint reached its configured epochs (or step cap)."""
+    try:
+        meta = json.loads((run / "last.json").read_text()).get("meta", {})
+        cfg = json.loads((run / "config.json").read_text())["train"]
+    except (OSError, ValueError, KeyError):
+        return False
+    if cfg.get("max_steps") and meta.get("step", 0) >= cfg["max_steps"]:
+        return True
+    return meta.get("epoch", 0) >= cfg["epochs"]
+
+
+def _train(kind: str, run: Path, args: list[str]) -> None:
+    from learn.train import main as train_main
+
+    if _done(run):
+        print(f"  {run.name}: done already", flush=True)
+        return
+    resume = ["--resume"] if (run / "last.safetensors").is_file() else []
+    t = time.perf_counter()
+    code = train_main([kind, "--out", str(run), *resume, *args])
+    if code != 0:
+        raise SystemExit(f"learn.train {kind} --out {run} failed with exit code {code}")
+    print(f"  {run.name}: trained in {time.perf_counter() - t:.0f} s", flush=True)
+
+
+def beats_every_baseline(res: dict) -> dict:
+    """Whether the learned row beats each baseline on MAE and NLL, overall and per range above 10 g
+    (ranges without test rows are skipped and listed)."""
+    m = res["metrics"]
+    overall = all(m["learned"]["mae_g"] < m[b]["mae_g"] and m["learned"]["nll"] < m[b]["nll"] for b in BASELINES)
+    ranges, empty = {}, []
+    for r in HEAVY_RANGES:
+        lr = res["by_label_range"]["learned"][r]
+        if not lr["n"]:
+            empty.append(r)
+            continue
+        ranges[r] = all(
+            lr["mae_g"] < res["by_label_range"][b][r]["mae_g"] and lr["nll"] < res["by_label_range"][b][r]["nll"]
+            for b in BASELINES
+        )
+    return {"overall": overall, "ranges": ranges, "empty_ranges": empty, "all": overall and all(ranges.values())}
+
+
+def _row(name: str, res: dict) -> str:
+    m = res["metrics"]["learned"]
+    cells = [f"{m['nll']:.3f}", f"{m['mae_g']:.2f}", f"{m['bias_g']:+.2f}"]
+    for r in HEAVY_RANGES:
+        v = res["by_label_range"]["learned"][r]
+        cells.append(f"{v['mae_g']:.2f} / {v['nll']:.2f}" if v["n"] else "-")
+    return f"| {name} | " + " | ".join(cells) + " |"
+
+
+def _baseline_rows(res: dict) -> list[str]:
+    out = []
+    for b in BASELINES:
+        m = res["metrics"][b]
+        cells = [f"{m['nll']:.3f}", f"{m['mae_g']:.2f}", f"{m['bias_g']:+.2f}"]
+        for r in HEAVY_RANGES:
+            v = res["by_label_range"][b][r]
+            cells.append(f"{v['mae_g']:.2f} / {v['nll']:.2f}" if v["n"] else "-")
+        out.append(f"| baseline: {b} | " + " | ".join(cells) + " |")
+    return out
+
+
+def write_report(out: Path, study: dict) -> None:
+    head = (
+        "| model | NLL | MAE g | bias g | "
+        + " | ".join(f"{r} g: MAE / NLL" for r in HEAVY_RANGES)
+        + " |\n|---|---|---|---|"
+        + "---|" * len(HEAVY_RANGES)
+    )
+    lines = [f"# Estimator study ({study['data']})", ""]
+    lines.append(
+        f"Autoencoder and estimators trained on {study['n_train']} samples of the training piles; "
+        f"validation piles {study['val_piles']}, test piles {study['test_piles']} ({study['n_test']} samples)."
+    )
+    lines += ["", "## Validation piles (the choice)", "", head]
+    lines += [_row(v, r) for v, r in study["val"].items()]
+    lines += ["", f"Chosen on validation NLL: **{study['chosen']}**; ensemble of {study['members']} of it.", ""]
+    lines += ["## Test piles (no choice has seen them)", "", head]
+    lines += [_row(v, r) for v, r in study["test"].items()]
+    lines += _baseline_rows(next(iter(study["test"].values())))
+    lines += [""]
+    for v, b in study["beats"].items():
+        ranges = ", ".join(f"{r}: {'yes' if ok else 'no'}" for r, ok in b["ranges"].items())
+        empty = f" (no test rows in {', '.join(b['empty_ranges'])})" if b["empty_ranges"] else ""
+        lines.append(
+            f"- {v}: beats every baseline on MAE and NLL overall: {'yes' if b['overall'] else 'no'}; "
+            f"per range above 10 g: {ranges}{empty}"
+        )
+    (out / "study.md").write_text("\n".join(lines) + "\n")
+
+
+def plot(out: Path, study: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    test = study["test"]
+    first = next(iter(test.values()))
+    ranges = [r for r in first["by_label_range"]["learned"] if first["by_label_range"]["learned"][r]["n"]]
+    models = [(v, test[v]["by_label_range"]["learned"]) for v in test] + [
+        (f"baseline {b}", first["by_label_range"][b]) for b in BASELINES
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    width = 0.8 / len(models)
+    x = np.arange(len(ranges))
+    for k, (name, rs) in enumerate(models):
+        for ax, key in zip(axes, ("mae_g", "nll")):
+            ax.bar(x + k * width, [rs[r][key] for r in ranges], width, label=name)
+    for ax, title in zip(axes, ("MAE (g) on the test piles", "NLL (nats) on the test piles")):
+        ax.set_xticks(x + 0.4 - width / 2, [f"{r} g\nn={first['by_label_range']['learned'][r]['n']}" for r in ranges])
+        ax.set_title(title)
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "study.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset")
+    ap.add_argument("--out", type=Path, required=True, help="study directory (runs inside; resumable)")
+    ap.add_argument("--variants", default=DEFAULT_VARIANTS, help=f"comma-separated, of {', '.join(VARIANTS)}")
+    ap.add_argument("--members", type=int, default=5, help="ensemble members of the chosen variant (0: none)")
+    ap.add_argument("--test-fraction", type=float, default=0.2)
+    ap.add_argument("--val-fraction", type=float, default=0.2)
+    ap.add_argument("--ae-epochs", type=int, default=20)
+    ap.add_argument("--epochs", type=int, default=30, help="estimator epochs")
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--max-steps", type=int, default=0, help="cap every training run (0: none; smoke runs)")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+    variants = [v for v in args.variants.split(",") if v]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        ap.error(f"--variants: unknown {unknown}; choose from {', '.join(VARIANTS)}")
+    from learn.evaluate import evaluate
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    common = ["--data", str(args.data), "--batch-size", str(args.batch_size), "--num-threads", str(args.threads)]
+    if args.max_steps:
+        common += ["--max-steps", str(args.max_steps)]
+    ae = args.out / "autoencoder"
+    print("autoencoder", flush=True)
+    _train(
+        "autoencoder",
+        ae,
+        [
+            *common,
+            "--epochs",
+            str(args.ae_epochs),
+            "--test-fraction",
+            str(args.test_fraction),
+            "--val-fraction",
+            str(args.val_fraction),
+        ],
+    )
+    est_common = [*common, "--autoencoder", str(ae), "--epochs", str(args.epochs)]
+    val, test = {}, {}
+    for v in variants:
+        print(f"estimator {v}", flush=True)
+        run = args.out / v
+        _train("estimator", run, [*est_common, *VARIANTS[v]])
+        val[v] = evaluate(run, args.data, run / "eval-val", split_name="val")
+    chosen = min(variants, key=lambda v: (val[v]["metrics"]["learned"]["nll"], val[v]["metrics"]["learned"]["mae_g"]))
+    print(f"chosen on validation NLL: {chosen}", flush=True)
+    for v in variants:
+        run = args.out / v
+        test[v] = evaluate(run, args.data, run / "eval-test", split_name="test")
+    if args.members > 0:
+        from learn.ensemble import train_ensemble
+
+        ens = args.out / f"ensemble-{chosen}"
+        print(f"ensemble of {args.members} x {chosen}", flush=True)
+        code = train_ensemble(["--out", str(ens), "--members", str(args.members), *est_common, *VARIANTS[chosen]])
+        if code != 0:
+            raise SystemExit(f"learn.ensemble failed with exit code {code}")
+        name = f"ensemble {args.members} x {chosen}"
+        val[name] = evaluate(ens, args.data, ens / "eval-val", split_name="val")
+        test[name] = evaluate(ens, args.data, ens / "eval-test", split_name="test")
+    split = json.loads((ae / "split.json").read_text())
+    study = {
+        "data": str(args.data),
+        "args": {k: str(v) for k, v in vars(args).items()},
+        "n_train": split["n_train"],
+        "val_piles": split["val_piles"],
+        "test_piles": split.get("test_piles", []),
+        "n_test": split.get("n_test", 0),
+        "chosen": chosen,
+        "members": args.members,
+        "val": val,
+        "test": test,
+        "beats": {v: beats_every_baseline(r) for v, r in test.items()},
+    }
+    (args.out / "study.json").write_text(json.dumps(study, indent=2, default=str))
+    write_report(args.out, study)
+    plot(args.out, study)
+    print((args.out / "study.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

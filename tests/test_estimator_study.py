@@ -1,0 +1,53 @@
+"""experiments/estimator_study.py end to end on a tiny synthetic dataset: the choice is made on the
+validation piles, every model is reported on the test piles, and a rerun trains nothing again."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)
+
+from learn.synthetic import write_synthetic_dataset
+
+
+def _study():
+    path = Path(__file__).resolve().parents[1] / "experiments" / "estimator_study.py"
+    spec = importlib.util.spec_from_file_location("estimator_study", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, capsys):
+    study = _study()
+    data = write_synthetic_dataset(tmp_path / "ds", piles=12, per_pile=8, seed=5, samples_per_shard=32)
+    out = tmp_path / "study"
+    argv = ["--data", str(data), "--out", str(out), "--variants", "paper,e2e-depth", "--members", "2"]
+    argv += ["--max-steps", "2", "--epochs", "1", "--ae-epochs", "1", "--batch-size", "16"]
+    assert study.main(argv) == 0
+    res = json.loads((out / "study.json").read_text())
+    val_nll = {v: res["val"][v]["metrics"]["learned"]["nll"] for v in ("paper", "e2e-depth")}
+    assert res["chosen"] == min(val_nll, key=val_nll.get)
+    name = f"ensemble 2 x {res['chosen']}"
+    assert set(res["test"]) == {"paper", "e2e-depth", name} and res["test"][name]["members"] == 2
+    split = json.loads((out / "autoencoder" / "split.json").read_text())
+    assert res["test_piles"] == split["test_piles"] and res["test_piles"]
+    for v, r in res["test"].items():
+        assert r["split"] == "test" and r["n_test"] == res["n_test"], v
+        assert set(res["beats"][v]) == {"overall", "ranges", "empty_ranges", "all"}
+    assert (out / "study.md").is_file() and (out / "study.png").is_file()
+    assert "Test piles (no choice has seen them)" in (out / "study.md").read_text()
+    capsys.readouterr()
+    assert study.main(argv) == 0  # resumable: finished runs are kept
+    printed = capsys.readouterr().out
+    assert printed.count("done already") == 3 and "trained in" not in printed
+
+
+def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        _study().main(["--data", str(tmp_path), "--out", str(tmp_path / "o"), "--variants", "paper,bigger"])
+    err = capsys.readouterr().err
+    assert "--variants" in err and "bigger" in err
