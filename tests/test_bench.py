@@ -432,3 +432,14 @@ def test_a_deep_ensemble_shares_its_split_and_drives_the_robust_policy(tmp_path,
     assert r.exit_code == 0, r.output
     df, _ = _check_outputs(out, policy="robust")
     assert (df["predicted_std_g"] > 0).all() and df["objective"].between(0, 1).all()
+
+
+def test_picked_minus_predicted_is_the_optimisers_curse_over_trials_with_a_prediction():
+    """The chosen-vs-predicted gap of issue 17 (robust next to paper): the mean of picked minus
+    predicted over trials that have a prediction; a policy without one (random, oracle) has NaN."""
+    from noodlesim.bench.metrics import picked_minus_predicted
+
+    d = pd.DataFrame({"lifted_mass_g": [10.0, 20.0, 30.0], "predicted_mean_g": [14.0, 21.0, np.nan]})
+    assert picked_minus_predicted(d) == pytest.approx(((10 - 14) + (20 - 21)) / 2)
+    assert np.isnan(picked_minus_predicted(d.assign(predicted_mean_g=np.nan)))
+    assert np.isnan(picked_minus_predicted(d.drop(columns="predicted_mean_g")))

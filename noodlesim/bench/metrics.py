@@ -59,6 +59,16 @@ def figures(target_g: np.ndarray, picked_g: np.ndarray, trials) -> dict:
     }
 
 
+def picked_minus_predicted(d) -> float:
+    """Mean of picked minus predicted (g) over the trials with a prediction: the optimiser's curse of a
+    learned policy (negative: the chosen grasps lift less than the estimator said). NaN without any."""
+    if "predicted_mean_g" not in d or not len(d):
+        return math.nan
+    pred = d["predicted_mean_g"].to_numpy(float)
+    has = np.isfinite(pred)
+    return float((d["lifted_mass_g"].to_numpy(float)[has] - pred[has]).mean()) if has.any() else math.nan
+
+
 def summarize(df, cfg: BenchConfig) -> dict:
     ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
     per = {}
@@ -72,6 +82,7 @@ def summarize(df, cfg: BenchConfig) -> dict:
             m["cv"] = m["sd_g"] / m["mean_g"] if m["mean_g"] > 0 else math.nan
         m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
         m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
+        m["picked_minus_predicted_g"] = picked_minus_predicted(d)
         paper = table1(t)
         if paper is not None:
             m["paper_mean_g"], m["paper_sd_g"] = paper
@@ -83,6 +94,7 @@ def summarize(df, cfg: BenchConfig) -> dict:
     if len(ok):
         overall = figures(tg, lifted, ok)
         overall["flagged"] = int(df["flagged"].astype(bool).sum())
+        overall["picked_minus_predicted_g"] = picked_minus_predicted(ok)
         # grasps not simulated again: an earlier target on the pile or a shared --outcome-cache had them
         overall["outcomes_stored"] = int(ok["outcome_stored"].fillna(False).astype(bool).sum())
     assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__

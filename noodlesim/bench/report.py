@@ -96,25 +96,27 @@ def table_markdown(summary: dict) -> str:
         "",
         "Our metrics:",
         "",
-        "| target (g) | n | flagged | bias (g) | MAE (g) | MAE (%) | RMSE (g) | within +/-10% | within +/-5 g | empty | mean predicted (g) | s per decision |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| target (g) | n | flagged | bias (g) | MAE (g) | MAE (%) | RMSE (g) | within +/-10% | within +/-5 g | empty | mean predicted (g) | picked - predicted (g) | s per decision |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for k in keys:
         m = per[k]
         if not m.get("n"):
-            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 10)
+            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 11)
             continue
         lines.append(
             f"| {k} | {m['n']} | {m['flagged']} | {_f(m['bias_g'])} | {_f(m['mae_g'])} | {_f(m['mae_pct'])} | "
             f"{_f(m['rmse_g'])} | {_f(100 * m['within_10pct'], 0)}% | {_f(100 * m['within_5g'], 0)}% | "
-            f"{_f(100 * m['empty_rate'], 0)}% | {_f(m['predicted_mean_g'])} | {_f(m['decision_wall_s'], 2)} |"
+            f"{_f(100 * m['empty_rate'], 0)}% | {_f(m['predicted_mean_g'])} | "
+            f"{_f(m['picked_minus_predicted_g'])} | {_f(m['decision_wall_s'], 2)} |"
         )
     o = summary["overall"]
     if o:
         lines.append(
             f"| all | {o['n']} | {o['flagged']} | {_f(o['bias_g'])} | {_f(o['mae_g'])} | {_f(o['mae_pct'])} | "
             f"{_f(o['rmse_g'])} | {_f(100 * o['within_10pct'], 0)}% | {_f(100 * o['within_5g'], 0)}% | "
-            f"{_f(100 * o['empty_rate'], 0)}% | - | {_f(o['decision_wall_s'], 2)} |"
+            f"{_f(100 * o['empty_rate'], 0)}% | - | {_f(o.get('picked_minus_predicted_g'))} | "
+            f"{_f(o['decision_wall_s'], 2)} |"
         )
     lines += ["", portioning_markdown(summary)]
     lines += [
