@@ -50,6 +50,11 @@ def _fmt_stats(name: str, s: dict) -> str:
         f"  {name:6s} n={s['n']:3d}  C mean {s['c_mean_g']:6.2f} g  Warp mean {s['warp_mean_g']:6.2f} g  "
         f"bias {s['bias_g']:+6.2f} g ({s['bias_pct'] if s['bias_pct'] is not None else float('nan'):+5.1f}%)  "
         f"mean |diff| {s['mean_abs_diff_g']:5.2f} g  within one strip {100 * s['within_one_strip']:5.1f}%"
+        + (
+            f"  within one strip of C's outcomes {100 * s['within_c_envelope']:5.1f}%"
+            if s.get("within_c_envelope") is not None
+            else ""
+        )
     )
 
 
@@ -163,7 +168,12 @@ def main(argv=None) -> int:
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "device_check.json").write_text(json.dumps(report, indent=2, default=str))
-    ok = agree["flagged"] == 0 and (not args.dry_run or agree["light"].get("within_one_strip", 0) == 1.0)
+    # the dry run's light grasps: each within one strip of C's outcomes of it (stored and moved labels)
+    light = agree["light"]
+    light_ok = light.get("within_c_envelope")
+    if light_ok is None:
+        light_ok = light.get("within_one_strip", 0)
+    ok = agree["flagged"] == 0 and (not args.dry_run or light_ok == 1.0)
     return 0 if ok else 1
 
 

@@ -6,6 +6,12 @@ and the C MuJoCo labels of their stored grasps, without images.
 Writes ``pile-NNNNNN.npz`` / ``.json`` (the exact snapshots, copied) and ``labels.csv`` (one row per
 stored grasp of those piles: the action and its C labels), and ``source.json`` (the dataset's
 scene preset, noodlesim version and model hash, so that a check on another model is refused).
+
+C's own chaos envelope of some grasps (their labels with the grasp moved in x by a tenth of a
+millimetre or two, C MuJoCo being deterministic): ``labels-shifted.csv``, which Warp's labels are
+judged against (``noodlesim.warp_check.within_envelope``):
+
+    python experiments/warp_fixture.py --shift tests/fixtures/warp-c-labels --select light --per-pile 2 --shifts-mm=-0.2,-0.1,0.1,0.2
 """
 
 from __future__ import annotations
@@ -36,12 +42,60 @@ COLUMNS = (
 )
 
 
+SHIFTED_COLUMNS = ("sample_index", "pile_index", "dx_mm", "lifted_mass_g", "flagged")
+
+
+def write_shifted(root: Path, shifts_mm: tuple[float, ...], select: str, per_pile: int | None) -> None:
+    """C labels of the selected stored grasps of the fixture at ``root`` moved by each shift (mm),
+    merged into ``labels-shifted.csv`` (rows of other grasps or shifts already there are kept)."""
+    from noodlesim import warp_check
+
+    fx = warp_check.load_fixture(root)
+    rows = warp_check.c_shift_rows(
+        fx,
+        shifts_mm,
+        select,
+        per_pile,
+        progress=lambda p, n, sec: print(f"pile {p}: {n} grasps x {len(shifts_mm)} shifts in {sec:.0f} s", flush=True),
+    )
+    path = root / warp_check.SHIFTED_FILE
+    old: dict[tuple[int, float], list] = {}
+    if path.is_file():
+        with open(path, newline="") as f:
+            for r in csv.DictReader(f):
+                old[(int(r["sample_index"]), float(r["dx_mm"]))] = [r[c] for c in SHIFTED_COLUMNS]
+    for r in rows:
+        old[(r["sample_index"], r["dx_mm"])] = [
+            r["sample_index"],
+            r["pile"],
+            r["dx_mm"],
+            r["moved_lifted_mass_g"],
+            r["moved_flagged"],
+        ]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(SHIFTED_COLUMNS)
+        for key in sorted(old):
+            w.writerow(old[key])
+    print(f"{len(rows)} shifted C labels -> {path} ({len(old)} rows in all)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset (C MuJoCo labels)")
-    ap.add_argument("--piles", required=True, help="pile indices, comma-separated")
-    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--data", type=Path, help="a noodlesim dataset (C MuJoCo labels)")
+    ap.add_argument("--piles", help="pile indices, comma-separated")
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--shift", type=Path, default=None, help="a fixture: add C's labels of moved grasps to it")
+    ap.add_argument("--shifts-mm", default="-0.2,-0.1,0.1,0.2", help="x shifts (mm) with --shift")
+    ap.add_argument("--select", default="light", choices=["first", "light", "heavy"], help="grasps, with --shift")
+    ap.add_argument("--per-pile", type=int, default=None, help="at most this many grasps per pile, with --shift")
     args = ap.parse_args(argv)
+    if args.shift is not None:
+        shifts = tuple(float(v) for v in args.shifts_mm.split(",") if v.strip())
+        write_shifted(args.shift, shifts, args.select, args.per_pile)
+        return
+    if not (args.data and args.piles and args.out):
+        ap.error("--data, --piles and --out are required (or --shift FIXTURE)")
     piles = [int(p) for p in args.piles.split(",") if p.strip()]
     info, cols, _ = read_scalars(args.data)
     lay = schema.Layout(args.data)

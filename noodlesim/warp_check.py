@@ -17,7 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from noodlesim import snapshot as snapshot_mod
@@ -25,6 +25,7 @@ from noodlesim.action import Action
 
 import numpy as np
 
+SHIFTED_FILE = "labels-shifted.csv"
 HEAVY_G = 25.0  # the heavy-grasp class of the Warp bias study (issue 18): 25 g and more by C's label
 
 
@@ -49,9 +50,19 @@ class Fixture:
     grasps: tuple[StoredGrasp, ...]
     source: dict
     strip_mass_g: float
+    # C's labels of stored grasps moved in x (``labels-shifted.csv``, experiments/warp_fixture.py
+    # --shift): sample index -> {dx_mm: lifted_mass_g}; empty where the fixture has none
+    shifted: dict[int, dict[float, float]] = field(default_factory=dict)
 
     def of_pile(self, pile: int) -> list[StoredGrasp]:
         return [g for g in self.grasps if g.pile_index == pile]
+
+    def c_envelope(self, sample_index: int) -> tuple[float, ...]:
+        """The lifted masses (g) C MuJoCo gives the stored grasp and the same grasp moved by the
+        fixture's shifts (a tenth of a millimetre or two), sorted and distinct: the outcomes of that
+        grasp within C's own chaos. Just the stored label where no shifted labels are stored."""
+        stored = next(g.lifted_mass_g for g in self.grasps if g.sample_index == sample_index)
+        return tuple(sorted({round(v, 6) for v in (stored, *self.shifted.get(sample_index, {}).values())}))
 
 
 class FixtureError(ValueError):
@@ -91,7 +102,17 @@ def load_fixture(root: str | Path) -> Fixture:
             raise FixtureError(f"fixture {root}: {path.name} is missing (labels.csv has grasps on pile {p})")
         piles[p] = snapshot_mod.load(path)
     strip_mass_g = float(next(iter(piles.values())).scene_config.strip.mass_kg * 1e3)
-    return Fixture(root, piles, tuple(grasps), source, strip_mass_g)
+    shifted: dict[int, dict[float, float]] = {}
+    if (root / SHIFTED_FILE).is_file():
+        with open(root / SHIFTED_FILE, newline="") as f:
+            for i, r in enumerate(csv.DictReader(f)):
+                try:
+                    if r["flagged"] == "True":
+                        continue
+                    shifted.setdefault(int(r["sample_index"]), {})[float(r["dx_mm"])] = float(r["lifted_mass_g"])
+                except (KeyError, ValueError) as e:
+                    raise FixtureError(f"fixture {root}: {SHIFTED_FILE} row {i + 1}: {e}") from e
+    return Fixture(root, piles, tuple(grasps), source, strip_mass_g, shifted)
 
 
 def agreement_rows(
@@ -132,9 +153,17 @@ def agreement_rows(
                     "warp_n_clear": int(r.n_clear),
                     "warp_flagged": bool(r.flagged),
                     "warp_warnings": dict(r.warnings),
+                    "c_envelope_g": list(fixture.c_envelope(g.sample_index)),
                 }
             )
     return rows
+
+
+def within_envelope(row: dict, strip_mass_g: float) -> bool:
+    """Warp's lifted mass within one strip of one of C's outcomes of that grasp (``c_envelope_g``:
+    the stored label and the labels of the grasp moved by the fixture's shifts)."""
+    env = row.get("c_envelope_g") or [row["c_lifted_mass_g"]]
+    return any(abs(row["warp_lifted_mass_g"] - c) <= strip_mass_g + 1e-6 for c in env)
 
 
 def select_grasps(fixture: Fixture, pile: int, select: str = "first", per_pile: int | None = None) -> list[StoredGrasp]:
@@ -230,6 +259,11 @@ def _class_stats(c: np.ndarray, w: np.ndarray, strip_mass_g: float) -> dict:
     }
 
 
+def _envelope_share(rows: list[dict], strip_mass_g: float) -> float | None:
+    rs = [r for r in rows if len(r.get("c_envelope_g") or []) > 0]
+    return float(np.mean([within_envelope(r, strip_mass_g) for r in rs])) if rs else None
+
+
 def agreement(rows: list[dict], strip_mass_g: float, heavy_g: float = HEAVY_G) -> dict:
     """Warp-vs-C label agreement over the unflagged rows of :func:`agreement_rows`: overall, for light
     (C below ``heavy_g``) and heavy grasps. ``bias_pct`` is Warp's mean minus C's over C's mean;
@@ -239,12 +273,20 @@ def agreement(rows: list[dict], strip_mass_g: float, heavy_g: float = HEAVY_G) -
     w = np.array([r["warp_lifted_mass_g"] for r in ok], dtype=float)
     heavy = c >= heavy_g
     load = np.array([abs(r["warp_load_mass_g"] - r["c_load_mass_g"]) for r in ok], dtype=float)
+    light_rows = [r for r, h in zip(ok, heavy) if not h]
+    heavy_rows = [r for r, h in zip(ok, heavy) if h]
     return {
         "grasps": len(rows),
         "flagged": len(rows) - len(ok),
-        "all": _class_stats(c, w, strip_mass_g),
-        "light": _class_stats(c[~heavy], w[~heavy], strip_mass_g),
-        "heavy": _class_stats(c[heavy], w[heavy], strip_mass_g),
+        "all": {**_class_stats(c, w, strip_mass_g), "within_c_envelope": _envelope_share(ok, strip_mass_g)},
+        "light": {
+            **_class_stats(c[~heavy], w[~heavy], strip_mass_g),
+            "within_c_envelope": _envelope_share(light_rows, strip_mass_g),
+        },
+        "heavy": {
+            **_class_stats(c[heavy], w[heavy], strip_mass_g),
+            "within_c_envelope": _envelope_share(heavy_rows, strip_mass_g),
+        },
         "load_mean_abs_diff_g": float(load.mean()) if load.size else None,
         "heavy_g": heavy_g,
     }

@@ -64,13 +64,20 @@ def test_agreement_splits_light_and_heavy_and_leaves_flagged_worlds_out():
 @pytest.mark.skipif(not warp_available(), reason="optional extra .[warp] not installed")
 def test_warp_labels_of_the_fixture_light_grasps_are_within_one_strip_of_c():
     """Two light, non-empty stored grasps of a 150-strip scene-0.3 pile in one Warp batch (CPU device,
-    about a minute per world here). Heavy grasps are the Warp bias study's (issue 18), not a test."""
+    about a minute per world here), each within one strip of what C MuJoCo gives that grasp: its stored
+    label or its label with the grasp moved by 0.1 or 0.2 mm (``labels-shifted.csv``). A grasp's label is
+    chaotic at that scale in C itself (sample 38: 5.52 g as stored, 8.28 g moved by -0.1 or +0.05 mm,
+    11.04 g by +0.2 mm), and Warp is another float32 implementation of the same physics, so it is
+    judged against C's outcomes of the grasp, not against one of them. Heavy grasps are the Warp bias
+    study's (issue 18), not a test."""
     f = warp_check.load_fixture(FIXTURE)
     rows = warp_check.agreement_rows(f, device="cpu", piles=[1], per_pile=2, select="light")
     assert len(rows) == 2 and all(0 < r["c_lifted_mass_g"] < warp_check.HEAVY_G for r in rows)
     for r in rows:
         assert not r["warp_flagged"], r["warp_warnings"]
-        assert abs(r["warp_lifted_mass_g"] - r["c_lifted_mass_g"]) <= f.strip_mass_g + 1e-6, r
+        assert len(f.shifted[r["sample_index"]]) == 4, "the fixture holds C's moved labels of these grasps"
+        assert r["c_lifted_mass_g"] in r["c_envelope_g"]
+        assert warp_check.within_envelope(r, f.strip_mass_g), r
 
 
 @pytest.mark.skipif(not warp_available(), reason="optional extra .[warp] not installed")
@@ -110,3 +117,23 @@ def test_select_grasps_refuses_an_unknown_selection():
     assert heavy and all(g.lifted_mass_g >= warp_check.HEAVY_G for g in heavy)
     with pytest.raises(ValueError, match="select"):
         warp_check.select_grasps(f, 1, "heaviest")
+
+
+def test_the_c_envelope_is_the_stored_label_and_the_moved_ones(tmp_path):
+    """labels-shifted.csv: C's labels of moved grasps, flagged rows left out; a grasp without any has the
+    stored label alone; a Warp label counts as agreeing when within one strip of any of them."""
+    root = tmp_path / "fx"
+    shutil.copytree(FIXTURE, root)
+    (root / warp_check.SHIFTED_FILE).write_text(
+        "sample_index,pile_index,dx_mm,lifted_mass_g,flagged\n"
+        "38,1,-0.1,8.28,False\n38,1,0.2,11.04,False\n38,1,0.1,5.52,False\n38,1,-0.2,99.0,True\n"
+    )
+    f = warp_check.load_fixture(root)
+    assert f.c_envelope(38) == (5.52, 8.28, 11.04)
+    assert f.c_envelope(33) == (5.52,)
+    row = {"c_lifted_mass_g": 5.52, "warp_lifted_mass_g": 13.8, "c_envelope_g": list(f.c_envelope(38))}
+    assert warp_check.within_envelope(row, f.strip_mass_g)
+    assert not warp_check.within_envelope({**row, "c_envelope_g": [5.52]}, f.strip_mass_g)
+    (root / warp_check.SHIFTED_FILE).write_text("sample_index,pile_index,dx_mm,lifted_mass_g,flagged\n38,1,x,1,False\n")
+    with pytest.raises(warp_check.FixtureError, match="labels-shifted.csv row 1"):
+        warp_check.load_fixture(root)
