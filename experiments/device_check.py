@@ -5,7 +5,10 @@ Prints, on the machine it runs on:
   2. the C MuJoCo baseline: seconds per grasp of one process on the same machine and pile;
   3. Warp-vs-C label agreement on the fixture's stored grasps (one world per grasp, one batch per
      pile): bias and mean |difference| of the lifted mass, share within one strip, light and heavy;
-  4. batched throughput at each --worlds (samples/s, the ratio to the C baseline, GPU memory).
+  4. batched throughput at each --worlds (samples/s, the ratio to the C baseline, GPU memory);
+  5. the heavy-grasp bias on new deep, wide grasps (--heavy-study per pile, 25 on a GPU): C's labels as
+     given and moved by +-0.1 mm (in --c-workers processes), Warp's, and Warp against C's own spread,
+     with bootstrap intervals: a selection on no outcome, so no regression to the mean.
 Stops starting new batches once --max-s has passed, and says what it skipped.
 
     bash experiments/device_check.sh --dry-run --out DIR    # Warp's CPU device: 2 + 1 worlds, minutes
@@ -19,6 +22,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -58,6 +62,39 @@ def _fmt_stats(name: str, s: dict) -> str:
     )
 
 
+def heavy_study(fixture, per_pile: int, device: str, workers: int) -> dict:
+    """The heavy-grasp bias on grasps chosen by their action (warp_check.heavy_study_grasps): C's
+    labels, C moved by +-0.1 mm, Warp's, and the like-for-like figures."""
+    grasps = warp_check.heavy_study_grasps(fixture, per_pile)
+    t = time.perf_counter()
+    print(f"heavy study: {len(grasps)} deep, wide grasps; C x 3 offsets in {workers} processes", flush=True)
+    c = warp_check.c_labels(fixture, grasps, (0.0, 0.1, -0.1), workers)
+    c_s = time.perf_counter() - t
+    t = time.perf_counter()
+    w = warp_check.warp_labels(fixture, grasps, device)
+    w_s = time.perf_counter() - t
+    r = warp_check.like_for_like(c[0.0], [c[0.1], c[-0.1]], w)
+    if r["n"]:
+        wb, lo_hi = r["warp"], r["warp_minus_c_moved_95_g"]
+        moved = ", ".join(f"{m['bias_pct']:+.1f}% / {m['mean_abs_diff_g']:.2f} g" for m in r["c_moved"])
+        print(
+            f"  n={r['n']} (C {c_s:.0f} s, Warp {w_s:.0f} s): C mean {r['c_mean_g']:.2f} g; Warp bias {wb['bias_pct']:+.1f}% "
+            f"(95% {wb['bias_95_g'][0]:+.2f} to {wb['bias_95_g'][1]:+.2f} g), mean |diff| {wb['mean_abs_diff_g']:.2f} g; "
+            f"C moved +0.1 / -0.1 mm: {moved}; Warp minus C moved {r['warp_minus_c_moved_pct']:+.1f}% "
+            f"(95% {lo_hi[0]:+.2f} to {lo_hi[1]:+.2f} g)",
+            flush=True,
+        )
+    return {
+        **r,
+        "grasps": [{"pile": p, **asdict(a)} for p, a in grasps],
+        "c_g": {str(k): v.tolist() for k, v in c.items()},
+        "warp_g": w.tolist(),
+        "c_s": c_s,
+        "warp_s": w_s,
+        "workers": workers,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dry-run", action="store_true", help="Warp's CPU device: 2 light grasps, then 1 world (minutes)")
@@ -79,6 +116,16 @@ def main(argv=None) -> int:
         "e.g. 0.1,-0.1): C's own spread, the floor of Warp's mean |diff|",
     )
     ap.add_argument("--no-warp", action="store_true", help="skip the Warp agreement (with --c-shift-mm: C only)")
+    ap.add_argument(
+        "--heavy-study",
+        type=int,
+        default=None,
+        help="new deep, wide grasps per fixture pile, run in C (as given and moved by +-0.1 mm) and in Warp: "
+        "the heavy-grasp bias with no selection on outcomes (default 25 on a GPU, 0 in a dry run)",
+    )
+    ap.add_argument(
+        "--c-workers", type=int, default=None, help="processes for the heavy study's C runs (default: all cores)"
+    )
     ap.add_argument("--max-s", type=float, default=420.0, help="start no new batch after this many seconds")
     ap.add_argument("--out", type=Path, default=None, help="directory for device_check.json")
     args = ap.parse_args(argv)
@@ -163,6 +210,12 @@ def main(argv=None) -> int:
             f"({r['ratio_vs_c_core']:.1f}x one C core), {r['flagged']} flagged{mem_txt}",
             flush=True,
         )
+    per_pile = args.heavy_study if args.heavy_study is not None else (0 if args.dry_run else 25)
+    report["heavy_study"] = None
+    if per_pile > 0 and elapsed() > args.max_s:
+        print(f"heavy study: skipped (past --max-s {args.max_s:.0f} s)", flush=True)
+    elif per_pile > 0:
+        report["heavy_study"] = heavy_study(fixture, per_pile, device, args.c_workers or os.cpu_count() or 1)
     report["wall_s"] = elapsed()
     print(f"done in {report['wall_s']:.0f} s", flush=True)
     if args.out:
@@ -173,7 +226,7 @@ def main(argv=None) -> int:
     light_ok = light.get("within_c_envelope")
     if light_ok is None:
         light_ok = light.get("within_one_strip", 0)
-    ok = agree["flagged"] == 0 and (not args.dry_run or light_ok == 1.0)
+    ok = agree["flagged"] == 0 and (not args.dry_run or args.no_warp or light_ok == 1.0)
     return 0 if ok else 1
 
 

@@ -429,3 +429,140 @@ def rest_contacts(
         "elem_pairs_warp_more": sum(1 for k, iw in by_w.items() if k in by_c and len(iw) > len(by_c[k])),
         "max_pos_mismatch_m": mismatch,
     }
+
+
+# ---------------------------------------------------------------- heavy grasps chosen by their action
+HEAVY_WIDTH_MM = (55.0, 80.0)  # deep, wide grasps: heavy by expectation (fixture: 20 such, C 19-88 g)
+HEAVY_DEPTH_M = (0.035, 0.055)
+
+
+def heavy_study_grasps(fixture: Fixture, per_pile: int, seed: int = 0) -> list[tuple[int, Action]]:
+    """``per_pile`` new grasps per fixture pile, deep and wide (:data:`HEAVY_WIDTH_MM`,
+    :data:`HEAVY_DEPTH_M`, uniform), at uniform positions that keep the fingers inside the walls:
+    heavy by their action, so that comparing simulators on them selects on no simulated outcome (a
+    selection by C's label makes every re-run of the grasps, C's own included, come out lighter)."""
+    from noodlesim.episode import EpisodeConfig
+
+    space = EpisodeConfig().action_space
+    out = []
+    for p in sorted(fixture.piles):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(p,)))
+        bin_ = fixture.piles[p].scene_config.bin
+        for _ in range(per_pile):
+            width = float(rng.uniform(*HEAVY_WIDTH_MM))
+            depth = float(rng.uniform(*HEAVY_DEPTH_M))
+            hx, hy = space.xy_limits_m(bin_, width)
+            out.append((p, Action(float(rng.uniform(-hx, hx)), float(rng.uniform(-hy, hy)), width, depth)))
+    return out
+
+
+def _c_task(args: tuple) -> list[tuple[int, float, float, bool]]:
+    """One process's share of :func:`c_labels`: (index, dx_mm, lifted_mass_g, flagged) rows."""
+    from dataclasses import replace
+
+    from noodlesim.episode import Episode
+
+    snap, jobs = args
+    out = []
+    with Episode(snap) as ep:
+        for i, action, dx in jobs:
+            r = ep.run(replace(action, x_m=action.x_m + 1e-3 * dx), keep_images=False)
+            out.append((i, dx, float(r.lifted_mass_g), bool(r.flagged)))
+    return out
+
+
+def c_labels(
+    fixture: Fixture,
+    grasps: list[tuple[int, Action]],
+    offsets_mm: tuple[float, ...] = (0.0, 0.1, -0.1),
+    workers: int = 1,
+    progress=None,
+) -> dict[float, np.ndarray]:
+    """C MuJoCo's lifted mass (g) of each grasp (pile, action) moved in x by each offset (mm):
+    {offset: (len(grasps),) array, NaN where flagged}. ``workers`` processes share the runs (spawned:
+    each compiles its piles and opens its own renderer); C is deterministic, so the result does not
+    depend on ``workers``. ``progress(done, total)`` after each finished share."""
+    jobs = [(i, p, a, dx) for i, (p, a) in enumerate(grasps) for dx in offsets_mm]
+    n_tasks = max(1, min(len(jobs), workers * 2))
+    by_pile: dict[int, list] = {}
+    for i, p, a, dx in jobs:
+        by_pile.setdefault(p, []).append((i, a, dx))
+    tasks = []
+    per_task = max(1, -(-len(jobs) // n_tasks))
+    for p, js in sorted(by_pile.items()):
+        for k in range(0, len(js), per_task):
+            tasks.append((fixture.piles[p], js[k : k + per_task]))
+    out = {dx: np.full(len(grasps), np.nan) for dx in offsets_mm}
+    done = 0
+
+    def take(rows) -> None:
+        nonlocal done
+        for i, dx, mass, flagged in rows:
+            out[dx][i] = np.nan if flagged else mass
+        done += len(rows)
+        if progress:
+            progress(done, len(jobs))
+
+    if workers <= 1:
+        for t in tasks:
+            take(_c_task(t))
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        for fut in as_completed([pool.submit(_c_task, t) for t in tasks]):
+            take(fut.result())
+    return out
+
+
+def warp_labels(fixture: Fixture, grasps: list[tuple[int, Action]], device: str | None = None) -> np.ndarray:
+    """MuJoCo Warp's lifted mass (g) of each grasp, one batch per pile (NaN where flagged)."""
+    from noodlesim.warp_episodes import WarpEpisodes
+
+    out = np.full(len(grasps), np.nan)
+    for p in sorted({p for p, _ in grasps}):
+        idx = [i for i, (q, _) in enumerate(grasps) if q == p]
+        with WarpEpisodes(fixture.piles[p], device=device) as batch:
+            results = batch.run([grasps[i][1] for i in idx])
+        for i, r in zip(idx, results):
+            out[i] = np.nan if r.flagged else float(r.lifted_mass_g)
+    return out
+
+
+def like_for_like(c: np.ndarray, c_moved: list[np.ndarray], warp: np.ndarray, boot: int = 10_000) -> dict:
+    """Warp against C on the same grasps, beside C against itself moved: the bias (g, % of C's mean)
+    and mean |diff| of Warp and of each moved C run against C's label, Warp minus the mean of the
+    moved C runs (the bias left once C's own spread is taken out), each with a 95% bootstrap interval
+    over grasps. Rows with any NaN are left out."""
+    ok = np.isfinite(c) & np.isfinite(warp) & np.all([np.isfinite(m) for m in c_moved], axis=0)
+    c, warp = c[ok], warp[ok]
+    moved = [m[ok] for m in c_moved]
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, len(c), size=(boot, len(c))) if len(c) else np.zeros((0, 0), dtype=int)
+
+    def interval(d: np.ndarray) -> list[float]:
+        return [float(v) for v in np.percentile(d[idx].mean(axis=1), [2.5, 97.5])] if len(d) else []
+
+    def stats(x: np.ndarray) -> dict:
+        d = x - c
+        return {
+            "mean_g": float(x.mean()),
+            "bias_g": float(d.mean()),
+            "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
+            "bias_95_g": interval(d),
+            "mean_abs_diff_g": float(np.abs(d).mean()),
+        }
+
+    if not len(c):
+        return {"n": 0}
+    resid = warp - np.mean(moved, axis=0)
+    return {
+        "n": int(len(c)),
+        "c_mean_g": float(c.mean()),
+        "warp": stats(warp),
+        "c_moved": [stats(m) for m in moved],
+        "warp_minus_c_moved_g": float(resid.mean()),
+        "warp_minus_c_moved_pct": float(100 * resid.mean() / c.mean()) if c.mean() > 0 else None,
+        "warp_minus_c_moved_95_g": interval(resid),
+    }

@@ -9,6 +9,7 @@ from noodlesim.config import scene_preset
 from noodlesim.scene import build_scene
 from noodlesim.warp_episodes import warp_available
 
+import numpy as np
 import pytest
 
 FIXTURE = Path(__file__).parent / "fixtures" / "warp-c-labels"
@@ -137,3 +138,44 @@ def test_the_c_envelope_is_the_stored_label_and_the_moved_ones(tmp_path):
     (root / warp_check.SHIFTED_FILE).write_text("sample_index,pile_index,dx_mm,lifted_mass_g,flagged\n38,1,x,1,False\n")
     with pytest.raises(warp_check.FixtureError, match="labels-shifted.csv row 1"):
         warp_check.load_fixture(root)
+
+
+def test_heavy_study_grasps_are_deep_wide_seeded_and_inside_the_walls():
+    from noodlesim.episode import EpisodeConfig
+
+    f = warp_check.load_fixture(FIXTURE)
+    grasps = warp_check.heavy_study_grasps(f, per_pile=3, seed=1)
+    assert len(grasps) == 3 * len(f.piles) and grasps == warp_check.heavy_study_grasps(f, per_pile=3, seed=1)
+    assert grasps != warp_check.heavy_study_grasps(f, per_pile=3, seed=2)
+    space = EpisodeConfig().action_space
+    for p, a in grasps:
+        assert warp_check.HEAVY_WIDTH_MM[0] <= a.width_mm <= warp_check.HEAVY_WIDTH_MM[1]
+        assert warp_check.HEAVY_DEPTH_M[0] <= a.depth_m <= warp_check.HEAVY_DEPTH_M[1]
+        hx, hy = space.xy_limits_m(f.piles[p].scene_config.bin, a.width_mm)
+        assert abs(a.x_m) <= hx and abs(a.y_m) <= hy
+
+
+def test_like_for_like_takes_c_own_spread_out_of_the_bias():
+    c = np.array([30.0, 40.0, 50.0, 60.0])
+    moved = [c - 2.0, c - 4.0]  # C's own re-runs come out 3 g lighter on average
+    warp = c - 4.0
+    r = warp_check.like_for_like(c, moved, warp, boot=200)
+    assert r["n"] == 4 and r["warp"]["bias_g"] == pytest.approx(-4.0)
+    assert r["warp"]["bias_pct"] == pytest.approx(-4.0 / 45.0 * 100)
+    assert [m["bias_g"] for m in r["c_moved"]] == pytest.approx([-2.0, -4.0])
+    assert r["warp_minus_c_moved_g"] == pytest.approx(-1.0) and r["warp_minus_c_moved_95_g"] == pytest.approx(
+        [-1.0, -1.0]
+    )
+    nan = warp.copy()
+    nan[0] = np.nan
+    assert warp_check.like_for_like(c, moved, nan, boot=10)["n"] == 3  # a flagged grasp is left out
+
+
+def test_c_labels_in_parallel_processes_are_the_stored_c_labels():
+    """Two spawned processes, one run each: C is deterministic, so they give exactly the labels the
+    fixture stores for that grasp moved by -0.1 and +0.1 mm (sample 38: 8.28 and 5.52 g)."""
+    f = warp_check.load_fixture(FIXTURE)
+    g = next(x for x in f.grasps if x.sample_index == 38)
+    out = warp_check.c_labels(f, [(g.pile_index, g.action)], (-0.1, 0.1), workers=2)
+    assert out[-0.1][0] == pytest.approx(f.shifted[38][-0.1], abs=1e-9)
+    assert out[0.1][0] == pytest.approx(f.shifted[38][0.1], abs=1e-9)
