@@ -156,13 +156,14 @@ def main(argv=None) -> int:
 
     select = args.select or ("light" if args.dry_run else "first")
     piles = [sorted(fixture.piles)[0]] if args.dry_run and select == "light" else None
+    per_pile = 2 if select == "light" else None
     if args.c_shift_mm:
         offsets = tuple(float(v) for v in args.c_shift_mm.split(",") if v.strip())
         shift = warp_check.c_shift_rows(
             fixture,
             offsets,
             select,
-            per_pile=2 if select == "light" else None,
+            per_pile=per_pile,
             progress=lambda p, n, s: print(f"  C shifted: pile {p}, {n} grasps in {s:.1f} s", flush=True),
         )
         spread = warp_check.shift_spread(shift, fixture.strip_mass_g)
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
             fixture,
             device=device,
             piles=piles,
-            per_pile=2 if select == "light" else None,
+            per_pile=per_pile,
             select=select,
             progress=lambda p, n, s: print(f"  agreement: pile {p}, {n} worlds in {s:.1f} s", flush=True),
         )
@@ -210,23 +211,20 @@ def main(argv=None) -> int:
             f"({r['ratio_vs_c_core']:.1f}x one C core), {r['flagged']} flagged{mem_txt}",
             flush=True,
         )
-    per_pile = args.heavy_study if args.heavy_study is not None else (0 if args.dry_run else 25)
+    heavy_per_pile = args.heavy_study if args.heavy_study is not None else (0 if args.dry_run else 25)
     report["heavy_study"] = None
-    if per_pile > 0 and elapsed() > args.max_s:
+    if heavy_per_pile > 0 and elapsed() > args.max_s:
         print(f"heavy study: skipped (past --max-s {args.max_s:.0f} s)", flush=True)
-    elif per_pile > 0:
-        report["heavy_study"] = heavy_study(fixture, per_pile, device, args.c_workers or os.cpu_count() or 1)
+    elif heavy_per_pile > 0:
+        report["heavy_study"] = heavy_study(fixture, heavy_per_pile, device, args.c_workers or os.cpu_count() or 1)
     report["wall_s"] = elapsed()
     print(f"done in {report['wall_s']:.0f} s", flush=True)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "device_check.json").write_text(json.dumps(report, indent=2, default=str))
     # the dry run's light grasps: each within one strip of C's outcomes of it (stored and moved labels)
-    light = agree["light"]
-    light_ok = light.get("within_c_envelope")
-    if light_ok is None:
-        light_ok = light.get("within_one_strip", 0)
-    ok = agree["flagged"] == 0 and (not args.dry_run or args.no_warp or light_ok == 1.0)
+    light_ok = agree["light"].get("within_c_envelope") == 1.0
+    ok = agree["flagged"] == 0 and (not args.dry_run or args.no_warp or light_ok)
     return 0 if ok else 1
 
 

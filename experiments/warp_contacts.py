@@ -32,10 +32,9 @@ CLASSES = ("strip_strip", "strip_finger", "strip_bin", "other")
 
 
 def geom_classes(m: mujoco.MjModel) -> np.ndarray:
-    """Per geom: 1 for a gripper geom, 2 for anything else (the bin), as used by :func:`pair_class`."""
-    return np.array(
-        [1 if m.geom(g).name.startswith(GRIPPER_PREFIX) or _in_gripper(m, g) else 2 for g in range(m.ngeom)]
-    )
+    """Per geom: 1 for a gripper geom (a geom of a gripper body), 2 for anything else (the bin), as used
+    by :func:`pair_counts`."""
+    return np.array([1 if _in_gripper(m, g) else 2 for g in range(m.ngeom)])
 
 
 def _in_gripper(m: mujoco.MjModel, g: int) -> bool:

@@ -69,8 +69,13 @@ class EnsembleModel:
     def score(self, code: _Codes, actions) -> tuple[np.ndarray, np.ndarray]:
         """The equal-weight mixture's mean and standard deviation (members' variance plus the spread of
         their means), (N,) each, in grams."""
-        means, stds = self.score_members(code, actions)
-        return means.mean(axis=0), np.sqrt((stds**2).mean(axis=0) + means.var(axis=0))
+        return mixture(*self.score_members(code, actions))
+
+
+def mixture(means: np.ndarray, stds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The equal-weight mixture of M Gaussians per row, from (M, N) means and standard deviations (g):
+    its mean and standard deviation, (N,) each (the members' variance plus the spread of their means)."""
+    return means.mean(axis=0), np.sqrt((stds**2).mean(axis=0) + means.var(axis=0))
 
 
 class _Codes:

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from learn.data import DatasetError, Samples, load_samples
-from learn.ensemble import is_ensemble, member_runs
+from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
 from learn.runs import RunError, load_estimator, read_run_config
@@ -71,9 +71,7 @@ def predict_mixture(models: list, s: Samples) -> tuple[np.ndarray, np.ndarray]:
     Gaussian): mean (N,) and standard deviation (N,) in grams, the members' variance plus the spread
     of their means, as :class:`learn.ensemble.EnsembleModel` scores."""
     out = [predict_learned(est, ae, s) for est, ae in models]
-    means = np.stack([m for m, _ in out])
-    stds = np.stack([sd for _, sd in out])
-    return means.mean(axis=0), np.sqrt((stds**2).mean(axis=0) + means.var(axis=0))
+    return mixture(np.stack([m for m, _ in out]), np.stack([sd for _, sd in out]))
 
 
 def fit_baselines(train: Samples, seed: int = 0) -> dict:

@@ -191,30 +191,24 @@ def c_shift_rows(
     """C MuJoCo's own spread, the floor any other simulator is judged against: each selected stored
     grasp rerun in C with its x moved by each offset (mm), one row per grasp and offset with the
     stored and the moved label. ``progress(pile, n, seconds)`` is called after each pile."""
-    from dataclasses import replace
-
-    from noodlesim.episode import Episode
-
     rows = []
     for p in sorted(fixture.piles):
         grasps = select_grasps(fixture, p, select, per_pile)
         if not grasps:
             continue
         t = time.perf_counter()
-        with Episode(fixture.piles[p]) as ep:
-            for g in grasps:
-                for dx in offsets_mm:
-                    r = ep.run(replace(g.action, x_m=g.action.x_m + 1e-3 * dx), keep_images=False)
-                    rows.append(
-                        {
-                            "pile": p,
-                            "sample_index": g.sample_index,
-                            "dx_mm": dx,
-                            "c_lifted_mass_g": g.lifted_mass_g,
-                            "moved_lifted_mass_g": float(r.lifted_mass_g),
-                            "moved_flagged": bool(r.flagged),
-                        }
-                    )
+        jobs = [(k, g.action, dx) for k, g in enumerate(grasps) for dx in offsets_mm]
+        for k, dx, mass, flagged in _c_task((fixture.piles[p], jobs)):
+            rows.append(
+                {
+                    "pile": p,
+                    "sample_index": grasps[k].sample_index,
+                    "dx_mm": dx,
+                    "c_lifted_mass_g": grasps[k].lifted_mass_g,
+                    "moved_lifted_mass_g": mass,
+                    "moved_flagged": flagged,
+                }
+            )
         if progress:
             progress(p, len(grasps), time.perf_counter() - t)
     return rows
@@ -260,8 +254,7 @@ def _class_stats(c: np.ndarray, w: np.ndarray, strip_mass_g: float) -> dict:
 
 
 def _envelope_share(rows: list[dict], strip_mass_g: float) -> float | None:
-    rs = [r for r in rows if len(r.get("c_envelope_g") or []) > 0]
-    return float(np.mean([within_envelope(r, strip_mass_g) for r in rs])) if rs else None
+    return float(np.mean([within_envelope(r, strip_mass_g) for r in rows])) if rows else None
 
 
 def agreement(rows: list[dict], strip_mass_g: float, heavy_g: float = HEAVY_G) -> dict:
@@ -457,7 +450,9 @@ def heavy_study_grasps(fixture: Fixture, per_pile: int, seed: int = 0) -> list[t
 
 
 def _c_task(args: tuple) -> list[tuple[int, float, float, bool]]:
-    """One process's share of :func:`c_labels`: (index, dx_mm, lifted_mass_g, flagged) rows."""
+    """C MuJoCo on one pile (``args``: its snapshot and (index, action, dx_mm) jobs), the grasps moved
+    in x by dx: (index, dx_mm, lifted_mass_g, flagged) rows in job order. One process's share of
+    :func:`c_labels`; :func:`c_shift_rows` runs it in-process."""
     from dataclasses import replace
 
     from noodlesim.episode import Episode

@@ -97,8 +97,7 @@ class WarpEpisodes:
         if not 0.0 <= flex_dedup_m <= 0.01:
             raise ValueError(f"flex_dedup_m: must be in [0, 0.01] m, got {flex_dedup_m!r}")
         self.flex_dedup_m = float(flex_dedup_m)
-        with flex_dedup(self.mjw, self.flex_dedup_m):  # refuses a release whose constant is not known
-            pass
+        flex_dedup_module(self.mjw)  # refuses a release whose constant is not known, before any work
         with grasp_solver_options(self.episode.scene.model, self.config) as m:
             self.model = self.mjw.put_model(m)
         self.model.opt.warn_overflow = 0  # overflows are read per world and flagged instead of printed
@@ -222,11 +221,9 @@ class WarpEpisodes:
         return results
 
 
-@contextlib.contextmanager
-def flex_dedup(mjw, tolerance_m: float):
-    """MuJoCo Warp's flex-contact merge distance set to ``tolerance_m`` while the block runs (its own
-    again afterwards). Refuses a MuJoCo Warp release other than :data:`FLEX_DEDUP_VERSIONS`: the
-    constant is private, and a release that renames or removes it must be checked again against C."""
+def flex_dedup_module(mjw):
+    """MuJoCo Warp's ``collision_flex`` module, whose private merge distance :func:`flex_dedup` sets;
+    raises :class:`WarpUnavailable` for a release other than :data:`FLEX_DEDUP_VERSIONS`."""
     from mujoco_warp._src import collision_flex
 
     version = getattr(mjw, "__version__", "unknown")
@@ -235,6 +232,15 @@ def flex_dedup(mjw, tolerance_m: float):
             f"mujoco_warp {version}: WarpEpisodes sets the flex-contact deduplication of releases "
             f"{', '.join(FLEX_DEDUP_VERSIONS)} only (check experiments/warp_contacts.py against C, then add it)"
         )
+    return collision_flex
+
+
+@contextlib.contextmanager
+def flex_dedup(mjw, tolerance_m: float):
+    """MuJoCo Warp's flex-contact merge distance set to ``tolerance_m`` while the block runs (its own
+    again afterwards). Refuses a MuJoCo Warp release other than :data:`FLEX_DEDUP_VERSIONS`: the
+    constant is private, and a release that renames or removes it must be checked again against C."""
+    collision_flex = flex_dedup_module(mjw)
     saved = collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE
     collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE = float(tolerance_m)
     try:
