@@ -73,7 +73,7 @@ def heavy_study(fixture, per_pile: int, device: str, workers: int) -> dict:
     t = time.perf_counter()
     w = warp_check.warp_labels(fixture, grasps, device)
     w_s = time.perf_counter() - t
-    r = warp_check.like_for_like(c[0.0], [c[0.1], c[-0.1]], w)
+    r = warp_check.like_for_like(c[0.0], [c[0.1], c[-0.1]], w, strip_mass_g=fixture.strip_mass_g)
     if r["n"]:
         wb, lo_hi = r["warp"], r["warp_minus_c_moved_95_g"]
         moved = ", ".join(f"{m['bias_pct']:+.1f}% / {m['mean_abs_diff_g']:.2f} g" for m in r["c_moved"])

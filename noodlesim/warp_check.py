@@ -525,11 +525,19 @@ def warp_labels(fixture: Fixture, grasps: list[tuple[int, Action]], device: str 
     return out
 
 
-def like_for_like(c: np.ndarray, c_moved: list[np.ndarray], warp: np.ndarray, boot: int = 10_000) -> dict:
+def like_for_like(
+    c: np.ndarray,
+    c_moved: list[np.ndarray],
+    warp: np.ndarray,
+    boot: int = 10_000,
+    strip_mass_g: float | None = None,
+) -> dict:
     """Warp against C on the same grasps, beside C against itself moved: the bias (g, % of C's mean)
     and mean |diff| of Warp and of each moved C run against C's label, Warp minus the mean of the
     moved C runs (the bias left once C's own spread is taken out), each with a 95% bootstrap interval
-    over grasps. Rows with any NaN are left out."""
+    over grasps. ``pairwise_mean_abs_diff_g`` compares re-draws with re-draws: Warp with each moved C
+    run, and each pair of moved C runs. With ``strip_mass_g``, each run also gets its share within one
+    strip of C's label. Rows with any NaN are left out. All arrays are (grasps,), grams."""
     ok = np.isfinite(c) & np.isfinite(warp) & np.all([np.isfinite(m) for m in c_moved], axis=0)
     c, warp = c[ok], warp[ok]
     moved = [m[ok] for m in c_moved]
@@ -547,11 +555,24 @@ def like_for_like(c: np.ndarray, c_moved: list[np.ndarray], warp: np.ndarray, bo
             "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
             "bias_95_g": interval(d),
             "mean_abs_diff_g": float(np.abs(d).mean()),
+            **(
+                {"within_one_strip": float(np.mean(np.abs(d) <= strip_mass_g + 1e-6))}
+                if strip_mass_g is not None
+                else {}
+            ),
         }
 
     if not len(c):
         return {"n": 0}
     resid = warp - np.mean(moved, axis=0)
+    pairwise = {f"warp-c_moved[{k}]": float(np.abs(warp - m).mean()) for k, m in enumerate(moved)}
+    pairwise.update(
+        {
+            f"c_moved[{i}]-c_moved[{j}]": float(np.abs(moved[i] - moved[j]).mean())
+            for i in range(len(moved))
+            for j in range(i + 1, len(moved))
+        }
+    )
     return {
         "n": int(len(c)),
         "c_mean_g": float(c.mean()),
@@ -560,4 +581,5 @@ def like_for_like(c: np.ndarray, c_moved: list[np.ndarray], warp: np.ndarray, bo
         "warp_minus_c_moved_g": float(resid.mean()),
         "warp_minus_c_moved_pct": float(100 * resid.mean() / c.mean()) if c.mean() > 0 else None,
         "warp_minus_c_moved_95_g": interval(resid),
+        "pairwise_mean_abs_diff_g": pairwise,
     }

@@ -166,6 +166,11 @@ def test_like_for_like_takes_c_own_spread_out_of_the_bias():
     assert r["warp_minus_c_moved_g"] == pytest.approx(-1.0) and r["warp_minus_c_moved_95_g"] == pytest.approx(
         [-1.0, -1.0]
     )
+    assert r["pairwise_mean_abs_diff_g"] == pytest.approx(
+        {"warp-c_moved[0]": 2.0, "warp-c_moved[1]": 0.0, "c_moved[0]-c_moved[1]": 2.0}
+    )
+    strips = warp_check.like_for_like(c, moved, warp, boot=10, strip_mass_g=2.76)
+    assert strips["warp"]["within_one_strip"] == 0.0 and strips["c_moved"][0]["within_one_strip"] == 1.0
     nan = warp.copy()
     nan[0] = np.nan
     assert warp_check.like_for_like(c, moved, nan, boot=10)["n"] == 3  # a flagged grasp is left out
