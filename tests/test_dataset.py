@@ -423,3 +423,58 @@ def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_
         assert res.exit_code == 2 and "cannot resume" in res.output, (other, res.output)
     res = _run("generate", *base, "--actions", "covering")
     assert res.exit_code == 2 and "--actions covering and --pilot go together" in res.output
+
+
+def _dataset_report():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("dataset_report", REPO / "experiments" / "dataset_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, capsys):
+    """experiments/dataset_report.py on a dataset whose last shard is not written yet: missing shards are
+    counted, not failed, the replays reproduce, and the covering goal is pending with no covering rows.
+    A corrupt shard then fails it, naming the file."""
+    rep = _dataset_report()
+    ds = tmp_path / "ds"
+    shutil.copytree(ref, ds)
+    (ds / "data" / "shard-000009.parquet").unlink()
+    (ds / "meta" / "shards" / "shard-000009.json").unlink()
+    assert rep.main([str(ds), "--replays", "2", "--seed", "3", "--out", str(tmp_path / "r")]) == 0
+    out = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert out["validate"]["verdict"].startswith("OK so far") and out["validate"]["missing"] >= 1
+    assert [r["reproduced"] for r in out["replays"]] == [True, True]
+    assert all(r["sample"] < N - N // 10 for r in out["replays"])  # drawn from the rows written
+    assert out["goal"] == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}
+    assert (tmp_path / "r" / "summary.png").read_bytes()[:4] == b"\x89PNG"
+    assert "2 of 2 reproduced exactly" in capsys.readouterr().out
+    (ds / "data" / "shard-000002.parquet").write_bytes(b"not parquet")
+    assert rep.main([str(ds), "--replays", "0"]) == 1
+    assert "shard-000002" in capsys.readouterr().out
+
+
+def test_dataset_report_goal_needs_covering_rows_and_compares_flags():
+    goal = _dataset_report().goal
+    uni = {"samples": 10, "flagged_per_100": 1.0, "share_10_80_g": 0.3, "share_60_80_g": 0.02}
+    cov = {"samples": 10, "flagged_per_100": 1.0, "share_10_80_g": 0.55, "share_60_80_g": 0.09}
+    assert goal({"uniform": uni}) == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}
+    assert goal({"uniform": uni, "covering": cov}) == {
+        "share_10_80_g": "met",
+        "share_60_80_g": "missed",
+        "flagged": "met",
+    }
+    assert goal({"uniform": uni, "covering": {**cov, "flagged_per_100": 2.0}})["flagged"] == "missed"
+
+
+def test_summarize_names_an_unreadable_shard(ref, tmp_path):
+    ds = tmp_path / "ds"
+    shutil.copytree(ref, ds)
+    (ds / "data" / "shard-000004.parquet").write_bytes(b"PAR1 truncated")
+    before = sorted(p.name for p in ds.rglob("*"))
+    res = CliRunner().invoke(main, ["summarize", str(ds)])
+    assert res.exit_code != 0 and "shard-000004.parquet: unreadable shard" in res.output
+    assert "noodlesim validate" in res.output
+    assert sorted(p.name for p in ds.rglob("*")) == before  # nothing written, nothing removed

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from noodlesim.dataset import schema
-from noodlesim.dataset.generate import config_from_info, read_info
+from noodlesim.dataset.generate import GenerationError, config_from_info, read_info
 
 import numpy as np
 import pyarrow as pa
@@ -14,7 +14,10 @@ import pyarrow.parquet as pq
 
 
 def read_scalars(root: str | Path) -> tuple[dict, dict[str, np.ndarray], list[int]]:
-    """(info, {column: array} over the present shards, missing shard indices). No images are read."""
+    """(info, {column: array} over the present shards, missing shard indices). No images are read.
+
+    A shard that is there but cannot be read raises :class:`GenerationError` naming it (nothing is
+    written or removed; ``noodlesim validate`` lists every problem)."""
     info = read_info(root)
     cfg = config_from_info(info)
     lay = schema.Layout(root)
@@ -22,7 +25,13 @@ def read_scalars(root: str | Path) -> tuple[dict, dict[str, np.ndarray], list[in
     tables, missing = [], []
     for i in range(cfg.n_shards):
         if lay.shard(i).exists():
-            tables.append(pq.read_table(lay.shard(i), columns=list(names)))
+            try:
+                tables.append(pq.read_table(lay.shard(i), columns=list(names)))
+            except (OSError, pa.ArrowException) as e:
+                raise GenerationError(
+                    f"{lay.shard(i)}: unreadable shard ({type(e).__name__}: {e}); run `noodlesim validate` for "
+                    "every problem, and `noodlesim generate --resume` after removing it to make it again"
+                ) from e
         else:
             missing.append(i)
     if tables:

@@ -1,0 +1,176 @@
+"""The figures of a dataset's results page in one command: summary per sampler, the covering goal, the
+generation cost, validation, and exact replays of random samples.
+
+    python experiments/dataset_report.py DATA/noodlesim-20k-0.3 --replays 5 --out DIR
+
+Prints a markdown block (and writes DIR/report.md, DIR/report.json and DIR/summary.png):
+
+  - samples, piles, flagged, size on disk, worker-hours, samples/s per busy worker (one core each);
+  - per action sampler: samples, flagged per 100, shares empty / in 10-80 g / in 60-80 g, label stats;
+  - the goal of the 20k dataset (issue 15): >= 50% of covering samples in 10-80 g, >= 10% in 60-80 g,
+    and no more flagged per 100 than the uniform half (``pending`` while a sampler has no rows yet);
+  - ``noodlesim validate`` (on a dataset still generating: the missing shards are counted, not failed);
+  - ``--replays`` samples drawn with ``--seed`` from the rows written so far, re-simulated from their
+    pile snapshots and compared column by column (``noodlesim replay``).
+
+Safe to run while a generation writes into the dataset: it only reads complete shards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+GOAL_10_80 = 0.50
+GOAL_60_80 = 0.10
+
+
+def goal(by_sampler: dict) -> dict:
+    """Issue 15's goal on the per-sampler summary: each part ``met``, ``missed`` or ``pending``."""
+    cov, uni = by_sampler.get("covering"), by_sampler.get("uniform")
+    if not cov or not cov.get("samples"):
+        return {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}
+    out = {
+        "share_10_80_g": "met" if cov["share_10_80_g"] >= GOAL_10_80 else "missed",
+        "share_60_80_g": "met" if cov["share_60_80_g"] >= GOAL_60_80 else "missed",
+    }
+    if uni and uni.get("samples"):
+        out["flagged"] = "met" if cov["flagged_per_100"] <= uni["flagged_per_100"] else "missed"
+    else:
+        out["flagged"] = "pending"
+    return out
+
+
+def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
+    """Replay ``n`` samples drawn without replacement from ``rows`` (sample indices present)."""
+    from noodlesim.dataset.replay import ReplayError, replay
+
+    rng = np.random.default_rng(seed)
+    picks = sorted(int(k) for k in rng.choice(rows, size=min(n, len(rows)), replace=False))
+    out = []
+    for k in picks:
+        t = time.perf_counter()
+        try:
+            r = replay(root, k)
+        except ReplayError as e:
+            out.append({"sample": k, "reproduced": False, "error": str(e)})
+            continue
+        out.append(
+            {
+                "sample": k,
+                "pile": int(r.stored["pile_index"]),
+                "sampler": r.stored.action_sampler,
+                "lifted_mass_g": float(r.stored["lifted_mass_g"]),
+                "reproduced": r.reproduced,
+                "differences": r.differences,
+                "notes": r.notes,
+                "seconds": time.perf_counter() - t,
+            }
+        )
+        print(
+            f"  replay {k}: {'reproduced exactly' if r.reproduced else 'DIFFERS: ' + ', '.join(r.differences)}",
+            flush=True,
+        )
+    return out
+
+
+def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict]) -> str:
+    gen, disk = s["generation"], s["disk_bytes"]
+    mib = 1 / 2**20
+    lines = [
+        f"`{root.name}`: {s['samples']} of {s['expected_samples']} samples, {s['piles']} piles, {s['flagged']} flagged"
+        + (f" ({len(s['missing_shards'])} shards not yet written)" if s["missing_shards"] else ""),
+        f"- on disk: {disk['total'] * mib:.1f} MiB (data {disk.get('data', 0) * mib:.1f}, piles "
+        f"{disk.get('piles', 0) * mib:.1f}); {gen['worker_s'] / 3600:.2f} worker-hours over "
+        f"{gen['worker_processes']} worker processes: {gen['samples_per_worker_s']:.3f} samples/s per busy worker",
+        f"- validate: {v['verdict']}",
+        "",
+        "| sampler | samples | flagged per 100 | empty | 10-80 g | 60-80 g | mean | median | p90 | max |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, b in s["by_sampler"].items():
+        m = b["lifted_mass_g"]
+        lines.append(
+            f"| {name} | {b['samples']} | {b['flagged_per_100']:.2f} | {100 * b['empty_share']:.1f}% | "
+            f"{100 * b['share_10_80_g']:.1f}% | {100 * b['share_60_80_g']:.1f}% | {m.get('mean', float('nan')):.2f} g | "
+            f"{m.get('median', float('nan')):.2f} g | {m.get('p90', float('nan')):.2f} g | {m.get('max', float('nan')):.2f} g |"
+        )
+    lines += [
+        "",
+        f"Goal (covering): >= {GOAL_10_80:.0%} in 10-80 g: **{g['share_10_80_g']}**; >= {GOAL_60_80:.0%} in 60-80 g: "
+        f"**{g['share_60_80_g']}**; flagged per 100 no more than uniform: **{g['flagged']}**.",
+    ]
+    if reps:
+        ok = sum(r["reproduced"] for r in reps)
+        lines += [
+            "",
+            f"Replays: {ok} of {len(reps)} reproduced exactly (every compared column, crop PNG bytes included).",
+        ]
+        lines += ["", "| sample | pile | sampler | lifted mass | reproduced |", "|---|---|---|---|---|"]
+        for r in reps:
+            lines.append(
+                f"| {r['sample']} | {r.get('pile', '-')} | {r.get('sampler', '-')} | "
+                f"{r.get('lifted_mass_g', float('nan')):.2f} g | {'yes' if r['reproduced'] else 'no: ' + (r.get('error') or ', '.join(r['differences']))} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dataset", type=Path)
+    ap.add_argument("--replays", type=int, default=5, help="random samples to replay (default 5; 0: none)")
+    ap.add_argument("--seed", type=int, default=0, help="which samples are replayed (default 0)")
+    ap.add_argument("--out", type=Path, default=None, help="directory for report.md/json and summary.png")
+    a = ap.parse_args(argv)
+    if a.replays < 0:
+        ap.error(f"--replays: 0 or more, got {a.replays}")
+    if not (a.dataset / "meta" / "info.json").is_file():
+        ap.error(f"{a.dataset}: not a dataset (no meta/info.json)")
+
+    from noodlesim.dataset.generate import GenerationError
+    from noodlesim.dataset.summarize import read_scalars, summarize
+    from noodlesim.dataset.validate import validate
+
+    figure = a.out / "summary.png" if a.out else None
+    rep = validate(a.dataset)
+    try:
+        s = summarize(a.dataset, figure=figure)
+    except GenerationError as e:  # an unreadable shard: no figures, and validate says what else is wrong
+        print(f"cannot summarize: {e}")
+        for p in rep.problems[:20]:
+            print(f"  - {p}")
+        return 1
+    missing = [p for p in rep.problems if "missing" in p]
+    others = [p for p in rep.problems if "missing" not in p]
+    if rep.ok:
+        verdict = f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles"
+    elif not others:
+        verdict = f"OK so far: {rep.samples} samples written, {len(missing)} problems all of them missing shards or piles (still generating)"
+    else:
+        verdict = f"{len(others)} problem(s): " + "; ".join(others[:5])
+    v = {"ok": rep.ok, "verdict": verdict, "problems_other_than_missing": others, "missing": len(missing)}
+    _, cols, _ = read_scalars(a.dataset)
+    reps = replays(a.dataset, a.replays, a.seed, np.asarray(cols["sample_index"])) if a.replays else []
+    g = goal(s["by_sampler"])
+    md = markdown(a.dataset, s, v, g, reps)
+    print(md)
+    if a.out:
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / "report.md").write_text(md)
+        payload = {"summary": s, "validate": v, "goal": g, "replays": reps}
+        (a.out / "report.json").write_text(json.dumps(payload, indent=1, default=str))
+        print(f"wrote {a.out / 'report.md'}")
+    bad = others or any(not r["reproduced"] for r in reps)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
