@@ -50,6 +50,24 @@ def step(name: str, cmd: list[str], log: Path) -> float:
     return wall
 
 
+def dataset_scene(data: Path) -> list[str]:
+    """The bench options of the dataset's scene (every policy runs the estimator's training scene, so
+    that all of them share the same held-out piles): ``--scene PRESET``, plus ``--strips`` where the
+    dataset changed only the strip count of a preset."""
+    import dataclasses
+
+    from noodlesim.config import SCENE_PRESETS, SceneConfig, preset_name
+
+    scene = SceneConfig.from_dict(json.loads((data / "meta" / "info.json").read_text())["generation"]["scene"])
+    name = preset_name(scene)
+    if name is not None:
+        return ["--scene", name]
+    for name in sorted(SCENE_PRESETS, key=lambda n: not n[0].isdigit()):  # versioned names before aliases
+        if dataclasses.replace(SCENE_PRESETS[name], strips=scene.strips) == scene:
+            return ["--scene", name, "--strips", str(scene.strips)]
+    raise SystemExit(f"{data}: its scene is no preset (nor a preset with another strip count); benchmark it by hand")
+
+
 def _run_cfg(run: Path) -> dict:
     """A learn.train run's resolved config ({} if the run is missing)."""
     p = run / "config.json"
@@ -254,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 log,
             )
             save_walls()
+        scene = dataset_scene(data)
         for pol, d in bench_dirs.items():
             trials = args.oracle_trials if pol == "oracle" else args.trials
             cmd = [
@@ -273,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                 str(out / "bench-piles"),
                 "--outcome-cache",
                 str(out / "bench-outcomes"),
+                *scene,
             ]
             if pol in ("paper", "tolerance"):
                 cmd += ["--run", str(out / "est")]

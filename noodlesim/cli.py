@@ -107,17 +107,18 @@ def _fail(message: str) -> None:
 
 
 def _scene_config(
-    scene: str,
+    scene: str | SceneConfig,
     strips: int | None = None,
     section: str | None = None,
     segments: int | None = None,
     curl_radius_mm: float | None = None,
     young_mpa: float | None = None,
 ) -> SceneConfig:
-    """The preset ``scene`` with the options given on the command line (None: the preset's value)."""
+    """The preset ``scene`` (a name, or a scene config) with the options given on the command line (None:
+    the preset's value)."""
     import dataclasses
 
-    preset = scene_preset(scene)
+    preset = scene_preset(scene) if isinstance(scene, str) else scene
     strip: dict[str, Any] = {}
     if section is not None:
         strip["section"] = section
@@ -213,16 +214,30 @@ FIDELITY_HELP = "Episode fidelity: full simulates the whole pile, local only the
 SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
 
 
+def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = ""):
+    """--scene PRESET and the strip options that override it (each defaults to the preset's value); with
+    ``scene_default`` None the command resolves the preset itself (``scene_help`` says how)."""
+
+    def decorate(command):
+        return _scene_options(command, scene_default, scene_help)
+
+    return decorate
+
+
 def SCENE_OPTIONS(command):
-    """--scene PRESET and the strip options that override it (each defaults to the preset's value)."""
+    """--scene PRESET (default: DEFAULT_SCENE) and the strip options that override it."""
+    return _scene_options(command, DEFAULT_SCENE, "")
+
+
+def _scene_options(command, scene_default: str | None, scene_help: str):
     preset = " [default: the preset's]"
     options = [
         click.option(
             "--scene",
             type=click.Choice(literal_values(ScenePresetName)),
-            default=DEFAULT_SCENE,
-            show_default=True,
-            help="Scene preset (noodlesim.config.SCENE_PRESETS); the options below override it.",
+            default=scene_default,
+            show_default=scene_default is not None,
+            help="Scene preset (noodlesim.config.SCENE_PRESETS); the options below override it." + scene_help,
         ),
         click_option(SceneConfig, "strips", default=None, help="Number of strips in the bin." + preset),
         click_option(StripConfig, "section", default=None, help=SECTION_HELP + preset),
@@ -567,7 +582,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
         click.echo(f"figure -> {s['figure']}")
 
 
-# The benchmark's defaults are BenchConfig's: scene 0.2 strips (its estimators were trained on 0.2 data).
+# The benchmark's defaults are BenchConfig's; its scene defaults to the estimator run's training data.
 @main.command()
 @click_option(
     BenchConfig,
@@ -652,9 +667,11 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     "policy already executed on a pile (same snapshot, episode config, action, versions) is not "
     "simulated again (episodes are deterministic; rows say outcome_stored).",
 )
-@click_option(BenchConfig, "strips", help="Number of strips in the bin.")
-@click_option(BenchConfig, "section", help=SECTION_HELP)
-@click_option(BenchConfig, "segments", help="Rod segments per strip.")
+@scene_options(
+    None,
+    " [default: the scene of the estimator run's training data for --policy paper/tolerance/robust or a portion of "
+    f"them, else {DEFAULT_SCENE}]",
+)
 @PROGRESS
 def bench(
     policy,
@@ -676,13 +693,17 @@ def bench(
     portion_undershoot,
     pile_cache,
     outcome_cache,
+    scene,
     strips,
     section,
     segments,
+    curl_radius_mm,
+    young_mpa,
     progress,
 ) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
+    from noodlesim.bench.config import run_scene
 
     if report_only:
         try:
@@ -708,6 +729,15 @@ def bench(
                 f"{run_dir} is not a learn.train run (no config.json) nor a learn.ensemble (no ensemble.json)",
                 param_hint="--run",
             )
+    trained_on = run_scene(run_dir) if grasp_policy in LEARNED_POLICIES and run_dir is not None else None
+    base: str | SceneConfig = scene if scene is not None else (trained_on or DEFAULT_SCENE)
+    scene_config = _scene_config(base, strips, section, segments, curl_radius_mm, young_mpa)
+    if trained_on is not None and scene_config != trained_on:
+        click.echo(
+            f"note: the estimator was trained on scene {scene_preset_name(trained_on) or 'custom'} piles; this "
+            f"benchmark runs scene {scene_preset_name(scene_config) or 'custom'} (--scene and the strip options)",
+            err=True,
+        )
     with options_of_config_errors():
         cfg = BenchConfig(
             policy=policy,
@@ -715,9 +745,7 @@ def bench(
             targets_g=target_values,
             trials=trials,
             seed=seed,
-            strips=strips,
-            section=section,
-            segments=segments,
+            scene=scene_config,
             fidelity=fidelity,
             oracle_budget=oracle_budget,
             depths_m=depth_values,

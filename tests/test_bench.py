@@ -5,7 +5,7 @@ import json
 
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
 from noodlesim.cli import main
-from noodlesim.config import ConfigError
+from noodlesim.config import ConfigError, SceneConfig
 from noodlesim.dataset.generate import pile_seed
 from noodlesim.io import DATASET_PILE_STREAM, SAMPLE_ACTION_STREAM
 
@@ -143,7 +143,12 @@ class ConstantEstimator:
 
 def test_bench_learned_policy_with_in_memory_estimator(tmp_path):
     cfg = BenchConfig(
-        policy="tolerance", run="in-memory", targets_g=(10, 20), trials=2, strips=12, depths_m=(0.005, 0.015)
+        policy="tolerance",
+        run="in-memory",
+        targets_g=(10, 20),
+        trials=2,
+        scene=SceneConfig(strips=12),
+        depths_m=(0.005, 0.015),
     )
     run_bench(tmp_path / "t", cfg, estimator=ConstantEstimator())
     df, s = _check_outputs(tmp_path / "t", policy="tolerance")
@@ -256,7 +261,9 @@ class FlatEstimator:
 
 
 def test_a_grasp_executed_twice_on_a_pile_is_simulated_once(tmp_path):
-    cfg = BenchConfig(policy="paper", run="in-memory", targets_g=(10, 20), trials=2, strips=12, depths_m=(0.005,))
+    cfg = BenchConfig(
+        policy="paper", run="in-memory", targets_g=(10, 20), trials=2, scene=SceneConfig(strips=12), depths_m=(0.005,)
+    )
     run_bench(tmp_path / "p", cfg, estimator=FlatEstimator())
     df, s = _check_outputs(tmp_path / "p", policy="paper")
     a, b = df[df.target_g == 10].set_index("trial"), df[df.target_g == 20].set_index("trial")
@@ -443,3 +450,78 @@ def test_picked_minus_predicted_is_the_optimisers_curse_over_trials_with_a_predi
     assert picked_minus_predicted(d) == pytest.approx(((10 - 14) + (20 - 21)) / 2)
     assert np.isnan(picked_minus_predicted(d.assign(predicted_mean_g=np.nan)))
     assert np.isnan(picked_minus_predicted(d.drop(columns="predicted_mean_g")))
+
+
+def test_the_scene_is_a_preset_by_default_and_old_configs_keep_theirs(tmp_path):
+    """The benchmark runs scene 0.3 unless told otherwise; a config.json from before the scene field
+    (strips, section, segments of scene 0.2's strips) upgrades to exactly that scene and resumes."""
+    from noodlesim.bench import prepare
+    from noodlesim.config import StripConfig, scene_preset
+
+    assert BenchConfig(policy="random").scene == scene_preset("0.3")
+    assert BenchConfig(policy="random").scene_name == "0.3"
+    old = BenchConfig(policy="random", scene=SceneConfig(strips=12)).to_dict()
+    del old["scene"]
+    old.update(strips=12, section="box", segments=6)
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.scene == SceneConfig(strips=12, strip=StripConfig(section="box", segments=6))
+    assert BenchConfig.from_dict({**old, "strips": 150}).scene_name == "0.2"
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    prepare(tmp_path, cfg, resume=True)  # the old run resumes under the upgraded config
+    with pytest.raises(ConfigError, match="gripper"):
+        BenchConfig(policy="random", scene=SceneConfig(with_gripper=False))
+
+
+def test_run_scene_reads_the_scene_of_the_estimator_training_data(tmp_path):
+    from noodlesim.bench.config import run_scene
+    from noodlesim.config import scene_preset
+
+    data = tmp_path / "data"
+    (data / "meta").mkdir(parents=True)
+    (data / "meta" / "info.json").write_text(json.dumps({"generation": {"scene": scene_preset("0.3").to_dict()}}))
+    run = tmp_path / "ens" / "member-0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"data": str(data)}))
+    assert run_scene(run) == scene_preset("0.3")
+    (tmp_path / "ens" / "ensemble.json").write_text(json.dumps({"kind": "ensemble", "members": ["member-0"]}))
+    assert run_scene(tmp_path / "ens") == scene_preset("0.3")  # an ensemble: its first member's data
+    (data / "meta" / "info.json").unlink()
+    assert run_scene(run) is None and run_scene(tmp_path / "nowhere") is None  # moved data: unknown
+
+
+def test_bench_cli_records_the_scene_it_ran(tmp_path):
+    out = tmp_path / "b"
+    args = ["bench", "--policy", "random", "--out", str(out), "--scene", "0.2", "--targets", "10", "--trials", "1"]
+    r = CliRunner().invoke(main, [*args, "--strips", "12", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    cfg = BenchConfig.from_dict(json.loads((out / "config.json").read_text()))
+    assert cfg.scene == SceneConfig(strips=12) and "scene 0.2" not in (out / "table.md").read_text()
+    assert "scene custom, 12 strips" in (out / "table.md").read_text()
+    r = CliRunner().invoke(main, [*args, "--strips", "13", "--resume", "--no-progress"])
+    assert r.exit_code == 2 and "scene.strips" in r.output  # another scene is refused on resume
+
+
+def test_paper_table1_benchmarks_every_policy_on_the_dataset_scene(tmp_path):
+    import dataclasses
+    import importlib.util
+    from pathlib import Path
+
+    from noodlesim.config import scene_preset
+
+    spec = importlib.util.spec_from_file_location(
+        "paper_table1", Path(__file__).resolve().parents[1] / "experiments" / "paper_table1.py"
+    )
+    t1 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(t1)
+    (tmp_path / "meta").mkdir()
+    for scene, want in (
+        (scene_preset("0.2"), ["--scene", "0.2"]),
+        (dataclasses.replace(scene_preset("0.3"), strips=12), ["--scene", "0.3", "--strips", "12"]),
+    ):
+        info = {"generation": {"scene": json.loads(json.dumps(scene.to_dict()))}}
+        (tmp_path / "meta" / "info.json").write_text(json.dumps(info))
+        assert t1.dataset_scene(tmp_path) == want
+    odd = dataclasses.replace(scene_preset("0.3"), strip=dataclasses.replace(scene_preset("0.3").strip, segments=9))
+    (tmp_path / "meta" / "info.json").write_text(json.dumps({"generation": {"scene": odd.to_dict()}}))
+    with pytest.raises(SystemExit, match="no preset"):
+        t1.dataset_scene(tmp_path)

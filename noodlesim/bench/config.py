@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim.config import (
+    DEFAULT_SCENE,
     ConfigError,
     Fidelity,
     SceneConfig,
-    Section,
     StripConfig,
     check_choice,
     check_range,
+    preset_name,
+    scene_preset,
 )
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
 from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
@@ -31,10 +34,9 @@ class BenchConfig:
     targets_g: tuple = PAPER_TARGETS_G
     trials: int = 100
     seed: int = 0
-    # The benchmark's scene: scene 0.2's strips (its estimators were trained on 0.2 data)
-    strips: int = SceneConfig().strips
-    section: Section = StripConfig().section
-    segments: int = StripConfig().segments
+    # The benchmark's scene: its piles are settled in it and its grasps run in it. It should be the scene
+    # of the estimator's training data (the command line defaults to that, see run_scene).
+    scene: SceneConfig = field(default_factory=lambda: scene_preset(DEFAULT_SCENE))
     fidelity: Fidelity = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
     oracle_budget: int = 32
     # None resolves to noodlesim.policy.default_depths_m() at construction, so config.json holds the
@@ -72,7 +74,10 @@ class BenchConfig:
         check_choice("fidelity", self.fidelity, Fidelity)
         check_range("oracle_budget", self.oracle_budget, 1, 100_000, integer=True)
         check_choice("oracle_search", self.oracle_search, OracleSearch)
-        self.scene_config()  # checks strips/section/segments
+        if not isinstance(self.scene, SceneConfig):
+            raise ConfigError("scene", f"must be a SceneConfig, got {type(self.scene).__name__}")
+        if not self.scene.with_gripper:
+            raise ConfigError("scene.with_gripper", "must be true (trials need the gripper)", "true")
         if self.depths_m is None:
             object.__setattr__(self, "depths_m", tuple(default_depths_m()))
         from noodlesim.action import ActionSpace
@@ -89,20 +94,26 @@ class BenchConfig:
                 )
 
     def scene_config(self) -> SceneConfig:
-        return SceneConfig(strips=self.strips, strip=StripConfig(section=self.section, segments=self.segments))
+        return self.scene
+
+    @property
+    def scene_name(self) -> str:
+        """The scene preset the benchmark runs (``custom`` for a scene that is none of them)."""
+        return preset_name(self.scene) or "custom"
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["targets_g"] = list(self.targets_g)
         assert self.depths_m is not None  # resolved by __post_init__
         d["depths_m"] = list(self.depths_m)
-        return d
+        return json.loads(json.dumps(d))  # as config.json holds it: lists, not tuples (the scene's)
 
     @classmethod
     def from_dict(cls, d: dict) -> BenchConfig:
         d = upgrade_config(d)
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"])
+        d["scene"] = SceneConfig.from_dict(d["scene"])
         return cls(**d)
 
 
@@ -118,7 +129,28 @@ def upgrade_config(d: dict) -> dict:
         d["oracle_search"] = "random" if d.get("policy") == "oracle" else BenchConfig.oracle_search
     for name in ("portion_inner", "portion_tolerance_g", "portion_max_grasps", "portion_undershoot"):
         d.setdefault(name, getattr(BenchConfig, name))  # before 0.3's portion policy: never read
+    if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
+        old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
+        strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})
+        scene = SceneConfig(**({"strips": old["strips"]} if "strips" in old else {}), strip=strip)
+        d["scene"] = json.loads(json.dumps(scene.to_dict()))  # as a config.json holds it
     return d
+
+
+def run_scene(run: str | Path) -> SceneConfig | None:
+    """The scene of the dataset an estimator run was trained on (a learn.train run, or a learn.ensemble's
+    first member): its ``config.json`` names the dataset, whose ``meta/info.json`` holds the scene.
+    None when the run or its dataset cannot be read here (moved, or an in-memory test run)."""
+    path = Path(run)
+    try:
+        if (path / "ensemble.json").is_file():
+            members = json.loads((path / "ensemble.json").read_text())["members"]
+            path = path / members[0]
+        data = Path(json.loads((path / "config.json").read_text())["data"])
+        info = json.loads((data / "meta" / "info.json").read_text())
+        return SceneConfig.from_dict(info["generation"]["scene"])
+    except (OSError, ValueError, KeyError, IndexError, TypeError, ConfigError):
+        return None
 
 
 def parse_targets(text: str) -> tuple:

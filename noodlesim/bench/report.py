@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
-from noodlesim.bench.config import BenchConfig, BenchError, trial_path
+from noodlesim.bench.config import BenchConfig, BenchError, trial_path, upgrade_config
 from noodlesim.bench.metrics import summarize
 from noodlesim.io import atomic_write, atomic_write_text
 from noodlesim.paper import TABLE1_MEAN_G as PAPER_MEAN_G
@@ -62,6 +62,14 @@ def _f(x, nd=1) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
 
 
+def _scene_words(cfg: dict) -> str:
+    """'scene 0.3, 150 strips' for a config dict (of any noodlesim version)."""
+    from noodlesim.config import SceneConfig, preset_name
+
+    scene = SceneConfig.from_dict(upgrade_config(cfg)["scene"])
+    return f"scene {preset_name(scene) or 'custom'}, {scene.strips} strips"
+
+
 def table_markdown(summary: dict) -> str:
     cfg = summary["config"]
     per = summary["per_target"]
@@ -82,7 +90,7 @@ def table_markdown(summary: dict) -> str:
     )
     lines = [
         f"Policy `{cfg['policy']}`{budget}; {cfg['trials']} trials per target on held-out piles "
-        f"({cfg['strips']} strips, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
+        f"({_scene_words(cfg)}, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
         f"{summary['trials_done']}/{summary['trials_expected']} trials done.",
         "",
         "Table 1 layout (picked weight, g; flagged episodes left out):",
