@@ -525,3 +525,76 @@ def test_paper_table1_benchmarks_every_policy_on_the_dataset_scene(tmp_path):
     (tmp_path / "meta" / "info.json").write_text(json.dumps({"generation": {"scene": odd.to_dict()}}))
     with pytest.raises(SystemExit, match="no preset"):
         t1.dataset_scene(tmp_path)
+
+
+def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_path, tiny_run):
+    """experiments/closed_loop_study.py on 12-strip piles, 1 target x 1 trial: paper, robust, portion and
+    oracle share one pile file and one outcome store, the report has Table 1, the curse table and the
+    goals, and a second run simulates nothing again."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "closed_loop_study", Path(__file__).resolve().parents[1] / "experiments" / "closed_loop_study.py"
+    )
+    cls = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cls)
+    ens = tmp_path / "ens"
+    ens.mkdir()
+    (ens / "ensemble.json").write_text(json.dumps({"kind": "ensemble", "members": [str(tiny_run)] * 2}))
+    out = tmp_path / "cl"
+    argv = ["--out", str(out), "--paper-run", str(tiny_run), "--ensemble", str(ens), "--targets", "10"]
+    argv += ["--trials", "1", "--strips", "12", "--depths", "5,15", "--oracle-budget", "2"]
+    argv += ["--portion-max-grasps", "2", "--no-progress"]
+    assert cls.main(argv) == 0
+    for pol in ("paper", "robust", "portion", "oracle"):
+        cfg = json.loads((out / f"bench-{pol}" / "config.json").read_text())
+        assert cfg["scene"]["strips"] == 12 and cfg["policy"] == pol
+    assert len(list((out / "piles").glob("*.npz"))) == 1  # one pile, settled once for all four
+    text = (out / "report.md").read_text()
+    assert "| Mean (published) |" in text and "picked - predicted" in text
+    assert "- robust: |bias| <= 2 g" in text and "the oracle's on the same 1 piles" not in text  # SD needs 2+
+    assert "- portion: not judged (no target of 20-80 g was run)" in text
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("trials/*.json")}
+    assert len(stamps) == 4
+    assert cls.main(argv) == 0  # resumes: every trial is done
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("trials/*.json")} == stamps
+    with pytest.raises(SystemExit, match="ensemble"):
+        cls.main(["--out", str(tmp_path / "x"), "--paper-run", str(tiny_run), "--policies", "robust"])
+
+
+def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "closed_loop_study", Path(__file__).resolve().parents[1] / "experiments" / "closed_loop_study.py"
+    )
+    cls = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cls)
+    dirs = {n: tmp_path / n for n in ("robust", "oracle")}
+    rows = {  # robust: 4 piles, the oracle 3 of them; robust's SD on those 3 is 2x the oracle's
+        "robust": [(20.0, k, m) for k, m in enumerate((18.0, 20.0, 22.0, 60.0))],
+        "oracle": [(20.0, k, m) for k, m in enumerate((19.0, 20.0, 21.0))],
+    }
+    for n, d in dirs.items():
+        d.mkdir()
+        pd.DataFrame(rows[n], columns=["target_g", "trial", "lifted_mass_g"]).assign(flagged=False).to_csv(
+            d / "trials.csv", index=False
+        )
+    summaries = {
+        "robust": {"per_target": {"20": {"n": 4, "bias_g": 1.5}}},
+        "portion": {
+            "per_target": {
+                "10": {"n": 5, "within_10pct": 0.0, "within_2g": 0.0},
+                "20": {"n": 5, "within_10pct": 0.95, "within_2g": 0.7},
+            },
+            "overall": {"within_2g": 0.5, "grasps_per_portion": 2.5},
+        },
+        "oracle": {},
+    }
+    robust, portion = cls.goals(summaries, dirs)
+    assert "every target: yes (worst 1.50 g)" in robust
+    assert "same 3 piles at every target: no (worst 2.00x at 20 g)" in robust  # pile 3 left out
+    assert "within +/-10% at every target of 20-80 g: yes (lowest 95%)" in portion  # 10 g is outside the band
+    assert "within +/-2 g: yes (lowest 70%, overall 50%)" in portion and "average: yes (2.50)" in portion

@@ -1,0 +1,285 @@
+"""The closed loop beyond the paper (issue 17, part 5): paper, robust, portion and oracle on the same
+held-out piles, Table 1 side by side with the published one, Figure 5 for all, the portioning metrics,
+and the goals of robust and portion.
+
+    python experiments/closed_loop_study.py --study RUNS/study --out RUNS/closed-loop --workers 2
+
+``--study`` is an ``experiments/estimator_study.py`` directory: the ``paper`` policy scores with its
+``paper`` variant (the paper's architecture), ``robust`` and ``portion`` with the ensemble of the variant
+it chose. ``--paper-run`` and ``--ensemble`` give them explicitly instead. Every policy runs the scene
+of the estimator's training data (``--strips`` changes only the strip count, for small runs), and all of
+them share OUT/piles (settled once) and OUT/outcomes (a grasp one policy executed on a pile is not
+simulated again). Each benchmark is ``noodlesim bench``'s (one file per trial), so rerunning the same
+command completes an interrupted study; ``--report-only`` rewrites OUT/report.md from what is done.
+
+Goals (issue 17): robust |bias| <= 2 g at every target and SD within 1.5x the oracle's on the same piles;
+portion >= 90% within +/-10% at every target of 20-80 g, >= 60% within +/-2 g, <= 3 grasps on average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
+from noodlesim.bench.config import run_scene
+from noodlesim.bench.report import compare_figure5, compare_metrics, compare_table1, fmt, portioning_markdown
+from noodlesim.config import ConfigError, preset_name
+
+import numpy as np
+import pandas as pd
+
+import learn  # noqa: F401  (torch before any MuJoCo EGL context: the other order segfaults here)
+
+POLICIES = ("paper", "robust", "portion", "oracle")
+OPTIONAL = ("tolerance", "random")
+ROBUST_BIAS_G = 2.0
+ROBUST_SD_RATIO = 1.5
+PORTION_WITHIN_10PCT = 0.90
+PORTION_WITHIN_2G = 0.60
+PORTION_GRASPS = 3.0
+PORTION_TARGETS_G = (20.0, 80.0)
+
+
+def estimators(args) -> tuple[Path | None, Path | None]:
+    """(paper run, ensemble) from --study or from --paper-run / --ensemble."""
+    paper, ens = args.paper_run, args.ensemble
+    if args.study is not None:
+        path = args.study / "study.json"
+        if not path.is_file():
+            raise SystemExit(f"--study {args.study}: no study.json (run experiments/estimator_study.py first)")
+        study = json.loads(path.read_text())
+        if paper is None:
+            if "paper" not in study.get("val", {}):
+                raise SystemExit(f"--study {args.study}: it trained no 'paper' variant; give --paper-run")
+            paper = Path(study["val"]["paper"]["run"])
+        if ens is None:
+            cand = args.study / f"ensemble-{study['chosen']}"
+            ens = cand if (cand / "ensemble.json").is_file() else None
+    return paper, ens
+
+
+def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig]:
+    """One BenchConfig per policy, all on the same scene, seed, targets and candidate grid."""
+    trained = run_scene(paper or ens) if (paper or ens) else None
+    if trained is None:
+        raise SystemExit("cannot read the scene of the estimator's training data (is its dataset here?)")
+    scene = dataclasses.replace(trained, strips=args.strips) if args.strips else trained
+    common = dict(
+        targets_g=parse_targets(args.targets),
+        seed=args.seed,
+        scene=scene,
+        fidelity=args.fidelity,
+        depths_m=parse_depths_mm(args.depths) if args.depths else None,
+    )
+    out = {}
+    for pol in args.policies:
+        if pol in ("robust", "portion") and ens is None:
+            raise SystemExit(f"--policies {pol}: needs an ensemble (--ensemble, or a --study that trained one)")
+        if pol in ("paper", "tolerance") and paper is None:
+            raise SystemExit(f"--policies {pol}: needs --paper-run (or a --study with a paper variant)")
+        run = {"paper": paper, "tolerance": paper, "robust": ens, "portion": ens}.get(pol)
+        extra: dict = {}
+        if pol == "oracle":
+            extra = dict(oracle_budget=args.oracle_budget, trials=args.oracle_trials or args.trials)
+        if pol == "portion":
+            extra = dict(portion_inner="robust", portion_max_grasps=args.portion_max_grasps)
+        out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
+    return out
+
+
+def _trials(d: Path) -> pd.DataFrame:
+    df = pd.read_csv(d / "trials.csv")
+    return df[~df["flagged"].astype(bool) & np.isfinite(df["lifted_mass_g"].astype(float))]
+
+
+def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
+    """The goal lines of issue 17 for the policies that are done."""
+    lines = []
+    if "robust" in summaries:
+        pt = summaries["robust"]["per_target"]
+        worst = max(abs(v["bias_g"]) for v in pt.values() if v.get("n"))
+        line = f"- robust: |bias| <= {ROBUST_BIAS_G:g} g at every target: {'yes' if worst <= ROBUST_BIAS_G else 'no'} (worst {worst:.2f} g)"
+        if "oracle" in summaries:
+            rob, ora = _trials(dirs["robust"]), _trials(dirs["oracle"])
+            piles = set(ora["trial"])  # the oracle may run fewer trials: compare on its piles
+            ratios = []
+            for t in sorted(set(ora["target_g"])):
+                r = rob[(rob.target_g == t) & rob.trial.isin(piles)]["lifted_mass_g"].to_numpy(float)
+                o = ora[ora.target_g == t]["lifted_mass_g"].to_numpy(float)
+                if len(r) > 1 and len(o) > 1 and o.std(ddof=1) > 0:
+                    ratios.append((t, r.std(ddof=1) / o.std(ddof=1)))
+            if ratios:
+                ok = all(x <= ROBUST_SD_RATIO for _, x in ratios)
+                worst_t, worst_r = max(ratios, key=lambda x: x[1])
+                line += (
+                    f"; SD within {ROBUST_SD_RATIO:g}x the oracle's on the same {len(piles)} piles at every target: "
+                    f"{'yes' if ok else 'no'} (worst {worst_r:.2f}x at {worst_t:g} g)"
+                )
+        lines.append(line)
+    if "portion" in summaries:
+        s = summaries["portion"]
+        lo, hi = PORTION_TARGETS_G
+        band = {k: v for k, v in s["per_target"].items() if lo <= float(k) <= hi and v.get("n")}
+        w10 = min((v["within_10pct"] for v in band.values()), default=math.nan)
+        w2 = min((v["within_2g"] for v in band.values()), default=math.nan)
+        grasps = s["overall"].get("grasps_per_portion", math.nan) if s["overall"] else math.nan
+        if not band:
+            lines.append(
+                f"- portion: not judged (no target of {lo:g}-{hi:g} g was run); {grasps:.2f} grasps on average"
+            )
+            return lines
+        lines.append(
+            f"- portion: >= {PORTION_WITHIN_10PCT:.0%} within +/-10% at every target of {lo:g}-{hi:g} g: "
+            f"{'yes' if w10 >= PORTION_WITHIN_10PCT else 'no'} (lowest {100 * w10:.0f}%); >= {PORTION_WITHIN_2G:.0%} "
+            f"within +/-2 g: {'yes' if w2 >= PORTION_WITHIN_2G else 'no'} (lowest {100 * w2:.0f}%, overall "
+            f"{100 * s['overall'].get('within_2g', math.nan):.0f}%); <= {PORTION_GRASPS:g} grasps on average: "
+            f"{'yes' if grasps <= PORTION_GRASPS else 'no'} ({grasps:.2f})"
+        )
+    return lines
+
+
+def curse_table(summaries: dict[str, dict]) -> list[str]:
+    """Picked minus predicted per target: the optimiser's curse, paper beside robust."""
+    names = [n for n in ("paper", "tolerance", "robust") if n in summaries]
+    if not names:
+        return []
+    targets = list(next(iter(summaries[n] for n in names))["per_target"])
+    lines = [
+        "| picked - predicted (g) | " + " | ".join(f"{float(t):g} g" for t in targets) + " | all |",
+        "|---" * (len(targets) + 2) + "|",
+    ]
+    for n in names:
+        pt, o = summaries[n]["per_target"], summaries[n]["overall"]
+        cells = [fmt(pt[t].get("picked_minus_predicted_g"), 2) for t in targets]
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {fmt(o.get('picked_minus_predicted_g'), 2)} |")
+    return lines
+
+
+def _scene_words(cfg: BenchConfig, cfgs: dict[str, BenchConfig]) -> str:
+    trained = next((run_scene(c.run) for c in cfgs.values() if c.run), None)
+    name = preset_name(cfg.scene) or "custom"
+    if trained is None or trained == cfg.scene:
+        return f"{name}, {cfg.scene.strips} strips: the estimator's training scene"
+    base = preset_name(trained) or "custom"
+    if dataclasses.replace(trained, strips=cfg.scene.strips) == cfg.scene:
+        return f"{base} with {cfg.scene.strips} strips (the estimator was trained on {trained.strips})"
+    return f"{name}, {cfg.scene.strips} strips (the estimator was trained on scene {base})"
+
+
+def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls: dict, argv: list[str]) -> Path:
+    done = {n: d for n, d in dirs.items() if (d / "summary.json").is_file()}
+    if not done:
+        raise SystemExit("no finished benchmark to report")
+    summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in done.items()}
+    budgets = {}
+    for n, s in summaries.items():
+        c = s.get("config", {})
+        if c.get("policy") == "oracle":
+            budgets[n] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
+        if c.get("policy") == "portion":
+            budgets[n] = f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps)"
+    compare_figure5(done, out / "figure5_all.png")
+    cfg = next(iter(cfgs.values()))
+    lines = [
+        f"# The closed loop beyond the paper ({time.strftime('%Y-%m-%d')})",
+        "",
+        f"Command: `python experiments/closed_loop_study.py {' '.join(argv)}`",
+        "",
+        f"- Scene {_scene_words(cfg, cfgs)}; held-out piles (seed {cfg.seed}), the same for every policy; "
+        f"fidelity {cfg.fidelity}.",
+        "- Estimators: " + "; ".join(f"{n}: `{Path(c.run).name}`" for n, c in cfgs.items() if c.run) + ".",
+        "- Trials done: "
+        + ", ".join(f"{n} {s['trials_done']}/{s['trials_expected']}" for n, s in summaries.items())
+        + ".",
+        "- Wall time: " + (", ".join(f"{k} {v / 3600:.2f} h" for k, v in walls.items()) or "not recorded") + ".",
+        "",
+        "## Table 1 (picked weight per target, g)",
+        "",
+        compare_table1(summaries),
+        "",
+        "## Our metrics (all targets together)",
+        "",
+        compare_metrics(summaries, budgets),
+        "",
+        "![Figure 5 for every policy](figure5_all.png)",
+        "",
+    ]
+    curse = curse_table(summaries)
+    if curse:
+        lines += ["## The optimiser's curse", "", *curse, ""]
+    for n, s in summaries.items():
+        lines += [f"## Portioning metrics: {n}", "", portioning_markdown(s), ""]
+    lines += ["## Goals (issue 17)", "", *(goals(summaries, done) or ["- none of robust and portion is done yet"]), ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--study", type=Path, default=None, help="an experiments/estimator_study.py directory")
+    p.add_argument("--paper-run", type=Path, default=None, help="the paper policy's estimator run")
+    p.add_argument("--ensemble", type=Path, default=None, help="robust's and portion's ensemble")
+    p.add_argument("--policies", default=",".join(POLICIES), help=f"of {', '.join(POLICIES + OPTIONAL)}")
+    p.add_argument("--targets", default="10,20,30,40,50,60,70,80")
+    p.add_argument("--trials", type=int, default=100, help="trials per target (the paper: about 100)")
+    p.add_argument("--oracle-trials", type=int, default=0, help="oracle trials per target (0: --trials)")
+    p.add_argument("--oracle-budget", type=int, default=BenchConfig.oracle_budget)
+    p.add_argument("--portion-max-grasps", type=int, default=BenchConfig.portion_max_grasps)
+    p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
+    p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
+    p.add_argument("--fidelity", default="full", choices=("full", "local"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--report-only", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    args.policies = [x.strip() for x in args.policies.split(",") if x.strip()]
+    for pol in args.policies:
+        if pol not in POLICIES + OPTIONAL:
+            p.error(f"--policies: {pol!r} is not one of {', '.join(POLICIES + OPTIONAL)}")
+    if args.trials < 1 or args.oracle_trials < 0 or args.workers < 1:
+        p.error("--trials and --workers: at least 1; --oracle-trials: 0 or more")
+    paper, ens = estimators(args)
+    try:
+        cfgs = configs(args, paper, ens)
+    except ConfigError as e:
+        p.error(str(e))
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    dirs = {pol: out / f"bench-{pol}" for pol in cfgs}
+    walls_path = out / "walls.json"
+    walls = json.loads(walls_path.read_text()) if walls_path.is_file() else {}
+    if not args.report_only:
+        for pol, cfg in cfgs.items():
+            t0 = time.perf_counter()
+            print(f"== {pol}: {cfg.trials} trials x {len(cfg.targets_g)} targets -> {dirs[pol]}", flush=True)
+            try:
+                run_bench(
+                    dirs[pol],
+                    cfg,
+                    workers=args.workers,
+                    resume=(dirs[pol] / "config.json").is_file(),
+                    progress=not args.no_progress,
+                    pile_cache=out / "piles",
+                    outcome_cache=out / "outcomes",
+                )
+            except BenchError as e:
+                raise SystemExit(f"{pol}: {e}") from None
+            walls[pol] = walls.get(pol, 0.0) + time.perf_counter() - t0
+            walls_path.write_text(json.dumps(walls, indent=2))
+    path = report(out, dirs, cfgs, walls, argv)
+    print(f"report -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
