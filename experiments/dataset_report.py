@@ -10,6 +10,8 @@ Prints a markdown block (and writes DIR/report.md, DIR/report.json and DIR/summa
   - the goal of the 20k dataset (issue 15): >= 50% of covering samples in 10-80 g, >= 10% in 60-80 g,
     and no more flagged per 100 than the uniform half (``pending`` while a sampler has no rows yet);
   - ``noodlesim validate`` (on a dataset still generating: the missing shards are counted, not failed);
+  - with ``--forecast``, what the covering samples still to come should lift (their actions, drawn
+    exactly as the generator will, labelled by their nearest uniform grasps so far: not a measurement);
   - ``--replays`` samples drawn with ``--seed`` from the rows written so far, re-simulated from their
     pile snapshots and compared column by column (``noodlesim replay``).
 
@@ -49,6 +51,45 @@ def goal(by_sampler: dict) -> dict:
     return out
 
 
+def forecast_covering(root: Path, cols: dict, k: int = 15, seed: int = 0) -> dict | None:
+    """What the covering rows not yet written will lift, forecast from the uniform rows written so far:
+    each covering action (drawn exactly as the generator will, no physics) takes the label of one of
+    its ``k`` nearest uniform grasps in (width, depth), scaled to the action space, at random. A
+    forecast, not a measurement: x and y and the pile are ignored. None without covering samples to
+    come or without uniform rows."""
+    from noodlesim.dataset.generate import config_from_info, dataset_action, read_info
+
+    cfg = config_from_info(read_info(root))
+    done = set(np.asarray(cols["sample_index"]).tolist())
+    todo = [i for i in range(cfg.samples) if cfg.sampler_of(i) == "covering" and i not in done]
+    uni = (cols["action_sampler"] == "uniform") & ~cols["flagged"].astype(bool)
+    if not todo or uni.sum() < k:
+        return None
+    space = cfg.episode.action_space
+    lo = np.array([space.width_min_mm, 1e3 * space.depth_min_m])
+    span = np.array([space.width_max_mm, 1e3 * space.depth_max_m]) - lo
+    x = (np.c_[cols["width_mm"][uni].astype(float), 1e3 * cols["depth_m"][uni].astype(float)] - lo) / span
+    y = cols["lifted_mass_g"][uni].astype(float)
+    acts = [dataset_action(cfg, i)[1] for i in todo]
+    q = (np.array([[a.width_mm, 1e3 * a.depth_m] for a in acts]) - lo) / span
+    rng = np.random.default_rng(seed)
+    labels = np.empty(len(q))
+    for s in range(0, len(q), 2000):  # (2000, n_uniform) distances at a time
+        d = ((q[s : s + 2000, None, :] - x[None, :, :]) ** 2).sum(-1)
+        near = np.argpartition(d, k - 1, axis=1)[:, :k]
+        labels[s : s + 2000] = y[near[np.arange(len(near)), rng.integers(0, k, len(near))]]
+    return {
+        "covering_samples_to_come": len(todo),
+        "uniform_rows_used": int(uni.sum()),
+        "k": k,
+        "empty_share": float(np.mean(labels == 0)),
+        "share_10_80_g": float(np.mean((labels >= 10) & (labels <= 80))),
+        "share_60_80_g": float(np.mean((labels >= 60) & (labels <= 80))),
+        "mean_width_mm": float(np.mean([a.width_mm for a in acts])),
+        "mean_depth_mm": float(np.mean([1e3 * a.depth_m for a in acts])),
+    }
+
+
 def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
     """Replay ``n`` samples drawn without replacement from ``rows`` (sample indices present)."""
     from noodlesim.dataset.replay import ReplayError, replay
@@ -82,7 +123,7 @@ def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
     return out
 
 
-def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict]) -> str:
+def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict | None = None) -> str:
     gen, disk = s["generation"], s["disk_bytes"]
     mib = 1 / 2**20
     lines = [
@@ -108,6 +149,15 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict]) -> str:
         f"Goal (covering): >= {GOAL_10_80:.0%} in 10-80 g: **{g['share_10_80_g']}**; >= {GOAL_60_80:.0%} in 60-80 g: "
         f"**{g['share_60_80_g']}**; flagged per 100 no more than uniform: **{g['flagged']}**.",
     ]
+    if fc:
+        lines += [
+            "",
+            f"Forecast of the {fc['covering_samples_to_come']} covering samples still to come (their actions as the "
+            f"generator draws them, mean width {fc['mean_width_mm']:.1f} mm and depth {fc['mean_depth_mm']:.1f} mm, each "
+            f"given the label of one of its {fc['k']} nearest of the {fc['uniform_rows_used']} uniform grasps in width "
+            f"and depth; not a measurement): {100 * fc['empty_share']:.1f}% empty, {100 * fc['share_10_80_g']:.1f}% in "
+            f"10-80 g, {100 * fc['share_60_80_g']:.1f}% in 60-80 g.",
+        ]
     if reps:
         ok = sum(r["reproduced"] for r in reps)
         lines += [
@@ -129,6 +179,12 @@ def main(argv=None) -> int:
     ap.add_argument("--replays", type=int, default=5, help="random samples to replay (default 5; 0: none)")
     ap.add_argument("--seed", type=int, default=0, help="which samples are replayed (default 0)")
     ap.add_argument("--out", type=Path, default=None, help="directory for report.md/json and summary.png")
+    ap.add_argument(
+        "--forecast",
+        action="store_true",
+        help="forecast the covering samples still to come from the uniform rows so far (nearest grasps in "
+        "width and depth)",
+    )
     a = ap.parse_args(argv)
     if a.replays < 0:
         ap.error(f"--replays: 0 or more, got {a.replays}")
@@ -160,12 +216,13 @@ def main(argv=None) -> int:
     _, cols, _ = read_scalars(a.dataset)
     reps = replays(a.dataset, a.replays, a.seed, np.asarray(cols["sample_index"])) if a.replays else []
     g = goal(s["by_sampler"])
-    md = markdown(a.dataset, s, v, g, reps)
+    fc = forecast_covering(a.dataset, cols) if a.forecast else None
+    md = markdown(a.dataset, s, v, g, reps, fc)
     print(md)
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "report.md").write_text(md)
-        payload = {"summary": s, "validate": v, "goal": g, "replays": reps}
+        payload = {"summary": s, "validate": v, "goal": g, "replays": reps, "covering_forecast": fc}
         (a.out / "report.json").write_text(json.dumps(payload, indent=1, default=str))
         print(f"wrote {a.out / 'report.md'}")
     bad = others or any(not r["reproduced"] for r in reps)

@@ -423,6 +423,16 @@ def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_
         assert res.exit_code == 2 and "cannot resume" in res.output, (other, res.output)
     res = _run("generate", *base, "--actions", "covering")
     assert res.exit_code == 2 and "--actions covering and --pilot go together" in res.output
+    # experiments/dataset_report.py --forecast, as if the covering rows were not written yet: it draws the
+    # covering actions the generator drew and labels them with the uniform rows' labels
+    from noodlesim.dataset.summarize import read_scalars
+
+    _, cols, _ = read_scalars(out)
+    uni = cols["action_sampler"] == "uniform"
+    fc = _dataset_report().forecast_covering(out, {k: v[uni] for k, v in cols.items()}, k=2)
+    assert fc["covering_samples_to_come"] == 2 and fc["uniform_rows_used"] == 2
+    assert fc["mean_width_mm"] == pytest.approx(np.mean([r["width_mm"] for r in rows[2:]]))
+    assert _dataset_report().forecast_covering(out, cols, k=2) is None  # nothing left to forecast
 
 
 def _dataset_report():
