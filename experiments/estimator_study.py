@@ -15,6 +15,11 @@ Steps (each resumable: a finished run is kept, an unfinished one resumes):
 4. every variant and the ensemble are evaluated on the **test** piles, which no choice above has seen,
    against the baselines fitted on the training piles.
 
+Every run trains and is evaluated on ``OUT/data``: the dataset's shards as they are when the study
+starts (hard links, or copies across file systems, with its ``meta/info.json``). A dataset that is
+still generating therefore gives every model, baseline and ensemble member the same rows; a rerun
+keeps them (use another OUT to study more data).
+
 Writes ``OUT/study.json`` (every figure), ``OUT/study.md`` (the tables) and ``OUT/study.png`` (test MAE
 and NLL per label range, learned vs baselines). ``--max-steps`` caps every training run (smoke runs).
 """
@@ -40,6 +45,39 @@ VARIANTS: dict[str, list[str]] = {
 DEFAULT_VARIANTS = "paper,paper-depth,e2e,e2e-dihedral,e2e-depth,e2e-dihedral-depth"
 BASELINES = ("constant", "linear", "gbm")
 HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
+
+
+def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
+    """``out/data``: ``data``'s complete shards now (written atomically by the generator, so any
+    ``shard-*.parquet`` there is whole) and its ``meta/info.json`` and shard sidecars; made once, then
+    reused as it is. Returns the view and its record (source, shards, when)."""
+    import os
+    import shutil
+
+    view = out / "data"
+    if (view / "view.json").is_file():
+        return view, json.loads((view / "view.json").read_text())
+    if not (data / "meta" / "info.json").is_file():
+        raise SystemExit(f"--data {data}: not a noodlesim dataset (no meta/info.json)")
+    tmp = out / "data.partial"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "data").mkdir(parents=True)
+    (tmp / "meta" / "shards").mkdir(parents=True)
+    shutil.copy2(data / "meta" / "info.json", tmp / "meta" / "info.json")
+    shards = sorted((data / "data").glob("shard-*.parquet"))
+    for src in shards:
+        try:
+            os.link(src, tmp / "data" / src.name)
+        except OSError:  # another file system
+            shutil.copy2(src, tmp / "data" / src.name)
+        side = data / "meta" / "shards" / (src.stem + ".json")
+        if side.is_file():
+            shutil.copy2(side, tmp / "meta" / "shards" / side.name)
+    record = {"source": str(data), "shards": len(shards), "frozen_at": time.strftime("%Y-%m-%d %H:%M:%S")}
+    (tmp / "view.json").write_text(json.dumps(record, indent=2))
+    tmp.rename(view)
+    return view, record
 
 
 def _done(run: Path) -> bool:
@@ -118,7 +156,13 @@ def write_report(out: Path, study: dict) -> None:
         + " |\n|---|---|---|---|"
         + "---|" * len(HEAVY_RANGES)
     )
-    lines = [f"# Estimator study ({study['data']})", ""]
+    view = study.get("data_view", {})
+    lines = [f"# Estimator study ({view.get('source', study['data'])})", ""]
+    if view:
+        lines += [
+            f"Data: its {view['shards']} shards as of {view['frozen_at']} (every model and baseline the same rows).",
+            "",
+        ]
     lines.append(
         f"Autoencoder and estimators trained on {study['n_train']} samples of the training piles; "
         f"validation piles {study['val_piles']}, test piles {study['test_piles']} ({study['n_test']} samples)."
@@ -188,6 +232,9 @@ def main(argv=None) -> int:
     from learn.evaluate import evaluate
 
     args.out.mkdir(parents=True, exist_ok=True)
+    source = args.data
+    args.data, view = frozen_view(source, args.out)
+    print(f"data: {view['shards']} shards of {source}, frozen {view['frozen_at']} in {args.data}", flush=True)
     common = ["--data", str(args.data), "--batch-size", str(args.batch_size), "--num-threads", str(args.threads)]
     if args.max_steps:
         common += ["--max-steps", str(args.max_steps)]
@@ -232,6 +279,7 @@ def main(argv=None) -> int:
     split = json.loads((ae / "split.json").read_text())
     study = {
         "data": str(args.data),
+        "data_view": view,
         "args": {k: str(v) for k, v in vars(args).items()},
         "n_train": split["n_train"],
         "val_piles": split["val_piles"],

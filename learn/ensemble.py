@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,16 @@ def train_ensemble(argv: list[str] | None = None) -> int:
         code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), *resume, *rest])
         if code != 0:
             return code
+        first, this = (json.loads((args.out / n / "split.json").read_text()) for n in (names[0], name))
+        if this != first:  # e.g. the dataset grew while the members trained: they would not be one model
+            print(
+                f"learn.ensemble: {run} was trained on another split than {args.out / names[0]} "
+                f"({this.get('n_train')} vs {first.get('n_train')} training samples): did the dataset change "
+                "while the members trained? Train an ensemble on rows that stay put (experiments/estimator_study.py "
+                "freezes the dataset it starts with).",
+                file=sys.stderr,
+            )
+            return 2
     return 0
 
 

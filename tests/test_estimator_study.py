@@ -40,10 +40,17 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
         assert set(res["beats"][v]) == {"overall", "ranges", "empty_ranges", "all"}
     assert (out / "study.md").is_file() and (out / "study.png").is_file()
     assert "Test piles (no choice has seen them)" in (out / "study.md").read_text()
+    view = sorted(p.name for p in (out / "data" / "data").iterdir())
+    assert view == sorted(p.name for p in (data / "data").glob("shard-*.parquet"))
+    assert json.loads((out / "paper" / "config.json").read_text())["data"] == str(out / "data")
+    # the dataset grows (a generation still running): the study keeps the rows it started with
+    first = sorted((data / "data").glob("shard-*.parquet"))[0]
+    (data / "data" / "shard-999999.parquet").write_bytes(first.read_bytes())
     capsys.readouterr()
     assert study.main(argv) == 0  # resumable: finished runs are kept
     printed = capsys.readouterr().out
     assert printed.count("done already") == 3 and "trained in" not in printed
+    assert sorted(p.name for p in (out / "data" / "data").iterdir()) == view
 
 
 def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys):

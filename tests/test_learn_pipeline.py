@@ -529,3 +529,33 @@ def test_evaluate_scores_an_ensemble_by_its_mixture(runs, tmp_path):
     np.testing.assert_allclose(mean, (m0 + m1) / 2, rtol=1e-6)
     np.testing.assert_allclose(std**2, (s0**2 + s1**2) / 2 + ((m0 - m1) / 2) ** 2, rtol=1e-5)
     assert res["metrics"]["learned"]["mae_g"] == pytest.approx(float(np.abs(mean - held.labels).mean()), rel=1e-6)
+
+
+def test_an_ensemble_stops_when_its_dataset_grew_between_members(runs, tmp_path, monkeypatch, capsys):
+    """A dataset still generating gives a later member more training piles: learn.ensemble says so and
+    exits 2 after that member, instead of leaving members that evaluate refuses as one model."""
+    import learn.train
+    from learn.ensemble import train_ensemble
+
+    data, ae, _ = runs
+    ds = tmp_path / "ds"
+    shutil.copytree(data, ds)
+    bigger = write_synthetic_dataset(tmp_path / "big", piles=12, per_pile=16, seed=2, samples_per_shard=32)
+    real = learn.train.main
+    calls = []
+
+    def grow_after_the_first_member(argv):
+        code = real(argv)
+        calls.append(argv)
+        if len(calls) == 1:  # new shards (piles 6-11) land while member-0 is done
+            for p in sorted((bigger / "data").glob("*.parquet")):
+                if not (ds / "data" / p.name).exists():
+                    shutil.copy2(p, ds / "data" / p.name)
+        return code
+
+    monkeypatch.setattr(learn.train, "main", grow_after_the_first_member)
+    args = ["--data", str(ds), "--autoencoder", str(ae), "--epochs", "1", "--batch-size", "16", "--max-steps", "1"]
+    assert train_ensemble(["--out", str(tmp_path / "ens"), "--members", "3", *args]) == 2
+    err = capsys.readouterr().err
+    assert "member-1 was trained on another split than" in err and "did the dataset change" in err
+    assert len(calls) == 2  # member-2 was not trained
