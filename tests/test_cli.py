@@ -75,7 +75,7 @@ def test_dataset_commands_are_listed_with_their_options():
 def test_options_that_mirror_a_config_field_take_its_default_and_choices():
     from noodlesim.bench import BenchConfig
     from noodlesim.cli_options import field_spec
-    from noodlesim.config import PileConfig
+    from noodlesim.config import PileConfig, ScenePresetName, literal_values
     from noodlesim.dataset.config import GenerationConfig
     from noodlesim.episode import EpisodeConfig
 
@@ -88,9 +88,8 @@ def test_options_that_mirror_a_config_field_take_its_default_and_choices():
         + [(EpisodeConfig, "fidelity", "fidelity")],
         "bench": [
             (BenchConfig, name, name)
-            for name in ("policy", "trials", "seed", "fidelity", "oracle_budget", "oracle_search", "strips")
-        ]
-        + [(BenchConfig, "section", "section"), (BenchConfig, "segments", "segments")],
+            for name in ("policy", "trials", "seed", "fidelity", "oracle_budget", "oracle_search")
+        ],
     }
     for command, fields in mirrored.items():
         params = {p.name: p for p in main.commands[command].params}
@@ -99,6 +98,13 @@ def test_options_that_mirror_a_config_field_take_its_default_and_choices():
             assert option.default == spec.default, (command, field)
             if spec.choices:
                 assert tuple(option.type.choices) == spec.choices, (command, field)
+    # bench builds its scene as the pile and generate commands do: a preset and the strip options over it
+    scene_options = ("scene", "strips", "section", "segments", "curl_radius_mm", "young_mpa")
+    for command in ("pile", "generate", "bench"):
+        params = {p.name: p for p in main.commands[command].params}
+        assert all(params[name].default is None for name in scene_options[1:]), command
+        assert tuple(params["scene"].type.choices) == literal_values(ScenePresetName), command
+    assert {p.name: p for p in main.commands["bench"].params}["scene"].default is None  # the estimator's scene
     bench_help = _run("bench", "--help").output
     assert "[default: 10,20,30,40,50,60,70,80]" in bench_help and "[default: adaptive]" in bench_help
 
