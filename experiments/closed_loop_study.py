@@ -28,7 +28,7 @@ from pathlib import Path
 
 from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
 from noodlesim.bench.config import run_scene
-from noodlesim.bench.report import compare_figure5, compare_metrics, compare_table1, fmt, portioning_markdown
+from noodlesim.bench.report import compare_figure5, comparison_sections, fmt, portioning_markdown
 from noodlesim.config import ConfigError, preset_name
 
 import numpy as np
@@ -177,13 +177,6 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
     if not done:
         raise SystemExit("no finished benchmark to report")
     summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in done.items()}
-    budgets = {}
-    for n, s in summaries.items():
-        c = s.get("config", {})
-        if c.get("policy") == "oracle":
-            budgets[n] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
-        if c.get("policy") == "portion":
-            budgets[n] = f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps)"
     compare_figure5(done, out / "figure5_all.png")
     cfg = next(iter(cfgs.values()))
     lines = [
@@ -199,16 +192,7 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
         + ".",
         "- Wall time: " + (", ".join(f"{k} {v / 3600:.2f} h" for k, v in walls.items()) or "not recorded") + ".",
         "",
-        "## Table 1 (picked weight per target, g)",
-        "",
-        compare_table1(summaries),
-        "",
-        "## Our metrics (all targets together)",
-        "",
-        compare_metrics(summaries, budgets),
-        "",
-        "![Figure 5 for every policy](figure5_all.png)",
-        "",
+        *comparison_sections(summaries),
     ]
     curse = curse_table(summaries)
     if curse:

@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from noodlesim.bench.report import compare_figure5, compare_metrics, compare_table1, fmt
+from noodlesim.bench.report import compare_figure5, comparison_sections, fmt
 
 ROOT = Path(__file__).resolve().parent.parent
 POLICIES = ("paper", "tolerance", "random", "oracle")
@@ -77,11 +77,6 @@ def _run_cfg(run: Path) -> dict:
 def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, float], args) -> Path:
     summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in bench_dirs.items()}
     # the oracle's budget and search as its benchmark ran them (its config.json), not this call's defaults
-    budgets = {}
-    for n, sm in summaries.items():
-        c = sm.get("config", {})
-        if c.get("policy") == "oracle":
-            budgets[n] = f" ({c.get('oracle_search', 'random')} search, budget {c.get('oracle_budget')})"
     compare_figure5(bench_dirs, out / "figure5_all.png")
     info = json.loads((data / "meta" / "info.json").read_text())
     import pyarrow.parquet as pq
@@ -143,18 +138,7 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
                     + " |"
                 )
             lines.append("")
-    lines += [
-        "## Table 1 (picked weight per target, g)",
-        "",
-        compare_table1(summaries),
-        "",
-        "## Our metrics (all targets together)",
-        "",
-        compare_metrics(summaries, budgets),
-        "",
-        "![Figure 5 for every policy](figure5_all.png)",
-        "",
-    ]
+    lines += comparison_sections(summaries)
     # the goal of issue 6
     goal = []
     for name, s in summaries.items():

@@ -272,6 +272,36 @@ def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
+def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
+    """A note per benchmark on how its policy ran, from its own config (not a caller's defaults): the
+    oracle's search and budget, a portion's inner policy and grasp budget."""
+    notes = {}
+    for name, s in summaries.items():
+        c = upgrade_config(s.get("config", {})) if s.get("config") else {}
+        if c.get("policy") == "oracle":
+            notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
+        elif c.get("policy") == "portion":
+            notes[name] = f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps)"
+    return notes
+
+
+def comparison_sections(summaries: dict[str, dict], figure: str = "figure5_all.png") -> list[str]:
+    """Markdown lines: Table 1 for every benchmark beside the published one, the pooled metrics with
+    each policy's note (:func:`policy_notes`), and the Figure 5 image (made by :func:`compare_figure5`)."""
+    return [
+        "## Table 1 (picked weight per target, g)",
+        "",
+        compare_table1(summaries),
+        "",
+        "## Our metrics (all targets together)",
+        "",
+        compare_metrics(summaries, policy_notes(summaries)),
+        "",
+        f"![Figure 5 for every policy]({figure})",
+        "",
+    ]
+
+
 def compare_figure5(bench_dirs: dict[str, Path], out: Path) -> None:
     """Figure 5 of several benchmark directories side by side (one panel each), the paper's points in each."""
     import matplotlib
