@@ -163,7 +163,7 @@ def curse_table(summaries: dict[str, dict]) -> list[str]:
 
 def _scene_words(cfg: BenchConfig, cfgs: dict[str, BenchConfig]) -> str:
     trained = next((run_scene(c.run) for c in cfgs.values() if c.run), None)
-    name = preset_name(cfg.scene) or "custom"
+    name = cfg.scene_name
     if trained is None or trained == cfg.scene:
         return f"{name}, {cfg.scene.strips} strips: the estimator's training scene"
     base = preset_name(trained) or "custom"

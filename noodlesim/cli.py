@@ -217,19 +217,6 @@ SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper
 def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = ""):
     """--scene PRESET and the strip options that override it (each defaults to the preset's value); with
     ``scene_default`` None the command resolves the preset itself (``scene_help`` says how)."""
-
-    def decorate(command):
-        return _scene_options(command, scene_default, scene_help)
-
-    return decorate
-
-
-def SCENE_OPTIONS(command):
-    """--scene PRESET (default: DEFAULT_SCENE) and the strip options that override it."""
-    return _scene_options(command, DEFAULT_SCENE, "")
-
-
-def _scene_options(command, scene_default: str | None, scene_help: str):
     preset = " [default: the preset's]"
     options = [
         click.option(
@@ -257,10 +244,16 @@ def _scene_options(command, scene_default: str | None, scene_help: str):
             help="Young's modulus of the strips in MPa: their bending stiffness." + preset,
         ),
     ]
-    for option in reversed(options):
-        command = option(command)
-    return command
 
+    def decorate(command):
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return decorate
+
+
+SCENE_OPTIONS = scene_options()  # --scene (default DEFAULT_SCENE) and the strip options over it
 
 SEED = click_option(PileConfig, "seed", help="Pile seed.")
 PROGRESS = click.option("--progress/--no-progress", default=True, help="Show a progress bar.")

@@ -93,9 +93,6 @@ class BenchConfig:
                     f"depths in [{1e3 * space.depth_min_m:g}, {1e3 * space.depth_max_m:g}] mm",
                 )
 
-    def scene_config(self) -> SceneConfig:
-        return self.scene
-
     @property
     def scene_name(self) -> str:
         """The scene preset the benchmark runs (``custom`` for a scene that is none of them)."""

@@ -65,7 +65,7 @@ def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
 def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
     """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
     benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
-    store = io.PileStore(cfg.scene_config(), [out / "piles", pile_cache])
+    store = io.PileStore(cfg.scene, [out / "piles", pile_cache])
     return store.get(bench_pile_seed(cfg.seed, k), k)
 
 
@@ -87,7 +87,7 @@ def run_pile(
     policy = _policy(cfg, estimator)
     snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity)
-    scene = cfg.scene_config()
+    scene = cfg.scene
     with Episode(snap, ecfg) as ep:
         cache = OutcomeCache(outcome_cache)  # in memory only when no directory is shared
         for i, target in todo:
