@@ -106,43 +106,20 @@ def compare(fixture, grasps, warp: dict, moved: dict, boot: int = 10_000) -> dic
     offsets = [dx for dx in offsets if all((g.pile_index, g.sample_index, dx) in moved for g in grasps)]
     m = [np.array([moved[(g.pile_index, g.sample_index, dx)] for g in grasps]) for dx in offsets]
     strip = fixture.strip_mass_g
+    lfl = warp_check.like_for_like(c, m, w, boot=boot, strip_mass_g=strip)
     ok = np.isfinite(w) & np.all([np.isfinite(x) for x in m], axis=0) if m else np.isfinite(w)
-    rng = np.random.default_rng(0)
-    idx = rng.integers(0, int(ok.sum()), size=(boot, int(ok.sum())))
     cc = c[ok]
 
-    def row(name: str, x: np.ndarray) -> dict:
-        d = x[ok] - cc
-        lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
-        return {
-            "run": name,
-            "n": int(ok.sum()),
-            "mean_g": float(x[ok].mean()),
-            "bias_g": float(d.mean()),
-            "bias_pct": float(100 * d.mean() / cc.mean()),
-            "bias_95_pct": [float(100 * lo / cc.mean()), float(100 * hi / cc.mean())],
-            "mean_abs_diff_g": float(np.abs(d).mean()),
-            "within_one_strip": float(np.mean(np.abs(d) <= strip + 1e-6)),
-            "lighter_share": float(np.mean(d < 0)),
-        }
+    def row(name: str, st: dict) -> dict:
+        pct = [100 * v / lfl["c_mean_g"] for v in st["bias_95_g"]]
+        return {"run": name, "n": lfl["n"], **{k: v for k, v in st.items() if k != "bias_95_g"}, "bias_95_pct": pct}
 
-    runs = [row("Warp", w)] + [row(f"C moved by x {dx:+.1f} mm", x) for dx, x in zip(offsets, m)]
+    runs = [row("Warp", lfl["warp"])]
+    runs += [row(f"C moved by x {dx:+.1f} mm", st) for dx, st in zip(offsets, lfl["c_moved"])]
     if len(m) > 1:
         pooled = np.concatenate([x[ok] for x in m])
-        d = pooled - np.tile(cc, len(m))
-        runs.append(
-            {
-                "run": "C moved, offsets pooled",
-                "n": int(d.size),
-                "mean_g": float(pooled.mean()),
-                "bias_g": float(d.mean()),
-                "bias_pct": float(100 * d.mean() / cc.mean()),
-                "mean_abs_diff_g": float(np.abs(d).mean()),
-                "within_one_strip": float(np.mean(np.abs(d) <= strip + 1e-6)),
-                "lighter_share": float(np.mean(d < 0)),
-            }
-        )
-    lfl = warp_check.like_for_like(c, m, w, boot=boot, strip_mass_g=strip) if m else None
+        st = warp_check.run_stats(pooled, np.tile(cc, len(m)), strip)
+        runs.append({"run": "C moved, offsets pooled", "n": int(pooled.size), **st})
     return {
         "n_selected": len(grasps),
         "n": int(ok.sum()),
@@ -151,7 +128,7 @@ def compare(fixture, grasps, warp: dict, moved: dict, boot: int = 10_000) -> dic
         "c_stored_range_g": [float(cc.min()), float(cc.max())],
         "offsets_mm": offsets,
         "runs": runs,
-        "like_for_like": lfl,
+        "like_for_like": lfl if m else None,
     }
 
 

@@ -240,17 +240,8 @@ def shift_spread(rows: list[dict], strip_mass_g: float) -> dict:
 def _class_stats(c: np.ndarray, w: np.ndarray, strip_mass_g: float) -> dict:
     if not c.size:
         return {"n": 0}
-    d = w - c
-    return {
-        "n": int(c.size),
-        "c_mean_g": float(c.mean()),
-        "warp_mean_g": float(w.mean()),
-        "bias_g": float(d.mean()),
-        "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
-        "mean_abs_diff_g": float(np.abs(d).mean()),
-        "within_one_strip": float(np.mean(np.abs(d) <= strip_mass_g + 1e-6)),
-        "lighter_share": float(np.mean(d < 0)),
-    }
+    st = run_stats(w, c, strip_mass_g)
+    return {"n": int(c.size), "c_mean_g": float(c.mean()), "warp_mean_g": st.pop("mean_g"), **st}
 
 
 def _envelope_share(rows: list[dict], strip_mass_g: float) -> float | None:
@@ -525,6 +516,25 @@ def warp_labels(fixture: Fixture, grasps: list[tuple[int, Action]], device: str 
     return out
 
 
+def run_stats(x: np.ndarray, c: np.ndarray, strip_mass_g: float | None = None, boot_idx=None) -> dict:
+    """One run's labels ``x`` against C's labels ``c`` of the same grasps ((grasps,) each, grams): its mean,
+    bias (g, % of C's mean), mean |diff| and share lighter; with ``boot_idx`` ((resamples, grasps)
+    indices) the bias's 95% bootstrap interval, with ``strip_mass_g`` the share within one strip."""
+    d = x - c
+    out: dict = {
+        "mean_g": float(x.mean()),
+        "bias_g": float(d.mean()),
+        "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
+        "mean_abs_diff_g": float(np.abs(d).mean()),
+        "lighter_share": float(np.mean(d < 0)),
+    }
+    if boot_idx is not None:
+        out["bias_95_g"] = [float(v) for v in np.percentile(d[boot_idx].mean(axis=1), [2.5, 97.5])]
+    if strip_mass_g is not None:
+        out["within_one_strip"] = float(np.mean(np.abs(d) <= strip_mass_g + 1e-6))
+    return out
+
+
 def like_for_like(
     c: np.ndarray,
     c_moved: list[np.ndarray],
@@ -533,37 +543,28 @@ def like_for_like(
     strip_mass_g: float | None = None,
 ) -> dict:
     """Warp against C on the same grasps, beside C against itself moved: the bias (g, % of C's mean)
-    and mean |diff| of Warp and of each moved C run against C's label, Warp minus the mean of the
-    moved C runs (the bias left once C's own spread is taken out), each with a 95% bootstrap interval
-    over grasps. ``pairwise_mean_abs_diff_g`` compares re-draws with re-draws: Warp with each moved C
-    run, and each pair of moved C runs. With ``strip_mass_g``, each run also gets its share within one
-    strip of C's label. Rows with any NaN are left out. All arrays are (grasps,), grams."""
-    ok = np.isfinite(c) & np.isfinite(warp) & np.all([np.isfinite(m) for m in c_moved], axis=0)
+    and mean |diff| of Warp and of each moved C run against C's label (:func:`run_stats`), Warp minus
+    the mean of the moved C runs (the bias left once C's own spread is taken out), each with a 95%
+    bootstrap interval over grasps. ``pairwise_mean_abs_diff_g`` compares re-draws with re-draws: Warp
+    with each moved C run, and each pair of moved C runs. With ``strip_mass_g``, each run also gets its
+    share within one strip of C's label. Without moved runs, Warp's figures only. Rows with any NaN are
+    left out. All arrays are (grasps,), grams."""
+    ok = np.isfinite(c) & np.isfinite(warp)
+    for m in c_moved:
+        ok &= np.isfinite(m)
     c, warp = c[ok], warp[ok]
     moved = [m[ok] for m in c_moved]
-    rng = np.random.default_rng(0)
-    idx = rng.integers(0, len(c), size=(boot, len(c))) if len(c) else np.zeros((0, 0), dtype=int)
-
-    def interval(d: np.ndarray) -> list[float]:
-        return [float(v) for v in np.percentile(d[idx].mean(axis=1), [2.5, 97.5])] if len(d) else []
-
-    def stats(x: np.ndarray) -> dict:
-        d = x - c
-        return {
-            "mean_g": float(x.mean()),
-            "bias_g": float(d.mean()),
-            "bias_pct": float(100 * d.mean() / c.mean()) if c.mean() > 0 else None,
-            "bias_95_g": interval(d),
-            "mean_abs_diff_g": float(np.abs(d).mean()),
-            **(
-                {"within_one_strip": float(np.mean(np.abs(d) <= strip_mass_g + 1e-6))}
-                if strip_mass_g is not None
-                else {}
-            ),
-        }
-
     if not len(c):
         return {"n": 0}
+    idx = np.random.default_rng(0).integers(0, len(c), size=(boot, len(c)))
+    out = {
+        "n": int(len(c)),
+        "c_mean_g": float(c.mean()),
+        "warp": run_stats(warp, c, strip_mass_g, idx),
+        "c_moved": [run_stats(m, c, strip_mass_g, idx) for m in moved],
+    }
+    if not moved:
+        return out
     resid = warp - np.mean(moved, axis=0)
     pairwise = {f"warp-c_moved[{k}]": float(np.abs(warp - m).mean()) for k, m in enumerate(moved)}
     pairwise.update(
@@ -574,12 +575,9 @@ def like_for_like(
         }
     )
     return {
-        "n": int(len(c)),
-        "c_mean_g": float(c.mean()),
-        "warp": stats(warp),
-        "c_moved": [stats(m) for m in moved],
+        **out,
         "warp_minus_c_moved_g": float(resid.mean()),
         "warp_minus_c_moved_pct": float(100 * resid.mean() / c.mean()) if c.mean() > 0 else None,
-        "warp_minus_c_moved_95_g": interval(resid),
+        "warp_minus_c_moved_95_g": [float(v) for v in np.percentile(resid[idx].mean(axis=1), [2.5, 97.5])],
         "pairwise_mean_abs_diff_g": pairwise,
     }
