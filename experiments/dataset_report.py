@@ -90,6 +90,23 @@ def forecast_covering(root: Path, cols: dict, k: int = 15, seed: int = 0) -> dic
     }
 
 
+def not_yet_written(root: Path, missing_shards: list[int]) -> set[str]:
+    """The files (as ``validate`` names them) that a generation still running has not written: the
+    missing shards, and the files of every pile with a sample in one of them. Their ``missing``
+    problems are counted as pending; any other problem fails the report."""
+    from noodlesim.dataset import schema
+    from noodlesim.dataset.generate import config_from_info, read_info
+
+    cfg = config_from_info(read_info(root))
+    lay = schema.Layout(root)
+    names = {f"data/{lay.shard(i).name}" for i in missing_shards}
+    piles = {k // cfg.samples_per_pile for i in missing_shards for k in cfg.shard_range(i)}
+    for p in piles:
+        names.add(f"piles/{lay.pile_json(p).name}")
+        names.update(f"piles/{f.name}" for f in lay.pile_files(p).values())
+    return names
+
+
 def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
     """Replay ``n`` samples drawn without replacement from ``rows`` (sample indices present)."""
     from noodlesim.dataset.replay import ReplayError, replay
@@ -196,16 +213,18 @@ def main(argv=None) -> int:
     from noodlesim.dataset.validate import validate
 
     figure = a.out / "summary.png" if a.out else None
-    rep = validate(a.dataset)
     try:
         s = summarize(a.dataset, figure=figure)
     except GenerationError as e:  # an unreadable shard: no figures, and validate says what else is wrong
         print(f"cannot summarize: {e}")
-        for p in rep.problems[:20]:
+        for p in validate(a.dataset).problems[:20]:
             print(f"  - {p}")
         return 1
-    missing = [p for p in rep.problems if "missing" in p]
-    others = [p for p in rep.problems if "missing" not in p]
+    # after summarize: a shard written in between is then no problem, never a missing one left unexplained
+    rep = validate(a.dataset)
+    pending = not_yet_written(a.dataset, s["missing_shards"])
+    missing = [p for p in rep.problems if p.split(": missing", 1)[0] in pending and ": missing" in p]
+    others = [p for p in rep.problems if p not in missing]
     if rep.ok:
         verdict = f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles"
     elif not others:

@@ -461,6 +461,16 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     assert out["goal"] == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}
     assert (tmp_path / "r" / "summary.png").read_bytes()[:4] == b"\x89PNG"
     assert "2 of 2 reproduced exactly" in capsys.readouterr().out
+    # a file missing from a pile whose shards are all written is a problem, not a generation under way
+    pile0 = sorted((ds / "piles").glob("pile-000000*"))
+    assert pile0
+    moved = {f: f.read_bytes() for f in pile0}
+    for f in pile0:
+        f.unlink()
+    assert rep.main([str(ds), "--replays", "0"]) == 1
+    assert "pile-000000" in capsys.readouterr().out
+    for f, data in moved.items():
+        f.write_bytes(data)
     (ds / "data" / "shard-000002.parquet").write_bytes(b"not parquet")
     assert rep.main([str(ds), "--replays", "0"]) == 1
     assert "shard-000002" in capsys.readouterr().out
