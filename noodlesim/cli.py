@@ -77,6 +77,8 @@ FLAG_OF_FIELD = {
     "portion_tolerance_g": "--portion-tolerance-g",
     "portion_max_grasps": "--portion-max-grasps",
     "portion_undershoot": "--portion-undershoot",
+    "portion_shed_speed_mm_s": "--portion-shed-speed-mm-s",
+    "portion_overshoot": "--portion-overshoot",
 }
 
 
@@ -644,7 +646,18 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 @click_option(
     BenchConfig,
     "portion_undershoot",
-    help="--policy portion: each grasp aims at the remainder times (1 - this), at least one strip.",
+    help="--policy portion without shedding: each grasp aims at the remainder times (1 - this), at least one strip.",
+)
+@click_option(
+    BenchConfig,
+    "portion_shed_speed_mm_s",
+    help="--policy portion: over-grasp, then open the fingers this fast above the pile until the scale reads "
+    "the remainder (0: never shed).",
+)
+@click_option(
+    BenchConfig,
+    "portion_overshoot",
+    help="--policy portion with shedding: each grasp aims at the remainder times (1 + this), at least one strip.",
 )
 @click.option(
     "--pile-cache",
@@ -684,6 +697,8 @@ def bench(
     portion_tolerance_g,
     portion_max_grasps,
     portion_undershoot,
+    portion_shed_speed_mm_s,
+    portion_overshoot,
     pile_cache,
     outcome_cache,
     scene,
@@ -747,6 +762,8 @@ def bench(
             portion_tolerance_g=portion_tolerance_g,
             portion_max_grasps=portion_max_grasps,
             portion_undershoot=portion_undershoot,
+            portion_shed_speed_mm_s=portion_shed_speed_mm_s,
+            portion_overshoot=portion_overshoot,
         )
     try:
         summary = run_bench(

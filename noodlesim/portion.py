@@ -4,14 +4,22 @@ Industrial portioners weigh after every pick and re-target the remainder. Here t
 reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) is that scale:
 
 1. observe the pile (top-down RGB-D of the current state) and let a single-grasp policy (paper,
-   robust, oracle, random: any :class:`noodlesim.policy.Policy`) choose a grasp for a *sub-target*:
-   the remainder ``target - scale`` reduced by ``undershoot`` (a tray cannot give strips back, so the
-   first grasps aim below), never below one strip;
+   robust, oracle, random: any :class:`noodlesim.policy.Policy`) choose a grasp for a *sub-target*
+   (:meth:`PortionConfig.sub_target_g`), never below one strip:
+
+   - with shedding (``shed_speed_mm_s > 0``, the default) the remainder ``target - scale`` *raised* by
+     ``overshoot``: over-grasp, then shed the excess (step 3);
+   - without it, the remainder *reduced* by ``undershoot`` (a tray cannot give strips back, so the
+     first grasps aim below);
 2. execute it (:class:`noodlesim.episode.Episode`, full fidelity) and read the scale;
-3. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
+3. shed (:func:`shed_to`): while the gripper holds more than the remainder plus ``tolerance_g`` above
+   the pile, open the fingers slowly (``shed_speed_mm_s``) with the scale read over a moving window;
+   stop opening once it reads no more than that, hold still and read it again (shed strips fall back
+   into the bin);
+4. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
    pile (parked below the bin floor, without gravity or contact, hidden from the camera); dangling
    strips fall back as the fingers open; the pile resettles for ``resettle_s``;
-4. stop once the scale reads within ``tolerance_g`` of the target or above it, or after ``max_grasps``.
+5. stop once the scale reads within ``tolerance_g`` of the target or above it, or after ``max_grasps``.
 
 The policy never reads the body-mass label: only the scale. The portion's outcome, ``tray_mass_g``, is
 the body mass of the strips in the tray (what a check-weigher after the line would read). Everything is
@@ -27,6 +35,9 @@ from dataclasses import asdict, dataclass, field
 from noodlesim import io
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.config import ConfigError, check_range
+from noodlesim.episode.labels import scale_reading_g
+from noodlesim.episode.run import grasp_solver_options
+from noodlesim.pile import mujoco_warnings
 from noodlesim.policy import Policy, PolicyContext
 from noodlesim.scene import GRIPPER_HOME_WIDTH_MM, GRIPPER_PREFIX, Scene
 
@@ -34,6 +45,12 @@ import mujoco
 import numpy as np
 
 PARK_DEPTH_M = 0.3  # parked (tray) strips float this far below the bin floor, under it, out of view
+# While shedding, the scale is the z-stage force averaged over this window (s): a strip that slips off
+# a finger loads the stage for a few steps; 0.1 s at 10 mm/s is 1 mm of opening per reading.
+SHED_WINDOW_S = 0.1
+# After the fingers stop opening: a shed strip falls clear of the gripper (12 cm in 0.16 s) before the
+# scale is read again over the episode's own measuring window.
+SHED_SETTLE_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -43,7 +60,12 @@ class PortionConfig:
     target_g: float = 40.0
     tolerance_g: float = 2.0  # stop once the scale reads within this of the target (or above it)
     max_grasps: int = 6
-    undershoot: float = 0.3  # each grasp aims at the remainder times (1 - undershoot), at least a strip
+    undershoot: float = 0.3  # without shedding: each grasp aims at the remainder times (1 - undershoot)
+    # Over-grasp, then open the fingers at this speed above the pile until the scale reads no more than
+    # the remainder plus the tolerance (0: never shed); see shed_to.
+    shed_speed_mm_s: float = 10.0
+    shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
+    overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
     release_s: float = 0.2  # fingers open in place before the gripper goes home
     resettle_s: float = 0.5  # the pile settles this long before the next view
 
@@ -52,12 +74,21 @@ class PortionConfig:
         check_range("portion.tolerance_g", self.tolerance_g, 0.0, self.target_g)
         check_range("portion.max_grasps", self.max_grasps, 1, 100, integer=True)
         check_range("portion.undershoot", self.undershoot, 0.0, 0.9)
+        check_range("portion.shed_speed_mm_s", self.shed_speed_mm_s, 0.0, 200.0)
+        check_range("portion.shed_max_s", self.shed_max_s, 0.0, 30.0)
+        check_range("portion.overshoot", self.overshoot, 0.0, 3.0)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
 
+    @property
+    def sheds(self) -> bool:
+        return self.shed_speed_mm_s > 0.0 and self.shed_max_s > 0.0
+
     def sub_target_g(self, remaining_g: float, strip_mass_g: float) -> float:
-        """The next grasp's target for ``remaining_g`` still to pick."""
-        return max(strip_mass_g, remaining_g * (1.0 - self.undershoot))
+        """The next grasp's target for ``remaining_g`` still to pick: above it when the excess can be shed,
+        below it when it cannot; at least one strip."""
+        factor = 1.0 + self.overshoot if self.sheds else 1.0 - self.undershoot
+        return max(strip_mass_g, remaining_g * factor)
 
 
 @dataclass
@@ -74,6 +105,9 @@ class PortionGrasp:
     decision_wall_s: float
     episode_wall_s: float
     predicted_mean_g: float = math.nan
+    lifted_reading_g: float = math.nan  # the scale before shedding (= scale_reading_g when none was shed)
+    shed_s: float = 0.0  # simulated seconds spent shedding (0: nothing to shed)
+    shed_wall_s: float = 0.0
 
 
 @dataclass
@@ -136,6 +170,67 @@ def release_and_resettle(scene: Scene, data: mujoco.MjData, config: PortionConfi
     mujoco.mj_forward(m, data)
     for _ in range(int(round(config.resettle_s / m.opt.timestep))):
         mujoco.mj_step(m, data)
+
+
+@dataclass(frozen=True)
+class ShedResult:
+    """What :func:`shed_to` did: the scale's last still reading (g), the simulated time it took (s),
+    the width it stopped opening at (mm, commanded) and whether the state stayed finite."""
+
+    reading_g: float
+    sim_s: float
+    width_mm: float
+    stable: bool
+
+
+def shed_to(
+    scene: Scene, data: mujoco.MjData, limit_g: float, gripper_mass_kg: float, config: PortionConfig, measure_s: float
+) -> ShedResult:
+    """Sheds strips from a lifted grasp in ``data`` until the scale reads at most ``limit_g``.
+
+    The z stage holds where it is; the fingers open at ``config.shed_speed_mm_s`` from the commanded
+    width while the scale is read over :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less they
+    stop, the gripper holds still for :data:`SHED_SETTLE_S` and the scale is read again over
+    ``measure_s`` (the episode's measuring window): a reading still above the limit (a strip that had
+    not yet let go) opens them further. It stops at the gripper's home width or after
+    ``config.shed_max_s``. Only the z-stage force is read, never a body's mass.
+
+    Strips often let go in a cascade once the fingers pass the bundle's jam width: a strip that has
+    begun to slip keeps falling when the fingers stop, so a shed can end a few strips below the limit
+    (the portion then grasps again; stepping the fingers and waiting for a still scale after each step
+    did not stop the cascade, and took longer)."""
+    m = scene.model
+    z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
+    w_act = m.actuator(GRIPPER_PREFIX + "width").id
+    g = abs(float(m.opt.gravity[2]))
+    dt = float(m.opt.timestep)
+    window = max(1, int(round(SHED_WINDOW_S / dt)))
+    settle, measure = int(round(SHED_SETTLE_S / dt)), max(1, int(round(measure_s / dt)))
+    budget = int(round(config.shed_max_s / dt))
+    width = float(data.ctrl[w_act])
+    t0 = float(data.time)
+    steps = 0
+
+    def step() -> float:
+        nonlocal steps
+        mujoco.mj_step(m, data)
+        steps += 1
+        return float(data.actuator_force[z_act])
+
+    while True:
+        recent: list[float] = []
+        while steps < budget and width < GRIPPER_HOME_WIDTH_MM:
+            width = min(GRIPPER_HOME_WIDTH_MM, width + config.shed_speed_mm_s * dt)
+            data.ctrl[w_act] = width
+            recent.append(step())
+            if len(recent) >= window and scale_reading_g(recent[-window:], g, gripper_mass_kg) <= limit_g:
+                break
+        for _ in range(settle):
+            step()
+        reading = scale_reading_g([step() for _ in range(measure)], g, gripper_mass_kg)
+        stable = bool(np.all(np.isfinite(data.qpos)))
+        if reading <= limit_g or steps >= budget or width >= GRIPPER_HOME_WIDTH_MM or not stable:
+            return ShedResult(reading, float(data.time) - t0, width, stable)
 
 
 class Portion:
@@ -215,20 +310,45 @@ class Portion:
         r = ep.run(action, keep_images=False, recorder=rec)
         episode_s = time.perf_counter() - t1
         pile_top = ep.pile_top_z_m
+        gripper_mass_kg = ep.gripper_mass_kg
         ep.close()
         self._episode = None
-        reading = float(r.load_mass_g)  # the scale; the body-mass label is never read here
+        reading = lifted = float(r.load_mass_g)  # the scale; the body-mass label is never read here
+        flagged = bool(r.flagged) or rec.data is None
+        warnings = dict(r.warnings)
+        limit = self.remaining_g + self.config.tolerance_g
+        shed_s = shed_wall_s = 0.0
+        if self.config.sheds and not flagged and math.isfinite(reading) and reading > limit:
+            assert self._scene is not None and rec.data is not None
+            t2 = time.perf_counter()
+            with grasp_solver_options(self._scene.model, self.episode_config):
+                shed = shed_to(
+                    self._scene,
+                    rec.data,
+                    limit,
+                    gripper_mass_kg,
+                    self.config,
+                    self.episode_config.measure_time_s,
+                )
+            shed_wall_s, shed_s, reading = time.perf_counter() - t2, shed.sim_s, shed.reading_g
+            warnings.update(mujoco_warnings(rec.data))
+            if not shed.stable:
+                warnings["shed_unstable"] = True
+            flagged = bool(warnings)
         grasp = PortionGrasp(
             sub_target_g=float(sub),
             action=action.to_dict(),
             scale_reading_g=reading,
             scale_total_g=self.result_.scale_total_g + (reading if math.isfinite(reading) else 0.0),
             tray_rows=[],
-            flagged=bool(r.flagged) or rec.data is None,
-            warnings=dict(r.warnings),
+            flagged=flagged,
+            warnings=warnings,
             decision_wall_s=float(decision.wall_s) if decision is not None else 0.0,
             episode_wall_s=episode_s,
             predicted_mean_g=float(decision.predicted_mean_g) if decision is not None else math.nan,
+            lifted_reading_g=lifted,
+            shed_s=shed_s,
+            shed_wall_s=shed_wall_s,
         )
         self.result_.grasps.append(grasp)
         if grasp.flagged or rec.data is None or not math.isfinite(reading):

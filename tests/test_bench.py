@@ -472,6 +472,22 @@ def test_the_scene_is_a_preset_by_default_and_old_configs_keep_theirs(tmp_path):
         BenchConfig(policy="random", scene=SceneConfig(with_gripper=False))
 
 
+def test_a_portion_config_from_before_shedding_resumes_without_shedding(tmp_path):
+    from noodlesim.bench import BenchError, prepare
+
+    assert BenchConfig(policy="portion", portion_inner="random").portion_shed_speed_mm_s > 0  # sheds by default
+    old = BenchConfig(policy="portion", portion_inner="random").to_dict()
+    del old["portion_shed_speed_mm_s"], old["portion_overshoot"]
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.portion_shed_speed_mm_s == 0.0 and cfg.portion_overshoot == BenchConfig.portion_overshoot
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    prepare(tmp_path, cfg, resume=True)  # the old run resumes as it ran: no shedding
+    with pytest.raises(BenchError, match="portion_shed_speed_mm_s"):
+        prepare(tmp_path, BenchConfig(policy="portion", portion_inner="random"), resume=True)
+    with pytest.raises(ConfigError, match="portion_shed_speed_mm_s"):
+        BenchConfig(policy="portion", portion_inner="random", portion_shed_speed_mm_s=-1.0)
+
+
 def test_run_scene_reads_the_scene_of_the_estimator_training_data(tmp_path):
     from noodlesim.bench.config import run_scene
     from noodlesim.config import scene_preset

@@ -3,6 +3,7 @@ from noodlesim.config import SceneConfig
 
 import gymnasium
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 
@@ -52,7 +53,11 @@ def test_the_portion_env_is_a_portion_per_episode_and_a_grasp_per_step():
     while not done:
         obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0, 80.0, 0.03], dtype=np.float32))
         steps, done = steps + 1, terminated or truncated
-        assert obs["scale_g"][0] == np.float32(info["scale_total_g"]) and info["scale_total_g"] >= total
+        assert obs["scale_g"][0] == np.float32(info["scale_total_g"])
+        # the sum of the readings; an empty grasp reads a few mg either side of zero, as a scale does
+        assert (
+            info["scale_total_g"] == pytest.approx(total + info["scale_reading_g"]) and info["scale_reading_g"] > -0.5
+        )
         total = info["scale_total_g"]
         assert (reward == 0.0) != done  # the reward comes with the end of the portion
     assert steps <= 3 and truncated == (info["stop"] == "budget") and terminated == (info["stop"] != "budget")

@@ -53,20 +53,51 @@ def test_a_portion_stops_once_the_scale_is_within_tolerance(pile20):
     near = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=reading + 0.5, tolerance_g=1.0), seed=0)
     assert near.stop == "tolerance" and len(near.grasps) == 1
     assert near.grasps[0].scale_reading_g == pytest.approx(reading)  # the same first grasp
-    # a target it does not meet: the policy is asked again, for the remainder reduced by the undershoot
+    # a target it does not meet, without shedding: the policy is asked again, for the remainder reduced
+    # by the undershoot
     policy = FixedGrasp(grasp)
-    far = run_portion(snap, policy, PortionConfig(target_g=reading + 20.0, tolerance_g=1.0, max_grasps=3), seed=0)
+    cfg = PortionConfig(target_g=reading + 20.0, tolerance_g=1.0, max_grasps=3, shed_speed_mm_s=0.0)
+    far = run_portion(snap, policy, cfg, seed=0)
     assert len(far.grasps) >= 2 and policy.asked[0] == pytest.approx((reading + 20.0) * 0.7)
     assert policy.asked[1] == pytest.approx(max(2.76, (reading + 20.0 - reading) * 0.7), rel=1e-6)
+    # with shedding (the default) it aims above the remainder instead: the excess can be shed
+    policy = FixedGrasp(grasp)
+    run_portion(snap, policy, PortionConfig(target_g=reading + 20.0, tolerance_g=1.0, max_grasps=1), seed=0)
+    assert policy.asked == [pytest.approx((reading + 20.0) * 1.3)]
     # the tray holds what the grasps sent there, each strip once
     rows = [r for g in far.grasps for r in g.tray_rows]
     assert len(rows) == len(set(rows)) and far.tray_mass_g == pytest.approx(2.76 * len(rows))
 
 
+def test_an_over_grasp_is_shed_down_to_the_target(pile20):
+    snap, grasp = pile20
+    one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1), seed=0)
+    (lifted,) = one.grasps
+    assert lifted.shed_s == 0.0 and lifted.lifted_reading_g == lifted.scale_reading_g  # nothing to shed
+    n_lifted = len(lifted.tray_rows)
+    assert n_lifted >= 3, "the fixture's grasp must lift a few strips for this test"
+    # a target two strips below what the grasp lifts: the fingers open until the scale reads at most
+    # the target plus the tolerance, and the shed strips stay in the bin
+    target = lifted.scale_reading_g - 2 * 2.76
+    cfg = PortionConfig(target_g=target, tolerance_g=1.0, max_grasps=1)
+    r = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
+    (g,) = r.grasps
+    assert g.lifted_reading_g == pytest.approx(lifted.scale_reading_g)  # the same grasp, then the shedding
+    assert 0.0 < g.shed_s <= cfg.shed_max_s + 1.0 and not g.flagged
+    assert g.scale_reading_g <= target + cfg.tolerance_g
+    assert 0 < len(g.tray_rows) < n_lifted and set(g.tray_rows) <= set(lifted.tray_rows)
+    assert abs(r.tray_mass_g - g.scale_reading_g) < 2.76  # the scale still tells the tray within a strip
+    # no shedding: the whole grasp goes to the tray
+    off = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, shed_speed_mm_s=0.0), seed=0)
+    assert off.grasps[0].shed_s == 0.0 and len(off.grasps[0].tray_rows) == n_lifted and off.stop == "over"
+
+
 def test_a_portion_never_reads_the_body_mass_label(pile20, monkeypatch):
     snap, grasp = pile20
-    cfg = PortionConfig(target_g=30.0, tolerance_g=1.0, max_grasps=3)
-    honest = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
+    several = PortionConfig(target_g=30.0, tolerance_g=1.0, max_grasps=3, shed_speed_mm_s=0.0)
+    first = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1), seed=0).grasps[0]
+    shedding = PortionConfig(target_g=first.scale_reading_g - 5.0, tolerance_g=1.0, max_grasps=2)
+    honest = [run_portion(snap, FixedGrasp(grasp), cfg, seed=0) for cfg in (several, shedding)]
     real_run = episode_run.Episode.run
 
     def poisoned(self, action, keep_images=True, recorder=None):  # the body-mass labels become nonsense
@@ -74,8 +105,9 @@ def test_a_portion_never_reads_the_body_mass_label(pile20, monkeypatch):
         return dataclasses.replace(r, lifted_mass_g=float("nan"), n_clear=-1, dangling_mass_g=1e9, n_dangling=-1)
 
     monkeypatch.setattr(episode_run.Episode, "run", poisoned)
-    blind = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
-    assert _summary(blind) == _summary(honest) and len(honest.grasps) >= 2
+    blind = [run_portion(snap, FixedGrasp(grasp), cfg, seed=0) for cfg in (several, shedding)]
+    assert [_summary(r) for r in blind] == [_summary(r) for r in honest]
+    assert len(honest[0].grasps) >= 2 and honest[1].grasps[0].shed_s > 0  # several grasps; a shed one
 
 
 def test_strips_in_the_tray_are_gone_from_the_next_view(pile20):
@@ -132,7 +164,7 @@ def test_a_resumed_portion_benchmark_equals_an_uninterrupted_one(tmp_path):
     for f in sorted((full / "trials").glob("*.json")):
         a, b = json.loads(f.read_text()), json.loads((cut / "trials" / f.name).read_text())
         for g in a["portion"] + b["portion"]:
-            for key in ("decision_wall_s", "episode_wall_s"):
+            for key in ("decision_wall_s", "episode_wall_s", "shed_wall_s"):
                 g.pop(key)
         assert {k: v for k, v in a.items() if k not in wall} == {k: v for k, v in b.items() if k not in wall}, f.name
     s = json.loads((full / "summary.json").read_text())

@@ -47,7 +47,9 @@ class BenchConfig:
     portion_inner: PolicyName = "robust"
     portion_tolerance_g: float = 2.0
     portion_max_grasps: int = 6
-    portion_undershoot: float = 0.3
+    portion_undershoot: float = 0.3  # without shedding
+    portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
+    portion_overshoot: float = 0.3  # with shedding
 
     @property
     def grasp_policy(self) -> str:
@@ -62,6 +64,8 @@ class BenchConfig:
         check_range("portion_tolerance_g", self.portion_tolerance_g, 0.0, 1000.0)
         check_range("portion_max_grasps", self.portion_max_grasps, 1, 100, integer=True)
         check_range("portion_undershoot", self.portion_undershoot, 0.0, 0.9)
+        check_range("portion_shed_speed_mm_s", self.portion_shed_speed_mm_s, 0.0, 200.0)
+        check_range("portion_overshoot", self.portion_overshoot, 0.0, 3.0)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
@@ -117,7 +121,8 @@ class BenchConfig:
 def upgrade_config(d: dict) -> dict:
     """A config.json of noodlesim 0.1: its null ``depths_m`` meant 0.1's default grid (2.5-45 mm), and without
     ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
-    resume under the current default). Configs from before the portion policy get its defaults."""
+    resume under the current default). Configs from before the portion policy get its defaults, and
+    those from before shedding do not shed."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -126,6 +131,9 @@ def upgrade_config(d: dict) -> dict:
         d["oracle_search"] = "random" if d.get("policy") == "oracle" else BenchConfig.oracle_search
     for name in ("portion_inner", "portion_tolerance_g", "portion_max_grasps", "portion_undershoot"):
         d.setdefault(name, getattr(BenchConfig, name))  # before 0.3's portion policy: never read
+    if "portion_shed_speed_mm_s" not in d:  # before shedding: portions never shed
+        d["portion_shed_speed_mm_s"] = 0.0
+        d.setdefault("portion_overshoot", BenchConfig.portion_overshoot)
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

@@ -148,6 +148,8 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
             tolerance_g=min(cfg.portion_tolerance_g, target_g),
             max_grasps=cfg.portion_max_grasps,
             undershoot=cfg.portion_undershoot,
+            shed_speed_mm_s=cfg.portion_shed_speed_mm_s,
+            overshoot=cfg.portion_overshoot,
         )
         res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
     except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)

@@ -8,7 +8,8 @@ The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
   readings: never the strips' true mass).
 - action: Box[x_m, y_m, width_mm, depth_m] (or each in [-1, 1] with ``normalized_actions=True``),
   clipped as in ``PickTargetWeight-v0``.
-- step: one grasp; the strips held clear go to the tray, the pile resettles. The episode terminates
+- step: one grasp; an excess over the remainder is shed (``shed_speed_mm_s``, 0: never), the strips
+  held clear go to the tray, the pile resettles. The episode terminates
   when the scale reads within ``tolerance_g`` of the target or above it, and is truncated at
   ``max_grasps``; the reward is 0 until then and -|tray mass - target| (g, the true mass) at the end.
 """
@@ -25,9 +26,19 @@ from gymnasium import spaces
 
 
 class PickPortionEnv(PickTargetWeightEnv):
-    def __init__(self, *args, tolerance_g: float = 2.0, max_grasps: int = 6, undershoot: float = 0.3, **kwargs):
+    def __init__(
+        self,
+        *args,
+        tolerance_g: float = 2.0,
+        max_grasps: int = 6,
+        undershoot: float = 0.3,
+        shed_speed_mm_s: float = PortionConfig.shed_speed_mm_s,
+        **kwargs,
+    ):
         super().__init__(*args, **kwargs)
-        self.portion_defaults = PortionConfig(tolerance_g=tolerance_g, max_grasps=max_grasps, undershoot=undershoot)
+        self.portion_defaults = PortionConfig(
+            tolerance_g=tolerance_g, max_grasps=max_grasps, undershoot=undershoot, shed_speed_mm_s=shed_speed_mm_s
+        )
         assert isinstance(self.observation_space, spaces.Dict)
         obs = dict(self.observation_space.spaces)
         obs["target_g"] = spaces.Box(0.0, 10_000.0, (1,), dtype=np.float32)
@@ -59,6 +70,7 @@ class PickPortionEnv(PickTargetWeightEnv):
             tolerance_g=min(self.portion_defaults.tolerance_g, max(self.target_g, 0.1)),
             max_grasps=self.portion_defaults.max_grasps,
             undershoot=self.portion_defaults.undershoot,
+            shed_speed_mm_s=self.portion_defaults.shed_speed_mm_s,
         )
         self.portion = Portion(self._episode.snapshot, cfg, self.episode_config, scene=self._piles.scene)
         self._frame = self._episode.frame

@@ -36,6 +36,14 @@ def classify_strips(
     return clear, ~clear & (high > threshold)
 
 
+def scale_reading_g(force_samples_n, gravity_m_s2: float, gripper_mass_kg: float) -> float:
+    """What a scale on the lifting axis reads (g): the mean z-stage servo force (N) over a window, as a
+    mass, minus the mass the z servo carries when empty (NaN for no samples)."""
+    if not len(force_samples_n):
+        return math.nan
+    return 1e3 * (float(np.mean(force_samples_n)) / gravity_m_s2 - gripper_mass_kg)
+
+
 @dataclass(frozen=True)
 class GraspLabels:
     """Both labels (g; NaN when the simulation failed) and the flags of one grasp."""
@@ -77,7 +85,7 @@ def grasp_labels(
     if fatal is not None:
         warnings["FatalError"] = fatal
     unstable = unstable or bool(np.abs(data.qvel).max(initial=0.0) > 1e3)
-    load_g = 1e3 * (np.mean(force_samples_n) / g - gripper_mass_kg) if force_samples_n else math.nan
+    load_g = scale_reading_g(force_samples_n, g, gripper_mass_kg)
     if fatal is None and not -5.0 <= load_g <= pile_mass_g + 5.0:
         # More than the whole pile weighs (or a push): the simulation went wrong somewhere.
         warnings["implausible_load_g"] = round(float(load_g), 1)
