@@ -51,6 +51,9 @@ SHED_WINDOW_S = 0.1
 # After the fingers stop opening: a shed strip falls clear of the gripper (12 cm in 0.16 s) before the
 # scale is read again over the episode's own measuring window.
 SHED_SETTLE_S = 0.2
+# A strip whose vertices move down faster than this on average is falling, not held (free fall reaches
+# it in 15 ms; a held strip swinging under a still gripper moves a few cm/s).
+FALLING_M_S = 0.15
 
 
 @dataclass(frozen=True)
@@ -134,9 +137,11 @@ class PortionResult:
 
 def held_rows(scene: Scene, data: mujoco.MjData, pile_top_z_m: float, margin_m: float, exclude) -> np.ndarray:
     """Strip rows the gripper holds clear of the pile in ``data`` (lowest vertex above the pile top plus
-    ``margin_m``), without the rows in ``exclude`` (already in the tray)."""
+    ``margin_m``, and not falling: a strip that has just let go is still above the pile but never reaches
+    the tray), without the rows in ``exclude`` (already in the tray)."""
     low = scene.vertex_positions(data)[..., 2].min(axis=1)
-    held = np.flatnonzero(low > pile_top_z_m + margin_m)
+    vz = data.qvel[scene.strip_vertex_dof_adr + 2].mean(axis=1)
+    held = np.flatnonzero((low > pile_top_z_m + margin_m) & (vz > -FALLING_M_S))
     return np.setdiff1d(held, np.asarray(list(exclude), dtype=np.int64))
 
 
