@@ -88,7 +88,12 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
         if pol == "oracle":
             extra = dict(oracle_budget=args.oracle_budget, trials=args.oracle_trials or args.trials)
         if pol == "portion":
-            extra = dict(portion_inner="robust", portion_max_grasps=args.portion_max_grasps)
+            extra = dict(
+                portion_inner="robust",
+                portion_max_grasps=args.portion_max_grasps,
+                portion_shed_speed_mm_s=args.portion_shed_speed_mm_s,
+                portion_overshoot=args.portion_overshoot,
+            )
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
     return out
 
@@ -187,6 +192,19 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
         f"- Scene {_scene_words(cfg, cfgs)}; held-out piles (seed {cfg.seed}), the same for every policy; "
         f"fidelity {cfg.fidelity}.",
         "- Estimators: " + "; ".join(f"{n}: `{Path(c.run).name}`" for n, c in cfgs.items() if c.run) + ".",
+        *(
+            [
+                f"- portion: {c.portion_max_grasps} grasps at most; "
+                + (
+                    f"over-grasps by {c.portion_overshoot:.0%} and sheds at {c.portion_shed_speed_mm_s:g} mm/s"
+                    if c.portion_shed_speed_mm_s > 0
+                    else f"no shedding, aims {c.portion_undershoot:.0%} below the remainder"
+                )
+                + "."
+            ]
+            if (c := cfgs.get("portion")) is not None
+            else []
+        ),
         "- Trials done: "
         + ", ".join(f"{n} {s['trials_done']}/{s['trials_expected']}" for n, s in summaries.items())
         + ".",
@@ -218,6 +236,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--oracle-trials", type=int, default=0, help="oracle trials per target (0: --trials)")
     p.add_argument("--oracle-budget", type=int, default=BenchConfig.oracle_budget)
     p.add_argument("--portion-max-grasps", type=int, default=BenchConfig.portion_max_grasps)
+    p.add_argument(
+        "--portion-shed-speed-mm-s",
+        type=float,
+        default=BenchConfig.portion_shed_speed_mm_s,
+        help="portion: over-grasp and shed at this finger speed (0: never shed, aim below the remainder)",
+    )
+    p.add_argument("--portion-overshoot", type=float, default=BenchConfig.portion_overshoot)
     p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))
