@@ -93,6 +93,7 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
                 portion_max_grasps=args.portion_max_grasps,
                 portion_shed_speed_mm_s=args.portion_shed_speed_mm_s,
                 portion_overshoot=args.portion_overshoot,
+                portion_transfer_lift_m=args.portion_transfer_lift_m,
             )
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
     return out
@@ -200,7 +201,7 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
                     if c.portion_shed_speed_mm_s > 0
                     else f"no shedding, aims {c.portion_undershoot:.0%} below the remainder"
                 )
-                + "."
+                + f"; the scale is read {1e3 * c.portion_transfer_lift_m:g} mm above the hold height."
             ]
             if (c := cfgs.get("portion")) is not None
             else []
@@ -243,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         help="portion: over-grasp and shed at this finger speed (0: never shed, aim below the remainder)",
     )
     p.add_argument("--portion-overshoot", type=float, default=BenchConfig.portion_overshoot)
+    p.add_argument("--portion-transfer-lift-m", type=float, default=BenchConfig.portion_transfer_lift_m)
     p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))

@@ -79,6 +79,7 @@ FLAG_OF_FIELD = {
     "portion_undershoot": "--portion-undershoot",
     "portion_shed_speed_mm_s": "--portion-shed-speed-mm-s",
     "portion_overshoot": "--portion-overshoot",
+    "portion_transfer_lift_m": "--portion-transfer-lift-m",
 }
 
 
@@ -659,6 +660,12 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     "portion_overshoot",
     help="--policy portion with shedding: each grasp aims at the remainder times (1 + this), at least one strip.",
 )
+@click_option(
+    BenchConfig,
+    "portion_transfer_lift_m",
+    help="--policy portion: after each grasp's hold the gripper rises this much more (m) before the scale is "
+    "read and the held strips go to the tray (0: at the hold height).",
+)
 @click.option(
     "--pile-cache",
     type=click.Path(file_okay=False, path_type=Path),
@@ -699,6 +706,7 @@ def bench(
     portion_undershoot,
     portion_shed_speed_mm_s,
     portion_overshoot,
+    portion_transfer_lift_m,
     pile_cache,
     outcome_cache,
     scene,
@@ -764,6 +772,7 @@ def bench(
             portion_undershoot=portion_undershoot,
             portion_shed_speed_mm_s=portion_shed_speed_mm_s,
             portion_overshoot=portion_overshoot,
+            portion_transfer_lift_m=portion_transfer_lift_m,
         )
     try:
         summary = run_bench(

@@ -11,7 +11,9 @@ reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) 
      ``overshoot``: over-grasp, then shed the excess (step 3);
    - without it, the remainder *reduced* by ``undershoot`` (a tray cannot give strips back, so the
      first grasps aim below);
-2. execute it (:class:`noodlesim.episode.Episode`, full fidelity) and read the scale;
+2. execute it (:class:`noodlesim.episode.Episode`, full fidelity), lift the gripper another
+   ``transfer_lift_m`` to the transfer height (:func:`transfer_lift`: a strip that hangs from the
+   fingers onto the pile comes along or slides off) and read the scale there;
 3. shed (:func:`shed_to`): while the gripper holds more than the remainder plus ``tolerance_g`` above
    the pile, open the fingers slowly (``shed_speed_mm_s``) with the scale read over a moving window;
    stop opening once it reads no more than that, hold still and read it again (shed strips fall back
@@ -51,6 +53,10 @@ SHED_WINDOW_S = 0.1
 # After the fingers stop opening: a shed strip falls clear of the gripper (12 cm in 0.16 s) before the
 # scale is read again over the episode's own measuring window.
 SHED_SETTLE_S = 0.2
+# The transfer lift: the stage rises over TRANSFER_RISE_S (cosine ease), then holds TRANSFER_HOLD_S
+# before the scale is read over the episode's measuring window.
+TRANSFER_RISE_S = 0.15
+TRANSFER_HOLD_S = 0.2
 # A strip whose vertices move down faster than this on average is falling, not held (free fall reaches
 # it in 15 ms; a held strip swinging under a still gripper moves a few cm/s).
 FALLING_M_S = 0.15
@@ -69,6 +75,9 @@ class PortionConfig:
     shed_speed_mm_s: float = 10.0
     shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
+    # After the episode's hold, the gripper rises this much more (m) before the scale is read and the
+    # held strips go to the tray (0: read and transfer at the episode's hold height).
+    transfer_lift_m: float = 0.05
     release_s: float = 0.2  # fingers open in place before the gripper goes home
     resettle_s: float = 0.5  # the pile settles this long before the next view
 
@@ -80,6 +89,7 @@ class PortionConfig:
         check_range("portion.shed_speed_mm_s", self.shed_speed_mm_s, 0.0, 200.0)
         check_range("portion.shed_max_s", self.shed_max_s, 0.0, 30.0)
         check_range("portion.overshoot", self.overshoot, 0.0, 3.0)
+        check_range("portion.transfer_lift_m", self.transfer_lift_m, 0.0, 0.2)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
 
@@ -108,7 +118,8 @@ class PortionGrasp:
     decision_wall_s: float
     episode_wall_s: float
     predicted_mean_g: float = math.nan
-    lifted_reading_g: float = math.nan  # the scale before shedding (= scale_reading_g when none was shed)
+    lifted_reading_g: float = math.nan  # the scale at the transfer height before shedding
+    hold_reading_g: float = math.nan  # the scale at the episode's hold height (its load label)
     shed_s: float = 0.0  # simulated seconds spent shedding (0: nothing to shed)
     shed_wall_s: float = 0.0
 
@@ -161,6 +172,31 @@ def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: i
     adr = scene.strip_vertex_dof_adr[rows]
     data.qvel[adr[..., None] + np.arange(3)] = 0.0
     scene.set_strips_parked(rows, True)
+
+
+def transfer_lift(
+    scene: Scene, data: mujoco.MjData, lift_m: float, gripper_mass_kg: float, measure_s: float
+) -> tuple[float, bool]:
+    """Raises the z stage ``lift_m`` above where it holds in ``data`` (within its control range), holds,
+    and reads the scale over ``measure_s``: (reading in g, whether the state stayed finite). The
+    fingers keep their command."""
+    m = scene.model
+    z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
+    g = abs(float(m.opt.gravity[2]))
+    dt = float(m.opt.timestep)
+    z0 = float(data.ctrl[z_act])
+    z1 = min(float(m.actuator_ctrlrange[z_act, 1]), z0 + lift_m)
+    rise = max(1, int(round(TRANSFER_RISE_S / dt)))
+    for i in range(rise):
+        data.ctrl[z_act] = z0 + (z1 - z0) * 0.5 * (1.0 - math.cos(math.pi * (i + 1) / rise))
+        mujoco.mj_step(m, data)
+    for _ in range(int(round(TRANSFER_HOLD_S / dt))):
+        mujoco.mj_step(m, data)
+    forces = []
+    for _ in range(max(1, int(round(measure_s / dt)))):
+        mujoco.mj_step(m, data)
+        forces.append(float(data.actuator_force[z_act]))
+    return scale_reading_g(forces, g, gripper_mass_kg), bool(np.all(np.isfinite(data.qpos)))
 
 
 def release_and_resettle(scene: Scene, data: mujoco.MjData, config: PortionConfig) -> None:
@@ -323,6 +359,21 @@ class Portion:
         warnings = dict(r.warnings)
         limit = self.remaining_g + self.config.tolerance_g
         shed_s = shed_wall_s = 0.0
+        if self.config.transfer_lift_m > 0 and not flagged and math.isfinite(reading):
+            assert self._scene is not None and rec.data is not None
+            with grasp_solver_options(self._scene.model, self.episode_config):
+                reading, stable = transfer_lift(
+                    self._scene,
+                    rec.data,
+                    self.config.transfer_lift_m,
+                    gripper_mass_kg,
+                    self.episode_config.measure_time_s,
+                )
+            lifted = reading
+            warnings.update(mujoco_warnings(rec.data))
+            if not stable:
+                warnings["transfer_unstable"] = True
+            flagged = bool(warnings)
         if self.config.sheds and not flagged and math.isfinite(reading) and reading > limit:
             assert self._scene is not None and rec.data is not None
             t2 = time.perf_counter()
@@ -352,6 +403,7 @@ class Portion:
             episode_wall_s=episode_s,
             predicted_mean_g=float(decision.predicted_mean_g) if decision is not None else math.nan,
             lifted_reading_g=lifted,
+            hold_reading_g=float(r.load_mass_g),
             shed_s=shed_s,
             shed_wall_s=shed_wall_s,
         )

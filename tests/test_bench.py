@@ -472,14 +472,15 @@ def test_the_scene_is_a_preset_by_default_and_old_configs_keep_theirs(tmp_path):
         BenchConfig(policy="random", scene=SceneConfig(with_gripper=False))
 
 
-def test_a_portion_config_from_before_shedding_resumes_without_shedding(tmp_path):
+def test_a_portion_config_from_before_shedding_resumes_as_it_ran(tmp_path):
     from noodlesim.bench import BenchError, prepare
 
     assert BenchConfig(policy="portion", portion_inner="random").portion_shed_speed_mm_s > 0  # sheds by default
     old = BenchConfig(policy="portion", portion_inner="random").to_dict()
-    del old["portion_shed_speed_mm_s"], old["portion_overshoot"]
+    del old["portion_shed_speed_mm_s"], old["portion_overshoot"], old["portion_transfer_lift_m"]
     cfg = BenchConfig.from_dict(old)
     assert cfg.portion_shed_speed_mm_s == 0.0 and cfg.portion_overshoot == BenchConfig.portion_overshoot
+    assert cfg.portion_transfer_lift_m == 0.0  # nor lifted before the scale was read
     (tmp_path / "config.json").write_text(json.dumps(old))
     prepare(tmp_path, cfg, resume=True)  # the old run resumes as it ran: no shedding
     with pytest.raises(BenchError, match="portion_shed_speed_mm_s"):

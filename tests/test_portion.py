@@ -92,6 +92,17 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     assert off.grasps[0].shed_s == 0.0 and len(off.grasps[0].tray_rows) == n_lifted and off.stop == "over"
 
 
+def test_the_scale_is_read_at_the_transfer_height(pile20):
+    snap, grasp = pile20
+    cfg = PortionConfig(target_g=60.0, max_grasps=1)
+    (up,) = run_portion(snap, FixedGrasp(grasp), cfg, seed=0).grasps
+    (low,) = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, transfer_lift_m=0.0), seed=0).grasps
+    assert low.hold_reading_g == up.hold_reading_g  # the same episode, whose load label is the hold reading
+    assert low.scale_reading_g == low.hold_reading_g  # no transfer lift: read at the hold height
+    assert up.scale_reading_g != up.hold_reading_g and not up.flagged  # read again, 5 cm higher
+    assert abs(up.scale_reading_g - 2.76 * len(up.tray_rows)) < 1.0  # and it tells the tray within 1 g
+
+
 def test_a_portion_never_reads_the_body_mass_label(pile20, monkeypatch):
     snap, grasp = pile20
     several = PortionConfig(target_g=30.0, tolerance_g=1.0, max_grasps=3, shed_speed_mm_s=0.0)

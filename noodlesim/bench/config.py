@@ -50,6 +50,7 @@ class BenchConfig:
     portion_undershoot: float = 0.3  # without shedding
     portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
     portion_overshoot: float = 0.3  # with shedding
+    portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
 
     @property
     def grasp_policy(self) -> str:
@@ -66,6 +67,7 @@ class BenchConfig:
         check_range("portion_undershoot", self.portion_undershoot, 0.0, 0.9)
         check_range("portion_shed_speed_mm_s", self.portion_shed_speed_mm_s, 0.0, 200.0)
         check_range("portion_overshoot", self.portion_overshoot, 0.0, 3.0)
+        check_range("portion_transfer_lift_m", self.portion_transfer_lift_m, 0.0, 0.2)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
@@ -122,7 +124,8 @@ def upgrade_config(d: dict) -> dict:
     """A config.json of noodlesim 0.1: its null ``depths_m`` meant 0.1's default grid (2.5-45 mm), and without
     ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
     resume under the current default). Configs from before the portion policy get its defaults, and
-    those from before shedding do not shed."""
+    those from before shedding do not shed, and those from before the transfer lift read the scale at the
+    hold height."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -134,6 +137,7 @@ def upgrade_config(d: dict) -> dict:
     if "portion_shed_speed_mm_s" not in d:  # before shedding: portions never shed
         d["portion_shed_speed_mm_s"] = 0.0
         d.setdefault("portion_overshoot", BenchConfig.portion_overshoot)
+    d.setdefault("portion_transfer_lift_m", 0.0)  # before the transfer lift: read at the hold height
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

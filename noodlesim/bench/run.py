@@ -150,6 +150,7 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
             undershoot=cfg.portion_undershoot,
             shed_speed_mm_s=cfg.portion_shed_speed_mm_s,
             overshoot=cfg.portion_overshoot,
+            transfer_lift_m=cfg.portion_transfer_lift_m,
         )
         res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
     except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
