@@ -151,7 +151,7 @@ def held_rows(scene: Scene, data: mujoco.MjData, pile_top_z_m: float, margin_m: 
     ``margin_m``, and not falling: a strip that has just let go is still above the pile but never reaches
     the tray), without the rows in ``exclude`` (already in the tray)."""
     low = scene.vertex_positions(data)[..., 2].min(axis=1)
-    vz = data.qvel[scene.strip_vertex_dof_adr + 2].mean(axis=1)
+    vz = scene.vertex_velocities(data)[..., 2].mean(axis=1)
     held = np.flatnonzero((low > pile_top_z_m + margin_m) & (vz > -FALLING_M_S))
     return np.setdiff1d(held, np.asarray(list(exclude), dtype=np.int64))
 
@@ -359,38 +359,30 @@ class Portion:
         warnings = dict(r.warnings)
         limit = self.remaining_g + self.config.tolerance_g
         shed_s = shed_wall_s = 0.0
-        if self.config.transfer_lift_m > 0 and not flagged and math.isfinite(reading):
-            assert self._scene is not None and rec.data is not None
-            with grasp_solver_options(self._scene.model, self.episode_config):
-                reading, stable = transfer_lift(
-                    self._scene,
-                    rec.data,
-                    self.config.transfer_lift_m,
-                    gripper_mass_kg,
-                    self.episode_config.measure_time_s,
-                )
-            lifted = reading
+
+        def still_sound(stable: bool, name: str) -> bool:
+            """Adds MuJoCo's warnings since the episode (and ``name`` for a non-finite state): False if any."""
             warnings.update(mujoco_warnings(rec.data))
             if not stable:
-                warnings["transfer_unstable"] = True
-            flagged = bool(warnings)
-        if self.config.sheds and not flagged and math.isfinite(reading) and reading > limit:
-            assert self._scene is not None and rec.data is not None
-            t2 = time.perf_counter()
-            with grasp_solver_options(self._scene.model, self.episode_config):
-                shed = shed_to(
-                    self._scene,
-                    rec.data,
-                    limit,
-                    gripper_mass_kg,
-                    self.config,
-                    self.episode_config.measure_time_s,
-                )
-            shed_wall_s, shed_s, reading = time.perf_counter() - t2, shed.sim_s, shed.reading_g
-            warnings.update(mujoco_warnings(rec.data))
-            if not shed.stable:
-                warnings["shed_unstable"] = True
-            flagged = bool(warnings)
+                warnings[name] = True
+            return not warnings
+
+        if not flagged and math.isfinite(reading):
+            scene, data = self._scene, rec.data
+            assert scene is not None and data is not None
+            measure_s = self.episode_config.measure_time_s
+            with grasp_solver_options(scene.model, self.episode_config):
+                if self.config.transfer_lift_m > 0:
+                    reading, stable = transfer_lift(
+                        scene, data, self.config.transfer_lift_m, gripper_mass_kg, measure_s
+                    )
+                    lifted = reading
+                    flagged = not still_sound(stable, "transfer_unstable")
+                if self.config.sheds and not flagged and reading > limit:
+                    t2 = time.perf_counter()
+                    shed = shed_to(scene, data, limit, gripper_mass_kg, self.config, measure_s)
+                    shed_wall_s, shed_s, reading = time.perf_counter() - t2, shed.sim_s, shed.reading_g
+                    flagged = not still_sound(shed.stable, "shed_unstable")
         grasp = PortionGrasp(
             sub_target_g=float(sub),
             action=action.to_dict(),
