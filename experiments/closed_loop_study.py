@@ -193,19 +193,6 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
         f"- Scene {_scene_words(cfg, cfgs)}; held-out piles (seed {cfg.seed}), the same for every policy; "
         f"fidelity {cfg.fidelity}.",
         "- Estimators: " + "; ".join(f"{n}: `{Path(c.run).name}`" for n, c in cfgs.items() if c.run) + ".",
-        *(
-            [
-                f"- portion: {c.portion_max_grasps} grasps at most; "
-                + (
-                    f"over-grasps by {c.portion_overshoot:.0%} and sheds at {c.portion_shed_speed_mm_s:g} mm/s"
-                    if c.portion_shed_speed_mm_s > 0
-                    else f"no shedding, aims {c.portion_undershoot:.0%} below the remainder"
-                )
-                + f"; the scale is read {1e3 * c.portion_transfer_lift_m:g} mm above the hold height."
-            ]
-            if (c := cfgs.get("portion")) is not None
-            else []
-        ),
         "- Trials done: "
         + ", ".join(f"{n} {s['trials_done']}/{s['trials_expected']}" for n, s in summaries.items())
         + ".",

@@ -274,14 +274,23 @@ def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
 
 def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
     """A note per benchmark on how its policy ran, from its own config (not a caller's defaults): the
-    oracle's search and budget, a portion's inner policy and grasp budget."""
+    oracle's search and budget; a portion's inner policy, grasp budget, aim, shedding and transfer lift."""
     notes = {}
     for name, s in summaries.items():
         c = upgrade_config(s.get("config", {})) if s.get("config") else {}
         if c.get("policy") == "oracle":
             notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
         elif c.get("policy") == "portion":
-            notes[name] = f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps)"
+            shed = c.get("portion_shed_speed_mm_s", 0.0)
+            aim = (
+                f"{c.get('portion_overshoot', 0.0):.0%} over, shed at {shed:g} mm/s"
+                if shed > 0
+                else f"{c.get('portion_undershoot', 0.0):.0%} under, no shedding"
+            )
+            notes[name] = (
+                f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps, {aim}, "
+                f"scale read {1e3 * c.get('portion_transfer_lift_m', 0.0):g} mm above the hold)"
+            )
     return notes
 
 
