@@ -80,6 +80,8 @@ FLAG_OF_FIELD = {
     "portion_shed_speed_mm_s": "--portion-shed-speed-mm-s",
     "portion_overshoot": "--portion-overshoot",
     "portion_transfer_lift_m": "--portion-transfer-lift-m",
+    "portion_shed_regrip": "--portion-shed-regrip",
+    "portion_still_g": "--portion-still-g",
 }
 
 
@@ -666,6 +668,19 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     help="--policy portion: after each grasp's hold the gripper rises this much more (m) before the scale is "
     "read and the held strips go to the tray (0: at the hold height).",
 )
+@click_option(
+    BenchConfig,
+    "portion_shed_regrip",
+    "--portion-shed-regrip/--no-portion-shed-regrip",
+    help="--policy portion: once a shed reaches the remainder, the fingers close back onto the rest (else a "
+    "loosened bundle keeps slipping out).",
+)
+@click_option(
+    BenchConfig,
+    "portion_still_g",
+    help="--policy portion: each scale reading repeats until two windows in a row agree within this (g; 0: the "
+    "first window counts).",
+)
 @click.option(
     "--pile-cache",
     type=click.Path(file_okay=False, path_type=Path),
@@ -707,6 +722,8 @@ def bench(
     portion_shed_speed_mm_s,
     portion_overshoot,
     portion_transfer_lift_m,
+    portion_shed_regrip,
+    portion_still_g,
     pile_cache,
     outcome_cache,
     scene,
@@ -773,6 +790,8 @@ def bench(
             portion_shed_speed_mm_s=portion_shed_speed_mm_s,
             portion_overshoot=portion_overshoot,
             portion_transfer_lift_m=portion_transfer_lift_m,
+            portion_shed_regrip=portion_shed_regrip,
+            portion_still_g=portion_still_g,
         )
     try:
         summary = run_bench(

@@ -21,6 +21,8 @@ reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) 
 4. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
    pile (parked below the bin floor, without gravity or contact, hidden from the camera); dangling
    strips fall back as the fingers open; the pile resettles for ``resettle_s``;
+   every reading is a *still* one (``still_g``): windows are read until two in a row agree, so that a
+   strip slipping while the scale is read is not counted as held;
 5. stop once the scale reads within ``tolerance_g`` of the target or above it, or after ``max_grasps``.
 
 The policy never reads the body-mass label: only the scale. The portion's outcome, ``tray_mass_g``, is
@@ -57,6 +59,9 @@ SHED_SETTLE_S = 0.2
 # before the scale is read over the episode's measuring window.
 TRANSFER_RISE_S = 0.15
 TRANSFER_HOLD_S = 0.2
+# A still reading: consecutive windows (the episode's measuring window) until two in a row agree within
+# PortionConfig.still_g, for at most this long (s); a bundle pouring out after a shed settles in 0.5-1.5 s.
+STILL_MAX_S = 1.5
 # A strip whose vertices move down faster than this on average is falling, not held (free fall reaches
 # it in 15 ms; a held strip swinging under a still gripper moves a few cm/s).
 FALLING_M_S = 0.15
@@ -78,6 +83,15 @@ class PortionConfig:
     # After the episode's hold, the gripper rises this much more (m) before the scale is read and the
     # held strips go to the tray (0: read and transfer at the episode's hold height).
     transfer_lift_m: float = 0.05
+    # The regrip shed: the fingers open from where their grip starts to loosen (not from the grasp's far
+    # narrower command, which they press against at full force), and close back to the grasp's command
+    # once they stop opening. False: they open from the command and stay where they stop (the loosened
+    # bundle keeps slipping out).
+    shed_regrip: bool = True
+    # Each scale reading is repeated until two windows in a row agree within this (g), for at most
+    # STILL_MAX_S (0: the first window counts). Strips swinging under a steady grasp move 0.15 s windows
+    # by about 0.5 g; a strip slipping out moves them by up to its mass (2.76 g).
+    still_g: float = 1.0
     release_s: float = 0.2  # fingers open in place before the gripper goes home
     resettle_s: float = 0.5  # the pile settles this long before the next view
 
@@ -90,6 +104,9 @@ class PortionConfig:
         check_range("portion.shed_max_s", self.shed_max_s, 0.0, 30.0)
         check_range("portion.overshoot", self.overshoot, 0.0, 3.0)
         check_range("portion.transfer_lift_m", self.transfer_lift_m, 0.0, 0.2)
+        if not isinstance(self.shed_regrip, bool):
+            raise ConfigError("portion.shed_regrip", f"must be true or false, got {self.shed_regrip!r}", "true/false")
+        check_range("portion.still_g", self.still_g, 0.0, 100.0)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
 
@@ -174,15 +191,42 @@ def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: i
     scene.set_strips_parked(rows, True)
 
 
-def transfer_lift(
-    scene: Scene, data: mujoco.MjData, lift_m: float, gripper_mass_kg: float, measure_s: float
-) -> tuple[float, bool]:
-    """Raises the z stage ``lift_m`` above where it holds in ``data`` (within its control range), holds,
-    and reads the scale over ``measure_s``: (reading in g, whether the state stayed finite). The
-    fingers keep their command."""
+def still_reading(scene: Scene, data: mujoco.MjData, gripper_mass_kg: float, measure_s: float, still_g: float) -> float:
+    """The scale (g) read over windows of ``measure_s`` while the gripper holds its command in ``data``,
+    until two windows in a row agree within ``still_g`` or :data:`STILL_MAX_S` has passed (the last
+    window's reading); ``still_g`` 0 reads one window."""
     m = scene.model
     z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
     g = abs(float(m.opt.gravity[2]))
+    dt = float(m.opt.timestep)
+    n = max(1, int(round(measure_s / dt)))
+    windows = 1 if still_g <= 0 else max(2, int(STILL_MAX_S / (n * dt)))
+    previous = math.nan
+    for _ in range(windows):
+        forces = []
+        for _ in range(n):
+            mujoco.mj_step(m, data)
+            forces.append(float(data.actuator_force[z_act]))
+        reading = scale_reading_g(forces, g, gripper_mass_kg)
+        if abs(reading - previous) <= still_g or not np.all(np.isfinite(data.qpos)):
+            break
+        previous = reading
+    return reading
+
+
+def transfer_lift(
+    scene: Scene,
+    data: mujoco.MjData,
+    lift_m: float,
+    gripper_mass_kg: float,
+    measure_s: float,
+    still_g: float = 0.0,
+) -> tuple[float, bool]:
+    """Raises the z stage ``lift_m`` above where it holds in ``data`` (within its control range), holds,
+    and reads the scale (:func:`still_reading`): (reading in g, whether the state stayed finite). The
+    fingers keep their command."""
+    m = scene.model
+    z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
     dt = float(m.opt.timestep)
     z0 = float(data.ctrl[z_act])
     z1 = min(float(m.actuator_ctrlrange[z_act, 1]), z0 + lift_m)
@@ -192,11 +236,8 @@ def transfer_lift(
         mujoco.mj_step(m, data)
     for _ in range(int(round(TRANSFER_HOLD_S / dt))):
         mujoco.mj_step(m, data)
-    forces = []
-    for _ in range(max(1, int(round(measure_s / dt)))):
-        mujoco.mj_step(m, data)
-        forces.append(float(data.actuator_force[z_act]))
-    return scale_reading_g(forces, g, gripper_mass_kg), bool(np.all(np.isfinite(data.qpos)))
+    reading = still_reading(scene, data, gripper_mass_kg, measure_s, still_g)
+    return reading, bool(np.all(np.isfinite(data.qpos)))
 
 
 def release_and_resettle(scene: Scene, data: mujoco.MjData, config: PortionConfig) -> None:
@@ -224,54 +265,69 @@ class ShedResult:
     stable: bool
 
 
+def loosening_width_mm(m: mujoco.MjModel, data: mujoco.MjData, w_act: int) -> float:
+    """The width command (mm) below which the width servo presses at its force limit in ``data``: the
+    fingers' opening less the position error that saturates the servo (forcerange / kp), never below the
+    present command. Opening from here loosens the grip at once."""
+    kp = float(m.actuator_gainprm[w_act, 0])
+    saturation_mm = float(m.actuator_forcerange[w_act, 1]) / kp if kp > 0 else 0.0
+    return max(float(data.ctrl[w_act]), float(data.actuator_length[w_act]) - saturation_mm)
+
+
 def shed_to(
     scene: Scene, data: mujoco.MjData, limit_g: float, gripper_mass_kg: float, config: PortionConfig, measure_s: float
 ) -> ShedResult:
     """Sheds strips from a lifted grasp in ``data`` until the scale reads at most ``limit_g``.
 
     The z stage holds where it is; the fingers open at ``config.shed_speed_mm_s`` from the commanded
-    width while the scale is read over :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less they
-    stop, the gripper holds still for :data:`SHED_SETTLE_S` and the scale is read again over
-    ``measure_s`` (the episode's measuring window): a reading still above the limit (a strip that had
-    not yet let go) opens them further. It stops at the gripper's home width or after
-    ``config.shed_max_s``. Only the z-stage force is read, never a body's mass.
+    width (with ``config.shed_regrip`` from :func:`loosening_width_mm`) while the scale is read over
+    :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less they
+    stop, close back to the grasp's width command (``config.shed_regrip``), the gripper holds still for
+    :data:`SHED_SETTLE_S` and the scale is read again (:func:`still_reading` over ``measure_s``, the
+    episode's measuring window): a reading still above the limit opens them again, from where they
+    hold. It stops at the gripper's home width or after ``config.shed_max_s``. Only the
+    z-stage force is read, never a body's mass.
 
     Strips often let go in a cascade once the fingers pass the bundle's jam width: a strip that has
-    begun to slip keeps falling when the fingers stop, so a shed can end a few strips below the limit
-    (the portion then grasps again; stepping the fingers and waiting for a still scale after each step
-    did not stop the cascade, and took longer)."""
+    begun to slip keeps falling when the fingers stop, and without the regrip the loosened bundle goes
+    on pouring out for a second or more. A shed can end a few strips below the limit (the portion then
+    grasps again); the still reading keeps the strips still slipping out of what the scale reports."""
     m = scene.model
     z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
     w_act = m.actuator(GRIPPER_PREFIX + "width").id
     g = abs(float(m.opt.gravity[2]))
     dt = float(m.opt.timestep)
     window = max(1, int(round(SHED_WINDOW_S / dt)))
-    settle, measure = int(round(SHED_SETTLE_S / dt)), max(1, int(round(measure_s / dt)))
+    settle = int(round(SHED_SETTLE_S / dt))
     budget = int(round(config.shed_max_s / dt))
-    width = float(data.ctrl[w_act])
+    grip = width = float(data.ctrl[w_act])
+    if config.shed_regrip:
+        width = loosening_width_mm(m, data, w_act)
     t0 = float(data.time)
-    steps = 0
 
-    def step() -> float:
-        nonlocal steps
-        mujoco.mj_step(m, data)
-        steps += 1
-        return float(data.actuator_force[z_act])
+    def steps() -> int:  # the budget's clock: every step of the shed, its readings included
+        return int(round((float(data.time) - t0) / dt))
 
     while True:
         recent: list[float] = []
-        while steps < budget and width < GRIPPER_HOME_WIDTH_MM:
+        while steps() < budget and width < GRIPPER_HOME_WIDTH_MM:
             width = min(GRIPPER_HOME_WIDTH_MM, width + config.shed_speed_mm_s * dt)
             data.ctrl[w_act] = width
-            recent.append(step())
+            mujoco.mj_step(m, data)
+            recent.append(float(data.actuator_force[z_act]))
             if len(recent) >= window and scale_reading_g(recent[-window:], g, gripper_mass_kg) <= limit_g:
                 break
+        stopped_at = width
+        if config.shed_regrip:
+            data.ctrl[w_act] = grip
         for _ in range(settle):
-            step()
-        reading = scale_reading_g([step() for _ in range(measure)], g, gripper_mass_kg)
+            mujoco.mj_step(m, data)
+        reading = still_reading(scene, data, gripper_mass_kg, measure_s, config.still_g)
         stable = bool(np.all(np.isfinite(data.qpos)))
-        if reading <= limit_g or steps >= budget or width >= GRIPPER_HOME_WIDTH_MM or not stable:
-            return ShedResult(reading, float(data.time) - t0, width, stable)
+        if reading <= limit_g or steps() >= budget or stopped_at >= GRIPPER_HOME_WIDTH_MM or not stable:
+            return ShedResult(reading, float(data.time) - t0, stopped_at, stable)
+        if config.shed_regrip:  # open again from where the grip loosens, not from the far wider stop
+            width = min(stopped_at, loosening_width_mm(m, data, w_act))
 
 
 class Portion:
@@ -374,7 +430,7 @@ class Portion:
             with grasp_solver_options(scene.model, self.episode_config):
                 if self.config.transfer_lift_m > 0:
                     reading, stable = transfer_lift(
-                        scene, data, self.config.transfer_lift_m, gripper_mass_kg, measure_s
+                        scene, data, self.config.transfer_lift_m, gripper_mass_kg, measure_s, self.config.still_g
                     )
                     lifted = reading
                     flagged = not still_sound(stable, "transfer_unstable")

@@ -489,6 +489,26 @@ def test_a_portion_config_from_before_shedding_resumes_as_it_ran(tmp_path):
         BenchConfig(policy="portion", portion_inner="random", portion_shed_speed_mm_s=-1.0)
 
 
+def test_a_portion_config_from_before_the_regrip_resumes_as_it_ran(tmp_path):
+    from noodlesim.bench import BenchError, prepare
+
+    new = BenchConfig(policy="portion", portion_inner="random")
+    assert new.portion_shed_regrip and new.portion_still_g > 0  # regrip and still readings by default
+    old = new.to_dict()
+    del old["portion_shed_regrip"], old["portion_still_g"]
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.portion_shed_regrip is False and cfg.portion_still_g == 0.0  # a shed as it ran: no regrip, one window
+    assert cfg.portion_shed_speed_mm_s == new.portion_shed_speed_mm_s  # it did shed
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    prepare(tmp_path, cfg, resume=True)
+    with pytest.raises(BenchError, match="portion_shed_regrip"):
+        prepare(tmp_path, new, resume=True)
+    with pytest.raises(ConfigError, match="portion_still_g"):
+        BenchConfig(policy="portion", portion_inner="random", portion_still_g=-0.1)
+    with pytest.raises(ConfigError, match="portion_shed_regrip"):
+        BenchConfig(policy="portion", portion_inner="random", portion_shed_regrip="yes")  # type: ignore[arg-type]
+
+
 def test_run_scene_reads_the_scene_of_the_estimator_training_data(tmp_path):
     from noodlesim.bench.config import run_scene
     from noodlesim.config import scene_preset

@@ -68,3 +68,20 @@ def test_the_portion_env_is_a_portion_per_episode_and_a_grasp_per_step():
     first = env.unwrapped.portion.result_.grasps[0]
     assert again["scale_reading_g"] == first.scale_reading_g
     env.close()
+
+
+def test_the_portion_env_takes_a_whole_portion_config():
+    from noodlesim.portion import PortionConfig
+
+    template = PortionConfig(shed_speed_mm_s=0.0, still_g=0.0, transfer_lift_m=0.0, max_grasps=4)
+    env = gymnasium.make(
+        "noodlesim/PickPortion-v0", scene_config=SceneConfig(strips=20), pile_seeds=1, portion=template, max_grasps=2
+    )
+    env.reset(seed=0, options={"target_g": 1.5, "pile_seed": 0})
+    cfg = env.unwrapped.portion.config
+    # the template's fields, the keyword's override, the reset's target (and a tolerance it allows)
+    assert (cfg.shed_speed_mm_s, cfg.still_g, cfg.transfer_lift_m, cfg.max_grasps) == (0.0, 0.0, 0.0, 2)
+    assert cfg.target_g == 1.5 and cfg.tolerance_g == 1.5
+    env.close()
+    with pytest.raises(TypeError, match="portion"):
+        gymnasium.make("noodlesim/PickPortion-v0", scene_config=SceneConfig(strips=20), portion={"max_grasps": 2})

@@ -92,6 +92,57 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     assert off.grasps[0].shed_s == 0.0 and len(off.grasps[0].tray_rows) == n_lifted and off.stop == "over"
 
 
+def test_a_shed_closes_the_fingers_back_and_reads_a_still_scale(pile20):
+    from noodlesim.episode import Episode, EpisodeConfig, FinalState
+    from noodlesim.episode.labels import scale_reading_g
+    from noodlesim.episode.run import grasp_solver_options
+    from noodlesim.portion import STILL_MAX_S, shed_to, still_reading
+    from noodlesim.scene import GRIPPER_PREFIX
+
+    import mujoco
+
+    snap, grasp = pile20
+
+    def lifted():  # the fixture's grasp, held above the pile: (scene, data, gripper mass, its reading)
+        ep = Episode(snap, EpisodeConfig())
+        rec = FinalState()
+        r = ep.run(grasp, keep_images=False, recorder=rec)
+        assert rec.data is not None
+        return ep, rec.data, ep.gripper_mass_kg, float(r.load_mass_g)
+
+    ep, data, mass_kg, reading = lifted()
+    scene, m = ep.scene, ep.scene.model
+    w_act, z_act = m.actuator(GRIPPER_PREFIX + "width").id, m.actuator(GRIPPER_PREFIX + "stage_z").id
+    grip = float(data.ctrl[w_act])
+    limit = reading - 2 * 2.76
+    with grasp_solver_options(m, ep.config):
+        # a still reading of a steady hold: a few windows of the episode's measuring window, the last two
+        # agreeing; without still_g one window
+        window = ep.config.measure_time_s
+        t0 = data.time
+        assert abs(still_reading(scene, data, mass_kg, window, 0.0) - reading) < 1.0
+        assert data.time - t0 == pytest.approx(window, abs=m.opt.timestep)
+        t0 = data.time
+        assert abs(still_reading(scene, data, mass_kg, window, 1.0) - reading) < 1.0
+        assert 2 * window - m.opt.timestep < data.time - t0 < STILL_MAX_S - window  # found still, not timed out
+        res = shed_to(scene, data, limit, mass_kg, PortionConfig(), ep.config.measure_time_s)
+        assert res.stable and res.reading_g <= limit and res.width_mm > grip
+        assert float(data.ctrl[w_act]) == grip  # the fingers closed back onto what is left
+        forces = []
+        for _ in range(int(0.5 / m.opt.timestep)):  # and what is left stays: the scale half a second on
+            mujoco.mj_step(m, data)
+            forces.append(float(data.actuator_force[z_act]))
+        assert abs(scale_reading_g(forces[-75:], abs(m.opt.gravity[2]), mass_kg) - res.reading_g) < 1.0
+    ep.close()
+    # without the regrip the fingers stay where the shed stopped opening
+    ep, data, mass_kg, _ = lifted()
+    with grasp_solver_options(ep.scene.model, ep.config):
+        cfg = PortionConfig(shed_regrip=False, still_g=0.0)
+        res = shed_to(ep.scene, data, limit, mass_kg, cfg, ep.config.measure_time_s)
+    assert float(data.ctrl[w_act]) == res.width_mm > grip
+    ep.close()
+
+
 def test_the_scale_is_read_at_the_transfer_height(pile20):
     snap, grasp = pile20
     cfg = PortionConfig(target_g=60.0, max_grasps=1)

@@ -51,6 +51,8 @@ class BenchConfig:
     portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
     portion_overshoot: float = 0.3  # with shedding
     portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
+    portion_shed_regrip: bool = True  # the fingers close back once a shed has reached the remainder
+    portion_still_g: float = 1.0  # a scale reading repeats until two windows agree within this (0: one window)
 
     @property
     def grasp_policy(self) -> str:
@@ -68,6 +70,9 @@ class BenchConfig:
         check_range("portion_shed_speed_mm_s", self.portion_shed_speed_mm_s, 0.0, 200.0)
         check_range("portion_overshoot", self.portion_overshoot, 0.0, 3.0)
         check_range("portion_transfer_lift_m", self.portion_transfer_lift_m, 0.0, 0.2)
+        if not isinstance(self.portion_shed_regrip, bool):
+            raise ConfigError("portion_shed_regrip", f"must be true or false, got {self.portion_shed_regrip!r}")
+        check_range("portion_still_g", self.portion_still_g, 0.0, 100.0)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
@@ -125,7 +130,7 @@ def upgrade_config(d: dict) -> dict:
     ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
     resume under the current default). Configs from before the portion policy get its defaults, and
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
-    hold height."""
+    hold height, and those from before the regrip and still readings neither regrip nor wait."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -138,6 +143,8 @@ def upgrade_config(d: dict) -> dict:
         d["portion_shed_speed_mm_s"] = 0.0
         d.setdefault("portion_overshoot", BenchConfig.portion_overshoot)
     d.setdefault("portion_transfer_lift_m", 0.0)  # before the transfer lift: read at the hold height
+    d.setdefault("portion_shed_regrip", False)  # before the regrip: the fingers stayed where a shed stopped
+    d.setdefault("portion_still_g", 0.0)  # before still readings: one window
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

@@ -274,7 +274,8 @@ def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
 
 def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
     """A note per benchmark on how its policy ran, from its own config (not a caller's defaults): the
-    oracle's search and budget; a portion's inner policy, grasp budget, aim, shedding and transfer lift."""
+    oracle's search and budget; a portion's inner policy, grasp budget, aim, shedding, transfer lift,
+    regrip and still readings."""
     notes = {}
     for name, s in summaries.items():
         c = upgrade_config(s.get("config", {})) if s.get("config") else {}
@@ -289,7 +290,10 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
             )
             notes[name] = (
                 f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps, {aim}, "
-                f"scale read {1e3 * c.get('portion_transfer_lift_m', 0.0):g} mm above the hold)"
+                f"scale read {1e3 * c.get('portion_transfer_lift_m', 0.0):g} mm above the hold"
+                + (", regrip after a shed" if shed > 0 and c.get("portion_shed_regrip") else "")
+                + (f", still within {c['portion_still_g']:g} g" if c.get("portion_still_g") else ", one window")
+                + ")"
             )
     return notes
 

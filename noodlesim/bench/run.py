@@ -151,6 +151,8 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
             shed_speed_mm_s=cfg.portion_shed_speed_mm_s,
             overshoot=cfg.portion_overshoot,
             transfer_lift_m=cfg.portion_transfer_lift_m,
+            shed_regrip=cfg.portion_shed_regrip,
+            still_g=cfg.portion_still_g,
         )
         res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
     except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)

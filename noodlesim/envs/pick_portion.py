@@ -9,13 +9,15 @@ The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
 - action: Box[x_m, y_m, width_mm, depth_m] (or each in [-1, 1] with ``normalized_actions=True``),
   clipped as in ``PickTargetWeight-v0``.
 - step: one grasp; an excess over the remainder is shed (``shed_speed_mm_s``, 0: never), the strips
-  held clear go to the tray, the pile resettles. The episode terminates
+  held clear go to the tray, the pile resettles. ``portion`` (a :class:`~noodlesim.portion.PortionConfig`)
+  sets how, every field but the target (each reset's); the keyword options override its fields. The episode terminates
   when the scale reads within ``tolerance_g`` of the target or above it, and is truncated at
   ``max_grasps``; the reward is 0 until then and -|tray mass - target| (g, the true mass) at the end.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from noodlesim.envs.pick_target_weight import PickTargetWeightEnv
@@ -29,16 +31,22 @@ class PickPortionEnv(PickTargetWeightEnv):
     def __init__(
         self,
         *args,
-        tolerance_g: float = 2.0,
-        max_grasps: int = 6,
-        undershoot: float = 0.3,
-        shed_speed_mm_s: float = PortionConfig.shed_speed_mm_s,
+        portion: PortionConfig | None = None,
+        tolerance_g: float | None = None,
+        max_grasps: int | None = None,
+        undershoot: float | None = None,
+        shed_speed_mm_s: float | None = None,
         **kwargs,
     ):
         super().__init__(*args, **kwargs)
-        self.portion_defaults = PortionConfig(
+        given = dict(
             tolerance_g=tolerance_g, max_grasps=max_grasps, undershoot=undershoot, shed_speed_mm_s=shed_speed_mm_s
         )
+        base = portion if portion is not None else PortionConfig()
+        if not isinstance(base, PortionConfig):
+            raise TypeError(f"portion: a noodlesim.portion.PortionConfig, got {type(base).__name__}")
+        # the template of every reset's portion (its target_g is replaced by the reset's target)
+        self.portion_defaults = dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
         assert isinstance(self.observation_space, spaces.Dict)
         obs = dict(self.observation_space.spaces)
         obs["target_g"] = spaces.Box(0.0, 10_000.0, (1,), dtype=np.float32)
@@ -65,12 +73,9 @@ class PickPortionEnv(PickTargetWeightEnv):
             self.portion = None
         _, info = super().reset(seed=seed, options=options)
         assert self._episode is not None
-        cfg = PortionConfig(
-            target_g=max(self.target_g, 0.1),
-            tolerance_g=min(self.portion_defaults.tolerance_g, max(self.target_g, 0.1)),
-            max_grasps=self.portion_defaults.max_grasps,
-            undershoot=self.portion_defaults.undershoot,
-            shed_speed_mm_s=self.portion_defaults.shed_speed_mm_s,
+        target = max(self.target_g, 0.1)
+        cfg = dataclasses.replace(
+            self.portion_defaults, target_g=target, tolerance_g=min(self.portion_defaults.tolerance_g, target)
         )
         self.portion = Portion(self._episode.snapshot, cfg, self.episode_config, scene=self._piles.scene)
         self._frame = self._episode.frame
@@ -94,6 +99,8 @@ class PickPortionEnv(PickTargetWeightEnv):
             "target_g": self.target_g,
             "scale_reading_g": grasp.scale_reading_g,
             "scale_total_g": grasp.scale_total_g,
+            "lifted_reading_g": grasp.lifted_reading_g,
+            "shed_s": grasp.shed_s,
             "grasps": len(result.grasps),
             "stop": self.portion.stop,
             "action": executed.to_dict(),
