@@ -39,7 +39,7 @@ class PickPortionEnv(PickTargetWeightEnv):
         **kwargs,
     ):
         super().__init__(*args, **kwargs)
-        given = dict(
+        given: dict[str, Any] = dict(
             tolerance_g=tolerance_g, max_grasps=max_grasps, undershoot=undershoot, shed_speed_mm_s=shed_speed_mm_s
         )
         base = portion if portion is not None else PortionConfig()
