@@ -95,6 +95,7 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
                 portion_overshoot=args.portion_overshoot,
                 portion_transfer_lift_m=args.portion_transfer_lift_m,
                 portion_shed_regrip=args.portion_shed_regrip,
+                portion_shed_aim=args.portion_shed_aim,
                 portion_still_g=args.portion_still_g,
             )
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
@@ -241,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         help="portion: close the fingers back once a shed reaches the remainder",
     )
     p.add_argument("--portion-still-g", type=float, default=BenchConfig.portion_still_g)
+    p.add_argument("--portion-shed-aim", type=float, default=BenchConfig.portion_shed_aim)
     p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))

@@ -81,6 +81,7 @@ FLAG_OF_FIELD = {
     "portion_overshoot": "--portion-overshoot",
     "portion_transfer_lift_m": "--portion-transfer-lift-m",
     "portion_shed_regrip": "--portion-shed-regrip",
+    "portion_shed_aim": "--portion-shed-aim",
     "portion_still_g": "--portion-still-g",
 }
 
@@ -677,6 +678,11 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 )
 @click_option(
     BenchConfig,
+    "portion_shed_aim",
+    help="--policy portion: a shed stops at the remainder plus this fraction of --portion-tolerance-g (1: at its edge).",
+)
+@click_option(
+    BenchConfig,
     "portion_still_g",
     help="--policy portion: each scale reading repeats until two windows in a row agree within this (g; 0: the "
     "first window counts).",
@@ -723,6 +729,7 @@ def bench(
     portion_overshoot,
     portion_transfer_lift_m,
     portion_shed_regrip,
+    portion_shed_aim,
     portion_still_g,
     pile_cache,
     outcome_cache,
@@ -791,6 +798,7 @@ def bench(
             portion_overshoot=portion_overshoot,
             portion_transfer_lift_m=portion_transfer_lift_m,
             portion_shed_regrip=portion_shed_regrip,
+            portion_shed_aim=portion_shed_aim,
             portion_still_g=portion_still_g,
         )
     try:

@@ -14,10 +14,11 @@ reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) 
 2. execute it (:class:`noodlesim.episode.Episode`, full fidelity), lift the gripper another
    ``transfer_lift_m`` to the transfer height (:func:`transfer_lift`: a strip that hangs from the
    fingers onto the pile comes along or slides off) and read the scale there;
-3. shed (:func:`shed_to`): while the gripper holds more than the remainder plus ``tolerance_g`` above
-   the pile, open the fingers slowly (``shed_speed_mm_s``) with the scale read over a moving window;
-   stop opening once it reads no more than that, hold still and read it again (shed strips fall back
-   into the bin);
+3. shed (:func:`shed_to`): while the gripper holds more than the remainder plus ``shed_aim`` times
+   ``tolerance_g`` above the pile, open the fingers slowly (``shed_speed_mm_s``) with the scale read
+   over a moving window; stop opening once it reads no more than that, close them back onto the rest
+   (``shed_regrip``: a bundle that has begun to slip otherwise keeps pouring out), hold still and read
+   it again (shed strips fall back into the bin);
 4. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
    pile (parked below the bin floor, without gravity or contact, hidden from the camera); dangling
    strips fall back as the fingers open; the pile resettles for ``resettle_s``;
@@ -76,17 +77,21 @@ class PortionConfig:
     max_grasps: int = 6
     undershoot: float = 0.3  # without shedding: each grasp aims at the remainder times (1 - undershoot)
     # Over-grasp, then open the fingers at this speed above the pile until the scale reads no more than
-    # the remainder plus the tolerance (0: never shed); see shed_to.
+    # the remainder plus shed_aim times the tolerance (0: never shed); see shed_to.
     shed_speed_mm_s: float = 10.0
     shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
+    # A shed stops at the remainder plus this fraction of the tolerance (1: at the tolerance's edge, where
+    # a scale reading a little low puts the tray over it).
+    shed_aim: float = 0.5
     # After the episode's hold, the gripper rises this much more (m) before the scale is read and the
     # held strips go to the tray (0: read and transfer at the episode's hold height).
     transfer_lift_m: float = 0.05
     # The regrip shed: the fingers open from where their grip starts to loosen (not from the grasp's far
-    # narrower command, which they press against at full force), and close back to the grasp's command
-    # once they stop opening. False: they open from the command and stay where they stop (the loosened
-    # bundle keeps slipping out).
+    # narrower command, which they press against at full force), stop once half a strip's mass has left
+    # as well as the limit reached (the scale's swing alone never stops them), and close back to the
+    # grasp's command. False: they open from the command, stop at the limit and stay where they stop
+    # (the loosened bundle keeps slipping out).
     shed_regrip: bool = True
     # Each scale reading is repeated until two windows in a row agree within this (g), for at most
     # STILL_MAX_S (0: the first window counts). Strips swinging under a steady grasp move 0.15 s windows
@@ -103,6 +108,7 @@ class PortionConfig:
         check_range("portion.shed_speed_mm_s", self.shed_speed_mm_s, 0.0, 200.0)
         check_range("portion.shed_max_s", self.shed_max_s, 0.0, 30.0)
         check_range("portion.overshoot", self.overshoot, 0.0, 3.0)
+        check_range("portion.shed_aim", self.shed_aim, 0.0, 1.0)
         check_range("portion.transfer_lift_m", self.transfer_lift_m, 0.0, 0.2)
         if not isinstance(self.shed_regrip, bool):
             raise ConfigError("portion.shed_regrip", f"must be true or false, got {self.shed_regrip!r}", "true/false")
@@ -275,15 +281,23 @@ def loosening_width_mm(m: mujoco.MjModel, data: mujoco.MjData, w_act: int) -> fl
 
 
 def shed_to(
-    scene: Scene, data: mujoco.MjData, limit_g: float, gripper_mass_kg: float, config: PortionConfig, measure_s: float
+    scene: Scene,
+    data: mujoco.MjData,
+    limit_g: float,
+    gripper_mass_kg: float,
+    config: PortionConfig,
+    measure_s: float,
+    from_g: float = math.inf,
+    min_drop_g: float = 0.0,
 ) -> ShedResult:
     """Sheds strips from a lifted grasp in ``data`` until the scale reads at most ``limit_g``.
 
     The z stage holds where it is; the fingers open at ``config.shed_speed_mm_s`` from the commanded
     width (with ``config.shed_regrip`` from :func:`loosening_width_mm`) while the scale is read over
-    :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less they
-    stop, close back to the grasp's width command (``config.shed_regrip``), the gripper holds still for
-    :data:`SHED_SETTLE_S` and the scale is read again (:func:`still_reading` over ``measure_s``, the
+    :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less, and at least ``min_drop_g`` less than
+    ``from_g`` (the reading before, then each still reading), they stop, close back to the grasp's
+    width command (``config.shed_regrip``), the gripper holds still for :data:`SHED_SETTLE_S` and the
+    scale is read again (:func:`still_reading` over ``measure_s``, the
     episode's measuring window): a reading still above the limit opens them again, from where they
     hold. It stops at the gripper's home width or after ``config.shed_max_s``. Only the
     z-stage force is read, never a body's mass.
@@ -310,12 +324,13 @@ def shed_to(
 
     while True:
         recent: list[float] = []
+        stop_g = min(limit_g, from_g - min_drop_g)
         while steps() < budget and width < GRIPPER_HOME_WIDTH_MM:
             width = min(GRIPPER_HOME_WIDTH_MM, width + config.shed_speed_mm_s * dt)
             data.ctrl[w_act] = width
             mujoco.mj_step(m, data)
             recent.append(float(data.actuator_force[z_act]))
-            if len(recent) >= window and scale_reading_g(recent[-window:], g, gripper_mass_kg) <= limit_g:
+            if len(recent) >= window and scale_reading_g(recent[-window:], g, gripper_mass_kg) <= stop_g:
                 break
         stopped_at = width
         if config.shed_regrip:
@@ -328,6 +343,7 @@ def shed_to(
             return ShedResult(reading, float(data.time) - t0, stopped_at, stable)
         if config.shed_regrip:  # open again from where the grip loosens, not from the far wider stop
             width = min(stopped_at, loosening_width_mm(m, data, w_act))
+        from_g = reading
 
 
 class Portion:
@@ -413,7 +429,7 @@ class Portion:
         reading = lifted = float(r.load_mass_g)  # the scale; the body-mass label is never read here
         flagged = bool(r.flagged) or rec.data is None
         warnings = dict(r.warnings)
-        limit = self.remaining_g + self.config.tolerance_g
+        limit = self.remaining_g + self.config.shed_aim * self.config.tolerance_g
         shed_s = shed_wall_s = 0.0
 
         def still_sound(stable: bool, name: str) -> bool:
@@ -436,7 +452,8 @@ class Portion:
                     flagged = not still_sound(stable, "transfer_unstable")
                 if self.config.sheds and not flagged and reading > limit:
                     t2 = time.perf_counter()
-                    shed = shed_to(scene, data, limit, gripper_mass_kg, self.config, measure_s)
+                    drop = self.strip_mass_g / 2 if self.config.shed_regrip else 0.0
+                    shed = shed_to(scene, data, limit, gripper_mass_kg, self.config, measure_s, reading, drop)
                     shed_wall_s, shed_s, reading = time.perf_counter() - t2, shed.sim_s, shed.reading_g
                     flagged = not still_sound(shed.stable, "shed_unstable")
         grasp = PortionGrasp(

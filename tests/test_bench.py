@@ -495,14 +495,17 @@ def test_a_portion_config_from_before_the_regrip_resumes_as_it_ran(tmp_path):
     new = BenchConfig(policy="portion", portion_inner="random")
     assert new.portion_shed_regrip and new.portion_still_g > 0  # regrip and still readings by default
     old = new.to_dict()
-    del old["portion_shed_regrip"], old["portion_still_g"]
+    del old["portion_shed_regrip"], old["portion_still_g"], old["portion_shed_aim"]
     cfg = BenchConfig.from_dict(old)
     assert cfg.portion_shed_regrip is False and cfg.portion_still_g == 0.0  # a shed as it ran: no regrip, one window
+    assert cfg.portion_shed_aim == 1.0  # to the tolerance's edge
     assert cfg.portion_shed_speed_mm_s == new.portion_shed_speed_mm_s  # it did shed
     (tmp_path / "config.json").write_text(json.dumps(old))
     prepare(tmp_path, cfg, resume=True)
     with pytest.raises(BenchError, match="portion_shed_regrip"):
         prepare(tmp_path, new, resume=True)
+    with pytest.raises(ConfigError, match="portion_shed_aim"):
+        BenchConfig(policy="portion", portion_inner="random", portion_shed_aim=1.5)
     with pytest.raises(ConfigError, match="portion_still_g"):
         BenchConfig(policy="portion", portion_inner="random", portion_still_g=-0.1)
     with pytest.raises(ConfigError, match="portion_shed_regrip"):

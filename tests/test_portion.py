@@ -84,9 +84,14 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     (g,) = r.grasps
     assert g.lifted_reading_g == pytest.approx(lifted.scale_reading_g)  # the same grasp, then the shedding
     assert 0.0 < g.shed_s <= cfg.shed_max_s + 1.0 and not g.flagged
-    assert g.scale_reading_g <= target + cfg.tolerance_g
+    assert g.scale_reading_g <= target + cfg.shed_aim * cfg.tolerance_g
     assert 0 < len(g.tray_rows) < n_lifted and set(g.tray_rows) <= set(lifted.tray_rows)
     assert abs(r.tray_mass_g - g.scale_reading_g) < 2.76  # the scale still tells the tray within a strip
+    # a limit just under the first reading: the scale's swing (about 0.5 g) does not end the shed, a
+    # strip has to leave (half its mass at least, by the scale)
+    just_under = lifted.scale_reading_g - 0.3 - cfg.shed_aim * cfg.tolerance_g
+    (near,) = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, target_g=just_under), seed=0).grasps
+    assert near.scale_reading_g <= near.lifted_reading_g - 2.76 / 2 and len(near.tray_rows) < n_lifted
     # no shedding: the whole grasp goes to the tray
     off = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, shed_speed_mm_s=0.0), seed=0)
     assert off.grasps[0].shed_s == 0.0 and len(off.grasps[0].tray_rows) == n_lifted and off.stop == "over"

@@ -51,6 +51,7 @@ class BenchConfig:
     portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
     portion_overshoot: float = 0.3  # with shedding
     portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
+    portion_shed_aim: float = 0.5  # a shed stops at the remainder plus this fraction of the tolerance
     portion_shed_regrip: bool = True  # the fingers close back once a shed has reached the remainder
     portion_still_g: float = 1.0  # a scale reading repeats until two windows agree within this (0: one window)
 
@@ -73,6 +74,7 @@ class BenchConfig:
         if not isinstance(self.portion_shed_regrip, bool):
             raise ConfigError("portion_shed_regrip", f"must be true or false, got {self.portion_shed_regrip!r}")
         check_range("portion_still_g", self.portion_still_g, 0.0, 100.0)
+        check_range("portion_shed_aim", self.portion_shed_aim, 0.0, 1.0)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
         for t in self.targets_g:
@@ -130,7 +132,8 @@ def upgrade_config(d: dict) -> dict:
     ``oracle_search`` its oracle searched at random (the other policies never read the field, so they
     resume under the current default). Configs from before the portion policy get its defaults, and
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
-    hold height, and those from before the regrip and still readings neither regrip nor wait."""
+    hold height, and those from before the regrip and still readings neither regrip nor wait, and shed to the edge
+    of the tolerance."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -145,6 +148,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_transfer_lift_m", 0.0)  # before the transfer lift: read at the hold height
     d.setdefault("portion_shed_regrip", False)  # before the regrip: the fingers stayed where a shed stopped
     d.setdefault("portion_still_g", 0.0)  # before still readings: one window
+    d.setdefault("portion_shed_aim", 1.0)  # before the aim: a shed stopped at the tolerance's edge
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

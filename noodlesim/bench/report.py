@@ -284,7 +284,8 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
         elif c.get("policy") == "portion":
             shed = c.get("portion_shed_speed_mm_s", 0.0)
             aim = (
-                f"{c.get('portion_overshoot', 0.0):.0%} over, shed at {shed:g} mm/s"
+                f"{c.get('portion_overshoot', 0.0):.0%} over, shed at {shed:g} mm/s to the remainder + "
+                f"{c.get('portion_shed_aim', 1.0):g} x tolerance"
                 if shed > 0
                 else f"{c.get('portion_undershoot', 0.0):.0%} under, no shedding"
             )

@@ -152,6 +152,7 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
             overshoot=cfg.portion_overshoot,
             transfer_lift_m=cfg.portion_transfer_lift_m,
             shed_regrip=cfg.portion_shed_regrip,
+            shed_aim=cfg.portion_shed_aim,
             still_g=cfg.portion_still_g,
         )
         res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
