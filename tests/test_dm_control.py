@@ -29,3 +29,30 @@ def test_dm_control_env_resets_and_steps():
     again = env.step(np.zeros(4))  # after the last step, dm_env resets
     assert again.first()
     env.physics.close()
+
+
+def test_the_dm_control_portion_task_is_a_portion_per_episode_and_a_grasp_per_step():
+    from noodlesim.portion import PortionConfig
+
+    portion = PortionConfig(max_grasps=2, tolerance_g=1.0)
+    env = nd.load_portion(scene=SceneConfig(strips=20), pile_seeds=1, target_range_g=(30.0, 30.0), portion=portion)
+    assert env.observation_spec()["scale_g"].shape == (1,)
+    first = env.reset()
+    assert first.first() and first.observation["scale_g"].tolist() == [0.0]
+    assert first.observation["target_g"].tolist() == [30.0]
+    grasp = np.array([0.0, 0.0, 80.0, 0.03])
+    steps, step = 0, first
+    while not step.last():
+        before = step.observation["rgb"]
+        step = env.step(grasp)
+        steps += 1
+        p = env.physics.portion
+        assert step.observation["scale_g"][0] == p.result_.scale_total_g  # the readings, never the true mass
+        if not step.last():
+            assert step.reward == 0.0 and step.discount == 1.0
+            assert not np.array_equal(step.observation["rgb"], before)  # the pile without the tray's strips
+    assert steps <= 2 and p.done
+    assert step.reward == -abs(p.result().tray_mass_g - 30.0) and p.result().tray_mass_g > 0
+    assert step.discount == (1.0 if p.stop == "budget" else 0.0)  # the budget truncates
+    assert env.step(grasp).first() and env.physics.portion.result_.grasps == []  # a new portion, a full pile
+    env.physics.close()

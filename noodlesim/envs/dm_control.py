@@ -11,17 +11,28 @@ termination. One environment step is one whole grasp (descend, close, lift, hold
 simulated), so ``control.Environment`` runs with ``n_sub_steps=1`` and the physics' ``step`` executes
 the pending grasp with :class:`noodlesim.episode.Episode`, the same code as dataset generation. An
 episode is one grasp; the reward is ``-|lifted_mass_g - target_g|``, as in the Gymnasium env.
+
+:func:`load_portion` is the multi-grasp task of :mod:`noodlesim.portion` (``PickPortion-v0`` in
+Gymnasium): an episode is a portion and a step a grasp (:class:`PortionPhysics` runs it: scale read,
+excess shed, held strips to the tray, pile resettled). The observation adds ``scale_g``, the sum of the
+z-stage scale readings so far (never the strips' true mass). The reward is 0 until the portion ends and
+then ``-|tray mass - target_g|``; the episode ends with discount 0 once the scale reads within the
+tolerance or above it, and with discount 1 (a truncation) at the grasp budget::
+
+    env = nd.load_portion(scene="0.3", pile_seeds=2, random=0, portion=PortionConfig(max_grasps=4))
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 
 import noodlesim  # noqa: F401  (selects headless EGL before dm_control imports mujoco)
 from noodlesim.action import Action
 from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
 from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, FinalState
 from noodlesim.io import PileStore
+from noodlesim.portion import Portion, PortionConfig
 
 import mujoco
 import numpy as np
@@ -177,4 +188,110 @@ def load(
     episode_config = episode_config or EpisodeConfig()
     physics = PilePhysics.for_scene(scene_config, episode_config)
     task = PickTargetWeight(scene_config, episode_config, pile_seeds, target_range_g, random=random)
+    return control.Environment(physics, task, n_sub_steps=1, time_limit=float("inf"))
+
+
+class PortionPhysics(PilePhysics):
+    """A :class:`PilePhysics` whose step is one grasp of a portion in progress (``portion``)."""
+
+    portion: Portion | None
+
+    @classmethod
+    def for_scene(cls, scene_config: SceneConfig, episode_config: EpisodeConfig) -> PortionPhysics:
+        physics = super().for_scene(scene_config, episode_config)
+        assert isinstance(physics, PortionPhysics)
+        physics.portion = None
+        return physics
+
+    def start_portion(self, pile_seed: int, config: PortionConfig) -> None:
+        """A new portion on the full settled pile of ``pile_seed``, with an empty tray."""
+        self.end_portion()
+        self.load_pile(pile_seed)
+        self.portion = Portion(self.episode.snapshot, config, self._episode_config, scene=self._scene)
+        self._frame = self.episode.frame
+
+    @property
+    def frame(self):
+        """The view the next grasp is chosen from (after the last grasp: the one before it)."""
+        return self._frame
+
+    def step(self, nstep: int = 1) -> None:
+        """Executes the pending grasp of the portion; the state is then the resettled pile the next grasp
+        starts from (unchanged once the portion is done)."""
+        if self._pending is None or self.portion is None or self.portion.done:
+            return
+        self.portion.grasp(self._pending)
+        self._pending = None
+        if not self.portion.done:
+            ep = self.portion.episode
+            self._frame = ep.frame
+            self._copy_state(ep.start_data)
+
+    def end_portion(self) -> None:
+        if self.portion is not None:
+            self.portion.close()
+            self.portion = None
+
+    def close(self) -> None:
+        self.end_portion()
+        super().close()
+
+
+class PickPortion(PickTargetWeight):
+    """Observe the pile, the target and the scale; grasp until the scale reads the target (a portion)."""
+
+    def __init__(self, *args, portion: PortionConfig | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.portion_defaults = portion if portion is not None else PortionConfig()
+        if not isinstance(self.portion_defaults, PortionConfig):
+            raise TypeError(f"portion: a noodlesim.portion.PortionConfig, got {type(self.portion_defaults).__name__}")
+
+    def initialize_episode(self, physics: PortionPhysics) -> None:  # type: ignore[override]
+        self.target_g = max(float(self.random.uniform(*self.target_range_g)), 0.1)
+        d = self.portion_defaults
+        cfg = dataclasses.replace(d, target_g=self.target_g, tolerance_g=min(d.tolerance_g, self.target_g))
+        physics.start_portion(int(self.random.randint(self.pile_seeds)), cfg)
+
+    def observation_spec(self, physics: PilePhysics) -> collections.OrderedDict:
+        spec = super().observation_spec(physics)
+        spec["scale_g"] = specs.Array((1,), np.float64, name="scale_g")  # the scale readings' sum so far
+        return spec
+
+    def get_observation(self, physics: PortionPhysics) -> collections.OrderedDict:  # type: ignore[override]
+        assert physics.portion is not None
+        frame = physics.frame
+        return collections.OrderedDict(
+            rgb=frame.rgb.copy(),
+            depth=frame.depth_m.copy(),
+            target_g=np.array([self.target_g]),
+            scale_g=np.array([physics.portion.result_.scale_total_g]),
+        )
+
+    def get_reward(self, physics: PortionPhysics) -> float:  # type: ignore[override]
+        p = physics.portion
+        if p is None or not p.done:
+            return 0.0
+        return -abs(p.result().tray_mass_g - self.target_g)
+
+    def get_termination(self, physics: PortionPhysics):  # type: ignore[override]
+        p = physics.portion
+        if p is None or not p.done:
+            return None
+        return 1.0 if p.stop == "budget" else 0.0  # the budget truncates: the value beyond it is not zero
+
+
+def load_portion(
+    scene: str | SceneConfig = DEFAULT_SCENE,
+    episode_config: EpisodeConfig | None = None,
+    pile_seeds: int = 4,
+    target_range_g: tuple[float, float] = (10.0, 80.0),
+    portion: PortionConfig | None = None,
+    random=None,
+) -> control.Environment:
+    """The portion task (module docstring) as a ``dm_control.rl.control.Environment``; ``portion`` sets
+    every field of each episode's :class:`~noodlesim.portion.PortionConfig` but its target."""
+    scene_config = scene_preset(scene) if isinstance(scene, str) else scene
+    episode_config = episode_config or EpisodeConfig()
+    physics = PortionPhysics.for_scene(scene_config, episode_config)
+    task = PickPortion(scene_config, episode_config, pile_seeds, target_range_g, portion=portion, random=random)
     return control.Environment(physics, task, n_sub_steps=1, time_limit=float("inf"))
