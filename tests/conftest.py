@@ -1,6 +1,8 @@
 """Shared fixtures. The default-size pile is settled once per test session (about a minute)."""
 
+import importlib.util
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -34,3 +36,19 @@ def sparse_pile_empty_spot():
     x, y = max(grid, key=lambda p: np.hypot(pos[..., 0] - p[0], pos[..., 1] - p[1]).min())
     assert np.hypot(pos[..., 0] - x, pos[..., 1] - y).min() > 0.03  # really empty under the fingers
     return snapshot.capture(pile.scene, pile.data, pile.pile_config), float(x), float(y)
+
+
+def load_experiment(name: str):
+    """``experiments/<name>.py`` as a module (the scripts are not a package)."""
+    path = Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="session")
+def experiment():
+    """``experiment("shed_study")``: an experiments/ script as a module."""
+    return load_experiment

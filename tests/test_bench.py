@@ -317,19 +317,13 @@ def test_a_shared_outcome_cache_returns_exactly_what_the_simulation_gives(tmp_pa
     assert OutcomeCache(cache).get(k) is None
 
 
-def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path):
+def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path, experiment):
     """experiments/paper_table1.py --report-only on finished benchmarks: the oracle's search and budget come
     from its own config.json (not the script's defaults), and the goal check is written."""
-    import importlib.util
-    from pathlib import Path
 
     from learn.synthetic import write_synthetic_dataset
 
-    spec = importlib.util.spec_from_file_location(
-        "paper_table1", Path(__file__).resolve().parents[1] / "experiments" / "paper_table1.py"
-    )
-    t1 = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(t1)
+    t1 = experiment("paper_table1")
     data = write_synthetic_dataset(tmp_path / "ds", piles=2, per_pile=4, seed=1, samples_per_shard=8)
     for policy, extra in (("random", []), ("oracle", ["--oracle-budget", "3"])):
         r = CliRunner().invoke(
@@ -541,18 +535,12 @@ def test_bench_cli_records_the_scene_it_ran(tmp_path):
     assert r.exit_code == 2 and "scene.strips" in r.output  # another scene is refused on resume
 
 
-def test_paper_table1_benchmarks_every_policy_on_the_dataset_scene(tmp_path):
+def test_paper_table1_benchmarks_every_policy_on_the_dataset_scene(tmp_path, experiment):
     import dataclasses
-    import importlib.util
-    from pathlib import Path
 
     from noodlesim.config import scene_preset
 
-    spec = importlib.util.spec_from_file_location(
-        "paper_table1", Path(__file__).resolve().parents[1] / "experiments" / "paper_table1.py"
-    )
-    t1 = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(t1)
+    t1 = experiment("paper_table1")
     (tmp_path / "meta").mkdir()
     for scene, want in (
         (scene_preset("0.2"), ["--scene", "0.2"]),
@@ -567,18 +555,12 @@ def test_paper_table1_benchmarks_every_policy_on_the_dataset_scene(tmp_path):
         t1.dataset_scene(tmp_path)
 
 
-def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_path, tiny_run):
+def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_path, tiny_run, experiment):
     """experiments/closed_loop_study.py on 12-strip piles, 1 target x 1 trial: paper, robust, portion and
     oracle share one pile file and one outcome store, the report has Table 1, the curse table and the
     goals, and a second run simulates nothing again."""
-    import importlib.util
-    from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location(
-        "closed_loop_study", Path(__file__).resolve().parents[1] / "experiments" / "closed_loop_study.py"
-    )
-    cls = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cls)
+    cls = experiment("closed_loop_study")
     ens = tmp_path / "ens"
     ens.mkdir()
     (ens / "ensemble.json").write_text(json.dumps({"kind": "ensemble", "members": [str(tiny_run)] * 2}))
@@ -603,15 +585,9 @@ def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_pat
         cls.main(["--out", str(tmp_path / "x"), "--paper-run", str(tiny_run), "--policies", "robust"])
 
 
-def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path):
-    import importlib.util
-    from pathlib import Path
+def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path, experiment):
 
-    spec = importlib.util.spec_from_file_location(
-        "closed_loop_study", Path(__file__).resolve().parents[1] / "experiments" / "closed_loop_study.py"
-    )
-    cls = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cls)
+    cls = experiment("closed_loop_study")
     dirs = {n: tmp_path / n for n in ("robust", "oracle")}
     rows = {  # robust: 4 piles, the oracle 3 of them; robust's SD on those 3 is 2x the oracle's
         "robust": [(20.0, k, m) for k, m in enumerate((18.0, 20.0, 22.0, 60.0))],

@@ -397,7 +397,7 @@ def test_a_failing_task_stops_with_a_clear_message_and_keeps_what_is_done(tmp_pa
     assert (tmp_path / "f" / "meta" / "info.json").is_file()
 
 
-def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_resume(ref, tmp_path):
+def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_resume(ref, tmp_path, experiment):
     """--actions covering with the reference dataset as the pilot: rows name their sampler, info.json
     holds the fit, validate and replay accept it, and a resume with another sampler or fit is refused."""
     from noodlesim.dataset.generate import fit_from_pilot
@@ -429,26 +429,17 @@ def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_
 
     _, cols, _ = read_scalars(out)
     uni = cols["action_sampler"] == "uniform"
-    fc = _dataset_report().forecast_covering(out, {k: v[uni] for k, v in cols.items()}, k=2)
+    fc = experiment("dataset_report").forecast_covering(out, {k: v[uni] for k, v in cols.items()}, k=2)
     assert fc["covering_samples_to_come"] == 2 and fc["uniform_rows_used"] == 2
     assert fc["mean_width_mm"] == pytest.approx(np.mean([r["width_mm"] for r in rows[2:]]))
-    assert _dataset_report().forecast_covering(out, cols, k=2) is None  # nothing left to forecast
+    assert experiment("dataset_report").forecast_covering(out, cols, k=2) is None  # nothing left to forecast
 
 
-def _dataset_report():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("dataset_report", REPO / "experiments" / "dataset_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, capsys):
+def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, capsys, experiment):
     """experiments/dataset_report.py on a dataset whose last shard is not written yet: missing shards are
     counted, not failed, the replays reproduce, and the covering goal is pending with no covering rows.
     A corrupt shard then fails it, naming the file."""
-    rep = _dataset_report()
+    rep = experiment("dataset_report")
     ds = tmp_path / "ds"
     shutil.copytree(ref, ds)
     (ds / "data" / "shard-000009.parquet").unlink()
@@ -476,8 +467,8 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     assert "shard-000002" in capsys.readouterr().out
 
 
-def test_dataset_report_goal_needs_covering_rows_and_compares_flags():
-    goal = _dataset_report().goal
+def test_dataset_report_goal_needs_covering_rows_and_compares_flags(experiment):
+    goal = experiment("dataset_report").goal
     uni = {"samples": 10, "flagged_per_100": 1.0, "share_10_80_g": 0.3, "share_60_80_g": 0.02}
     cov = {"samples": 10, "flagged_per_100": 1.0, "share_10_80_g": 0.55, "share_60_80_g": 0.09}
     assert goal({"uniform": uni}) == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}

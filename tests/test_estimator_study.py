@@ -1,9 +1,7 @@
 """experiments/estimator_study.py end to end on a tiny synthetic dataset: the choice is made on the
 validation piles, every model is reported on the test piles, and a rerun trains nothing again."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
@@ -13,16 +11,8 @@ torch.set_num_threads(1)
 from learn.synthetic import write_synthetic_dataset
 
 
-def _study():
-    path = Path(__file__).resolve().parents[1] / "experiments" / "estimator_study.py"
-    spec = importlib.util.spec_from_file_location("estimator_study", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, capsys):
-    study = _study()
+def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, capsys, experiment):
+    study = experiment("estimator_study")
     data = write_synthetic_dataset(tmp_path / "ds", piles=12, per_pile=8, seed=5, samples_per_shard=32)
     out = tmp_path / "study"
     argv = ["--data", str(data), "--out", str(out), "--variants", "paper,e2e-depth", "--members", "2"]
@@ -53,8 +43,10 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
     assert sorted(p.name for p in (out / "data" / "data").iterdir()) == view
 
 
-def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys):
+def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys, experiment):
     with pytest.raises(SystemExit):
-        _study().main(["--data", str(tmp_path), "--out", str(tmp_path / "o"), "--variants", "paper,bigger"])
+        experiment("estimator_study").main(
+            ["--data", str(tmp_path), "--out", str(tmp_path / "o"), "--variants", "paper,bigger"]
+        )
     err = capsys.readouterr().err
     assert "--variants" in err and "bigger" in err

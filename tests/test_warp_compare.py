@@ -1,7 +1,6 @@
 """experiments/warp_compare.py on device_check outputs made up from the committed fixture: the joins,
 the figures of the Warp page, and the errors for missing or contradictory inputs. No simulation."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -11,13 +10,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "warp-c-labels"
-
-
-def _compare():
-    spec = importlib.util.spec_from_file_location("warp_compare", ROOT / "experiments" / "warp_compare.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _write(path: Path, **payload) -> Path:
@@ -52,8 +44,8 @@ def _outputs(tmp_path, grasps, warp_dg=-2.0, moved_dg=(-1.0, -3.0)):
     return _write(tmp_path / "w.json", agreement_rows=warp), _write(tmp_path / "c.json", c_shift_rows=moved)
 
 
-def test_the_tables_take_c_own_spread_out_of_warp_bias(tmp_path, capsys):
-    cmp = _compare()
+def test_the_tables_take_c_own_spread_out_of_warp_bias(tmp_path, capsys, experiment):
+    cmp = experiment("warp_compare")
     f = warp_check.load_fixture(FIXTURE)
     heavy = cmp.select(f, "heavy")
     assert heavy and all(g.lifted_mass_g >= warp_check.HEAVY_G for g in heavy)
@@ -76,8 +68,8 @@ def test_the_tables_take_c_own_spread_out_of_warp_bias(tmp_path, capsys):
     assert "mean abs diff, C +0.1 mm vs C -0.1 mm | 2.00 g" in md and md in capsys.readouterr().out
 
 
-def test_deep_wide_selects_by_the_action_alone():
-    cmp = _compare()
+def test_deep_wide_selects_by_the_action_alone(experiment):
+    cmp = experiment("warp_compare")
     f = warp_check.load_fixture(FIXTURE)
     sel = cmp.select(f, "deep-wide")
     (w0, w1), (d0, d1) = warp_check.HEAVY_WIDTH_MM, warp_check.HEAVY_DEPTH_M
@@ -85,8 +77,8 @@ def test_deep_wide_selects_by_the_action_alone():
     assert any(g.lifted_mass_g < warp_check.HEAVY_G for g in sel)  # the label played no part
 
 
-def test_missing_or_contradictory_inputs_are_refused(tmp_path):
-    cmp = _compare()
+def test_missing_or_contradictory_inputs_are_refused(tmp_path, experiment):
+    cmp = experiment("warp_compare")
     f = warp_check.load_fixture(FIXTURE)
     heavy = cmp.select(f, "heavy")
     w, c = _outputs(tmp_path / "", heavy[1:])
