@@ -97,6 +97,9 @@ class PortionConfig:
     # STILL_MAX_S (0: the first window counts). Strips swinging under a steady grasp move 0.15 s windows
     # by about 0.5 g; a strip slipping out moves them by up to its mass (2.76 g).
     still_g: float = 1.0
+    # A shed opens until the scale has dropped by at most this much (g) before it closes back and reads
+    # again, so a large excess leaves in stages (0: one opening to the limit). Needs shed_regrip.
+    shed_stage_g: float = 0.0
     release_s: float = 0.2  # fingers open in place before the gripper goes home
     resettle_s: float = 0.5  # the pile settles this long before the next view
 
@@ -113,6 +116,7 @@ class PortionConfig:
         if not isinstance(self.shed_regrip, bool):
             raise ConfigError("portion.shed_regrip", f"must be true or false, got {self.shed_regrip!r}", "true/false")
         check_range("portion.still_g", self.still_g, 0.0, 100.0)
+        check_range("portion.shed_stage_g", self.shed_stage_g, 0.0, 10_000.0)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
 
@@ -299,7 +303,9 @@ def shed_to(
     width command (``config.shed_regrip``), the gripper holds still for :data:`SHED_SETTLE_S` and the
     scale is read again (:func:`still_reading` over ``measure_s``, the
     episode's measuring window): a reading still above the limit opens them again, from where they
-    hold. It stops at the gripper's home width or after ``config.shed_max_s``. Only the
+    hold. With ``config.shed_stage_g`` an opening also stops once the scale has dropped that much, so a
+    large excess leaves in several openings, each closed back and read still. It stops at the gripper's
+    home width or after ``config.shed_max_s``. Only the
     z-stage force is read, never a body's mass.
 
     Strips often let go in a cascade once the fingers pass the bundle's jam width: a strip that has
@@ -325,6 +331,8 @@ def shed_to(
     while True:
         recent: list[float] = []
         stop_g = min(limit_g, from_g - min_drop_g)
+        if config.shed_stage_g > 0 and math.isfinite(from_g):  # shed a large excess in stages
+            stop_g = min(from_g - min_drop_g, max(limit_g, from_g - config.shed_stage_g))
         while steps() < budget and width < GRIPPER_HOME_WIDTH_MM:
             width = min(GRIPPER_HOME_WIDTH_MM, width + config.shed_speed_mm_s * dt)
             data.ctrl[w_act] = width

@@ -4,7 +4,7 @@ import json
 
 from noodlesim.action import ActionSpace
 from noodlesim.config import BinConfig, ConfigError
-from noodlesim.dataset.actions import CoveringFit, fit_covering, sample_covering, sample_uniform
+from noodlesim.dataset.actions import CoveringFit, covering_action, fit_covering, sample_covering, sample_uniform
 from noodlesim.dataset.config import GenerationConfig
 
 import numpy as np
@@ -57,6 +57,19 @@ def test_covering_covers_the_label_range_on_a_synthetic_surface():
         labels[name] = (in_10_80, in_60_80)
     assert labels["covering"][0] >= 0.5 and labels["covering"][1] >= 0.1, labels
     assert labels["covering"][1] > 2 * labels["uniform"][1], labels  # the point of it
+
+
+def test_a_covering_action_for_a_given_target_has_that_fitted_mean():
+    fit = fit_covering(*_pilot(), SPACE)
+    for target in (5.0, 30.0, 70.0):
+        rng = np.random.default_rng(int(target))
+        a = covering_action(SPACE, BIN, fit, target, rng)
+        a.validate(SPACE, BIN)
+        assert float(fit.mean_lift_g_at(a.width_mm, a.depth_m)) == pytest.approx(target, abs=0.5)
+        assert covering_action(SPACE, BIN, fit, target, np.random.default_rng(int(target))) == a
+    # beyond every width's reach: the deepest grasp at the widest reach found
+    huge = covering_action(SPACE, BIN, fit, 1e6, np.random.default_rng(0))
+    assert huge.depth_m == SPACE.depth_max_m
 
 
 def test_the_fit_round_trips_through_json_and_the_generation_config():

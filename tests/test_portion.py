@@ -7,7 +7,7 @@ import shutil
 
 from noodlesim import snapshot
 from noodlesim.action import Action
-from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.config import ConfigError, PileConfig, SceneConfig
 from noodlesim.episode import run as episode_run
 from noodlesim.pile import make_pile
 from noodlesim.policy import Decision
@@ -146,6 +146,44 @@ def test_a_shed_closes_the_fingers_back_and_reads_a_still_scale(pile20):
         res = shed_to(ep.scene, data, limit, mass_kg, cfg, ep.config.measure_time_s)
     assert float(data.ctrl[w_act]) == res.width_mm > grip
     ep.close()
+
+
+def test_a_staged_shed_closes_and_reads_between_openings(pile20, monkeypatch):
+    from noodlesim import portion
+    from noodlesim.episode import Episode, EpisodeConfig, FinalState
+    from noodlesim.episode.run import grasp_solver_options
+
+    snap, grasp = pile20
+    readings: list[float] = []
+
+    def counted(*args, **kwargs):
+        readings.append(still(*args, **kwargs))
+        return readings[-1]
+
+    still = portion.still_reading
+    monkeypatch.setattr(portion, "still_reading", counted)
+
+    def shed(cfg):  # the fixture's grasp held above the pile, shed three strips down
+        ep = Episode(snap, EpisodeConfig())
+        rec = FinalState()
+        reading = float(ep.run(grasp, keep_images=False, recorder=rec).load_mass_g)
+        assert rec.data is not None
+        readings.clear()
+        limit = reading - 3 * 2.76
+        with grasp_solver_options(ep.scene.model, ep.config):
+            res = portion.shed_to(
+                ep.scene, rec.data, limit, ep.gripper_mass_kg, cfg, ep.config.measure_time_s, reading, 1.38
+            )
+        ep.close()
+        return reading, limit, res, list(readings)
+
+    reading, limit, one, _ = shed(PortionConfig(shed_max_s=8.0))
+    _, _, staged, steps = shed(PortionConfig(shed_max_s=8.0, shed_stage_g=4.0))  # about 1.5 strips a stage
+    assert one.reading_g <= limit and staged.reading_g <= limit, (reading, one, staged, steps)
+    # the first opening stopped once a strip or more had left, above the limit; a later one reached it
+    assert len(steps) >= 2 and limit < steps[0] < reading - 2.76, (reading, limit, steps)
+    with pytest.raises(ConfigError, match="portion.shed_stage_g"):
+        PortionConfig(shed_stage_g=-1.0)
 
 
 def test_the_scale_is_read_at_the_transfer_height(pile20):

@@ -196,7 +196,16 @@ def sample_covering(space: ActionSpace, bin_: BinConfig, seed: int, fit: Coverin
     reach it, then the depth where the fitted mean lift equals it; x and y uniform."""
     rng = np.random.default_rng(seed)
     lo, hi = fit.target_range_g
-    target = float(rng.uniform(lo, hi))
+    return covering_action(space, bin_, fit, float(rng.uniform(lo, hi)), rng)
+
+
+def covering_action(
+    space: ActionSpace, bin_: BinConfig, fit: CoveringFit, target_g: float, rng: np.random.Generator
+) -> Action:
+    """An action whose fitted mean lift is ``target_g`` (g): a width drawn uniformly among those that can
+    reach it (at most 64 draws), the first depth where the fit's mean reaches it, x and y uniform; above
+    every width's reach, the grasp that lifts the most. ``rng`` is advanced."""
+    target = float(target_g)
     depths = np.linspace(space.depth_min_m, space.depth_max_m, 256)
     best: tuple[float, float] | None = None
     for _ in range(_WIDTH_TRIES):

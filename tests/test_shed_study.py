@@ -1,0 +1,66 @@
+"""experiments/shed_study.py's parts that need no simulation: variants are checked field by field, and
+the figures count flagged trials without scoring them."""
+
+import json
+import math
+
+from noodlesim.config import ConfigError
+
+import pytest
+
+
+def test_a_variant_names_portion_fields_and_is_range_checked(experiment):
+    study = experiment("shed_study")
+    assert study.parse_variant("shed_aim=0.25,shed_regrip=false") == {"shed_aim": 0.25, "shed_regrip": False}
+    with pytest.raises(ConfigError, match="FIELD one of"):
+        study.parse_variant("target_g=30")  # the study sets the target itself
+    with pytest.raises(ConfigError, match="must be a number"):
+        study.parse_variant("shed_aim=half")
+    with pytest.raises(ConfigError, match="portion.shed_aim"):
+        study.parse_variant("shed_aim=1.5")  # PortionConfig's own range
+    assert study.variant_dir("shed_aim=0.5,still_g=0") == "shed_aim-0.5_still_g-0"
+
+
+def _row(target, tray, scale, shed=True, flagged=False):
+    return {
+        "target_g": target,
+        "tray_g": tray,
+        "scale_g": scale,
+        "shed": shed,
+        "shed_s": 1.0 if shed else 0.0,
+        "flagged": flagged,
+    }
+
+
+def test_the_summary_scores_shed_trials_and_counts_flagged_ones(experiment):
+    study = experiment("shed_study")
+    rows = [
+        _row(40, 41, 40.5),
+        _row(40, 43, 41),
+        _row(40, 36, 37),
+        _row(40, 30, 30, shed=False),
+        _row(40, 0, 0, flagged=True),
+    ]
+    s = study.summary_rows(rows, 2.0)
+    assert (s["trials"], s["flagged"], s["shed"]) == (5, 1, 3)
+    assert (
+        s["within_tol"] == pytest.approx(1 / 3)
+        and s["over"] == pytest.approx(1 / 3)
+        and s["under"] == pytest.approx(1 / 3)
+    )
+    assert s["bias_g"] == pytest.approx((1 + 3 - 4) / 3)
+    assert s["gap_worst_g"] == pytest.approx(2.0) and s["all_within_tol"] == pytest.approx(1 / 4)
+    empty = study.summary_rows([_row(40, 0, 0, flagged=True)], 2.0)
+    assert empty["shed"] == 0 and math.isnan(empty["within_tol"]) and math.isnan(empty["bias_g"])
+
+
+def test_a_study_is_extended_by_variants_and_piles_and_refuses_other_targets(tmp_path, experiment, capsys):
+    study = experiment("shed_study")
+    base = ["--pilot", str(tmp_path / "pilot"), "--out", str(tmp_path / "s"), "--report-only", "--targets", "20,40"]
+    assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
+    assert study.main(base + ["--variant", "shed_aim=1.0", "--piles", "6"]) == 0
+    stored = json.loads((tmp_path / "s" / "study.json").read_text())
+    assert set(stored["variants"]) == {"shed_aim=0.5", "shed_aim=1.0"} and stored["piles"] == 6
+    with pytest.raises(SystemExit):  # the grasps are seeded by target index: other targets are another study
+        study.main(base[:-1] + ["20,60"])
+    assert "holds another study" in capsys.readouterr().err
