@@ -97,8 +97,9 @@ class PortionConfig:
     # STILL_MAX_S (0: the first window counts). Strips swinging under a steady grasp move 0.15 s windows
     # by about 0.5 g; a strip slipping out moves them by up to its mass (2.76 g).
     still_g: float = 1.0
-    # A shed opens until the scale has dropped by at most this much (g) before it closes back and reads
-    # again, so a large excess leaves in stages (0: one opening to the limit). Needs shed_regrip.
+    # Each opening of a shed also stops once the scale has dropped this much (g); the fingers close back
+    # and the scale is read still before the next, so a large excess leaves in stages (0: one opening to
+    # the limit). Needs shed_regrip.
     shed_stage_g: float = 0.0
     release_s: float = 0.2  # fingers open in place before the gripper goes home
     resettle_s: float = 0.5  # the pile settles this long before the next view
