@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from noodlesim import io
 from noodlesim import snapshot as snapshot_mod
@@ -120,6 +120,12 @@ class PortionConfig:
         check_range("portion.shed_stage_g", self.shed_stage_g, 0.0, 10_000.0)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
+
+    def for_target(self, target_g: float) -> PortionConfig:
+        """This config toward ``target_g`` (at least 0.1 g), its tolerance at most the target: the portion
+        of an environment's reset."""
+        target = max(float(target_g), 0.1)
+        return replace(self, target_g=target, tolerance_g=min(self.tolerance_g, target))
 
     @property
     def sheds(self) -> bool:
@@ -302,12 +308,11 @@ def shed_to(
     :data:`SHED_WINDOW_S`. Once it reads ``limit_g`` or less, and at least ``min_drop_g`` less than
     ``from_g`` (the reading before, then each still reading), they stop, close back to the grasp's
     width command (``config.shed_regrip``), the gripper holds still for :data:`SHED_SETTLE_S` and the
-    scale is read again (:func:`still_reading` over ``measure_s``, the
-    episode's measuring window): a reading still above the limit opens them again, from where they
-    hold. With ``config.shed_stage_g`` an opening also stops once the scale has dropped that much, so a
-    large excess leaves in several openings, each closed back and read still. It stops at the gripper's
-    home width or after ``config.shed_max_s``. Only the
-    z-stage force is read, never a body's mass.
+    scale is read again (:func:`still_reading` over ``measure_s``, the episode's measuring window): a
+    reading still above the limit opens them again, from where they hold. With ``config.shed_stage_g``
+    an opening also stops once the scale has dropped that much, so a large excess leaves in several
+    openings, each closed back and read still. It stops at the gripper's home width or after
+    ``config.shed_max_s``. Only the z-stage force is read, never a body's mass.
 
     Strips often let go in a cascade once the fingers pass the bundle's jam width: a strip that has
     begun to slip keeps falling when the fingers stop, and without the regrip the loosened bundle goes

@@ -25,7 +25,6 @@ tolerance or above it, and with discount 1 (a truncation) at the grasp budget::
 from __future__ import annotations
 
 import collections
-import dataclasses
 
 import noodlesim  # noqa: F401  (selects headless EGL before dm_control imports mujoco)
 from noodlesim.action import Action
@@ -248,9 +247,9 @@ class PickPortion(PickTargetWeight):
 
     def initialize_episode(self, physics: PortionPhysics) -> None:  # type: ignore[override]
         self.target_g = max(float(self.random.uniform(*self.target_range_g)), 0.1)
-        d = self.portion_defaults
-        cfg = dataclasses.replace(d, target_g=self.target_g, tolerance_g=min(d.tolerance_g, self.target_g))
-        physics.start_portion(int(self.random.randint(self.pile_seeds)), cfg)
+        physics.start_portion(
+            int(self.random.randint(self.pile_seeds)), self.portion_defaults.for_target(self.target_g)
+        )
 
     def observation_spec(self, physics: PilePhysics) -> collections.OrderedDict:
         spec = super().observation_spec(physics)

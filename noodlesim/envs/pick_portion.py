@@ -73,10 +73,7 @@ class PickPortionEnv(PickTargetWeightEnv):
             self.portion = None
         _, info = super().reset(seed=seed, options=options)
         assert self._episode is not None
-        target = max(self.target_g, 0.1)
-        cfg = dataclasses.replace(
-            self.portion_defaults, target_g=target, tolerance_g=min(self.portion_defaults.tolerance_g, target)
-        )
+        cfg = self.portion_defaults.for_target(self.target_g)
         self.portion = Portion(self._episode.snapshot, cfg, self.episode_config, scene=self._piles.scene)
         self._frame = self._episode.frame
         return self._obs(), info
