@@ -126,6 +126,11 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--c-workers", type=int, default=None, help="processes for the heavy study's C runs (default: all cores)"
     )
+    ap.add_argument(
+        "--no-graph",
+        action="store_true",
+        help="step the throughput batches from Python (mjw.step) instead of replaying a captured Warp graph",
+    )
     ap.add_argument("--max-s", type=float, default=420.0, help="start no new batch after this many seconds")
     ap.add_argument("--out", type=Path, default=None, help="directory for device_check.json")
     args = ap.parse_args(argv)
@@ -146,7 +151,7 @@ def main(argv=None) -> int:
     report["warmup_s"] = None
     if not args.dry_run and not args.no_throughput:
         t = time.perf_counter()
-        warm = warp_check.throughput(fixture, worlds=1, device=device)
+        warm = warp_check.throughput(fixture, worlds=1, device=device, graph=not args.no_graph)
         report["warmup_s"] = time.perf_counter() - t
         print(f"warm-up (compile + 1 world): {report['warmup_s']:.1f} s on {warm['device']}", flush=True)
 
@@ -197,7 +202,7 @@ def main(argv=None) -> int:
             report["skipped_worlds"].append(n)
             print(f"  {n} worlds: skipped (past --max-s {args.max_s:.0f} s)", flush=True)
             continue
-        r = warp_check.throughput(fixture, worlds=n, device=device)
+        r = warp_check.throughput(fixture, worlds=n, device=device, graph=not args.no_graph)
         r["ratio_vs_c_core"] = r["samples_per_s"] / c_rate
         report["throughput"].append(r)
         mem = r["memory"]
@@ -208,7 +213,8 @@ def main(argv=None) -> int:
         )
         print(
             f"  {n:5d} worlds: {r['run_s']:7.1f} s -> {r['samples_per_s']:8.2f} samples/s "
-            f"({r['ratio_vs_c_core']:.1f}x one C core), {r['flagged']} flagged{mem_txt}",
+            f"({r['ratio_vs_c_core']:.1f}x one C core), {'graph' if r['graph'] else 'no graph'}, "
+            f"{r['flagged']} flagged{mem_txt}",
             flush=True,
         )
     heavy_per_pile = args.heavy_study if args.heavy_study is not None else (0 if args.dry_run else 25)

@@ -291,22 +291,25 @@ def device_memory(device: str) -> dict:
     return out
 
 
-def throughput(fixture: Fixture, worlds: int, device: str | None = None, pile: int | None = None) -> dict:
+def throughput(
+    fixture: Fixture, worlds: int, device: str | None = None, pile: int | None = None, graph: bool = True
+) -> dict:
     """One batch of ``worlds`` worlds on one pile (its stored grasps repeated to fill the batch):
     samples/s over the batch's wall time (plans, ``put_data``, stepping and labels), the flagged worlds,
-    and the device's memory after it. The first batch of a process also compiles Warp's kernels: run a
-    warm-up first (``throughput(..., worlds=1)``) when the figure is to be reported."""
+    and the device's memory after it; ``graph``: the step replayed as a Warp graph (``WarpEpisodes``),
+    and whether it was. The first batch of a process also compiles Warp's kernels: run a warm-up first
+    (``throughput(..., worlds=1)``) when the figure is to be reported."""
     from noodlesim.warp_episodes import WarpEpisodes
 
     p = pile if pile is not None else sorted(fixture.piles)[0]
     grasps = fixture.of_pile(p)
     actions = [grasps[i % len(grasps)].action for i in range(worlds)]
     t = time.perf_counter()
-    with WarpEpisodes(fixture.piles[p], device=device) as batch:
+    with WarpEpisodes(fixture.piles[p], device=device, graph=graph) as batch:
         t_run = time.perf_counter()
         results = batch.run(actions)
         run_s = time.perf_counter() - t_run
-        dev = batch.device
+        dev, graph_used = batch.device, batch.graph
     total_s = time.perf_counter() - t
     return {
         "worlds": worlds,
@@ -315,6 +318,7 @@ def throughput(fixture: Fixture, worlds: int, device: str | None = None, pile: i
         "run_s": run_s,
         "setup_s": total_s - run_s,
         "samples_per_s": worlds / run_s,
+        "graph": graph_used,
         "flagged": int(sum(r.flagged for r in results)),
         "memory": device_memory(dev),
     }

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+import warnings
 
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.action import Action
@@ -63,7 +64,13 @@ class WarpEpisodes:
     ``contacts_per_world`` and ``constraints_per_world`` size Warp's fixed buffers (the default pile has
     ~2,600 contacts at rest and up to ~5,700 during a grasp, 10-24k constraint rows); a world that
     overflows them is flagged, never silently truncated. ``flex_dedup_m``: the distance (m) within
-    which MuJoCo Warp merges one flex pair's contact candidates (0: none merged, as C MuJoCo)."""
+    which MuJoCo Warp merges one flex pair's contact candidates (0: none merged, as C MuJoCo).
+
+    ``graph``: capture one ``mjw.step`` of the batch as a Warp graph and replay it every step (the same
+    kernels on the same arrays in the same order, so the same numbers: tested against plain stepping).
+    A step launches ~1,400 kernels; replaying them from the graph skips Python's per-launch cost, which
+    is half of a step on Warp's CPU device (``experiments/bench_warp_graph.py``) and more of one on a
+    GPU. ``False`` steps through ``mjw.step`` from Python."""
 
     def __init__(
         self,
@@ -74,8 +81,10 @@ class WarpEpisodes:
         constraints_per_world: int = 32_000,
         nnz_per_constraint: int = 48,
         flex_dedup_m: float = 0.0,
+        graph: bool = True,
     ):
         self.wp, self.mjw = import_warp()
+        self.graph = bool(graph)
         self.config = config or EpisodeConfig()
         if self.config.fidelity != "full":
             raise ValueError(
@@ -139,17 +148,7 @@ class WarpEpisodes:
                 starts.append(d)
         assert act is not None  # set for each of the n > 0 plans
         t_put = time.perf_counter()
-        dw = mjw.put_data(
-            m,
-            starts[0],
-            nworld=n,
-            nconmax=self.contacts_per_world,
-            njmax=self.constraints_per_world,
-            njmax_nnz=self.constraints_per_world * self.nnz_per_constraint,
-        )
-        for name in ("qpos", "qvel", "ctrl", "qacc_warmstart"):
-            getattr(dw, name).assign(np.stack([getattr(d, name) for d in starts]))
-        wp.synchronize()
+        dw = self.put_batch(starts)
         put_s = time.perf_counter() - t_put
 
         steps = np.array([p.steps for p in plans])
@@ -165,10 +164,11 @@ class WarpEpisodes:
 
         t_sim = time.perf_counter()
         with flex_dedup(mjw, self.flex_dedup_m):
+            step = self.stepper(dw)
             for k in range(horizon):
                 ctrl[:, iz], ctrl[:, iw] = ctrl_z[k], ctrl_w[k]
-                dw.ctrl.assign(ctrl)
-                mjw.step(self.model, dw)
+                dw.ctrl.assign(ctrl)  # into the same buffer the graph reads
+                step()
                 if probe is not None:
                     probe(k, dw)
                 if measure[k].any():
@@ -219,6 +219,42 @@ class WarpEpisodes:
             r.wall_time_s = per_sample
             results.append(r)
         return results
+
+    def put_batch(self, starts: list[mujoco.MjData]):
+        """Warp's batched data of one world per C state in ``starts`` (their qpos, qvel, ctrl and
+        warm start; everything else as ``starts[0]``), with this batch's buffer sizes."""
+        dw = self.mjw.put_data(
+            self.episode.scene.model,
+            starts[0],
+            nworld=len(starts),
+            nconmax=self.contacts_per_world,
+            njmax=self.constraints_per_world,
+            njmax_nnz=self.constraints_per_world * self.nnz_per_constraint,
+        )
+        for name in ("qpos", "qvel", "ctrl", "qacc_warmstart"):
+            getattr(dw, name).assign(np.stack([getattr(d, name) for d in starts]))
+        self.wp.synchronize()
+        return dw
+
+    def stepper(self, dw):
+        """A function that advances Warp's batched data ``dw`` by one step: the replay of a graph
+        captured on ``dw`` (``graph=True``; capturing runs nothing, so ``dw`` is unchanged by this
+        call), or ``mjw.step``. Call it where the flex merge distance is set (:func:`flex_dedup`): a
+        graph keeps the value it was captured with."""
+        wp, mjw, model = self.wp, self.mjw, self.model
+        if not self.graph:
+            return lambda: mjw.step(model, dw)
+        try:
+            with wp.ScopedCapture() as capture:
+                mjw.step(model, dw)
+        except Exception as e:  # pragma: no cover - a device or driver without graph support
+            warnings.warn(
+                f"WarpEpisodes: graph capture failed on {self.device} ({e}); stepping without graphs", stacklevel=3
+            )
+            self.graph = False
+            return lambda: mjw.step(model, dw)
+        graph = capture.graph
+        return lambda: wp.capture_launch(graph)
 
 
 def flex_dedup_module(mjw):

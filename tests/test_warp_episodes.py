@@ -5,7 +5,7 @@ The first Warp call compiles its kernels (~1-2 min on a fresh machine, cached in
 from noodlesim import snapshot
 from noodlesim.action import Action
 from noodlesim.config import PileConfig, SceneConfig
-from noodlesim.episode import Episode, EpisodeConfig
+from noodlesim.episode import Episode, EpisodeConfig, grasp_solver_options
 from noodlesim.pile import make_pile
 from noodlesim.warp_episodes import warp_available
 
@@ -34,20 +34,28 @@ def batch(pile20):
         yield b
 
 
+GRASP = Action(0.0, 0.0, 80.0, 0.03)
+BATCH = [GRASP, Action(0.02, 0.01, 50.0, 0.01), GRASP]
+
+
+@pytest.fixture(scope="module")
+def batch_results(batch):
+    """The results of one batch of BATCH (the Warp tests' main cost: a world takes about 30 s here)."""
+    return batch.run(BATCH)
+
+
 def _labels(r):
     return r.lifted_mass_g, r.load_mass_g, r.n_clear, r.n_dangling, r.final_width_mm
 
 
-def test_a_batch_runs_every_action_in_its_own_world(batch):
+def test_a_batch_runs_every_action_in_its_own_world(batch, batch_results):
     """One result per action, in order; a repeated batch gives identical labels (Warp's CPU device is
     deterministic); the same grasp in two worlds of one batch, beside a different grasp (another
     number of steps), gives the same outcome within a strip. Not bit for bit: Warp keeps all worlds'
     contacts in one shared array, so a world's contact order, and with it the solver's rounding,
     depends on its neighbours (measured: same mass, load 11.35 vs 10.45 g). The load label agrees with
     the body mass as in C MuJoCo."""
-    grasp = Action(0.0, 0.0, 80.0, 0.03)
-    actions = [grasp, Action(0.02, 0.01, 50.0, 0.01), grasp]
-    results = batch.run(actions)
+    actions, results = BATCH, batch_results
     assert [r.action.x_m for r in results] == [0.0, 0.02, 0.0]
     assert results[0].sim_time_s != results[1].sim_time_s  # the worlds' grasps differ in length
     assert [_labels(r) for r in batch.run(actions)] == [_labels(r) for r in results]
@@ -73,11 +81,12 @@ def test_empty_spot_lifts_nothing_by_both_measures(sparse_pile_empty_spot):
     assert abs(r.load_mass_g) < 0.05
 
 
-def test_warp_runs_the_grasp_the_c_episode_runs(batch, pile20):
+def test_warp_runs_the_grasp_the_c_episode_runs(batch, batch_results, pile20):
     """Same plan (heights and servo targets at every step) and the same simulated time as C MuJoCo;
     the label within a strip or two of C's (a different simulator on chaotic labels: see
-    experiments/bench_warp.py for the statistics on the dataset's own grasps)."""
-    action = Action(0.0, 0.0, 80.0, 0.03)
+    experiments/bench_warp.py for the statistics on the dataset's own grasps). Warp's run is the
+    grasp's first world in the shared batch."""
+    action = GRASP
     with Episode(pile20[0]) as ep:
         c = ep.run(action, keep_images=False)
         plan_c = ep.plan(action, keep_images=False)
@@ -86,7 +95,8 @@ def test_warp_runs_the_grasp_the_c_episode_runs(batch, pile20):
     assert np.array_equal(plan_w.ctrl_z_m, plan_c.ctrl_z_m) and np.array_equal(
         plan_w.ctrl_width_mm, plan_c.ctrl_width_mm
     )
-    (w,) = batch.run([action])
+    w = batch_results[0]
+    assert w.action == action
     assert w.sim_time_s == pytest.approx(c.sim_time_s, abs=1e-4)  # Warp accumulates time in float32
     assert abs(w.n_clear - c.n_clear) <= 2, (w.n_clear, c.n_clear)
 
@@ -129,3 +139,38 @@ def test_the_flex_contact_merge_distance_is_checked_and_restored(pile20, monkeyp
     monkeypatch.setattr(mujoco_warp, "__version__", "9.9.9")
     with pytest.raises(WarpUnavailable, match="9.9.9"):
         WarpEpisodes(pile20[0], device="cpu")
+
+
+def test_a_graph_replay_steps_as_mjw_step_does(batch, pile20):
+    """WarpEpisodes replays one captured step (graph=True, the default): 12 steps of a two-world batch
+    mid-grasp, by the graph and by mjw.step from Python, end in the same state bit for bit."""
+    from noodlesim.warp_episodes import flex_dedup
+
+    import mujoco
+
+    ep, m = batch.episode, batch.episode.scene.model
+    plans = [ep.plan(a, keep_images=False) for a in BATCH[:2]]
+    starts = []
+    with grasp_solver_options(m, batch.config):
+        for plan in plans:
+            d = mujoco.MjData(m)
+            mujoco.mj_copyData(d, m, ep.start_data)
+            ep.start_state(ep.scene, d, plan)
+            starts.append(d)
+    states = []
+    for graph in (True, False):
+        batch.graph = graph
+        try:
+            dw = batch.put_batch(starts)
+            with flex_dedup(batch.mjw, batch.flex_dedup_m):
+                step = batch.stepper(dw)
+                for _ in range(12):
+                    step()
+            batch.wp.synchronize()
+            states.append({k: getattr(dw, k).numpy().copy() for k in ("qpos", "qvel", "nefc", "solver_niter")})
+        finally:
+            batch.graph = True
+    graph, plain = states
+    assert plain["nefc"].min() > 0  # the pile's contacts: a constraint solve every step
+    for k in graph:
+        assert np.array_equal(graph[k], plain[k]), k
