@@ -18,7 +18,7 @@ rm -rf .device && mkdir -p .device/wheels
 PLATFORMS=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
   --platform manylinux2014_x86_64 --platform manylinux_2_34_x86_64 --platform any)
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLATFORMS[@]}" \
-  -d .device/wheels mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-warp==4.0.0 warp-lang==1.20.1 \
+  -d .device/wheels mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-warp==4.1.0 warp-lang==1.20.1 \
   glfw==2.11.1 pyopengl==4.0.0 gymnasium==1.4.0 farama-notifications==0.0.6 trimesh==5.2.4 2>&1 | grep -v "^WARNING: Location" || true
 tar -C .device -cf .device/wheels.tar wheels
 (cd .device/wheels && sha256sum ./*.whl) > .device/wheels.sha256

@@ -175,7 +175,7 @@ def main(argv=None) -> None:
         "--flex-dedup-m",
         type=float,
         default=0.0,
-        help="MuJoCo Warp's flex-contact merge distance (m): 0 as C (WarpEpisodes' default), 0.001 Warp 4.0.0's own",
+        help="MuJoCo Warp's flex-contact merge distance (m): 0 as C (WarpEpisodes' default), 0.001 Warp's own (4.0.0, 4.1.0)",
     )
     ap.add_argument(
         "--static",

@@ -355,7 +355,7 @@ def rest_contacts(
     """The contacts of a pile at rest (its restored state, one forward pass with the episode's
     options) in C MuJoCo and in MuJoCo Warp, compared pair by pair: the minimal reproduction of the
     heavy-grasp bias of issue 18. ``flex_dedup_m`` is MuJoCo Warp's flex-contact merge distance (0:
-    :class:`noodlesim.warp_episodes.WarpEpisodes`' default; 0.001: MuJoCo Warp 4.0.0's own).
+    :class:`noodlesim.warp_episodes.WarpEpisodes`' default; 0.001: MuJoCo Warp's own, 4.0.0 and 4.1.0).
 
     Returns counts (``c``, ``warp``), the element pairs in contact in only one of them, the contacts
     of element pairs C has more of, and ``max_pos_mismatch_m``: the largest distance from a Warp

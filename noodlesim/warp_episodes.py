@@ -20,7 +20,7 @@ is flagged when its contact or constraint buffers overflowed (``warp_overflow`` 
 reaching the solver's iteration limit is not flagged, as in C MuJoCo),
 when its state is not finite, or by the same plausibility checks as the C episodes.
 
-Flex contacts as C makes them: MuJoCo Warp 4.0.0 merges the candidate contacts of one flex pair that
+Flex contacts as C makes them: MuJoCo Warp 4.0.0 (and 4.1.0) merges the candidate contacts of one flex pair that
 lie within 1 mm of each other (``collision_flex._FLEX_CONTACT_DEDUP_TOLERANCE``, keeping the deepest),
 which C MuJoCo does not do. On a resting scene-0.3 pile that drops 22% of the contacts (2,019 of C's
 2,583: every one Warp keeps is one of C's to 1e-8 m), mostly strip-strip, and grasps lift ~10% less
@@ -41,8 +41,9 @@ from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, grasp_solve
 import mujoco
 import numpy as np
 
-# The MuJoCo Warp release whose private flex-contact deduplication constant WarpEpisodes overrides.
-FLEX_DEDUP_VERSIONS = ("4.0.0",)
+# The MuJoCo Warp releases whose private flex-contact deduplication constant WarpEpisodes overrides
+# (each checked against C: tests/test_warp_check.py::test_warp_makes_the_resting_contacts_c_makes).
+FLEX_DEDUP_VERSIONS = ("4.0.0", "4.1.0")
 
 
 class WarpUnavailable(RuntimeError):
@@ -69,7 +70,7 @@ class WarpEpisodes:
     ``graph``: capture one ``mjw.step`` of the batch as a Warp graph and replay it every step (the same
     kernels on the same arrays in the same order, so the same numbers: tested against plain stepping).
     A step launches ~1,400 kernels; replaying them from the graph skips Python's per-launch cost, which
-    is half of a step on Warp's CPU device (``experiments/bench_warp_graph.py``) and more of one on a
+    is a third to a half of a step on Warp's CPU device (``experiments/bench_warp_graph.py``) and more of one on a
     GPU. ``False`` steps through ``mjw.step`` from Python."""
 
     def __init__(

@@ -83,7 +83,7 @@ def test_warp_labels_of_the_fixture_light_grasps_are_within_one_strip_of_c():
 
 @pytest.mark.skipif(not warp_available(), reason="optional extra .[warp] not installed")
 def test_warp_makes_the_resting_contacts_c_makes():
-    """The heavy-grasp bias of issue 18 at its root: MuJoCo Warp 4.0.0 merges one flex pair's contact
+    """The heavy-grasp bias of issue 18 at its root: MuJoCo Warp (4.0.0, 4.1.0) merges one flex pair's contact
     candidates within 1 mm of each other, C MuJoCo keeps them all. With WarpEpisodes' setting (no
     merging) a resting 150-strip pile has C's contacts, point for point (float32: < 0.01 mm); with
     Warp's own 1 mm it loses more than 15% of them, all strip-strip or strip-bin ones C has."""
