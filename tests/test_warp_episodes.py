@@ -40,7 +40,7 @@ BATCH = [GRASP, Action(0.02, 0.01, 50.0, 0.01), GRASP]
 
 @pytest.fixture(scope="module")
 def batch_results(batch):
-    """The results of one batch of BATCH (the Warp tests' main cost: a world takes about 30 s here)."""
+    """The results of one batch of BATCH (the Warp tests' main cost: 20-30 s a world on this CPU)."""
     return batch.run(BATCH)
 
 
