@@ -248,7 +248,7 @@ class WarpEpisodes:
         try:
             with wp.ScopedCapture() as capture:
                 mjw.step(model, dw)
-        except Exception as e:  # pragma: no cover - a device or driver without graph support
+        except Exception as e:  # a device or driver without graph support
             warnings.warn(
                 f"WarpEpisodes: graph capture failed on {self.device} ({e}); stepping without graphs", stacklevel=3
             )

@@ -174,3 +174,30 @@ def test_a_graph_replay_steps_as_mjw_step_does(batch, pile20):
     assert plain["nefc"].min() > 0  # the pile's contacts: a constraint solve every step
     for k in graph:
         assert np.array_equal(graph[k], plain[k]), k
+
+
+def test_a_failed_graph_capture_warns_and_steps_from_python(batch, monkeypatch):
+    """Where Warp cannot capture a graph (a device or driver without support), the batch says so and
+    steps through mjw.step instead of failing; ``graph`` then reads False (device_check reports it)."""
+
+    class NoCapture:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            raise RuntimeError("graph capture is not supported here")
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(batch.wp, "ScopedCapture", NoCapture)
+    stepped = []
+    monkeypatch.setattr(batch.mjw, "step", lambda m, d: stepped.append(d))
+    try:
+        with pytest.warns(UserWarning, match="graph capture failed.*not supported here"):
+            step = batch.stepper("dw")
+        assert batch.graph is False
+        step()
+        assert stepped == ["dw"]
+    finally:
+        batch.graph = True
