@@ -25,7 +25,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import noodlesim  # noqa: E402,F401
 from noodlesim import warp_check  # noqa: E402
-from noodlesim.episode import grasp_solver_options  # noqa: E402
 from noodlesim.warp_episodes import WarpEpisodes, flex_dedup  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -36,16 +35,7 @@ STATE = ("qpos", "qvel", "nefc", "solver_niter")
 
 
 def _starts(batch: WarpEpisodes, actions) -> list[mujoco.MjData]:
-    ep, m = batch.episode, batch.episode.scene.model
-    out = []
-    with grasp_solver_options(m, batch.config):
-        for a in actions:
-            plan = ep.plan(a, keep_images=False)
-            d = mujoco.MjData(m)
-            mujoco.mj_copyData(d, m, ep.start_data)
-            ep.start_state(ep.scene, d, plan)
-            out.append(d)
-    return out
+    return batch.start_states([batch.episode.plan(a, keep_images=False) for a in actions])[0]
 
 
 def time_steps(batch: WarpEpisodes, starts, steps: int, graph: bool) -> tuple[float, dict]:

@@ -140,14 +140,7 @@ class WarpEpisodes:
         n = len(plans)
         if n == 0:
             return []
-        starts, act = [], None
-        with grasp_solver_options(m, self.config):  # start states as Episode.run makes them
-            for plan in plans:
-                d = mujoco.MjData(m)
-                mujoco.mj_copyData(d, m, ep.start_data)
-                act = ep.start_state(scene, d, plan)
-                starts.append(d)
-        assert act is not None  # set for each of the n > 0 plans
+        starts, act = self.start_states(plans)
         t_put = time.perf_counter()
         dw = self.put_batch(starts)
         put_s = time.perf_counter() - t_put
@@ -220,6 +213,21 @@ class WarpEpisodes:
             r.wall_time_s = per_sample
             results.append(r)
         return results
+
+    def start_states(self, plans) -> tuple[list[mujoco.MjData], dict[str, int]]:
+        """The C state each of ``plans`` (one or more) starts from, as ``Episode.run`` makes it (the
+        grasp's solver options set), and the actuator indices of the gripper."""
+        ep = self.episode
+        m = ep.scene.model
+        starts, act = [], None
+        with grasp_solver_options(m, self.config):
+            for plan in plans:
+                d = mujoco.MjData(m)
+                mujoco.mj_copyData(d, m, ep.start_data)
+                act = ep.start_state(ep.scene, d, plan)
+                starts.append(d)
+        assert act is not None, "start_states needs at least one plan"
+        return starts, act
 
     def put_batch(self, starts: list[mujoco.MjData]):
         """Warp's batched data of one world per C state in ``starts`` (their qpos, qvel, ctrl and

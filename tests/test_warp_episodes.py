@@ -5,7 +5,7 @@ The first Warp call compiles its kernels (~1-2 min on a fresh machine, cached in
 from noodlesim import snapshot
 from noodlesim.action import Action
 from noodlesim.config import PileConfig, SceneConfig
-from noodlesim.episode import Episode, EpisodeConfig, grasp_solver_options
+from noodlesim.episode import Episode, EpisodeConfig
 from noodlesim.pile import make_pile
 from noodlesim.warp_episodes import warp_available
 
@@ -146,17 +146,7 @@ def test_a_graph_replay_steps_as_mjw_step_does(batch, pile20):
     mid-grasp, by the graph and by mjw.step from Python, end in the same state bit for bit."""
     from noodlesim.warp_episodes import flex_dedup
 
-    import mujoco
-
-    ep, m = batch.episode, batch.episode.scene.model
-    plans = [ep.plan(a, keep_images=False) for a in BATCH[:2]]
-    starts = []
-    with grasp_solver_options(m, batch.config):
-        for plan in plans:
-            d = mujoco.MjData(m)
-            mujoco.mj_copyData(d, m, ep.start_data)
-            ep.start_state(ep.scene, d, plan)
-            starts.append(d)
+    starts, _ = batch.start_states([batch.episode.plan(a, keep_images=False) for a in BATCH[:2]])
     states = []
     for graph in (True, False):
         batch.graph = graph
