@@ -93,6 +93,9 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
                 portion_max_grasps=args.portion_max_grasps,
                 portion_shed_speed_mm_s=args.portion_shed_speed_mm_s,
                 portion_overshoot=args.portion_overshoot,
+                portion_overshoot_max_g=args.portion_overshoot_max_g,
+                portion_shed_max_s=args.portion_shed_max_s,
+                portion_shed_stage_g=args.portion_shed_stage_g,
                 portion_transfer_lift_m=args.portion_transfer_lift_m,
                 portion_shed_regrip=args.portion_shed_regrip,
                 portion_shed_aim=args.portion_shed_aim,
@@ -234,6 +237,19 @@ def main(argv: list[str] | None = None) -> int:
         help="portion: over-grasp and shed at this finger speed (0: never shed, aim below the remainder)",
     )
     p.add_argument("--portion-overshoot", type=float, default=BenchConfig.portion_overshoot)
+    p.add_argument(
+        "--portion-overshoot-max-g",
+        type=float,
+        default=BenchConfig.portion_overshoot_max_g,
+        help="portion: a grasp aims at most this far above the remainder (g; 0: no bound)",
+    )
+    p.add_argument("--portion-shed-max-s", type=float, default=BenchConfig.portion_shed_max_s)
+    p.add_argument(
+        "--portion-shed-stage-g",
+        type=float,
+        default=BenchConfig.portion_shed_stage_g,
+        help="portion: each opening of a shed also stops after this drop (g; 0: one opening)",
+    )
     p.add_argument("--portion-transfer-lift-m", type=float, default=BenchConfig.portion_transfer_lift_m)
     p.add_argument(
         "--portion-shed-regrip",

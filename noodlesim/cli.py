@@ -79,6 +79,9 @@ FLAG_OF_FIELD = {
     "portion_undershoot": "--portion-undershoot",
     "portion_shed_speed_mm_s": "--portion-shed-speed-mm-s",
     "portion_overshoot": "--portion-overshoot",
+    "portion_overshoot_max_g": "--portion-overshoot-max-g",
+    "portion_shed_max_s": "--portion-shed-max-s",
+    "portion_shed_stage_g": "--portion-shed-stage-g",
     "portion_transfer_lift_m": "--portion-transfer-lift-m",
     "portion_shed_regrip": "--portion-shed-regrip",
     "portion_shed_aim": "--portion-shed-aim",
@@ -665,6 +668,22 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
 )
 @click_option(
     BenchConfig,
+    "portion_overshoot_max_g",
+    help="--policy portion with shedding: ...but at most this many grams above the remainder (0: no bound).",
+)
+@click_option(
+    BenchConfig,
+    "portion_shed_max_s",
+    help="--policy portion: simulated seconds of shedding per grasp at most.",
+)
+@click_option(
+    BenchConfig,
+    "portion_shed_stage_g",
+    help="--policy portion: each opening of a shed also stops once the scale has dropped this much (g); the "
+    "fingers close back and the scale is read still before the next (0: one opening).",
+)
+@click_option(
+    BenchConfig,
     "portion_transfer_lift_m",
     help="--policy portion: after each grasp's hold the gripper rises this much more (m) before the scale is "
     "read and the held strips go to the tray (0: at the hold height).",
@@ -727,6 +746,9 @@ def bench(
     portion_undershoot,
     portion_shed_speed_mm_s,
     portion_overshoot,
+    portion_overshoot_max_g,
+    portion_shed_max_s,
+    portion_shed_stage_g,
     portion_transfer_lift_m,
     portion_shed_regrip,
     portion_shed_aim,
@@ -796,6 +818,9 @@ def bench(
             portion_undershoot=portion_undershoot,
             portion_shed_speed_mm_s=portion_shed_speed_mm_s,
             portion_overshoot=portion_overshoot,
+            portion_overshoot_max_g=portion_overshoot_max_g,
+            portion_shed_max_s=portion_shed_max_s,
+            portion_shed_stage_g=portion_shed_stage_g,
             portion_transfer_lift_m=portion_transfer_lift_m,
             portion_shed_regrip=portion_shed_regrip,
             portion_shed_aim=portion_shed_aim,

@@ -8,7 +8,7 @@ reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) 
    (:meth:`PortionConfig.sub_target_g`), never below one strip:
 
    - with shedding (``shed_speed_mm_s > 0``, the default) the remainder ``target - scale`` *raised* by
-     ``overshoot``: over-grasp, then shed the excess (step 3);
+     ``overshoot`` (at most ``overshoot_max_g`` grams): over-grasp, then shed the excess (step 3);
    - without it, the remainder *reduced* by ``undershoot`` (a tray cannot give strips back, so the
      first grasps aim below);
 2. execute it (:class:`noodlesim.episode.Episode`, full fidelity), lift the gripper another
@@ -81,6 +81,9 @@ class PortionConfig:
     shed_speed_mm_s: float = 10.0
     shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
+    # ...but at most this far above it (g; 0: no bound). Sheds of excesses up to about 20 g land within a
+    # strip of the remainder; larger ones cascade below it (docs/results/2026-12-17-shed-study.md).
+    overshoot_max_g: float = 15.0
     # A shed stops at the remainder plus this fraction of the tolerance (1: at the tolerance's edge, where
     # a scale reading a little low puts the tray over it).
     shed_aim: float = 0.5
@@ -112,6 +115,7 @@ class PortionConfig:
         check_range("portion.shed_speed_mm_s", self.shed_speed_mm_s, 0.0, 200.0)
         check_range("portion.shed_max_s", self.shed_max_s, 0.0, 30.0)
         check_range("portion.overshoot", self.overshoot, 0.0, 3.0)
+        check_range("portion.overshoot_max_g", self.overshoot_max_g, 0.0, 10_000.0)
         check_range("portion.shed_aim", self.shed_aim, 0.0, 1.0)
         check_range("portion.transfer_lift_m", self.transfer_lift_m, 0.0, 0.2)
         if not isinstance(self.shed_regrip, bool):
@@ -132,10 +136,14 @@ class PortionConfig:
         return self.shed_speed_mm_s > 0.0 and self.shed_max_s > 0.0
 
     def sub_target_g(self, remaining_g: float, strip_mass_g: float) -> float:
-        """The next grasp's target for ``remaining_g`` still to pick: above it when the excess can be shed,
-        below it when it cannot; at least one strip."""
-        factor = 1.0 + self.overshoot if self.sheds else 1.0 - self.undershoot
-        return max(strip_mass_g, remaining_g * factor)
+        """The next grasp's target for ``remaining_g`` still to pick: above it when the excess can be shed
+        (by ``overshoot`` of it, at most ``overshoot_max_g``), below it when it cannot; at least one strip."""
+        if not self.sheds:
+            return max(strip_mass_g, remaining_g * (1.0 - self.undershoot))
+        over_g = remaining_g * self.overshoot
+        if self.overshoot_max_g > 0:
+            over_g = min(over_g, self.overshoot_max_g)
+        return max(strip_mass_g, remaining_g + over_g)
 
 
 @dataclass

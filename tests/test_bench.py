@@ -1,6 +1,7 @@
 """noodlesim bench end to end on tiny piles: 2 targets x 2 trials, random / oracle / learned policies,
 resumption, parallel workers, option errors."""
 
+import dataclasses
 import json
 
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
@@ -614,3 +615,65 @@ def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path,
     assert "same 3 piles at every target: no (worst 2.00x at 20 g)" in robust  # pile 3 left out
     assert "within +/-10% at every target of 20-80 g: yes (lowest 95%)" in portion  # 10 g is outside the band
     assert "within +/-2 g: yes (lowest 70%, overall 50%)" in portion and "average: yes (2.50)" in portion
+
+
+def test_a_portion_config_from_before_the_overshoot_bound_resumes_as_it_ran(tmp_path):
+    from noodlesim.bench import BenchError, prepare
+
+    new = BenchConfig(policy="portion", portion_inner="random")
+    assert new.portion_overshoot_max_g > 0  # bounded by default
+    old = new.to_dict()
+    del old["portion_overshoot_max_g"], old["portion_shed_max_s"], old["portion_shed_stage_g"]
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.portion_overshoot_max_g == 0.0  # no bound, as it ran
+    assert cfg.portion_shed_max_s == 4.0 and cfg.portion_shed_stage_g == 0.0  # one opening of at most 4 s
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    prepare(tmp_path, cfg, resume=True)
+    with pytest.raises(BenchError, match="portion_overshoot_max_g"):
+        prepare(tmp_path, new, resume=True)
+    for name, bad in (("portion_overshoot_max_g", -1.0), ("portion_shed_max_s", 31.0), ("portion_shed_stage_g", -2.0)):
+        with pytest.raises(ConfigError, match=name):
+            BenchConfig(policy="portion", portion_inner="random", **{name: bad})
+
+
+def test_a_bench_config_gives_every_portion_field_to_the_portion():
+    from noodlesim.portion import PortionConfig
+
+    cfg = BenchConfig(
+        policy="portion",
+        portion_inner="random",
+        portion_tolerance_g=3.0,
+        portion_max_grasps=4,
+        portion_overshoot=0.5,
+        portion_overshoot_max_g=12.0,
+        portion_shed_speed_mm_s=5.0,
+        portion_shed_max_s=8.0,
+        portion_shed_stage_g=15.0,
+        portion_shed_aim=0.25,
+        portion_shed_regrip=False,
+        portion_still_g=0.5,
+        portion_transfer_lift_m=0.02,
+        portion_undershoot=0.2,
+    )
+    p = cfg.portion_config(40.0)
+    assert p == PortionConfig(
+        target_g=40.0,
+        tolerance_g=3.0,
+        max_grasps=4,
+        overshoot=0.5,
+        overshoot_max_g=12.0,
+        shed_speed_mm_s=5.0,
+        shed_max_s=8.0,
+        shed_stage_g=15.0,
+        shed_aim=0.25,
+        shed_regrip=False,
+        still_g=0.5,
+        transfer_lift_m=0.02,
+        undershoot=0.2,
+    )
+    assert cfg.portion_config(2.0).tolerance_g == 2.0  # at most the target
+    # every BenchConfig portion_ field but the inner policy reaches the portion
+    bench_fields = {
+        f.name.removeprefix("portion_") for f in dataclasses.fields(BenchConfig) if f.name.startswith("portion_")
+    }
+    assert bench_fields - {f.name for f in dataclasses.fields(PortionConfig)} == {"inner"}

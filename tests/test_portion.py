@@ -289,3 +289,25 @@ def test_portion_options_are_checked():
         main, ["bench", "--policy", "portion", "--portion-inner", "random", "--portion-undershoot", "2", "--out", "x"]
     )
     assert r.exit_code == 2 and "--portion-undershoot" in r.output
+    for flag, bad in (
+        ("--portion-overshoot-max-g", "-1"),
+        ("--portion-shed-max-s", "40"),
+        ("--portion-shed-stage-g", "-3"),
+    ):
+        r = CliRunner().invoke(
+            main, ["bench", "--policy", "portion", "--portion-inner", "random", flag, bad, "--out", "x"]
+        )
+        assert r.exit_code == 2 and flag in r.output, r.output
+
+
+def test_an_over_grasp_aims_at_most_overshoot_max_g_above_the_remainder():
+    cfg = PortionConfig(target_g=80.0, overshoot=0.3, overshoot_max_g=15.0)
+    assert cfg.sub_target_g(20.0, 2.76) == pytest.approx(26.0)  # 30% over: 6 g, inside the bound
+    assert cfg.sub_target_g(80.0, 2.76) == pytest.approx(95.0)  # 30% would be 24 g over: bounded to 15 g
+    assert cfg.sub_target_g(1.0, 2.76) == pytest.approx(2.76)  # never below one strip
+    unbounded = dataclasses.replace(cfg, overshoot_max_g=0.0)
+    assert unbounded.sub_target_g(80.0, 2.76) == pytest.approx(104.0)
+    no_shed = dataclasses.replace(cfg, shed_speed_mm_s=0.0, undershoot=0.3)
+    assert no_shed.sub_target_g(80.0, 2.76) == pytest.approx(56.0)  # the bound is for over-grasps only
+    with pytest.raises(ConfigError, match="portion.overshoot_max_g"):
+        PortionConfig(overshoot_max_g=-1.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
@@ -50,6 +50,9 @@ class BenchConfig:
     portion_undershoot: float = 0.3  # without shedding
     portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
     portion_overshoot: float = 0.3  # with shedding
+    portion_overshoot_max_g: float = 15.0  # ...but at most this many grams over the remainder (0: no bound)
+    portion_shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
+    portion_shed_stage_g: float = 0.0  # each opening of a shed also stops after this drop (0: one opening)
     portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
     portion_shed_aim: float = 0.5  # a shed stops at the remainder plus this fraction of the tolerance
     portion_shed_regrip: bool = True  # the fingers close back once a shed has reached the remainder
@@ -70,6 +73,9 @@ class BenchConfig:
         check_range("portion_undershoot", self.portion_undershoot, 0.0, 0.9)
         check_range("portion_shed_speed_mm_s", self.portion_shed_speed_mm_s, 0.0, 200.0)
         check_range("portion_overshoot", self.portion_overshoot, 0.0, 3.0)
+        check_range("portion_overshoot_max_g", self.portion_overshoot_max_g, 0.0, 10_000.0)
+        check_range("portion_shed_max_s", self.portion_shed_max_s, 0.0, 30.0)
+        check_range("portion_shed_stage_g", self.portion_shed_stage_g, 0.0, 10_000.0)
         check_range("portion_transfer_lift_m", self.portion_transfer_lift_m, 0.0, 0.2)
         if not isinstance(self.portion_shed_regrip, bool):
             raise ConfigError("portion_shed_regrip", f"must be true or false, got {self.portion_shed_regrip!r}")
@@ -106,6 +112,20 @@ class BenchConfig:
                     f"depths in [{1e3 * space.depth_min_m:g}, {1e3 * space.depth_max_m:g}] mm",
                 )
 
+    def portion_config(self, target_g: float):
+        """The :class:`noodlesim.portion.PortionConfig` of a portion toward ``target_g``: every
+        ``portion_<field>`` of this config that names a PortionConfig field, the tolerance at most the
+        target."""
+        from noodlesim.portion import PortionConfig
+
+        names = {f.name for f in fields(PortionConfig)}
+        given = {
+            f.name.removeprefix("portion_"): getattr(self, f.name)
+            for f in fields(self)
+            if f.name.startswith("portion_") and f.name.removeprefix("portion_") in names
+        }
+        return PortionConfig(**{**given, "target_g": target_g, "tolerance_g": min(self.portion_tolerance_g, target_g)})
+
     @property
     def scene_name(self) -> str:
         """The scene preset the benchmark runs (``custom`` for a scene that is none of them)."""
@@ -133,7 +153,8 @@ def upgrade_config(d: dict) -> dict:
     resume under the current default). Configs from before the portion policy get its defaults, and
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
     hold height, and those from before the regrip and still readings neither regrip nor wait, and shed to the edge
-    of the tolerance."""
+    of the tolerance; those from before the overshoot's bound in grams have none, and shed in one opening of
+    at most 4 s."""
     d = dict(d)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
@@ -149,6 +170,9 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_shed_regrip", False)  # before the regrip: the fingers stayed where a shed stopped
     d.setdefault("portion_still_g", 0.0)  # before still readings: one window
     d.setdefault("portion_shed_aim", 1.0)  # before the aim: a shed stopped at the tolerance's edge
+    d.setdefault("portion_overshoot_max_g", 0.0)  # before the bound: the overshoot had none
+    d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit since shedding began
+    d.setdefault("portion_shed_stage_g", 0.0)  # before stages: one opening
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

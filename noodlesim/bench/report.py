@@ -283,9 +283,14 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
             notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
         elif c.get("policy") == "portion":
             shed = c.get("portion_shed_speed_mm_s", 0.0)
+            cap = c.get("portion_overshoot_max_g", 0.0)
+            stage = c.get("portion_shed_stage_g", 0.0)
             aim = (
-                f"{c.get('portion_overshoot', 0.0):.0%} over, shed at {shed:g} mm/s to the remainder + "
-                f"{c.get('portion_shed_aim', 1.0):g} x tolerance"
+                f"{c.get('portion_overshoot', 0.0):.0%} over"
+                + (f" (at most {cap:g} g)" if cap > 0 else "")
+                + f", shed at {shed:g} mm/s for at most {c.get('portion_shed_max_s', 4.0):g} s"
+                + (f" in stages of {stage:g} g" if stage > 0 else "")
+                + f" to the remainder + {c.get('portion_shed_aim', 1.0):g} x tolerance"
                 if shed > 0
                 else f"{c.get('portion_undershoot', 0.0):.0%} under, no shedding"
             )

@@ -140,21 +140,10 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
     """One portion (noodlesim.portion) toward ``target_g`` on the pile, as a trial row: ``lifted_mass_g``
     is the tray's mass (the outcome), ``load_mass_g`` the scale's sum (what the policy believed),
     ``grasps`` and ``portion_wall_s`` the portion's cost; ``portion`` lists the grasps."""
-    from noodlesim.portion import PortionConfig, run_portion
+    from noodlesim.portion import run_portion
 
     try:
-        pcfg = PortionConfig(
-            target_g=target_g,
-            tolerance_g=min(cfg.portion_tolerance_g, target_g),
-            max_grasps=cfg.portion_max_grasps,
-            undershoot=cfg.portion_undershoot,
-            shed_speed_mm_s=cfg.portion_shed_speed_mm_s,
-            overshoot=cfg.portion_overshoot,
-            transfer_lift_m=cfg.portion_transfer_lift_m,
-            shed_regrip=cfg.portion_shed_regrip,
-            shed_aim=cfg.portion_shed_aim,
-            still_g=cfg.portion_still_g,
-        )
+        pcfg = cfg.portion_config(target_g)
         res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
     except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
         return {
