@@ -35,7 +35,7 @@ from noodlesim.config import (
     scene_preset,
 )
 from noodlesim.config import preset_name as scene_preset_name
-from noodlesim.dataset.config import DEFAULT_BACKEND, Backend, GenerationConfig
+from noodlesim.dataset.config import DEFAULT_BACKEND, DEFAULT_SHARD_ORDER, Backend, GenerationConfig, ShardOrder
 from noodlesim.episode import EpisodeConfig
 from noodlesim.policy import LEARNED_POLICIES
 
@@ -362,6 +362,14 @@ def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa,
     help="local: a process pool on this machine; ray: tasks on a Ray cluster.",
 )
 @click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
+@click.option(
+    "--shard-order",
+    type=click.Choice(literal_values(ShardOrder)),
+    default=DEFAULT_SHARD_ORDER,
+    show_default=True,
+    help="alternate: a shard of each action sampler's part in turn, so a dataset read while it generates "
+    "holds both; index: ascending. The finished dataset is the same either way.",
+)
 @click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
 @click_option(EpisodeConfig, "fidelity", help=FIDELITY_HELP)
 @click_option(
@@ -395,6 +403,7 @@ def generate(
     workers,
     backend,
     ray_address,
+    shard_order,
     resume,
     fidelity,
     action_sampler,
@@ -439,7 +448,14 @@ def generate(
         )
     try:
         summary = run_generate(
-            out, cfg, workers=workers, backend=backend, resume=resume, progress=progress, ray_address=ray_address
+            out,
+            cfg,
+            workers=workers,
+            backend=backend,
+            resume=resume,
+            progress=progress,
+            ray_address=ray_address,
+            order=shard_order,
         )
     except GenerationFailed as e:
         click.echo(f"generation stopped: {e}", err=True)

@@ -435,6 +435,36 @@ def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_
     assert experiment("dataset_report").forecast_covering(out, cols, k=2) is None  # nothing left to forecast
 
 
+def test_shards_alternate_between_the_samplers_and_the_data_is_the_same(ref, tmp_path):
+    """--shard-order alternate (the default) makes a shard of each sampler's part in turn, so a dataset
+    read while it generates holds both; it is the dataset --shard-order index makes, row for row, pile
+    byte for byte and meta/info.json."""
+    from noodlesim.dataset.generate import GenerationError, shard_order
+
+    made = {}
+    for order in ("index", "alternate"):
+        out = tmp_path / order
+        res = _run(
+            "generate", "--samples", 16, "--out", out, "--workers", 1, "--actions", "covering",
+            "--uniform-samples", 8, "--pilot", ref, "--shard-order", order, *TINY,
+        )  # fmt: skip
+        assert res.exit_code == 0, res.output
+        made[order] = out
+    shards = sorted((made["alternate"] / "data").glob("shard-*.parquet"), key=lambda p: p.stat().st_mtime_ns)
+    assert [int(p.name[6:12]) for p in shards] == [0, 2, 1, 3]  # uniform, covering, uniform, covering
+    assert _same_rows(_rows(made["alternate"]), _rows(made["index"]))
+    assert _pile_bytes(made["alternate"]) == _pile_bytes(made["index"])
+    info = (made["alternate"] / "meta" / "info.json").read_text()
+    assert info == (made["index"] / "meta" / "info.json").read_text()
+    cfg = GenerationConfig.from_dict(json.loads(info)["generation"])
+    assert shard_order(cfg, [1, 2, 3]) == [1, 2, 3]  # a resume: what is left, still alternating
+    assert shard_order(cfg, [3, 2, 1, 0], "index") == [0, 1, 2, 3]
+    uniform = GenerationConfig.from_dict(json.loads((ref / "meta" / "info.json").read_text())["generation"])
+    assert shard_order(uniform, [4, 1, 7]) == [1, 4, 7]  # one sampler: ascending
+    with pytest.raises(GenerationError, match="shard order.*alternate, index"):
+        shard_order(cfg, [0], "random")
+
+
 def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, capsys, experiment):
     """experiments/dataset_report.py on a dataset whose last shard is not written yet: missing shards are
     counted, not failed, the replays reproduce, and the covering goal is pending with no covering rows.

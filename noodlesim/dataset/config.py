@@ -25,6 +25,11 @@ from noodlesim.episode import EpisodeConfig
 # a Ray cluster. Not part of the config: it decides how fast a dataset is made, not its content.
 Backend = Literal["local", "ray"]
 DEFAULT_BACKEND: Backend = "local"
+# The order shards are made in (noodlesim.dataset.generate.shard_order). Not part of the config either:
+# rows depend only on the seed and their index, so the order decides what a dataset read while it
+# generates holds, never what the finished one holds.
+ShardOrder = Literal["alternate", "index"]
+DEFAULT_SHARD_ORDER: ShardOrder = "alternate"
 
 
 @dataclass(frozen=True)

@@ -32,9 +32,9 @@ from typing import Any
 import noodlesim  # noqa: F401  (MUJOCO_GL=egl before mujoco)
 from noodlesim import io, sample
 from noodlesim.action import Action, ActionSpace
-from noodlesim.config import BinConfig, ConfigError, preset_name
+from noodlesim.config import BinConfig, ConfigError, literal_values, preset_name
 from noodlesim.dataset import actions, schema, writer
-from noodlesim.dataset.config import GenerationConfig
+from noodlesim.dataset.config import DEFAULT_SHARD_ORDER, GenerationConfig, ShardOrder
 from noodlesim.dataset.piles import DatasetPiles, pile_seed
 from noodlesim.sample import SampleContext, SampleRow
 
@@ -350,6 +350,23 @@ def _run_ray(root: str, todo: list[int], workers: int, bar, address: str | None)
             ray.shutdown()
 
 
+def shard_order(cfg: GenerationConfig, todo: list[int], order: str = DEFAULT_SHARD_ORDER) -> list[int]:
+    """The shards of ``todo`` in the order they are made. ``index``: ascending. ``alternate`` (the
+    default): one shard of each action sampler's part in turn (uniform, covering, uniform, ...; a shard
+    counts as its first sample's), each part ascending, so that a dataset read while it generates holds
+    both samplers in about equal numbers; with one sampler it is ascending. The order never changes the
+    data: rows depend only on the seed and their index."""
+    if order not in literal_values(ShardOrder):
+        raise GenerationError(f"shard order: must be one of {', '.join(literal_values(ShardOrder))}, got {order!r}")
+    if order == "index":
+        return sorted(todo)
+    parts: dict[str, list[int]] = {}
+    for i in sorted(todo):
+        parts.setdefault(cfg.sampler_of(cfg.shard_range(i)[0]), []).append(i)
+    queues = list(parts.values())
+    return [q[k] for k in range(max(map(len, queues), default=0)) for q in queues if k < len(q)]
+
+
 def _raise_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -362,12 +379,15 @@ def generate(
     resume: bool = False,
     progress: bool = True,
     ray_address: str | None = None,
+    order: str = DEFAULT_SHARD_ORDER,
 ) -> dict:
-    """Makes (or completes) the dataset at ``root``; returns a summary dict."""
+    """Makes (or completes) the dataset at ``root``, its shards in ``order`` (:func:`shard_order`);
+    returns a summary dict."""
     if backend not in ("local", "ray"):
         raise GenerationError(f"backend: must be one of local, ray, got {backend!r}")
     root = Path(root)
     info, todo = prepare(root, cfg, resume)
+    todo = shard_order(cfg, todo, order)
     lay = schema.Layout(root)
     done_before = sum(len(cfg.shard_range(i)) for i in range(cfg.n_shards) if i not in set(todo))
     t0 = time.perf_counter()
@@ -413,4 +433,5 @@ def generate(
         "wall_s": time.perf_counter() - t0,
         "workers": workers,
         "backend": backend,
+        "shard_order": order,
     }
