@@ -104,6 +104,19 @@ def run_trial(portion_cfg: PortionConfig, snap, scene, action) -> dict:
     }
 
 
+# Bins of a shed's excess (g) in the report: where sheds stop landing near the target.
+EXCESS_BINS_G = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, math.inf))
+
+
+def excess_g(row: dict) -> float:
+    """What a trial's shed had to remove: the scale at the transfer height minus the target (g)."""
+    return row["lifted_reading_g"] - row["target_g"]
+
+
+def _bin_name(lo: float, hi: float) -> str:
+    return f">{lo:g} g" if math.isinf(hi) else f"{lo:g}-{hi:g} g"
+
+
 def _fmt(x: float, nd: int = 1) -> str:
     return "-" if not math.isfinite(x) else f"{x:+.{nd}f}"
 
@@ -170,6 +183,20 @@ def report(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]], ar
                 s = summary_rows([r for r in rows[name] if r["target_g"] == t], tol[name])
                 cells.append("-" if not s["shed"] else f"{s['within_tol']:.0%} / {_fmt(s['bias_g'])}")
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "By excess (the scale at the transfer height minus the target, g; shed trials): trials: within",
+        "tolerance / bias g.",
+        "",
+        "| variant | " + " | ".join(_bin_name(lo, hi) for lo, hi in EXCESS_BINS_G) + " |",
+        "|---|" + "---|" * len(EXCESS_BINS_G),
+    ]
+    for name in names:
+        cells = []
+        for lo, hi in EXCESS_BINS_G:
+            s = summary_rows([r for r in rows[name] if lo <= excess_g(r) < hi], tol[name])
+            cells.append("-" if not s["shed"] else f"{s['shed']}: {s['within_tol']:.0%} / {_fmt(s['bias_g'])}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     (out / "report.md").write_text("\n".join(lines) + "\n")
     _figure(out, variants, rows)
     return out / "report.md"
@@ -181,17 +208,24 @@ def _figure(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]]) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 3.8), gridspec_kw={"width_ratios": [1, 1.2]})
+    tol = PortionConfig(**next(iter(variants.values()))).tolerance_g
     for i, name in enumerate(variants):
-        err = [r["tray_g"] - r["target_g"] for r in rows[name] if r["shed"] and not r["flagged"]]
+        shed = [r for r in rows[name] if r["shed"] and not r["flagged"]]
+        err = np.array([r["tray_g"] - r["target_g"] for r in shed])
         jitter = np.random.default_rng(i).uniform(-0.15, 0.15, len(err))
         ax.scatter(np.full(len(err), i) + jitter, err, s=12, alpha=0.7)
-    tol = PortionConfig(**next(iter(variants.values()))).tolerance_g
-    ax.axhspan(-tol, tol, color="0.9", zorder=0)
-    ax.axhline(0, color="0.5", lw=0.8)
+        bx.scatter([excess_g(r) for r in shed], err, s=14, alpha=0.7, label=name)
+    for a in (ax, bx):
+        a.axhspan(-tol, tol, color="0.9", zorder=0)
+        a.axhline(0, color="0.5", lw=0.8)
+        a.set_ylabel("tray - target (g)")
     ax.set_xticks(range(len(variants)), list(variants), rotation=15, fontsize=8)
-    ax.set_ylabel("tray - target (g)")
-    ax.set_title("one over-grasp shed toward the target, per variant (band: tolerance)")
+    ax.set_title("per variant (band: tolerance)", fontsize=10)
+    bx.set_xlabel("excess to shed: scale at the transfer height - target (g)")
+    bx.set_title("against the excess", fontsize=10)
+    bx.legend(fontsize=7)
+    fig.suptitle("one over-grasp shed toward the target", fontsize=11)
     fig.tight_layout()
     fig.savefig(out / "shed_errors.png", dpi=120)
     plt.close(fig)

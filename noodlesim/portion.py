@@ -81,8 +81,9 @@ class PortionConfig:
     shed_speed_mm_s: float = 10.0
     shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
-    # ...but at most this far above it (g; 0: no bound). Sheds of excesses up to about 20 g land within a
-    # strip of the remainder; larger ones cascade below it (docs/results/2026-12-17-shed-study.md).
+    # ...but at most this far above it (g; 0: no bound). In the shed study, sheds of up to 20 g landed
+    # within 4.1 g of the target, and larger ones often cascaded far below it (shed study results page);
+    # 15 g keeps a margin below 20 g. It is not tuned in closed loop yet.
     overshoot_max_g: float = 15.0
     # A shed stops at the remainder plus this fraction of the tolerance (1: at the tolerance's edge, where
     # a scale reading a little low puts the tray over it).
