@@ -445,8 +445,9 @@ def test_shards_alternate_between_the_samplers_and_the_data_is_the_same(ref, tmp
     for order in ("index", "alternate"):
         out = tmp_path / order
         res = _run(
-            "generate", "--samples", 16, "--out", out, "--workers", 1, "--actions", "covering",
-            "--uniform-samples", 8, "--pilot", ref, "--shard-order", order, *TINY,
+            "generate", "--samples", 8, "--out", out, "--workers", 1, "--actions", "covering",
+            "--uniform-samples", 4, "--pilot", ref, "--shard-order", order, "--strips", 12,
+            "--samples-per-pile", 10, "--samples-per-shard", 2, "--seed", 7, "--no-progress",
         )  # fmt: skip
         assert res.exit_code == 0, res.output
         made[order] = out
