@@ -29,6 +29,7 @@ from pathlib import Path
 from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targets, run_bench
 from noodlesim.bench.config import run_scene
 from noodlesim.bench.report import compare_figure5, comparison_sections, fmt, portioning_markdown
+from noodlesim.cli import bench as bench_command
 from noodlesim.config import ConfigError, preset_name
 
 import numpy as np
@@ -38,6 +39,10 @@ import learn  # noqa: F401  (torch before any MuJoCo EGL context: the other orde
 
 POLICIES = ("paper", "robust", "portion", "oracle")
 OPTIONAL = ("tolerance", "random")
+# The portion's options, as `noodlesim bench` has them (its --portion-inner is robust here).
+PORTION_FIELDS = [
+    f for f in dataclasses.fields(BenchConfig) if f.name.startswith("portion_") and f.name != "portion_inner"
+]
 ROBUST_BIAS_G = 2.0
 ROBUST_SD_RATIO = 1.5
 PORTION_WITHIN_10PCT = 0.90
@@ -88,19 +93,7 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
         if pol == "oracle":
             extra = dict(oracle_budget=args.oracle_budget, trials=args.oracle_trials or args.trials)
         if pol == "portion":
-            extra = dict(
-                portion_inner="robust",
-                portion_max_grasps=args.portion_max_grasps,
-                portion_shed_speed_mm_s=args.portion_shed_speed_mm_s,
-                portion_overshoot=args.portion_overshoot,
-                portion_overshoot_max_g=args.portion_overshoot_max_g,
-                portion_shed_max_s=args.portion_shed_max_s,
-                portion_shed_stage_g=args.portion_shed_stage_g,
-                portion_transfer_lift_m=args.portion_transfer_lift_m,
-                portion_shed_regrip=args.portion_shed_regrip,
-                portion_shed_aim=args.portion_shed_aim,
-                portion_still_g=args.portion_still_g,
-            )
+            extra = {"portion_inner": "robust", **{f.name: getattr(args, f.name) for f in PORTION_FIELDS}}
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
     return out
 
@@ -229,36 +222,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=100, help="trials per target (the paper: about 100)")
     p.add_argument("--oracle-trials", type=int, default=0, help="oracle trials per target (0: --trials)")
     p.add_argument("--oracle-budget", type=int, default=BenchConfig.oracle_budget)
-    p.add_argument("--portion-max-grasps", type=int, default=BenchConfig.portion_max_grasps)
-    p.add_argument(
-        "--portion-shed-speed-mm-s",
-        type=float,
-        default=BenchConfig.portion_shed_speed_mm_s,
-        help="portion: over-grasp and shed at this finger speed (0: never shed, aim below the remainder)",
-    )
-    p.add_argument("--portion-overshoot", type=float, default=BenchConfig.portion_overshoot)
-    p.add_argument(
-        "--portion-overshoot-max-g",
-        type=float,
-        default=BenchConfig.portion_overshoot_max_g,
-        help="portion: a grasp aims at most this far above the remainder (g; 0: no bound)",
-    )
-    p.add_argument("--portion-shed-max-s", type=float, default=BenchConfig.portion_shed_max_s)
-    p.add_argument(
-        "--portion-shed-stage-g",
-        type=float,
-        default=BenchConfig.portion_shed_stage_g,
-        help="portion: each opening of a shed also stops after this drop (g; 0: one opening)",
-    )
-    p.add_argument("--portion-transfer-lift-m", type=float, default=BenchConfig.portion_transfer_lift_m)
-    p.add_argument(
-        "--portion-shed-regrip",
-        action=argparse.BooleanOptionalAction,
-        default=BenchConfig.portion_shed_regrip,
-        help="portion: close the fingers back once a shed reaches the remainder",
-    )
-    p.add_argument("--portion-still-g", type=float, default=BenchConfig.portion_still_g)
-    p.add_argument("--portion-shed-aim", type=float, default=BenchConfig.portion_shed_aim)
+    bench_help = {q.name: q.help for q in bench_command.params}
+    for f in PORTION_FIELDS:  # every portion option of `noodlesim bench` but the inner policy (robust here)
+        flag = "--" + f.name.replace("_", "-")
+        help_ = (bench_help.get(f.name) or "").removeprefix("--policy portion")
+        if isinstance(f.default, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=f"portion{help_}")
+        else:
+            p.add_argument(flag, type=type(f.default), default=f.default, help=f"portion{help_}")
     p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))

@@ -568,11 +568,14 @@ def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_pat
     out = tmp_path / "cl"
     argv = ["--out", str(out), "--paper-run", str(tiny_run), "--ensemble", str(ens), "--targets", "10"]
     argv += ["--trials", "1", "--strips", "12", "--depths", "5,15", "--oracle-budget", "2"]
-    argv += ["--portion-max-grasps", "2", "--no-progress"]
+    argv += ["--portion-max-grasps", "2", "--portion-shed-stage-g", "15", "--no-portion-shed-regrip", "--no-progress"]
     assert cls.main(argv) == 0
     for pol in ("paper", "robust", "portion", "oracle"):
         cfg = json.loads((out / f"bench-{pol}" / "config.json").read_text())
         assert cfg["scene"]["strips"] == 12 and cfg["policy"] == pol
+    portion = json.loads((out / "bench-portion" / "config.json").read_text())
+    assert portion["portion_inner"] == "robust" and portion["portion_max_grasps"] == 2  # the study's options
+    assert portion["portion_shed_stage_g"] == 15.0 and portion["portion_shed_regrip"] is False
     assert len(list((out / "piles").glob("*.npz"))) == 1  # one pile, settled once for all four
     text = (out / "report.md").read_text()
     assert "| Mean (published) |" in text and "picked - predicted" in text
