@@ -642,38 +642,12 @@ def test_a_portion_config_from_before_the_overshoot_bound_resumes_as_it_ran(tmp_
 def test_a_bench_config_gives_every_portion_field_to_the_portion():
     from noodlesim.portion import PortionConfig
 
-    cfg = BenchConfig(
-        policy="portion",
-        portion_inner="random",
-        portion_tolerance_g=3.0,
-        portion_max_grasps=4,
-        portion_overshoot=0.5,
-        portion_overshoot_max_g=12.0,
-        portion_shed_speed_mm_s=5.0,
-        portion_shed_max_s=8.0,
-        portion_shed_stage_g=15.0,
-        portion_shed_aim=0.25,
-        portion_shed_regrip=False,
-        portion_still_g=0.5,
-        portion_transfer_lift_m=0.02,
-        portion_undershoot=0.2,
-    )
-    p = cfg.portion_config(40.0)
-    assert p == PortionConfig(
-        target_g=40.0,
-        tolerance_g=3.0,
-        max_grasps=4,
-        overshoot=0.5,
-        overshoot_max_g=12.0,
-        shed_speed_mm_s=5.0,
-        shed_max_s=8.0,
-        shed_stage_g=15.0,
-        shed_aim=0.25,
-        shed_regrip=False,
-        still_g=0.5,
-        transfer_lift_m=0.02,
-        undershoot=0.2,
-    )
+    values = dict(
+        tolerance_g=3.0, max_grasps=4, overshoot=0.5, overshoot_max_g=12.0, shed_speed_mm_s=5.0, shed_max_s=8.0,
+        shed_stage_g=15.0, shed_aim=0.25, shed_regrip=False, still_g=0.5, transfer_lift_m=0.02, undershoot=0.2,
+    )  # fmt: skip
+    cfg = BenchConfig(policy="portion", portion_inner="random", **{f"portion_{k}": v for k, v in values.items()})
+    assert cfg.portion_config(40.0) == PortionConfig(target_g=40.0, **values)
     assert cfg.portion_config(2.0).tolerance_g == 2.0  # at most the target
     # every BenchConfig portion_ field but the inner policy reaches the portion
     bench_fields = {
