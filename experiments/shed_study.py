@@ -264,10 +264,28 @@ def main(argv: list[str] | None = None) -> int:
         "overshoot": args.overshoot,
         "pile_seed": args.pile_seed,
         "variants": variants,
+        "portion_defaults": {
+            k: v
+            for k, v in dataclasses.asdict(PortionConfig()).items()
+            if k not in ("target_g", "max_grasps", "overshoot")
+        },
     }
     stored = out / "study.json"
     if stored.is_file():  # more piles or other variants extend a study; anything else is another study
         old = json.loads(stored.read_text())
+        # A variant means PortionConfig's defaults with its fields set: once a default has changed, its
+        # trials on disk are another variant's. (A study.json from before this record takes today's.)
+        old.setdefault("portion_defaults", study["portion_defaults"])
+        changed = [
+            f"{k}={old['portion_defaults'][k]!r} (now {v!r})"
+            for k, v in study["portion_defaults"].items()
+            if old["portion_defaults"].get(k) != v
+        ]
+        if changed:
+            p.error(
+                f"--out {out} was made under other PortionConfig defaults: {', '.join(changed)}; name those "
+                "fields in the variants and use a new --out"
+            )
         free = ("piles", "variants")
         if {k: v for k, v in old.items() if k not in free} != {k: v for k, v in study.items() if k not in free}:
             p.error(f"--out {out} holds another study ({stored}); use a new --out or the same options")

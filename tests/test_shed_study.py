@@ -64,3 +64,23 @@ def test_a_study_is_extended_by_variants_and_piles_and_refuses_other_targets(tmp
     with pytest.raises(SystemExit):  # the grasps are seeded by target index: other targets are another study
         study.main(base[:-1] + ["20,60"])
     assert "holds another study" in capsys.readouterr().err
+
+
+def test_a_study_made_under_other_portion_defaults_is_refused(tmp_path, experiment, capsys):
+    """A variant is PortionConfig's defaults with its fields set, so trials on disk made under another
+    default are another variant's: extending such a study is refused, naming the default."""
+    study = experiment("shed_study")
+    base = ["--pilot", str(tmp_path / "pilot"), "--out", str(tmp_path / "s"), "--report-only", "--targets", "20,40"]
+    assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
+    path = tmp_path / "s" / "study.json"
+    stored = json.loads(path.read_text())
+    assert stored["portion_defaults"]["shed_speed_mm_s"] > 0 and "target_g" not in stored["portion_defaults"]
+    stored["portion_defaults"]["shed_speed_mm_s"] += 1.0  # as if the default had changed since
+    path.write_text(json.dumps(stored))
+    with pytest.raises(SystemExit):
+        study.main(base + ["--variant", "shed_aim=0.5"])
+    assert "other PortionConfig defaults: shed_speed_mm_s=" in capsys.readouterr().err
+    del stored["portion_defaults"]  # a study.json from before the record: today's defaults
+    path.write_text(json.dumps(stored))
+    assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
+    assert "portion_defaults" in json.loads(path.read_text())
