@@ -649,6 +649,7 @@ def test_a_bench_config_gives_every_portion_field_to_the_portion():
     cfg = BenchConfig(policy="portion", portion_inner="random", **{f"portion_{k}": v for k, v in values.items()})
     assert cfg.portion_config(40.0) == PortionConfig(target_g=40.0, **values)
     assert cfg.portion_config(2.0).tolerance_g == 2.0  # at most the target
+    assert BenchConfig(policy="portion", portion_inner="random").portion_config(40.0) == PortionConfig(target_g=40.0)
     # every BenchConfig portion_ field but the inner policy reaches the portion
     bench_fields = {
         f.name.removeprefix("portion_") for f in dataclasses.fields(BenchConfig) if f.name.startswith("portion_")
