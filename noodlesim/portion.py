@@ -51,7 +51,7 @@ import numpy as np
 
 PARK_DEPTH_M = 0.3  # parked (tray) strips float this far below the bin floor, under it, out of view
 # While shedding, the scale is the z-stage force averaged over this window (s): a strip that slips off
-# a finger loads the stage for a few steps; 0.1 s at 10 mm/s is 1 mm of opening per reading.
+# a finger loads the stage for a few steps; 0.1 s at 5 mm/s is 0.5 mm of opening per reading.
 SHED_WINDOW_S = 0.1
 # After the fingers stop opening: a shed strip falls clear of the gripper (12 cm in 0.16 s) before the
 # scale is read again over the episode's own measuring window.
@@ -77,12 +77,14 @@ class PortionConfig:
     max_grasps: int = 6
     undershoot: float = 0.3  # without shedding: each grasp aims at the remainder times (1 - undershoot)
     # Over-grasp, then open the fingers at this speed above the pile until the scale reads no more than
-    # the remainder plus shed_aim times the tolerance (0: never shed); see shed_to.
-    shed_speed_mm_s: float = 10.0
-    shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
+    # the remainder plus shed_aim times the tolerance (0: never shed); see shed_to. At 60-80 g targets,
+    # 5 mm/s for at most 8 s landed 57% of sheds within 2 g and 10 mm/s for 4 s 21% (same grasps, shed
+    # study results page): a cascade of strips starts at the jam width, and slower fingers stop nearer it.
+    shed_speed_mm_s: float = 5.0
+    shed_max_s: float = 8.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
-    # ...but at most this far above it (g; 0: no bound). In the shed study, sheds of up to 20 g landed
-    # within 4.1 g of the target, and larger ones often cascaded far below it (shed study results page);
+    # ...but at most this far above it (g; 0: no bound). In the shed study at 5 mm/s, 6 of 6 sheds of up
+    # to 20 g landed within 2 g of the target and 2 of 8 larger ones did (shed study results page);
     # 15 g keeps a margin below 20 g. It is not tuned in closed loop yet.
     overshoot_max_g: float = 15.0
     # A shed stops at the remainder plus this fraction of the tolerance (1: at the tolerance's edge, where

@@ -87,11 +87,18 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     assert g.scale_reading_g <= target + cfg.shed_aim * cfg.tolerance_g
     assert 0 < len(g.tray_rows) < n_lifted and set(g.tray_rows) <= set(lifted.tray_rows)
     assert abs(r.tray_mass_g - g.scale_reading_g) < 2.76  # the scale still tells the tray within a strip
-    # a limit just under the first reading: the scale's swing (about 0.5 g) does not end the shed, a
-    # strip has to leave (half its mass at least, by the scale)
+    # a limit just under the first reading: at 10 mm/s (the default until session 16) the scale's swing
+    # (about 0.5 g) does not end the shed, a strip has to leave (half its mass at least, by the scale)
     just_under = lifted.scale_reading_g - 0.3 - cfg.shed_aim * cfg.tolerance_g
-    (near,) = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, target_g=just_under), seed=0).grasps
+    fast = dataclasses.replace(cfg, target_g=just_under, shed_speed_mm_s=10.0, shed_max_s=4.0)
+    (near,) = run_portion(snap, FixedGrasp(grasp), fast, seed=0).grasps
     assert near.scale_reading_g <= near.lifted_reading_g - 2.76 / 2 and len(near.tray_rows) < n_lifted
+    # at 5 mm/s the regrip catches this grasp's slipping strips, and the still reading after it ends about
+    # 0.4 g under the first, under the limit 0.3 g below it: every strip stays held, and the aim (half
+    # the tolerance) keeps the tray within the tolerance all the same
+    slow = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, target_g=just_under), seed=0)
+    assert slow.grasps[0].shed_s > 0 and slow.grasps[0].scale_reading_g <= just_under + cfg.shed_aim * cfg.tolerance_g
+    assert abs(slow.tray_mass_g - just_under) <= cfg.tolerance_g
     # no shedding: the whole grasp goes to the tray
     off = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, shed_speed_mm_s=0.0), seed=0)
     assert off.grasps[0].shed_s == 0.0 and len(off.grasps[0].tray_rows) == n_lifted and off.stop == "over"

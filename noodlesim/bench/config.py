@@ -48,10 +48,10 @@ class BenchConfig:
     portion_tolerance_g: float = 2.0
     portion_max_grasps: int = 6
     portion_undershoot: float = 0.3  # without shedding
-    portion_shed_speed_mm_s: float = 10.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
+    portion_shed_speed_mm_s: float = 5.0  # over-grasp and shed the excess (noodlesim.portion.shed_to); 0: never
     portion_overshoot: float = 0.3  # with shedding
     portion_overshoot_max_g: float = 15.0  # ...but at most this many grams over the remainder (0: no bound)
-    portion_shed_max_s: float = 4.0  # simulated seconds of shedding per grasp at most
+    portion_shed_max_s: float = 8.0  # simulated seconds of shedding per grasp at most
     portion_shed_stage_g: float = 0.0  # each opening of a shed also stops after this drop (0: one opening)
     portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
     portion_shed_aim: float = 0.5  # a shed stops at the remainder plus this fraction of the tolerance
@@ -171,7 +171,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_still_g", 0.0)  # before still readings: one window
     d.setdefault("portion_shed_aim", 1.0)  # before the aim: a shed stopped at the tolerance's edge
     d.setdefault("portion_overshoot_max_g", 0.0)  # before the bound: the overshoot had none
-    d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit since shedding began
+    d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit from shedding's start to session 16
     d.setdefault("portion_shed_stage_g", 0.0)  # before stages: one opening
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
