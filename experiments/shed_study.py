@@ -16,7 +16,9 @@ still_g, transfer_lift_m, tolerance_g). Piles are settled from ``--pile-seed`` (
 piles, not the benchmark's seed-0 held-out piles). One JSON file per trial: rerunning the same command
 completes an interrupted study, more piles or other variants extend it (a trial depends only on its
 variant, pile and target), and other targets, overshoot, pilot, scene or pile seed on the same OUT
-are refused. The report covers the variants of the command.
+are refused. A variant is the PortionConfig defaults recorded in OUT/study.json when the study began,
+with its fields set, so a default changed since does not change what a variant on disk means. The
+report covers the variants of the command.
 """
 
 from __future__ import annotations
@@ -75,6 +77,15 @@ def parse_variant(text: str) -> dict:
                 raise ConfigError("--variant", f"{part!r}: {key} must be a number") from None
     PortionConfig(**out)  # validates every field with its own range
     return out
+
+
+def variant_config(defaults: dict, variant: dict, target_g: float, overshoot: float) -> PortionConfig:
+    """The PortionConfig of a trial: the study's recorded defaults with the variant's fields set, one grasp
+    toward ``target_g``; a recorded default of a field PortionConfig no longer has is an error."""
+    unknown = set(defaults) - {f.name for f in dataclasses.fields(PortionConfig)}
+    if unknown:
+        raise ConfigError("study.json", f"portion_defaults name fields PortionConfig lacks: {sorted(unknown)}")
+    return PortionConfig(**{**defaults, **variant, "target_g": target_g, "max_grasps": 1, "overshoot": overshoot})
 
 
 def variant_dir(name: str) -> str:
@@ -149,7 +160,7 @@ def summary_rows(rows: list[dict], tolerance_g: float) -> dict:
 
 
 def report(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]], argv: list[str]) -> Path:
-    tol = {name: PortionConfig(**v).tolerance_g for name, v in variants.items()}
+    tol = {name: PortionConfig(**v).tolerance_g for name, v in variants.items()}  # resolved variants
     lines = [
         "# Shed study",
         "",
@@ -273,19 +284,17 @@ def main(argv: list[str] | None = None) -> int:
     stored = out / "study.json"
     if stored.is_file():  # more piles or other variants extend a study; anything else is another study
         old = json.loads(stored.read_text())
-        # A variant means PortionConfig's defaults with its fields set: once a default has changed, its
-        # trials on disk are another variant's. (A study.json from before this record takes today's.)
+        # A variant is the study's PortionConfig defaults with its fields set: trials on disk keep their
+        # meaning when a default changes later. (A study.json from before this record takes today's.)
         old.setdefault("portion_defaults", study["portion_defaults"])
         changed = [
-            f"{k}={old['portion_defaults'][k]!r} (now {v!r})"
+            f"{k}={old['portion_defaults'][k]!r} (today {v!r})"
             for k, v in study["portion_defaults"].items()
-            if old["portion_defaults"].get(k) != v
+            if k in old["portion_defaults"] and old["portion_defaults"][k] != v
         ]
         if changed:
-            p.error(
-                f"--out {out} was made under other PortionConfig defaults: {', '.join(changed)}; name those "
-                "fields in the variants and use a new --out"
-            )
+            print(f"note: variants resolve against this study's PortionConfig defaults: {', '.join(changed)}")
+        study["portion_defaults"] = {**study["portion_defaults"], **old["portion_defaults"]}
         free = ("piles", "variants")
         if {k: v for k, v in old.items() if k not in free} != {k: v for k, v in study.items() if k not in free}:
             p.error(f"--out {out} holds another study ({stored}); use a new --out or the same options")
@@ -312,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
             snap = store.get(bench_pile_seed(args.pile_seed, k), k)
             rng = np.random.default_rng(io.stream_seed(args.pile_seed, io.SHED_STUDY_ACTION_STREAM, k, i))
             action = covering_action(space, scene_cfg.bin, fit, targets[i] * (1 + args.overshoot), rng)
-            cfg = PortionConfig(target_g=targets[i], max_grasps=1, overshoot=args.overshoot, **variants[name])
+            cfg = variant_config(study["portion_defaults"], variants[name], targets[i], args.overshoot)
             row = run_trial(cfg, snap, store.scene, action) | {"pile": k, "variant": name}
             io.atomic_write_json(out / "trials" / variant_dir(name) / f"p{k:03d}-t{targets[i]:g}.json", row)
         print(f"{len(todo)} trials in {(time.perf_counter() - t0) / 60:.1f} min")
@@ -320,7 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         name: [json.loads(f.read_text()) for f in sorted((out / "trials" / variant_dir(name)).glob("*.json"))]
         for name in variants
     }
-    print(report(out, variants, rows, argv).read_text())
+    resolved = {name: {**study["portion_defaults"], **v} for name, v in variants.items()}
+    print(report(out, resolved, rows, argv).read_text())
     return 0
 
 

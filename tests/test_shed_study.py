@@ -66,20 +66,28 @@ def test_a_study_is_extended_by_variants_and_piles_and_refuses_other_targets(tmp
     assert "holds another study" in capsys.readouterr().err
 
 
-def test_a_study_made_under_other_portion_defaults_is_refused(tmp_path, experiment, capsys):
-    """A variant is PortionConfig's defaults with its fields set, so trials on disk made under another
-    default are another variant's: extending such a study is refused, naming the default."""
+def test_variants_resolve_against_the_defaults_the_study_recorded(tmp_path, experiment, capsys):
+    """A variant is the study's recorded PortionConfig defaults with its fields set, so its trials on disk
+    keep their meaning when a default changes later; the report says which defaults differ."""
     study = experiment("shed_study")
     base = ["--pilot", str(tmp_path / "pilot"), "--out", str(tmp_path / "s"), "--report-only", "--targets", "20,40"]
     assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
     path = tmp_path / "s" / "study.json"
     stored = json.loads(path.read_text())
     assert stored["portion_defaults"]["shed_speed_mm_s"] > 0 and "target_g" not in stored["portion_defaults"]
-    stored["portion_defaults"]["shed_speed_mm_s"] += 1.0  # as if the default had changed since
+    stored["portion_defaults"]["shed_speed_mm_s"] = 10.0  # as if the default had changed since
     path.write_text(json.dumps(stored))
-    with pytest.raises(SystemExit):
-        study.main(base + ["--variant", "shed_aim=0.5"])
-    assert "other PortionConfig defaults: shed_speed_mm_s=" in capsys.readouterr().err
+    capsys.readouterr()
+    assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
+    assert (
+        "variants resolve against this study's PortionConfig defaults: shed_speed_mm_s=10.0" in capsys.readouterr().out
+    )
+    assert json.loads(path.read_text())["portion_defaults"]["shed_speed_mm_s"] == 10.0  # kept
+    cfg = study.variant_config(stored["portion_defaults"], {"shed_aim": 0.25}, 60.0, 0.3)
+    assert (cfg.shed_speed_mm_s, cfg.shed_aim, cfg.target_g, cfg.max_grasps) == (10.0, 0.25, 60.0, 1)
+    assert study.variant_config(stored["portion_defaults"], {"shed_speed_mm_s": 5.0}, 60.0, 0.3).shed_speed_mm_s == 5.0
+    with pytest.raises(ConfigError, match="portion_defaults"):
+        study.variant_config({"gone_field": 1.0}, {}, 60.0, 0.3)
     del stored["portion_defaults"]  # a study.json from before the record: today's defaults
     path.write_text(json.dumps(stored))
     assert study.main(base + ["--variant", "shed_aim=0.5"]) == 0
