@@ -6,6 +6,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim.config import (
@@ -21,6 +22,9 @@ from noodlesim.config import (
 )
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
 from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
+
+if TYPE_CHECKING:  # imported where used: noodlesim.portion builds scenes
+    from noodlesim.portion import PortionConfig
 
 
 class BenchError(RuntimeError):
@@ -112,7 +116,7 @@ class BenchConfig:
                     f"depths in [{1e3 * space.depth_min_m:g}, {1e3 * space.depth_max_m:g}] mm",
                 )
 
-    def portion_config(self, target_g: float):
+    def portion_config(self, target_g: float) -> PortionConfig:
         """The :class:`noodlesim.portion.PortionConfig` of a portion toward ``target_g``: every
         ``portion_<field>`` of this config that names a PortionConfig field, the tolerance at most the
         target."""
