@@ -83,8 +83,8 @@ class PortionConfig:
     shed_speed_mm_s: float = 5.0
     shed_max_s: float = 8.0  # simulated seconds of shedding per grasp at most
     overshoot: float = 0.3  # with shedding: each grasp aims at the remainder times (1 + overshoot)
-    # ...but at most this far above it (g; 0: no bound). In the shed study at 5 mm/s, 6 of 6 sheds of up
-    # to 20 g landed within 2 g of the target and 2 of 8 larger ones did (shed study results page);
+    # ...but at most this far above it (g; 0: no bound). In the shed study at 5 mm/s, 9 of 11 sheds of up
+    # to 20 g landed within 2 g of the target and 2 of 13 larger ones did (shed study results page);
     # 15 g keeps a margin below 20 g. It is not tuned in closed loop yet.
     overshoot_max_g: float = 15.0
     # A shed stops at the remainder plus this fraction of the tolerance (1: at the tolerance's edge, where
