@@ -93,9 +93,9 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     fast = dataclasses.replace(cfg, target_g=just_under, shed_speed_mm_s=10.0, shed_max_s=4.0)
     (near,) = run_portion(snap, FixedGrasp(grasp), fast, seed=0).grasps
     assert near.scale_reading_g <= near.lifted_reading_g - 2.76 / 2 and len(near.tray_rows) < n_lifted
-    # at 5 mm/s the regrip catches this grasp's slipping strips, and the still reading after it ends about
-    # 0.4 g under the first, under the limit 0.3 g below it: every strip stays held, and the aim (half
-    # the tolerance) keeps the tray within the tolerance all the same
+    # at 5 mm/s this grasp's still reading after the regrip ended 0.4 g under the first (session 16),
+    # under the limit 0.3 g below it: such a shed can end with less than half a strip gone by the scale,
+    # and the aim (half the tolerance) keeps the tray within the tolerance all the same
     slow = run_portion(snap, FixedGrasp(grasp), dataclasses.replace(cfg, target_g=just_under), seed=0)
     assert slow.grasps[0].shed_s > 0 and slow.grasps[0].scale_reading_g <= just_under + cfg.shed_aim * cfg.tolerance_g
     assert abs(slow.tray_mass_g - just_under) <= cfg.tolerance_g
