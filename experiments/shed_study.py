@@ -79,13 +79,20 @@ def parse_variant(text: str) -> dict:
     return out
 
 
-def variant_config(defaults: dict, variant: dict, target_g: float, overshoot: float) -> PortionConfig:
-    """The PortionConfig of a trial: the study's recorded defaults with the variant's fields set, one grasp
-    toward ``target_g``; a recorded default of a field PortionConfig no longer has is an error."""
+def resolve(defaults: dict, variant: dict) -> dict:
+    """A variant's PortionConfig fields: the study's recorded defaults with the variant's set; a recorded
+    default of a field PortionConfig no longer has is an error."""
     unknown = set(defaults) - {f.name for f in dataclasses.fields(PortionConfig)}
     if unknown:
         raise ConfigError("study.json", f"portion_defaults name fields PortionConfig lacks: {sorted(unknown)}")
-    return PortionConfig(**{**defaults, **variant, "target_g": target_g, "max_grasps": 1, "overshoot": overshoot})
+    return {**defaults, **variant}
+
+
+def variant_config(defaults: dict, variant: dict, target_g: float, overshoot: float) -> PortionConfig:
+    """The PortionConfig of a trial: the variant resolved (:func:`resolve`), one grasp toward ``target_g``."""
+    return PortionConfig(
+        **{**resolve(defaults, variant), "target_g": target_g, "max_grasps": 1, "overshoot": overshoot}
+    )
 
 
 def variant_dir(name: str) -> str:
@@ -300,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--out {out} holds another study ({stored}); use a new --out or the same options")
         study["variants"] = old["variants"] | variants
         study["piles"] = max(old["piles"], args.piles)
+    try:  # checked before anything is written or simulated; the report takes the same resolution
+        resolved = {name: resolve(study["portion_defaults"], v) for name, v in variants.items()}
+    except ConfigError as e:
+        p.error(str(e))
     out.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(stored, study)
     todo = [
@@ -329,7 +340,6 @@ def main(argv: list[str] | None = None) -> int:
         name: [json.loads(f.read_text()) for f in sorted((out / "trials" / variant_dir(name)).glob("*.json"))]
         for name in variants
     }
-    resolved = {name: {**study["portion_defaults"], **v} for name, v in variants.items()}
     print(report(out, resolved, rows, argv).read_text())
     return 0
 
