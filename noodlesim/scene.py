@@ -441,6 +441,14 @@ class Scene:
         data.ctrl[m.actuator(f"{p}width").id] = GRIPPER_HOME_WIDTH_MM
 
     @cached_property
+    def gripper_geom_ids(self) -> np.ndarray:
+        """Ids of the gripper's geoms (those of bodies named under :data:`GRIPPER_PREFIX`); empty
+        without a gripper."""
+        m = self.model
+        bodies = [b for b in range(m.nbody) if m.body(b).name.startswith(GRIPPER_PREFIX)]
+        return np.flatnonzero(np.isin(m.geom_bodyid, bodies)).astype(np.int64)
+
+    @cached_property
     def drop_guard_geom_ids(self) -> np.ndarray:
         m = self.model
         return np.array([m.geom(f"drop_guard_{side}").id for side in ("px", "nx", "py", "ny")])

@@ -11,7 +11,7 @@ from noodlesim.config import ConfigError, PileConfig, SceneConfig
 from noodlesim.episode import run as episode_run
 from noodlesim.pile import make_pile
 from noodlesim.policy import Decision
-from noodlesim.portion import PortionConfig, park_in_tray, run_portion
+from noodlesim.portion import PortionConfig, held_rows, park_in_tray, run_portion
 
 import numpy as np
 import pytest
@@ -220,6 +220,36 @@ def test_a_portion_never_reads_the_body_mass_label(pile20, monkeypatch):
     blind = [run_portion(snap, FixedGrasp(grasp), cfg, seed=0) for cfg in (several, shedding)]
     assert [_summary(r) for r in blind] == [_summary(r) for r in honest]
     assert len(honest[0].grasps) >= 2 and honest[1].grasps[0].shed_s > 0  # several grasps; a shed one
+
+
+def test_a_strip_resting_on_the_bin_rim_is_not_held(pile20):
+    # Grasps drag strips onto the walls' top, 2 cm above a full pile: clear of the pile and at rest, but
+    # the gripper does not carry them (in the shed study, 1 of 24 grasps put one in the tray unweighed).
+    import mujoco
+
+    snap, _ = pile20
+    scene, data = snapshot.restore(snap)
+    b = scene.config.bin
+    pile_top = float(scene.vertex_positions(data)[..., 2].max())
+    n = scene.config.strip.segments + 1
+    on_wall = np.stack(
+        [
+            np.full(n, b.inner_length_m / 2 + b.wall_thickness_m / 2),  # along the middle of the +x wall's top
+            np.linspace(-0.05, 0.05, n),
+            np.full(n, b.wall_height_m + 0.003),
+        ],
+        axis=1,
+    )
+    scene.set_strip_positions(data, np.array([0]), on_wall[None])
+    data.qvel[:] = 0.0
+    for _ in range(int(0.5 / scene.model.opt.timestep)):
+        mujoco.mj_step(scene.model, data)
+    low = scene.vertex_positions(data)[0, :, 2].min()
+    still = np.abs(scene.vertex_velocities(data)[0]).max()
+    assert low > b.wall_height_m and low > pile_top + 0.05 and still < 0.01  # on the rim, at rest
+    assert held_rows(scene, data, pile_top, 0.01, []).size == 0
+    # the gripper at home touches nothing: no strip is held however low the pile top is taken to be
+    assert held_rows(scene, data, -1.0, 0.0, []).size == 0
 
 
 def test_strips_in_the_tray_are_gone_from_the_next_view(pile20):
