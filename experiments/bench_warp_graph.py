@@ -71,7 +71,7 @@ def main(argv=None) -> int:
         ap.error(f"--pile: {p} is not a fixture pile; the fixture has {sorted(fixture.piles)}")
     grasps = fixture.of_pile(p)
     rows = []
-    with WarpEpisodes(fixture.piles[p], device=args.device) as batch:
+    with WarpEpisodes(fixture.piles[p], fixture.episode_config, device=args.device) as batch:
         print(f"pile {p} of {args.fixture.name} on {batch.device}, {args.steps} steps per batch and mode", flush=True)
         t = time.perf_counter()
         time_steps(batch, _starts(batch, [grasps[0].action]), 1, graph=False)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import noodlesim  # noqa: F401
 from noodlesim.dataset import schema
+from noodlesim.dataset.generate import config_from_info
 from noodlesim.dataset.summarize import read_scalars
 
 COLUMNS = (
@@ -114,6 +115,7 @@ def main(argv=None) -> None:
         "scene_preset": info.get("scene_preset"),
         "noodlesim_version": info.get("noodlesim_version"),
         "model_hash": info.get("model_hash"),
+        "lifted_label": config_from_info(info).episode.lifted_label,  # the rule of its body-mass labels
         "piles": piles,
         "grasps": len(rows),
     }

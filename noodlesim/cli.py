@@ -64,12 +64,14 @@ FLAG_OF_FIELD = {
     "generation.covering": "--pilot",
     "covering": "--pilot",
     "episode.fidelity": "--fidelity",
+    "episode.lifted_label": "--lifted-label",
     # bench (BenchConfig; its seed, strips, section and segments are above)
     "policy": "--policy",
     "run": "--run",
     "targets_g": "--targets",
     "trials": "--trials",
     "fidelity": "--fidelity",
+    "lifted_label": "--lifted-label",
     "oracle_budget": "--oracle-budget",
     "oracle_search": "--oracle-search",
     "depths_m": "--depths",
@@ -220,6 +222,11 @@ def main() -> None:
 
 
 FIDELITY_HELP = "Episode fidelity: full simulates the whole pile, local only the strips a grasp can move."
+LIFTED_LABEL_HELP = (
+    "The body-mass label: carried counts the strips clear of the pile that the gripper carries; clear "
+    "counts every strip clear of the pile (the rule before 0.3's carried label: strips left on the bin's "
+    "rim counted)."
+)
 SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
 
 
@@ -372,6 +379,7 @@ def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa,
 )
 @click.option("--resume", is_flag=True, help="Complete an interrupted dataset in --out (same config required).")
 @click_option(EpisodeConfig, "fidelity", help=FIDELITY_HELP)
+@click_option(EpisodeConfig, "lifted_label", help=LIFTED_LABEL_HELP)
 @click_option(
     GenerationConfig,
     "actions",
@@ -406,6 +414,7 @@ def generate(
     shard_order,
     resume,
     fidelity,
+    lifted_label,
     action_sampler,
     uniform_samples,
     pilot,
@@ -423,7 +432,7 @@ def generate(
 
     scene_config = _scene_config(scene, strips, section, segments, curl_radius_mm, young_mpa)
     with options_of_config_errors():
-        episode = EpisodeConfig(fidelity=fidelity)
+        episode = EpisodeConfig(fidelity=fidelity, lifted_label=lifted_label)
     if (action_sampler == "covering") != (pilot is not None):
         raise click.BadParameter("--actions covering and --pilot go together", param_hint="--pilot")
     if uniform_samples and action_sampler != "covering":
@@ -647,6 +656,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     help="Only (re)write the reports of --out from the trials finished so far (config from --out).",
 )
 @click_option(BenchConfig, "fidelity", help=FIDELITY_HELP)
+@click_option(BenchConfig, "lifted_label", help=LIFTED_LABEL_HELP)
 @click_option(BenchConfig, "oracle_budget", help="Simulated candidates per oracle decision.")
 @click_option(
     BenchConfig,
@@ -753,6 +763,7 @@ def bench(
     resume,
     report_only,
     fidelity,
+    lifted_label,
     oracle_budget,
     oracle_search,
     depths,
@@ -825,6 +836,7 @@ def bench(
             seed=seed,
             scene=scene_config,
             fidelity=fidelity,
+            lifted_label=lifted_label,
             oracle_budget=oracle_budget,
             depths_m=depth_values,
             oracle_search=oracle_search,

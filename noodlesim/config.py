@@ -72,6 +72,9 @@ Section = Literal["box", "circle"]
 Solver = Literal["CG", "Newton"]
 # Episode fidelity (noodlesim.episode): the whole pile simulated, or only the strips a grasp can move.
 Fidelity = Literal["full", "local"]
+# Which clear strips make the body-mass label: all of them, or those the gripper carries (see
+# noodlesim.episode.labels).
+LiftedLabel = Literal["clear", "carried"]
 ScenePresetName = Literal["0.2", "0.3", "drape", "drape-curl", "thin-band"]
 SECTIONS = literal_values(Section)
 SOLVERS = literal_values(Solver)

@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass, field, replace
 from noodlesim import io
 from noodlesim import snapshot as snapshot_mod
 from noodlesim.config import ConfigError, check_range
-from noodlesim.episode.labels import scale_reading_g
+from noodlesim.episode.labels import gripper_carried, scale_reading_g
 from noodlesim.episode.run import grasp_solver_options
 from noodlesim.pile import mujoco_warnings
 from noodlesim.policy import Policy, PolicyContext
@@ -202,35 +202,6 @@ def held_rows(scene: Scene, data: mujoco.MjData, pile_top_z_m: float, margin_m: 
     clear = np.flatnonzero((low > pile_top_z_m + margin_m) & (vz > -FALLING_M_S))
     held = gripper_carried(scene, data, clear)
     return np.setdiff1d(held, np.asarray(list(exclude), dtype=np.int64))
-
-
-def gripper_carried(scene: Scene, data: mujoco.MjData, rows: np.ndarray) -> np.ndarray:
-    """Those of strip ``rows`` (flex order) that touch the gripper in ``data``'s contacts, or touch one
-    that does through a chain of such rows or strips touching the gripper; sorted."""
-    rows = np.asarray(rows, dtype=np.int64)
-    if not rows.size or not data.ncon:
-        return rows[:0]
-    flex = np.asarray(data.contact.flex[: data.ncon], dtype=np.int64).reshape(-1, 2)
-    geom = np.asarray(data.contact.geom[: data.ncon], dtype=np.int64).reshape(-1, 2)
-    on_gripper = np.isin(geom, scene.gripper_geom_ids)
-    touching = set(flex[:, 0][on_gripper[:, 1] & (flex[:, 0] >= 0)]) | set(
-        flex[:, 1][on_gripper[:, 0] & (flex[:, 1] >= 0)]
-    )
-    nodes = set(int(r) for r in rows) | {int(f) for f in touching}
-    pairs = flex[(flex[:, 0] >= 0) & (flex[:, 1] >= 0)]
-    linked: dict[int, set[int]] = {}
-    for a, b in pairs.tolist():
-        if a in nodes and b in nodes:
-            linked.setdefault(a, set()).add(b)
-            linked.setdefault(b, set()).add(a)
-    seen = {int(f) for f in touching}
-    frontier = list(seen)
-    while frontier:
-        for nxt in linked.get(frontier.pop(), ()):
-            if nxt not in seen:
-                seen.add(nxt)
-                frontier.append(nxt)
-    return np.array(sorted(seen & set(rows.tolist())), dtype=np.int64)
 
 
 def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: int) -> None:

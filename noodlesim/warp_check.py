@@ -54,6 +54,14 @@ class Fixture:
     # --shift): sample index -> {dx_mm: lifted_mass_g}; empty where the fixture has none
     shifted: dict[int, dict[float, float]] = field(default_factory=dict)
 
+    @property
+    def episode_config(self):
+        """The episode options its C labels were made with: the body-mass rule its source records
+        (fixtures from before the rule counted every clear strip)."""
+        from noodlesim.episode import EpisodeConfig
+
+        return EpisodeConfig(lifted_label=self.source.get("lifted_label", "clear"))
+
     def of_pile(self, pile: int) -> list[StoredGrasp]:
         return [g for g in self.grasps if g.pile_index == pile]
 
@@ -136,7 +144,7 @@ def agreement_rows(
         if not grasps:
             continue
         t = time.perf_counter()
-        with WarpEpisodes(fixture.piles[p], device=device) as batch:
+        with WarpEpisodes(fixture.piles[p], fixture.episode_config, device=device) as batch:
             results = batch.run([g.action for g in grasps])
         if progress:
             progress(p, len(grasps), time.perf_counter() - t)
@@ -198,7 +206,7 @@ def c_shift_rows(
             continue
         t = time.perf_counter()
         jobs = [(k, g.action, dx) for k, g in enumerate(grasps) for dx in offsets_mm]
-        for k, dx, mass, flagged in _c_task((fixture.piles[p], jobs)):
+        for k, dx, mass, flagged in _c_task((fixture.piles[p], jobs, fixture.episode_config.lifted_label)):
             rows.append(
                 {
                     "pile": p,
@@ -305,7 +313,7 @@ def throughput(
     grasps = fixture.of_pile(p)
     actions = [grasps[i % len(grasps)].action for i in range(worlds)]
     t = time.perf_counter()
-    with WarpEpisodes(fixture.piles[p], device=device, graph=graph) as batch:
+    with WarpEpisodes(fixture.piles[p], fixture.episode_config, device=device, graph=graph) as batch:
         t_run = time.perf_counter()
         results = batch.run(actions)
         run_s = time.perf_counter() - t_run
@@ -331,7 +339,7 @@ def c_baseline(fixture: Fixture, pile: int | None = None, grasps: int = 1) -> di
 
     p = pile if pile is not None else sorted(fixture.piles)[0]
     todo = fixture.of_pile(p)[:grasps]
-    with Episode(fixture.piles[p]) as ep:
+    with Episode(fixture.piles[p], fixture.episode_config) as ep:
         t = time.perf_counter()
         for g in todo:
             ep.run(g.action, keep_images=False)
@@ -445,16 +453,16 @@ def heavy_study_grasps(fixture: Fixture, per_pile: int, seed: int = 0) -> list[t
 
 
 def _c_task(args: tuple) -> list[tuple[int, float, float, bool]]:
-    """C MuJoCo on one pile (``args``: its snapshot and (index, action, dx_mm) jobs), the grasps moved
-    in x by dx: (index, dx_mm, lifted_mass_g, flagged) rows in job order. One process's share of
-    :func:`c_labels`; :func:`c_shift_rows` runs it in-process."""
+    """C MuJoCo on one pile (``args``: its snapshot, (index, action, dx_mm) jobs and the fixture's
+    body-mass rule), the grasps moved in x by dx: (index, dx_mm, lifted_mass_g, flagged) rows in job
+    order. One process's share of :func:`c_labels`; :func:`c_shift_rows` runs it in-process."""
     from dataclasses import replace
 
-    from noodlesim.episode import Episode
+    from noodlesim.episode import Episode, EpisodeConfig
 
-    snap, jobs = args
+    snap, jobs, lifted_label = args
     out = []
-    with Episode(snap) as ep:
+    with Episode(snap, EpisodeConfig(lifted_label=lifted_label)) as ep:
         for i, action, dx in jobs:
             r = ep.run(replace(action, x_m=action.x_m + 1e-3 * dx), keep_images=False)
             out.append((i, dx, float(r.lifted_mass_g), bool(r.flagged)))
@@ -481,7 +489,7 @@ def c_labels(
     per_task = max(1, -(-len(jobs) // n_tasks))
     for p, js in sorted(by_pile.items()):
         for k in range(0, len(js), per_task):
-            tasks.append((fixture.piles[p], js[k : k + per_task]))
+            tasks.append((fixture.piles[p], js[k : k + per_task], fixture.episode_config.lifted_label))
     out = {dx: np.full(len(grasps), np.nan) for dx in offsets_mm}
     done = 0
 
@@ -513,7 +521,7 @@ def warp_labels(fixture: Fixture, grasps: list[tuple[int, Action]], device: str 
     out = np.full(len(grasps), np.nan)
     for p in sorted({p for p, _ in grasps}):
         idx = [i for i, (q, _) in enumerate(grasps) if q == p]
-        with WarpEpisodes(fixture.piles[p], device=device) as batch:
+        with WarpEpisodes(fixture.piles[p], fixture.episode_config, device=device) as batch:
             results = batch.run([grasps[i][1] for i in idx])
         for i, r in zip(idx, results):
             out[i] = np.nan if r.flagged else float(r.lifted_mass_g)

@@ -53,8 +53,9 @@ def test_local_fidelity_is_deterministic_too(pile40):
         assert _comparable(ep.run(action)) == _comparable(ep.run(action))
 
 
-def test_load_matches_body_mass_when_nothing_dangles(episode40):
+def test_load_matches_body_mass_when_nothing_dangles(episode40, pile40):
     checked = 0
+    every_clear = Episode(pile40, EpisodeConfig(lifted_label="clear"))
     for action in [
         Action(0.02, 0.01, 70.0, 0.02),
         Action(0.03, 0.0, 50.0, 0.015),
@@ -63,9 +64,13 @@ def test_load_matches_body_mass_when_nothing_dangles(episode40):
     ]:
         r = episode40.run(action)
         assert not r.flagged, r.warnings
-        if r.n_dangling == 0 and r.n_clear > 0:
+        # ...nor slips out: a strip that leaves the fingers during the measuring window is in part of
+        # the load's mean and, falling at the end, not carried (the third grasp: load 16.5 g, carried 13.8 g)
+        slipped = every_clear.run(action, keep_images=False).n_clear - r.n_clear
+        if r.n_dangling == 0 and r.n_clear > 0 and slipped == 0:
             checked += 1
             assert abs(r.load_mass_g - r.lifted_mass_g) < LOAD_TOLERANCE_G, (action, r.load_mass_g, r.lifted_mass_g)
+    every_clear.close()
     assert checked >= 3
 
 
@@ -180,3 +185,61 @@ def test_static_capsules_lie_along_the_strip():
             edge = pos[st.index, k + 1] - pos[st.index, k]
             assert abs(np.dot(z, edge / np.linalg.norm(edge))) > 0.999
             assert g.size[1] == pytest.approx(0.5 * np.linalg.norm(edge))
+
+
+def test_the_body_mass_label_counts_only_strips_the_gripper_carries(pile40):
+    # Grasps drag strips onto the bin's rim, 2 cm above a full pile: clear of the pile, but no grasp
+    # carries them. Here a grasp's end state gets one more strip laid on the rim; the "carried" label
+    # leaves it out, the "clear" label (the rule of datasets made before it) counts it.
+    from noodlesim.episode import FinalState, grasp_labels
+
+    import mujoco
+
+    rec = FinalState()
+    with Episode(pile40, EpisodeConfig()) as ep:
+        r = ep.run(Action(0.0, 0.0, 80.0, 0.03), keep_images=False, recorder=rec)
+        pile_top, gripper_kg = ep.pile_top_z_m, ep.gripper_mass_kg
+    scene, data = ep.scene, rec.data
+    assert r.n_clear >= 3 and not r.flagged
+    resting = np.flatnonzero(scene.vertex_positions(data)[..., 2].max(axis=1) < pile_top)  # in the pile
+    k = int(resting[0])
+    b = scene.config.bin
+    n = scene.config.strip.segments + 1
+    on_wall = np.stack(
+        [
+            np.linspace(-0.05, 0.05, n),  # along the middle of the +y wall's top, beside the gripper
+            np.full(n, b.inner_width_m / 2 + b.wall_thickness_m / 2),
+            np.full(n, b.wall_height_m + 0.003),
+        ],
+        axis=1,
+    )
+    scene.set_strip_positions(data, np.array([k]), on_wall[None])
+    data.qvel[scene.strip_vertex_dof_adr[k][..., None] + np.arange(3)] = 0.0
+    for _ in range(int(0.3 / scene.model.opt.timestep)):  # the gripper holds its grasp meanwhile
+        mujoco.mj_step(scene.model, data)
+    assert scene.vertex_positions(data)[k, :, 2].min() > max(pile_top + 0.01, b.wall_height_m)  # on the rim
+    labels = {
+        rule: grasp_labels(scene, data, [0.0], False, None, pile_top, 0.01, gripper_kg, 1e3, lifted_label=rule)
+        for rule in ("carried", "clear")
+    }
+    carried, clear = labels["carried"], labels["clear"]
+    assert carried.n_clear >= 3 and clear.n_clear == carried.n_clear + 1
+    assert clear.lifted_mass_g == pytest.approx(carried.lifted_mass_g + 1e3 * scene.strip_mass_kg[k])
+
+
+def test_stored_configs_from_before_the_carried_label_count_every_clear_strip():
+    from noodlesim.dataset.config import GenerationConfig
+    from noodlesim.dataset.generate import config_from_info
+    from noodlesim.episode.config import upgrade_episode
+
+    assert EpisodeConfig().lifted_label == "carried"
+    assert upgrade_episode({"fidelity": "full"}) == {"fidelity": "full", "lifted_label": "clear"}
+    assert upgrade_episode({"lifted_label": "carried"})["lifted_label"] == "carried"
+    info = {"generation": GenerationConfig(samples=4).to_dict()}
+    assert config_from_info(info).episode.lifted_label == "carried"
+    del info["generation"]["episode"]["lifted_label"]  # as an info.json of 0.3's first datasets holds it
+    assert config_from_info(info).episode.lifted_label == "clear"
+    from noodlesim.config import ConfigError
+
+    with pytest.raises(ConfigError, match="episode.lifted_label"):
+        EpisodeConfig(lifted_label="felt")

@@ -13,6 +13,7 @@ from noodlesim.config import (
     DEFAULT_SCENE,
     ConfigError,
     Fidelity,
+    LiftedLabel,
     SceneConfig,
     StripConfig,
     check_choice,
@@ -42,6 +43,7 @@ class BenchConfig:
     # of the estimator's training data (the command line defaults to that, see run_scene).
     scene: SceneConfig = field(default_factory=lambda: scene_preset(DEFAULT_SCENE))
     fidelity: Fidelity = "full"  # = EpisodeConfig().fidelity (episode is imported lazily, see _policy)
+    lifted_label: LiftedLabel = "carried"  # = EpisodeConfig().lifted_label: what a grasp's outcome counts
     oracle_budget: int = 32
     # None resolves to noodlesim.policy.default_depths_m() at construction, so config.json holds the
     # depths a run really used and a resume under another default action space is refused
@@ -70,6 +72,7 @@ class BenchConfig:
     def __post_init__(self) -> None:
         check_choice("policy", self.policy, PolicyName)
         check_choice("portion_inner", self.portion_inner, SINGLE_GRASP_POLICIES)
+        check_choice("lifted_label", self.lifted_label, LiftedLabel)
         if self.grasp_policy in LEARNED_POLICIES and not self.run:
             raise ConfigError("run", f"the {self.grasp_policy!r} policy needs an estimator run")
         check_range("portion_tolerance_g", self.portion_tolerance_g, 0.0, 1000.0)
@@ -177,6 +180,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_overshoot_max_g", 0.0)  # before the bound: the overshoot had none
     d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit from shedding's start to session 16
     d.setdefault("portion_shed_stage_g", 0.0)  # before stages: one opening
+    d.setdefault("lifted_label", "clear")  # before the carried label: every strip clear of the pile
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

@@ -86,7 +86,7 @@ def run_pile(
         return 0
     policy = _policy(cfg, estimator)
     snap = _pile_snapshot(out, cfg, k, pile_cache)
-    ecfg = EpisodeConfig(fidelity=cfg.fidelity)
+    ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)
     scene = cfg.scene
     with Episode(snap, ecfg) as ep:
         cache = OutcomeCache(outcome_cache)  # in memory only when no directory is shared

@@ -161,7 +161,13 @@ def read_info(root: str | Path) -> dict:
 
 
 def config_from_info(info: dict) -> GenerationConfig:
-    return GenerationConfig.from_dict(info["generation"])
+    """The dataset's GenerationConfig as it ran (stored configs from before a field take the value they
+    ran with, :func:`noodlesim.episode.config.upgrade_episode`)."""
+    from noodlesim.episode.config import upgrade_episode
+
+    gen = dict(info["generation"])
+    gen["episode"] = upgrade_episode(gen.get("episode", {}))
+    return GenerationConfig.from_dict(gen)
 
 
 def _resume_differences(stored: dict, info: dict) -> list[str]:

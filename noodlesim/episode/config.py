@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from noodlesim.action import Action, ActionSpace
-from noodlesim.config import Fidelity, check_choice, check_range, literal_values
+from noodlesim.config import Fidelity, LiftedLabel, check_choice, check_range, literal_values
 from noodlesim.rendering import RgbdFrame
 
 import numpy as np
@@ -45,6 +45,9 @@ class EpisodeConfig:
     surface_radius_m: float = 0.020
     surface_quantile: float = 0.90
     clear_margin_m: float = 0.010
+    # The body-mass label: the clear strips the gripper carries, or every clear strip ("clear": the
+    # rule of configs stored before this field, see noodlesim.episode.labels and upgrade_episode).
+    lifted_label: LiftedLabel = "carried"
 
     def __post_init__(self) -> None:
         check_choice("episode.fidelity", self.fidelity, Fidelity)
@@ -61,6 +64,7 @@ class EpisodeConfig:
         check_range("episode.surface_radius_m", self.surface_radius_m, 0.002, 0.1)
         check_range("episode.surface_quantile", self.surface_quantile, 0.0, 1.0)
         check_range("episode.clear_margin_m", self.clear_margin_m, 0.0, 0.1)
+        check_choice("episode.lifted_label", self.lifted_label, LiftedLabel)
         if self.solver_tolerance is not None:
             check_range("episode.solver_tolerance", self.solver_tolerance, 1e-12, 1e-1)
         if self.timestep_s is not None:
@@ -68,6 +72,12 @@ class EpisodeConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def upgrade_episode(d: dict) -> dict:
+    """A stored EpisodeConfig dict as it ran: one written before ``lifted_label`` counted every clear
+    strip ("clear")."""
+    return {"lifted_label": "clear", **d}
 
 
 @dataclass

@@ -2,7 +2,12 @@
 
 a. body mass: a strip is **clear** when its lowest vertex is more than ``clear_margin_m`` above the
    pile top (the highest strip vertex in the snapshot, before the grasp); it **dangles** when it is not
-   clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips.
+   clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips that the gripper
+   **carries** (``lifted_label="carried"``, :func:`gripper_carried`: it touches the gripper, or a
+   carried strip): grasps drag strips onto the bin's rim, 2 cm above a full pile, or fling them, and
+   these are clear of the pile but never reach a scale. ``lifted_label="clear"`` counts every clear
+   strip: the label of datasets and benchmarks made before the rule (about 4% of the 20k dataset's
+   first 850 grasps counted 1-4 such strips).
 b. load: the z-stage servo force (N) averaged over the measuring window, divided by g, minus the mass
    the z servo carries when empty (z carriage, palm and fingers): what a scale on the lifting axis reads.
 """
@@ -36,6 +41,38 @@ def classify_strips(
     return clear, ~clear & (high > threshold)
 
 
+def gripper_carried(scene: Scene, data: mujoco.MjData, rows) -> np.ndarray:
+    """Those of strip ``rows`` (flex order) that the gripper carries in ``data``: they touch one of its
+    geoms, or touch a strip that does through a chain of contacts between such rows and strips touching
+    the gripper; sorted. Contacts are detected afresh at ``data``'s positions, on a copy (``data`` is not
+    changed; its own contacts may be a step old, or absent in a state set from outside)."""
+    rows = np.asarray(rows, dtype=np.int64)
+    if not rows.size or not scene.gripper_geom_ids.size:
+        return rows[:0]
+    m = scene.model
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, m, data)
+    mujoco.mj_fwdPosition(m, d)
+    flex = np.asarray(d.contact.flex[: d.ncon], dtype=np.int64).reshape(-1, 2)
+    geom = np.asarray(d.contact.geom[: d.ncon], dtype=np.int64).reshape(-1, 2)
+    on_gripper = np.isin(geom, scene.gripper_geom_ids)
+    touching = {int(f) for f in flex[:, 0][on_gripper[:, 1] & (flex[:, 0] >= 0)]}
+    touching |= {int(f) for f in flex[:, 1][on_gripper[:, 0] & (flex[:, 1] >= 0)]}
+    nodes = {int(r) for r in rows} | touching
+    linked: dict[int, set[int]] = {}
+    for a, b in flex[(flex[:, 0] >= 0) & (flex[:, 1] >= 0)].tolist():
+        if a in nodes and b in nodes:
+            linked.setdefault(a, set()).add(b)
+            linked.setdefault(b, set()).add(a)
+    seen, frontier = set(touching), list(touching)
+    while frontier:
+        for nxt in linked.get(frontier.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                frontier.append(nxt)
+    return np.array(sorted(seen & {int(r) for r in rows}), dtype=np.int64)
+
+
 def scale_reading_g(force_samples_n, gravity_m_s2: float, gripper_mass_kg: float) -> float:
     """What a scale on the lifting axis reads (g): the mean z-stage servo force (N) over a window, as a
     mass, minus the mass the z servo carries when empty (NaN for no samples)."""
@@ -67,6 +104,7 @@ def grasp_labels(
     clear_margin_m: float,
     gripper_mass_kg: float,
     pile_mass_g: float,
+    lifted_label: str = "carried",
 ) -> GraspLabels:
     """The labels from ``data`` (the state of ``scene``'s model at the end of the hold) and the z-stage
     forces (N) sampled over the measuring window.
@@ -74,12 +112,17 @@ def grasp_labels(
     ``unstable``: the stepper saw a non-finite state; ``fatal``: MuJoCo's FatalError text, or None.
     ``pile_mass_g`` is the whole pile's strip mass: a load outside [-5 g, pile + 5 g] flags the grasp
     (``implausible_load_g``). Warnings are MuJoCo's (:func:`noodlesim.pile.mujoco_warnings`) plus
-    ``FatalError``.
+    ``FatalError``. ``lifted_label`` is the rule of the body-mass label ("carried" or "clear", see the
+    module docstring).
     """
     m = scene.model
     assert scene.strip_ids is not None  # set by Scene.__post_init__
     g = abs(m.opt.gravity[2])
     clear, dangling = classify_strips(scene.vertex_positions(data), pile_top_z_m, clear_margin_m)
+    if lifted_label == "carried" and fatal is None and clear.any():
+        carried = np.zeros_like(clear)
+        carried[gripper_carried(scene, data, np.flatnonzero(clear))] = True
+        clear = carried
     mass = scene.strip_mass_kg
     warnings = mujoco_warnings(data)
     if fatal is not None:

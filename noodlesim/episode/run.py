@@ -203,6 +203,7 @@ class Episode:
             clear_margin_m=self.config.clear_margin_m,
             gripper_mass_kg=self.gripper_mass_kg,
             pile_mass_g=1e3 * float(self.scene.strip_mass_kg.sum()),
+            lifted_label=self.config.lifted_label,
         )
         assert scene.strip_ids is not None  # set by Scene.__post_init__
         return EpisodeResult(
