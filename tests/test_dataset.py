@@ -279,6 +279,7 @@ def test_replay_reproduces_stored_labels_and_films_it(ref, tmp_path):
     res = _run("replay", ref, "--sample", k, "--video", video, "--every", 10)
     assert res.exit_code == 0, res.output
     assert "reproduced exactly" in res.output and "differs" not in res.output
+    assert "lifted_label" not in res.output  # made under today's (carried) body-mass rule: no note
     assert video.is_file() and video.stat().st_size > 1000
     res = _run("replay", ref, "--sample", 3, "--video", tmp_path / "keys.png", "--every", 20)
     assert res.exit_code == 0 and (tmp_path / "keys.png").is_file()

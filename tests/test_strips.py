@@ -213,6 +213,7 @@ def test_a_stored_0_2_sample_replays_exactly(sample, tmp_path):
     assert res.exit_code == 0, res.output
     assert "reproduced exactly" in res.output
     assert "noodlesim differs: dataset 0.2.0" in res.output  # made by the old version, replayed by this one
+    assert "lifted_label clear" in res.output  # ...under the body-mass rule it was made with
     assert not [line for line in res.output.splitlines() if line.rstrip().endswith("differs")]  # no column differs
     if sample == 2:  # the one grasp of the fixture that lifts a strip
         assert (

@@ -201,6 +201,11 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
     changed = sorted(n for n in set(here) | set(stored_assets) if here.get(n) != stored_assets.get(n))
     if changed:
         notes.append(f"asset files differ from the dataset's: {', '.join(changed[:8])}")
+    if cfg.episode.lifted_label == "clear":
+        notes.append(
+            "the dataset's body-mass label counts every strip clear of the pile (lifted_label clear: made "
+            "before the carried label, or with --lifted-label clear); replayed under the same rule"
+        )
     scene = build_scene(cfg.scene)
     if scene.model_hash != info.get("model_hash"):
         raise ReplayError(
