@@ -224,8 +224,8 @@ def main() -> None:
 FIDELITY_HELP = "Episode fidelity: full simulates the whole pile, local only the strips a grasp can move."
 LIFTED_LABEL_HELP = (
     "The body-mass label: carried counts the strips clear of the pile that the gripper carries; clear "
-    "counts every strip clear of the pile (the rule before 0.3's carried label: strips left on the bin's "
-    "rim counted)."
+    "counts every strip clear of the pile (the rule of datasets made before the carried label, which also "
+    "counted strips left on the bin's rim and strips falling out of the fingers)."
 )
 SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
 

@@ -4,10 +4,11 @@ a. body mass: a strip is **clear** when its lowest vertex is more than ``clear_m
    pile top (the highest strip vertex in the snapshot, before the grasp); it **dangles** when it is not
    clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips that the gripper
    **carries** (``lifted_label="carried"``, :func:`gripper_carried`: it touches the gripper, or a
-   carried strip): grasps drag strips onto the bin's rim, 2 cm above a full pile, or fling them, and
-   these are clear of the pile but never reach a scale. ``lifted_label="clear"`` counts every clear
-   strip: the label of datasets and benchmarks made before the rule (about 4% of the 20k dataset's
-   first 850 grasps counted 1-4 such strips).
+   carried strip): grasps drag strips onto the bin's rim, 2 cm above a full pile, and strips slip out
+   of the fingers during the hold; these are clear of the pile but never reach a scale.
+   ``lifted_label="clear"`` counts every clear strip: the label of datasets and benchmarks made before
+   the rule, one strip too heavy in 12-15% of the 20k dataset's first grasps
+   (docs/results/2026-12-17-label-rules.md).
 b. load: the z-stage servo force (N) averaged over the measuring window, divided by g, minus the mass
    the z servo carries when empty (z carriage, palm and fingers): what a scale on the lifting axis reads.
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from noodlesim.config import LiftedLabel
 from noodlesim.pile import mujoco_warnings
 from noodlesim.scene import Scene
 
@@ -104,7 +106,7 @@ def grasp_labels(
     clear_margin_m: float,
     gripper_mass_kg: float,
     pile_mass_g: float,
-    lifted_label: str = "carried",
+    lifted_label: LiftedLabel = "carried",
 ) -> GraspLabels:
     """The labels from ``data`` (the state of ``scene``'s model at the end of the hold) and the z-stage
     forces (N) sampled over the measuring window.
