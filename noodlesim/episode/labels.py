@@ -7,7 +7,7 @@ a. body mass: a strip is **clear** when its lowest vertex is more than ``clear_m
    carried strip): grasps drag strips onto the bin's rim, 2 cm above a full pile, and strips slip out
    of the fingers during the hold; these are clear of the pile but never reach a scale.
    ``lifted_label="clear"`` counts every clear strip: the label of datasets and benchmarks made before
-   the rule, one strip too heavy in 12-15% of the 20k dataset's first grasps
+   the rule, one strip too heavy in 9-15% of the 20k dataset's first grasps
    (docs/results/2026-12-17-label-rules.md).
 b. load: the z-stage servo force (N) averaged over the measuring window, divided by g, minus the mass
    the z servo carries when empty (z carriage, palm and fingers): what a scale on the lifting axis reads.
