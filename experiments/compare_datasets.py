@@ -21,29 +21,18 @@ import sys
 from pathlib import Path
 
 from noodlesim.dataset.generate import GenerationError, config_from_info
+from noodlesim.dataset.replay import COMPARED
 from noodlesim.dataset.summarize import read_scalars
 
 import numpy as np
 
 ACTION = ("x_m", "y_m", "width_mm", "depth_m")
-PHYSICS = (
-    "pile_index",
-    "pile_seed",
-    "sample_seed",
-    "load_mass_g",
-    "n_dangling",
-    "dangling_mass_g",
-    "surface_z_m",
-    "target_z_m",
-    "depth_clamped",
-    "final_width_mm",
-    "flagged",
-    "unstable",
-    "warnings",
-    "n_simulated_strips",
-    "sim_time_s",
-)
 LABELS = ("lifted_mass_g", "n_clear")
+# What replay compares, but the labels and the crop images (not among the scalars read here), and the
+# pile and seeds each row was drawn from.
+PHYSICS = ("pile_index", "pile_seed", "sample_seed") + tuple(
+    c for c in COMPARED if c not in LABELS and not c.startswith("crop_")
+)
 RANGES_G = ((0.0, 10.0), (10.0, 30.0), (30.0, 60.0), (60.0, np.inf))
 
 
