@@ -59,8 +59,9 @@ class Fixture:
         """The episode options its C labels were made with: the body-mass rule its source records
         (fixtures from before the rule counted every clear strip)."""
         from noodlesim.episode import EpisodeConfig
+        from noodlesim.episode.config import upgrade_episode
 
-        return EpisodeConfig(lifted_label=self.source.get("lifted_label", "clear"))
+        return EpisodeConfig(**upgrade_episode({k: self.source[k] for k in ("lifted_label",) if k in self.source}))
 
     def of_pile(self, pile: int) -> list[StoredGrasp]:
         return [g for g in self.grasps if g.pile_index == pile]
@@ -206,7 +207,7 @@ def c_shift_rows(
             continue
         t = time.perf_counter()
         jobs = [(k, g.action, dx) for k, g in enumerate(grasps) for dx in offsets_mm]
-        for k, dx, mass, flagged in _c_task((fixture.piles[p], jobs, fixture.episode_config.lifted_label)):
+        for k, dx, mass, flagged in _c_task((fixture.piles[p], jobs, fixture.episode_config)):
             rows.append(
                 {
                     "pile": p,
@@ -454,15 +455,15 @@ def heavy_study_grasps(fixture: Fixture, per_pile: int, seed: int = 0) -> list[t
 
 def _c_task(args: tuple) -> list[tuple[int, float, float, bool]]:
     """C MuJoCo on one pile (``args``: its snapshot, (index, action, dx_mm) jobs and the fixture's
-    body-mass rule), the grasps moved in x by dx: (index, dx_mm, lifted_mass_g, flagged) rows in job
+    episode config), the grasps moved in x by dx: (index, dx_mm, lifted_mass_g, flagged) rows in job
     order. One process's share of :func:`c_labels`; :func:`c_shift_rows` runs it in-process."""
     from dataclasses import replace
 
-    from noodlesim.episode import Episode, EpisodeConfig
+    from noodlesim.episode import Episode
 
-    snap, jobs, lifted_label = args
+    snap, jobs, config = args
     out = []
-    with Episode(snap, EpisodeConfig(lifted_label=lifted_label)) as ep:
+    with Episode(snap, config) as ep:
         for i, action, dx in jobs:
             r = ep.run(replace(action, x_m=action.x_m + 1e-3 * dx), keep_images=False)
             out.append((i, dx, float(r.lifted_mass_g), bool(r.flagged)))
@@ -489,7 +490,7 @@ def c_labels(
     per_task = max(1, -(-len(jobs) // n_tasks))
     for p, js in sorted(by_pile.items()):
         for k in range(0, len(js), per_task):
-            tasks.append((fixture.piles[p], js[k : k + per_task], fixture.episode_config.lifted_label))
+            tasks.append((fixture.piles[p], js[k : k + per_task], fixture.episode_config))
     out = {dx: np.full(len(grasps), np.nan) for dx in offsets_mm}
     done = 0
 
