@@ -30,7 +30,7 @@ import noodlesim  # noqa: F401  (selects the OpenGL backend before mujoco is imp
 from noodlesim import io, snapshot
 from noodlesim.action import Action
 from noodlesim.dataset import schema
-from noodlesim.dataset.generate import config_from_info, read_info
+from noodlesim.dataset.generate import config_from_info
 from noodlesim.dataset.summarize import read_scalars
 from noodlesim.episode import Episode, FinalState, classify_strips
 
@@ -101,10 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--per-pile: 1..1000, got {args.per_pile}")
     if not 0 < args.shift_mm <= 10:
         p.error(f"--shift-mm: 0 < shift <= 10, got {args.shift_mm}")
-    info = read_info(args.data)
+    info, cols, _ = read_scalars(args.data)
     cfg = config_from_info(info)
     stored_rule = cfg.episode.lifted_label
-    _, cols, _ = read_scalars(args.data)
     lay = schema.Layout(args.data)
     todo = []
     for pile in piles:

@@ -51,6 +51,7 @@ def gripper_carried(scene: Scene, data: mujoco.MjData, rows) -> np.ndarray:
     rows = np.asarray(rows, dtype=np.int64)
     if not rows.size or not scene.gripper_geom_ids.size:
         return rows[:0]
+    wanted = {int(r) for r in rows}
     m = scene.model
     d = mujoco.MjData(m)
     mujoco.mj_copyData(d, m, data)
@@ -60,7 +61,7 @@ def gripper_carried(scene: Scene, data: mujoco.MjData, rows) -> np.ndarray:
     on_gripper = np.isin(geom, scene.gripper_geom_ids)
     touching = {int(f) for f in flex[:, 0][on_gripper[:, 1] & (flex[:, 0] >= 0)]}
     touching |= {int(f) for f in flex[:, 1][on_gripper[:, 0] & (flex[:, 1] >= 0)]}
-    nodes = {int(r) for r in rows} | touching
+    nodes = wanted | touching
     linked: dict[int, set[int]] = {}
     for a, b in flex[(flex[:, 0] >= 0) & (flex[:, 1] >= 0)].tolist():
         if a in nodes and b in nodes:
@@ -72,7 +73,7 @@ def gripper_carried(scene: Scene, data: mujoco.MjData, rows) -> np.ndarray:
             if nxt not in seen:
                 seen.add(nxt)
                 frontier.append(nxt)
-    return np.array(sorted(seen & {int(r) for r in rows}), dtype=np.int64)
+    return np.array(sorted(seen & wanted), dtype=np.int64)
 
 
 def scale_reading_g(force_samples_n, gravity_m_s2: float, gripper_mass_kg: float) -> float:
