@@ -61,6 +61,12 @@ def _check_outputs(out, n_rows=4, policy="random"):
     assert "mae_g" in s["overall"]
     table = (out / "table.md").read_text()
     assert "| Mean (paper) | 12.3 | 23.1 |" in table and "| S.D. (paper) | 11.9 | 14.7 |" in table
+    # scene 0.3's strips weigh 2.76 g, and the report names what no whole count of them reaches
+    assert s["strip_mass_g"] == pytest.approx(2.76) and s["per_target"]["10"]["whole_strips"]["strip_mass_g"] == (
+        pytest.approx(2.76)
+    )
+    assert not s["per_target"]["10"]["whole_strips"]["attainable"]["within_10pct"]
+    assert "At 10 g no count lands within +/-5% or +/-10%" in table
     return df, s
 
 
@@ -396,6 +402,40 @@ def test_portioning_figures_on_known_trials():
     g = figures(np.full(4, 20.0), picked, multi)
     assert g["grasps_per_portion"] == 2.0 and g["portion_wall_s"] == pytest.approx(19.75)
     assert figures(np.zeros(0), np.zeros(0), trials.iloc[:0]) == {"n": 0}
+
+
+def test_whole_strips_say_which_shares_no_pick_can_reach():
+    """A pick weighs a whole number of strips: no count of 2.76 g strips lies within +/-10% of 10 g
+    (8.28 and 11.04 g), and whole_strips says so exactly where the figures of every possible pick agree."""
+    from noodlesim.bench.metrics import TOLERANCE_HALF_WIDTH_G, figures, whole_strips
+    from noodlesim.bench.report import whole_strips_markdown
+
+    w = whole_strips(10.0, 2.76)
+    assert w["below"] == {"strips": 3, "g": pytest.approx(8.28)} and w["above"]["g"] == pytest.approx(11.04)
+    assert w["floor_abs_error_g"] == pytest.approx(1.04)
+    assert w["attainable"] == {"within_2g": True, "within_5g": True, "within_5pct": False, "within_10pct": False}
+    assert whole_strips(60.0, 2.76)["below"]["strips"] == 21 and whole_strips(60.0, 2.76)["floor_abs_error_g"] == (
+        pytest.approx(0.72)
+    )
+    assert whole_strips(5.52, 2.76)["floor_abs_error_g"] == pytest.approx(0.0, abs=1e-9)  # on a count
+    with pytest.raises(ValueError, match="strip_mass_g"):
+        whole_strips(10.0, 0.0)
+    # every pick a whole count from 0 to 100 strips: a share is ever above 0 exactly where it is attainable
+    counts = np.arange(101)
+    trials = pd.DataFrame({"decision_wall_s": np.ones(101), "episode_wall_s": np.ones(101)})
+    for strip_g in (2.76, 1.10):
+        for target in (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0):
+            f = figures(np.full(101, target), counts * strip_g, trials)
+            reach = whole_strips(target, strip_g)
+            assert set(reach["attainable"]) == set(TOLERANCE_HALF_WIDTH_G)
+            assert {k: f[k] > 0 for k in TOLERANCE_HALF_WIDTH_G} == reach["attainable"], (strip_g, target)
+            assert np.abs(counts * strip_g - target).min() == pytest.approx(reach["floor_abs_error_g"])
+    per = {f"{t:g}": {"whole_strips": whole_strips(t, 2.76)} for t in (10.0, 20.0)}
+    text = whole_strips_markdown({"per_target": per})
+    assert "every strip weighs 2.76 g" in text and "10 g: 1.04, 20 g: 0.68" in text
+    assert "At 10 g no count lands within +/-5% or +/-10% (the nearest are 8.28 and 11.04 g)" in text
+    assert "At 20 g" not in text
+    assert whole_strips_markdown({"per_target": {"10": {"n": 0}}}) == ""  # a summary from before
 
 
 def test_a_deep_ensemble_shares_its_split_and_drives_the_robust_policy(tmp_path, tiny_run):

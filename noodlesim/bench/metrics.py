@@ -14,6 +14,14 @@ import numpy as np
 
 EMPTY_BELOW_G = 0.5  # a grasp that lifts less than this (no strip clear) is empty
 
+# The shares of :func:`figures` that count picks within a tolerance: their half-width (g) at a target (g).
+TOLERANCE_HALF_WIDTH_G = {
+    "within_2g": lambda target_g: 2.0,
+    "within_5g": lambda target_g: 5.0,
+    "within_5pct": lambda target_g: 0.05 * target_g,
+    "within_10pct": lambda target_g: 0.10 * target_g,
+}
+
 
 def _mean(x: np.ndarray) -> float:
     return float(np.nanmean(x)) if np.isfinite(x).any() else math.nan
@@ -45,10 +53,7 @@ def figures(target_g: np.ndarray, picked_g: np.ndarray, trials) -> dict:
         "mae_g": float(np.abs(err).mean()),
         "mae_pct": float((np.abs(err) / target_g * 100).mean()),
         "rmse_g": float(np.sqrt((err**2).mean())),
-        "within_10pct": float((np.abs(err) <= 0.10 * target_g + 1e-12).mean()),
-        "within_5g": float((np.abs(err) <= 5.0 + 1e-12).mean()),
-        "within_5pct": float((np.abs(err) <= 0.05 * target_g + 1e-12).mean()),
-        "within_2g": float((np.abs(err) <= 2.0 + 1e-12).mean()),
+        **{k: float((np.abs(err) <= w(target_g) + 1e-12).mean()) for k, w in TOLERANCE_HALF_WIDTH_G.items()},
         "giveaway_g": float(over.mean()),
         "giveaway_pct": float(100 * over.sum() / target_g.sum()),
         "underweight_rate": float((err < -1e-12).mean()),
@@ -56,6 +61,28 @@ def figures(target_g: np.ndarray, picked_g: np.ndarray, trials) -> dict:
         "grasps_per_portion": _mean(grasps),
         "decision_wall_s": _mean(decision_s),
         "portion_wall_s": _mean(portion_s),
+    }
+
+
+def whole_strips(target_g: float, strip_mass_g: float) -> dict:
+    """What a picker of whole strips can reach at ``target_g`` (grams): every strip weighs
+    ``strip_mass_g``, so a pick weighs a whole number of strips.
+
+    Returns the strip counts just below and above the target (``below`` / ``above``: count and
+    grams), ``floor_abs_error_g``, the smallest error any pick can have (the MAE of a perfect picker),
+    and ``attainable``: for each tolerance share of :func:`figures`, whether some count lands within
+    it. Where none does, that share is 0 for every policy, the oracle's included."""
+    if not strip_mass_g > 0:
+        raise ValueError(f"strip_mass_g must be > 0, got {strip_mass_g}")
+    below = math.floor(target_g / strip_mass_g + 1e-9)
+    counts = [n for n in (below, below + 1) if n >= 0]
+    errors = [abs(n * strip_mass_g - target_g) for n in counts]
+    return {
+        "strip_mass_g": float(strip_mass_g),
+        "below": {"strips": int(below), "g": float(below * strip_mass_g)},
+        "above": {"strips": int(below + 1), "g": float((below + 1) * strip_mass_g)},
+        "floor_abs_error_g": float(min(errors)),
+        "attainable": {k: bool(min(errors) <= w(target_g) + 1e-12) for k, w in TOLERANCE_HALF_WIDTH_G.items()},
     }
 
 
@@ -72,6 +99,7 @@ def picked_minus_predicted(d) -> float:
 def summarize(df, cfg: BenchConfig) -> dict:
     ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
     per = {}
+    strip_g = cfg.scene.strip.mass_kg * 1e3
     for t in cfg.targets_g:
         d = ok[ok["target_g"] == float(t)]
         lifted = d["lifted_mass_g"].to_numpy(float)
@@ -83,6 +111,7 @@ def summarize(df, cfg: BenchConfig) -> dict:
         m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
         m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
         m["picked_minus_predicted_g"] = picked_minus_predicted(d)
+        m["whole_strips"] = whole_strips(float(t), strip_g)
         paper = table1(t)
         if paper is not None:
             m["paper_mean_g"], m["paper_sd_g"] = paper
@@ -106,6 +135,7 @@ def summarize(df, cfg: BenchConfig) -> dict:
         "depths_m": depths,
         "pile_seed_namespace": f"SeedSequence(seed, spawn_key=({BENCH_PILE_STREAM}, k))",
         "empty_below_g": EMPTY_BELOW_G,
+        "strip_mass_g": strip_g,
         "per_target": per,
         "overall": overall,
     }

@@ -132,7 +132,41 @@ def table_markdown(summary: dict) -> str:
         f"Empty: lifted < {summary['empty_below_g']} g. Piles: {summary['pile_seed_namespace']} "
         "(never a `noodlesim generate` pile); trial k of every target uses pile k.",
     ]
+    note = whole_strips_markdown(summary)
+    if note:
+        lines += ["", note]
     return "\n".join(lines) + "\n"
+
+
+TOLERANCE_WORDS = {
+    "within_2g": "+/-2 g",
+    "within_5g": "+/-5 g",
+    "within_5pct": "+/-5%",
+    "within_10pct": "+/-10%",
+}
+
+
+def whole_strips_markdown(summary: dict) -> str:
+    """A paragraph on what whole strips allow (``metrics.whole_strips`` per target): the smallest error
+    a pick can have at each target, and every tolerance share that no pick can reach ("" for a summary
+    written before these figures)."""
+    per = {k: m["whole_strips"] for k, m in summary["per_target"].items() if "whole_strips" in m}
+    if not per:
+        return ""
+    strip_g = next(iter(per.values()))["strip_mass_g"]
+    floor = ", ".join(f"{k} g: {w['floor_abs_error_g']:.2f}" for k, w in per.items())
+    text = (
+        f"Whole strips: every strip weighs {strip_g:.2f} g, so a pick weighs a whole number of them. "
+        f"The smallest error a pick can have (g): {floor}."
+    )
+    for k, w in per.items():
+        missed = [TOLERANCE_WORDS[t] for t, ok in w["attainable"].items() if not ok]
+        if missed:
+            text += (
+                f" At {k} g no count lands within {' or '.join(missed)} (the nearest are "
+                f"{w['below']['g']:.2f} and {w['above']['g']:.2f} g): there that share is 0% for any policy."
+            )
+    return text
 
 
 def portioning_markdown(summary: dict) -> str:
@@ -306,7 +340,9 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
 
 def comparison_sections(summaries: dict[str, dict], figure: str = "figure5_all.png") -> list[str]:
     """Markdown lines: Table 1 for every benchmark beside the published one, the pooled metrics with
-    each policy's note (:func:`policy_notes`), and the Figure 5 image (made by :func:`compare_figure5`)."""
+    each policy's note (:func:`policy_notes`), what whole strips allow (:func:`whole_strips_markdown`),
+    and the Figure 5 image (made by :func:`compare_figure5`)."""
+    note = whole_strips_markdown(next(iter(summaries.values())))
     return [
         "## Table 1 (picked weight per target, g)",
         "",
@@ -316,6 +352,7 @@ def comparison_sections(summaries: dict[str, dict], figure: str = "figure5_all.p
         "",
         compare_metrics(summaries, policy_notes(summaries)),
         "",
+        *([note, ""] if note else []),
         f"![Figure 5 for every policy]({figure})",
         "",
     ]
