@@ -62,9 +62,7 @@ def _check_outputs(out, n_rows=4, policy="random"):
     table = (out / "table.md").read_text()
     assert "| Mean (paper) | 12.3 | 23.1 |" in table and "| S.D. (paper) | 11.9 | 14.7 |" in table
     # scene 0.3's strips weigh 2.76 g, and the report names what no whole count of them reaches
-    assert s["strip_mass_g"] == pytest.approx(2.76) and s["per_target"]["10"]["whole_strips"]["strip_mass_g"] == (
-        pytest.approx(2.76)
-    )
+    assert all(m["whole_strips"]["strip_mass_g"] == pytest.approx(2.76) for m in s["per_target"].values())
     assert not s["per_target"]["10"]["whole_strips"]["attainable"]["within_10pct"]
     assert "At 10 g no count lands within +/-5% or +/-10%" in table
     return df, s
@@ -407,7 +405,7 @@ def test_portioning_figures_on_known_trials():
 def test_whole_strips_say_which_shares_no_pick_can_reach():
     """A pick weighs a whole number of strips: no count of 2.76 g strips lies within +/-10% of 10 g
     (8.28 and 11.04 g), and whole_strips says so exactly where the figures of every possible pick agree."""
-    from noodlesim.bench.metrics import TOLERANCE_HALF_WIDTH_G, figures, whole_strips
+    from noodlesim.bench.metrics import TOLERANCES, figures, whole_strips
     from noodlesim.bench.report import whole_strips_markdown
 
     w = whole_strips(10.0, 2.76)
@@ -420,6 +418,8 @@ def test_whole_strips_say_which_shares_no_pick_can_reach():
     assert whole_strips(5.52, 2.76)["floor_abs_error_g"] == pytest.approx(0.0, abs=1e-9)  # on a count
     with pytest.raises(ValueError, match="strip_mass_g"):
         whole_strips(10.0, 0.0)
+    with pytest.raises(ValueError, match="target_g"):
+        whole_strips(0.0, 2.76)
     # every pick a whole count from 0 to 100 strips: a share is ever above 0 exactly where it is attainable
     counts = np.arange(101)
     trials = pd.DataFrame({"decision_wall_s": np.ones(101), "episode_wall_s": np.ones(101)})
@@ -427,8 +427,8 @@ def test_whole_strips_say_which_shares_no_pick_can_reach():
         for target in (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0):
             f = figures(np.full(101, target), counts * strip_g, trials)
             reach = whole_strips(target, strip_g)
-            assert set(reach["attainable"]) == set(TOLERANCE_HALF_WIDTH_G)
-            assert {k: f[k] > 0 for k in TOLERANCE_HALF_WIDTH_G} == reach["attainable"], (strip_g, target)
+            assert set(reach["attainable"]) == set(TOLERANCES)
+            assert {k: f[k] > 0 for k in TOLERANCES} == reach["attainable"], (strip_g, target)
             assert np.abs(counts * strip_g - target).min() == pytest.approx(reach["floor_abs_error_g"])
     per = {f"{t:g}": {"whole_strips": whole_strips(t, 2.76)} for t in (10.0, 20.0)}
     text = whole_strips_markdown({"per_target": per})

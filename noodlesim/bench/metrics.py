@@ -14,12 +14,13 @@ import numpy as np
 
 EMPTY_BELOW_G = 0.5  # a grasp that lifts less than this (no strip clear) is empty
 
-# The shares of :func:`figures` that count picks within a tolerance: their half-width (g) at a target (g).
-TOLERANCE_HALF_WIDTH_G = {
-    "within_2g": lambda target_g: 2.0,
-    "within_5g": lambda target_g: 5.0,
-    "within_5pct": lambda target_g: 0.05 * target_g,
-    "within_10pct": lambda target_g: 0.10 * target_g,
+# The shares of :func:`figures` that count picks within a tolerance: how reports name each, and its
+# half-width (g) at a target (g).
+TOLERANCES = {
+    "within_2g": ("+/-2 g", lambda target_g: 2.0),
+    "within_5g": ("+/-5 g", lambda target_g: 5.0),
+    "within_5pct": ("+/-5%", lambda target_g: 0.05 * target_g),
+    "within_10pct": ("+/-10%", lambda target_g: 0.10 * target_g),
 }
 
 
@@ -53,7 +54,7 @@ def figures(target_g: np.ndarray, picked_g: np.ndarray, trials) -> dict:
         "mae_g": float(np.abs(err).mean()),
         "mae_pct": float((np.abs(err) / target_g * 100).mean()),
         "rmse_g": float(np.sqrt((err**2).mean())),
-        **{k: float((np.abs(err) <= w(target_g) + 1e-12).mean()) for k, w in TOLERANCE_HALF_WIDTH_G.items()},
+        **{k: float((np.abs(err) <= w(target_g) + 1e-12).mean()) for k, (_, w) in TOLERANCES.items()},
         "giveaway_g": float(over.mean()),
         "giveaway_pct": float(100 * over.sum() / target_g.sum()),
         "underweight_rate": float((err < -1e-12).mean()),
@@ -74,15 +75,16 @@ def whole_strips(target_g: float, strip_mass_g: float) -> dict:
     it. Where none does, that share is 0 for every policy, the oracle's included."""
     if not strip_mass_g > 0:
         raise ValueError(f"strip_mass_g must be > 0, got {strip_mass_g}")
+    if not target_g > 0:
+        raise ValueError(f"target_g must be > 0, got {target_g}")
     below = math.floor(target_g / strip_mass_g + 1e-9)
-    counts = [n for n in (below, below + 1) if n >= 0]
-    errors = [abs(n * strip_mass_g - target_g) for n in counts]
+    floor_g = min(target_g - below * strip_mass_g, (below + 1) * strip_mass_g - target_g)
     return {
         "strip_mass_g": float(strip_mass_g),
         "below": {"strips": int(below), "g": float(below * strip_mass_g)},
         "above": {"strips": int(below + 1), "g": float((below + 1) * strip_mass_g)},
-        "floor_abs_error_g": float(min(errors)),
-        "attainable": {k: bool(min(errors) <= w(target_g) + 1e-12) for k, w in TOLERANCE_HALF_WIDTH_G.items()},
+        "floor_abs_error_g": float(abs(floor_g)),
+        "attainable": {k: bool(abs(floor_g) <= w(target_g) + 1e-12) for k, (_, w) in TOLERANCES.items()},
     }
 
 
@@ -135,7 +137,6 @@ def summarize(df, cfg: BenchConfig) -> dict:
         "depths_m": depths,
         "pile_seed_namespace": f"SeedSequence(seed, spawn_key=({BENCH_PILE_STREAM}, k))",
         "empty_below_g": EMPTY_BELOW_G,
-        "strip_mass_g": strip_g,
         "per_target": per,
         "overall": overall,
     }

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim.bench.config import BenchConfig, BenchError, trial_path, upgrade_config
-from noodlesim.bench.metrics import summarize
+from noodlesim.bench.metrics import TOLERANCES, summarize
 from noodlesim.io import atomic_write, atomic_write_text
 from noodlesim.paper import TABLE1_MEAN_G as PAPER_MEAN_G
 from noodlesim.paper import TABLE1_SD_G as PAPER_SD_G
@@ -138,14 +138,6 @@ def table_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-TOLERANCE_WORDS = {
-    "within_2g": "+/-2 g",
-    "within_5g": "+/-5 g",
-    "within_5pct": "+/-5%",
-    "within_10pct": "+/-10%",
-}
-
-
 def whole_strips_markdown(summary: dict) -> str:
     """A paragraph on what whole strips allow (``metrics.whole_strips`` per target): the smallest error
     a pick can have at each target, and every tolerance share that no pick can reach ("" for a summary
@@ -160,7 +152,7 @@ def whole_strips_markdown(summary: dict) -> str:
         f"The smallest error a pick can have (g): {floor}."
     )
     for k, w in per.items():
-        missed = [TOLERANCE_WORDS[t] for t, ok in w["attainable"].items() if not ok]
+        missed = [TOLERANCES[t][0] for t, ok in w["attainable"].items() if not ok]
         if missed:
             text += (
                 f" At {k} g no count lands within {' or '.join(missed)} (the nearest are "
