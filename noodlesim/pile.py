@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import asdict, dataclass
 
-from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
 from noodlesim.scene import GRIPPER_HOME_Z_M, Scene, build_scene, new_data
 
 import mujoco
@@ -286,8 +286,12 @@ def make_pile(
     scene: Scene | None = None,
     progress: bool = True,
 ) -> Pile:
-    """Builds (or reuses) the scene, drops the strips from seeded poses, and settles them."""
-    config = scene.config if scene is not None else (config or SceneConfig())
+    """Builds (or reuses) the scene, drops the strips from seeded poses, and settles them. Without a
+    config or scene, the default scene (``DEFAULT_SCENE``, as on the command line)."""
+    if scene is not None:
+        config = scene.config
+    elif config is None:
+        config = scene_preset(DEFAULT_SCENE)
     pile = pile or PileConfig()
     scene = scene or build_scene(config)
     if config.strips == 0:

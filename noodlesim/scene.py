@@ -19,7 +19,7 @@ from typing import cast
 
 import noodlesim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from noodlesim import assets
-from noodlesim.config import SceneConfig, StripConfig
+from noodlesim.config import DEFAULT_SCENE, SceneConfig, StripConfig, scene_preset
 
 import mujoco
 import numpy as np
@@ -496,8 +496,9 @@ def model_hash(model: mujoco.MjModel) -> str:
 
 
 def build_scene(config: SceneConfig | None = None) -> Scene:
-    """Composes and compiles a scene (about 1 ms per strip)."""
-    config = config or SceneConfig()
+    """Composes and compiles a scene (about 1 ms per strip); without a config, the default scene
+    (``DEFAULT_SCENE``, the CLI's default: not ``SceneConfig()``, which holds scene 0.2's strip)."""
+    config = config if config is not None else scene_preset(DEFAULT_SCENE)
     model = compose_spec(config).compile()
     return Scene(config=config, model=model)
 

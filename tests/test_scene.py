@@ -102,3 +102,24 @@ def test_an_empty_bin_compiles_for_every_preset():
 
     for name in SCENE_PRESETS:  # curled presets size their drop layers from the strips' arcs: none here
         assert build_scene(dataclasses.replace(scene_preset(name), strips=0)).model.nflex == 0, name
+
+
+def test_without_a_config_the_default_scene_is_built_not_scene_0_2(monkeypatch):
+    """build_scene() and make_pile() default to DEFAULT_SCENE (the CLI's), not SceneConfig() (0.2's strip)."""
+    from noodlesim import pile as pile_module
+    from noodlesim.config import DEFAULT_SCENE, PileConfig, scene_preset
+
+    default = scene_preset(DEFAULT_SCENE)
+    assert default != SceneConfig()  # the dataclass's own defaults stay scene 0.2's values
+    assert build_scene().config == default
+    built = []
+
+    def pour(scene, data, pile, plan, progress):  # stands in for dropping and settling 150 strips
+        built.append(scene.config)
+        return pile_module.SettleReport(True, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, {}, 0.0)
+
+    monkeypatch.setattr(pile_module, "_pour", pour)
+    assert pile_module.make_pile(pile=PileConfig(seed=0), progress=False).scene.config == default
+    assert built == [default]
+    small = SceneConfig(strips=0)
+    assert pile_module.make_pile(small, progress=False).scene.config == small  # a given config is kept
