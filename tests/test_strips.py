@@ -222,6 +222,28 @@ def test_a_stored_0_2_sample_replays_exactly(sample, tmp_path):
         )
 
 
+def test_a_stored_sample_of_the_20k_dataset_s_commit_replays_exactly(tmp_path):
+    """The fixture was made by the commit the 20,000-sample dataset is generated from (d73b645, scene 0.3,
+    carried label, covering actions fitted on its pilot): its pile is that dataset's pile 0 byte for
+    byte, and its sample 0 that dataset's sample 0. Later code must validate it and replay it exactly,
+    the covering action re-drawn from the stored fit included."""
+    import shutil
+
+    from noodlesim.cli import main
+
+    from click.testing import CliRunner
+
+    data = tmp_path / "dataset-v03c"
+    shutil.copytree(Path(__file__).parent / "fixtures" / "dataset-v03c-d73b645", data)
+    res = CliRunner().invoke(main, ["validate", str(data)])
+    assert res.exit_code == 0 and res.output.startswith("OK: 3 samples"), res.output
+    res = CliRunner().invoke(main, ["replay", str(data), "--sample", "1"])  # covering, lifts 9 strips
+    assert res.exit_code == 0, res.output
+    assert "reproduced exactly" in res.output and "the stored action is not" not in res.output, res.output
+    assert not [line for line in res.output.splitlines() if line.rstrip().endswith("differs")]
+    assert "n_clear              stored                        9  replayed                        9  same" in res.output
+
+
 def test_parked_strips_float_without_contact_and_come_back():
     scene = build_scene(SceneConfig(strips=3, strip=StripConfig(curl_radius_m=0.04)))
     m = scene.model
