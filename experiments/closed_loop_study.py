@@ -12,6 +12,9 @@ them share OUT/piles (settled once) and OUT/outcomes (a grasp one policy execute
 simulated again). Each benchmark is ``noodlesim bench``'s (one file per trial), so rerunning the same
 command completes an interrupted study; ``--report-only`` rewrites OUT/report.md from what is done.
 
+The oracle needs no estimator: ``--policies oracle --scene 0.3`` runs it alone (for example on a
+free core while the estimator study trains), and the later run with ``--study`` resumes it.
+
 Goals (issue 17): robust |bias| <= 2 g at every target and SD within 1.5x the oracle's on the same piles;
 portion >= 90% within +/-10% at every target of 20-80 g, >= 60% within +/-2 g, <= 3 grasps on average.
 """
@@ -30,7 +33,7 @@ from noodlesim.bench import BenchConfig, BenchError, parse_depths_mm, parse_targ
 from noodlesim.bench.config import run_scene
 from noodlesim.bench.report import compare_figure5, comparison_sections, fmt, portioning_markdown
 from noodlesim.cli import bench as bench_command
-from noodlesim.config import ConfigError, preset_name
+from noodlesim.config import SCENE_PRESETS, ConfigError, preset_name, scene_preset
 
 import numpy as np
 import pandas as pd
@@ -72,8 +75,18 @@ def estimators(args) -> tuple[Path | None, Path | None]:
 def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig]:
     """One BenchConfig per policy, all on the same scene, seed, targets and candidate grid."""
     trained = run_scene(paper or ens) if (paper or ens) else None
-    if trained is None:
+    if (paper or ens) and trained is None:
         raise SystemExit("cannot read the scene of the estimator's training data (is its dataset here?)")
+    if args.scene is not None:
+        given = scene_preset(args.scene)
+        if trained is not None and trained != given:
+            raise SystemExit(
+                f"--scene {args.scene}: the estimator was trained on scene {preset_name(trained) or 'custom'}; "
+                "leave --scene out (a learned policy runs its training scene)"
+            )
+        trained = given
+    if trained is None:
+        raise SystemExit("no scene: give an estimator (--study, --paper-run, --ensemble) or --scene")
     scene = dataclasses.replace(trained, strips=args.strips) if args.strips else trained
     common = dict(
         targets_g=parse_targets(args.targets),
@@ -169,7 +182,9 @@ def curse_table(summaries: dict[str, dict]) -> list[str]:
 def _scene_words(cfg: BenchConfig, cfgs: dict[str, BenchConfig]) -> str:
     trained = next((run_scene(c.run) for c in cfgs.values() if c.run), None)
     name = cfg.scene_name
-    if trained is None or trained == cfg.scene:
+    if trained is None:
+        return f"{name}, {cfg.scene.strips} strips (no estimator yet: --scene)"
+    if trained == cfg.scene:
         return f"{name}, {cfg.scene.strips} strips: the estimator's training scene"
     base = preset_name(trained) or "custom"
     if dataclasses.replace(trained, strips=cfg.scene.strips) == cfg.scene:
@@ -191,7 +206,9 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
         "",
         f"- Scene {_scene_words(cfg, cfgs)}; held-out piles (seed {cfg.seed}), the same for every policy; "
         f"fidelity {cfg.fidelity}.",
-        "- Estimators: " + "; ".join(f"{n}: `{Path(c.run).name}`" for n, c in cfgs.items() if c.run) + ".",
+        "- Estimators: "
+        + ("; ".join(f"{n}: `{Path(c.run).name}`" for n, c in cfgs.items() if c.run) or "none (no learned policy)")
+        + ".",
         "- Trials done: "
         + ", ".join(f"{n} {s['trials_done']}/{s['trials_expected']}" for n, s in summaries.items())
         + ".",
@@ -231,6 +248,14 @@ def main(argv: list[str] | None = None) -> int:
         else:
             p.add_argument(flag, type=type(f.default), default=f.default, help=f"portion{help_}")
     p.add_argument("--depths", default=None, help="candidate depths in mm (default: the policy grid's)")
+    p.add_argument(
+        "--scene",
+        default=None,
+        choices=sorted(SCENE_PRESETS),
+        help="the scene preset, for a study of the oracle (or random) before any estimator exists: the same "
+        "configs as a later run with the estimator, so that run resumes them (default: the estimator's "
+        "training scene, which --scene must equal when both are given)",
+    )
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))
     p.add_argument("--seed", type=int, default=0)

@@ -629,6 +629,40 @@ def test_closed_loop_study_runs_every_policy_on_shared_piles_and_resumes(tmp_pat
         cls.main(["--out", str(tmp_path / "x"), "--paper-run", str(tiny_run), "--policies", "robust"])
 
 
+def test_the_oracle_of_a_closed_loop_study_runs_before_any_estimator_and_the_later_study_resumes_it(
+    tmp_path, experiment
+):
+    """--policies oracle --scene 0.3 needs no estimator; the same study given an estimator trained on scene
+    0.3 makes the same oracle config and simulates nothing again; a --scene the estimator was not trained
+    on, or no scene at all, is refused."""
+    from noodlesim.config import scene_preset
+
+    cls = experiment("closed_loop_study")
+    data = tmp_path / "data"  # an estimator run whose training data is scene 0.3 (it is never loaded here)
+    (data / "meta").mkdir(parents=True)
+    (data / "meta" / "info.json").write_text(json.dumps({"generation": {"scene": scene_preset("0.3").to_dict()}}))
+    run = tmp_path / "paper-run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"data": str(data)}))
+    out = tmp_path / "cl"
+    common = ["--out", str(out), "--policies", "oracle", "--targets", "10", "--trials", "1", "--strips", "12"]
+    common += ["--depths", "5,15", "--oracle-budget", "2", "--no-progress"]
+    assert cls.main([*common, "--scene", "0.3"]) == 0
+    cfg = json.loads((out / "bench-oracle" / "config.json").read_text())
+    assert cfg["policy"] == "oracle" and cfg["run"] is None and cfg["scene"]["strips"] == 12
+    text = (out / "report.md").read_text()
+    assert "(no estimator yet: --scene)" in text and "- Estimators: none (no learned policy)." in text
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("trials/*.json")}
+    assert len(stamps) == 1
+    assert cls.main([*common, "--paper-run", str(run)]) == 0  # the estimator's scene: the same config
+    assert json.loads((out / "bench-oracle" / "config.json").read_text()) == cfg
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("trials/*.json")} == stamps
+    with pytest.raises(SystemExit, match="--scene 0.2: the estimator was trained on scene 0.3"):
+        cls.main([*common, "--paper-run", str(run), "--scene", "0.2"])
+    with pytest.raises(SystemExit, match="no scene"):
+        cls.main(common)
+
+
 def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path, experiment):
 
     cls = experiment("closed_loop_study")
