@@ -34,6 +34,7 @@ from noodlesim.bench.config import run_scene
 from noodlesim.bench.report import compare_figure5, comparison_sections, fmt, portioning_markdown
 from noodlesim.cli import bench as bench_command
 from noodlesim.config import SCENE_PRESETS, ConfigError, preset_name, scene_preset
+from noodlesim.io import atomic_write_text
 
 import numpy as np
 import pandas as pd
@@ -278,7 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     dirs = {pol: out / f"bench-{pol}" for pol in cfgs}
     walls_path = out / "walls.json"
-    walls = json.loads(walls_path.read_text()) if walls_path.is_file() else {}
+
+    def read_walls() -> dict:
+        return json.loads(walls_path.read_text()) if walls_path.is_file() else {}
+
     if not args.report_only:
         for pol, cfg in cfgs.items():
             t0 = time.perf_counter()
@@ -295,9 +299,11 @@ def main(argv: list[str] | None = None) -> int:
                 )
             except BenchError as e:
                 raise SystemExit(f"{pol}: {e}") from None
+            # read again now: another study process on the same OUT (the oracle's, say) may have added its own
+            walls = read_walls()
             walls[pol] = walls.get(pol, 0.0) + time.perf_counter() - t0
-            walls_path.write_text(json.dumps(walls, indent=2))
-    path = report(out, dirs, cfgs, walls, argv)
+            atomic_write_text(walls_path, json.dumps(walls, indent=2))
+    path = report(out, dirs, cfgs, read_walls(), argv)
     print(f"report -> {path}")
     return 0
 

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Issue 17's final figures: the estimator study on the finished 20,000-sample dataset, then paper,
+# robust, portion and the oracle on 100 held-out piles per target. Made outside the repository; not run
+# by the tests.
+#
+#   experiments/closed_loop_20k.sh DATA RUNS    # DATA as for generate_20k.sh; RUNS/study-20k, RUNS/closed-loop-20k
+#
+# - It starts only once `noodlesim validate DATA/noodlesim-20k-0.3` passes (every shard there): the
+#   estimator study freezes the shards it starts with, so a partial dataset would be studied for good.
+# - Benchmark piles of seed 2: seed 0 held the closed-loop pilots and seed 1 the shed study's tuning,
+#   so no choice has seen these piles.
+# - The cores stay busy: the oracle needs no estimator, so it runs on one core while the estimator study
+#   trains on the other (one thread); once the study is done, paper, robust and portion take that core;
+#   when both are done, a last pass on WORKERS processes (default 2) completes whatever is left and
+#   writes RUNS/closed-loop-20k/report.md with all four.
+# - Every step resumes where it stopped: rerun the same command (from a git worktree pinned to one
+#   commit, as for the dataset, so that code changed later never mixes into the study).
+# - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
+#   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2").
+set -euo pipefail
+DATA=${1:?usage: experiments/closed_loop_20k.sh DATA_DIR RUNS_DIR}
+RUNS=${2:?usage: experiments/closed_loop_20k.sh DATA_DIR RUNS_DIR}
+PYTHON=${PYTHON:-.venv/bin/python}
+NOODLESIM=${NOODLESIM:-.venv/bin/noodlesim}
+WORKERS=${WORKERS:-2}
+MAIN="$DATA/noodlesim-20k-0.3"
+STUDY="$RUNS/study-20k"
+LOOP="$RUNS/closed-loop-20k"
+SEED=2
+
+read -r -a study_args <<< "${STUDY_ARGS:-}"
+read -r -a loop_args <<< "${LOOP_ARGS:-}"
+
+"$NOODLESIM" validate "$MAIN"
+mkdir -p "$RUNS"
+"$PYTHON" experiments/closed_loop_study.py --out "$LOOP" --policies oracle --scene 0.3 --seed "$SEED" \
+  --workers 1 --no-progress "${loop_args[@]}" > "$RUNS/closed-loop-20k-oracle.log" 2>&1 &
+oracle=$!
+trap 'kill "$oracle" 2>/dev/null || true' INT TERM EXIT
+"$PYTHON" experiments/estimator_study.py --data "$MAIN" --out "$STUDY" --threads 1 "${study_args[@]}"
+"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" --out "$LOOP" --policies paper,robust,portion \
+  --seed "$SEED" --workers 1 "${loop_args[@]}"
+wait "$oracle" || { echo "the oracle's run failed: see $RUNS/closed-loop-20k-oracle.log" >&2; exit 1; }
+trap - INT TERM EXIT
+"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" --out "$LOOP" --seed "$SEED" --workers "$WORKERS" \
+  "${loop_args[@]}"
