@@ -13,7 +13,12 @@ Steps (each resumable: a finished run is kept, an unfinished one resumes):
 3. the variant with the lowest **validation** NLL (MAE breaks ties) is chosen, and a deep ensemble of
    ``--members`` of it is trained (seeds 0..M-1, the same split);
 4. every variant and the ensemble are evaluated on the **test** piles, which no choice above has seen,
-   against the baselines fitted on the training piles.
+   against the baselines fitted on the training piles;
+5. the data levers (``--data-levers``, on by default when the dataset holds both samplers): the chosen
+   variant, autoencoder included, trained again on half the training piles, either the uniform ones
+   (the paper's design) or a seeded random half of all (both samplers), and evaluated on the same
+   test piles. Uniform half against random half is the covering sampler at equal size; random half
+   against all the training piles is twice the data.
 
 Every run trains and is evaluated on ``OUT/data``: the dataset's shards as they are when the study
 starts (hard links, or copies across file systems, with its ``meta/info.json``). A dataset that is
@@ -45,6 +50,11 @@ VARIANTS: dict[str, list[str]] = {
 DEFAULT_VARIANTS = "paper,paper-depth,e2e,e2e-dihedral,e2e-depth,e2e-dihedral-depth"
 BASELINES = ("constant", "linear", "gbm")
 HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
+# the data levers: (name, what it is, learn.train options that pick the training piles)
+DATA_LEVERS = (
+    ("uniform-half", "the uniform piles (the paper's design)", ["--train-sampler", "uniform"]),
+    ("random-half", "a random half of all piles (both samplers)", ["--train-pile-fraction", "0.5"]),
+)
 
 
 def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
@@ -181,6 +191,23 @@ def write_report(out: Path, study: dict) -> None:
             f"- {v}: beats every baseline on MAE and NLL overall: {'yes' if b['overall'] else 'no'}; "
             f"per range above 10 g: {ranges}{empty}"
         )
+    levers = study.get("data_levers")
+    if levers and levers.get("rows"):
+        lines += [
+            "",
+            f"## The data levers ({study['chosen']}, test piles)",
+            "",
+            "| training piles | piles | samples | NLL | MAE g | bias g | "
+            + " | ".join(f"{r} g: MAE / NLL" for r in HEAVY_RANGES)
+            + " |\n|---|---|---|---|---|---|"
+            + "---|" * len(HEAVY_RANGES),
+        ]
+        for row in levers["rows"]:
+            cells = _row(row["what"], row["test"]).removeprefix(f"| {row['what']} |")
+            lines.append(f"| {row['what']} | {row['piles']} | {row['samples']} |{cells}")
+        lines.append("")
+    elif levers:
+        lines += ["", f"Data levers: not run ({levers['skipped']}).", ""]
     (out / "study.md").write_text("\n".join(lines) + "\n")
 
 
@@ -211,6 +238,59 @@ def plot(out: Path, study: dict) -> None:
     plt.close(fig)
 
 
+def data_levers(args, common: list[str], chosen: str, split: dict, test: dict) -> dict:
+    """Step 5: the chosen variant trained (autoencoder and estimator) on each lever's training piles,
+    with the study's split, and evaluated on its test piles; the last row is the study's own run of it
+    on all the training piles. Skipped, with the reason, when the dataset holds one sampler only."""
+    from learn.data import load_samples
+    from learn.evaluate import evaluate
+
+    samplers = set(load_samples(args.data, verbose=False).action_sampler.tolist())
+    if not {"uniform", "covering"} <= samplers:
+        return {"skipped": f"the dataset's actions are all {', '.join(sorted(samplers))}"}
+    rows = []
+    for name, what, options in DATA_LEVERS:
+        print(f"data lever {name}: {chosen} on {what}", flush=True)
+        root = args.out / f"data-{name}"
+        ae_args = ["--epochs", str(args.ae_epochs), "--test-fraction", str(args.test_fraction)]
+        ae_args += ["--val-fraction", str(args.val_fraction)]
+        _train("autoencoder", root / "autoencoder", [*common, *ae_args, *options])
+        run = root / chosen
+        _train(
+            "estimator",
+            run,
+            [*common, "--autoencoder", str(root / "autoencoder"), "--epochs", str(args.epochs)]
+            + VARIANTS[chosen]
+            + options,
+        )
+        lever_split = json.loads((run / "split.json").read_text())
+        for key in ("val_piles", "test_piles"):  # only the training piles may differ from the study's
+            if lever_split.get(key) != split.get(key):
+                raise SystemExit(f"data lever {name}: its {key} differ from the study's ({run / 'split.json'})")
+        rows.append(
+            {
+                "lever": name,
+                "what": what,
+                "run": str(run),
+                "piles": len(lever_split["train_piles"]),
+                "samples": lever_split["n_train"],
+                "test": evaluate(run, args.data, run / "eval-test", split_name="test"),
+            }
+        )
+    main_split = json.loads((args.out / chosen / "split.json").read_text())
+    rows.append(
+        {
+            "lever": "all",
+            "what": "all the training piles (the study's run)",
+            "run": str(args.out / chosen),
+            "piles": len(main_split["train_piles"]),
+            "samples": main_split["n_train"],
+            "test": test[chosen],
+        }
+    )
+    return {"rows": rows}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset")
@@ -224,6 +304,12 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--max-steps", type=int, default=0, help="cap every training run (0: none; smoke runs)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--data-levers",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="train the chosen variant on half the training piles, uniform ones or a random half (step 5)",
+    )
     args = ap.parse_args(argv)
     variants = [v for v in args.variants.split(",") if v]
     unknown = [v for v in variants if v not in VARIANTS]
@@ -277,6 +363,7 @@ def main(argv=None) -> int:
         val[name] = evaluate(ens, args.data, ens / "eval-val", split_name="val")
         test[name] = evaluate(ens, args.data, ens / "eval-test", split_name="test")
     split = json.loads((ae / "split.json").read_text())
+    levers = data_levers(args, common, chosen, split, test) if args.data_levers else {"skipped": "--no-data-levers"}
     study = {
         "data": str(args.data),
         "data_view": view,
@@ -290,6 +377,7 @@ def main(argv=None) -> int:
         "val": val,
         "test": test,
         "beats": {v: beats_every_baseline(r) for v, r in test.items()},
+        "data_levers": levers,
     }
     (args.out / "study.json").write_text(json.dumps(study, indent=2, default=str))
     write_report(args.out, study)

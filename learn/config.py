@@ -205,6 +205,9 @@ class EstimatorConfig:
 # crop augmentation while training (learn.augment): none, mirror flips with x/y negated, or flips and
 # 90-degree turns (only without x/y in the action)
 Augment = Literal["none", "flips", "dihedral"]
+# which training piles a run learns from, by the sampler that drew their actions (noodlesim generate
+# --actions): all, or only the piles whose every row one sampler drew (the data levers of a study)
+TrainSampler = Literal["all", "uniform", "covering"]
 
 
 @dataclass(frozen=True)
@@ -226,6 +229,10 @@ class TrainConfig:
     augment: Augment = "none"
     max_steps: int = 0  # stop after this many optimisation steps in total (0: no limit)
     max_samples: int = 0  # use at most this many training samples per epoch (0: all)
+    # Training piles kept, after the split (validation and test piles never change): those of one sampler,
+    # then a seeded share of them (nested: a smaller share keeps a subset of a larger one's piles).
+    train_sampler: TrainSampler = "all"
+    train_pile_fraction: float = 1.0
     grad_clip: float = 1.0
     num_threads: int = 1
 
@@ -241,6 +248,8 @@ class TrainConfig:
         check_choice("train.augment", self.augment, Augment)
         check_range("train.max_steps", self.max_steps, 0, 10**9, integer=True)
         check_range("train.max_samples", self.max_samples, 0, 10**9, integer=True)
+        check_choice("train.train_sampler", self.train_sampler, TrainSampler)
+        check_range("train.train_pile_fraction", self.train_pile_fraction, 0.01, 1.0)
         check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
         check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
 

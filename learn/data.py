@@ -44,6 +44,7 @@ class Samples:
     labels: np.ndarray  # (N,) float64, grams
     rgb: np.ndarray  # (N, 50, 50, 3) uint8
     depth_m: np.ndarray  # (N, 50, 50) float32, metres along the optical axis
+    action_sampler: np.ndarray  # (N,) str: "uniform" or "covering" (schema v1 rows: "uniform")
     report: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -58,6 +59,7 @@ class Samples:
             self.labels[idx],
             self.rgb[idx],
             self.depth_m[idx],
+            self.action_sampler[idx],
             dict(self.report),
         )
 
@@ -91,11 +93,19 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
     if not shards:
         raise DatasetError(f"--data: no {data_dir}/data/*.parquet (is it a noodlesim dataset directory?)")
     cols: dict[str, list] = {c: [] for c in (*_COLUMNS, label)}
+    samplers: list[np.ndarray] = []
     for shard in shards:
         try:
-            t = pq.read_table(shard, columns=list(cols))
+            # schema v1 (noodlesim 0.2) has no action_sampler column: its grasps are all uniform
+            has_sampler = "action_sampler" in pq.read_schema(shard).names
+            t = pq.read_table(shard, columns=list(cols) + (["action_sampler"] if has_sampler else []))
         except (pa.ArrowException, KeyError, OSError) as e:
             raise DatasetError(f"--data: {shard} is not a readable shard with columns {', '.join(cols)}: {e}") from None
+        samplers.append(
+            np.asarray(t.column("action_sampler").to_pylist(), dtype=object)
+            if has_sampler
+            else np.full(t.num_rows, "uniform", dtype=object)
+        )
         for c in cols:
             if c.endswith("_png"):
                 cols[c].extend(t.column(c).to_pylist())
@@ -140,6 +150,7 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
         y[order],
         rgb,
         depth,
+        np.concatenate(samplers)[order].astype(str),
         report,
     )
 

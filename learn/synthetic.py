@@ -82,8 +82,11 @@ def write_synthetic_dataset(
     seed: int = 0,
     samples_per_shard: int = 32,
     flag_rate: float = 0.03,
+    covering_piles: int = 0,
 ) -> Path:
-    """Writes the dataset to ``out`` (which must hold no file yet); returns ``out``."""
+    """Writes the dataset to ``out`` (which must hold no file yet); returns ``out``. ``covering_piles``:
+    the rows of the last that many piles say ``action_sampler="covering"``, as the 20k dataset's second
+    half does (their actions are drawn as the others': the column is for tests of per-sampler code)."""
     from noodlesim.dataset import schema, writer
     from noodlesim.dataset.generate import build_info
 
@@ -126,7 +129,7 @@ def write_synthetic_dataset(
                     pile_index=p,
                     pile_seed=pile_seed,
                     sample_seed=sample_seed,
-                    action_sampler="uniform",
+                    action_sampler="covering" if p >= piles - covering_piles else "uniform",
                     x_m=x_m,
                     y_m=y_m,
                     width_mm=width,

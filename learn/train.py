@@ -143,9 +143,40 @@ def _prepare_run(out: Path, resume: bool) -> dict | None:
     return read_run_config(out) if resume else None
 
 
-def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None = None, test_fraction: float = 0.0):
+def _training_piles(samples, tr: np.ndarray, sampler: str, fraction: float, seed: int) -> np.ndarray:
+    """The rows of ``tr`` (training rows) on the piles a run learns from: with ``sampler`` other than
+    "all", the piles whose every row that sampler drew (a pile of both is dropped); then the first
+    ``fraction`` of them (at least one) in a permutation seeded by ``seed``, so that a smaller fraction
+    keeps a subset of a larger one's piles. Raises UsageError when no training row is left."""
+    if sampler != "all":
+        piles = samples.pile_index[tr]
+        other = np.unique(piles[samples.action_sampler[tr] != sampler])
+        tr = tr[~np.isin(piles, other)]
+    if fraction < 1.0:
+        piles = np.unique(samples.pile_index[tr])
+        order = np.random.default_rng(np.random.SeedSequence([seed, 1])).permutation(piles)
+        tr = tr[np.isin(samples.pile_index[tr], order[: max(1, round(fraction * len(piles)))])]
+    if len(tr) == 0:
+        raise UsageError(
+            f"--train-sampler {sampler}: no training pile is left (the dataset's samplers: "
+            f"{', '.join(sorted(set(samples.action_sampler.tolist())))})"
+        )
+    return tr
+
+
+def _split(
+    samples,
+    val_fraction: float,
+    seed: int,
+    val_piles: list[int] | None = None,
+    test_fraction: float = 0.0,
+    train_sampler: str = "all",
+    train_pile_fraction: float = 1.0,
+):
     """Train/validation rows by pile: the test piles (``test_pile_mask``) left out of both, then
-    seeded (``split_by_pile``) over the rest, or exactly ``val_piles`` validating."""
+    seeded (``split_by_pile``) over the rest, or exactly ``val_piles`` validating; then only the
+    training piles of ``train_sampler`` and ``train_pile_fraction`` are kept (``_training_piles``:
+    validation and test piles are those of the whole dataset either way)."""
     is_test = test_pile_mask(samples.pile_index, test_fraction)
     rest = np.flatnonzero(~is_test)
     if val_piles is None:
@@ -158,6 +189,8 @@ def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None 
                 "the validation piles include test piles (another --test-fraction than the autoencoder's?)"
             )
         tr, va = np.flatnonzero(~is_val & ~is_test), np.flatnonzero(is_val)
+    if train_sampler != "all" or train_pile_fraction < 1.0:
+        tr = _training_piles(samples, tr, train_sampler, train_pile_fraction, seed)
     split = {
         "val_fraction": val_fraction,
         "seed": seed,
@@ -166,6 +199,9 @@ def _split(samples, val_fraction: float, seed: int, val_piles: list[int] | None 
         "n_train": int(len(tr)),
         "n_val": int(len(va)),
     }
+    if train_sampler != "all" or train_pile_fraction < 1.0:  # (absent otherwise: older runs' split.json)
+        split["train_sampler"] = train_sampler
+        split["train_pile_fraction"] = train_pile_fraction
     if test_fraction > 0:
         split["test_fraction"] = test_fraction
         split["test_piles"] = sorted(int(p) for p in np.unique(samples.pile_index[is_test]))
@@ -326,7 +362,14 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     samples = load_samples(job.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, test_fraction=tcfg.test_fraction)
+    tr, va, split = _split(
+        samples,
+        tcfg.val_fraction,
+        tcfg.seed,
+        test_fraction=tcfg.test_fraction,
+        train_sampler=tcfg.train_sampler,
+        train_pile_fraction=tcfg.train_pile_fraction,
+    )
     _check_resumed_split(run, saved, split)
     atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
@@ -487,7 +530,15 @@ def train_estimator(job: EstimatorJob) -> dict:
     samples = load_samples(job.data)
     if len(samples) == 0:
         raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(samples, tcfg.val_fraction, tcfg.seed, ae_val_piles, tcfg.test_fraction)
+    tr, va, split = _split(
+        samples,
+        tcfg.val_fraction,
+        tcfg.seed,
+        ae_val_piles,
+        tcfg.test_fraction,
+        tcfg.train_sampler,
+        tcfg.train_pile_fraction,
+    )
     _check_resumed_split(run, saved, split)
     if ae_run:
         ae_split = json.loads((Path(ae_run) / "split.json").read_text())
@@ -633,6 +684,8 @@ HELP = {
     "augment": "crop augmentation (learn.augment): none, flips (x/y mirrored too) or dihedral (no --use-xy); end to end only",
     "max_steps": "stop after this many optimisation steps in total (0: no limit)",
     "max_samples": "at most this many training samples per epoch (0: all)",
+    "train_sampler": "learn only from the training piles whose actions this sampler drew (validation and test piles stay)",
+    "train_pile_fraction": "learn from this seeded share of the training piles (nested across shares; validation and test piles stay)",
     "grad_clip": "clip the gradient norm to this (0: no clipping)",
     "num_threads": "torch threads",
 }

@@ -13,7 +13,9 @@ from learn.synthetic import write_synthetic_dataset
 
 def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, capsys, experiment):
     study = experiment("estimator_study")
-    data = write_synthetic_dataset(tmp_path / "ds", piles=12, per_pile=8, seed=5, samples_per_shard=32)
+    data = write_synthetic_dataset(
+        tmp_path / "ds", piles=12, per_pile=8, seed=5, samples_per_shard=32, covering_piles=6
+    )
     out = tmp_path / "study"
     argv = ["--data", str(data), "--out", str(out), "--variants", "paper,e2e-depth", "--members", "2"]
     argv += ["--max-steps", "2", "--epochs", "1", "--ae-epochs", "1", "--batch-size", "16"]
@@ -30,6 +32,21 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
         assert set(res["beats"][v]) == {"overall", "ranges", "empty_ranges", "all"}
     assert (out / "study.md").is_file() and (out / "study.png").is_file()
     assert "Test piles (no choice has seen them)" in (out / "study.md").read_text()
+    # the data levers: the chosen variant on the uniform piles and on a random half, the same test piles
+    levers = {row["lever"]: row for row in res["data_levers"]["rows"]}
+    assert list(levers) == ["uniform-half", "random-half", "all"]
+    main_train = json.loads((out / res["chosen"] / "split.json").read_text())["train_piles"]
+    assert levers["all"]["piles"] == len(main_train) and levers["all"]["test"] == res["test"][res["chosen"]]
+    for name, row in levers.items():
+        lever_split = json.loads(
+            (out / (f"data-{name}" if name != "all" else "") / res["chosen"] / "split.json").read_text()
+        )
+        assert lever_split["test_piles"] == split["test_piles"] and lever_split["val_piles"] == split["val_piles"]
+        assert row["test"]["n_test"] == res["n_test"] and row["piles"] == len(lever_split["train_piles"])
+    uniform_piles = json.loads((out / "data-uniform-half" / res["chosen"] / "split.json").read_text())["train_piles"]
+    assert uniform_piles == [p for p in main_train if p < 6]  # the first 6 piles are uniform
+    assert levers["random-half"]["piles"] == round(0.5 * len(main_train))
+    assert "## The data levers" in (out / "study.md").read_text()
     view = sorted(p.name for p in (out / "data" / "data").iterdir())
     assert view == sorted(p.name for p in (data / "data").glob("shard-*.parquet"))
     assert json.loads((out / "paper" / "config.json").read_text())["data"] == str(out / "data")
@@ -39,7 +56,7 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
     capsys.readouterr()
     assert study.main(argv) == 0  # resumable: finished runs are kept
     printed = capsys.readouterr().out
-    assert printed.count("done already") == 3 and "trained in" not in printed
+    assert printed.count("done already") == 3 + 4 and "trained in" not in printed  # + the levers' 2 x 2 runs
     assert sorted(p.name for p in (out / "data" / "data").iterdir()) == view
 
 
@@ -50,3 +67,12 @@ def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys, experiment):
         )
     err = capsys.readouterr().err
     assert "--variants" in err and "bigger" in err
+
+
+def test_the_data_levers_are_skipped_with_the_reason_on_a_dataset_of_one_sampler(tmp_path, experiment):
+    import argparse
+
+    study = experiment("estimator_study")
+    data = write_synthetic_dataset(tmp_path / "ds", piles=3, per_pile=2, seed=1, flag_rate=0.0)
+    args = argparse.Namespace(data=data, out=tmp_path / "study")
+    assert study.data_levers(args, [], "paper", {}, {}) == {"skipped": "the dataset's actions are all uniform"}

@@ -121,3 +121,40 @@ def test_test_piles_are_fixed_by_pile_index_alone():
     assert not test_pile_mask(piles, 0.0).any()
     assert (test_pile_mask(piles, 0.1) <= test_pile_mask(piles, 0.2)).all()  # a larger share adds piles
     assert np.array_equal(mask[0::2], mask[1::2])  # whole piles
+
+
+def test_a_run_can_learn_from_one_sampler_s_piles_or_a_nested_share_while_val_and_test_stay(tmp_path):
+    """learn.train's training-pile filters (the data levers of the estimator study): the sampler column
+    is read (schema v1 rows are uniform), only the training piles change, a smaller share keeps a subset
+    of a larger one's piles, and a filter that leaves nothing is refused with the option named."""
+    from learn.train import UsageError, _split
+
+    ds = write_synthetic_dataset(tmp_path / "ds", piles=12, per_pile=3, seed=2, flag_rate=0.0, covering_piles=6)
+    s = load_samples(ds, verbose=False)
+    assert set(s.action_sampler[s.pile_index < 6]) == {"uniform"} and set(s.action_sampler[s.pile_index >= 6]) == {
+        "covering"
+    }
+    assert s.subset(np.array([0, 20])).action_sampler.tolist() == ["uniform", "covering"]
+
+    def piles(rows):
+        return set(s.pile_index[rows].tolist())
+
+    tr_all, va_all, split_all = _split(s, 0.2, 0, test_fraction=0.2)
+    assert "train_sampler" not in split_all  # a run without a filter writes the split.json it always did
+    for sampler, want in (("uniform", {p for p in range(6)}), ("covering", {p for p in range(6, 12)})):
+        tr, va, split = _split(s, 0.2, 0, test_fraction=0.2, train_sampler=sampler)
+        assert piles(tr) == piles(tr_all) & want and np.array_equal(va, va_all)
+        assert split["test_piles"] == split_all["test_piles"] and split["train_sampler"] == sampler
+        assert split["train_piles"] == sorted(piles(tr))
+    mixed = s.subset(np.arange(len(s)))  # one row of a uniform training pile drawn by the other sampler
+    p0 = min(piles(tr_all) & set(range(6)))
+    mixed.action_sampler[np.flatnonzero(mixed.pile_index == p0)[0]] = "covering"
+    for sampler in ("uniform", "covering"):  # a pile of both samplers is neither's
+        assert p0 not in piles(_split(mixed, 0.2, 0, test_fraction=0.2, train_sampler=sampler)[0])
+    half = piles(_split(s, 0.2, 0, test_fraction=0.2, train_pile_fraction=0.5)[0])
+    quarter = piles(_split(s, 0.2, 0, test_fraction=0.2, train_pile_fraction=0.25)[0])
+    assert quarter < half < piles(tr_all) and len(half) == round(0.5 * len(piles(tr_all)))
+    assert half == piles(_split(s, 0.2, 0, test_fraction=0.2, train_pile_fraction=0.5)[0])  # seeded
+    uniform_only = write_synthetic_dataset(tmp_path / "u", piles=4, per_pile=3, seed=3, flag_rate=0.0)
+    with pytest.raises(UsageError, match="--train-sampler covering: no training pile is left.*uniform"):
+        _split(load_samples(uniform_only, verbose=False), 0.2, 0, train_sampler="covering")
