@@ -555,15 +555,30 @@ def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> 
     help="Figure (PNG) to write [default: DATASET/meta/summary.png].",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
-    """Counts and label statistics; a PNG with the label histogram and the label against width and depth."""
-    from noodlesim.dataset.generate import GenerationError
+@click.option(
+    "--card/--no-card",
+    default=True,
+    help="Write the dataset card, DATASET/README.md (Hugging Face layout); a README.md that noodlesim did not "
+    "write is left as it is.",
+)
+def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> None:
+    """Counts and label statistics; a PNG with the label histogram and the label against width and depth;
+    the dataset card."""
+    from noodlesim.dataset.card import CardError, write_card
+    from noodlesim.dataset.generate import GenerationError, read_info
     from noodlesim.dataset.summarize import summarize as run_summarize
 
+    figure = out or dataset / "meta" / "summary.png"
     try:
-        s = run_summarize(dataset, out or dataset / "meta" / "summary.png")
+        s = run_summarize(dataset, figure)
     except GenerationError as e:
         _fail(str(e))
+    card_note = None
+    if card:
+        try:
+            card_note = f"card -> {write_card(dataset, s, read_info(dataset), s.get('figure'))}"
+        except CardError as e:
+            card_note = f"card: {e}"
     if as_json:
         click.echo(json.dumps(s, indent=2))
         return
@@ -607,6 +622,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool) -> None:
     )
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")
+    if card_note:
+        click.echo(card_note)
 
 
 # The benchmark's defaults are BenchConfig's; its scene defaults to the estimator run's training data.

@@ -1,0 +1,68 @@
+"""The dataset card that `noodlesim summarize` writes (DIR/README.md), on the committed dataset fixtures."""
+
+import json
+import shutil
+from pathlib import Path
+
+from noodlesim.cli import main
+from noodlesim.dataset.card import MARKER
+
+from click.testing import CliRunner
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+def _copy(name: str, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(FIXTURES / name, tmp_path / name))
+
+
+def _front_matter(text: str) -> list[str]:
+    assert text.startswith("---\n")
+    return text.split("---\n")[1].splitlines()
+
+
+def test_summarize_writes_a_card_with_the_command_the_columns_and_the_samplers(tmp_path):
+    ds = _copy("dataset-v03c-d73b645", tmp_path)
+    res = CliRunner().invoke(main, ["summarize", str(ds)])
+    assert res.exit_code == 0, res.output
+    assert f"card -> {ds / 'README.md'}" in res.output
+    text = (ds / "README.md").read_text()
+    front = _front_matter(text)
+    assert "license: apache-2.0" in front and "  data_files: data/shard-*.parquet" in front
+    assert "- n<1K" in front  # 3 samples
+    assert MARKER in text and "3 of 3 samples (complete) on 1 piles" in text
+    assert (
+        "noodlesim generate --scene 0.3 --samples 3 --samples-per-pile 3 --samples-per-shard 3 --seed 0 "
+        "--actions covering --uniform-samples 1 --pilot PILOT --out DIR" in text
+    )
+    assert "body-mass label rule `carried`" in text and "150 strips a pile" in text and "2.76 g" in text
+    assert "| covering | 2 | 0.0 |" in text and "| uniform | 1 | 0.0 | 100.0% |" in text  # sample 0 is empty
+    assert "![labels, and the label against width and depth](meta/summary.png)" in text
+    columns = json.loads((ds / "meta" / "info.json").read_text())["columns"]
+    for name, col in columns.items():
+        assert f"| `{name}` | {col['dtype']} | {col['unit']} |" in text
+    assert "/tmp" not in text and str(tmp_path) not in text  # no path of this machine
+    # a rerun rewrites its own card; --no-card writes none
+    (ds / "README.md").write_text(text.replace("3 of 3 samples", "stale"))
+    assert CliRunner().invoke(main, ["summarize", str(ds)]).exit_code == 0
+    assert "3 of 3 samples" in (ds / "README.md").read_text()
+    (ds / "README.md").unlink()
+    assert CliRunner().invoke(main, ["summarize", str(ds), "--no-card"]).exit_code == 0
+    assert not (ds / "README.md").exists()
+
+
+def test_a_readme_that_noodlesim_did_not_write_is_left_as_it_is(tmp_path):
+    ds = _copy("dataset-v03c-d73b645", tmp_path)
+    (ds / "README.md").write_text("# our notes\n")
+    res = CliRunner().invoke(main, ["summarize", str(ds)])
+    assert res.exit_code == 0, res.output
+    assert "card: " in res.output and "not written by noodlesim, left as it is" in res.output
+    assert (ds / "README.md").read_text() == "# our notes\n"
+
+
+def test_the_card_of_a_0_2_dataset_gives_the_rule_and_scene_it_was_made_with(tmp_path):
+    ds = _copy("dataset-v02", tmp_path)
+    assert CliRunner().invoke(main, ["summarize", str(ds)]).exit_code == 0
+    text = (ds / "README.md").read_text()
+    assert "--scene 0.2 --samples 6 --samples-per-pile 6 --samples-per-shard 6 --seed 0 --lifted-label clear" in text
+    assert "--actions" not in text and "straight" in text and "| uniform | 6 |" in text
