@@ -7,6 +7,7 @@ from pathlib import Path
 from noodlesim.cli import main
 from noodlesim.dataset.card import MARKER
 
+import pytest
 from click.testing import CliRunner
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -66,3 +67,13 @@ def test_the_card_of_a_0_2_dataset_gives_the_rule_and_scene_it_was_made_with(tmp
     text = (ds / "README.md").read_text()
     assert "--scene 0.2 --samples 6 --samples-per-pile 6 --samples-per-shard 6 --seed 0 --lifted-label clear" in text
     assert "--actions" not in text and "straight" in text and "| uniform | 6 |" in text
+
+
+def test_hugging_face_datasets_loads_the_dataset_from_its_card(tmp_path, monkeypatch):
+    datasets = pytest.importorskip("datasets")
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
+    ds = _copy("dataset-v03c-d73b645", tmp_path)
+    assert CliRunner().invoke(main, ["summarize", str(ds)]).exit_code == 0
+    train = datasets.load_dataset(str(ds), cache_dir=str(tmp_path / "hf-cache"))["train"]  # the card's data_files
+    assert train.num_rows == 3 and train[1]["action_sampler"] == "covering" and train[1]["n_clear"] == 9
