@@ -148,7 +148,13 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
         + (f" ({len(s['missing_shards'])} shards not yet written)" if s["missing_shards"] else ""),
         f"- on disk: {disk['total'] * mib:.1f} MiB (data {disk.get('data', 0) * mib:.1f}, piles "
         f"{disk.get('piles', 0) * mib:.1f}); {gen['worker_s'] / 3600:.2f} worker-hours over "
-        f"{gen['worker_processes']} worker processes: {gen['samples_per_worker_s']:.3f} samples/s per busy worker",
+        f"{gen['worker_processes']} worker processes: {gen['samples_per_worker_s']:.3f} samples/s per busy worker"
+        + (
+            f" ({gen['paused_s'] / 3600:.2f} h of it stopped, in {gen['paused_rows']} rows: "
+            f"{gen['samples_per_active_worker_s']:.3f} samples/s per working worker)"
+            if gen.get("paused_rows")
+            else ""
+        ),
         f"- validate: {v['verdict']}",
         "",
         "| sampler | samples | flagged per 100 | empty | 10-80 g | 60-80 g | mean | median | p90 | max |",

@@ -566,6 +566,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     the dataset card."""
     from noodlesim.dataset.card import CardError, write_card
     from noodlesim.dataset.generate import GenerationError, read_info
+    from noodlesim.dataset.summarize import PAUSE_FACTOR
     from noodlesim.dataset.summarize import summarize as run_summarize
 
     figure = out or dataset / "meta" / "summary.png"
@@ -615,6 +616,12 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
             f"worker-hours over {g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} "
             "samples/s per busy worker (one core each)"
         )
+        if g["paused_rows"]:
+            click.echo(
+                f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows over "
+                f"{PAUSE_FACTOR:g}x the median wall time: a paused or suspended worker): "
+                f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
+            )
     click.echo(
         f"on disk: {d['total'] / 2**20:.1f} MiB ("
         + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if k != "total" and not k.startswith("."))

@@ -307,9 +307,21 @@ def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     g = s["generation"]  # the cost of making it, from the shard sidecars
     assert g["samples"] == N and g["piles_built"] == 4 and g["worker_s"] > 0
     assert g["samples_per_worker_s"] == pytest.approx(N / g["worker_s"])
+    assert g["paused_rows"] == 0 and g["active_worker_s"] == g["worker_s"]  # nothing stopped this run
     d = s["disk_bytes"]
     assert d["data"] > 0 and d["piles"] > 0 and d["total"] == sum(v for k, v in d.items() if k != "total")
     assert "worker-hours" in res.output and "on disk:" in res.output
+
+
+def test_stopped_workers_are_told_apart_from_slow_grasps():
+    """A row far above the median wall time (a SIGSTOP, a suspended machine) counts as stopped beyond the
+    median; a slow grasp (5x the median) or a short pause under PAUSE_MIN_S does not."""
+    from noodlesim.dataset.summarize import PAUSE_MIN_S, paused_seconds
+
+    w = np.array([20.0] * 50 + [100.0, 950.0, 1000.0, float("nan")])
+    assert paused_seconds(w) == (2, (950.0 - 20.0) + (1000.0 - 20.0))
+    assert paused_seconds(np.array([1.0] * 9 + [0.9 * PAUSE_MIN_S])) == (0, 0.0)  # 270x, but under 300 s
+    assert paused_seconds(np.array([])) == (0, 0.0)
 
 
 def test_generation_cost_skips_unreadable_sidecars_and_missing_shards(ref, tmp_path):

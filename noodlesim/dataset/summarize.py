@@ -59,13 +59,33 @@ def _stats(x: np.ndarray) -> dict:
     }
 
 
-def generation_cost(root: str | Path) -> dict:
+# A row whose wall time exceeds both of these was stopped, not working: a SIGSTOP while another job ran,
+# a suspended machine. No unpaused grasp of the 0.2 and 0.3 datasets took more than 5x their median.
+PAUSE_FACTOR = 10.0
+PAUSE_MIN_S = 300.0
+
+
+def paused_seconds(wall_time_s: np.ndarray) -> tuple[int, float]:
+    """(rows, seconds) of ``wall_time_s`` (one value per row) spent stopped: the rows above both
+    ``PAUSE_FACTOR`` times the median and ``PAUSE_MIN_S``, each counted beyond the median."""
+    w = np.asarray(wall_time_s, dtype=float)
+    w = w[np.isfinite(w)]
+    if not w.size:
+        return 0, 0.0
+    med = float(np.median(w))
+    stopped = w[(w > PAUSE_FACTOR * med) & (w > PAUSE_MIN_S)]
+    return int(stopped.size), float((stopped - med).sum())
+
+
+def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> dict:
     """What the present shards cost to make, from their sidecars (``meta/shards/*.json``).
 
     ``worker_s`` sums each shard's wall time inside its worker process (pile builds included); every
     worker is one single-threaded process, so ``samples_per_worker_s`` is the rate of one busy core (lower
     when more processes than cores shared the machine). ``worker_processes`` counts distinct worker pids
-    (a resumed run starts new ones)."""
+    (a resumed run starts new ones). With the rows' ``wall_time_s``, ``paused_rows`` and ``paused_s`` say
+    how much of that was a stopped process (:func:`paused_seconds`), and ``active_worker_s`` and
+    ``samples_per_active_worker_s`` leave it out."""
     lay = schema.Layout(root)
     worker_s: float  # starts as the int 0 (kept as such when no sidecar is read)
     shards = rows = worker_s = piles = 0
@@ -83,6 +103,8 @@ def generation_cost(root: str | Path) -> dict:
         worker_s += w
         piles += len(side.get("piles_built", []))
         pids.add(side.get("pid"))
+    paused_rows, paused_s = paused_seconds(wall_time_s) if wall_time_s is not None else (0, 0.0)
+    active = worker_s - paused_s
     return {
         "shards": shards,
         "samples": rows,
@@ -90,6 +112,10 @@ def generation_cost(root: str | Path) -> dict:
         "worker_s": worker_s,
         "worker_processes": len(pids),
         "samples_per_worker_s": rows / worker_s if worker_s > 0 else float("nan"),
+        "paused_rows": paused_rows,
+        "paused_s": paused_s,
+        "active_worker_s": active,
+        "samples_per_active_worker_s": rows / active if active > 0 else float("nan"),
     }
 
 
@@ -135,7 +161,7 @@ def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
         "n_clear": _stats(c["n_clear"].astype(float)[ok]),
         "wall_time_s": _stats(c["wall_time_s"].astype(float)),
         "by_sampler": _by_sampler(c, ok),
-        "generation": generation_cost(root),
+        "generation": generation_cost(root, c["wall_time_s"].astype(float)),
         "disk_bytes": disk_usage(root),
     }
     if figure is not None and n:
