@@ -1,4 +1,4 @@
-"""Shared fixtures. The default-size pile is settled once per test session (about a minute)."""
+"""Shared fixtures. The default pile is settled once per test process (one to two minutes)."""
 
 import importlib.util
 import os
@@ -7,7 +7,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from noodlesim import snapshot
-from noodlesim.config import PileConfig, SceneConfig
+from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
 from noodlesim.pile import make_pile
 
 import numpy as np
@@ -16,8 +16,8 @@ import pytest
 
 @pytest.fixture(scope="session")
 def default_pile():
-    """The default configuration's pile, seed 0, settled for real."""
-    return make_pile(SceneConfig(), PileConfig(seed=0), progress=False)
+    """The default scene's pile (scene 0.3: 150 curled strips, poured in batches), seed 0, settled for real."""
+    return make_pile(scene_preset(DEFAULT_SCENE), PileConfig(seed=0), progress=False)
 
 
 @pytest.fixture(scope="session")

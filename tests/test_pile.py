@@ -1,6 +1,6 @@
 from noodlesim import snapshot
-from noodlesim.config import PileConfig, SceneConfig
-from noodlesim.pile import PileError, initial_positions, rest_kinetic_energy_j
+from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
+from noodlesim.pile import PileError, initial_positions, mujoco_warnings, rest_kinetic_energy_j
 
 import mujoco
 import numpy as np
@@ -10,9 +10,10 @@ import pytest
 def test_default_pile_settles_inside_the_bin(default_pile):
     pile = default_pile
     cfg = pile.scene.config
+    assert cfg == scene_preset(DEFAULT_SCENE) and cfg.strips == 150 and cfg.strip.curl_radius_m is not None
     report = pile.report
     assert report.settled, report
-    assert report.warnings == {}
+    assert report.warnings == {} and mujoco_warnings(pile.data) == {}
     pos = pile.scene.vertex_positions(pile.data)
     hx, hy = cfg.bin.inner_length_m / 2, cfg.bin.inner_width_m / 2
     r = cfg.strip.collision_radius_m

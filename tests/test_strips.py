@@ -174,24 +174,6 @@ def test_curled_drop_poses_are_seeded_inextensible_and_apart():
         assert np.min(np.linalg.norm(others[:, None] - pts[i][None], axis=2)) > config.strip.thickness_m
 
 
-@pytest.fixture(scope="session")
-def curled_pile():
-    return make_pile(scene_preset("drape-curl"), PileConfig(seed=0), progress=False)
-
-
-def test_a_curled_150_strip_pile_settles_inside_the_bin(curled_pile):
-    pile = curled_pile
-    cfg = pile.scene.config
-    assert cfg.strips == 150 and cfg.strip.curl_radius_m is not None
-    assert pile.report.settled and pile.report.warnings == {}, pile.report
-    assert mujoco_warnings(pile.data) == {}
-    pos = pile.scene.vertex_positions(pile.data)
-    assert np.all(np.abs(pos[..., 0]) < cfg.bin.inner_length_m / 2)
-    assert np.all(np.abs(pos[..., 1]) < cfg.bin.inner_width_m / 2)
-    assert pos[..., 2].min() > 0.5 * cfg.strip.collision_radius_m
-    assert pos[..., 2].max() < cfg.bin.wall_height_m
-
-
 V02_HASH = "e53b58825807e6acec4cb561cb05654d5f9e7b1b4c53f43ad97e6eba8c70b8d1"  # scene 0.2 at e7e9af4
 
 
