@@ -238,22 +238,21 @@ def plot(out: Path, study: dict) -> None:
     plt.close(fig)
 
 
-def data_levers(args, common: list[str], chosen: str, split: dict, test: dict) -> dict:
+def data_levers(args, common: list[str], ae_args: list[str], chosen: str, split: dict, test: dict) -> dict:
     """Step 5: the chosen variant trained (autoencoder and estimator) on each lever's training piles,
     with the study's split, and evaluated on its test piles; the last row is the study's own run of it
     on all the training piles. Skipped, with the reason, when the dataset holds one sampler only."""
-    from learn.data import load_samples
+    from noodlesim.dataset.summarize import read_scalars
+
     from learn.evaluate import evaluate
 
-    samplers = set(load_samples(args.data, verbose=False).action_sampler.tolist())
+    samplers = set(read_scalars(args.data)[1]["action_sampler"].tolist())  # (no crop is decoded)
     if not {"uniform", "covering"} <= samplers:
         return {"skipped": f"the dataset's actions are all {', '.join(sorted(samplers))}"}
     rows = []
     for name, what, options in DATA_LEVERS:
         print(f"data lever {name}: {chosen} on {what}", flush=True)
         root = args.out / f"data-{name}"
-        ae_args = ["--epochs", str(args.ae_epochs), "--test-fraction", str(args.test_fraction)]
-        ae_args += ["--val-fraction", str(args.val_fraction)]
         _train("autoencoder", root / "autoencoder", [*common, *ae_args, *options])
         run = root / chosen
         _train(
@@ -324,21 +323,11 @@ def main(argv=None) -> int:
     common = ["--data", str(args.data), "--batch-size", str(args.batch_size), "--num-threads", str(args.threads)]
     if args.max_steps:
         common += ["--max-steps", str(args.max_steps)]
+    ae_args = ["--epochs", str(args.ae_epochs), "--test-fraction", str(args.test_fraction)]
+    ae_args += ["--val-fraction", str(args.val_fraction)]
     ae = args.out / "autoencoder"
     print("autoencoder", flush=True)
-    _train(
-        "autoencoder",
-        ae,
-        [
-            *common,
-            "--epochs",
-            str(args.ae_epochs),
-            "--test-fraction",
-            str(args.test_fraction),
-            "--val-fraction",
-            str(args.val_fraction),
-        ],
-    )
+    _train("autoencoder", ae, [*common, *ae_args])
     est_common = [*common, "--autoencoder", str(ae), "--epochs", str(args.epochs)]
     val, test = {}, {}
     for v in variants:
@@ -363,7 +352,9 @@ def main(argv=None) -> int:
         val[name] = evaluate(ens, args.data, ens / "eval-val", split_name="val")
         test[name] = evaluate(ens, args.data, ens / "eval-test", split_name="test")
     split = json.loads((ae / "split.json").read_text())
-    levers = data_levers(args, common, chosen, split, test) if args.data_levers else {"skipped": "--no-data-levers"}
+    levers = (
+        data_levers(args, common, ae_args, chosen, split, test) if args.data_levers else {"skipped": "--no-data-levers"}
+    )
     study = {
         "data": str(args.data),
         "data_view": view,

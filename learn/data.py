@@ -96,9 +96,10 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
     samplers: list[np.ndarray] = []
     for shard in shards:
         try:
+            f = pq.ParquetFile(shard)
             # schema v1 (noodlesim 0.2) has no action_sampler column: its grasps are all uniform
-            has_sampler = "action_sampler" in pq.read_schema(shard).names
-            t = pq.read_table(shard, columns=list(cols) + (["action_sampler"] if has_sampler else []))
+            has_sampler = "action_sampler" in f.schema_arrow.names
+            t = f.read(columns=list(cols) + (["action_sampler"] if has_sampler else []))
         except (pa.ArrowException, KeyError, OSError) as e:
             raise DatasetError(f"--data: {shard} is not a readable shard with columns {', '.join(cols)}: {e}") from None
         samplers.append(

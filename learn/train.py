@@ -189,7 +189,8 @@ def _split(
                 "the validation piles include test piles (another --test-fraction than the autoencoder's?)"
             )
         tr, va = np.flatnonzero(~is_val & ~is_test), np.flatnonzero(is_val)
-    if train_sampler != "all" or train_pile_fraction < 1.0:
+    part = train_sampler != "all" or train_pile_fraction < 1.0  # a run on part of the training piles
+    if part:
         tr = _training_piles(samples, tr, train_sampler, train_pile_fraction, seed)
     split = {
         "val_fraction": val_fraction,
@@ -199,7 +200,7 @@ def _split(
         "n_train": int(len(tr)),
         "n_val": int(len(va)),
     }
-    if train_sampler != "all" or train_pile_fraction < 1.0:  # (absent otherwise: older runs' split.json)
+    if part:  # (absent otherwise: older runs' split.json)
         split["train_sampler"] = train_sampler
         split["train_pile_fraction"] = train_pile_fraction
     if test_fraction > 0:

@@ -569,9 +569,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     from noodlesim.dataset.summarize import PAUSE_FACTOR
     from noodlesim.dataset.summarize import summarize as run_summarize
 
-    figure = out or dataset / "meta" / "summary.png"
     try:
-        s = run_summarize(dataset, figure)
+        s = run_summarize(dataset, out or dataset / "meta" / "summary.png")
     except GenerationError as e:
         _fail(str(e))
     card_note = None

@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import asdict, dataclass
 
-from noodlesim.config import DEFAULT_SCENE, PileConfig, SceneConfig, scene_preset
+from noodlesim.config import PileConfig, SceneConfig
 from noodlesim.scene import GRIPPER_HOME_Z_M, Scene, build_scene, new_data
 
 import mujoco
@@ -288,12 +288,9 @@ def make_pile(
 ) -> Pile:
     """Builds (or reuses) the scene, drops the strips from seeded poses, and settles them. Without a
     config or scene, the default scene (``DEFAULT_SCENE``, as on the command line)."""
-    if scene is not None:
-        config = scene.config
-    elif config is None:
-        config = scene_preset(DEFAULT_SCENE)
+    scene = scene or build_scene(config)  # (build_scene's own default: DEFAULT_SCENE)
+    config = scene.config
     pile = pile or PileConfig()
-    scene = scene or build_scene(config)
     if config.strips == 0:
         data = new_data(scene)
         report = SettleReport(True, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, {}, 0.0)

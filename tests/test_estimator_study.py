@@ -75,4 +75,4 @@ def test_the_data_levers_are_skipped_with_the_reason_on_a_dataset_of_one_sampler
     study = experiment("estimator_study")
     data = write_synthetic_dataset(tmp_path / "ds", piles=3, per_pile=2, seed=1, flag_rate=0.0)
     args = argparse.Namespace(data=data, out=tmp_path / "study")
-    assert study.data_levers(args, [], "paper", {}, {}) == {"skipped": "the dataset's actions are all uniform"}
+    assert study.data_levers(args, [], [], "paper", {}, {}) == {"skipped": "the dataset's actions are all uniform"}

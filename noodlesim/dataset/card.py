@@ -185,5 +185,5 @@ def write_card(root: str | Path, summary: dict, info: dict, figure: str | Path |
         try:
             rel = Path(figure).resolve().relative_to(root.resolve()).as_posix()
         except ValueError:
-            rel = None  # a figure outside the dataset: the card cannot link it
+            pass  # a figure outside the dataset: the card cannot link it
     return atomic_write_text(path, card_markdown(root, summary, info, rel))
