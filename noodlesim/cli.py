@@ -618,7 +618,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
         if g["paused_rows"]:
             click.echo(
                 f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows over "
-                f"{PAUSE_FACTOR:g}x the median wall time: a paused or suspended worker): "
+                f"{PAUSE_FACTOR:g}x the median wall time: a worker stopped, or starved by other jobs): "
                 f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
             )
     click.echo(

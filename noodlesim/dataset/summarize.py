@@ -59,14 +59,16 @@ def _stats(x: np.ndarray) -> dict:
     }
 
 
-# A row whose wall time exceeds both of these was stopped, not working: a SIGSTOP while another job ran,
-# a suspended machine. No unpaused grasp of the 0.2 and 0.3 datasets took more than 5x their median.
+# A row whose wall time exceeds both of these was mostly not running: its worker was stopped (a SIGSTOP,
+# a suspended machine) or starved of its core by jobs at a higher priority. The slowest other rows of the
+# 0.3 pilot and of the 20k dataset's first 1,250 samples took 7.1x and 2.9x their median (86.7 s and 58 s).
+# Milder slowdowns are not caught, so the stopped time is a lower bound.
 PAUSE_FACTOR = 10.0
 PAUSE_MIN_S = 300.0
 
 
 def paused_seconds(wall_time_s: np.ndarray) -> tuple[int, float]:
-    """(rows, seconds) of ``wall_time_s`` (one value per row) spent stopped: the rows above both
+    """(rows, seconds) of ``wall_time_s`` (one value per row) spent stopped or starved: the rows above both
     ``PAUSE_FACTOR`` times the median and ``PAUSE_MIN_S``, each counted beyond the median."""
     w = np.asarray(wall_time_s, dtype=float)
     w = w[np.isfinite(w)]
