@@ -21,9 +21,13 @@ out-of-fold residuals on the training piles (group k-fold by pile), one constant
 
 The same figures per range of the true label (``by_label_range``: empty grasps, 0-10, 10-30, 30-60 and
 above 60 g), because a closed-loop policy needs the
-estimator most where random grasps seldom go (the heavy tail).
+estimator most where random grasps seldom go (the heavy tail); per range of the *predicted* mean
+(``by_predicted_range``: what a policy that aims at a target reads, so its bias is the bias of the
+picks before the optimiser's curse); and the coverage of central intervals from 10% to 95%
+(``coverage_curve``).
 
-Writes ``metrics.json``, ``predictions.csv`` and ``scatter.png`` (predicted vs true) to the out folder
+Writes ``metrics.json``, ``predictions.csv``, ``scatter.png`` (predicted vs true) and
+``calibration.png`` (a reliability diagram of the mean and the coverage curves) to the out folder
 and prints a table and a verdict: a learned model that does not beat every baseline on both MAE and
 NLL says so.
 """
@@ -149,6 +153,77 @@ def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
     return out
 
 
+# Ranges of the *predicted* mean (lo, hi]: what a policy that aims at a target sees. A policy picks the
+# candidates predicted near the target, so the bias given the prediction, not given the true label, is
+# the bias of its picks (before the optimiser's curse adds its own).
+PREDICTED_RANGES_G = (
+    ("<=10", -np.inf, 10.0),
+    ("10-30", 10.0, 30.0),
+    ("30-60", 30.0, 60.0),
+    (">60", 60.0, np.inf),
+)
+COVERAGE_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+
+
+def by_predicted_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
+    """``gaussian_metrics`` over each range of the predicted mean (``{"n": 0}`` for an empty range), plus
+    ``mean_pred_g`` and ``mean_true_g``; the ranges are (lo, hi], so every row is in exactly one. A
+    positive ``bias_g`` (predicted - true) in a range means that grasps predicted there lift less."""
+    out: dict[str, dict[str, float]] = {}
+    for name, lo, hi in PREDICTED_RANGES_G:
+        sel = (mean > lo) & (mean <= hi)
+        if not sel.any():
+            out[name] = {"n": 0}
+            continue
+        out[name] = gaussian_metrics(y[sel], mean[sel], std[sel])
+        out[name]["mean_pred_g"] = float(mean[sel].mean())
+        out[name]["mean_true_g"] = float(y[sel].mean())
+    return out
+
+
+def coverage_curve(y: np.ndarray, mean: np.ndarray, std: np.ndarray, levels=COVERAGE_LEVELS) -> dict:
+    """{nominal level p: share of labels inside the predicted central p interval}: p for a calibrated
+    Gaussian, above p where the std is too wide, below where it is too narrow."""
+    from statistics import NormalDist
+
+    z = np.abs(mean - y) / std
+    return {f"{p:g}": float((z <= NormalDist().inv_cdf(0.5 + p / 2)).mean()) for p in levels}
+
+
+def calibration_figure(path: Path, y: np.ndarray, preds: dict, title: str, bins: int = 8) -> None:
+    """Two panels: the mean true label against the mean predicted one in bins of equal count of the
+    prediction (a reliability diagram: on the diagonal the prediction is unbiased where a policy reads
+    it), and each model's coverage curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.6, 4.4))
+    hi = float(max(y.max(), max(m.max() for m, _ in preds.values()))) * 1.05 + 1e-6
+    for name, (m, s) in preds.items():
+        edges = np.unique(np.quantile(m, np.linspace(0, 1, bins + 1)))
+        idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, max(len(edges) - 2, 0))
+        pm = [m[idx == k].mean() for k in range(len(edges) - 1) if (idx == k).any()]
+        pt = [y[idx == k].mean() for k in range(len(edges) - 1) if (idx == k).any()]
+        ax.plot(pm, pt, "o-", ms=4, label=name)
+        cov = coverage_curve(y, m, s)
+        bx.plot([float(p) for p in cov], list(cov.values()), "o-", ms=4, label=name)
+    ax.plot([0, hi], [0, hi], "k--", lw=1)
+    ax.set_xlabel(f"mean predicted mass in {bins} bins of equal count (g)")
+    ax.set_ylabel("mean true lifted mass (g)")
+    ax.set_title("reliability of the mean", fontsize=10)
+    ax.legend(fontsize=8)
+    bx.plot([0, 1], [0, 1], "k--", lw=1)
+    bx.set_xlabel("nominal central interval")
+    bx.set_ylabel("share of labels inside")
+    bx.set_title("coverage", fontsize=10)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def evaluate(
     run: str | Path,
     data: str | Path,
@@ -199,6 +274,8 @@ def evaluate(
         preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
     metrics = {name: gaussian_metrics(y, m, s) for name, (m, s) in preds.items()}
     ranges = {name: by_label_range(y, m, s) for name, (m, s) in preds.items()}
+    predicted = {name: by_predicted_range(y, m, s) for name, (m, s) in preds.items()}
+    coverage = {name: coverage_curve(y, m, s) for name, (m, s) in preds.items()}
     base = [k for k in metrics if k != "learned"]
     beats = {
         b: {
@@ -229,6 +306,8 @@ def evaluate(
         "test_label_mean_g": float(y.mean()),
         "metrics": metrics,
         "by_label_range": ranges,
+        "by_predicted_range": predicted,
+        "coverage_curve": coverage,
         "beats": beats,
         "verdict": verdict,
         "data_report": samples.report,
@@ -264,6 +343,7 @@ def evaluate(
         {k: preds[k] for k in ("learned", "gbm", "constant")},
         f"{run.name}: {len(test)} held-out samples",
     )
+    calibration_figure(out / "calibration.png", y, preds, f"{run.name}: {len(test)} held-out samples")
     print(f"evaluated on {len(test)} samples ({which_rows}); baselines fitted on {len(train)} training samples")
     print(f"{'model':<10}{'NLL':>8}{'MAE g':>8}{'RMSE g':>8}{'bias g':>8}{'in 68%':>8}{'in 95%':>8}")
     for name, m in metrics.items():
@@ -277,8 +357,14 @@ def evaluate(
     for name, rs in ranges.items():
         cells = [f"{v['mae_g']:.2f} ({v['bias_g']:+.2f})" if v["n"] else "-" for v in rs.values()]
         print(f"{name:<10}" + "".join(f"{c:>16}" for c in cells))
+    print(
+        "bias g (predicted - true) by predicted mean: "
+        + ", ".join(f"{r} n={predicted['learned'][r]['n']}" for r, _, _ in PREDICTED_RANGES_G)
+    )
+    for name, rs in predicted.items():
+        print(f"{name:<10}" + "".join(f"{v['bias_g']:>+16.2f}" if v["n"] else f"{'-':>16}" for v in rs.values()))
     print(f"verdict: {verdict}")
-    print(f"wrote {out}/metrics.json, predictions.csv, scatter.png")
+    print(f"wrote {out}/metrics.json, predictions.csv, scatter.png, calibration.png")
     return result
 
 

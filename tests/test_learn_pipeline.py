@@ -181,7 +181,13 @@ def test_evaluate_and_weight_model(runs, tmp_path):
     learned = res["by_label_range"]["learned"]
     n_err = sum(r["n"] * r["mae_g"] for r in learned.values() if r["n"])
     assert n_err / res["n_test"] == pytest.approx(res["metrics"]["learned"]["mae_g"], rel=1e-6)
+    for name, rs in res["by_predicted_range"].items():  # every row in one predicted range too
+        assert sum(r["n"] for r in rs.values()) == res["n_test"]
+        cov = list(res["coverage_curve"][name].values())
+        assert cov == sorted(cov) and 0 <= cov[0] and cov[-1] <= 1
+        assert cov[-1] == pytest.approx(res["metrics"][name]["coverage_95"])
     assert (out / "scatter.png").is_file() and (out / "predictions.csv").is_file()
+    assert (out / "calibration.png").stat().st_size > 10_000
     split = json.loads((est / "split.json").read_text())
     with (out / "predictions.csv").open() as f:
         assert {int(r["pile_index"]) for r in csv.DictReader(f)} == set(split["val_piles"])
@@ -196,6 +202,31 @@ def test_evaluate_and_weight_model(runs, tmp_path):
         code = wm.encode(s.rgb[0], s.depth_m[0])
         m2, _ = e(code.expand(3, -1), torch.tensor(acts, dtype=torch.float32))
     np.testing.assert_allclose(mean, m2.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_bias_by_predicted_mean_and_the_coverage_curve_on_known_predictions():
+    from learn.evaluate import by_label_range, by_predicted_range, coverage_curve
+
+    rng = np.random.default_rng(0)
+    true = rng.uniform(0.0, 90.0, 20_000)
+    std = np.full_like(true, 3.0)
+    # Regression to the mean: heavy grasps are predicted light. Given the label, the heaviest range is
+    # biased low; given the prediction, a calibrated-in-the-mean predictor is unbiased everywhere.
+    mean = 0.8 * true + 6.0 + rng.normal(0.0, 3.0, true.shape)
+    heavy = by_label_range(true, mean, std)[">60"]
+    assert heavy["bias_g"] < -5.0
+    # A predictor whose mean is 5 g too high above 60 g predicted: its picks there would lift 5 g less.
+    shifted = true + rng.normal(0.0, 3.0, true.shape)
+    shifted = np.where(shifted > 60.0, shifted + 5.0, shifted)
+    rows = by_predicted_range(true, shifted, std)
+    assert sum(r["n"] for r in rows.values()) == len(true)
+    assert rows[">60"]["bias_g"] == pytest.approx(rows[">60"]["mean_pred_g"] - rows[">60"]["mean_true_g"])
+    assert rows[">60"]["bias_g"] > 4.0 and abs(rows["10-30"]["bias_g"]) < 0.3
+    # The coverage curve of a Gaussian with the right std is the diagonal; twice the std covers more.
+    noisy = true + rng.normal(0.0, 3.0, true.shape)
+    cov = coverage_curve(true, noisy, std)
+    assert [cov[k] for k in ("0.5", "0.9")] == pytest.approx([0.5, 0.9], abs=0.02)
+    assert all(coverage_curve(true, noisy, 2 * std)[k] > v for k, v in cov.items())
 
 
 def test_noodlesim_loads_an_estimator_run_through_the_default_loader(runs):
