@@ -154,6 +154,11 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
             f"{gen['samples_per_active_worker_s']:.3f} samples/s per working worker)"
             if gen.get("paused_rows")
             else ""
+        )
+        + (
+            f"; to finish, {gen['remaining_samples']} samples: about {gen['remaining_worker_s'] / 3600:.0f} worker-hours"
+            if gen.get("remaining_samples", 0) > 0
+            else ""
         ),
         f"- validate: {v['verdict']}",
         "",

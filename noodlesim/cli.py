@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -620,6 +621,11 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
                 f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows over "
                 f"{PAUSE_FACTOR:g}x the median wall time: a worker stopped, or starved by other jobs): "
                 f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
+            )
+        if g["remaining_samples"] > 0 and math.isfinite(g["remaining_worker_s"]):
+            click.echo(
+                f"  to finish: {g['remaining_samples']} samples, about {g['remaining_worker_s'] / 3600:.0f} "
+                "worker-hours at the working rate (divide by the workers that will run them)"
             )
     click.echo(
         f"on disk: {d['total'] / 2**20:.1f} MiB ("

@@ -340,6 +340,9 @@ def test_generation_cost_skips_unreadable_sidecars_and_missing_shards(ref, tmp_p
     cost = generation_cost(ds)
     assert cost["shards"] == 8 and cost["samples"] == N - 2 * (N // 10)
     assert cost["worker_s"] < full["worker_s"]
+    assert full["remaining_samples"] == 0 and full["remaining_worker_s"] == 0.0
+    assert cost["remaining_samples"] == 2 * (N // 10)
+    assert cost["remaining_worker_s"] == pytest.approx(cost["remaining_samples"] / cost["samples_per_active_worker_s"])
 
 
 def test_a_failing_episode_is_kept_flagged(ref):

@@ -87,8 +87,11 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> 
     when more processes than cores shared the machine). ``worker_processes`` counts distinct worker pids
     (a resumed run starts new ones). With the rows' ``wall_time_s``, ``paused_rows`` and ``paused_s`` say
     how much of that was a stopped process (:func:`paused_seconds`), and ``active_worker_s`` and
-    ``samples_per_active_worker_s`` leave it out."""
+    ``samples_per_active_worker_s`` leave it out. ``remaining_samples`` are those of the config not in
+    a counted shard, and ``remaining_worker_s`` what they would cost at the working rate (an estimate:
+    a grasp's cost depends on what it lifts)."""
     lay = schema.Layout(root)
+    total = config_from_info(read_info(root)).samples
     worker_s: float  # starts as the int 0 (kept as such when no sidecar is read)
     shards = rows = worker_s = piles = 0
     pids = set()
@@ -107,6 +110,7 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> 
         pids.add(side.get("pid"))
     paused_rows, paused_s = paused_seconds(wall_time_s) if wall_time_s is not None else (0, 0.0)
     active = worker_s - paused_s
+    rate = rows / active if active > 0 else float("nan")
     return {
         "shards": shards,
         "samples": rows,
@@ -117,7 +121,9 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> 
         "paused_rows": paused_rows,
         "paused_s": paused_s,
         "active_worker_s": active,
-        "samples_per_active_worker_s": rows / active if active > 0 else float("nan"),
+        "samples_per_active_worker_s": rate,
+        "remaining_samples": total - rows,
+        "remaining_worker_s": (total - rows) / rate if rows < total else 0.0,
     }
 
 
