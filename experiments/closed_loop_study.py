@@ -6,8 +6,9 @@ and the goals of robust and portion.
 
 ``--study`` is an ``experiments/estimator_study.py`` directory: the ``paper`` policy scores with its
 ``paper`` variant (the paper's architecture), ``robust`` and ``portion`` with the ensemble of the variant
-it chose. ``--paper-run`` and ``--ensemble`` give them explicitly instead. Every policy runs the scene
-of the estimator's training data (``--strips`` changes only the strip count, for small runs), and all of
+it chose (calibrated, when the study's cross-fit on validation piles chose the calibration:
+``closed_loop_estimator`` in its ``study.json``). ``--paper-run`` and ``--ensemble`` give them
+explicitly instead. Every policy runs the scene of the estimator's training data (``--strips`` changes only the strip count, for small runs), and all of
 them share OUT/piles (settled once) and OUT/outcomes (a grasp one policy executed on a pile is not
 simulated again). Each benchmark is ``noodlesim bench``'s (one file per trial), so rerunning the same
 command completes an interrupted study; ``--report-only`` rewrites OUT/report.md from what is done.
@@ -67,6 +68,8 @@ def estimators(args) -> tuple[Path | None, Path | None]:
             if "paper" not in study.get("val", {}):
                 raise SystemExit(f"--study {args.study}: it trained no 'paper' variant; give --paper-run")
             paper = Path(study["val"]["paper"]["run"])
+        if ens is None and study.get("closed_loop_estimator"):  # chosen by the study on validation piles
+            ens = Path(study["closed_loop_estimator"])
         if ens is None:
             cand = args.study / f"ensemble-{study['chosen']}"
             ens = cand if (cand / "ensemble.json").is_file() else None

@@ -18,7 +18,11 @@ Steps (each resumable: a finished run is kept, an unfinished one resumes):
    variant, autoencoder included, trained again on half the training piles, either the uniform ones
    (the paper's design) or a seeded random half of all (both samplers), and evaluated on the same
    test piles. Uniform half against random half is the covering sampler at equal size; random half
-   against all the training piles is twice the data.
+   against all the training piles is twice the data;
+6. the calibration (``--calibrate``, on by default): ``learn.calibrate`` fits a monotone correction of
+   the ensemble's mean and a std factor on the validation piles. Its 2-fold cross-fit by pile on those
+   piles decides whether the closed loop uses it (``closed_loop_estimator`` in ``study.json``); its
+   test figures are a row of the test table.
 
 Every run trains and is evaluated on ``OUT/data``: the dataset's shards as they are when the study
 starts (hard links, or copies across file systems, with its ``meta/info.json``). A dataset that is
@@ -208,6 +212,21 @@ def write_report(out: Path, study: dict) -> None:
         lines.append("")
     elif levers:
         lines += ["", f"Data levers: not run ({levers['skipped']}).", ""]
+    cal = study.get("calibration")
+    if cal and "crossfit" in cal:
+        c = cal["crossfit"]
+        lines += [
+            f"## Calibration of {cal['base']} (`learn.calibrate`, fitted on the validation piles)",
+            "",
+            f"{cal['knots']} knots, std x {cal['std_scale']:.3f}. 2-fold cross-fit by pile on the validation piles "
+            f"({c['rows']} rows, {c['piles']} piles): NLL {c['uncalibrated']['nll']:.3f} -> {c['calibrated']['nll']:.3f}, "
+            f"MAE {c['uncalibrated']['mae_g']:.2f} -> {c['calibrated']['mae_g']:.2f} g, so the closed loop uses "
+            + ("**the calibrated one**." if cal["helps_on_crossfit"] else "**the uncalibrated one**.")
+            + f" Its test figures are the row '{cal['test_row']}' above, not used for that choice.",
+            "",
+        ]
+    elif cal:
+        lines += [f"Calibration: not fitted ({cal['skipped']}).", ""]
     (out / "study.md").write_text("\n".join(lines) + "\n")
 
 
@@ -290,6 +309,38 @@ def data_levers(args, common: list[str], ae_args: list[str], chosen: str, split:
     return {"rows": rows}
 
 
+def calibrate_step(args, chosen: str, test: dict) -> dict:
+    """Step 6: ``learn.calibrate`` on the estimator the closed loop would use (the ensemble, or the chosen
+    variant without one), fitted on the validation piles. Its 2-fold cross-fit by pile on those piles
+    decides whether robust and portion use it; the test figures of both are reported, the choice is not
+    made on them."""
+    from learn.calibrate import CalibrationError, calibrate
+    from learn.evaluate import evaluate
+
+    base = args.out / (f"ensemble-{chosen}" if args.members > 0 else chosen)
+    name = f"ensemble {args.members} x {chosen}" if args.members > 0 else chosen
+    cal_dir = args.out / f"{base.name}-calibrated"
+    print(f"calibration of {name} on the validation piles", flush=True)
+    try:
+        rec = calibrate(base, args.data, cal_dir)
+    except CalibrationError as e:
+        print(f"calibration: not fitted ({e})", flush=True)
+        return {"skipped": str(e), "chosen_run": str(base)}
+    cal_name = f"{name}, calibrated on validation"
+    test[cal_name] = evaluate(cal_dir, args.data, cal_dir / "eval-test", split_name="test")
+    helps = bool(rec["helps_on_crossfit"])
+    return {
+        "base": name,
+        "run": str(cal_dir),
+        "crossfit": rec["crossfit"],
+        "std_scale": rec["std_scale"],
+        "knots": len(rec["knots_pred_g"]),
+        "helps_on_crossfit": helps,
+        "chosen_run": str(cal_dir if helps else base),
+        "test_row": cal_name,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset")
@@ -308,6 +359,12 @@ def main(argv=None) -> int:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="train the chosen variant on half the training piles, uniform ones or a random half (step 5)",
+    )
+    ap.add_argument(
+        "--calibrate",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="fit learn.calibrate on the validation piles and use it in closed loop if its cross-fit helps (step 6)",
     )
     args = ap.parse_args(argv)
     variants = [v for v in args.variants.split(",") if v]
@@ -351,6 +408,7 @@ def main(argv=None) -> int:
         name = f"ensemble {args.members} x {chosen}"
         val[name] = evaluate(ens, args.data, ens / "eval-val", split_name="val")
         test[name] = evaluate(ens, args.data, ens / "eval-test", split_name="test")
+    calibration = calibrate_step(args, chosen, test) if args.calibrate else {"skipped": "--no-calibrate"}
     split = json.loads((ae / "split.json").read_text())
     levers = (
         data_levers(args, common, ae_args, chosen, split, test) if args.data_levers else {"skipped": "--no-data-levers"}
@@ -369,6 +427,10 @@ def main(argv=None) -> int:
         "test": test,
         "beats": {v: beats_every_baseline(r) for v, r in test.items()},
         "data_levers": levers,
+        "calibration": calibration,
+        # robust's and portion's estimator, chosen on validation piles: the calibrated ensemble when its
+        # cross-fit on the validation piles helps, else the ensemble (experiments/closed_loop_study.py)
+        "closed_loop_estimator": calibration.get("chosen_run"),
     }
     (args.out / "study.json").write_text(json.dumps(study, indent=2, default=str))
     write_report(args.out, study)

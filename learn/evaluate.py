@@ -2,7 +2,8 @@
 
     python -m learn.evaluate --run EST_RUN --data DIR [--out RUN/eval] [--all] [--split val|test]
 
-EST_RUN is an estimator run or a deep ensemble of them (``learn.ensemble``: its members' mixture).
+EST_RUN is an estimator run or a deep ensemble of them (``learn.ensemble``: its members' mixture), or
+either calibrated (``learn.calibrate``).
 
 Held-out rows: when DIR is the run's own dataset, its validation piles (``split.json``); for another
 dataset (or with ``--all``), every kept row. Reports, for the learned model and each baseline:
@@ -43,6 +44,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from learn.calibrate import CalibrationError, is_calibrated
+from learn.calibrate import read as read_calibration
 from learn.data import DatasetError, Samples, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
@@ -70,12 +73,17 @@ def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndar
     return np.concatenate(ms).astype(np.float64), np.concatenate(ss).astype(np.float64)
 
 
-def predict_mixture(models: list, s: Samples) -> tuple[np.ndarray, np.ndarray]:
+def predict_mixture(models: list, s: Samples, calibration=None) -> tuple[np.ndarray, np.ndarray]:
     """The equal-weight mixture of the (estimator, autoencoder) ``models`` (one: that model's own
     Gaussian): mean (N,) and standard deviation (N,) in grams, the members' variance plus the spread
-    of their means, as :class:`learn.ensemble.EnsembleModel` scores."""
+    of their means, as :class:`learn.ensemble.EnsembleModel` scores; with a
+    :class:`learn.calibrate.Calibration`, of the calibrated members, as
+    :class:`learn.calibrate.CalibratedModel` scores."""
     out = [predict_learned(est, ae, s) for est, ae in models]
-    return mixture(np.stack([m for m, _ in out]), np.stack([sd for _, sd in out]))
+    means, stds = np.stack([m for m, _ in out]), np.stack([sd for _, sd in out])
+    if calibration is not None:
+        means, stds = calibration.members(means, stds)
+    return mixture(means, stds)
 
 
 def fit_baselines(train: Samples, seed: int = 0) -> dict:
@@ -238,7 +246,11 @@ def evaluate(
     if split_name not in ("val", "test"):
         raise RunError(f"--split: 'val' or 'test', got {split_name!r}")
     run = Path(run)
-    member_dirs = member_runs(run) if is_ensemble(run) else [run]
+    calibration, cal_record = None, None
+    base_run = run
+    if is_calibrated(run):
+        base_run, calibration, cal_record = read_calibration(run)
+    member_dirs = member_runs(base_run) if is_ensemble(base_run) else [base_run]
     cfg = read_run_config(member_dirs[0])
     if cfg.get("kind") != "estimator":
         raise RunError(f"--run: {member_dirs[0]} is a {cfg.get('kind')!r} run; evaluate an estimator run or ensemble")
@@ -268,7 +280,7 @@ def evaluate(
     if len(test) == 0:
         raise DatasetError("--data: no held-out rows to evaluate (validation split empty?)")
     y = test.labels
-    preds = {"learned": predict_mixture([load_estimator(d, which) for d in member_dirs], test)}
+    preds = {"learned": predict_mixture([load_estimator(d, which) for d in member_dirs], test, calibration)}
     for name, f in fit_baselines(train, seed=int(cfg["train"]["seed"])).items():
         m, s = f(test)
         preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
@@ -294,9 +306,20 @@ def evaluate(
             if not (v["mae"] and v["nll"])
         ]
         verdict = "the learned model does NOT beat every baseline: not better than " + "; ".join(lost)
+    cal_info = (
+        None
+        if cal_record is None
+        else {
+            "base": str(base_run),
+            "fitted_on": cal_record["fitted_on"],
+            "scored_on_its_fit_rows": bool(same and not all_rows and split_name == "val"),
+        }
+    )
     result = {
         "run": str(run.resolve()),
         "members": len(member_dirs),
+        # a calibrated run's --split val rows are the rows its calibration was fitted on
+        "calibration": cal_info,
         "data": str(Path(data).resolve()),
         "checkpoint": which,
         "rows": which_rows,
@@ -345,6 +368,8 @@ def evaluate(
     )
     calibration_figure(out / "calibration.png", y, preds, f"{run.name}: {len(test)} held-out samples")
     print(f"evaluated on {len(test)} samples ({which_rows}); baselines fitted on {len(train)} training samples")
+    if cal_info and cal_info["scored_on_its_fit_rows"]:
+        print("note: the calibration was fitted on these validation rows; its figures here are in-sample")
     print(f"{'model':<10}{'NLL':>8}{'MAE g':>8}{'RMSE g':>8}{'bias g':>8}{'in 68%':>8}{'in 95%':>8}")
     for name, m in metrics.items():
         print(
@@ -384,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         evaluate(a.run, a.data, a.out, a.all, a.checkpoint, a.split)
-    except (RunError, DatasetError) as e:
+    except (RunError, DatasetError, CalibrationError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

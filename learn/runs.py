@@ -112,13 +112,20 @@ class WeightModel:
 
 
 def load_weight_model(run: str | Path) -> WeightEstimator:
-    """The estimator run's :class:`WeightModel` (best checkpoint), or a deep ensemble directory's
-    :class:`learn.ensemble.EnsembleModel`, for noodlesim's learned policies, with
+    """The estimator run's :class:`WeightModel` (best checkpoint), a deep ensemble directory's
+    :class:`learn.ensemble.EnsembleModel`, or a ``learn.calibrate`` directory's
+    :class:`learn.calibrate.CalibratedModel` of either, for noodlesim's learned policies, with
     torch limited to one thread: every benchmark process is single-threaded, and torch's default thread
     pool on a busy machine made scoring one view's 15,390 candidates take 20-30 s."""
     torch.set_num_threads(1)
+    from learn import calibrate
     from learn.ensemble import EnsembleModel, is_ensemble
 
+    if calibrate.is_calibrated(run):  # a learn.calibrate directory: its base run, calibrated
+        base, cal, _ = calibrate.read(run)
+        if calibrate.is_calibrated(base):
+            raise RunError(f"--run: {run}'s base {base} is itself calibrated")
+        return calibrate.CalibratedModel(load_weight_model(base), cal)
     if is_ensemble(run):  # a learn.ensemble directory: its members' mixture
         return EnsembleModel.from_dir(run)
     return WeightModel.from_run(run)

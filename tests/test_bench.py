@@ -560,6 +560,10 @@ def test_run_scene_reads_the_scene_of_the_estimator_training_data(tmp_path):
     assert run_scene(run) == scene_preset("0.3")
     (tmp_path / "ens" / "ensemble.json").write_text(json.dumps({"kind": "ensemble", "members": ["member-0"]}))
     assert run_scene(tmp_path / "ens") == scene_preset("0.3")  # an ensemble: its first member's data
+    cal = tmp_path / "ens-cal"
+    cal.mkdir()
+    (cal / "calibration.json").write_text(json.dumps({"kind": "calibrated", "base": "../ens"}))
+    assert run_scene(cal) == scene_preset("0.3")  # a calibrated run: its base's (a path relative to it)
     (data / "meta" / "info.json").unlink()
     assert run_scene(run) is None and run_scene(tmp_path / "nowhere") is None  # moved data: unknown
 

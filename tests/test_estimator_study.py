@@ -14,7 +14,7 @@ from learn.synthetic import write_synthetic_dataset
 def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, capsys, experiment):
     study = experiment("estimator_study")
     data = write_synthetic_dataset(
-        tmp_path / "ds", piles=12, per_pile=8, seed=5, samples_per_shard=32, covering_piles=6
+        tmp_path / "ds", piles=12, per_pile=10, seed=5, samples_per_shard=30, covering_piles=6
     )
     out = tmp_path / "study"
     argv = ["--data", str(data), "--out", str(out), "--variants", "paper,e2e-depth", "--members", "2"]
@@ -24,7 +24,14 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
     val_nll = {v: res["val"][v]["metrics"]["learned"]["nll"] for v in ("paper", "e2e-depth")}
     assert res["chosen"] == min(val_nll, key=val_nll.get)
     name = f"ensemble 2 x {res['chosen']}"
-    assert set(res["test"]) == {"paper", "e2e-depth", name} and res["test"][name]["members"] == 2
+    cal = res["calibration"]  # step 6: fitted on the validation piles, chosen by their cross-fit
+    assert set(res["test"]) == {"paper", "e2e-depth", name, cal["test_row"]} and res["test"][name]["members"] == 2
+    fitted = json.loads((out / f"ensemble-{res['chosen']}-calibrated" / "calibration.json").read_text())
+    assert fitted["fitted_on"]["piles"] == sorted(res["val_piles"]) and cal["crossfit"] == fitted["crossfit"]
+    assert res["closed_loop_estimator"] == (
+        cal["run"] if cal["helps_on_crossfit"] else str(out / f"ensemble-{res['chosen']}")
+    )
+    assert res["test"][cal["test_row"]]["calibration"]["scored_on_its_fit_rows"] is False
     split = json.loads((out / "autoencoder" / "split.json").read_text())
     assert res["test_piles"] == split["test_piles"] and res["test_piles"]
     for v, r in res["test"].items():
@@ -45,6 +52,7 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
         assert row["test"]["n_test"] == res["n_test"] and row["piles"] == len(lever_split["train_piles"])
     uniform_piles = json.loads((out / "data-uniform-half" / res["chosen"] / "split.json").read_text())["train_piles"]
     assert uniform_piles == [p for p in main_train if p < 6]  # the first 6 piles are uniform
+    assert "## Calibration of" in (out / "study.md").read_text()
     assert levers["random-half"]["piles"] == round(0.5 * len(main_train))
     assert "## The data levers" in (out / "study.md").read_text()
     view = sorted(p.name for p in (out / "data" / "data").iterdir())

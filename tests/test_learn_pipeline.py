@@ -229,6 +229,45 @@ def test_bias_by_predicted_mean_and_the_coverage_curve_on_known_predictions():
     assert all(coverage_curve(true, noisy, 2 * std)[k] > v for k, v in cov.items())
 
 
+def test_a_calibrated_run_is_fitted_on_validation_piles_and_loads_and_evaluates_like_a_run(runs, tmp_path, capsys):
+    from learn.calibrate import CalibratedModel, read
+    from learn.calibrate import main as calibrate_main
+    from learn.runs import load_weight_model
+
+    data, _, est = runs
+    cal_dir = tmp_path / "est-cal"
+    assert calibrate_main(["--run", str(est), "--data", str(data), "--out", str(cal_dir)]) == 0
+    base, cal, rec = read(cal_dir)
+    split = json.loads((est / "split.json").read_text())
+    assert base.resolve() == est.resolve() and rec["fitted_on"]["piles"] == sorted(split["val_piles"])
+    assert set(rec["crossfit"]) >= {"uncalibrated", "calibrated"} and "cross-fit" in capsys.readouterr().out
+
+    model = load_weight_model(cal_dir)
+    assert isinstance(model, CalibratedModel)
+    s = load_samples(data, verbose=False)
+    acts = np.array([[30.0, 0.0025], [55.0, 0.01], [80.0, 0.02]], dtype=np.float32)
+    code = model.encode(s.rgb[0], s.depth_m[0])
+    raw_mean, raw_std = WeightModel.from_run(est).score(code, acts)
+    mean, std = model.score(code, acts)
+    np.testing.assert_allclose(mean, cal.mean(raw_mean), rtol=1e-6)
+    np.testing.assert_allclose(std, cal.std_scale * raw_std, rtol=1e-6)
+
+    out = tmp_path / "eval-cal"
+    assert evaluate_main(["--run", str(cal_dir), "--data", str(data), "--out", str(out)]) == 0
+    res = json.loads((out / "metrics.json").read_text())
+    assert res["calibration"]["scored_on_its_fit_rows"] is True  # --split val: the rows it was fitted on
+    assert "in-sample" in capsys.readouterr().out
+
+    assert calibrate_main(["--run", str(cal_dir), "--data", str(data), "--out", str(tmp_path / "x")]) == 2
+    assert "already calibrated" in capsys.readouterr().err
+    other = write_synthetic_dataset(tmp_path / "other", piles=2, per_pile=8, seed=5, samples_per_shard=8)
+    assert calibrate_main(["--run", str(est), "--data", str(other), "--out", str(tmp_path / "y")]) == 2
+    assert "not the run's dataset" in capsys.readouterr().err
+    (cal_dir / "calibration.json").write_text("{not json")
+    assert evaluate_main(["--run", str(cal_dir), "--data", str(data), "--out", str(out)]) == 2
+    assert "calibration.json is not readable" in capsys.readouterr().err
+
+
 def test_noodlesim_loads_an_estimator_run_through_the_default_loader(runs):
     from noodlesim.estimator import load_weight_estimator
 

@@ -191,10 +191,13 @@ def upgrade_config(d: dict) -> dict:
 
 def run_scene(run: str | Path) -> SceneConfig | None:
     """The scene of the dataset an estimator run was trained on (a learn.train run, or a learn.ensemble's
-    first member): its ``config.json`` names the dataset, whose ``meta/info.json`` holds the scene.
-    None when the run or its dataset cannot be read here (moved, or an in-memory test run)."""
+    first member, either of them through a learn.calibrate run's ``base``): its ``config.json`` names the
+    dataset, whose ``meta/info.json`` holds the scene. None when the run or its dataset cannot be read
+    here (moved, or an in-memory test run)."""
     path = Path(run)
     try:
+        if (path / "calibration.json").is_file():
+            path = path / json.loads((path / "calibration.json").read_text())["base"]  # an absolute base wins
         if (path / "ensemble.json").is_file():
             members = json.loads((path / "ensemble.json").read_text())["members"]
             path = path / members[0]

@@ -1,0 +1,260 @@
+"""A monotone correction of an estimator's mean and a scale of its std, fitted on validation piles.
+
+    python -m learn.calibrate --run RUN --data DIR --out RUN-cal
+
+RUN is an estimator run or a deep ensemble (``learn.ensemble``). A policy aiming at a target picks the
+candidates *predicted* near it, so what it lifts is E[true | predicted], and an estimator that is
+biased given its prediction makes every pick there light or heavy (``learn.evaluate``'s
+``by_predicted_range``). This fits, on the run's **validation** piles only (never its test piles):
+
+- ``f``, the isotonic regression of the true label on the predicted mean (scikit-learn), kept as the
+  piecewise-linear curve through its blocks' (mean predicted, mean true) points, with slope 1 beyond
+  the first and the last point (a prediction beyond them moves by the end point's offset, never
+  flattens, so the heaviest candidates stay ordered);
+- ``std_scale``, one factor on every member's std, the one of the lowest validation NLL of the
+  calibrated mixture.
+
+Each member's mean m becomes f(m) and its std std_scale x std, so an ensemble's mixture keeps its
+members' disagreement. Before the final fit, a 2-fold cross-fit by pile on the validation piles (fit on
+one half of the piles, score the other) says whether the correction helps rows it was not fitted on:
+``crossfit`` in ``calibration.json`` holds NLL and MAE with and without it on the same rows, so the
+choice to use it is made on validation piles without scoring the rows it was fitted on.
+
+Writes ``OUT/calibration.json`` (``{"kind": "calibrated", "base": RUN, ...}``). ``OUT`` is a run like
+the others: ``noodlesim bench --run OUT``, ``learn.evaluate --run OUT`` (its ``--split val`` rows are
+those it was fitted on, and the figures say so) and :func:`learn.runs.load_weight_model` load it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+CALIBRATION_FILE = "calibration.json"
+STD_SCALES = np.exp(np.linspace(np.log(0.5), np.log(2.0), 57))  # the searched factors, 0.5-2x
+MIN_ROWS = 10  # fewer rows than this cannot fit a curve at all (the cross-fit says whether one is worth it)
+
+
+class CalibrationError(ValueError):
+    """A calibration file is missing or malformed, or too few rows to fit one."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``knots_pred_g`` (K,) increasing and ``knots_true_g`` (K,) non-decreasing: the curve f of the
+    predicted mean (g); ``std_scale`` the factor on every std."""
+
+    knots_pred_g: tuple[float, ...]
+    knots_true_g: tuple[float, ...]
+    std_scale: float
+
+    def __post_init__(self):
+        x, y = np.asarray(self.knots_pred_g), np.asarray(self.knots_true_g)
+        if len(x) < 1 or len(x) != len(y):
+            raise CalibrationError(f"knots: need as many true as predicted values, at least one ({len(x)}, {len(y)})")
+        if np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or not np.all(np.isfinite([*x, *y])):
+            raise CalibrationError("knots: predicted values must increase and true values not decrease, all finite")
+        if not (np.isfinite(self.std_scale) and self.std_scale > 0):
+            raise CalibrationError(f"std_scale: must be > 0, got {self.std_scale!r}")
+
+    def mean(self, mean_g: np.ndarray) -> np.ndarray:
+        """f(mean_g), any shape: interpolated between the knots, offset by the end knot beyond them."""
+        m = np.asarray(mean_g, dtype=np.float64)
+        x, y = np.asarray(self.knots_pred_g), np.asarray(self.knots_true_g)
+        out = np.interp(m, x, y)
+        out = np.where(m < x[0], y[0] + (m - x[0]), out)
+        return np.where(m > x[-1], y[-1] + (m - x[-1]), out)
+
+    def members(self, means: np.ndarray, stds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Members' (M, N) means and stds (g), calibrated."""
+        return self.mean(means), self.std_scale * np.asarray(stds, dtype=np.float64)
+
+
+def _nll(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> float:
+    return float(np.mean(0.5 * np.log(2 * np.pi * std**2) + (y - mean) ** 2 / (2 * std**2)))
+
+
+def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
+    """The calibration of members' predictions ``means``, ``stds`` (M, N) (one member: (1, N)) of the
+    labels ``y`` (N,), all in grams: f on the mixture's mean, then the std factor of the lowest NLL."""
+    from sklearn.isotonic import IsotonicRegression
+
+    from learn.ensemble import mixture
+
+    y = np.asarray(y, dtype=np.float64)
+    means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
+    if len(y) < MIN_ROWS:
+        raise CalibrationError(f"rows: a calibration needs at least {MIN_ROWS} validation rows, got {len(y)}")
+    pooled, _ = mixture(means, stds)
+    iso = IsotonicRegression(increasing=True).fit(pooled, y)
+    fitted = iso.predict(pooled)
+    xs, ys = [], []
+    for level in np.unique(fitted):  # one knot per block: its mean prediction and its (common) value
+        sel = fitted == level
+        xs.append(float(pooled[sel].mean()))
+        ys.append(float(level))
+    order = np.argsort(xs)
+    xs_sorted, ys_sorted = np.asarray(xs)[order], np.asarray(ys)[order]
+    keep = np.concatenate([[True], np.diff(xs_sorted) > 1e-9])
+    curve = Calibration(tuple(xs_sorted[keep]), tuple(np.maximum.accumulate(ys_sorted[keep])), 1.0)
+    cm, cs = curve.members(means, stds)
+    nlls = [_nll(y, *mixture(cm, s * cs)) for s in STD_SCALES]
+    return Calibration(curve.knots_pred_g, curve.knots_true_g, float(STD_SCALES[int(np.argmin(nlls))]))
+
+
+def crossfit(y: np.ndarray, means: np.ndarray, stds: np.ndarray, piles: np.ndarray, seed: int = 0) -> dict:
+    """2-fold cross-fit by pile: the piles split in two seeded halves, each half scored by the
+    calibration fitted on the other. NLL and MAE of the mixture with and without it, on every row."""
+    from learn.ensemble import mixture
+
+    y = np.asarray(y, dtype=np.float64)
+    means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
+    unique = np.unique(piles)
+    if len(unique) < 2:
+        raise CalibrationError(f"piles: a cross-fit needs at least 2 validation piles, got {len(unique)}")
+    half = set(np.random.default_rng(seed).permutation(unique)[: len(unique) // 2].tolist())
+    fold = np.array([p in half for p in piles])
+    cal_mean, cal_std = np.empty_like(y), np.empty_like(y)
+    for part in (fold, ~fold):
+        c = fit(y[~part], means[:, ~part], stds[:, ~part])
+        cal_mean[part], cal_std[part] = mixture(*c.members(means[:, part], stds[:, part]))
+    raw_mean, raw_std = mixture(means, stds)
+    return {
+        "rows": int(len(y)),
+        "piles": int(len(unique)),
+        "uncalibrated": {"nll": _nll(y, raw_mean, raw_std), "mae_g": float(np.abs(raw_mean - y).mean())},
+        "calibrated": {"nll": _nll(y, cal_mean, cal_std), "mae_g": float(np.abs(cal_mean - y).mean())},
+    }
+
+
+def is_calibrated(path: str | Path) -> bool:
+    return (Path(path) / CALIBRATION_FILE).is_file()
+
+
+def read(path: str | Path) -> tuple[Path, Calibration, dict]:
+    """(base run, calibration, the whole record) of a calibrated run directory."""
+    file = Path(path) / CALIBRATION_FILE
+    try:
+        rec = json.loads(file.read_text())
+        if rec.get("kind") != "calibrated":
+            raise CalibrationError(f"--run: {file} is not a calibration (kind {rec.get('kind')!r})")
+        cal = Calibration(tuple(rec["knots_pred_g"]), tuple(rec["knots_true_g"]), float(rec["std_scale"]))
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        if isinstance(e, CalibrationError):
+            raise
+        raise CalibrationError(f"--run: {file} is not readable ({type(e).__name__}: {e})") from e
+    base = Path(rec["base"])
+    return (base if base.is_absolute() else (Path(path) / base)), cal, rec
+
+
+class CalibratedModel:
+    """A :class:`noodlesim.estimator.EnsembleEstimator` that applies a :class:`Calibration` to every
+    member of ``base`` (a :class:`learn.runs.WeightModel` counts as one member)."""
+
+    def __init__(self, base, calibration: Calibration):
+        self.base, self.calibration = base, calibration
+
+    def encode(self, rgb: np.ndarray, depth_m: np.ndarray):
+        return self.base.encode(rgb, depth_m)
+
+    def score_members(self, code, actions) -> tuple[np.ndarray, np.ndarray]:
+        if hasattr(self.base, "score_members"):
+            m, s = self.base.score_members(code, actions)
+        else:
+            m, s = self.base.score(code, actions)
+            m, s = np.asarray(m)[None], np.asarray(s)[None]
+        return self.calibration.members(m, s)
+
+    def score(self, code, actions) -> tuple[np.ndarray, np.ndarray]:
+        from learn.ensemble import mixture
+
+        return mixture(*self.score_members(code, actions))
+
+
+def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0) -> dict:
+    """Fit on ``run``'s validation piles of ``data`` (its own dataset), write ``out/calibration.json``."""
+    import torch
+
+    from learn.data import load_samples
+    from learn.ensemble import is_ensemble, member_runs
+    from learn.evaluate import by_predicted_range, predict_learned
+    from learn.runs import RunError, load_estimator, read_run_config
+
+    run, out = Path(run), Path(out)
+    if is_calibrated(run):
+        raise RunError(f"--run: {run} is already calibrated; calibrate its base run ({read(run)[0]})")
+    members = member_runs(run) if is_ensemble(run) else [run]
+    cfg = read_run_config(members[0])
+    if cfg.get("kind") != "estimator":
+        raise RunError(f"--run: {members[0]} is a {cfg.get('kind')!r} run; calibrate an estimator run or ensemble")
+    if Path(data).resolve() != Path(cfg["data"]).resolve():
+        raise RunError(f"--data: {data} is not the run's dataset ({cfg['data']}): its validation piles are there")
+    split = json.loads((members[0] / "split.json").read_text())
+    torch.set_num_threads(1)
+    samples = load_samples(data)
+    val = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
+    preds = [predict_learned(*load_estimator(m), val) for m in members]
+    means, stds = np.stack([p[0] for p in preds]), np.stack([p[1] for p in preds])
+    cross = crossfit(val.labels, means, stds, val.pile_index, seed)
+    cal = fit(val.labels, means, stds)
+    from learn.ensemble import mixture
+
+    before = by_predicted_range(val.labels, *mixture(means, stds))
+    rec = {
+        "kind": "calibrated",
+        "base": os.path.relpath(run.resolve(), out.resolve()),  # relative: the study directory can move
+        "method": "isotonic mean, one std factor",
+        **asdict(cal),
+        "fitted_on": {"split": "val", "piles": sorted(int(p) for p in split["val_piles"]), "rows": int(len(val))},
+        "crossfit": cross,
+        "helps_on_crossfit": cross["calibrated"]["nll"] < cross["uncalibrated"]["nll"],
+        "val_bias_by_predicted_range_before": before,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (CALIBRATION_FILE + ".tmp")
+    tmp.write_text(json.dumps(rec, indent=2) + "\n")
+    tmp.replace(out / CALIBRATION_FILE)
+    return rec
+
+
+def main(argv: list[str] | None = None) -> int:
+    from learn.data import DatasetError
+    from learn.runs import RunError
+
+    ap = argparse.ArgumentParser(prog="python -m learn.calibrate", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", required=True, type=Path, help="estimator run or ensemble directory")
+    ap.add_argument("--data", required=True, type=Path, help="the run's dataset (its validation piles)")
+    ap.add_argument("--out", required=True, type=Path, help="the calibrated run's directory")
+    ap.add_argument("--seed", type=int, default=0, help="the cross-fit's split of the validation piles")
+    a = ap.parse_args(argv)
+    try:
+        rec = calibrate(a.run, a.data, a.out, a.seed)
+    except (RunError, DatasetError, CalibrationError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    c = rec["crossfit"]
+    print(
+        f"fitted on {rec['fitted_on']['rows']} rows of {len(rec['fitted_on']['piles'])} validation piles: "
+        f"{len(rec['knots_pred_g'])} knots, std x {rec['std_scale']:.3f}"
+    )
+    print(
+        f"2-fold cross-fit by pile ({c['rows']} rows): NLL {c['uncalibrated']['nll']:.3f} -> {c['calibrated']['nll']:.3f}, "
+        f"MAE {c['uncalibrated']['mae_g']:.2f} -> {c['calibrated']['mae_g']:.2f} g: "
+        + (
+            "it helps rows it was not fitted on"
+            if rec["helps_on_crossfit"]
+            else "it does NOT help rows it was not fitted on"
+        )
+    )
+    print(f"wrote {a.out / CALIBRATION_FILE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
