@@ -1,6 +1,7 @@
 """A monotone correction of an estimator's mean and a scale of its std, fitted on validation piles.
 
-    python -m learn.calibrate --run RUN --data DIR --out RUN-cal
+    python -m learn.calibrate --run RUN --data DIR --out RUN-cal          # on validation piles
+    python -m learn.calibrate --trials BENCH [BENCH ...] --out RUN-cal   # on closed-loop trials
 
 RUN is an estimator run or a deep ensemble (``learn.ensemble``). A policy aiming at a target picks the
 candidates *predicted* near it, so what it lifts is E[true | predicted], and an estimator that is
@@ -8,8 +9,8 @@ biased given its prediction makes every pick there light or heavy (``learn.evalu
 ``by_predicted_range``). This fits, on the run's **validation** piles only (never its test piles):
 
 - ``f``, the isotonic regression of the true label on the predicted mean (scikit-learn), kept as the
-  piecewise-linear curve through its blocks' (mean predicted, mean true) points, with slope 1 beyond
-  the first and the last point (a prediction beyond them moves by the end point's offset, never
+  piecewise-linear curve through its average over runs of 20 consecutive predictions (one knot per
+  run: mean predicted, mean fitted), with slope 1 beyond the first and the last knot (a prediction beyond them moves by the end point's offset, never
   flattens, so the heaviest candidates stay ordered);
 - ``std_scale``, one factor on every member's std, the one of the lowest validation NLL of the
   calibrated mixture.
@@ -19,6 +20,9 @@ members' disagreement. Before the final fit, a 2-fold cross-fit by pile on the v
 one half of the piles, score the other) says whether the correction helps rows it was not fitted on:
 ``crossfit`` in ``calibration.json`` holds NLL and MAE with and without it on the same rows, so the
 choice to use it is made on validation piles without scoring the rows it was fitted on.
+
+With ``--trials`` it is fitted instead on the grasps a policy chose in ``noodlesim bench`` runs on
+tuning piles (:func:`calibrate_from_trials`): where the policy picks, the optimiser's curse included.
 
 Writes ``OUT/calibration.json`` (``{"kind": "calibrated", "base": RUN, ...}``). ``OUT`` is a run like
 the others: ``noodlesim bench --run OUT``, ``learn.evaluate --run OUT`` (its ``--split val`` rows are
@@ -38,6 +42,7 @@ import numpy as np
 
 CALIBRATION_FILE = "calibration.json"
 STD_SCALES = np.exp(np.linspace(np.log(0.5), np.log(2.0), 57))  # the searched factors, 0.5-2x
+ROWS_PER_KNOT = 20  # rows averaged into one knot of the curve
 MIN_ROWS = 10  # fewer rows than this cannot fit a curve at all (the cross-fit says whether one is worth it)
 
 
@@ -92,17 +97,16 @@ def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
     if len(y) < MIN_ROWS:
         raise CalibrationError(f"rows: a calibration needs at least {MIN_ROWS} validation rows, got {len(y)}")
     pooled, _ = mixture(means, stds)
-    iso = IsotonicRegression(increasing=True).fit(pooled, y)
-    fitted = iso.predict(pooled)
-    xs, ys = [], []
-    for level in np.unique(fitted):  # one knot per block: its mean prediction and its (common) value
-        sel = fitted == level
-        xs.append(float(pooled[sel].mean()))
-        ys.append(float(level))
-    order = np.argsort(xs)
-    xs_sorted, ys_sorted = np.asarray(xs)[order], np.asarray(ys)[order]
-    keep = np.concatenate([[True], np.diff(xs_sorted) > 1e-9])
-    curve = Calibration(tuple(xs_sorted[keep]), tuple(np.maximum.accumulate(ys_sorted[keep])), 1.0)
+    fitted = IsotonicRegression(increasing=True).fit(pooled, y).predict(pooled)
+    # Knots: the isotonic fit averaged over runs of ROWS_PER_KNOT consecutive predictions (monotone, as
+    # the fit is). An isotonic fit's own blocks follow single rows where the data are few, and a curve
+    # that follows them makes the in-sample residuals, and so the std factor, too small.
+    order = np.argsort(pooled, kind="stable")
+    runs = np.array_split(order, max(1, len(y) // ROWS_PER_KNOT))
+    xs = np.array([pooled[r].mean() for r in runs])
+    ys = np.maximum.accumulate(np.array([fitted[r].mean() for r in runs]))
+    keep = np.concatenate([[True], np.diff(xs) > 1e-9])
+    curve = Calibration(tuple(xs[keep].tolist()), tuple(ys[keep].tolist()), 1.0)
     cm, cs = curve.members(means, stds)
     nlls = [_nll(y, *mixture(cm, s * cs)) for s in STD_SCALES]
     return Calibration(curve.knots_pred_g, curve.knots_true_g, float(STD_SCALES[int(np.argmin(nlls))]))
@@ -216,11 +220,85 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
         "helps_on_crossfit": cross["calibrated"]["nll"] < cross["uncalibrated"]["nll"],
         "val_bias_by_predicted_range_before": before,
     }
+    _write(out, rec)
+    return rec
+
+
+SINGLE_GRASP_POLICIES = ("paper", "tolerance", "robust")  # their trials.csv rows are one chosen grasp each
+
+
+def calibrate_from_trials(benches: list[str | Path], out: str | Path, seed: int = 0) -> dict:
+    """Fit on closed-loop trials: ``benches`` are ``noodlesim bench`` directories of one single-grasp
+    learned policy and one estimator run, on tuning piles; each trial's chosen grasp gives (its
+    predicted mean and std, what it lifted). This is E[lifted | predicted] *where the policy picks*, the
+    optimiser's curse included, which a fit on random validation grasps does not see. The curve is fitted
+    on the pooled prediction (members' means are not in ``trials.csv``) and applied to every member.
+    The piles of the benchmark that reports a calibrated run must be others: ``fitted_on.bench_seeds``
+    is recorded, and ``noodlesim bench`` refuses a run calibrated on its own seed."""
+    import pandas as pd
+
+    from learn.runs import RunError
+
+    dirs = [Path(b) for b in benches]
+    if not dirs:
+        raise CalibrationError("--trials: give at least one noodlesim bench directory")
+    runs, seeds, policies, frames = set(), set(), set(), []
+    for b in dirs:
+        try:
+            cfg = json.loads((b / "config.json").read_text())
+            trials = pd.read_csv(b / "trials.csv")
+        except (OSError, ValueError) as e:
+            raise CalibrationError(f"--trials: {b} is not a finished noodlesim bench directory ({e})") from e
+        if cfg.get("policy") not in SINGLE_GRASP_POLICIES or not cfg.get("run"):
+            raise CalibrationError(
+                f"--trials: {b} is a {cfg.get('policy')!r} benchmark; give one of {', '.join(SINGLE_GRASP_POLICIES)} "
+                "(one chosen grasp per trial, scored by an estimator run)"
+            )
+        runs.add(str(Path(cfg["run"]).resolve()))
+        seeds.add(int(cfg["seed"]))
+        policies.add(cfg["policy"])
+        frames.append(trials.assign(pile=[(int(cfg["seed"]), int(k)) for k in trials["trial"]]))
+    if len(runs) != 1:
+        raise CalibrationError(f"--trials: the benchmarks scored with different runs ({sorted(runs)}); give one run's")
+    base = Path(runs.pop())
+    if is_calibrated(base):
+        raise RunError(f"--trials: they were scored with the calibrated run {base}; use trials of its base run")
+    rows = pd.concat(frames, ignore_index=True)
+    rows = rows[
+        ~rows["flagged"].astype(bool) & np.isfinite(rows["lifted_mass_g"]) & np.isfinite(rows["predicted_mean_g"])
+    ]
+    y = rows["lifted_mass_g"].to_numpy(np.float64)
+    means = rows["predicted_mean_g"].to_numpy(np.float64)[None]
+    stds = rows["predicted_std_g"].to_numpy(np.float64)[None]
+    piles = pd.factorize(rows["pile"])[0]
+    cross = crossfit(y, means, stds, piles, seed)
+    cal = fit(y, means, stds)
+    out = Path(out)
+    rec = {
+        "kind": "calibrated",
+        "base": os.path.relpath(base, out.resolve()),
+        "method": "isotonic mean, one std factor, on closed-loop trials",
+        **asdict(cal),
+        "fitted_on": {
+            "split": "closed-loop trials",
+            "benches": [str(b.resolve()) for b in dirs],
+            "policies": sorted(policies),
+            "bench_seeds": sorted(seeds),
+            "rows": int(len(y)),
+            "piles": int(len(np.unique(piles))),
+        },
+        "crossfit": cross,
+        "helps_on_crossfit": cross["calibrated"]["nll"] < cross["uncalibrated"]["nll"],
+    }
+    _write(out, rec)
+    return rec
+
+
+def _write(out: Path, rec: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / (CALIBRATION_FILE + ".tmp")
     tmp.write_text(json.dumps(rec, indent=2) + "\n")
     tmp.replace(out / CALIBRATION_FILE)
-    return rec
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -228,19 +306,29 @@ def main(argv: list[str] | None = None) -> int:
     from learn.runs import RunError
 
     ap = argparse.ArgumentParser(prog="python -m learn.calibrate", description=__doc__.splitlines()[0])
-    ap.add_argument("--run", required=True, type=Path, help="estimator run or ensemble directory")
-    ap.add_argument("--data", required=True, type=Path, help="the run's dataset (its validation piles)")
+    ap.add_argument("--run", type=Path, help="estimator run or ensemble directory (with --data)")
+    ap.add_argument("--data", type=Path, help="the run's dataset (its validation piles)")
+    ap.add_argument(
+        "--trials",
+        type=Path,
+        nargs="+",
+        help="instead of --run/--data: noodlesim bench directories of one single-grasp policy on tuning piles",
+    )
     ap.add_argument("--out", required=True, type=Path, help="the calibrated run's directory")
-    ap.add_argument("--seed", type=int, default=0, help="the cross-fit's split of the validation piles")
+    ap.add_argument("--seed", type=int, default=0, help="the cross-fit's split of the piles")
     a = ap.parse_args(argv)
+    if bool(a.trials) == bool(a.run or a.data) or (not a.trials and not (a.run and a.data)):
+        ap.error("give either --run and --data (validation piles) or --trials (closed-loop trials)")
     try:
-        rec = calibrate(a.run, a.data, a.out, a.seed)
+        rec = calibrate_from_trials(a.trials, a.out, a.seed) if a.trials else calibrate(a.run, a.data, a.out, a.seed)
     except (RunError, DatasetError, CalibrationError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     c = rec["crossfit"]
+    f = rec["fitted_on"]
+    n_piles = f["piles"] if isinstance(f["piles"], int) else len(f["piles"])
     print(
-        f"fitted on {rec['fitted_on']['rows']} rows of {len(rec['fitted_on']['piles'])} validation piles: "
+        f"fitted on {f['rows']} rows of {n_piles} piles ({f['split']}): "
         f"{len(rec['knots_pred_g'])} knots, std x {rec['std_scale']:.3f}"
     )
     print(

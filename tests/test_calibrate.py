@@ -38,11 +38,12 @@ def test_the_cross_fit_scores_rows_the_curve_was_not_fitted_on():
     c = crossfit(y, mean[None], std[None], piles)
     assert c["rows"] == len(y) and c["piles"] == 40
     assert c["calibrated"]["mae_g"] < c["uncalibrated"]["mae_g"] and c["calibrated"]["nll"] < c["uncalibrated"]["nll"]
-    # an unbiased predictor with the right std gains nothing from a curve fitted on other piles
+    # a predictor unbiased given its prediction (the label is the prediction plus noise) with the right
+    # std gains nothing from a curve fitted on other piles
     rng = np.random.default_rng(1)
-    good = y + rng.normal(0.0, 2.0, len(y))
-    c = crossfit(y, good[None], np.full(len(y), 2.0)[None], piles)
-    assert c["calibrated"]["nll"] > c["uncalibrated"]["nll"] - 0.01
+    good = rng.uniform(0.0, 90.0, len(y))
+    c = crossfit(good + rng.normal(0.0, 2.0, len(y)), good[None], np.full(len(y), 2.0)[None], piles)
+    assert c["calibrated"]["nll"] > c["uncalibrated"]["nll"] - 0.005
 
 
 def test_an_ensemble_keeps_its_members_disagreement():
@@ -75,3 +76,74 @@ def test_too_few_rows_or_piles_are_refused():
     y, mean, std, _ = _biased(n=100)
     with pytest.raises(CalibrationError, match="piles"):
         crossfit(y, mean[None], std[None], np.zeros(100, dtype=int))
+
+
+def _bench(root, seed, policy="robust", run="RUN", n_piles=12, bias_g=4.0):
+    """A noodlesim bench directory as far as calibrate reads it: config.json and trials.csv of chosen
+    grasps that lift ``bias_g`` more than predicted above 40 g."""
+    import json
+
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True)
+    (root / "config.json").write_text(json.dumps({"policy": policy, "run": str(run), "seed": seed}))
+    rows = []
+    for k in range(n_piles):
+        for t in range(10, 90, 10):
+            pred = t + rng.normal(0.0, 1.0)
+            rows.append(
+                {
+                    "target_g": t,
+                    "trial": k,
+                    "predicted_mean_g": pred,
+                    "predicted_std_g": 3.0,
+                    "lifted_mass_g": pred + (bias_g if t > 40 else 0.0) + rng.normal(0.0, 3.0),
+                    "flagged": False,
+                }
+            )
+    rows[0]["flagged"], rows[0]["lifted_mass_g"] = True, float("nan")  # flagged trials are left out
+    pd.DataFrame(rows).to_csv(root / "trials.csv", index=False)
+    return root
+
+
+def test_a_calibration_from_closed_loop_trials_corrects_where_the_policy_picks(tmp_path):
+    from learn.calibrate import calibrate_from_trials, read
+
+    run = tmp_path / "ens"
+    run.mkdir()
+    bench = _bench(tmp_path / "bench-robust", seed=1, run=run)
+    rec = calibrate_from_trials([bench], tmp_path / "ens-cal")
+    assert rec["fitted_on"]["bench_seeds"] == [1] and rec["fitted_on"]["rows"] == 12 * 8 - 1
+    assert rec["fitted_on"]["piles"] == 12 and rec["helps_on_crossfit"]
+    base, cal, _ = read(tmp_path / "ens-cal")
+    assert base.resolve() == run.resolve()
+    assert cal.mean(np.array([70.0]))[0] == pytest.approx(74.0, abs=1.5)
+    assert cal.mean(np.array([20.0]))[0] == pytest.approx(20.0, abs=1.5)
+
+
+def test_trials_of_another_policy_or_of_two_runs_are_refused(tmp_path):
+    from learn.calibrate import calibrate_from_trials
+
+    portion = _bench(tmp_path / "bench-portion", seed=1, policy="portion")
+    with pytest.raises(CalibrationError, match="'portion' benchmark"):
+        calibrate_from_trials([portion], tmp_path / "o1")
+    a, b = _bench(tmp_path / "a", 1, run="RUN-A"), _bench(tmp_path / "b", 1, run="RUN-B")
+    with pytest.raises(CalibrationError, match="different runs"):
+        calibrate_from_trials([a, b], tmp_path / "o2")
+    with pytest.raises(CalibrationError, match="not a finished noodlesim bench"):
+        calibrate_from_trials([tmp_path / "nowhere"], tmp_path / "o3")
+
+
+def test_the_benchmark_refuses_a_run_calibrated_on_its_own_piles(tmp_path):
+    from noodlesim.bench import BenchConfig, BenchError, run_bench
+
+    from learn.calibrate import calibrate_from_trials
+
+    run = tmp_path / "ens"
+    run.mkdir()
+    calibrate_from_trials([_bench(tmp_path / "tuning", seed=1, run=run)], tmp_path / "ens-cal")
+    cfg = BenchConfig(policy="robust", run=str(tmp_path / "ens-cal"), seed=1, trials=1, targets_g=(20,))
+    with pytest.raises(BenchError, match="--seed 1: the run .* was calibrated on trials of these very piles"):
+        run_bench(tmp_path / "out", cfg)
+    assert not (tmp_path / "out").exists()  # refused before anything is written

@@ -208,6 +208,16 @@ def run_scene(run: str | Path) -> SceneConfig | None:
         return None
 
 
+def calibration_bench_seeds(run: str | Path) -> list[int]:
+    """The benchmark seeds whose piles a ``learn.calibrate --trials`` run was fitted on ([] for any other
+    run, or one whose calibration cannot be read here: loading it will say why)."""
+    try:
+        rec = json.loads((Path(run) / "calibration.json").read_text())
+        return [int(s) for s in rec.get("fitted_on", {}).get("bench_seeds", [])]
+    except (OSError, ValueError, TypeError, AttributeError):
+        return []
+
+
 def parse_targets(text: str) -> tuple:
     """'10,20,...,80' style lists: numbers > 0 separated by commas."""
     vals = []

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim import io, sample
-from noodlesim.bench.config import BenchConfig, BenchError, trial_path, upgrade_config
+from noodlesim.bench.config import BenchConfig, BenchError, calibration_bench_seeds, trial_path, upgrade_config
 from noodlesim.bench.report import write_reports
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
@@ -214,6 +214,11 @@ def run_bench(
     either: an outcome is keyed by snapshot, episode config, action and versions)."""
     cache = str(pile_cache) if pile_cache else None
     outcomes = str(outcome_cache) if outcome_cache else None
+    if cfg.run and cfg.seed in calibration_bench_seeds(cfg.run):
+        raise BenchError(
+            f"--seed {cfg.seed}: the run {cfg.run} was calibrated on trials of these very piles; "
+            "benchmark it on piles of another seed"
+        )
     out = Path(out)
     prepare(out, cfg, resume)
     piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
