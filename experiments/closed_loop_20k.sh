@@ -13,6 +13,12 @@
 #   trains on the other (one thread); once the study is done, paper, robust and portion take that core;
 #   when both are done, a last pass on WORKERS processes (default 2) completes whatever is left and
 #   writes RUNS/closed-loop-20k/report.md with all four.
+# - robust's calibration on its own picks: once the study is done, robust (the study's ensemble,
+#   uncalibrated) runs TUNING_TRIALS (default 10) trials per target on tuning piles of seed 1, and
+#   `learn.calibrate --trials` fits E[lifted | predicted] where it picks. If that fit's cross-fit by pile
+#   on those trials helps, robust and portion use the calibrated ensemble on the seed-2 piles; if not
+#   (or it cannot be fitted), they use the study's choice (`closed_loop_estimator`). The choice is made
+#   on seed-1 piles only.
 # - Every step resumes where it stopped: rerun the same command (from a git worktree pinned to one
 #   commit, as for the dataset, so that code changed later never mixes into the study).
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
@@ -26,6 +32,8 @@ WORKERS=${WORKERS:-2}
 MAIN="$DATA/noodlesim-20k-0.3"
 STUDY="$RUNS/study-20k"
 LOOP="$RUNS/closed-loop-20k"
+TUNING="$RUNS/closed-loop-20k-tuning"
+TUNING_TRIALS=${TUNING_TRIALS:-10}
 SEED=2
 
 read -r -a study_args <<< "${STUDY_ARGS:-}"
@@ -38,9 +46,22 @@ mkdir -p "$RUNS"
 oracle=$!
 trap 'kill "$oracle" 2>/dev/null || true' INT TERM EXIT
 "$PYTHON" experiments/estimator_study.py --data "$MAIN" --out "$STUDY" --threads 1 "${study_args[@]}"
-"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" --out "$LOOP" --policies paper,robust,portion \
-  --seed "$SEED" --workers 1 "${loop_args[@]}"
+ENSEMBLE=$("$PYTHON" -c 'import json, sys; print(sys.argv[1] + "/ensemble-" + json.load(open(sys.argv[1] + "/study.json"))["chosen"])' "$STUDY")
+"$PYTHON" experiments/closed_loop_study.py --ensemble "$ENSEMBLE" --out "$TUNING" --policies robust --seed 1 \
+  --workers 1 "${loop_args[@]}" --trials "$TUNING_TRIALS"
+CALIBRATED="$STUDY/robust-calibrated-on-trials"
+ens_args=()
+if "$PYTHON" -m learn.calibrate --trials "$TUNING/bench-robust" --out "$CALIBRATED" &&
+  "$PYTHON" -c 'import json, sys; sys.exit(0 if json.load(open(sys.argv[1]))["helps_on_crossfit"] else 1)' \
+    "$CALIBRATED/calibration.json"; then
+  ens_args=(--ensemble "$CALIBRATED")
+  echo "robust and portion use $CALIBRATED (its cross-fit on the tuning trials helps)"
+else
+  echo "robust and portion use the study's choice (the calibration on the tuning trials does not help or was not fitted)"
+fi
+"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" "${ens_args[@]}" --out "$LOOP" \
+  --policies paper,robust,portion --seed "$SEED" --workers 1 "${loop_args[@]}"
 wait "$oracle" || { echo "the oracle's run failed: see $RUNS/closed-loop-20k-oracle.log" >&2; exit 1; }
 trap - INT TERM EXIT
-"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" --out "$LOOP" --seed "$SEED" --workers "$WORKERS" \
-  "${loop_args[@]}"
+"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" "${ens_args[@]}" --out "$LOOP" --seed "$SEED" \
+  --workers "$WORKERS" "${loop_args[@]}"
