@@ -14,7 +14,7 @@
 #   when both are done, a last pass on WORKERS processes (default 2) completes whatever is left and
 #   writes RUNS/closed-loop-20k/report.md with all four.
 # - robust's calibration on its own picks: once the study is done, robust (the study's ensemble,
-#   uncalibrated) runs TUNING_TRIALS (default 10) trials per target on tuning piles of seed 1, and
+#   uncalibrated) runs TUNING_TRIALS (default 20) trials per target on tuning piles of seed 1, and
 #   `learn.calibrate --trials` fits E[lifted | predicted] where it picks. If that fit's cross-fit by pile
 #   on those trials helps, robust and portion use the calibrated ensemble on the seed-2 piles; if not
 #   (or it cannot be fitted), they use the study's choice (`closed_loop_estimator`). The choice is made
@@ -33,7 +33,7 @@ MAIN="$DATA/noodlesim-20k-0.3"
 STUDY="$RUNS/study-20k"
 LOOP="$RUNS/closed-loop-20k"
 TUNING="$RUNS/closed-loop-20k-tuning"
-TUNING_TRIALS=${TUNING_TRIALS:-10}
+TUNING_TRIALS=${TUNING_TRIALS:-20}
 SEED=2
 
 read -r -a study_args <<< "${STUDY_ARGS:-}"
