@@ -50,6 +50,7 @@ VARIANT_FIELDS = (
     "shed_speed_mm_s",
     "shed_max_s",
     "still_g",
+    "transfer_still_windows",
     "transfer_lift_m",
     "tolerance_g",
 )
@@ -72,7 +73,7 @@ def parse_variant(text: str) -> dict:
             out[key] = value.lower() in ("true", "1")
         else:
             try:
-                out[key] = float(value)
+                out[key] = int(value) if key == "transfer_still_windows" else float(value)
             except ValueError:
                 raise ConfigError("--variant", f"{part!r}: {key} must be a number") from None
     PortionConfig(**out)  # validates every field with its own range

@@ -89,6 +89,7 @@ FLAG_OF_FIELD = {
     "portion_shed_regrip": "--portion-shed-regrip",
     "portion_shed_aim": "--portion-shed-aim",
     "portion_still_g": "--portion-still-g",
+    "portion_transfer_still_windows": "--portion-transfer-still-windows",
 }
 
 
@@ -759,7 +760,13 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     BenchConfig,
     "portion_still_g",
     help="--policy portion: each scale reading repeats until two windows in a row agree within this (g; 0: the "
-    "first window counts).",
+    "first window counts); at the transfer height, --portion-transfer-still-windows of them.",
+)
+@click_option(
+    BenchConfig,
+    "portion_transfer_still_windows",
+    help="--policy portion: how many 0.15 s windows in a row the reading at the transfer height needs (2-10; a "
+    "shed's readings need two).",
 )
 @click.option(
     "--pile-cache",
@@ -809,6 +816,7 @@ def bench(
     portion_shed_regrip,
     portion_shed_aim,
     portion_still_g,
+    portion_transfer_still_windows,
     pile_cache,
     outcome_cache,
     scene,
@@ -882,6 +890,7 @@ def bench(
             portion_shed_regrip=portion_shed_regrip,
             portion_shed_aim=portion_shed_aim,
             portion_still_g=portion_still_g,
+            portion_transfer_still_windows=portion_transfer_still_windows,
         )
     try:
         summary = run_bench(

@@ -22,8 +22,9 @@ reading (the episode's ``load_mass_g``, what a scale on the lifting axis reads) 
 4. the strips the gripper holds clear of the pile drop into a tray outside the bin: they leave the
    pile (parked below the bin floor, without gravity or contact, hidden from the camera); dangling
    strips fall back as the fingers open; the pile resettles for ``resettle_s``;
-   every reading is a *still* one (``still_g``): windows are read until two in a row agree, so that a
-   strip slipping while the scale is read is not counted as held;
+   every reading is a *still* one (``still_g``): windows are read until two in a row agree (three at
+   the transfer height, ``transfer_still_windows``), so that strips slipping while the scale is read
+   are not counted as held;
 5. stop once the scale reads within ``tolerance_g`` of the target or above it, or after ``max_grasps``.
 
 The policy never reads the body-mass label: only the scale. The portion's outcome, ``tray_mass_g``, is
@@ -60,8 +61,9 @@ SHED_SETTLE_S = 0.2
 # before the scale is read over the episode's measuring window.
 TRANSFER_RISE_S = 0.15
 TRANSFER_HOLD_S = 0.2
-# A still reading: consecutive windows (the episode's measuring window) until two in a row agree within
-# PortionConfig.still_g, for at most this long (s); a bundle pouring out after a shed settles in 0.5-1.5 s.
+# A still reading: consecutive windows (the episode's measuring window) until the last two (at the
+# transfer height, PortionConfig.transfer_still_windows) agree within PortionConfig.still_g, for at most
+# this long (s); a bundle pouring out after a shed settles in 0.5-1.5 s.
 STILL_MAX_S = 1.5
 # A strip whose vertices move down faster than this on average is falling, not held (free fall reaches
 # it in 15 ms; a held strip swinging under a still gripper moves a few cm/s).
@@ -103,6 +105,12 @@ class PortionConfig:
     # STILL_MAX_S (0: the first window counts). Strips swinging under a steady grasp move 0.15 s windows
     # by about 0.5 g; a strip slipping out moves them by up to its mass (2.76 g).
     still_g: float = 1.0
+    # The first reading, at the transfer height, needs this many windows in a row that agree (a shed's
+    # readings need two). Two let a bundle that lets go strip by strip pass for still: readings of 38.2,
+    # 34.6, 30.8, 31.1 g stopped at 31.1 g while two more strips were leaving (24.8 g reached the tray);
+    # with three they went on to 24.0, 25.3, 24.3, 24.1 and stopped at 25.2 g. A shed's readings keep two:
+    # each one spends its time budget (shed_max_s), as measured in the shed study.
+    transfer_still_windows: int = 3
     # Each opening of a shed also stops once the scale has dropped this much (g); the fingers close back
     # and the scale is read still before the next, so a large excess leaves in stages (0: one opening to
     # the limit). Needs shed_regrip.
@@ -124,6 +132,7 @@ class PortionConfig:
         if not isinstance(self.shed_regrip, bool):
             raise ConfigError("portion.shed_regrip", f"must be true or false, got {self.shed_regrip!r}", "true/false")
         check_range("portion.still_g", self.still_g, 0.0, 100.0)
+        check_range("portion.transfer_still_windows", self.transfer_still_windows, 2, 10, integer=True)
         check_range("portion.shed_stage_g", self.shed_stage_g, 0.0, 10_000.0)
         check_range("portion.release_s", self.release_s, 0.0, 5.0)
         check_range("portion.resettle_s", self.resettle_s, 0.0, 10.0)
@@ -222,27 +231,29 @@ def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: i
     scene.set_strips_parked(rows, True)
 
 
-def still_reading(scene: Scene, data: mujoco.MjData, gripper_mass_kg: float, measure_s: float, still_g: float) -> float:
+def still_reading(
+    scene: Scene, data: mujoco.MjData, gripper_mass_kg: float, measure_s: float, still_g: float, agree: int = 2
+) -> float:
     """The scale (g) read over windows of ``measure_s`` while the gripper holds its command in ``data``,
-    until two windows in a row agree within ``still_g`` or :data:`STILL_MAX_S` has passed (the last
-    window's reading); ``still_g`` 0 reads one window."""
+    until the last ``agree`` windows lie within ``still_g`` of each other or :data:`STILL_MAX_S` has
+    passed (the last window's reading); ``still_g`` 0 reads one window."""
     m = scene.model
     z_act = m.actuator(GRIPPER_PREFIX + "stage_z").id
     g = abs(float(m.opt.gravity[2]))
     dt = float(m.opt.timestep)
     n = max(1, int(round(measure_s / dt)))
-    windows = 1 if still_g <= 0 else max(2, int(STILL_MAX_S / (n * dt)))
-    previous = math.nan
+    windows = 1 if still_g <= 0 else max(agree, int(STILL_MAX_S / (n * dt)))
+    readings: list[float] = []
     for _ in range(windows):
         forces = []
         for _ in range(n):
             mujoco.mj_step(m, data)
             forces.append(float(data.actuator_force[z_act]))
-        reading = scale_reading_g(forces, g, gripper_mass_kg)
-        if abs(reading - previous) <= still_g or not np.all(np.isfinite(data.qpos)):
+        readings.append(scale_reading_g(forces, g, gripper_mass_kg))
+        last = readings[-agree:]
+        if (len(last) == agree and max(last) - min(last) <= still_g) or not np.all(np.isfinite(data.qpos)):
             break
-        previous = reading
-    return reading
+    return readings[-1]
 
 
 def transfer_lift(
@@ -252,6 +263,7 @@ def transfer_lift(
     gripper_mass_kg: float,
     measure_s: float,
     still_g: float = 0.0,
+    transfer_still_windows: int = 2,
 ) -> tuple[float, bool]:
     """Raises the z stage ``lift_m`` above where it holds in ``data`` (within its control range), holds,
     and reads the scale (:func:`still_reading`): (reading in g, whether the state stayed finite). The
@@ -267,7 +279,7 @@ def transfer_lift(
         mujoco.mj_step(m, data)
     for _ in range(int(round(TRANSFER_HOLD_S / dt))):
         mujoco.mj_step(m, data)
-    reading = still_reading(scene, data, gripper_mass_kg, measure_s, still_g)
+    reading = still_reading(scene, data, gripper_mass_kg, measure_s, still_g, transfer_still_windows)
     return reading, bool(np.all(np.isfinite(data.qpos)))
 
 
@@ -474,7 +486,13 @@ class Portion:
             with grasp_solver_options(scene.model, self.episode_config):
                 if self.config.transfer_lift_m > 0:
                     reading, stable = transfer_lift(
-                        scene, data, self.config.transfer_lift_m, gripper_mass_kg, measure_s, self.config.still_g
+                        scene,
+                        data,
+                        self.config.transfer_lift_m,
+                        gripper_mass_kg,
+                        measure_s,
+                        self.config.still_g,
+                        self.config.transfer_still_windows,
                     )
                     lifted = reading
                     flagged = not still_sound(stable, "transfer_unstable")

@@ -547,6 +547,24 @@ def test_a_portion_config_from_before_the_regrip_resumes_as_it_ran(tmp_path):
         BenchConfig(policy="portion", portion_inner="random", portion_shed_regrip="yes")  # type: ignore[arg-type]
 
 
+def test_a_portion_config_from_before_three_still_windows_at_the_transfer_resumes_with_two(tmp_path):
+    from noodlesim.bench import BenchError, prepare
+
+    new = BenchConfig(policy="portion", portion_inner="random")
+    assert new.portion_transfer_still_windows == 3 and new.portion_config(40.0).transfer_still_windows == 3
+    old = new.to_dict()
+    del old["portion_transfer_still_windows"]
+    cfg = BenchConfig.from_dict(old)
+    assert cfg.portion_transfer_still_windows == 2 and cfg.portion_config(40.0).transfer_still_windows == 2  # as it ran
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    prepare(tmp_path, cfg, resume=True)
+    with pytest.raises(BenchError, match="portion_transfer_still_windows"):
+        prepare(tmp_path, new, resume=True)
+    for bad in (1, 11, 2.5):
+        with pytest.raises(ConfigError, match="portion_transfer_still_windows"):
+            BenchConfig(policy="portion", portion_inner="random", portion_transfer_still_windows=bad)  # type: ignore[arg-type]
+
+
 def test_run_scene_reads_the_scene_of_the_estimator_training_data(tmp_path):
     from noodlesim.bench.config import run_scene
     from noodlesim.config import scene_preset

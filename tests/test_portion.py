@@ -71,7 +71,10 @@ def test_a_portion_stops_once_the_scale_is_within_tolerance(pile20):
 
 def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     snap, grasp = pile20
-    one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1), seed=0)
+    # the transfer read over two windows, as in the sheds measured in session 16 that the asserts below
+    # follow (three, the default since session 20, changes this grasp's trajectory)
+    two = {"transfer_still_windows": 2}
+    one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1, **two), seed=0)
     (lifted,) = one.grasps
     assert lifted.shed_s == 0.0 and lifted.lifted_reading_g == lifted.scale_reading_g  # nothing to shed
     n_lifted = len(lifted.tray_rows)
@@ -79,7 +82,7 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     # a target two strips below what the grasp lifts: the fingers open until the scale reads at most
     # the target plus the tolerance, and the shed strips stay in the bin
     target = lifted.scale_reading_g - 2 * 2.76
-    cfg = PortionConfig(target_g=target, tolerance_g=1.0, max_grasps=1)
+    cfg = PortionConfig(target_g=target, tolerance_g=1.0, max_grasps=1, **two)
     r = run_portion(snap, FixedGrasp(grasp), cfg, seed=0)
     (g,) = r.grasps
     assert g.lifted_reading_g == pytest.approx(lifted.scale_reading_g)  # the same grasp, then the shedding
@@ -137,6 +140,9 @@ def test_a_shed_closes_the_fingers_back_and_reads_a_still_scale(pile20):
         t0 = data.time
         assert abs(still_reading(scene, data, mass_kg, window, 1.0) - reading) < 1.0
         assert 2 * window - m.opt.timestep < data.time - t0 < STILL_MAX_S - window  # found still, not timed out
+        t0 = data.time  # three windows in a row (PortionConfig's default): at least three are read
+        assert abs(still_reading(scene, data, mass_kg, window, 1.0, agree=3) - reading) < 1.0
+        assert 3 * window - m.opt.timestep < data.time - t0 < STILL_MAX_S - window
         res = shed_to(scene, data, limit, mass_kg, PortionConfig(), ep.config.measure_time_s)
         assert res.stable and res.reading_g <= limit and res.width_mm > grip
         assert float(data.ctrl[w_act]) == grip  # the fingers closed back onto what is left
@@ -348,3 +354,23 @@ def test_an_over_grasp_aims_at_most_overshoot_max_g_above_the_remainder():
     assert no_shed.sub_target_g(80.0, 2.76) == pytest.approx(56.0)  # the bound is for over-grasps only
     with pytest.raises(ConfigError, match="portion.overshoot_max_g"):
         PortionConfig(overshoot_max_g=-1.0)
+
+
+def test_the_transfer_reading_needs_three_still_windows_and_a_shed_s_readings_two(pile20, monkeypatch):
+    from noodlesim import portion
+
+    snap, grasp = pile20
+    agrees: list[int] = []
+    still = portion.still_reading
+
+    def counted(scene, data, mass_kg, measure_s, still_g, agree=2):
+        agrees.append(agree)
+        return still(scene, data, mass_kg, measure_s, still_g, agree)
+
+    monkeypatch.setattr(portion, "still_reading", counted)
+    one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1), seed=0)
+    assert agrees == [3] and one.grasps[0].shed_s == 0.0  # the reading at the transfer height, nothing to shed
+    agrees.clear()
+    target = one.grasps[0].scale_reading_g - 2 * 2.76  # two strips to shed
+    shed = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=target, tolerance_g=1.0, max_grasps=1), seed=0)
+    assert shed.grasps[0].shed_s > 0 and agrees[0] == 3 and set(agrees[1:]) == {2} and len(agrees) >= 2

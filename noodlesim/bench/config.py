@@ -62,7 +62,8 @@ class BenchConfig:
     portion_transfer_lift_m: float = 0.05  # the scale is read this much above the hold height (0: at it)
     portion_shed_aim: float = 0.5  # a shed stops at the remainder plus this fraction of the tolerance
     portion_shed_regrip: bool = True  # the fingers close back once a shed has reached the remainder
-    portion_still_g: float = 1.0  # a scale reading repeats until two windows agree within this (0: one window)
+    portion_still_g: float = 1.0  # a scale reading repeats until windows agree within this (0: one window)
+    portion_transfer_still_windows: int = 3  # ... this many in a row at the transfer height (a shed's: two)
 
     @property
     def grasp_policy(self) -> str:
@@ -87,6 +88,7 @@ class BenchConfig:
         if not isinstance(self.portion_shed_regrip, bool):
             raise ConfigError("portion_shed_regrip", f"must be true or false, got {self.portion_shed_regrip!r}")
         check_range("portion_still_g", self.portion_still_g, 0.0, 100.0)
+        check_range("portion_transfer_still_windows", self.portion_transfer_still_windows, 2, 10, integer=True)
         check_range("portion_shed_aim", self.portion_shed_aim, 0.0, 1.0)
         if not self.targets_g:
             raise ConfigError("targets_g", "at least one target")
@@ -176,6 +178,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_transfer_lift_m", 0.0)  # before the transfer lift: read at the hold height
     d.setdefault("portion_shed_regrip", False)  # before the regrip: the fingers stayed where a shed stopped
     d.setdefault("portion_still_g", 0.0)  # before still readings: one window
+    d.setdefault("portion_transfer_still_windows", 2)  # to session 20: two windows in a row agreed
     d.setdefault("portion_shed_aim", 1.0)  # before the aim: a shed stopped at the tolerance's edge
     d.setdefault("portion_overshoot_max_g", 0.0)  # before the bound: the overshoot had none
     d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit from shedding's start to session 16

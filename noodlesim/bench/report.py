@@ -324,7 +324,12 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
                 f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps, {aim}, "
                 f"scale read {1e3 * c.get('portion_transfer_lift_m', 0.0):g} mm above the hold"
                 + (", regrip after a shed" if shed > 0 and c.get("portion_shed_regrip") else "")
-                + (f", still within {c['portion_still_g']:g} g" if c.get("portion_still_g") else ", one window")
+                + (
+                    f", still within {c['portion_still_g']:g} g ({c.get('portion_transfer_still_windows', 2)} "
+                    "windows at the transfer height)"
+                    if c.get("portion_still_g")
+                    else ", one window"
+                )
                 + ")"
             )
     return notes
