@@ -10,8 +10,8 @@ biased given its prediction makes every pick there light or heavy (``learn.evalu
 
 - ``f``, the isotonic regression of the true label on the predicted mean (scikit-learn), kept as the
   piecewise-linear curve through its average over runs of 20 consecutive predictions (one knot per
-  run: mean predicted, mean fitted), with slope 1 beyond the first and the last knot (a prediction beyond them moves by the end point's offset, never
-  flattens, so the heaviest candidates stay ordered);
+  run: mean predicted, mean fitted), with slope 1 beyond the first and the last knot (a prediction
+  beyond them moves by the end knot's offset, never flattens, so the heaviest candidates stay ordered);
 - ``std_scale``, one factor on every member's std, the one of the lowest validation NLL of the
   calibrated mixture.
 
@@ -95,7 +95,7 @@ def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
     y = np.asarray(y, dtype=np.float64)
     means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
     if len(y) < MIN_ROWS:
-        raise CalibrationError(f"rows: a calibration needs at least {MIN_ROWS} validation rows, got {len(y)}")
+        raise CalibrationError(f"rows: a calibration needs at least {MIN_ROWS} rows, got {len(y)}")
     pooled, _ = mixture(means, stds)
     fitted = IsotonicRegression(increasing=True).fit(pooled, y).predict(pooled)
     # Knots: the isotonic fit averaged over runs of ROWS_PER_KNOT consecutive predictions (monotone, as
@@ -121,7 +121,7 @@ def crossfit(y: np.ndarray, means: np.ndarray, stds: np.ndarray, piles: np.ndarr
     means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
     unique = np.unique(piles)
     if len(unique) < 2:
-        raise CalibrationError(f"piles: a cross-fit needs at least 2 validation piles, got {len(unique)}")
+        raise CalibrationError(f"piles: a cross-fit needs at least 2 piles, got {len(unique)}")
     half = set(np.random.default_rng(seed).permutation(unique)[: len(unique) // 2].tolist())
     fold = np.array([p in half for p in piles])
     cal_mean, cal_std = np.empty_like(y), np.empty_like(y)
@@ -317,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path, help="the calibrated run's directory")
     ap.add_argument("--seed", type=int, default=0, help="the cross-fit's split of the piles")
     a = ap.parse_args(argv)
-    if bool(a.trials) == bool(a.run or a.data) or (not a.trials and not (a.run and a.data)):
+    if (a.trials and (a.run or a.data)) or (not a.trials and not (a.run and a.data)):
         ap.error("give either --run and --data (validation piles) or --trials (closed-loop trials)")
     try:
         rec = calibrate_from_trials(a.trials, a.out, a.seed) if a.trials else calibrate(a.run, a.data, a.out, a.seed)

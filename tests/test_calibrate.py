@@ -147,3 +147,14 @@ def test_the_benchmark_refuses_a_run_calibrated_on_its_own_piles(tmp_path):
     with pytest.raises(BenchError, match="--seed 1: the run .* was calibrated on trials of these very piles"):
         run_bench(tmp_path / "out", cfg)
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize(
+    "argv", [["--out", "o"], ["--run", "r", "--out", "o"], ["--run", "r", "--data", "d", "--trials", "b", "--out", "o"]]
+)
+def test_the_command_line_takes_validation_piles_or_trials_not_both(argv, capsys):
+    from learn.calibrate import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and "either --run and --data" in capsys.readouterr().err
