@@ -108,8 +108,9 @@ class PortionConfig:
     # The first reading, at the transfer height, needs this many windows in a row that agree (a shed's
     # readings need two). Two let a bundle that lets go strip by strip pass for still: readings of 38.2,
     # 34.6, 30.8, 31.1 g stopped at 31.1 g while two more strips were leaving (24.8 g reached the tray);
-    # with three they went on to 24.0, 25.3, 24.3, 24.1 and stopped at 25.2 g. A shed's readings keep two:
-    # each one spends its time budget (shed_max_s), as measured in the shed study.
+    # with three they went on (24.0, 25.3, 24.3, 24.1, 25.2 g: the strips had gone, the swing kept any
+    # three from agreeing) to STILL_MAX_S, at 25.2 g. A shed's readings keep two: each one spends its
+    # time budget (shed_max_s), as measured in the shed study.
     transfer_still_windows: int = 3
     # Each opening of a shed also stops once the scale has dropped this much (g); the fingers close back
     # and the scale is read still before the next, so a large excess leaves in stages (0: one opening to
