@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from learn.ensemble import mixture
+
 CALIBRATION_FILE = "calibration.json"
 STD_SCALES = np.exp(np.linspace(np.log(0.5), np.log(2.0), 57))  # the searched factors, 0.5-2x
 ROWS_PER_KNOT = 20  # rows averaged into one knot of the curve
@@ -90,8 +92,6 @@ def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
     labels ``y`` (N,), all in grams: f on the mixture's mean, then the std factor of the lowest NLL."""
     from sklearn.isotonic import IsotonicRegression
 
-    from learn.ensemble import mixture
-
     y = np.asarray(y, dtype=np.float64)
     means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
     if len(y) < MIN_ROWS:
@@ -115,8 +115,6 @@ def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
 def crossfit(y: np.ndarray, means: np.ndarray, stds: np.ndarray, piles: np.ndarray, seed: int = 0) -> dict:
     """2-fold cross-fit by pile: the piles split in two seeded halves, each half scored by the
     calibration fitted on the other. NLL and MAE of the mixture with and without it, on every row."""
-    from learn.ensemble import mixture
-
     y = np.asarray(y, dtype=np.float64)
     means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
     unique = np.unique(piles)
@@ -149,9 +147,9 @@ def read(path: str | Path) -> tuple[Path, Calibration, dict]:
         if rec.get("kind") != "calibrated":
             raise CalibrationError(f"--run: {file} is not a calibration (kind {rec.get('kind')!r})")
         cal = Calibration(tuple(rec["knots_pred_g"]), tuple(rec["knots_true_g"]), float(rec["std_scale"]))
+    except CalibrationError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as e:
-        if isinstance(e, CalibrationError):
-            raise
         raise CalibrationError(f"--run: {file} is not readable ({type(e).__name__}: {e})") from e
     base = Path(rec["base"])
     return (base if base.is_absolute() else (Path(path) / base)), cal, rec
@@ -176,8 +174,6 @@ class CalibratedModel:
         return self.calibration.members(m, s)
 
     def score(self, code, actions) -> tuple[np.ndarray, np.ndarray]:
-        from learn.ensemble import mixture
-
         return mixture(*self.score_members(code, actions))
 
 
@@ -187,7 +183,7 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
 
     from learn.data import load_samples
     from learn.ensemble import is_ensemble, member_runs
-    from learn.evaluate import by_predicted_range, predict_learned
+    from learn.evaluate import by_predicted_range, predict_members
     from learn.runs import RunError, load_estimator, read_run_config
 
     run, out = Path(run), Path(out)
@@ -203,12 +199,9 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     torch.set_num_threads(1)
     samples = load_samples(data)
     val = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
-    preds = [predict_learned(*load_estimator(m), val) for m in members]
-    means, stds = np.stack([p[0] for p in preds]), np.stack([p[1] for p in preds])
+    means, stds = predict_members([load_estimator(m) for m in members], val)
     cross = crossfit(val.labels, means, stds, val.pile_index, seed)
     cal = fit(val.labels, means, stds)
-    from learn.ensemble import mixture
-
     before = by_predicted_range(val.labels, *mixture(means, stds))
     rec = {
         "kind": "calibrated",

@@ -73,14 +73,20 @@ def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndar
     return np.concatenate(ms).astype(np.float64), np.concatenate(ss).astype(np.float64)
 
 
+def predict_members(models: list, s: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """Each of the (estimator, autoencoder) ``models``' Gaussian of every row: means and standard
+    deviations (M, N) in grams."""
+    out = [predict_learned(est, ae, s) for est, ae in models]
+    return np.stack([m for m, _ in out]), np.stack([sd for _, sd in out])
+
+
 def predict_mixture(models: list, s: Samples, calibration=None) -> tuple[np.ndarray, np.ndarray]:
     """The equal-weight mixture of the (estimator, autoencoder) ``models`` (one: that model's own
     Gaussian): mean (N,) and standard deviation (N,) in grams, the members' variance plus the spread
     of their means, as :class:`learn.ensemble.EnsembleModel` scores; with a
     :class:`learn.calibrate.Calibration`, of the calibrated members, as
     :class:`learn.calibrate.CalibratedModel` scores."""
-    out = [predict_learned(est, ae, s) for est, ae in models]
-    means, stds = np.stack([m for m, _ in out]), np.stack([sd for _, sd in out])
+    means, stds = predict_members(models, s)
     if calibration is not None:
         means, stds = calibration.members(means, stds)
     return mixture(means, stds)
@@ -198,10 +204,10 @@ def coverage_curve(y: np.ndarray, mean: np.ndarray, std: np.ndarray, levels=COVE
     return {f"{p:g}": float((z <= NormalDist().inv_cdf(0.5 + p / 2)).mean()) for p in levels}
 
 
-def calibration_figure(path: Path, y: np.ndarray, preds: dict, title: str, bins: int = 8) -> None:
+def calibration_figure(path: Path, y: np.ndarray, preds: dict, coverage: dict, title: str, bins: int = 8) -> None:
     """Two panels: the mean true label against the mean predicted one in bins of equal count of the
     prediction (a reliability diagram: on the diagonal the prediction is unbiased where a policy reads
-    it), and each model's coverage curve."""
+    it), and each model's coverage curve (``coverage``: :func:`coverage_curve` per model)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -209,13 +215,13 @@ def calibration_figure(path: Path, y: np.ndarray, preds: dict, title: str, bins:
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.6, 4.4))
     hi = float(max(y.max(), max(m.max() for m, _ in preds.values()))) * 1.05 + 1e-6
-    for name, (m, s) in preds.items():
+    for name, (m, _) in preds.items():
         edges = np.unique(np.quantile(m, np.linspace(0, 1, bins + 1)))
         idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, max(len(edges) - 2, 0))
         pm = [m[idx == k].mean() for k in range(len(edges) - 1) if (idx == k).any()]
         pt = [y[idx == k].mean() for k in range(len(edges) - 1) if (idx == k).any()]
         ax.plot(pm, pt, "o-", ms=4, label=name)
-        cov = coverage_curve(y, m, s)
+        cov = coverage[name]
         bx.plot([float(p) for p in cov], list(cov.values()), "o-", ms=4, label=name)
     ax.plot([0, hi], [0, hi], "k--", lw=1)
     ax.set_xlabel(f"mean predicted mass in {bins} bins of equal count (g)")
@@ -366,7 +372,7 @@ def evaluate(
         {k: preds[k] for k in ("learned", "gbm", "constant")},
         f"{run.name}: {len(test)} held-out samples",
     )
-    calibration_figure(out / "calibration.png", y, preds, f"{run.name}: {len(test)} held-out samples")
+    calibration_figure(out / "calibration.png", y, preds, coverage, f"{run.name}: {len(test)} held-out samples")
     print(f"evaluated on {len(test)} samples ({which_rows}); baselines fitted on {len(train)} training samples")
     if cal_info and cal_info["scored_on_its_fit_rows"]:
         print("note: the calibration was fitted on these validation rows; its figures here are in-sample")
