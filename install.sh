@@ -30,3 +30,5 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
 .venv/bin/python -c "import noodlesim, mujoco, torch, torchvision; print('noodlesim', noodlesim.__version__, '| mujoco', mujoco.__version__, '| torch', torch.__version__)"
+# versions against their pins and an off-screen render; names the fix and exits 1 if either fails
+.venv/bin/noodlesim info

@@ -5,6 +5,7 @@ noodlesim render pile.npz --out frame.png
 noodlesim demo --out runs/demo
 noodlesim generate --samples 20000 --out DIR [--workers N] [--backend local|ray] [--resume]
 noodlesim validate DIR
+noodlesim info                       # versions, rendering, GPU: for bug reports
 noodlesim replay DIR --sample K [--video out.mp4]
 noodlesim summarize DIR
 noodlesim bench --policy paper --run RUN --targets 10,20,30 --trials 100 --out DIR [--workers N] [--resume]
@@ -498,6 +499,59 @@ def validate(dataset: Path) -> None:
     for problem in rep.problems:
         click.echo(f"  - {problem}")
     sys.exit(1)
+
+
+@main.command()
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--render/--no-render", default=True, show_default=True, help="Render a tiny model off-screen.")
+@click.option("--gpu/--no-gpu", default=True, show_default=True, help="Ask torch for CUDA devices (imports torch).")
+def info(as_json: bool, render: bool, gpu: bool) -> None:
+    """What this installation is and can do: versions against their pins, rendering, GPU; exit 1 on a problem.
+
+    Paste its output into a bug report."""
+    from noodlesim import sysinfo
+
+    rep = sysinfo.report(render=render, gpu=gpu)
+    problems = sysinfo.problems(rep)
+    if as_json:
+        click.echo(json.dumps({**rep, "problems": problems}, indent=2))
+        sys.exit(1 if problems else 0)
+    git = rep["noodlesim"]["git"]
+    where = f"git {git['commit'][:12]}{', with local changes' if git['dirty'] else ''}" if git else "not a git checkout"
+    plat = rep["platform"]
+    click.echo(f"noodlesim {rep['noodlesim']['version']} ({where})")
+    click.echo(f"Python {plat['python']} on {plat['system']}: {plat['cpus']} CPUs, {plat['usable_cpus']} usable")
+    r = rep.get("rendering")
+    if r is not None:
+        state = f"ok ({r['seconds']:.2f} s)" if r["ok"] else f"FAILED: {r['error']}"
+        click.echo(f"rendering: MUJOCO_GL={r['backend']}, off-screen RGB-D {state}")
+    a = rep.get("accelerator")
+    if a is not None:
+        if a["torch"] is None:
+            click.echo("accelerator: torch not installed (the learn extra)")
+        else:
+            gpus = ", ".join(a["devices"]) if a["cuda"] else "no CUDA device"
+            click.echo(f"accelerator: torch {a['torch']}, {gpus}")
+    groups: dict[str, list[str]] = {}
+    absent = []
+    for pkg in rep["packages"]:
+        group = sysinfo.extra_name(pkg["extras"])
+        if pkg["installed"] is None:
+            absent.append(f"{pkg['name']} ({group})")
+            continue
+        mark = "" if pkg["matches"] else f" (pin {pkg['pin']})"
+        groups.setdefault(group, []).append(f"{pkg['name']} {pkg['installed']}{mark}")
+    click.echo(f"packages (pins from {rep['pins_from']}):")
+    for group, names in groups.items():
+        click.echo(f"  {group}: {', '.join(names)}")
+    if absent:
+        click.echo(f"  not installed: {', '.join(absent)}")
+    if problems:
+        click.echo(f"{len(problems)} problem(s):")
+        for problem in problems:
+            click.echo(f"  - {problem}")
+        sys.exit(1)
+    click.echo("no problems found")
 
 
 @main.command()
