@@ -16,7 +16,8 @@ command completes an interrupted study; ``--report-only`` rewrites OUT/report.md
 The oracle needs no estimator: ``--policies oracle --scene 0.3`` runs it alone (for example on a
 free core while the estimator study trains), and the later run with ``--study`` resumes it.
 
-Goals (issue 17): robust |bias| <= 2 g at every target and SD within 1.5x the oracle's on the same piles;
+Goals (issue 17): robust |bias| <= 2 g at every target and SD within 1.5x the oracle's (10 simulated tries,
+``--oracle-budget``) on the same piles;
 portion >= 90% within +/-10% at every target of 20-80 g, >= 60% within +/-2 g, <= 3 grasps on average.
 """
 
@@ -43,6 +44,11 @@ import pandas as pd
 import learn  # noqa: F401  (torch before any MuJoCo EGL context: the other order segfaults here)
 
 POLICIES = ("paper", "robust", "portion", "oracle")
+# The oracle that robust's SD goal refers to: issue 17 names "the oracle with 10 simulated tries" (the
+# 0.2 benchmark's, docs/results/2026-12-16-closed-loop-benchmark.md). With 32 (noodlesim bench's
+# default) the adaptive search is nearly exact on scene 0.3 (MAE 1.3 g on one pile's 8 targets,
+# docs/results/2026-12-17-closed-loop-pilot.md), a bound no single grasp of a learned estimator nears.
+ISSUE_ORACLE_BUDGET = 10
 OPTIONAL = ("tolerance", "random")
 # The portion's options, as `noodlesim bench` has them (its --portion-inner is robust here).
 PORTION_FIELDS = [
@@ -242,7 +248,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--targets", default="10,20,30,40,50,60,70,80")
     p.add_argument("--trials", type=int, default=100, help="trials per target (the paper: about 100)")
     p.add_argument("--oracle-trials", type=int, default=0, help="oracle trials per target (0: --trials)")
-    p.add_argument("--oracle-budget", type=int, default=BenchConfig.oracle_budget)
+    p.add_argument(
+        "--oracle-budget",
+        type=int,
+        default=ISSUE_ORACLE_BUDGET,
+        help=f"simulated tries per oracle decision (default {ISSUE_ORACLE_BUDGET}: the oracle of issue 17's goal; "
+        f"noodlesim bench's own default is {BenchConfig.oracle_budget})",
+    )
     bench_help = {q.name: q.help for q in bench_command.params}
     for f in PORTION_FIELDS:  # every portion option of `noodlesim bench` but the inner policy (robust here)
         flag = "--" + f.name.replace("_", "-")
