@@ -133,8 +133,12 @@ def packages() -> tuple[list[dict[str, Any]], str]:
 
 def git_commit(path: Path | None = None) -> dict[str, Any] | None:
     """{"commit", "dirty"} of the git checkout that holds ``path`` (noodlesim's own folder), or None
-    when it is not in one (an installed wheel) or git is missing."""
-    path = path or Path(noodlesim.__file__).resolve().parent
+    when it is not in one (an installed wheel, even one in a virtual environment inside some git
+    checkout) or git is missing."""
+    if path is None:
+        if checkout_pyproject() is None:
+            return None
+        path = Path(noodlesim.__file__).resolve().parent
     try:
         commit = subprocess.run(
             ["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
