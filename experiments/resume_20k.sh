@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Resumes the 20,000-sample dataset in the background, exactly as it was started: from the git worktree
+# pinned to its commit, with this checkout's virtual environment, at a low priority, the log appended.
+#
+#   bash experiments/resume_20k.sh WT DATA LOG     # WT: the pinned worktree (made if missing)
+#   DRY_RUN=1 bash experiments/resume_20k.sh ...   # print what it would run, run nothing
+#
+# - The worktree must be at COMMIT (default d73b645, the carried-label run of
+#   docs/results/2026-12-16-dataset-20k.md); one at another commit is refused, so code changed later
+#   never mixes into the dataset.
+# - The worktree's code runs (PYTHONPATH=WT), with this checkout's .venv for the packages: a worktree
+#   has no environment of its own, and the editable install would otherwise import this checkout's
+#   noodlesim.
+# - A generation already running into DATA is left alone (two would redo each other's shards).
+# - WORKERS (default 2) and NICE (default 19): the rows depend on the seed and their index only.
+set -euo pipefail
+WT=${1:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
+DATA=${2:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
+LOG=${3:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
+COMMIT=${COMMIT:-d73b645}
+WORKERS=${WORKERS:-2}
+NICE=${NICE:-19}
+HERE=$(cd "$(dirname "$0")/.." && pwd)
+NOODLESIM=${NOODLESIM:-$HERE/.venv/bin/noodlesim}
+run() { if [ -n "${DRY_RUN:-}" ]; then echo "would run: $*"; else "$@"; fi; }
+
+[ -x "$NOODLESIM" ] || { echo "no noodlesim at $NOODLESIM: run install.sh in this checkout first" >&2; exit 2; }
+want=$(git -C "$HERE" rev-parse --verify "$COMMIT^{commit}")
+if [ ! -d "$WT" ]; then
+  run git -C "$HERE" worktree add --detach "$WT" "$want"
+elif [ "$(git -C "$WT" rev-parse HEAD)" != "$want" ]; then
+  echo "$WT is at $(git -C "$WT" rev-parse --short HEAD), not at COMMIT $COMMIT: refused" >&2
+  exit 2
+fi
+WT=$(realpath -m "$WT")
+DATA=$(realpath -m "$DATA")  # as the running generation's command line names it (pgrep below)
+if pgrep -f "generate_20k.sh $DATA" > /dev/null; then
+  echo "a generation into $DATA is already running (pgrep -af generate_20k.sh): left alone"
+  exit 0
+fi
+shards=$( (find "$DATA/noodlesim-20k-0.3/data" -name 'shard-*.parquet' 2> /dev/null || true) | wc -l)
+echo "resuming $DATA from $WT ($COMMIT): $shards complete shards of 800, $WORKERS workers at nice $NICE, log $LOG"
+if [ -n "${DRY_RUN:-}" ]; then
+  echo "would run: cd $WT && PYTHONPATH=$WT NOODLESIM=$NOODLESIM WORKERS=$WORKERS nohup nice -n $NICE bash experiments/generate_20k.sh $DATA >> $LOG 2>&1 &"
+  exit 0
+fi
+cd "$WT"
+PYTHONPATH="$WT" NOODLESIM="$NOODLESIM" WORKERS="$WORKERS" nohup nice -n "$NICE" \
+  bash experiments/generate_20k.sh "$DATA" >> "$LOG" 2>&1 &
+echo "started (pid $!); progress: tail -c 200 $LOG"
