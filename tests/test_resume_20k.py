@@ -1,0 +1,34 @@
+"""experiments/resume_20k.sh in dry runs: the commands it would run, and the worktrees it refuses."""
+
+import subprocess
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "resume_20k.sh"
+
+
+def _resume(tmp_path, wt, commit="HEAD"):
+    env = {"PATH": "/usr/bin:/bin", "COMMIT": commit, "DRY_RUN": "1", "NOODLESIM": "/bin/true"}
+    args = ["bash", str(SCRIPT), str(wt), str(tmp_path / "data"), str(tmp_path / "gen.log")]
+    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+
+
+def test_a_missing_worktree_is_made_at_the_commit_and_its_code_runs(tmp_path):
+    head = subprocess.run(["git", "-C", str(SCRIPT.parent), "rev-parse", "HEAD"], capture_output=True, text=True)
+    res = _resume(tmp_path, tmp_path / "wt")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
+    assert "0 complete shards of 800, 2 workers at nice 19" in lines[1]
+    assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[2]
+    assert lines[2].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
+    assert not (tmp_path / "wt").exists() and not (tmp_path / "data").exists()  # a dry run makes nothing
+
+
+def test_a_worktree_at_another_commit_is_refused(tmp_path):
+    wt = tmp_path / "other"
+    git = ["git", "-C", str(wt), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(wt)], check=True)
+    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "another commit"], check=True)
+    res = _resume(tmp_path, wt)
+    assert res.returncode == 2
+    assert "not at COMMIT HEAD: refused" in res.stderr
