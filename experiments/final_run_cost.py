@@ -14,10 +14,9 @@ measured in an earlier run, times the units the final run needs:
     held-out piles and the tuning piles;
   - per policy, the mean cost of a trial at each target in a ``--bench`` run (a single grasp: decision
     plus episode; portion: the whole portion; oracle: its distinct simulations per pile, each at the
-    mean wall time of its simulations, shared by the pile's targets as in the benchmark), scaled up
-    to the run's own wall time per trial (``summary.json``) where that is larger (it also counts
-    loading the estimator, compiling each pile's model and rendering it), times ``--trials`` per
-    target; robust again for ``--tuning-trials`` per target.
+    mean wall time of its simulations, shared by the pile's targets as in the benchmark, scaled up to
+    the run's own wall time per trial in ``summary.json`` where that is larger), times ``--trials``
+    per target; robust again for ``--tuning-trials`` per target.
 
 Prints a markdown table and the total in worker-hours (one busy core each). A forecast from pilot
 runs, not a measurement of the final run: a trial's cost depends on what it lifts, and pilots that
@@ -96,8 +95,12 @@ def trial_cost_by_target(bench: Path) -> tuple[str, dict[float, float], int]:
                 s = float(r.get("decision_wall_s", 0.0)) + float(r.get("episode_wall_s", 0.0))
             by_target.setdefault(float(r["target_g"]), []).append(s)
     means = {t: float(np.mean(v)) for t, v in sorted(by_target.items())}
-    # The run's own wall time per trial also counts what no trial row holds (loading the estimator,
-    # compiling each pile's model, rendering it): where it is the larger, the trials scale up to it.
+    if policy != "oracle":
+        return policy, means, len(rows)
+    # An oracle's rows hold each decision's simulations at their mean cost, and its directed tries
+    # lift more (and cost more) than its shared design: the run's own wall time per trial, where it is
+    # the larger, is the better measure. (A single-grasp or portion run's rows hold its whole cost; its
+    # own wall time may also hold the builds of the piles it shared, priced in their own row.)
     try:
         summary = json.loads((bench / "summary.json").read_text())
         run_per_trial = float(summary["wall_s"]) / int(summary["trials_done"])

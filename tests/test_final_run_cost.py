@@ -26,18 +26,28 @@ def test_a_single_grasp_trial_costs_its_decision_and_its_episode(tmp_path, exper
     assert by_target == {10.0: 14.0, 20.0: 21.0}
 
 
-def test_the_run_s_own_wall_time_per_trial_scales_the_trials_up(tmp_path, experiment):
+def test_an_oracle_run_s_own_wall_time_per_trial_scales_its_trials_up(tmp_path, experiment):
     cost = experiment("final_run_cost")
+    tried = [[0.0, 0.0, 60.0, 0.02, 5.0, False]]
     rows = [
-        {"target_g": 10, "trial": 0, "decision_wall_s": 1.0, "episode_wall_s": 9.0},
-        {"target_g": 20, "trial": 0, "decision_wall_s": 1.0, "episode_wall_s": 19.0},
+        {"target_g": 10, "trial": 0, "decision_wall_s": 10.0, "oracle_tried": tried},
+        {
+            "target_g": 20,
+            "trial": 0,
+            "decision_wall_s": 10.0,
+            "oracle_tried": tried + [[0, 0, 80.0, 0.04, 19.0, False]],
+        },
     ]
-    d = _bench(tmp_path, "b", "paper", rows)
-    # 40 s for 2 trials whose parts make 30 s: model compiles and renders are in no row
-    (d / "summary.json").write_text(json.dumps({"wall_s": 40.0, "trials_done": 2}))
-    assert cost.trial_cost_by_target(d)[1] == {10.0: pytest.approx(40 / 3), 20.0: pytest.approx(80 / 3)}
-    (d / "summary.json").write_text(json.dumps({"wall_s": 20.0, "trials_done": 2}))  # never scaled down
-    assert cost.trial_cost_by_target(d)[1] == {10.0: 10.0, 20.0: 20.0}
+    d = _bench(tmp_path, "o", "oracle", rows)
+    # rows: 3 tries at 20/3 s, 2 distinct on the pile: 20/3 s per trial; the run took 10 s per trial
+    (d / "summary.json").write_text(json.dumps({"wall_s": 20.0, "trials_done": 2}))
+    assert cost.trial_cost_by_target(d)[1] == {10.0: pytest.approx(10.0), 20.0: pytest.approx(10.0)}
+    (d / "summary.json").write_text(json.dumps({"wall_s": 2.0, "trials_done": 2}))  # never scaled down
+    assert cost.trial_cost_by_target(d)[1] == {10.0: pytest.approx(20 / 3), 20.0: pytest.approx(20 / 3)}
+    # a single-grasp run's rows hold its whole cost: its wall (pile builds included) is not used
+    p = _bench(tmp_path, "p", "paper", [{"target_g": 10, "trial": 0, "decision_wall_s": 1.0, "episode_wall_s": 9.0}])
+    (p / "summary.json").write_text(json.dumps({"wall_s": 60.0, "trials_done": 1}))
+    assert cost.trial_cost_by_target(p)[1] == {10.0: 10.0}
 
 
 def test_a_portion_costs_its_whole_wall_time(tmp_path, experiment):
