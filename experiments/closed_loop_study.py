@@ -46,8 +46,9 @@ import learn  # noqa: F401  (torch before any MuJoCo EGL context: the other orde
 POLICIES = ("paper", "robust", "portion", "oracle")
 # The oracle that robust's SD goal refers to: issue 17 names "the oracle with 10 simulated tries" (the
 # 0.2 benchmark's, docs/results/2026-12-16-closed-loop-benchmark.md). With 32 (noodlesim bench's
-# default) the adaptive search is nearly exact on scene 0.3 (MAE 1.3 g on one pile's 8 targets,
-# docs/results/2026-12-17-closed-loop-pilot.md), a bound no single grasp of a learned estimator nears.
+# default) the adaptive search is nearly exact on scene 0.3 (MAE 1.3 g on one pile's 8 targets, against
+# 3.9 g with 10; docs/results/2026-12-17-closed-loop-pilot.md), a bound no single grasp of a learned
+# estimator nears.
 ISSUE_ORACLE_BUDGET = 10
 OPTIONAL = ("tolerance", "random")
 # The portion's options, as `noodlesim bench` has them (its --portion-inner is robust here).
