@@ -13,6 +13,11 @@
 #   noodlesim.
 # - A generation already running into DATA is left alone (two would redo each other's shards).
 # - WORKERS (default 2) and NICE (default 19): the rows depend on the seed and their index only.
+# - The machine's disk may keep only the repository, so the complete shards are checkpointed into the
+#   branch CHECKPOINT (default data/20k-COMMIT) of this repository every CHECKPOINT_EVERY_S seconds
+#   (default 900) and when the generation ends (experiments/data_checkpoint.py). Before starting,
+#   whatever DATA lacks of that branch is restored, so a new machine resumes where the last checkpoint
+#   stood instead of at zero. CHECKPOINT=none turns both off.
 set -euo pipefail
 WT=${1:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
 DATA=${2:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
@@ -20,8 +25,12 @@ LOG=${3:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
 COMMIT=${COMMIT:-d73b645}
 WORKERS=${WORKERS:-2}
 NICE=${NICE:-19}
+CHECKPOINT=${CHECKPOINT:-data/20k-$COMMIT}
+CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 NOODLESIM=${NOODLESIM:-$HERE/.venv/bin/noodlesim}
+PYTHON=${PYTHON:-$HERE/.venv/bin/python}
+CK="$HERE/experiments/data_checkpoint.py"
 run() { if [ -n "${DRY_RUN:-}" ]; then echo "would run: $*"; else "$@"; fi; }
 
 [ -x "$NOODLESIM" ] || { echo "no noodlesim at $NOODLESIM: run install.sh in this checkout first" >&2; exit 2; }
@@ -40,13 +49,28 @@ elif pgrep -f "generate_20k.sh $DATA" > /dev/null; then
   echo "a generation into $DATA is already running (pgrep -af generate_20k.sh): left alone"
   exit 0
 fi
+if [ "$CHECKPOINT" != none ] && git -C "$HERE" rev-parse --verify -q "refs/heads/$CHECKPOINT" > /dev/null; then
+  run "$PYTHON" "$CK" restore "$DATA" --repo "$HERE" --branch "$CHECKPOINT"
+fi
 shards=$( (find "$DATA/noodlesim-20k-0.3/data" -name 'shard-*.parquet' 2> /dev/null || true) | wc -l)
 echo "resuming $DATA from $WT ($COMMIT): $shards complete shards of 800, $WORKERS workers at nice $NICE, log $LOG"
 if [ -n "${DRY_RUN:-}" ]; then
   echo "would run: cd $WT && PYTHONPATH=$WT NOODLESIM=$NOODLESIM WORKERS=$WORKERS nohup nice -n $NICE bash experiments/generate_20k.sh $DATA >> $LOG 2>&1 &"
+  [ "$CHECKPOINT" = none ] || echo "would checkpoint $DATA into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s"
   exit 0
 fi
 cd "$WT"
 PYTHONPATH="$WT" NOODLESIM="$NOODLESIM" WORKERS="$WORKERS" nohup nice -n "$NICE" \
   bash experiments/generate_20k.sh "$DATA" >> "$LOG" 2>&1 &
-echo "started (pid $!); progress: tail -c 200 $LOG"
+gen=$!
+echo "started (pid $gen); progress: tail -c 200 $LOG"
+if [ "$CHECKPOINT" != none ]; then
+  save() { "$PYTHON" "$CK" save "$DATA" --repo "$HERE" --branch "$CHECKPOINT" || true; }
+  (
+    while kill -0 "$gen" 2> /dev/null; do
+      sleep "$CHECKPOINT_EVERY_S" & wait $! || true
+      [ -d "$DATA" ] && save
+    done
+  ) >> "$LOG.checkpoints" 2>&1 &
+  echo "checkpointing into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (pid $!); log $LOG.checkpoints"
+fi

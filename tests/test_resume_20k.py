@@ -6,8 +6,8 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "resume_20k.sh"
 
 
-def _resume(tmp_path, wt, commit="HEAD"):
-    env = {"PATH": "/usr/bin:/bin", "COMMIT": commit, "DRY_RUN": "1", "NOODLESIM": "/bin/true"}
+def _resume(tmp_path, wt, commit="HEAD", **extra):
+    env = {"PATH": "/usr/bin:/bin", "COMMIT": commit, "DRY_RUN": "1", "NOODLESIM": "/bin/true", **extra}
     args = ["bash", str(SCRIPT), str(wt), str(tmp_path / "data"), str(tmp_path / "gen.log")]
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
 
@@ -21,7 +21,27 @@ def test_a_missing_worktree_is_made_at_the_commit_and_its_code_runs(tmp_path):
     assert "0 complete shards of 800, 2 workers at nice 19" in lines[1]
     assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[2]
     assert lines[2].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
+    assert lines[3] == f"would checkpoint {tmp_path / 'data'} into branch data/20k-HEAD every 900 s"
     assert not (tmp_path / "wt").exists() and not (tmp_path / "data").exists()  # a dry run makes nothing
+
+
+def test_a_checkpoint_branch_is_restored_before_the_generation_resumes(tmp_path):
+    branch = subprocess.run(
+        ["git", "-C", str(SCRIPT.parent), "branch", "--show-current"], capture_output=True, text=True
+    )
+    res = _resume(tmp_path, tmp_path / "wt", CHECKPOINT=branch.stdout.strip(), PYTHON="py")
+    assert res.returncode == 0, res.stderr
+    restore = [line for line in res.stdout.splitlines() if "data_checkpoint.py restore" in line]
+    assert restore == [
+        f"would run: py {SCRIPT.parent / 'data_checkpoint.py'} restore {tmp_path / 'data'} "
+        f"--repo {SCRIPT.parents[1]} --branch {branch.stdout.strip()}"
+    ]
+
+
+def test_checkpoint_none_neither_restores_nor_saves(tmp_path):
+    res = _resume(tmp_path, tmp_path / "wt", CHECKPOINT="none")
+    assert res.returncode == 0, res.stderr
+    assert "would checkpoint" not in res.stdout and "data_checkpoint.py" not in res.stdout
 
 
 def test_a_worktree_at_another_commit_is_refused(tmp_path):

@@ -1,0 +1,228 @@
+"""Checkpoints a dataset folder into a branch of this git repository, and restores it from there.
+
+A long generation (the 20,000-sample dataset is about 150 worker-hours) runs over many sessions on
+machines whose disks may keep only the repository: twice a machine was replaced and every shard outside
+the repository was lost. This keeps the complete part of a DATA folder in a branch of the repository's
+own object store, without a work tree, an index or a checkout of it:
+
+    python experiments/data_checkpoint.py save DATA --branch data/20k-d73b645
+    python experiments/data_checkpoint.py restore DATA --branch data/20k-d73b645
+    python experiments/data_checkpoint.py log --branch data/20k-d73b645
+
+- ``save`` commits every complete file under DATA on top of the branch (made if missing): a shard's
+  Parquet file only with its sidecar and only when its sha256 matches the sidecar's; no hidden file or
+  folder (the writers' temporary files and locks); no sidecar whose shard is unwritten (a resumed
+  generation rewrites it). It is additive: files gone from DATA stay in the branch. A file that differs
+  from its checkpointed bytes is refused (exit 1, the branch untouched): a complete shard or pile never
+  changes, so a difference is a determinism bug or a corrupt disk, not something to overwrite.
+- ``restore`` writes the branch's files that DATA lacks (atomically) and checks the ones it has: a file
+  that differs is reported and left as it is (exit 1), so nothing already written is lost. The restored
+  shards are checked against their sidecars. Run it before resuming a generation.
+- The branch never shares history with the code: clones of the code branch do not need it.
+
+Git's object store keeps each file's bytes once, so a checkpoint costs only the files new since the
+last one. The generation itself stays outside the repository.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io as stdio
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+from collections import Counter
+from pathlib import Path, PurePosixPath
+
+from noodlesim import io
+
+DEFAULT_BRANCH = "data/20k-d73b645"
+IDENTITY = {"user.name": "noodlesim data checkpoint", "user.email": "checkpoint@noodlesim.invalid"}
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that would lose or corrupt data; the message names the file."""
+
+
+# ------------------------------------------------------------------------------------------ files
+def _is_shard(rel: PurePosixPath) -> bool:
+    return rel.parent.name == "data" and rel.name.startswith("shard-") and rel.suffix == ".parquet"
+
+
+def _is_sidecar(rel: PurePosixPath) -> bool:
+    return rel.parent.name == "shards" and rel.parent.parent.name == "meta" and rel.suffix == ".json"
+
+
+def _sidecar_of(rel: PurePosixPath) -> PurePosixPath:
+    """``X/data/shard-N.parquet`` -> ``X/meta/shards/shard-N.json``."""
+    return rel.parent.parent / "meta" / "shards" / (rel.stem + ".json")
+
+
+def _shard_of(rel: PurePosixPath) -> PurePosixPath:
+    return rel.parent.parent.parent / "data" / (rel.stem + ".parquet")
+
+
+def _check_shard(root: Path, rel: PurePosixPath) -> None:
+    """Raises unless ``rel``'s sidecar exists and names its sha256."""
+    sidecar = root / _sidecar_of(rel)
+    try:
+        want = json.loads(sidecar.read_text())["sha256"]
+    except (OSError, ValueError, KeyError) as e:
+        raise CheckpointError(f"{rel}: its sidecar {_sidecar_of(rel)} is missing or unreadable ({e})") from e
+    got = io.sha256_file(root / rel)
+    if got != want:
+        raise CheckpointError(f"{rel}: sha256 {got[:12]} differs from its sidecar's {want[:12]} (corrupt shard)")
+
+
+def complete_files(root: Path) -> list[PurePosixPath]:
+    """The files of ``root`` a checkpoint holds, relative and sorted; raises on a corrupt shard."""
+    files = []
+    for p in sorted(root.rglob("*")):
+        rel = PurePosixPath(p.relative_to(root).as_posix())
+        if not p.is_file() or p.is_symlink() or any(part.startswith(".") for part in rel.parts):
+            continue
+        if _is_sidecar(rel) and not (root / _shard_of(rel)).is_file():
+            continue
+        if _is_shard(rel):
+            _check_shard(root, rel)
+        files.append(rel)
+    return files
+
+
+def _census(files: list[PurePosixPath]) -> str:
+    shards = Counter(str(f.parent.parent) for f in files if _is_shard(f))
+    parts = ", ".join(f"{name}: {n} shards" for name, n in sorted(shards.items())) or "no shards"
+    return f"{len(files)} files ({parts})"
+
+
+# -------------------------------------------------------------------------------------------- git
+def _git(repo: Path, *args: str, env: dict | None = None, input: bytes | None = None) -> bytes:
+    res = subprocess.run(["git", "-C", str(repo), *args], input=input, env=env, capture_output=True)
+    if res.returncode != 0:
+        raise CheckpointError(f"git {' '.join(args[:2])}: {res.stderr.decode().strip()}")
+    return res.stdout
+
+
+def _tip(repo: Path, branch: str) -> str | None:
+    res = subprocess.run(
+        ["git", "-C", str(repo), "rev-parse", "--verify", "-q", f"refs/heads/{branch}^{{commit}}"],
+        capture_output=True,
+        text=True,
+    )
+    return res.stdout.strip() or None
+
+
+def _identity(repo: Path) -> list[str]:
+    """``-c`` options for a committer where the repository names none (a fresh clone, a test)."""
+    res = subprocess.run(["git", "-C", str(repo), "config", "user.email"], capture_output=True, text=True)
+    return [] if res.stdout.strip() else [x for k, v in IDENTITY.items() for x in ("-c", f"{k}={v}")]
+
+
+def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
+    """Commits DATA's complete files on ``branch``; returns the new commit, or None if nothing is new."""
+    data = data.resolve()
+    if not data.is_dir():
+        raise CheckpointError(f"DATA {data} is not a folder")
+    files = complete_files(data)
+    if not files:
+        raise CheckpointError(f"DATA {data} holds no complete file to checkpoint")
+    parent = _tip(repo, branch)
+    git_dir = Path(_git(repo, "rev-parse", "--absolute-git-dir").decode().strip())
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "GIT_INDEX_FILE": str(Path(tmp) / "index"), "GIT_DIR": str(git_dir)}
+        env["GIT_WORK_TREE"] = str(data)
+        if parent:
+            _git(data, "read-tree", parent, env=env)
+        paths = b"".join(str(f).encode() + b"\0" for f in files)
+        _git(data, "update-index", "--add", "-z", "--stdin", env=env, input=paths)
+        tree = _git(data, "write-tree", env=env).decode().strip()
+    if parent:
+        changed = _git(repo, "diff-tree", "-r", "--name-status", "--no-renames", parent, tree).decode().split("\n")
+        modified = [line.split("\t", 1)[1] for line in changed if line[:1] in ("M", "T")]
+        if modified:
+            raise CheckpointError(
+                f"{len(modified)} file(s) differ from their checkpointed bytes, first {modified[0]}: "
+                f"a complete file never changes; branch {branch} left at {parent[:12]}"
+            )
+        if tree == _git(repo, "rev-parse", f"{parent}^{{tree}}").decode().strip():
+            return None
+    text = message or f"checkpoint of {data.name}: {_census(files)}"
+    cmd = [*_identity(repo), "commit-tree", tree, "-m", text] + (["-p", parent] if parent else [])
+    commit = _git(repo, *cmd).decode().strip()
+    _git(repo, "update-ref", f"refs/heads/{branch}", commit, parent or "0" * 40)
+    return commit
+
+
+def restore(data: Path, repo: Path, branch: str) -> tuple[int, int, list[str]]:
+    """Writes the branch's files DATA lacks; returns (written, already equal, differing paths)."""
+    tip = _tip(repo, branch)
+    if tip is None:
+        raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
+    written, same, differ = 0, 0, []
+    restored_shards = []
+    with tarfile.open(fileobj=stdio.BytesIO(_git(repo, "archive", "--format=tar", tip)), mode="r:") as tar:
+        for m in tar:
+            if not m.isfile():
+                continue
+            rel = PurePosixPath(m.name)
+            if rel.is_absolute() or ".." in rel.parts:
+                raise CheckpointError(f"checkpoint member {m.name}: not a relative path inside DATA")
+            blob = tar.extractfile(m).read()  # type: ignore[union-attr]
+            target = data / rel
+            if target.exists():
+                if hashlib.sha256(blob).hexdigest() == io.sha256_file(target):
+                    same += 1
+                else:
+                    differ.append(str(rel))
+                continue
+            io.atomic_write_bytes(target, blob)
+            written += 1
+            if _is_shard(rel):
+                restored_shards.append(rel)
+    for rel in restored_shards:
+        _check_shard(data, rel)
+    return written, same, differ
+
+
+def log(repo: Path, branch: str) -> str:
+    if _tip(repo, branch) is None:
+        raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
+    return _git(repo, "log", "--format=%h %cI %s", f"refs/heads/{branch}").decode()
+
+
+# -------------------------------------------------------------------------------------------- CLI
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("command", choices=("save", "restore", "log"))
+    ap.add_argument("data", nargs="?", type=Path, help="the DATA folder (save, restore)")
+    ap.add_argument("--repo", type=Path, default=Path(__file__).resolve().parents[1], help="git repository")
+    ap.add_argument("--branch", default=DEFAULT_BRANCH, help=f"checkpoint branch (default {DEFAULT_BRANCH})")
+    ap.add_argument("--message", default="", help="commit message of a save (default: a census)")
+    args = ap.parse_args(argv)
+    if args.command != "log" and args.data is None:
+        ap.error(f"{args.command} needs DATA")
+    try:
+        if args.command == "save":
+            commit = save(args.data, args.repo, args.branch, args.message)
+            tip = _tip(args.repo, args.branch) or ""
+            print(f"{args.branch}: {'nothing new at ' + tip[:12] if commit is None else 'saved ' + commit[:12]}")
+        elif args.command == "restore":
+            written, same, differ = restore(args.data, args.repo, args.branch)
+            print(f"{args.branch} -> {args.data}: {written} files written, {same} already equal, {len(differ)} differ")
+            for rel in differ:
+                print(f"  differs from the checkpoint, left as it is: {rel}", file=sys.stderr)
+            return 1 if differ else 0
+        else:
+            print(log(args.repo, args.branch), end="")
+    except CheckpointError as e:
+        print(f"data_checkpoint: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

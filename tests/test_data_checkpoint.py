@@ -1,0 +1,128 @@
+"""experiments/data_checkpoint.py on a hand-made dataset folder and a throwaway git repository."""
+
+import hashlib
+import json
+import subprocess
+
+import pytest
+
+
+def _shard(root, name, i, payload: bytes, sidecar=True):
+    (root / name / "data").mkdir(parents=True, exist_ok=True)
+    (root / name / "meta" / "shards").mkdir(parents=True, exist_ok=True)
+    (root / name / "data" / f"shard-{i:06d}.parquet").write_bytes(payload)
+    if sidecar:
+        side = {"rows": 1, "sha256": hashlib.sha256(payload).hexdigest()}
+        (root / name / "meta" / "shards" / f"shard-{i:06d}.json").write_text(json.dumps(side))
+
+
+@pytest.fixture
+def repo(tmp_path):
+    r = tmp_path / "repo"
+    subprocess.run(["git", "init", "-q", str(r)], check=True)
+    return r
+
+
+@pytest.fixture
+def data(tmp_path):
+    d = tmp_path / "DATA"
+    _shard(d, "main", 0, b"shard zero")
+    _shard(d, "main", 1, b"shard one")
+    (d / "main" / "meta" / "info.json").write_text('{"seed": 0}\n')
+    (d / "main" / "piles").mkdir()
+    (d / "main" / "piles" / "pile-000000.npz").write_bytes(b"\x00pile bytes\xff")
+    # what a checkpoint leaves out: a writer's temporary file, a lock, the sidecar of an unwritten shard
+    (d / "main" / "data" / ".shard-000002.parquet.abc.tmp").write_bytes(b"half a shard")
+    (d / "main" / ".locks").mkdir()
+    (d / "main" / ".locks" / "pile-000000.lock").write_text("")
+    (d / "main" / "meta" / "shards" / "shard-000002.json").write_text('{"sha256": "0"}')
+    return d
+
+
+def _files(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+KEPT = {
+    "main/data/shard-000000.parquet",
+    "main/data/shard-000001.parquet",
+    "main/meta/shards/shard-000000.json",
+    "main/meta/shards/shard-000001.json",
+    "main/meta/info.json",
+    "main/piles/pile-000000.npz",
+}
+
+
+def test_a_restore_gives_back_the_complete_files_byte_for_byte(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    commit = ck.save(data, repo, "data/t")
+    assert commit is not None
+    assert (
+        "2 shards"
+        in subprocess.run(
+            ["git", "-C", str(repo), "log", "-1", "--format=%s", "data/t"], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    out = tmp_path / "restored"
+    written, same, differ = ck.restore(out, repo, "data/t")
+    assert (written, same, differ) == (len(KEPT), 0, [])
+    original = _files(data)
+    assert _files(out) == {k: original[k] for k in KEPT}
+    assert ck.restore(out, repo, "data/t") == (0, len(KEPT), [])  # a second restore writes nothing
+
+
+def test_a_save_is_additive_and_saves_nothing_twice(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    first = ck.save(data, repo, "data/t")
+    assert ck.save(data, repo, "data/t") is None
+    _shard(data, "main", 2, b"shard two")  # the unwritten shard is complete now
+    (data / "main" / "piles" / "pile-000000.npz").unlink()  # gone from DATA, kept in the branch
+    second = ck.save(data, repo, "data/t")
+    parents = subprocess.run(["git", "-C", str(repo), "rev-parse", f"{second}^"], capture_output=True, text=True)
+    assert parents.stdout.strip() == first
+    out = tmp_path / "restored"
+    ck.restore(out, repo, "data/t")
+    assert (out / "main" / "data" / "shard-000002.parquet").read_bytes() == b"shard two"
+    assert (out / "main" / "piles" / "pile-000000.npz").exists()
+
+
+def test_a_corrupt_shard_is_refused_and_no_branch_is_made(experiment, repo, data):
+    ck = experiment("data_checkpoint")
+    (data / "main" / "data" / "shard-000001.parquet").write_bytes(b"shard 0ne")
+    with pytest.raises(ck.CheckpointError, match=r"main/data/shard-000001.parquet: sha256 .* \(corrupt shard\)"):
+        ck.save(data, repo, "data/t")
+    assert ck._tip(repo, "data/t") is None
+
+
+def test_a_shard_without_its_sidecar_is_refused(experiment, repo, data):
+    ck = experiment("data_checkpoint")
+    _shard(data, "main", 3, b"no sidecar", sidecar=False)
+    with pytest.raises(ck.CheckpointError, match="shard-000003.parquet: its sidecar"):
+        ck.save(data, repo, "data/t")
+
+
+def test_a_changed_complete_file_is_refused_and_the_branch_stays(experiment, repo, data):
+    ck = experiment("data_checkpoint")
+    first = ck.save(data, repo, "data/t")
+    (data / "main" / "piles" / "pile-000000.npz").write_bytes(b"other pile bytes")
+    with pytest.raises(ck.CheckpointError, match=r"1 file\(s\) differ .* main/piles/pile-000000.npz"):
+        ck.save(data, repo, "data/t")
+    assert ck._tip(repo, "data/t") == first
+
+
+def test_a_restore_leaves_a_differing_local_file_alone_and_fills_the_rest(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    ck.save(data, repo, "data/t")
+    out = tmp_path / "partial"
+    (out / "main" / "meta").mkdir(parents=True)
+    (out / "main" / "meta" / "info.json").write_text('{"seed": 1}\n')
+    written, same, differ = ck.restore(out, repo, "data/t")
+    assert (written, same, differ) == (len(KEPT) - 1, 0, ["main/meta/info.json"])
+    assert (out / "main" / "meta" / "info.json").read_text() == '{"seed": 1}\n'
+    assert ck.main(["restore", str(out), "--repo", str(repo), "--branch", "data/t"]) == 1
+
+
+def test_the_cli_names_a_missing_branch(experiment, repo, tmp_path, capsys):
+    ck = experiment("data_checkpoint")
+    assert ck.main(["restore", str(tmp_path / "x"), "--repo", str(repo), "--branch", "data/none"]) == 1
+    assert "no checkpoint branch data/none" in capsys.readouterr().err
