@@ -12,12 +12,15 @@ own object store, without a work tree, an index or a checkout of it:
 - ``save`` commits every complete file under DATA on top of the branch (made if missing): a shard's
   Parquet file only with its sidecar and only when its sha256 matches the sidecar's; no hidden file or
   folder (the writers' temporary files and locks); no sidecar whose shard is unwritten (a resumed
-  generation rewrites it). It is additive: files gone from DATA stay in the branch. A file that differs
-  from its checkpointed bytes is refused (exit 1, the branch untouched): a complete shard or pile never
-  changes, so a difference is a determinism bug or a corrupt disk, not something to overwrite.
+  generation rewrites it). It is additive: files gone from DATA stay in the branch. A generated file
+  (a shard, its sidecar, a pile, ``meta/info.json``) that differs from its checkpointed bytes is refused
+  (exit 1, the branch untouched): it never changes once complete, so a difference is a determinism bug
+  or a corrupt disk, not something to overwrite. Derived files (the ``summarize`` figure, the dataset
+  card) are made again from the data and may change; the new bytes are saved.
 - ``restore`` writes the branch's files that DATA lacks (atomically) and checks the ones it has: a file
-  that differs is reported and left as it is (exit 1), so nothing already written is lost. The restored
-  shards are checked against their sidecars. Run it before resuming a generation.
+  that differs is left as it is, so nothing already written is lost; a differing generated file makes
+  the exit status 1. The restored shards are checked against their sidecars. Run it before resuming a
+  generation.
 - The branch never shares history with the code: clones of the code branch do not need it.
 
 Git's object store keeps each file's bytes once, so a checkpoint costs only the files new since the
@@ -64,6 +67,11 @@ def _sidecar_of(rel: PurePosixPath) -> PurePosixPath:
 
 def _shard_of(rel: PurePosixPath) -> PurePosixPath:
     return rel.parent.parent.parent / "data" / (rel.stem + ".parquet")
+
+
+def generated(rel: PurePosixPath) -> bool:
+    """Whether ``rel`` is written once by a generation (never changes), not derived from its data."""
+    return rel.parent.name in ("data", "piles", "shards") or rel.as_posix().endswith("meta/info.json")
 
 
 def _check_shard(root: Path, rel: PurePosixPath) -> None:
@@ -143,6 +151,7 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
     if parent:
         changed = _git(repo, "diff-tree", "-r", "--name-status", "--no-renames", parent, tree).decode().split("\n")
         modified = [line.split("\t", 1)[1] for line in changed if line[:1] in ("M", "T")]
+        modified = [m for m in modified if generated(PurePosixPath(m))]
         if modified:
             raise CheckpointError(
                 f"{len(modified)} file(s) differ from their checkpointed bytes, first {modified[0]}: "
@@ -158,7 +167,9 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
 
 
 def restore(data: Path, repo: Path, branch: str) -> tuple[int, int, list[str]]:
-    """Writes the branch's files DATA lacks; returns (written, already equal, differing paths)."""
+    """Writes the branch's files DATA lacks; returns (written, already equal, differing paths).
+
+    A differing path is left as it is; the caller fails on the generated ones (:func:`generated`)."""
     tip = _tip(repo, branch)
     if tip is None:
         raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
@@ -213,9 +224,11 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "restore":
             written, same, differ = restore(args.data, args.repo, args.branch)
             print(f"{args.branch} -> {args.data}: {written} files written, {same} already equal, {len(differ)} differ")
+            bad = [rel for rel in differ if generated(PurePosixPath(rel))]
             for rel in differ:
-                print(f"  differs from the checkpoint, left as it is: {rel}", file=sys.stderr)
-            return 1 if differ else 0
+                kind = "a generated file" if rel in bad else "derived"
+                print(f"  differs from the checkpoint ({kind}), left as it is: {rel}", file=sys.stderr)
+            return 1 if bad else 0
         else:
             print(log(args.repo, args.branch), end="")
     except CheckpointError as e:

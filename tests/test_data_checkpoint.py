@@ -126,3 +126,17 @@ def test_the_cli_names_a_missing_branch(experiment, repo, tmp_path, capsys):
     ck = experiment("data_checkpoint")
     assert ck.main(["restore", str(tmp_path / "x"), "--repo", str(repo), "--branch", "data/none"]) == 1
     assert "no checkpoint branch data/none" in capsys.readouterr().err
+
+
+def test_a_derived_file_may_change_and_a_differing_one_does_not_fail_a_restore(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    (data / "main" / "meta" / "summary.png").write_bytes(b"figure at 2 shards")
+    ck.save(data, repo, "data/t")
+    (data / "main" / "meta" / "summary.png").write_bytes(b"figure at 3 shards")
+    assert ck.save(data, repo, "data/t") is not None  # saved, not refused
+    out = tmp_path / "partial"
+    (out / "main" / "meta").mkdir(parents=True)
+    (out / "main" / "meta" / "summary.png").write_bytes(b"an older figure")
+    assert ck.main(["restore", str(out), "--repo", str(repo), "--branch", "data/t"]) == 0
+    assert (out / "main" / "meta" / "summary.png").read_bytes() == b"an older figure"
+    assert (out / "main" / "data" / "shard-000001.parquet").read_bytes() == b"shard one"
