@@ -30,7 +30,6 @@ last one. The generation itself stays outside the repository.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import io as stdio
 import json
 import os
@@ -42,6 +41,7 @@ from collections import Counter
 from pathlib import Path, PurePosixPath
 
 from noodlesim import io
+from noodlesim.dataset.schema import Layout
 
 DEFAULT_BRANCH = "data/20k-d73b645"
 IDENTITY = {"user.name": "noodlesim data checkpoint", "user.email": "checkpoint@noodlesim.invalid"}
@@ -57,16 +57,20 @@ def _is_shard(rel: PurePosixPath) -> bool:
 
 
 def _is_sidecar(rel: PurePosixPath) -> bool:
-    return rel.parent.name == "shards" and rel.parent.parent.name == "meta" and rel.suffix == ".json"
+    return rel.parent.name == "shards" and rel.parent.parent.name == "meta" and rel.name.startswith("shard-")
+
+
+def _index(rel: PurePosixPath) -> int:
+    return int(rel.stem.removeprefix("shard-"))
 
 
 def _sidecar_of(rel: PurePosixPath) -> PurePosixPath:
-    """``X/data/shard-N.parquet`` -> ``X/meta/shards/shard-N.json``."""
-    return rel.parent.parent / "meta" / "shards" / (rel.stem + ".json")
+    """``X/data/shard-N.parquet`` -> ``X/meta/shards/shard-N.json`` (:class:`schema.Layout`)."""
+    return PurePosixPath(Layout(rel.parent.parent).shard_sidecar(_index(rel)).as_posix())
 
 
 def _shard_of(rel: PurePosixPath) -> PurePosixPath:
-    return rel.parent.parent.parent / "data" / (rel.stem + ".parquet")
+    return PurePosixPath(Layout(rel.parent.parent.parent).shard(_index(rel)).as_posix())
 
 
 def generated(rel: PurePosixPath) -> bool:
@@ -185,7 +189,7 @@ def restore(data: Path, repo: Path, branch: str) -> tuple[int, int, list[str]]:
             blob = tar.extractfile(m).read()  # type: ignore[union-attr]
             target = data / rel
             if target.exists():
-                if hashlib.sha256(blob).hexdigest() == io.sha256_file(target):
+                if io.sha256_bytes(blob) == io.sha256_file(target):
                     same += 1
                 else:
                     differ.append(str(rel))
