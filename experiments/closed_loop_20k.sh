@@ -21,6 +21,14 @@
 #   on seed-1 piles only.
 # - Every step resumes where it stopped: rerun the same command (from a git worktree pinned to one
 #   commit, as for the dataset, so that code changed later never mixes into the study).
+# - The machine's disk may keep only the repository (experiments/data_checkpoint.py), so before anything
+#   else DATA is restored from the branch DATA_CHECKPOINT (default data/20k-d73b645, the dataset's) and
+#   RUNS from CHECKPOINT (default runs/20k-COMMIT, COMMIT this worktree's), where they exist; then RUNS
+#   is saved into CHECKPOINT every CHECKPOINT_EVERY_S seconds (default 900) and when the script ends
+#   (experiments/checkpoint_every.sh, log RUNS/.checkpoints.log). A training run goes in once it has
+#   finished, the trials as they come. Rerun with the same DATA and RUNS paths on a new machine: a
+#   run's config names its dataset and autoencoder by path. CHECKPOINT=none turns the restores and
+#   the saves off.
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2").
 set -euo pipefail
@@ -36,11 +44,29 @@ TUNING="$RUNS/closed-loop-20k-tuning"
 TUNING_TRIALS=${TUNING_TRIALS:-20}
 SEED=2
 
+CHECKPOINT=${CHECKPOINT:-runs/20k-$(git rev-parse --short HEAD)}
+DATA_CHECKPOINT=${DATA_CHECKPOINT:-data/20k-d73b645}
+CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
+
 read -r -a study_args <<< "${STUDY_ARGS:-}"
 read -r -a loop_args <<< "${LOOP_ARGS:-}"
 
+restore() {  # DIR BRANCH: what DIR lacks of BRANCH, if the branch exists; a differing complete file stops here
+  if git rev-parse --verify -q "refs/heads/$2" > /dev/null; then
+    "$PYTHON" experiments/data_checkpoint.py restore "$1" --branch "$2"
+  fi
+}
+if [ "$CHECKPOINT" != none ]; then
+  restore "$DATA" "$DATA_CHECKPOINT"
+  restore "$RUNS" "$CHECKPOINT"
+fi
 "$NOODLESIM" validate "$MAIN"
 mkdir -p "$RUNS"
+if [ "$CHECKPOINT" != none ]; then
+  PYTHON="$PYTHON" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" "$CHECKPOINT" "$CHECKPOINT_EVERY_S" \
+    >> "$RUNS/.checkpoints.log" 2>&1 &
+  echo "checkpointing $RUNS into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (log $RUNS/.checkpoints.log)"
+fi
 "$PYTHON" experiments/closed_loop_study.py --out "$LOOP" --policies oracle --scene 0.3 --seed "$SEED" \
   --workers 1 --no-progress "${loop_args[@]}" > "$RUNS/closed-loop-20k-oracle.log" 2>&1 &
 oracle=$!

@@ -21,6 +21,11 @@ own object store, without a work tree, an index or a checkout of it:
   that differs is left as it is, so nothing already written is lost; a differing generated file makes
   the exit status 1. The restored shards are checked against their sidecars. Run it before resuming a
   generation.
+- A folder of training and benchmark runs (``experiments/closed_loop_20k.sh``'s RUNS) is saved the same
+  way, except that a ``learn.train`` run still training is left out whole (:func:`left_out_of_runs`):
+  its checkpoints change every epoch. It goes in once it has finished, without its
+  ``last.safetensors`` (its optimiser state, for resuming it; ``best.safetensors`` holds its weights).
+  The benchmarks' trial files are written once and go in as they come.
 - The branch never shares history with the code: clones of the code branch do not need it.
 
 Git's object store keeps each file's bytes once, so a checkpoint costs only the files new since the
@@ -38,6 +43,7 @@ import sys
 import tarfile
 import tempfile
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
 
 from noodlesim import io
@@ -90,12 +96,45 @@ def _check_shard(root: Path, rel: PurePosixPath) -> None:
         raise CheckpointError(f"{rel}: sha256 {got[:12]} differs from its sidecar's {want[:12]} (corrupt shard)")
 
 
-def complete_files(root: Path) -> list[PurePosixPath]:
-    """The files of ``root`` a checkpoint holds, relative and sorted; raises on a corrupt shard."""
+def left_out_of_runs(root: Path) -> tuple[list[PurePosixPath], list[PurePosixPath]]:
+    """What of the ``learn.train`` run directories under ``root`` a checkpoint leaves out, relative:
+    (the runs still training, whole; the ``last.safetensors`` of finished runs that have a
+    ``best.safetensors``).
+
+    A run's checkpoints are rewritten every epoch (an autoencoder's ``last.safetensors`` with its
+    optimiser state is about 116 MB, an end-to-end estimator's 54 MB), so each save would keep another
+    copy: a run goes in once it has finished, and a restored machine trains an unfinished one again from
+    its start. A finished run's ``last.safetensors`` serves only to resume it (its optimiser state); its
+    weights are ``best.safetensors``, and ``last.json`` says that it finished (``learn.runs.run_finished``:
+    the study and ``learn.ensemble`` keep such a run as it is)."""
+    configs = [p for p in sorted(root.rglob("config.json")) if not _hidden(p.relative_to(root))]
+    if not configs:
+        return [], []
+    from learn.runs import is_run, run_finished  # imports torch: only where a config.json exists
+
+    unfinished, optimiser_state = [], []
+    for run in (c.parent for c in configs if is_run(c.parent)):
+        rel = PurePosixPath(run.relative_to(root).as_posix())
+        if not run_finished(run):
+            unfinished.append(rel)
+        elif (run / "best.safetensors").is_file():
+            optimiser_state.append(rel / "last.safetensors")
+    return unfinished, optimiser_state
+
+
+def _hidden(rel: Path | PurePosixPath) -> bool:
+    return any(part.startswith(".") for part in rel.parts)
+
+
+def complete_files(root: Path, skip: Sequence[PurePosixPath] = ()) -> list[PurePosixPath]:
+    """The files of ``root`` a checkpoint holds, relative and sorted, leaving out the files and folders
+    ``skip`` (:func:`left_out_of_runs`); raises on a corrupt shard."""
     files = []
     for p in sorted(root.rglob("*")):
         rel = PurePosixPath(p.relative_to(root).as_posix())
-        if not p.is_file() or p.is_symlink() or any(part.startswith(".") for part in rel.parts):
+        if not p.is_file() or p.is_symlink() or _hidden(rel):
+            continue
+        if any(rel.is_relative_to(left_out) for left_out in skip):
             continue
         if _is_sidecar(rel) and not (root / _shard_of(rel)).is_file():
             continue
@@ -105,9 +144,12 @@ def complete_files(root: Path) -> list[PurePosixPath]:
     return files
 
 
-def _census(files: list[PurePosixPath]) -> str:
+def _census(files: list[PurePosixPath], skipped: Sequence[PurePosixPath] = ()) -> str:
     shards = Counter(str(f.parent.parent) for f in files if _is_shard(f))
     parts = ", ".join(f"{name}: {n} shards" for name, n in sorted(shards.items())) or "no shards"
+    runs = Counter(str(f.parent) for f in files if f.name == "last.json")
+    parts += f", {len(runs)} finished training runs" if runs else ""
+    parts += f"; left out, still training: {', '.join(map(str, skipped))}" if skipped else ""
     return f"{len(files)} files ({parts})"
 
 
@@ -139,7 +181,8 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
     data = data.resolve()
     if not data.is_dir():
         raise CheckpointError(f"DATA {data} is not a folder")
-    files = complete_files(data)
+    skipped, optimiser_state = left_out_of_runs(data)
+    files = complete_files(data, skipped + optimiser_state)
     if not files:
         raise CheckpointError(f"DATA {data} holds no complete file to checkpoint")
     parent = _tip(repo, branch)
@@ -161,9 +204,9 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
                 f"{len(modified)} file(s) differ from their checkpointed bytes, first {modified[0]}: "
                 f"a complete file never changes; branch {branch} left at {parent[:12]}"
             )
-        if tree == _git(repo, "rev-parse", f"{parent}^{{tree}}").decode().strip():
+        if not any(changed):
             return None
-    text = message or f"checkpoint of {data.name}: {_census(files)}"
+    text = message or f"checkpoint of {data.name}: {_census(files, skipped)}"
     cmd = [*_identity(repo), "commit-tree", tree, "-m", text] + (["-p", parent] if parent else [])
     commit = _git(repo, *cmd).decode().strip()
     _git(repo, "update-ref", f"refs/heads/{branch}", commit, parent or "0" * 40)

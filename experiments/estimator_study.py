@@ -95,19 +95,9 @@ def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
 
 
 def _done(run: Path) -> bool:
-    return (run / "best.safetensors").is_file() and (run / "last.json").is_file() and _finished(run)
+    from learn.runs import run_finished
 
-
-def _finished(run: Path) -> bool:
-    """The run's last checkpoint reached its configured epochs (or step cap)."""
-    try:
-        meta = json.loads((run / "last.json").read_text()).get("meta", {})
-        cfg = json.loads((run / "config.json").read_text())["train"]
-    except (OSError, ValueError, KeyError):
-        return False
-    if cfg.get("max_steps") and meta.get("step", 0) >= cfg["max_steps"]:
-        return True
-    return meta.get("epoch", 0) >= cfg["epochs"]
+    return (run / "best.safetensors").is_file() and run_finished(run)
 
 
 def _train(kind: str, run: Path, args: list[str]) -> None:

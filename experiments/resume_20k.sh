@@ -65,12 +65,7 @@ PYTHONPATH="$WT" NOODLESIM="$NOODLESIM" WORKERS="$WORKERS" nohup nice -n "$NICE"
 gen=$!
 echo "started (pid $gen); progress: tail -c 200 $LOG"
 if [ "$CHECKPOINT" != none ]; then
-  save() { "$PYTHON" "$CK" save "$DATA" --repo "$HERE" --branch "$CHECKPOINT" || true; }
-  (
-    while kill -0 "$gen" 2> /dev/null; do
-      sleep "$CHECKPOINT_EVERY_S" & wait $! || true
-      [ -d "$DATA" ] && save
-    done
-  ) >> "$LOG.checkpoints" 2>&1 &
+  PYTHON="$PYTHON" REPO="$HERE" nohup bash "$HERE/experiments/checkpoint_every.sh" "$gen" "$DATA" "$CHECKPOINT" \
+    "$CHECKPOINT_EVERY_S" >> "$LOG.checkpoints" 2>&1 &
   echo "checkpointing into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (pid $!); log $LOG.checkpoints"
 fi

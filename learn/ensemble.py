@@ -7,7 +7,8 @@ paths relative to it) and one ``learn.train estimator`` run per member. Train on
 
 It runs ``learn.train estimator`` once per member with ``--init-seed`` 0..M-1 (the other options passed
 on unchanged) into ``OUT/member-K``; an interrupted ensemble resumes member by member (a finished member is
-kept, an unfinished one resumes from its ``last.safetensors``). Members share the training split (the
+kept, an unfinished one resumes from its ``last.safetensors``; a finished one without it, as restored
+from a run-folder checkpoint, is kept as it is). Members share the training split (the
 autoencoder's), so their disagreement is the estimator's own uncertainty, not a different split's.
 
 :class:`EnsembleModel` is a :class:`noodlesim.estimator.EnsembleEstimator`: ``score`` gives the pooled
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn.runs import RunError, WeightModel
+from learn.runs import RunError, WeightModel, run_finished
 
 ENSEMBLE_FILE = "ensemble.json"
 
@@ -119,8 +120,14 @@ def train_ensemble(argv: list[str] | None = None) -> int:
     spec_path.write_text(json.dumps({"kind": "ensemble", "members": names}, indent=2) + "\n")
     for k, name in enumerate(names):
         run = args.out / name
-        resume = ["--resume"] if (run / "last.safetensors").is_file() else []
-        code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), *resume, *rest])
+        if (run / "last.safetensors").is_file():
+            code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), "--resume", *rest])
+        elif (run / "best.safetensors").is_file() and run_finished(run):
+            # finished, its optimiser state dropped (a run folder restored from experiments/data_checkpoint.py)
+            print(f"learn.ensemble: {run} finished already (no last.safetensors to resume): kept", flush=True)
+            code = 0
+        else:
+            code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), *rest])
         if code != 0:
             return code
         first, this = (json.loads((args.out / n / "split.json").read_text()) for n in (names[0], name))

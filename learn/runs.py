@@ -42,6 +42,30 @@ def read_run_config(run: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
+def is_run(run: str | Path) -> bool:
+    """Whether ``run`` is a ``learn.train`` run directory (its ``config.json`` has a ``train`` section)."""
+    try:
+        cfg = json.loads((Path(run) / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(cfg, dict) and isinstance(cfg.get("train"), dict)
+
+
+def run_finished(run: str | Path) -> bool:
+    """Whether the run's last checkpoint (``last.json``) reached its configured epochs or step cap.
+
+    False for a run still training, one cut off mid-way, and a directory that is no run."""
+    run = Path(run)
+    try:
+        meta = json.loads((run / "last.json").read_text()).get("meta", {})
+        cfg = json.loads((run / "config.json").read_text())["train"]
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return False
+    if cfg.get("max_steps") and meta.get("step", 0) >= cfg["max_steps"]:
+        return True
+    return meta.get("epoch", 0) >= cfg["epochs"]
+
+
 def checkpoint_path(run: str | Path, which: str = "best") -> Path:
     run = Path(run)
     for name in (which, "last") if which == "best" else (which,):

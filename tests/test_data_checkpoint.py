@@ -2,7 +2,11 @@
 
 import hashlib
 import json
+import os
 import subprocess
+import sys
+import threading
+from pathlib import Path
 
 import pytest
 
@@ -140,3 +144,104 @@ def test_a_derived_file_may_change_and_a_differing_one_does_not_fail_a_restore(e
     assert ck.main(["restore", str(out), "--repo", str(repo), "--branch", "data/t"]) == 0
     assert (out / "main" / "meta" / "summary.png").read_bytes() == b"an older figure"
     assert (out / "main" / "data" / "shard-000001.parquet").read_bytes() == b"shard one"
+
+
+def _run(root, epochs_done, epochs=3, best=True):
+    """A learn.train run directory, ``epochs_done`` of ``epochs`` trained."""
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "config.json").write_text(json.dumps({"kind": "estimator", "train": {"epochs": epochs, "max_steps": 0}}))
+    (root / "last.json").write_text(json.dumps({"meta": {"epoch": epochs_done, "step": 10 * epochs_done}}))
+    (root / "last.safetensors").write_bytes(b"weights and optimiser state after epoch %d" % epochs_done)
+    if best:
+        (root / "best.safetensors").write_bytes(b"best weights by epoch %d" % epochs_done)
+    (root / "log.csv").write_text("epoch\n" + "".join(f"{e}\n" for e in range(epochs_done)))
+
+
+def _branch_files(repo, branch):
+    ls = subprocess.run(
+        ["git", "-C", str(repo), "ls-tree", "-r", "--name-only", branch], capture_output=True, text=True
+    )
+    return set(ls.stdout.split())
+
+
+def _subject(repo, branch):
+    res = subprocess.run(["git", "-C", str(repo), "log", "-1", "--format=%s", branch], capture_output=True, text=True)
+    return res.stdout.strip()
+
+
+def test_a_training_run_goes_in_once_it_has_finished_and_trials_as_they_come(experiment, repo, tmp_path):
+    ck = experiment("data_checkpoint")
+    runs = tmp_path / "RUNS"
+    _run(runs / "study" / "ae", epochs_done=1)
+    _run(runs / "study" / "done", epochs_done=3)
+    _run(runs / "study" / "no-best", epochs_done=3, best=False)  # its last.safetensors holds its weights
+    (runs / "bench" / "trials").mkdir(parents=True)
+    (runs / "bench" / "config.json").write_text('{"policy": "paper"}')  # a config, but no training run
+    (runs / "bench" / "trials" / "t010-000.json").write_text('{"lifted_mass_g": 9.5}')
+    ck.save(runs, repo, "runs/t")
+    assert _branch_files(repo, "runs/t") == {
+        "bench/config.json",
+        "bench/trials/t010-000.json",
+        *(f"study/done/{f}" for f in ("config.json", "last.json", "best.safetensors", "log.csv")),
+        *(f"study/no-best/{f}" for f in ("config.json", "last.json", "last.safetensors", "log.csv")),
+    }
+    assert _subject(repo, "runs/t").endswith("2 finished training runs; left out, still training: study/ae)")
+    _run(runs / "study" / "ae", epochs_done=2)  # one more epoch: still nothing new to save
+    assert ck.save(runs, repo, "runs/t") is None
+    _run(runs / "study" / "ae", epochs_done=3)
+    assert ck.save(runs, repo, "runs/t") is not None
+    assert {"study/ae/best.safetensors", "study/ae/log.csv"} <= _branch_files(repo, "runs/t")
+    out = tmp_path / "restored"
+    ck.restore(out, repo, "runs/t")
+    assert (out / "study" / "ae" / "best.safetensors").read_bytes() == b"best weights by epoch 3"
+    assert not (out / "study" / "ae" / "last.safetensors").exists()
+    study = experiment("estimator_study")
+    assert study._done(out / "study" / "ae") and study._done(out / "study" / "done")  # not trained again
+
+
+def test_an_ensemble_keeps_a_restored_finished_member_and_trains_the_rest(tmp_path, monkeypatch):
+    import learn.ensemble
+
+    calls = []
+    monkeypatch.setattr("learn.train.main", lambda argv: calls.append(argv) or 0)
+    _run(tmp_path / "ens" / "member-0", epochs_done=3)
+    (tmp_path / "ens" / "member-0" / "last.safetensors").unlink()  # as restored from a checkpoint
+    _run(tmp_path / "ens" / "member-1", epochs_done=1)
+    for k in (0, 1, 2):
+        (tmp_path / "ens" / f"member-{k}").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "ens" / f"member-{k}" / "split.json").write_text('{"n_train": 10}')
+    assert learn.ensemble.train_ensemble(["--out", str(tmp_path / "ens"), "--members", "3", "--epochs", "3"]) == 0
+    runs = [argv[argv.index("--out") + 1] for argv in calls]
+    assert runs == [str(tmp_path / "ens" / "member-1"), str(tmp_path / "ens" / "member-2")]
+    assert "--resume" in calls[0] and "--resume" not in calls[1]
+
+
+def test_a_save_from_a_worktree_writes_the_branch_of_the_shared_repository(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "code"], check=True)
+    wt = tmp_path / "wt"
+    subprocess.run(["git", "-C", str(repo), "worktree", "add", "-q", "--detach", str(wt)], check=True)
+    commit = ck.save(data, wt, "data/t")
+    assert ck._tip(repo, "data/t") == commit
+    assert _branch_files(repo, "data/t") == KEPT
+
+
+def test_the_background_saver_saves_while_the_process_runs_and_once_after_it(repo, data, tmp_path):
+    script = Path(__file__).resolve().parents[1] / "experiments" / "checkpoint_every.sh"
+    watched = subprocess.Popen(["sleep", "1.5"])
+    threading.Thread(target=watched.wait).start()  # reaped when it ends: a zombie would still answer kill -0
+    env = {**os.environ, "PYTHON": sys.executable, "REPO": str(repo), "POLL_S": "0.2"}
+    res = subprocess.run(
+        ["bash", str(script), str(watched.pid), str(data), "data/t", "1"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    saves = [line for line in res.stdout.splitlines() if line.endswith(f"save {data} -> data/t")]
+    assert len(saves) >= 2  # one or two while it ran (whole seconds), one when it had ended
+    results = [line for line in res.stdout.splitlines() if line.startswith("data/t: ")]
+    assert results[0].startswith("data/t: saved") and results[-1].startswith("data/t: nothing new")
+    assert _branch_files(repo, "data/t") == KEPT

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Checkpoints a folder into a branch of this repository while a process runs, and once more when it has
+# ended (experiments/data_checkpoint.py save): the 20,000-sample generation (resume_20k.sh) and the
+# final closed-loop run (closed_loop_20k.sh) start it in the background.
+#
+#   bash experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]   # EVERY_S: default 900
+#
+# - A save that fails (a corrupt shard, a changed complete file: data_checkpoint.py names it) is logged
+#   and the next one is tried at the next interval; the watched process is never stopped.
+# - PYTHON (default this checkout's .venv/bin/python) and REPO (default this checkout) pick the
+#   interpreter and the repository; POLL_S (default 10) is how often the process is looked at.
+set -uo pipefail
+PID=${1:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
+DIR=${2:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
+BRANCH=${3:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
+EVERY_S=${4:-900}
+HERE=$(cd "$(dirname "$0")/.." && pwd)
+PYTHON=${PYTHON:-$HERE/.venv/bin/python}
+REPO=${REPO:-$HERE}
+POLL_S=${POLL_S:-10}
+
+save() {
+  [ -d "$DIR" ] || return 0
+  echo "$(date -u +%FT%TZ) save $DIR -> $BRANCH"
+  "$PYTHON" "$HERE/experiments/data_checkpoint.py" save "$DIR" --repo "$REPO" --branch "$BRANCH" || true
+}
+
+last=$SECONDS
+while kill -0 "$PID" 2> /dev/null; do
+  sleep "$POLL_S"
+  if ((SECONDS - last >= EVERY_S)); then
+    save
+    last=$SECONDS
+  fi
+done
+save  # the process has ended: what it wrote last
