@@ -184,7 +184,7 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     from learn.data import load_samples
     from learn.ensemble import is_ensemble, member_runs
     from learn.evaluate import by_predicted_range, predict_members
-    from learn.runs import RunError, load_estimator, read_run_config
+    from learn.runs import RunError, linked_path, load_estimator, read_run_config
 
     run, out = Path(run), Path(out)
     if is_calibrated(run):
@@ -193,8 +193,9 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     cfg = read_run_config(members[0])
     if cfg.get("kind") != "estimator":
         raise RunError(f"--run: {members[0]} is a {cfg.get('kind')!r} run; calibrate an estimator run or ensemble")
-    if Path(data).resolve() != Path(cfg["data"]).resolve():
-        raise RunError(f"--data: {data} is not the run's dataset ({cfg['data']}): its validation piles are there")
+    own = linked_path(members[0], cfg, "data")
+    if own is None or Path(data).resolve() != own.resolve():
+        raise RunError(f"--data: {data} is not the run's dataset ({own}): its validation piles are there")
     split = json.loads((members[0] / "split.json").read_text())
     torch.set_num_threads(1)
     samples = load_samples(data)

@@ -50,7 +50,7 @@ from learn.data import DatasetError, Samples, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
-from learn.runs import RunError, load_estimator, read_run_config
+from learn.runs import RunError, linked_path, load_estimator, read_run_config
 from learn.train import gaussian_metrics
 
 
@@ -268,8 +268,11 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     samples = load_samples(data)
-    same = Path(data).resolve() == Path(cfg["data"]).resolve()
-    train_src = samples if same else load_samples(cfg["data"])
+    own = linked_path(member_dirs[0], cfg, "data")
+    if own is None:
+        raise RunError(f"--run: {member_dirs[0]}/config.json names no dataset")
+    same = Path(data).resolve() == own.resolve()
+    train_src = samples if same else load_samples(own)
     train = train_src.subset(np.flatnonzero(np.isin(train_src.pile_index, split["train_piles"])))
     if same and not all_rows:
         key = f"{split_name}_piles"

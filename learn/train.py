@@ -61,7 +61,7 @@ from learn.config import (
 from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile, test_pile_mask
 from learn.models import Autoencoder, EndToEnd, Estimator, append_depth_stats, depth_stats_tensor, gaussian_nll
 from learn.normalize import action_ranges_from_info
-from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
+from learn.runs import RunError, checkpoint_path, linked_path, links_from_run, load_autoencoder, read_run_config
 
 
 class UsageError(ValueError):
@@ -403,7 +403,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     run_config = {
         "kind": "autoencoder",
         "model": mcfg.to_dict(),
-        "data": str(Path(job.data).resolve()),
+        **links_from_run(run, data=job.data),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
@@ -505,7 +505,7 @@ def train_estimator(job: EstimatorJob) -> dict:
     run = Path(job.out)
     saved = _prepare_run(run, job.resume)
     end_to_end = saved["end_to_end"] if saved else job.end_to_end
-    ae_run = saved.get("autoencoder_run") if saved else job.autoencoder
+    ae_run = linked_path(run, saved, "autoencoder_run") if saved else job.autoencoder
     ae_which = saved.get("autoencoder_checkpoint", "best") if saved else job.autoencoder_checkpoint
     ae_saved = read_run_config(ae_run) if ae_run else None
     if not end_to_end and not ae_run:
@@ -646,10 +646,9 @@ def train_estimator(job: EstimatorJob) -> dict:
         "kind": "estimator",
         "model": ecfg.to_dict(),
         "end_to_end": end_to_end,
-        "autoencoder_run": str(Path(ae_run).resolve()) if ae_run else None,
+        **links_from_run(run, autoencoder_run=ae_run, data=job.data),
         "autoencoder_checkpoint": ae_which,
         "autoencoder_model": ae_model_cfg,
-        "data": str(Path(job.data).resolve()),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},

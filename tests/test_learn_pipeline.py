@@ -629,3 +629,38 @@ def test_an_ensemble_stops_when_its_dataset_grew_between_members(runs, tmp_path,
     err = capsys.readouterr().err
     assert "member-1 was trained on another split than" in err and "did the dataset change" in err
     assert len(calls) == 2  # member-2 was not trained
+
+
+def test_a_study_folder_moved_whole_still_finds_its_dataset_and_autoencoder(runs, tmp_path):
+    from noodlesim.bench.config import run_scene
+
+    from learn.calibrate import calibrate
+    from learn.runs import linked_path
+
+    data, ae, est = runs
+    root = data.parent
+    assert data.parent == ae.parent == est.parent
+    moved = tmp_path / "elsewhere" / "study"
+    shutil.copytree(root, moved)
+    away = root.with_name(root.name + "-away")
+    root.rename(away)  # the absolute paths the runs were trained with are gone
+    try:
+        cfg = json.loads((moved / "est" / "config.json").read_text())
+        assert cfg["data_from_run"] == "../ds" and cfg["autoencoder_run_from_run"] == "../ae"
+        assert cfg["data"] == str(data.resolve())  # the absolute path stays, for a run moved alone
+        assert linked_path(moved / "est", cfg, "autoencoder_run") == moved / "ae"
+        est_model, ae_model = load_estimator(moved / "est")
+        assert sum(p.numel() for p in ae_model.parameters()) > 0
+        assert run_scene(moved / "est") is not None  # noodlesim's reading of the same link
+        calibrate(moved / "est", moved / "ds", tmp_path / "cal")  # not refused as another dataset
+        assert (tmp_path / "cal" / "calibration.json").is_file()
+        assert (
+            evaluate_main(["--run", str(moved / "est"), "--data", str(moved / "ds"), "--out", str(tmp_path / "ev")])
+            == 0
+        )
+    finally:
+        away.rename(root)
+    # moved alone, a run falls back to the absolute paths it was trained with
+    alone = tmp_path / "alone"
+    shutil.copytree(est, alone)
+    assert linked_path(alone, json.loads((alone / "config.json").read_text()), "autoencoder_run") == ae.resolve()

@@ -204,7 +204,11 @@ def run_scene(run: str | Path) -> SceneConfig | None:
         if (path / "ensemble.json").is_file():
             members = json.loads((path / "ensemble.json").read_text())["members"]
             path = path / members[0]
-        data = Path(json.loads((path / "config.json").read_text())["data"])
+        cfg = json.loads((path / "config.json").read_text())
+        # learn.runs.linked_path: the dataset relative to the run where it moved with it, else as written
+        data = path / cfg["data_from_run"] if "data_from_run" in cfg else None
+        if data is None or not data.exists():
+            data = Path(cfg["data"])
         info = json.loads((data / "meta" / "info.json").read_text())
         return SceneConfig.from_dict(info["generation"]["scene"])
     except (OSError, ValueError, KeyError, IndexError, TypeError, ConfigError):
