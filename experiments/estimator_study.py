@@ -95,9 +95,9 @@ def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
 
 
 def _done(run: Path) -> bool:
-    from learn.runs import run_finished
+    from learn.runs import run_complete
 
-    return (run / "best.safetensors").is_file() and run_finished(run)
+    return run_complete(run)
 
 
 def _train(kind: str, run: Path, args: list[str]) -> None:

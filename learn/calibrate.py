@@ -179,12 +179,14 @@ class CalibratedModel:
 
 def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0) -> dict:
     """Fit on ``run``'s validation piles of ``data`` (its own dataset), write ``out/calibration.json``."""
+    from noodlesim.io import linked_path
+
     import torch
 
     from learn.data import load_samples
     from learn.ensemble import is_ensemble, member_runs
     from learn.evaluate import by_predicted_range, predict_members
-    from learn.runs import RunError, linked_path, load_estimator, read_run_config
+    from learn.runs import RunError, load_estimator, read_run_config
 
     run, out = Path(run), Path(out)
     if is_calibrated(run):

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn.runs import RunError, WeightModel, run_finished
+from learn.runs import RunError, WeightModel, run_complete
 
 ENSEMBLE_FILE = "ensemble.json"
 
@@ -120,14 +120,13 @@ def train_ensemble(argv: list[str] | None = None) -> int:
     spec_path.write_text(json.dumps({"kind": "ensemble", "members": names}, indent=2) + "\n")
     for k, name in enumerate(names):
         run = args.out / name
-        if (run / "last.safetensors").is_file():
-            code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), "--resume", *rest])
-        elif (run / "best.safetensors").is_file() and run_finished(run):
+        resume = (run / "last.safetensors").is_file()
+        if not resume and run_complete(run):
             # finished, its optimiser state dropped (a run folder restored from experiments/data_checkpoint.py)
             print(f"learn.ensemble: {run} finished already (no last.safetensors to resume): kept", flush=True)
             code = 0
         else:
-            code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), *rest])
+            code = train_main(["estimator", "--out", str(run), "--init-seed", str(k), *(["--resume"] * resume), *rest])
         if code != 0:
             return code
         first, this = (json.loads((args.out / n / "split.json").read_text()) for n in (names[0], name))

@@ -41,6 +41,8 @@ import json
 import sys
 from pathlib import Path
 
+from noodlesim.io import linked_path
+
 import numpy as np
 import torch
 
@@ -50,7 +52,7 @@ from learn.data import DatasetError, Samples, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
-from learn.runs import RunError, linked_path, load_estimator, read_run_config
+from learn.runs import RunError, load_estimator, read_run_config
 from learn.train import gaussian_metrics
 
 

@@ -16,9 +16,10 @@ N candidate (width_mm, depth_m[, x_m, y_m]) actions in batches with the code fix
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from noodlesim.io import linked_path
 
 import numpy as np
 import torch
@@ -43,33 +44,6 @@ def read_run_config(run: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-def linked_path(run: str | Path, cfg: dict, key: str) -> Path | None:
-    """A path that a run's ``config.json`` names (``data``, ``autoencoder_run``), as this machine finds it.
-
-    Since 0.3 a run also stores it relative to the run directory (``KEY_from_run``), so a study folder
-    moved or restored elsewhere with its dataset and autoencoder inside still finds them. That relative
-    form wins where it exists. Otherwise the path is the absolute one that training wrote (a run moved
-    alone, or saved before 0.3). None where the config names none (an end-to-end run's autoencoder)."""
-    rel = cfg.get(f"{key}_from_run")
-    if rel is not None:
-        here = Path(os.path.normpath(Path(run) / rel))
-        if here.exists():
-            return here
-    value = cfg.get(key)
-    return Path(value) if value else None
-
-
-def links_from_run(run: str | Path, **paths: str | Path | None) -> dict[str, str | None]:
-    """The config entries for ``paths`` (key -> a path): each absolute, and relative to ``run`` as
-    ``KEY_from_run`` (read back by :func:`linked_path`)."""
-    out: dict[str, str | None] = {}
-    for key, path in paths.items():
-        out[key] = str(Path(path).resolve()) if path else None
-        if path:
-            out[f"{key}_from_run"] = os.path.relpath(Path(path).resolve(), Path(run).resolve())
-    return out
-
-
 def is_run(run: str | Path) -> bool:
     """Whether ``run`` is a ``learn.train`` run directory (its ``config.json`` has a ``train`` section)."""
     try:
@@ -92,6 +66,12 @@ def run_finished(run: str | Path) -> bool:
     if cfg.get("max_steps") and meta.get("step", 0) >= cfg["max_steps"]:
         return True
     return meta.get("epoch", 0) >= cfg["epochs"]
+
+
+def run_complete(run: str | Path) -> bool:
+    """Finished (:func:`run_finished`) with its weights (``best.safetensors``): nothing left to train,
+    even without the ``last.safetensors`` that a run-folder checkpoint leaves out."""
+    return (Path(run) / "best.safetensors").is_file() and run_finished(run)
 
 
 def checkpoint_path(run: str | Path, which: str = "best") -> Path:

@@ -39,7 +39,7 @@ from typing import Any
 
 from noodlesim.cli_options import add_argument, field_spec
 from noodlesim.config import ConfigError
-from noodlesim.io import atomic_write_text, sha256_file
+from noodlesim.io import atomic_write_text, linked_path, links_from, sha256_file
 
 import numpy as np
 import torch
@@ -61,7 +61,7 @@ from learn.config import (
 from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile, test_pile_mask
 from learn.models import Autoencoder, EndToEnd, Estimator, append_depth_stats, depth_stats_tensor, gaussian_nll
 from learn.normalize import action_ranges_from_info
-from learn.runs import RunError, checkpoint_path, linked_path, links_from_run, load_autoencoder, read_run_config
+from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
 
 
 class UsageError(ValueError):
@@ -403,7 +403,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     run_config = {
         "kind": "autoencoder",
         "model": mcfg.to_dict(),
-        **links_from_run(run, data=job.data),
+        **links_from(run, data=job.data),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
         "split_piles": {"train": split["train_piles"], "val": split["val_piles"]},
@@ -646,7 +646,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         "kind": "estimator",
         "model": ecfg.to_dict(),
         "end_to_end": end_to_end,
-        **links_from_run(run, autoencoder_run=ae_run, data=job.data),
+        **links_from(run, autoencoder_run=ae_run, data=job.data),
         "autoencoder_checkpoint": ae_which,
         "autoencoder_model": ae_model_cfg,
         "data_report": samples.report,

@@ -7,6 +7,8 @@
   before the file itself is renamed into place (:func:`write_with_sidecar`).
 - The seed streams: every seed derived from a run's seed is ``SeedSequence(seed, spawn_key=(stream,
   *index))``; :data:`SEED_STREAMS` names each stream once.
+- Paths a record keeps to other folders (:func:`links_from`, :func:`linked_path`): absolute, and relative
+  to the record's folder, so a folder moved whole with what it names still finds it.
 - :class:`RunDir`: an output directory that holds one run of one config and refuses to resume under
   another.
 - :class:`PileStore`: settled pile snapshots by seed (in memory, in folders, else settled now).
@@ -182,6 +184,34 @@ SEED_STREAMS: dict[int, str] = {
     STRIP_CURL_STREAM: "StripConfig.curl_seed: the strips' rest curl radii ()",
     SHED_STUDY_ACTION_STREAM: "experiments/shed_study.py: the grasp of pile k at target index i (k, i)",
 }
+
+
+def links_from(folder: str | os.PathLike, **paths: str | os.PathLike | None) -> dict[str, str | None]:
+    """The record entries for ``paths`` (key -> a path, or None) kept in a file in ``folder``: each
+    absolute as KEY, and relative to ``folder`` as ``KEY_from_run`` (read back by :func:`linked_path`)."""
+    out: dict[str, str | None] = {}
+    for key, path in paths.items():
+        if not path:
+            out[key] = None
+            continue
+        absolute = Path(path).resolve()
+        out[key] = str(absolute)
+        out[f"{key}_from_run"] = os.path.relpath(absolute, Path(folder).resolve())
+    return out
+
+
+def linked_path(folder: str | os.PathLike, record: dict, key: str) -> Path | None:
+    """The path that ``record`` (kept in ``folder``) names under ``key``, as this machine finds it: the
+    relative form (``KEY_from_run``, :func:`links_from`) where it exists, the folder having moved with
+    what it names; else the absolute one (the folder moved alone, or a record written before the
+    relative form). None where the record names none."""
+    rel = record.get(f"{key}_from_run")
+    if rel is not None:
+        here = Path(os.path.normpath(Path(folder) / rel))
+        if here.exists():
+            return here
+    value = record.get(key)
+    return Path(value) if value else None
 
 
 def seed_sequence(seed: int, stream: int, *index: int) -> np.random.SeedSequence:

@@ -633,9 +633,9 @@ def test_an_ensemble_stops_when_its_dataset_grew_between_members(runs, tmp_path,
 
 def test_a_study_folder_moved_whole_still_finds_its_dataset_and_autoencoder(runs, tmp_path):
     from noodlesim.bench.config import run_scene
+    from noodlesim.io import linked_path
 
     from learn.calibrate import calibrate
-    from learn.runs import linked_path
 
     data, ae, est = runs
     root = data.parent

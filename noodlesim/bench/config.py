@@ -21,6 +21,7 @@ from noodlesim.config import (
     preset_name,
     scene_preset,
 )
+from noodlesim.io import linked_path
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
 from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
 
@@ -204,11 +205,9 @@ def run_scene(run: str | Path) -> SceneConfig | None:
         if (path / "ensemble.json").is_file():
             members = json.loads((path / "ensemble.json").read_text())["members"]
             path = path / members[0]
-        cfg = json.loads((path / "config.json").read_text())
-        # learn.runs.linked_path: the dataset relative to the run where it moved with it, else as written
-        data = path / cfg["data_from_run"] if "data_from_run" in cfg else None
-        if data is None or not data.exists():
-            data = Path(cfg["data"])
+        data = linked_path(path, json.loads((path / "config.json").read_text()), "data")
+        if data is None:
+            return None
         info = json.loads((data / "meta" / "info.json").read_text())
         return SceneConfig.from_dict(info["generation"]["scene"])
     except (OSError, ValueError, KeyError, IndexError, TypeError, ConfigError):
