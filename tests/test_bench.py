@@ -3,6 +3,7 @@ resumption, parallel workers, option errors."""
 
 import dataclasses
 import json
+import os
 
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
 from noodlesim.cli import main
@@ -236,6 +237,37 @@ def test_bench_paper_policy_with_a_trained_run(tmp_path, tiny_run):
     df, s = _check_outputs(out, policy="paper")
     assert np.isfinite(df["predicted_mean_g"]).all() and (df["predicted_std_g"] > 0).all()
     assert set(df["depth_m"]) <= {0.005, 0.015}
+
+
+def test_a_benchmark_moved_together_with_its_run_resumes_and_loads_the_run_at_its_new_path(tmp_path, tiny_run):
+    """A bench config names its estimator run as given and, relative to the bench folder, as run_from_run:
+    a study folder (runs and benchmarks) moved whole resumes under the new --run (the old path gone), its
+    workers load the estimator from there, and the resumed trials equal the uninterrupted ones. Another
+    run is still refused."""
+    import shutil
+
+    from noodlesim.bench.config import trial_path
+
+    old = tmp_path / "old"
+    shutil.copytree(tiny_run.parent, old / "runs")
+    bench = ["bench", "--policy", "paper", "--depths", "5,15", *TINY]
+    r = CliRunner().invoke(main, [*bench, "--run", str(old / "runs" / "est"), "--out", str(old / "bench")])
+    assert r.exit_code == 0, r.output
+    stored = json.loads((old / "bench" / "config.json").read_text())
+    assert stored["run"] == str(old / "runs" / "est") and stored["run_from_run"] == os.path.join("..", "runs", "est")
+    whole = pd.read_csv(old / "bench" / "trials.csv")
+    trial_path(old / "bench", 20, 1).unlink()  # interrupted before its last trial
+    new = tmp_path / "new"
+    old.rename(new)
+    resume = [*bench, "--out", str(new / "bench"), "--resume"]
+    r = CliRunner().invoke(main, [*resume, "--run", str(new / "runs" / "est")])
+    assert r.exit_code == 0, r.output
+    assert trial_path(new / "bench", 20, 1).is_file()
+    cols = ["target_g", "trial", "x_m", "y_m", "width_mm", "depth_m", "predicted_mean_g", "lifted_mass_g"]
+    pd.testing.assert_frame_equal(pd.read_csv(new / "bench" / "trials.csv")[cols], whole[cols])
+    shutil.copytree(new / "runs" / "est", new / "runs" / "est-copy")
+    r = CliRunner().invoke(main, [*resume, "--run", str(new / "runs" / "est-copy")])
+    assert r.exit_code != 0 and "run: stored" in r.output, r.output
 
 
 def test_a_config_of_noodlesim_0_1_upgrades_and_refuses_a_resume_under_other_depths(tmp_path):

@@ -122,6 +122,22 @@ def test_a_calibration_from_closed_loop_trials_corrects_where_the_policy_picks(t
     assert cal.mean(np.array([20.0]))[0] == pytest.approx(20.0, abs=1.5)
 
 
+def test_a_bench_folder_moved_with_its_run_calibrates_the_run_at_its_new_path(tmp_path):
+    """A bench config's run_from_run (relative to the bench folder) wins over its stored path where it exists."""
+    import json
+
+    from learn.calibrate import calibrate_from_trials, read
+
+    run = tmp_path / "ens"
+    run.mkdir()
+    bench = _bench(tmp_path / "bench-robust", seed=1, run=tmp_path / "gone" / "ens")
+    cfg = json.loads((bench / "config.json").read_text())
+    (bench / "config.json").write_text(json.dumps({**cfg, "run_from_run": "../ens"}))
+    calibrate_from_trials([bench], tmp_path / "ens-cal")
+    base, _, _ = read(tmp_path / "ens-cal")
+    assert base.resolve() == run.resolve()
+
+
 def test_trials_of_another_policy_or_of_two_runs_are_refused(tmp_path):
     from learn.calibrate import calibrate_from_trials
 

@@ -21,7 +21,7 @@ from noodlesim.config import (
     preset_name,
     scene_preset,
 )
-from noodlesim.io import linked_path
+from noodlesim.io import linked_path, links_from
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
 from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
 
@@ -148,9 +148,19 @@ class BenchConfig:
         d["depths_m"] = list(self.depths_m)
         return json.loads(json.dumps(d))  # as config.json holds it: lists, not tuples (the scene's)
 
+    def record(self, out: str | Path) -> dict:
+        """What ``out/config.json`` holds: :meth:`to_dict` and, where ``run`` is a folder here, that folder
+        relative to ``out`` as ``run_from_run`` (:func:`noodlesim.io.links_from`), so a folder of
+        benchmarks and runs moved whole still finds its estimator (:func:`stored_run`)."""
+        d = self.to_dict()
+        if self.run and Path(self.run).is_dir():
+            d["run_from_run"] = links_from(out, run=self.run)["run_from_run"]
+        return d
+
     @classmethod
     def from_dict(cls, d: dict) -> BenchConfig:
         d = upgrade_config(d)
+        d.pop("run_from_run", None)  # a link of the stored record (record), not an option
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"])
         d["scene"] = SceneConfig.from_dict(d["scene"])
@@ -212,6 +222,22 @@ def run_scene(run: str | Path) -> SceneConfig | None:
         return SceneConfig.from_dict(info["generation"]["scene"])
     except (OSError, ValueError, KeyError, IndexError, TypeError, ConfigError):
         return None
+
+
+def stored_run(out: str | Path, record: dict) -> Path | None:
+    """The estimator run that the benchmark in ``out`` (``record``: its config.json) names, as this machine
+    finds it: relative to ``out`` where that exists (the folders moved together), else as stored. None for
+    a benchmark without a run."""
+    return linked_path(out, record, "run")
+
+
+def same_run(out: str | Path, record: dict, run: str | Path | None) -> bool:
+    """Whether ``run`` (a resume's ``--run``) is the run that the stored ``record`` of ``out`` names: the
+    same text, or the same folder here."""
+    if record.get("run") == (None if run is None else str(run)):
+        return True
+    here = stored_run(out, record)
+    return here is not None and run is not None and here.is_dir() and here.resolve() == Path(run).resolve()
 
 
 def calibration_bench_seeds(run: str | Path) -> list[int]:

@@ -13,7 +13,15 @@ from pathlib import Path
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
 from noodlesim import io, sample
-from noodlesim.bench.config import BenchConfig, BenchError, calibration_bench_seeds, trial_path, upgrade_config
+from noodlesim.bench.config import (
+    BenchConfig,
+    BenchError,
+    calibration_bench_seeds,
+    same_run,
+    stored_run,
+    trial_path,
+    upgrade_config,
+)
 from noodlesim.bench.report import write_reports
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
@@ -44,16 +52,17 @@ def _init_worker() -> None:
         pass
 
 
-def _policy(cfg: BenchConfig, estimator: WeightEstimator | None = None):
-    """The worker's policy (estimator loaded once). Called before any Episode is opened: importing torch
-    in a process that already holds a MuJoCo EGL context segfaults (MuJoCo 4.0.1, torch 2.x, this machine)."""
+def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | None = None):
+    """The worker's policy (estimator loaded once, from ``run``: :func:`stored_run`). Called before any
+    Episode is opened: importing torch in a process that already holds a MuJoCo EGL context segfaults
+    (MuJoCo 4.0.1, torch 2.x, this machine)."""
     name = cfg.grasp_policy  # a portion's grasps are chosen by its single-grasp policy
-    key = (name, cfg.run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
+    key = (name, run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
     if _WORKER.get("policy_key") != key:
         if estimator is None and name in LEARNED_POLICIES:
             # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
-            assert cfg.run is not None  # BenchConfig requires a run for these policies
-            estimator = load_weight_estimator(cfg.run)
+            assert run is not None  # BenchConfig requires a run for these policies
+            estimator = load_weight_estimator(run)
         assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
         _WORKER.update(
             policy_key=key,
@@ -80,11 +89,12 @@ def run_pile(
     from noodlesim.outcome_cache import OutcomeCache
 
     out = Path(out)
-    cfg = BenchConfig.from_dict(json.loads((out / "config.json").read_text()))
+    record = json.loads((out / "config.json").read_text())
+    cfg = BenchConfig.from_dict(record)
     todo = [(i, t) for i, t in enumerate(cfg.targets_g) if not trial_path(out, t, k).is_file()]
     if not todo:
         return 0
-    policy = _policy(cfg, estimator)
+    policy = _policy(cfg, stored_run(out, record), estimator)
     snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)
     scene = cfg.scene
@@ -186,11 +196,15 @@ def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
     """Starts the benchmark in ``out`` (no file there yet) or, with ``resume``, checks it holds this config."""
 
     def differences(stored: dict, requested: dict) -> list[str]:
-        return io.config_differences(upgrade_config(stored), requested)
+        old = upgrade_config(stored)
+        old.pop("run_from_run", None)
+        if same_run(out, stored, cfg.run):  # the folders moved together: the same run at another path
+            old["run"] = requested["run"]
+        return io.config_differences(old, requested)
 
     try:
         io.RunDir(out, "config.json", noun="benchmark").open(
-            cfg.to_dict(), resume, differences=differences, text=json.dumps(cfg.to_dict(), indent=2)
+            cfg.to_dict(), resume, differences=differences, text=json.dumps(cfg.record(out), indent=2)
         )
     except io.RunDirError as e:
         raise BenchError(str(e)) from None
