@@ -26,9 +26,9 @@
 #   RUNS from CHECKPOINT (default runs/20k-COMMIT, COMMIT this worktree's), where they exist; then RUNS
 #   is saved into CHECKPOINT every CHECKPOINT_EVERY_S seconds (default 900) and when the script ends
 #   (experiments/checkpoint_every.sh, log RUNS/.checkpoints.log). A training run goes in once it has
-#   finished, the trials as they come. Rerun with the same DATA and RUNS paths on a new machine: runs
-#   and benchmarks also name what they read relative to themselves (data_from_run, run_from_run), but
-#   the whole script was resumed end to end only at the same paths. CHECKPOINT=none turns the
+#   finished, the trials as they come. Rerun the same command on a new machine, with RUNS where it is
+#   now: runs and benchmarks also name what they read relative to themselves (data_from_run,
+#   run_from_run), so a RUNS folder moved or restored elsewhere resumes. CHECKPOINT=none turns the
 #   restores and the saves off.
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2").
