@@ -231,7 +231,7 @@ def calibrate_from_trials(benches: list[str | Path], out: str | Path, seed: int 
     on the pooled prediction (members' means are not in ``trials.csv``) and applied to every member.
     The piles of the benchmark that reports a calibrated run must be others: ``fitted_on.bench_seeds``
     is recorded, and ``noodlesim bench`` refuses a run calibrated on its own seed."""
-    from noodlesim.io import linked_path
+    from noodlesim.bench.config import stored_run
 
     import pandas as pd
 
@@ -252,7 +252,7 @@ def calibrate_from_trials(benches: list[str | Path], out: str | Path, seed: int 
                 f"--trials: {b} is a {cfg.get('policy')!r} benchmark; give one of {', '.join(SINGLE_GRASP_POLICIES)} "
                 "(one chosen grasp per trial, scored by an estimator run)"
             )
-        run = linked_path(b, cfg, "run")  # a bench folder moved together with its run still finds it
+        run = stored_run(b, cfg)  # a bench folder moved together with its run still finds it
         assert run is not None  # cfg["run"] was checked just above
         runs.add(str(run.resolve()))
         seeds.add(int(cfg["seed"]))
