@@ -160,7 +160,6 @@ class BenchConfig:
     @classmethod
     def from_dict(cls, d: dict) -> BenchConfig:
         d = upgrade_config(d)
-        d.pop("run_from_run", None)  # a link of the stored record (record), not an option
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"])
         d["scene"] = SceneConfig.from_dict(d["scene"])
@@ -174,8 +173,10 @@ def upgrade_config(d: dict) -> dict:
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
     hold height, and those from before the regrip and still readings neither regrip nor wait, and shed to the edge
     of the tolerance; those from before the overshoot's bound in grams have none, and shed in one opening of
-    at most 4 s."""
+    at most 4 s. The record's link to its run (``run_from_run``, :meth:`BenchConfig.record`) is not an
+    option and is dropped."""
     d = dict(d)
+    d.pop("run_from_run", None)
     if d.get("depths_m") is None:
         # written by noodlesim 0.1, whose default depths were 2.5-45 mm every 2.5 mm
         d["depths_m"] = [round(0.0025 * i, 6) for i in range(1, 19)]

@@ -197,7 +197,6 @@ def prepare(out: Path, cfg: BenchConfig, resume: bool) -> None:
 
     def differences(stored: dict, requested: dict) -> list[str]:
         old = upgrade_config(stored)
-        old.pop("run_from_run", None)
         if same_run(out, stored, cfg.run):  # the folders moved together: the same run at another path
             old["run"] = requested["run"]
         return io.config_differences(old, requested)
