@@ -9,6 +9,10 @@
 #   and the next one is tried at the next interval; the watched process is never stopped.
 # - PYTHON (default this checkout's .venv/bin/python) and REPO (default this checkout) pick the
 #   interpreter and the repository; POLL_S (default 10) is how often the process is looked at.
+# - ANCHOR_ONTO=main (default: none, off) also anchors the branch into main after a save, at most every
+#   ANCHOR_EVERY_S seconds (default 3600) and once at the end: a new checkout of the project holds main
+#   alone, and only an anchored checkpoint comes with it (data_checkpoint.py anchor). An anchor that
+#   fails (main moved by a commit at that instant) is logged and tried again at the next save.
 set -uo pipefail
 PID=${1:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
 DIR=${2:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
@@ -18,11 +22,19 @@ HERE=$(cd "$(dirname "$0")/.." && pwd)
 PYTHON=${PYTHON:-$HERE/.venv/bin/python}
 REPO=${REPO:-$HERE}
 POLL_S=${POLL_S:-10}
+ANCHOR_ONTO=${ANCHOR_ONTO:-none}
+ANCHOR_EVERY_S=${ANCHOR_EVERY_S:-3600}
+CK="$HERE/experiments/data_checkpoint.py"
 
-save() {
+anchored=-1
+save() {  # [final]: anchor whatever the interval
   [ -d "$DIR" ] || return 0
   echo "$(date -u +%FT%TZ) save $DIR -> $BRANCH"
-  "$PYTHON" "$HERE/experiments/data_checkpoint.py" save "$DIR" --repo "$REPO" --branch "$BRANCH" || true
+  "$PYTHON" "$CK" save "$DIR" --repo "$REPO" --branch "$BRANCH" || true
+  if [ "$ANCHOR_ONTO" != none ] && { [ -n "${1:-}" ] || ((anchored < 0 || SECONDS - anchored >= ANCHOR_EVERY_S)); }; then
+    echo "$(date -u +%FT%TZ) anchor $BRANCH -> $ANCHOR_ONTO"
+    "$PYTHON" "$CK" anchor --repo "$REPO" --branch "$BRANCH" --onto "$ANCHOR_ONTO" && anchored=$SECONDS
+  fi
 }
 
 last=$SECONDS
@@ -33,4 +45,4 @@ while kill -0 "$PID" 2> /dev/null; do
     last=$SECONDS
   fi
 done
-save  # the process has ended: what it wrote last
+save final  # the process has ended: what it wrote last

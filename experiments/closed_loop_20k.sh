@@ -30,6 +30,11 @@
 #   now: runs and benchmarks also name what they read relative to themselves (data_from_run,
 #   run_from_run), so a RUNS folder moved or restored elsewhere resumes. CHECKPOINT=none turns the
 #   restores and the saves off.
+# - A new checkout holds main alone: the restores also find a checkpoint anchored into main
+#   (data_checkpoint.py anchor). ANCHOR_ONTO=main anchors RUNS hourly and at the end; it is off by
+#   default because trained weights are tens of MB a run and one stop may submit at most 512 MiB:
+#   anchor by hand (`python experiments/data_checkpoint.py anchor --branch CHECKPOINT`) after checking
+#   the size of what is new (`git count-objects -vH` before and after a save).
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2").
 set -euo pipefail
@@ -52,10 +57,8 @@ CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
 read -r -a study_args <<< "${STUDY_ARGS:-}"
 read -r -a loop_args <<< "${LOOP_ARGS:-}"
 
-restore() {  # DIR BRANCH: what DIR lacks of BRANCH, if the branch exists; a differing complete file stops here
-  if git rev-parse --verify -q "refs/heads/$2" > /dev/null; then
-    "$PYTHON" experiments/data_checkpoint.py restore "$1" --branch "$2"
-  fi
+restore() {  # DIR BRANCH: what DIR lacks of BRANCH or its anchor in main, if any; a differing complete file stops here
+  "$PYTHON" experiments/data_checkpoint.py restore "$1" --branch "$2" --missing-ok
 }
 if [ "$CHECKPOINT" != none ]; then
   restore "$DATA" "$DATA_CHECKPOINT"
@@ -64,7 +67,8 @@ fi
 "$NOODLESIM" validate "$MAIN"
 mkdir -p "$RUNS"
 if [ "$CHECKPOINT" != none ]; then
-  PYTHON="$PYTHON" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" "$CHECKPOINT" "$CHECKPOINT_EVERY_S" \
+  PYTHON="$PYTHON" ANCHOR_ONTO="${ANCHOR_ONTO:-none}" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" \
+    "$CHECKPOINT" "$CHECKPOINT_EVERY_S" \
     >> "$RUNS/.checkpoints.log" 2>&1 &
   echo "checkpointing $RUNS into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (log $RUNS/.checkpoints.log)"
 fi

@@ -26,7 +26,15 @@ own object store, without a work tree, an index or a checkout of it:
   its checkpoints change every epoch. It goes in once it has finished, without its
   ``last.safetensors`` (its optimiser state, for resuming it; ``best.safetensors`` holds its weights).
   The benchmarks' trial files are written once and go in as they come.
-- The branch never shares history with the code: clones of the code branch do not need it.
+- The branch has no history in common with the code, but a new checkout of this project holds main
+  alone (session 25 found the branch gone and started the dataset again from zero). ``anchor`` therefore
+  makes the branch's tip reachable from main by a merge commit that changes no file of main (main's own
+  tree, parents: main and the tip, a ``Data-checkpoint: BRANCH TIP`` trailer), so whatever carries main
+  carries the checkpoint too. Where the branch itself is missing, ``save``, ``restore`` and ``log`` take
+  the newest anchored tip (:func:`anchored_tip`) and the chain goes on from it:
+
+      python experiments/data_checkpoint.py anchor --branch data/20k-d73b645     # onto main
+      python experiments/data_checkpoint.py restore DATA --missing-ok            # a first run: no checkpoint yet
 
 Git's object store keeps each file's bytes once, so a checkpoint costs only the files new since the
 last one. The generation itself stays outside the repository.
@@ -161,13 +169,51 @@ def _git(repo: Path, *args: str, env: dict | None = None, input: bytes | None = 
     return res.stdout
 
 
-def _tip(repo: Path, branch: str) -> str | None:
+def _ref(repo: Path, ref: str) -> str | None:
     res = subprocess.run(
-        ["git", "-C", str(repo), "rev-parse", "--verify", "-q", f"refs/heads/{branch}^{{commit}}"],
+        ["git", "-C", str(repo), "rev-parse", "--verify", "-q", f"{ref}^{{commit}}"], capture_output=True, text=True
+    )
+    return res.stdout.strip() or None
+
+
+def _tip(repo: Path, branch: str) -> str | None:
+    """The branch's tip, or where it is missing (a new checkout holds main alone) its anchored tip."""
+    return _ref(repo, f"refs/heads/{branch}") or anchored_tip(repo, branch)
+
+
+TRAILER = "Data-checkpoint:"
+
+
+def anchored_tip(repo: Path, branch: str) -> str | None:
+    """The newest checkpoint of ``branch`` that an :func:`anchor` merge made reachable from any ref, or
+    None. Raises where two anchored tips are not one chain (two machines saved apart): neither may be
+    picked over the other silently."""
+    res = subprocess.run(
+        ["git", "-C", str(repo), "log", "--all", "--merges", "--format=%B%x00", f"--grep=^{TRAILER} {branch} "],
         capture_output=True,
         text=True,
     )
-    return res.stdout.strip() or None
+    tips = []
+    for body in res.stdout.split("\0"):
+        for line in body.splitlines():
+            words = line.split()
+            if len(words) == 3 and words[0] == TRAILER and words[1] == branch and words[2] not in tips:
+                tips.append(words[2])
+    if not tips:
+        return None
+    newest = tips[0]  # git log lists the newest merge first; it must hold every other tip
+    for other in tips[1:]:
+        if not _is_ancestor(repo, other, newest):
+            raise CheckpointError(
+                f"branch {branch}: the anchored checkpoints {newest[:12]} and {other[:12]} are not one chain; "
+                f"restore each into its own folder and compare them"
+            )
+    return newest
+
+
+def _is_ancestor(repo: Path, a: str, b: str) -> bool:
+    res = subprocess.run(["git", "-C", str(repo), "merge-base", "--is-ancestor", a, b], capture_output=True)
+    return res.returncode == 0
 
 
 def _identity(repo: Path) -> list[str]:
@@ -209,7 +255,7 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
     text = message or f"checkpoint of {data.name}: {_census(files, skipped)}"
     cmd = [*_identity(repo), "commit-tree", tree, "-m", text] + (["-p", parent] if parent else [])
     commit = _git(repo, *cmd).decode().strip()
-    _git(repo, "update-ref", f"refs/heads/{branch}", commit, parent or "0" * 40)
+    _git(repo, "update-ref", f"refs/heads/{branch}", commit, _ref(repo, f"refs/heads/{branch}") or "0" * 40)
     return commit
 
 
@@ -247,21 +293,47 @@ def restore(data: Path, repo: Path, branch: str) -> tuple[int, int, list[str]]:
 
 
 def log(repo: Path, branch: str) -> str:
-    if _tip(repo, branch) is None:
+    tip = _tip(repo, branch)
+    if tip is None:
         raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
-    return _git(repo, "log", "--format=%h %cI %s", f"refs/heads/{branch}").decode()
+    return _git(repo, "log", "--format=%h %cI %s", tip).decode()
+
+
+def anchor(repo: Path, branch: str, onto: str = "main") -> str | None:
+    """Makes ``branch``'s tip reachable from the branch ``onto`` by a merge commit with ``onto``'s own
+    tree (no file of it changes, its work tree and index stay as they are); returns the merge, or None
+    where ``onto`` already holds the tip. ``onto`` moving meanwhile (a commit there) makes it fail, and
+    ``onto`` is left as it is."""
+    tip = _tip(repo, branch)
+    if tip is None:
+        raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
+    head = _ref(repo, f"refs/heads/{onto}")
+    if head is None:
+        raise CheckpointError(f"no branch {onto} in {repo} to anchor {branch} onto")
+    if _is_ancestor(repo, tip, head):
+        return None
+    subject = _git(repo, "log", "-1", "--format=%s", tip).decode().strip()
+    text = f"data checkpoint: {branch} at {tip[:12]}\n\n{subject}\n\n{TRAILER} {branch} {tip}\n"
+    tree = _git(repo, "rev-parse", f"{head}^{{tree}}").decode().strip()
+    merge = _git(repo, *_identity(repo), "commit-tree", tree, "-p", head, "-p", tip, "-m", text).decode().strip()
+    _git(repo, "update-ref", "-m", f"data checkpoint: anchor {branch}", f"refs/heads/{onto}", merge, head)
+    return merge
 
 
 # -------------------------------------------------------------------------------------------- CLI
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("command", choices=("save", "restore", "log"))
+    ap.add_argument("command", choices=("save", "restore", "log", "anchor"))
     ap.add_argument("data", nargs="?", type=Path, help="the DATA folder (save, restore)")
     ap.add_argument("--repo", type=Path, default=Path(__file__).resolve().parents[1], help="git repository")
     ap.add_argument("--branch", default=DEFAULT_BRANCH, help=f"checkpoint branch (default {DEFAULT_BRANCH})")
     ap.add_argument("--message", default="", help="commit message of a save (default: a census)")
+    ap.add_argument("--onto", default="main", help="the branch an anchor merges the checkpoint into (default main)")
+    ap.add_argument(
+        "--missing-ok", action="store_true", help="restore: no checkpoint yet (no branch, no anchor) restores nothing"
+    )
     args = ap.parse_args(argv)
-    if args.command != "log" and args.data is None:
+    if args.command in ("save", "restore") and args.data is None:
         ap.error(f"{args.command} needs DATA")
     try:
         if args.command == "save":
@@ -269,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
             tip = _tip(args.repo, args.branch) or ""
             print(f"{args.branch}: {'nothing new at ' + tip[:12] if commit is None else 'saved ' + commit[:12]}")
         elif args.command == "restore":
+            if args.missing_ok and _tip(args.repo, args.branch) is None:
+                print(f"{args.branch}: no checkpoint yet (no branch, no anchor), nothing restored")
+                return 0
             written, same, differ = restore(args.data, args.repo, args.branch)
             print(f"{args.branch} -> {args.data}: {written} files written, {same} already equal, {len(differ)} differ")
             bad = [rel for rel in differ if generated(PurePosixPath(rel))]
@@ -276,6 +351,12 @@ def main(argv: list[str] | None = None) -> int:
                 kind = "a generated file" if rel in bad else "derived"
                 print(f"  differs from the checkpoint ({kind}), left as it is: {rel}", file=sys.stderr)
             return 1 if bad else 0
+        elif args.command == "anchor":
+            merge = anchor(args.repo, args.branch, args.onto)
+            tip = (_tip(args.repo, args.branch) or "")[:12]
+            print(
+                f"{args.branch}: {args.onto} {'already holds ' + tip if merge is None else 'anchored ' + tip + ' by ' + merge[:12]}"
+            )
         else:
             print(log(args.repo, args.branch), end="")
     except CheckpointError as e:

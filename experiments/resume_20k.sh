@@ -18,6 +18,10 @@
 #   (default 900) and when the generation ends (experiments/data_checkpoint.py). Before starting,
 #   whatever DATA lacks of that branch is restored, so a new machine resumes where the last checkpoint
 #   stood instead of at zero. CHECKPOINT=none turns both off.
+# - A new checkout of the project holds main alone: the branch is anchored into main (ANCHOR_ONTO,
+#   default main; none turns it off) every ANCHOR_EVERY_S seconds (default 3600) and when the generation
+#   ends, by merge commits that change no file, and a restore finds the newest anchored checkpoint where
+#   the branch is missing (data_checkpoint.py anchor). Anchor by hand before a session stops.
 set -euo pipefail
 WT=${1:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
 DATA=${2:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
@@ -27,6 +31,8 @@ WORKERS=${WORKERS:-2}
 NICE=${NICE:-19}
 CHECKPOINT=${CHECKPOINT:-data/20k-$COMMIT}
 CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
+ANCHOR_ONTO=${ANCHOR_ONTO:-main}
+ANCHOR_EVERY_S=${ANCHOR_EVERY_S:-3600}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 NOODLESIM=${NOODLESIM:-$HERE/.venv/bin/noodlesim}
 PYTHON=${PYTHON:-$HERE/.venv/bin/python}
@@ -49,14 +55,15 @@ elif pgrep -f "generate_20k.sh $DATA" > /dev/null; then
   echo "a generation into $DATA is already running (pgrep -af generate_20k.sh): left alone"
   exit 0
 fi
-if [ "$CHECKPOINT" != none ] && git -C "$HERE" rev-parse --verify -q "refs/heads/$CHECKPOINT" > /dev/null; then
-  run "$PYTHON" "$CK" restore "$DATA" --repo "$HERE" --branch "$CHECKPOINT"
+if [ "$CHECKPOINT" != none ]; then  # the branch, or its newest anchor in main; none yet: nothing restored
+  run "$PYTHON" "$CK" restore "$DATA" --repo "$HERE" --branch "$CHECKPOINT" --missing-ok
 fi
 shards=$( (find "$DATA/noodlesim-20k-0.3/data" -name 'shard-*.parquet' 2> /dev/null || true) | wc -l)
 echo "resuming $DATA from $WT ($COMMIT): $shards complete shards of 800, $WORKERS workers at nice $NICE, log $LOG"
 if [ -n "${DRY_RUN:-}" ]; then
   echo "would run: cd $WT && PYTHONPATH=$WT NOODLESIM=$NOODLESIM WORKERS=$WORKERS nohup nice -n $NICE bash experiments/generate_20k.sh $DATA >> $LOG 2>&1 &"
-  [ "$CHECKPOINT" = none ] || echo "would checkpoint $DATA into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s"
+  [ "$CHECKPOINT" = none ] || echo "would checkpoint $DATA into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s," \
+    "anchored into $ANCHOR_ONTO every $ANCHOR_EVERY_S s"
   exit 0
 fi
 cd "$WT"
@@ -65,7 +72,8 @@ PYTHONPATH="$WT" NOODLESIM="$NOODLESIM" WORKERS="$WORKERS" nohup nice -n "$NICE"
 gen=$!
 echo "started (pid $gen); progress: tail -c 200 $LOG"
 if [ "$CHECKPOINT" != none ]; then
-  PYTHON="$PYTHON" REPO="$HERE" nohup bash "$HERE/experiments/checkpoint_every.sh" "$gen" "$DATA" "$CHECKPOINT" \
+  PYTHON="$PYTHON" REPO="$HERE" ANCHOR_ONTO="$ANCHOR_ONTO" ANCHOR_EVERY_S="$ANCHOR_EVERY_S" \
+    nohup bash "$HERE/experiments/checkpoint_every.sh" "$gen" "$DATA" "$CHECKPOINT" \
     "$CHECKPOINT_EVERY_S" >> "$LOG.checkpoints" 2>&1 &
   echo "checkpointing into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (pid $!); log $LOG.checkpoints"
 fi

@@ -245,3 +245,108 @@ def test_the_background_saver_saves_while_the_process_runs_and_once_after_it(rep
     results = [line for line in res.stdout.splitlines() if line.startswith("data/t: ")]
     assert results[0].startswith("data/t: saved") and results[-1].startswith("data/t: nothing new")
     assert _branch_files(repo, "data/t") == KEPT
+
+
+def _git(repo, *args):
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    return subprocess.run(git + list(args), capture_output=True, text=True, check=True).stdout.strip()
+
+
+def _code_repo(repo):
+    (repo / "code.py").write_text("print('code')\n")
+    _git(repo, "add", "code.py")
+    _git(repo, "commit", "-q", "-m", "code")
+    _git(repo, "branch", "-M", "main")
+
+
+def _main_alone(repo, tmp_path, name):
+    """What a new checkout of the project holds: a clone of main alone."""
+    clone = tmp_path / name
+    subprocess.run(["git", "clone", "-q", "--single-branch", "--branch", "main", str(repo), str(clone)], check=True)
+    return clone
+
+
+def test_an_anchored_checkpoint_survives_a_checkout_of_main_alone(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    code = _git(repo, "rev-parse", "main")
+    tip = ck.save(data, repo, "data/t")
+    merge = ck.anchor(repo, "data/t")
+    assert _git(repo, "rev-parse", "main") == merge
+    assert _git(repo, "rev-parse", f"{merge}^1", f"{merge}^2").split() == [code, tip]
+    assert _git(repo, "rev-parse", f"{merge}^{{tree}}") == _git(
+        repo, "rev-parse", f"{code}^{{tree}}"
+    )  # no file changed
+    assert _git(repo, "status", "--porcelain") == ""  # the work tree and index still match main
+    assert ck.anchor(repo, "data/t") is None  # main holds the tip already
+
+    clone = _main_alone(repo, tmp_path, "clone")
+    assert ck._ref(clone, "refs/heads/data/t") is None and ck._tip(clone, "data/t") == tip
+    out = tmp_path / "restored"
+    assert ck.restore(out, clone, "data/t") == (len(KEPT), 0, [])
+    assert _files(out) == {k: v for k, v in _files(data).items() if k in KEPT}
+    _shard(data, "main", 2, b"shard two")  # the chain goes on from the anchored tip
+    second = ck.save(data, clone, "data/t")
+    assert _git(clone, "rev-parse", f"{second}^") == tip
+    assert ck.anchor(clone, "data/t") is not None
+    again = _main_alone(clone, tmp_path, "again")
+    assert ck._tip(again, "data/t") == second
+    assert "main/data/shard-000002.parquet" in _branch_files(again, second)
+    assert len(ck.log(again, "data/t").splitlines()) == 2
+
+
+def test_anchored_checkpoints_that_are_not_one_chain_are_refused(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    ck.save(data, repo, "data/t")
+    ck.anchor(repo, "data/t")
+    clone = _main_alone(repo, tmp_path, "clone")
+    _shard(data, "main", 2, b"shard two")
+    ck.save(data, clone, "data/t")
+    ck.anchor(clone, "data/t")
+    _shard(data, "main", 3, b"shard three")  # the first machine saves apart from the second
+    ck.save(data, repo, "data/t")
+    ck.anchor(repo, "data/t")
+    _git(repo, "fetch", "-q", str(clone), "main:refs/remotes/clone/main")
+    _git(repo, "update-ref", "-d", "refs/heads/data/t")
+    with pytest.raises(ck.CheckpointError, match="are not one chain"):
+        ck._tip(repo, "data/t")
+
+
+def test_an_anchor_needs_the_checkpoint_and_the_branch_it_goes_onto(experiment, repo, data, capsys):
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    assert ck.main(["anchor", "--repo", str(repo), "--branch", "data/t"]) == 1
+    assert "no checkpoint branch data/t" in capsys.readouterr().err
+    ck.save(data, repo, "data/t")
+    assert ck.main(["anchor", "--repo", str(repo), "--branch", "data/t", "--onto", "release"]) == 1
+    assert "no branch release" in capsys.readouterr().err
+    assert ck.main(["anchor", "--repo", str(repo), "--branch", "data/t"]) == 0
+    assert "data/t: main anchored" in capsys.readouterr().out
+
+
+def test_a_restore_with_missing_ok_restores_nothing_where_there_is_no_checkpoint(experiment, repo, tmp_path, capsys):
+    ck = experiment("data_checkpoint")
+    out = tmp_path / "x"
+    assert ck.main(["restore", str(out), "--repo", str(repo), "--branch", "data/none", "--missing-ok"]) == 0
+    assert "data/none: no checkpoint yet" in capsys.readouterr().out
+    assert not out.exists()
+
+
+def test_the_background_saver_anchors_into_main_when_asked(repo, data, tmp_path):
+    _code_repo(repo)
+    script = Path(__file__).resolve().parents[1] / "experiments" / "checkpoint_every.sh"
+    watched = subprocess.Popen(["sleep", "1"])
+    threading.Thread(target=watched.wait).start()
+    env = {**os.environ, "PYTHON": sys.executable, "REPO": str(repo), "POLL_S": "0.2", "ANCHOR_ONTO": "main"}
+    res = subprocess.run(
+        ["bash", str(script), str(watched.pid), str(data), "data/t", "600"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert [line for line in res.stdout.splitlines() if line.endswith("anchor data/t -> main")]  # the final one
+    assert _git(repo, "rev-parse", "main^2") == _git(repo, "rev-parse", "data/t")
+    assert _git(repo, "log", "--format=%s", "main^1") == "code"

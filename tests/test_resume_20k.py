@@ -18,24 +18,28 @@ def test_a_missing_worktree_is_made_at_the_commit_and_its_code_runs(tmp_path):
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert lines[0].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
-    assert "0 complete shards of 800, 2 workers at nice 19" in lines[1]
-    assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[2]
-    assert lines[2].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
-    assert lines[3] == f"would checkpoint {tmp_path / 'data'} into branch data/20k-HEAD every 900 s"
+    assert lines[1].endswith(
+        f"restore {tmp_path / 'data'} --repo {SCRIPT.parents[1]} --branch data/20k-HEAD --missing-ok"
+    )
+    assert "0 complete shards of 800, 2 workers at nice 19" in lines[2]
+    assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[3]
+    assert lines[3].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
+    assert lines[4] == (
+        f"would checkpoint {tmp_path / 'data'} into branch data/20k-HEAD every 900 s, anchored into main every 3600 s"
+    )
     assert not (tmp_path / "wt").exists() and not (tmp_path / "data").exists()  # a dry run makes nothing
 
 
-def test_a_checkpoint_branch_is_restored_before_the_generation_resumes(tmp_path):
-    branch = subprocess.run(
-        ["git", "-C", str(SCRIPT.parent), "branch", "--show-current"], capture_output=True, text=True
-    )
-    res = _resume(tmp_path, tmp_path / "wt", CHECKPOINT=branch.stdout.strip(), PYTHON="py")
-    assert res.returncode == 0, res.stderr
-    restore = [line for line in res.stdout.splitlines() if "data_checkpoint.py restore" in line]
-    assert restore == [
-        f"would run: py {SCRIPT.parent / 'data_checkpoint.py'} restore {tmp_path / 'data'} "
-        f"--repo {SCRIPT.parents[1]} --branch {branch.stdout.strip()}"
-    ]
+def test_the_checkpoint_is_restored_before_the_generation_resumes_branch_or_anchor(tmp_path):
+    # the branch may be missing from a new checkout and anchored in main: restore looks for both
+    for branch in ("data/20k-some-branch", "data/not-here"):
+        res = _resume(tmp_path, tmp_path / "wt", CHECKPOINT=branch, PYTHON="py")
+        assert res.returncode == 0, res.stderr
+        restore = [line for line in res.stdout.splitlines() if "data_checkpoint.py restore" in line]
+        assert restore == [
+            f"would run: py {SCRIPT.parent / 'data_checkpoint.py'} restore {tmp_path / 'data'} "
+            f"--repo {SCRIPT.parents[1]} --branch {branch} --missing-ok"
+        ]
 
 
 def test_checkpoint_none_neither_restores_nor_saves(tmp_path):
