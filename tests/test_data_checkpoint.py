@@ -227,19 +227,25 @@ def test_a_save_from_a_worktree_writes_the_branch_of_the_shared_repository(exper
     assert _branch_files(repo, "data/t") == KEPT
 
 
-def test_the_background_saver_saves_while_the_process_runs_and_once_after_it(repo, data, tmp_path):
+def _background_saver(repo, data, seconds, every_s, **env):
+    """checkpoint_every.sh watching a process that runs ``seconds``; its finished run."""
     script = Path(__file__).resolve().parents[1] / "experiments" / "checkpoint_every.sh"
-    watched = subprocess.Popen(["sleep", "1.5"])
+    watched = subprocess.Popen(["sleep", str(seconds)])
     threading.Thread(target=watched.wait).start()  # reaped when it ends: a zombie would still answer kill -0
-    env = {**os.environ, "PYTHON": sys.executable, "REPO": str(repo), "POLL_S": "0.2"}
+    env = {**os.environ, "PYTHON": sys.executable, "REPO": str(repo), "POLL_S": "0.2", **env}
     res = subprocess.run(
-        ["bash", str(script), str(watched.pid), str(data), "data/t", "1"],
+        ["bash", str(script), str(watched.pid), str(data), "data/t", str(every_s)],
         env=env,
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert res.returncode == 0, res.stderr
+    return res
+
+
+def test_the_background_saver_saves_while_the_process_runs_and_once_after_it(repo, data):
+    res = _background_saver(repo, data, 1.5, 1)
     saves = [line for line in res.stdout.splitlines() if line.endswith(f"save {data} -> data/t")]
     assert len(saves) >= 2  # one or two while it ran (whole seconds), one when it had ended
     results = [line for line in res.stdout.splitlines() if line.startswith("data/t: ")]
@@ -333,20 +339,9 @@ def test_a_restore_with_missing_ok_restores_nothing_where_there_is_no_checkpoint
     assert not out.exists()
 
 
-def test_the_background_saver_anchors_into_main_when_asked(repo, data, tmp_path):
+def test_the_background_saver_anchors_into_main_when_asked(repo, data):
     _code_repo(repo)
-    script = Path(__file__).resolve().parents[1] / "experiments" / "checkpoint_every.sh"
-    watched = subprocess.Popen(["sleep", "1"])
-    threading.Thread(target=watched.wait).start()
-    env = {**os.environ, "PYTHON": sys.executable, "REPO": str(repo), "POLL_S": "0.2", "ANCHOR_ONTO": "main"}
-    res = subprocess.run(
-        ["bash", str(script), str(watched.pid), str(data), "data/t", "600"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert res.returncode == 0, res.stderr
+    res = _background_saver(repo, data, 1, 600, ANCHOR_ONTO="main")
     assert [line for line in res.stdout.splitlines() if line.endswith("anchor data/t -> main")]  # the final one
     assert _git(repo, "rev-parse", "main^2") == _git(repo, "rev-parse", "data/t")
     assert _git(repo, "log", "--format=%s", "main^1") == "code"
