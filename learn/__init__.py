@@ -6,6 +6,8 @@ Modules: ``data`` (dataset directories in the agreed format, torch ``Dataset``, 
 ``runs`` (loading runs, ``WeightModel``), ``synthetic`` (a synthetic dataset for tests and smoke runs).
 """
 
+import noodlesim  # noqa: F401  (before torch, which imports numpy: numpy's kernels, MUJOCO_GL)
+
 import torch  # noqa: F401,E402
 
 try:

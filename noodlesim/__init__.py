@@ -1,15 +1,66 @@
 """noodlesim: a MuJoCo testbed for picking a target weight of tangled, noodle-like strips from a bin.
 
 Importing the package selects headless EGL rendering unless ``MUJOCO_GL`` is already set: MuJoCo reads
-the variable once, when it is first imported, so this must run before ``import mujoco``. It also
+the variable once, when it is first imported, so this must run before ``import mujoco``. For the same
+reason it keeps numpy off its AVX-512 kernels and numpy's OpenBLAS on its AVX2 (Haswell) ones unless
+``NPY_DISABLE_CPU_FEATURES`` or ``OPENBLAS_CORETYPE`` is already set (see
+:data:`NUMPY_DISABLED_CPU_FEATURES`), and warns where numpy was imported first with other kernels. It also
 registers the Gymnasium environments ``noodlesim/PickTargetWeight-v0`` (one grasp) and
 ``noodlesim/PickPortion-v0`` (a portion of several grasps) lazily: an environment's module is imported
 only by ``gymnasium.make``.
 """
 
 import os
+import platform
+import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+#: numpy's AVX-512 kernels of sin, cos, exp and the like round differently from its AVX2 and baseline
+#: ones, and OpenBLAS's AVX-512 (SkylakeX) matrix kernels sum in another order than its AVX2 (Haswell)
+#: ones. The strips' rest shapes go through numpy into the compiled model, the pile's drop through
+#: BLAS, and the chaotic settle and grasp dynamics grow a last-bit difference into another pile: on an
+#: AVX-512 machine scene 0.3 compiled to another model hash, the same seed settled another pile, and
+#: the 20k dataset's stored samples did not replay (session 25). Every dataset so far was made on AVX2
+#: kernels, so noodlesim keeps numpy there on every x86 machine. Child processes inherit the setting;
+#: feature names numpy does not dispatch (another architecture) are ignored with an ImportWarning.
+NUMPY_DISABLED_CPU_FEATURES = "X86_V4 AVX512_ICL AVX512_SPR"
+OPENBLAS_CORE = "Haswell"
+_X86 = platform.machine().lower() in ("x86_64", "amd64")
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NUMPY_DISABLED_CPU_FEATURES)
+if _X86:
+    os.environ.setdefault("OPENBLAS_CORETYPE", OPENBLAS_CORE)
+
+
+def numpy_kernel_problem() -> str | None:
+    """Why this process's numpy may not reproduce datasets made elsewhere (its AVX-512 kernels or
+    OpenBLAS's SkylakeX ones are on: numpy was imported before noodlesim, or ``NPY_DISABLE_CPU_FEATURES``
+    or ``OPENBLAS_CORETYPE`` was set otherwise), or None."""
+    import numpy
+    import threadpoolctl
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found]
+    except ImportError:  # another numpy layout: nothing to check
+        __cpu_features__ = {}
+    on = [name for name in NUMPY_DISABLED_CPU_FEATURES.split() if __cpu_features__.get(name)]
+    blas = {i.get("architecture") for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"}
+    if _X86:
+        on += [f"OpenBLAS {arch}" for arch in sorted(map(str, blas - {OPENBLAS_CORE}))]
+    if not on:
+        return None
+    return (
+        f"numpy {numpy.__version__} runs its {', '.join(on)} kernels, which round differently from the ones every "
+        "noodlesim dataset was made with: piles and grasps differ from those made elsewhere. Import noodlesim "
+        f"before numpy, or set NPY_DISABLE_CPU_FEATURES='{NUMPY_DISABLED_CPU_FEATURES}' and "
+        f"OPENBLAS_CORETYPE={OPENBLAS_CORE} before Python starts"
+    )
+
+
+if "numpy" in sys.modules and (_problem := numpy_kernel_problem()):
+    import warnings
+
+    warnings.warn(_problem, RuntimeWarning, stacklevel=2)
 
 __version__ = "0.3.0"
 

@@ -3,6 +3,8 @@
 import subprocess
 from pathlib import Path
 
+import noodlesim
+
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "resume_20k.sh"
 
 
@@ -23,6 +25,9 @@ def test_a_missing_worktree_is_made_at_the_commit_and_its_code_runs(tmp_path):
     )
     assert "0 complete shards of 800, 2 workers at nice 19" in lines[2]
     assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[3]
+    # the pinned commit predates noodlesim pinning numpy's and OpenBLAS's kernels: the script does it
+    kernels = f"NPY_DISABLE_CPU_FEATURES='{noodlesim.NUMPY_DISABLED_CPU_FEATURES}' OPENBLAS_CORETYPE=Haswell "
+    assert kernels + "PYTHONPATH=" in lines[3] and noodlesim.OPENBLAS_CORE == "Haswell"
     assert lines[3].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
     assert lines[4] == (
         f"would checkpoint {tmp_path / 'data'} into branch data/20k-HEAD every 900 s, anchored into main every 3600 s"

@@ -11,7 +11,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+import noodlesim  # first: MUJOCO_GL before mujoco, numpy off its AVX-512 kernels
 from noodlesim import io, sample
 from noodlesim.bench.config import (
     BenchConfig,
@@ -94,6 +94,8 @@ def run_pile(
     todo = [(i, t) for i, t in enumerate(cfg.targets_g) if not trial_path(out, t, k).is_file()]
     if not todo:
         return 0
+    if problem := noodlesim.numpy_kernel_problem():  # its piles would not be the ones stored elsewhere
+        raise BenchError(f"pile {k} not run: {problem}")
     policy = _policy(cfg, stored_run(out, record), estimator)
     snap = _pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)

@@ -29,7 +29,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-import noodlesim  # noqa: F401  (MUJOCO_GL=egl before mujoco)
+import noodlesim  # first: MUJOCO_GL=egl before mujoco, numpy off its AVX-512 kernels
 from noodlesim import io, sample
 from noodlesim.action import Action, ActionSpace
 from noodlesim.config import BinConfig, ConfigError, literal_values, preset_name
@@ -255,6 +255,8 @@ def run_shard(root: str, shard: int) -> dict:
     lay = schema.Layout(root)
     if lay.shard(shard).exists():
         return {"shard_index": shard, "rows": 0, "skipped": True}
+    if problem := noodlesim.numpy_kernel_problem():  # rows of this process would be another dataset's
+        raise GenerationError(f"shard {shard} not made: {problem}")
     info = read_info(root)
     cfg = config_from_info(info)
     scene, camera = _scene_and_camera(cfg)

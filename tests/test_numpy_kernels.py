@@ -1,0 +1,90 @@
+"""numpy's AVX-512 kernels and OpenBLAS's SkylakeX ones round differently from the ones every dataset was
+made with: noodlesim keeps numpy off them, warns where numpy came first with them on, and its writers
+refuse."""
+
+import hashlib
+import os
+import subprocess
+import sys
+
+import noodlesim
+from noodlesim.bench import BenchConfig, BenchError
+from noodlesim.bench.run import prepare as prepare_bench
+from noodlesim.bench.run import run_pile
+from noodlesim.dataset.config import GenerationConfig
+from noodlesim.dataset.generate import GenerationError, prepare, run_shard
+
+import numpy as np
+import pytest
+
+# numpy's AVX-512 dispatch (on or off) and the OpenBLAS kernels it runs, printed by a child process
+KERNELS = (
+    "import numpy, threadpoolctl; from numpy._core._multiarray_umath import __cpu_features__ as f; "
+    "print(bool(f.get('X86_V4')), *[i['architecture'] for i in threadpoolctl.threadpool_info() "
+    "if i['internal_api'] == 'openblas'])"
+)
+
+
+def _python(code):
+    unset = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+    env = {k: v for k, v in os.environ.items() if k not in unset}
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_importing_noodlesim_first_keeps_numpy_on_the_datasets_kernels_on_any_machine():
+    res = _python(f"import noodlesim; {KERNELS}; print(noodlesim.numpy_kernel_problem())")
+    assert res.stdout.split() == ["False", noodlesim.OPENBLAS_CORE, "None"]
+    inherited = _python(f"import noodlesim, subprocess, sys; subprocess.run([sys.executable, '-c', {KERNELS!r}])")
+    assert inherited.stdout.split() == ["False", noodlesim.OPENBLAS_CORE]  # workers inherit it
+
+
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_numpy_imported_first_with_other_kernels_is_named_in_a_warning():
+    avx512, *blas = _python(KERNELS).stdout.split()
+    res = _python("import numpy, noodlesim; print(noodlesim.numpy_kernel_problem())")
+    if avx512 == "True" or set(blas) != {noodlesim.OPENBLAS_CORE}:  # the warning names them and the remedy
+        assert "RuntimeWarning: numpy" in res.stderr and "Import noodlesim before numpy" in res.stdout
+        assert ("X86_V4" in res.stdout) == (avx512 == "True")
+        assert all(f"OpenBLAS {arch}" in res.stdout for arch in set(blas) - {noodlesim.OPENBLAS_CORE})
+    else:  # a machine whose own kernels are the datasets' ones, whatever the order
+        assert res.stdout.strip() == "None" and "RuntimeWarning" not in res.stderr
+
+
+def test_a_worker_whose_numpy_runs_other_kernels_makes_no_shard(tmp_path, monkeypatch):
+    monkeypatch.setattr(noodlesim, "numpy_kernel_problem", lambda: "numpy runs its X86_V4 kernels")
+    cfg = GenerationConfig(samples=2, samples_per_pile=2, samples_per_shard=2)
+    prepare(tmp_path / "ds", cfg, resume=False)
+    with pytest.raises(GenerationError, match="shard 0 not made: numpy runs its X86_V4 kernels"):
+        run_shard(str(tmp_path / "ds"), 0)
+    assert not list((tmp_path / "ds" / "data").iterdir())
+
+
+def test_a_benchmark_worker_whose_numpy_runs_other_kernels_runs_no_trial(tmp_path, monkeypatch):
+    monkeypatch.setattr(noodlesim, "numpy_kernel_problem", lambda: "numpy runs its X86_V4 kernels")
+    out = tmp_path / "bench"
+    prepare_bench(out, BenchConfig(policy="random", targets_g=(10.0,), trials=1), resume=False)
+    with pytest.raises(BenchError, match="pile 0 not run: numpy runs its X86_V4 kernels"):
+        run_pile(out, 0)
+
+
+# The state of `noodlesim pile --strips 12 --seed 3` (scene 0.3) on the kernels every dataset was made
+# with; made on an AVX-512 machine with them pinned (session 25), where the same kernels settled the 20k
+# pilot's pile 1 to the bytes of tests/fixtures/warp-c-labels. With OpenBLAS on its SkylakeX kernels
+# there the state's sha256 began d28796839920 (another pile).
+PILE_STATE_SHA256 = "81de8bfb8413f43ab071f761d33e801b66e779141057e748722fb7c48ece16dc"
+
+
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_a_seeded_pile_settles_to_the_state_the_datasets_kernels_give(tmp_path):
+    from noodlesim.cli import main
+
+    from click.testing import CliRunner
+
+    out = tmp_path / "pile.npz"
+    res = CliRunner().invoke(main, ["pile", "--strips", "12", "--seed", "3", "--out", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    state = np.load(out)["state"]
+    assert hashlib.sha256(state.tobytes()).hexdigest() == PILE_STATE_SHA256
