@@ -36,6 +36,8 @@ def numpy_kernel_problem() -> str | None:
     """Why this process's numpy may not reproduce datasets made elsewhere (its AVX-512 kernels or
     OpenBLAS's SkylakeX ones are on: numpy was imported before noodlesim, or ``NPY_DISABLE_CPU_FEATURES``
     or ``OPENBLAS_CORETYPE`` was set otherwise), or None."""
+    from pathlib import Path
+
     import numpy
     import threadpoolctl
 
@@ -43,14 +45,22 @@ def numpy_kernel_problem() -> str | None:
         from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found]
     except ImportError:  # another numpy layout: nothing to check
         __cpu_features__ = {}
-    on = [name for name in NUMPY_DISABLED_CPU_FEATURES.split() if __cpu_features__.get(name)]
-    blas = {i.get("architecture") for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"}
-    if _X86:
-        on += [f"OpenBLAS {arch}" for arch in sorted(map(str, blas - {OPENBLAS_CORE}))]
+    on = [
+        f"numpy {numpy.__version__}'s {name}"
+        for name in NUMPY_DISABLED_CPU_FEATURES.split()
+        if __cpu_features__.get(name)
+    ]
+    if _X86:  # numpy's, scipy's and opencv's OpenBLAS all read OPENBLAS_CORETYPE
+        blas = [i for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"]
+        on += sorted(
+            f"OpenBLAS {i.get('architecture')} ({Path(i['filepath']).parent.name.removesuffix('.libs')})"
+            for i in blas
+            if i.get("architecture") != OPENBLAS_CORE
+        )
     if not on:
         return None
     return (
-        f"numpy {numpy.__version__} runs its {', '.join(on)} kernels, which round differently from the ones every "
+        f"this process runs the {', '.join(on)} kernels, which round differently from the ones every "
         "noodlesim dataset was made with: piles and grasps differ from those made elsewhere. Import noodlesim "
         f"before numpy, or set NPY_DISABLE_CPU_FEATURES='{NUMPY_DISABLED_CPU_FEATURES}' and "
         f"OPENBLAS_CORETYPE={OPENBLAS_CORE} before Python starts"

@@ -46,9 +46,9 @@ def test_numpy_imported_first_with_other_kernels_is_named_in_a_warning():
     avx512, *blas = _python(KERNELS).stdout.split()
     res = _python("import numpy, noodlesim; print(noodlesim.numpy_kernel_problem())")
     if avx512 == "True" or set(blas) != {noodlesim.OPENBLAS_CORE}:  # the warning names them and the remedy
-        assert "RuntimeWarning: numpy" in res.stderr and "Import noodlesim before numpy" in res.stdout
+        assert "RuntimeWarning: this process runs" in res.stderr and "Import noodlesim before numpy" in res.stdout
         assert ("X86_V4" in res.stdout) == (avx512 == "True")
-        assert all(f"OpenBLAS {arch}" in res.stdout for arch in set(blas) - {noodlesim.OPENBLAS_CORE})
+        assert all(f"OpenBLAS {arch} (numpy)" in res.stdout for arch in set(blas) - {noodlesim.OPENBLAS_CORE})
     else:  # a machine whose own kernels are the datasets' ones, whatever the order
         assert res.stdout.strip() == "None" and "RuntimeWarning" not in res.stderr
 
@@ -88,3 +88,11 @@ def test_a_seeded_pile_settles_to_the_state_the_datasets_kernels_give(tmp_path):
     assert res.exit_code == 0, res.output
     state = np.load(out)["state"]
     assert hashlib.sha256(state.tobytes()).hexdigest() == PILE_STATE_SHA256
+
+
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_the_kernel_study_finds_the_stored_model_and_the_golden_pile_under_noodlesim_s_default(experiment, capsys):
+    assert experiment("cpu_kernels").main([]) == 0
+    rows = {line[:18].strip(): line for line in capsys.readouterr().out.splitlines()[2:]}
+    assert list(rows) == ["native", "numpy pinned", "noodlesim default"]
+    assert "ceaa6a14d7f8 stored" in rows["noodlesim default"] and "81de8bfb golden" in rows["noodlesim default"]

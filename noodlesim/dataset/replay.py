@@ -206,6 +206,8 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
             "the dataset's body-mass label counts every strip clear of the pile (lifted_label clear: made "
             "before the carried label, or with --lifted-label clear); replayed under the same rule"
         )
+    if problem := noodlesim.numpy_kernel_problem():
+        notes.append(problem)
     scene = build_scene(cfg.scene)
     if scene.model_hash != info.get("model_hash"):
         raise ReplayError(

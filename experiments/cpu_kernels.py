@@ -1,0 +1,118 @@
+"""Whether this machine's CPU kernels reproduce the stored model, piles and samples, with and without
+noodlesim's pinning of numpy's and OpenBLAS's kernels (docs/results/2026-12-21-cpu-kernels.md).
+
+    python experiments/cpu_kernels.py                    # model hash and a 12-strip pile, three settings
+    python experiments/cpu_kernels.py --fixture-pile 1   # also rebuild a stored 150-strip pile (~45 s each)
+
+Each setting runs in a fresh process, since numpy and OpenBLAS read their variables once, at load:
+- ``native``: numpy's and OpenBLAS's own choice for this CPU (both variables set empty);
+- ``numpy pinned``: numpy off its AVX-512 kernels, OpenBLAS's own choice;
+- ``noodlesim default``: both pinned, as importing noodlesim leaves them.
+
+It prints, per setting, numpy's AVX-512 dispatch, OpenBLAS's kernels, scene 0.3's model hash against
+the one stored with every 0.3 dataset (``tests/fixtures/dataset-v03c-d73b645``), the state of
+``noodlesim pile --strips 12 --seed 3`` against its golden hash (``tests/test_numpy_kernels.py``),
+and with ``--fixture-pile K`` pile K of ``tests/fixtures/warp-c-labels`` (the 20k pilot's) settled
+again from its seed against its stored state, byte for byte.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURES = ROOT / "tests" / "fixtures"
+SETTINGS = {
+    "native": {"NPY_DISABLE_CPU_FEATURES": "", "OPENBLAS_CORETYPE": ""},
+    "numpy pinned": {"OPENBLAS_CORETYPE": ""},
+    "noodlesim default": {},
+}
+
+CHILD = r"""
+import hashlib, json, sys
+import noodlesim
+import numpy as np
+import threadpoolctl
+from numpy._core._multiarray_umath import __cpu_features__
+from noodlesim import snapshot
+from noodlesim.config import PileConfig, SceneConfig, scene_preset
+from noodlesim.pile import make_pile
+from noodlesim.scene import build_scene
+import dataclasses
+
+fixture_piles = json.loads(sys.argv[1])
+out = {
+    "numpy_avx512": bool(__cpu_features__.get("X86_V4")),
+    "openblas": sorted({i.get("architecture") for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"}),
+}
+scene = build_scene(scene_preset("0.3"))
+out["model_hash"] = scene.model_hash
+small = make_pile(dataclasses.replace(scene_preset("0.3"), strips=12), PileConfig(seed=3), progress=False)
+out["pile12_state_sha256"] = hashlib.sha256(snapshot.capture(small.scene, small.data, small.pile_config).state.tobytes()).hexdigest()
+out["fixture_piles"] = {}
+for k, path in fixture_piles.items():
+    meta = json.loads(open(path + ".json").read())
+    pile = make_pile(scene=scene, pile=PileConfig(**meta["pile_config"]), progress=False)
+    got = snapshot.capture(pile.scene, pile.data, pile.pile_config).state
+    want = np.load(path + ".npz")["state"]
+    out["fixture_piles"][k] = bool(got.shape == want.shape and got.tobytes() == want.tobytes())
+print(json.dumps(out))
+"""
+
+
+def run_setting(overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")}
+    env.update(overrides)
+    res = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(fixture_piles)], env=env, capture_output=True, text=True, cwd=ROOT
+    )
+    if res.returncode != 0:
+        raise SystemExit(f"cpu_kernels: the child process failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--fixture-pile", type=int, action="append", default=[], help="a pile of warp-c-labels")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_numpy_kernels import PILE_STATE_SHA256  # the golden state, kept in one place
+
+    stored_hash = json.loads((FIXTURES / "dataset-v03c-d73b645" / "meta" / "info.json").read_text())["model_hash"]
+    piles = {}
+    for k in args.fixture_pile:
+        base = FIXTURES / "warp-c-labels" / f"pile-{k:06d}"
+        if not base.with_suffix(".npz").is_file():
+            ap.error(f"--fixture-pile {k}: no {base.relative_to(ROOT)}.npz (the fixture holds piles 1, 4, 5, 6)")
+        piles[str(k)] = str(base)
+    print(f"CPU: {_cpu_name()}; stored model hash of scene 0.3: {stored_hash[:12]}")
+    header = f"{'setting':<18} {'numpy AVX-512':<14} {'OpenBLAS':<10} {'model hash':<24} {'12-strip pile':<16}"
+    print(header + "".join(f" pile {k:<9}" for k in piles))
+    for name, overrides in SETTINGS.items():
+        r = run_setting(overrides, piles)
+        model = f"{r['model_hash'][:12]} {'stored' if r['model_hash'] == stored_hash else 'OTHER'}"
+        pile12 = (
+            f"{r['pile12_state_sha256'][:8]} {'golden' if r['pile12_state_sha256'] == PILE_STATE_SHA256 else 'OTHER'}"
+        )
+        row = f"{name:<18} {'on' if r['numpy_avx512'] else 'off':<14} {','.join(r['openblas']):<10} {model:<24} {pile12:<16}"
+        print(row + "".join(f" {'same bytes' if r['fixture_piles'][k] else 'OTHER':<14}" for k in piles))
+    return 0
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
