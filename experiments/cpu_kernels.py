@@ -5,9 +5,9 @@ noodlesim's pinning of numpy's and OpenBLAS's kernels (docs/results/2026-12-21-c
     python experiments/cpu_kernels.py --fixture-pile 1   # also rebuild a stored 150-strip pile (~45 s each)
 
 Each setting runs in a fresh process, since numpy and OpenBLAS read their variables once, at load:
-- ``native``: numpy's and OpenBLAS's own choice for this CPU (both variables set empty);
-- ``numpy pinned``: numpy off its AVX-512 kernels, OpenBLAS's own choice;
-- ``noodlesim default``: both pinned, as importing noodlesim leaves them.
+- ``native``: numpy imported before noodlesim, so numpy's and OpenBLAS's own choice for this CPU;
+- ``numpy pinned``: the same with ``NPY_DISABLE_CPU_FEATURES`` set: numpy off its AVX-512 kernels;
+- ``noodlesim default``: noodlesim imported first, so both pinned.
 
 It prints, per setting, numpy's AVX-512 dispatch, OpenBLAS's kernels, scene 0.3's model hash against
 the one stored with every 0.3 dataset (``tests/fixtures/dataset-v03c-d73b645``), the state of
@@ -27,14 +27,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures"
-SETTINGS = {
-    "native": {"NPY_DISABLE_CPU_FEATURES": "", "OPENBLAS_CORETYPE": ""},
-    "numpy pinned": {"OPENBLAS_CORETYPE": ""},
-    "noodlesim default": {},
+SETTINGS = {  # (the first import, the environment)
+    "native": ("numpy", {}),
+    "numpy pinned": ("numpy", {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}),
+    "noodlesim default": ("noodlesim", {}),
 }
 
 CHILD = r"""
-import hashlib, json, sys
+import hashlib, json, sys, warnings
+warnings.simplefilter("ignore")  # numpy first: noodlesim's warning says what this study measures
+__import__(sys.argv[2])
 import noodlesim
 import numpy as np
 import threadpoolctl
@@ -65,12 +67,11 @@ print(json.dumps(out))
 """
 
 
-def run_setting(overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
+def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")}
     env.update(overrides)
-    res = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps(fixture_piles)], env=env, capture_output=True, text=True, cwd=ROOT
-    )
+    cmd = [sys.executable, "-c", CHILD, json.dumps(fixture_piles), first]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if res.returncode != 0:
         raise SystemExit(f"cpu_kernels: the child process failed:\n{res.stderr[-2000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -93,8 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CPU: {_cpu_name()}; stored model hash of scene 0.3: {stored_hash[:12]}")
     header = f"{'setting':<18} {'numpy AVX-512':<14} {'OpenBLAS':<10} {'model hash':<24} {'12-strip pile':<16}"
     print(header + "".join(f" pile {k:<9}" for k in piles))
-    for name, overrides in SETTINGS.items():
-        r = run_setting(overrides, piles)
+    for name, (first, overrides) in SETTINGS.items():
+        r = run_setting(first, overrides, piles)
         model = f"{r['model_hash'][:12]} {'stored' if r['model_hash'] == stored_hash else 'OTHER'}"
         pile12 = (
             f"{r['pile12_state_sha256'][:8]} {'golden' if r['pile12_state_sha256'] == PILE_STATE_SHA256 else 'OTHER'}"

@@ -13,10 +13,10 @@
 #   noodlesim.
 # - A generation already running into DATA is left alone (two would redo each other's shards).
 # - WORKERS (default 2) and NICE (default 19): the rows depend on the seed and their index only.
-# - NPY_DISABLE_CPU_FEATURES (default noodlesim.NUMPY_DISABLED_CPU_FEATURES) keeps numpy off its
-#   AVX-512 kernels and OPENBLAS_CORETYPE (default Haswell, noodlesim.OPENBLAS_CORE) its BLAS on the
-#   AVX2 ones: the pinned commit predates noodlesim setting them, and with either off, an AVX-512
-#   machine makes other piles and rows from the same seed (session 25).
+# - NPY_DISABLE_CPU_FEATURES (noodlesim.NUMPY_DISABLED_CPU_FEATURES) keeps numpy off its AVX-512
+#   kernels and OPENBLAS_CORETYPE=Haswell (noodlesim.OPENBLAS_CORE) its BLAS on the AVX2 ones, whatever
+#   the environment set: the pinned commit predates noodlesim pinning them, and with either off, an
+#   AVX-512 machine makes other piles and rows from the same seed (session 25).
 # - The machine's disk may keep only the repository, so the complete shards are checkpointed into the
 #   branch CHECKPOINT (default data/20k-COMMIT) of this repository every CHECKPOINT_EVERY_S seconds
 #   (default 900) and when the generation ends (experiments/data_checkpoint.py). Before starting,
@@ -33,8 +33,7 @@ LOG=${3:?usage: experiments/resume_20k.sh WORKTREE DATA_DIR LOG_FILE}
 COMMIT=${COMMIT:-d73b645}
 WORKERS=${WORKERS:-2}
 NICE=${NICE:-19}
-export NPY_DISABLE_CPU_FEATURES=${NPY_DISABLE_CPU_FEATURES-X86_V4 AVX512_ICL AVX512_SPR}
-export OPENBLAS_CORETYPE=${OPENBLAS_CORETYPE-Haswell}
+export NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" OPENBLAS_CORETYPE=Haswell  # whatever was set
 CHECKPOINT=${CHECKPOINT:-data/20k-$COMMIT}
 CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
 ANCHOR_ONTO=${ANCHOR_ONTO:-main}

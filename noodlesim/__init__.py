@@ -2,9 +2,10 @@
 
 Importing the package selects headless EGL rendering unless ``MUJOCO_GL`` is already set: MuJoCo reads
 the variable once, when it is first imported, so this must run before ``import mujoco``. For the same
-reason it keeps numpy off its AVX-512 kernels and numpy's OpenBLAS on its AVX2 (Haswell) ones unless
-``NPY_DISABLE_CPU_FEATURES`` or ``OPENBLAS_CORETYPE`` is already set (see
-:data:`NUMPY_DISABLED_CPU_FEATURES`), and warns where numpy was imported first with other kernels. It also
+reason it pins numpy's CPU kernels, before numpy loads: off its AVX-512 ones (added to
+``NPY_DISABLE_CPU_FEATURES``) and its OpenBLAS on the AVX2 ones (``OPENBLAS_CORETYPE=Haswell``, a
+warning where another value was set; see :data:`NUMPY_DISABLED_CPU_FEATURES`), and warns where numpy
+was imported first with other kernels. It also
 registers the Gymnasium environments ``noodlesim/PickTargetWeight-v0`` (one grasp) and
 ``noodlesim/PickPortion-v0`` (a portion of several grasps) lazily: an environment's module is imported
 only by ``gymnasium.make``.
@@ -22,20 +23,40 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 #: BLAS, and the chaotic settle and grasp dynamics grow a last-bit difference into another pile: on an
 #: AVX-512 machine scene 0.3 compiled to another model hash, the same seed settled another pile, and
 #: the 20k dataset's stored samples did not replay (session 25). Every dataset so far was made on AVX2
-#: kernels, so noodlesim keeps numpy there on every x86 machine. Child processes inherit the setting;
-#: feature names numpy does not dispatch (another architecture) are ignored with an ImportWarning.
+#: kernels, so noodlesim keeps numpy there on every x86 machine, whatever the environment said (a
+#: machine may set OPENBLAS_CORETYPE for its own reasons: noodlesim's rows need these kernels). Child
+#: processes inherit the setting; feature names numpy does not dispatch (another architecture) are
+#: ignored with an ImportWarning.
 NUMPY_DISABLED_CPU_FEATURES = "X86_V4 AVX512_ICL AVX512_SPR"
 OPENBLAS_CORE = "Haswell"
 _X86 = platform.machine().lower() in ("x86_64", "amd64")
-os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NUMPY_DISABLED_CPU_FEATURES)
-if _X86:
-    os.environ.setdefault("OPENBLAS_CORETYPE", OPENBLAS_CORE)
+
+
+def _pin_numpy_kernels() -> None:
+    disabled = os.environ.get("NPY_DISABLE_CPU_FEATURES", "").split()
+    disabled += [name for name in NUMPY_DISABLED_CPU_FEATURES.split() if name not in disabled]
+    os.environ["NPY_DISABLE_CPU_FEATURES"] = " ".join(disabled)
+    if not _X86:
+        return
+    before = os.environ.get("OPENBLAS_CORETYPE", "")
+    os.environ["OPENBLAS_CORETYPE"] = OPENBLAS_CORE
+    if before and before.lower() != OPENBLAS_CORE.lower() and "numpy" not in sys.modules:
+        import warnings
+
+        warnings.warn(
+            f"OPENBLAS_CORETYPE={before} replaced by {OPENBLAS_CORE}: noodlesim's piles and grasps are made "
+            "with OpenBLAS's Haswell kernels (docs/results/2026-12-21-cpu-kernels.md)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
+
+_pin_numpy_kernels()
 
 
 def numpy_kernel_problem() -> str | None:
     """Why this process's numpy may not reproduce datasets made elsewhere (its AVX-512 kernels or
-    OpenBLAS's SkylakeX ones are on: numpy was imported before noodlesim, or ``NPY_DISABLE_CPU_FEATURES``
-    or ``OPENBLAS_CORETYPE`` was set otherwise), or None."""
+    OpenBLAS kernels other than Haswell are on: numpy was imported before noodlesim), or None."""
     from pathlib import Path
 
     import numpy

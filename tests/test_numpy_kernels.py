@@ -25,10 +25,10 @@ KERNELS = (
 )
 
 
-def _python(code):
+def _python(code, **preset):
     unset = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
     env = {k: v for k, v in os.environ.items() if k not in unset}
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-c", code], env={**env, **preset}, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     return res
 
@@ -39,6 +39,19 @@ def test_importing_noodlesim_first_keeps_numpy_on_the_datasets_kernels_on_any_ma
     assert res.stdout.split() == ["False", noodlesim.OPENBLAS_CORE, "None"]
     inherited = _python(f"import noodlesim, subprocess, sys; subprocess.run([sys.executable, '-c', {KERNELS!r}])")
     assert inherited.stdout.split() == ["False", noodlesim.OPENBLAS_CORE]  # workers inherit it
+
+
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_kernels_the_environment_chose_are_pinned_all_the_same_and_the_replaced_one_is_named():
+    code = f"import os, noodlesim; {KERNELS}; print(os.environ['NPY_DISABLE_CPU_FEATURES'])"
+    res = _python(code, NPY_DISABLE_CPU_FEATURES="X86_V3", OPENBLAS_CORETYPE="Prescott")
+    assert res.stdout.split() == [
+        "False",
+        noodlesim.OPENBLAS_CORE,
+        "X86_V3",
+        *noodlesim.NUMPY_DISABLED_CPU_FEATURES.split(),
+    ]
+    assert "RuntimeWarning: OPENBLAS_CORETYPE=Prescott replaced by Haswell" in res.stderr
 
 
 @pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
