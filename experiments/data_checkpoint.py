@@ -177,8 +177,17 @@ def _ref(repo: Path, ref: str) -> str | None:
 
 
 def _tip(repo: Path, branch: str) -> str | None:
-    """The branch's tip, or where it is missing (a new checkout holds main alone) its anchored tip."""
-    return _ref(repo, f"refs/heads/{branch}") or anchored_tip(repo, branch)
+    """The newest checkpoint: the branch's tip or its newest anchored tip, whichever holds the other (the
+    branch is missing from a new checkout, which holds main alone); raises where they are not one chain."""
+    ref, anchored = _ref(repo, f"refs/heads/{branch}"), anchored_tip(repo, branch)
+    if ref is None or anchored is None or _is_ancestor(repo, anchored, ref):
+        return ref or anchored
+    if _is_ancestor(repo, ref, anchored):
+        return anchored
+    raise CheckpointError(
+        f"branch {branch} ({ref[:12]}) and its newest anchor in main ({anchored[:12]}) are not one chain; "
+        "restore each into its own folder and compare them"
+    )
 
 
 TRAILER = "Data-checkpoint:"

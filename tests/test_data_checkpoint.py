@@ -345,3 +345,20 @@ def test_the_background_saver_anchors_into_main_when_asked(repo, data):
     assert [line for line in res.stdout.splitlines() if line.endswith("anchor data/t -> main")]  # the final one
     assert _git(repo, "rev-parse", "main^2") == _git(repo, "rev-parse", "data/t")
     assert _git(repo, "log", "--format=%s", "main^1") == "code"
+
+
+def test_a_branch_behind_its_anchor_goes_on_from_the_anchor(experiment, repo, data, tmp_path):
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    first = ck.save(data, repo, "data/t")
+    ck.anchor(repo, "data/t")
+    clone = _main_alone(repo, tmp_path, "clone")
+    _shard(data, "main", 2, b"shard two")
+    second = ck.save(data, clone, "data/t")
+    ck.anchor(clone, "data/t")
+    _git(repo, "fetch", "-q", str(clone), "main")  # the first repository gets main back, its branch behind
+    _git(repo, "update-ref", "refs/heads/main", "FETCH_HEAD")
+    assert ck._ref(repo, "refs/heads/data/t") == first and ck._tip(repo, "data/t") == second
+    _shard(data, "main", 3, b"shard three")
+    third = ck.save(data, repo, "data/t")
+    assert _git(repo, "rev-parse", f"{third}^") == second and ck._ref(repo, "refs/heads/data/t") == third
