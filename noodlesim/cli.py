@@ -521,6 +521,11 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
     plat = rep["platform"]
     click.echo(f"noodlesim {rep['noodlesim']['version']} ({where})")
     click.echo(f"Python {plat['python']} on {plat['system']}: {plat['cpus']} CPUs, {plat['usable_cpus']} usable")
+    k = rep.get("cpu_kernels")
+    if k is not None:
+        state = "OTHER than the datasets' (see the problems)" if k["problem"] else "the datasets' own"
+        blas = ", ".join(sorted(set(k["openblas"]))) or "none loaded"
+        click.echo(f"CPU kernels: numpy without {k['numpy_disabled'] or 'nothing'}, OpenBLAS {blas}: {state}")
     r = rep.get("rendering")
     if r is not None:
         state = f"ok ({r['seconds']:.2f} s)" if r["ok"] else f"FAILED: {r['error']}"

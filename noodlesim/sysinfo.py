@@ -10,7 +10,9 @@
   the checkout's pyproject.toml or the installed metadata;
 - ``rendering``: the OpenGL backend (``MUJOCO_GL``) and an off-screen RGB-D render of a tiny inline
   model (the path every dataset, env and benchmark uses), with its time or its error;
-- ``accelerator``: torch's CUDA devices, when torch is installed (``.[learn]``).
+- ``accelerator``: torch's CUDA devices, when torch is installed (``.[learn]``);
+- ``cpu_kernels``: the numpy kernel groups turned off, the OpenBLAS kernels loaded, and why they would
+  not reproduce the stored datasets (:func:`noodlesim.numpy_kernel_problem`), if they would not.
 
 :func:`problems` lists what would stop the core (simulation, rendering, datasets) from working.
 """
@@ -200,6 +202,17 @@ def accelerator() -> dict[str, Any]:
         return {"torch": installed_version("torch"), "cuda": False, "devices": [], "error": str(e)}
 
 
+def cpu_kernels() -> dict[str, Any]:
+    """{"numpy_disabled": NPY_DISABLE_CPU_FEATURES, "openblas": [kernels of each OpenBLAS loaded], "problem"}."""
+    import threadpoolctl
+
+    problem = noodlesim.numpy_kernel_problem()  # imports numpy, so before the OpenBLAS census
+    blas = sorted(
+        str(i.get("architecture")) for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"
+    )
+    return {"numpy_disabled": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""), "openblas": blas, "problem": problem}
+
+
 def report(render: bool = True, gpu: bool = True) -> dict[str, Any]:
     """Everything in the module docstring; ``render`` and ``gpu`` False skip those checks."""
     try:
@@ -216,6 +229,7 @@ def report(render: bool = True, gpu: bool = True) -> dict[str, Any]:
         },
     }
     out["packages"], out["pins_from"] = packages()
+    out["cpu_kernels"] = cpu_kernels()
     if render:
         out["rendering"] = render_check()
     if gpu:
@@ -238,6 +252,8 @@ def problems(rep: dict[str, Any]) -> list[str]:
             out.append(f"{p['name']} is not installed (pinned =={p['pin']}): reinstall noodlesim")
         elif not p["matches"]:
             out.append(f"{p['name']} {p['installed']} is installed, the pin is =={p['pin']}")
+    if problem := rep.get("cpu_kernels", {}).get("problem"):
+        out.append(problem)
     r = rep.get("rendering")
     if r is not None and not r["ok"]:
         out.append(

@@ -61,6 +61,8 @@ def test_problems_name_the_package_its_pin_and_the_fix():
     assert "MUJOCO_GL=osmesa" in problems[3]
     assert len(problems) == 4
     assert sysinfo.problems(_report([_pkg("tqdm", "4.70.1", "4.70.1")])) == []
+    other = {"numpy_disabled": "", "openblas": ["SkylakeX"], "problem": "this process runs the OpenBLAS SkylakeX ..."}
+    assert sysinfo.problems({**_report([]), "cpu_kernels": other}) == [other["problem"]]
 
 
 def test_the_render_check_sees_the_box_at_its_depth():
@@ -98,3 +100,8 @@ def test_info_on_this_installation_reports_every_part():
     assert "accelerator" not in rep  # --no-gpu
     assert res.exit_code == (1 if rep["problems"] else 0)
     assert {p["name"] for p in rep["packages"]} >= {"mujoco", "numpy", "dm-control", "trimesh"}
+    assert rep["cpu_kernels"]["problem"] is None  # noodlesim came first: the datasets' kernels
+    assert (
+        "CPU kernels: numpy without X86_V4 AVX512_ICL AVX512_SPR"
+        in CliRunner().invoke(main, ["info", "--no-gpu"]).output
+    )
