@@ -81,8 +81,9 @@ def numpy_kernel_problem() -> str | None:
     if not on:
         return None
     return (
-        f"this process runs the {', '.join(on)} kernels, which round differently from the ones every "
-        "noodlesim dataset was made with: piles and grasps differ from those made elsewhere. Import noodlesim "
+        f"this process runs the {', '.join(on)} kernels, not the ones every "
+        "noodlesim dataset was made with (they round differently on AVX-512 machines): piles and grasps may differ "
+        "from those made elsewhere. Import noodlesim "
         f"before numpy, or set NPY_DISABLE_CPU_FEATURES='{NUMPY_DISABLED_CPU_FEATURES}' and "
         f"OPENBLAS_CORETYPE={OPENBLAS_CORE} before Python starts"
     )
