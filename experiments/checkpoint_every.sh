@@ -13,6 +13,7 @@
 #   ANCHOR_EVERY_S seconds (default 3600) and once at the end: a new checkout of the project holds main
 #   alone, and only an anchored checkpoint comes with it (data_checkpoint.py anchor). An anchor that
 #   fails (main moved by a commit at that instant) is logged and tried again at the next save.
+#   ANCHOR_MAX_NEW_MIB (default: no limit) refuses an anchor that would add more than that to main.
 set -uo pipefail
 PID=${1:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
 DIR=${2:?usage: experiments/checkpoint_every.sh PID DIR BRANCH [EVERY_S]}
@@ -24,6 +25,8 @@ REPO=${REPO:-$HERE}
 POLL_S=${POLL_S:-10}
 ANCHOR_ONTO=${ANCHOR_ONTO:-none}
 ANCHOR_EVERY_S=${ANCHOR_EVERY_S:-3600}
+limit=()
+[ -z "${ANCHOR_MAX_NEW_MIB:-}" ] || limit=(--max-new-mib "$ANCHOR_MAX_NEW_MIB")
 CK="$HERE/experiments/data_checkpoint.py"
 
 anchored=-1
@@ -33,7 +36,7 @@ save() {  # [final]: anchor whatever the interval
   "$PYTHON" "$CK" save "$DIR" --repo "$REPO" --branch "$BRANCH" || true
   if [ "$ANCHOR_ONTO" != none ] && { [ -n "${1:-}" ] || ((anchored < 0 || SECONDS - anchored >= ANCHOR_EVERY_S)); }; then
     echo "$(date -u +%FT%TZ) anchor $BRANCH -> $ANCHOR_ONTO"
-    "$PYTHON" "$CK" anchor --repo "$REPO" --branch "$BRANCH" --onto "$ANCHOR_ONTO" && anchored=$SECONDS
+    "$PYTHON" "$CK" anchor --repo "$REPO" --branch "$BRANCH" --onto "$ANCHOR_ONTO" "${limit[@]}" && anchored=$SECONDS || true
   fi
 }
 

@@ -32,9 +32,10 @@
 #   restores and the saves off.
 # - A new checkout holds main alone: the restores also find a checkpoint anchored into main
 #   (data_checkpoint.py anchor). ANCHOR_ONTO=main anchors RUNS hourly and at the end; it is off by
-#   default because trained weights are tens of MB a run and one stop may submit at most 512 MiB:
-#   anchor by hand (`python experiments/data_checkpoint.py anchor --branch CHECKPOINT`) after checking
-#   the size of what is new (`git count-objects -vH` before and after a save).
+#   default because trained weights are tens of MB a run and one stop may submit at most 512 MiB.
+#   ANCHOR_MAX_NEW_MIB=100 refuses an anchor that would add more than 100 MiB to main (logged; the
+#   next save tries again), or anchor by hand:
+#   `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 100`.
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2").
 set -euo pipefail

@@ -308,11 +308,21 @@ def log(repo: Path, branch: str) -> str:
     return _git(repo, "log", "--format=%h %cI %s", tip).decode()
 
 
-def anchor(repo: Path, branch: str, onto: str = "main") -> str | None:
+def new_bytes(repo: Path, tip: str, base: str) -> int:
+    """The bytes (uncompressed) of the objects ``tip`` holds that ``base`` does not: what anchoring
+    ``tip`` into ``base`` adds to the project's history."""
+    objects = _git(repo, "rev-list", "--objects", tip, "--not", base).decode().split("\n")
+    ids = "".join(line.split(" ", 1)[0] + "\n" for line in objects if line)
+    sizes = _git(repo, "cat-file", "--batch-check=%(objectsize)", input=ids.encode()).decode().split()
+    return sum(int(n) for n in sizes)
+
+
+def anchor(repo: Path, branch: str, onto: str = "main", max_new_mib: float | None = None) -> str | None:
     """Makes ``branch``'s tip reachable from the branch ``onto`` by a merge commit with ``onto``'s own
     tree (no file of it changes, its work tree and index stay as they are); returns the merge, or None
     where ``onto`` already holds the tip. ``onto`` moving meanwhile (a commit there) makes it fail, and
-    ``onto`` is left as it is."""
+    ``onto`` is left as it is. ``max_new_mib``: refused, ``onto`` untouched, where the checkpoint would
+    add more than this to ``onto``'s history (one stop of a session may submit at most 512 MiB)."""
     tip = _tip(repo, branch)
     if tip is None:
         raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
@@ -321,6 +331,11 @@ def anchor(repo: Path, branch: str, onto: str = "main") -> str | None:
         raise CheckpointError(f"no branch {onto} in {repo} to anchor {branch} onto")
     if _is_ancestor(repo, tip, head):
         return None
+    if max_new_mib is not None and (new_mib := new_bytes(repo, tip, head) / 2**20) > max_new_mib:
+        raise CheckpointError(
+            f"anchor of {branch} refused: {new_mib:.1f} MiB new to {onto}, more than --max-new-mib {max_new_mib:g}; "
+            f"{onto} left at {head[:12]}"
+        )
     subject = _git(repo, "log", "-1", "--format=%s", tip).decode().strip()
     text = f"data checkpoint: {branch} at {tip[:12]}\n\n{subject}\n\n{TRAILER} {branch} {tip}\n"
     tree = _git(repo, "rev-parse", f"{head}^{{tree}}").decode().strip()
@@ -338,6 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--branch", default=DEFAULT_BRANCH, help=f"checkpoint branch (default {DEFAULT_BRANCH})")
     ap.add_argument("--message", default="", help="commit message of a save (default: a census)")
     ap.add_argument("--onto", default="main", help="the branch an anchor merges the checkpoint into (default main)")
+    ap.add_argument(
+        "--max-new-mib", type=float, default=None, help="anchor: refuse where it adds more than this many MiB"
+    )
     ap.add_argument(
         "--missing-ok", action="store_true", help="restore: no checkpoint yet (no branch, no anchor) restores nothing"
     )
@@ -361,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  differs from the checkpoint ({kind}), left as it is: {rel}", file=sys.stderr)
             return 1 if bad else 0
         elif args.command == "anchor":
-            merge = anchor(args.repo, args.branch, args.onto)
+            merge = anchor(args.repo, args.branch, args.onto, args.max_new_mib)
             tip = (_tip(args.repo, args.branch) or "")[:12]
             print(
                 f"{args.branch}: {args.onto} {'already holds ' + tip if merge is None else 'anchored ' + tip + ' by ' + merge[:12]}"

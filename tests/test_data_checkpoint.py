@@ -362,3 +362,25 @@ def test_a_branch_behind_its_anchor_goes_on_from_the_anchor(experiment, repo, da
     _shard(data, "main", 3, b"shard three")
     third = ck.save(data, repo, "data/t")
     assert _git(repo, "rev-parse", f"{third}^") == second and ck._ref(repo, "refs/heads/data/t") == third
+
+
+def test_an_anchor_that_would_add_more_than_its_budget_is_refused_and_main_stays(experiment, repo, data):
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    code = _git(repo, "rev-parse", "main")
+    tip = ck.save(data, repo, "data/t")
+    payload = sum(len(v) for k, v in _files(data).items() if k in KEPT)
+    added = ck.new_bytes(repo, tip, code)
+    assert added >= payload  # the files, plus the trees and the commit that hold them
+    with pytest.raises(ck.CheckpointError, match=r"refused: 0\.0 MiB new to main, more than --max-new-mib 1e-05"):
+        ck.anchor(repo, "data/t", max_new_mib=1e-5)
+    assert _git(repo, "rev-parse", "main") == code
+    assert ck.anchor(repo, "data/t", max_new_mib=added / 2**20 + 1e-6) is not None
+    assert ck.new_bytes(repo, tip, _git(repo, "rev-parse", "main")) == 0
+
+
+def test_the_background_saver_keeps_to_its_anchor_budget(repo, data):
+    _code_repo(repo)
+    code = _git(repo, "rev-parse", "main")
+    res = _background_saver(repo, data, 1, 600, ANCHOR_ONTO="main", ANCHOR_MAX_NEW_MIB="0")
+    assert "anchor of data/t refused" in res.stderr and _git(repo, "rev-parse", "main") == code
