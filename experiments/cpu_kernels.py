@@ -39,7 +39,6 @@ warnings.simplefilter("ignore")  # numpy first: noodlesim's warning says what th
 __import__(sys.argv[2])
 import noodlesim
 import numpy as np
-import threadpoolctl
 from numpy._core._multiarray_umath import __cpu_features__
 from noodlesim import snapshot
 from noodlesim.config import PileConfig, SceneConfig, scene_preset
@@ -50,7 +49,7 @@ import dataclasses
 fixture_piles = json.loads(sys.argv[1])
 out = {
     "numpy_avx512": bool(__cpu_features__.get("X86_V4")),
-    "openblas": sorted({i.get("architecture") for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"}),
+    "openblas": sorted({arch for arch, _ in noodlesim.openblas_kernels()}),
 }
 scene = build_scene(scene_preset("0.3"))
 out["model_hash"] = scene.model_hash

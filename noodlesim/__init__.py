@@ -54,13 +54,25 @@ def _pin_numpy_kernels() -> None:
 _pin_numpy_kernels()
 
 
+def openblas_kernels() -> list[tuple[str, str]]:
+    """(kernels, library) of every OpenBLAS loaded in this process, sorted: ("Haswell", "numpy") for
+    numpy's own. numpy's, scipy's and opencv's copies each read OPENBLAS_CORETYPE when they load. Import
+    numpy first to include its copy."""
+    from pathlib import Path
+
+    import threadpoolctl
+
+    return sorted(
+        (str(i.get("architecture")), Path(i["filepath"]).parent.name.removesuffix(".libs"))
+        for i in threadpoolctl.threadpool_info()
+        if i["internal_api"] == "openblas"
+    )
+
+
 def numpy_kernel_problem() -> str | None:
     """Why this process's numpy may not reproduce datasets made elsewhere (its AVX-512 kernels or
     OpenBLAS kernels other than Haswell are on: numpy was imported before noodlesim), or None."""
-    from pathlib import Path
-
     import numpy
-    import threadpoolctl
 
     try:
         from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found]
@@ -71,13 +83,8 @@ def numpy_kernel_problem() -> str | None:
         for name in NUMPY_DISABLED_CPU_FEATURES.split()
         if __cpu_features__.get(name)
     ]
-    if _X86:  # numpy's, scipy's and opencv's OpenBLAS all read OPENBLAS_CORETYPE
-        blas = [i for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"]
-        on += sorted(
-            f"OpenBLAS {i.get('architecture')} ({Path(i['filepath']).parent.name.removesuffix('.libs')})"
-            for i in blas
-            if i.get("architecture") != OPENBLAS_CORE
-        )
+    if _X86:
+        on += [f"OpenBLAS {arch} ({lib})" for arch, lib in openblas_kernels() if arch != OPENBLAS_CORE]
     if not on:
         return None
     return (

@@ -204,12 +204,8 @@ def accelerator() -> dict[str, Any]:
 
 def cpu_kernels() -> dict[str, Any]:
     """{"numpy_disabled": NPY_DISABLE_CPU_FEATURES, "openblas": [kernels of each OpenBLAS loaded], "problem"}."""
-    import threadpoolctl
-
     problem = noodlesim.numpy_kernel_problem()  # imports numpy, so before the OpenBLAS census
-    blas = sorted(
-        str(i.get("architecture")) for i in threadpoolctl.threadpool_info() if i["internal_api"] == "openblas"
-    )
+    blas = [arch for arch, _ in noodlesim.openblas_kernels()]
     return {"numpy_disabled": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""), "openblas": blas, "problem": problem}
 
 

@@ -66,6 +66,18 @@ def test_numpy_imported_first_with_other_kernels_is_named_in_a_warning():
         assert res.stdout.strip() == "None" and "RuntimeWarning" not in res.stderr
 
 
+@pytest.mark.skipif(not noodlesim._X86, reason="the kernels are pinned on x86 machines only")
+def test_the_openblas_census_names_numpy_s_copy_and_its_pinned_kernels():
+    # this process imported noodlesim before numpy (the module's imports), so every copy runs Haswell
+    kernels = noodlesim.openblas_kernels()
+    assert ("Haswell", "numpy") in kernels and kernels == sorted(kernels)
+    assert {arch for arch, _ in kernels} == {noodlesim.OPENBLAS_CORE}
+    # numpy first, unpinned: the census reads what threadpoolctl reports, whatever the machine's kernels
+    res = _python(f"import numpy, noodlesim; {KERNELS}; print(*noodlesim.openblas_kernels()[0])")
+    raw, census = res.stdout.splitlines()
+    assert census.split() == [raw.split()[1], "numpy"]
+
+
 def test_a_worker_whose_numpy_runs_other_kernels_makes_no_shard(tmp_path, monkeypatch):
     monkeypatch.setattr(noodlesim, "numpy_kernel_problem", lambda: "numpy runs its X86_V4 kernels")
     cfg = GenerationConfig(samples=2, samples_per_pile=2, samples_per_shard=2)
