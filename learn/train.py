@@ -347,6 +347,28 @@ def _check_resumed_split(run: Path, saved: dict | None, split: dict) -> None:
         raise UsageError("--data: the split by pile differs from the run being resumed (another dataset?)")
 
 
+def _samples_and_split(data, tcfg: TrainConfig, run: Path, saved: dict | None, val_piles: list[int] | None = None):
+    """A training run's start: torch's threads and seed (model initialisation; a resumed run then
+    restores its RNG state), the samples of ``data``, and their split by pile (``_split``), checked
+    against the run being resumed. Returns (samples, train rows, validation rows, split)."""
+    torch.set_num_threads(tcfg.num_threads)
+    torch.manual_seed(tcfg.model_seed)
+    samples = load_samples(data)
+    if len(samples) == 0:
+        raise DatasetError(f"--data: {data} has no usable samples")
+    tr, va, split = _split(
+        samples,
+        tcfg.val_fraction,
+        tcfg.seed,
+        val_piles,
+        tcfg.test_fraction,
+        tcfg.train_sampler,
+        tcfg.train_pile_fraction,
+    )
+    _check_resumed_split(run, saved, split)
+    return samples, tr, va, split
+
+
 # ------------------------------------------------------------------------------------------ autoencoder
 def train_autoencoder(job: AutoencoderJob) -> dict:
     run = Path(job.out)
@@ -354,24 +376,8 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     tcfg = _train_config(job, saved)
     if tcfg.augment != "none":
         raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
-    torch.set_num_threads(tcfg.num_threads)
-    torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
-    if saved:
-        mcfg = AutoencoderConfig.from_dict(saved["model"])
-    else:
-        mcfg = autoencoder_preset(job.preset)
-    samples = load_samples(job.data)
-    if len(samples) == 0:
-        raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(
-        samples,
-        tcfg.val_fraction,
-        tcfg.seed,
-        test_fraction=tcfg.test_fraction,
-        train_sampler=tcfg.train_sampler,
-        train_pile_fraction=tcfg.train_pile_fraction,
-    )
-    _check_resumed_split(run, saved, split)
+    mcfg = AutoencoderConfig.from_dict(saved["model"]) if saved else autoencoder_preset(job.preset)
+    samples, tr, va, split = _samples_and_split(job.data, tcfg, run, saved)
     atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
     model = Autoencoder(mcfg)
@@ -526,21 +532,7 @@ def train_estimator(job: EstimatorJob) -> dict:
             k: ae_saved["train"][k] for k in ("val_fraction", "seed", "test_fraction") if k in ae_saved["train"]
         }
     tcfg = _train_config(job, saved, inherited)
-    torch.set_num_threads(tcfg.num_threads)
-    torch.manual_seed(tcfg.model_seed)  # model initialisation (a resumed run then restores its RNG state)
-    samples = load_samples(job.data)
-    if len(samples) == 0:
-        raise DatasetError(f"--data: {job.data} has no usable samples")
-    tr, va, split = _split(
-        samples,
-        tcfg.val_fraction,
-        tcfg.seed,
-        ae_val_piles,
-        tcfg.test_fraction,
-        tcfg.train_sampler,
-        tcfg.train_pile_fraction,
-    )
-    _check_resumed_split(run, saved, split)
+    samples, tr, va, split = _samples_and_split(job.data, tcfg, run, saved, ae_val_piles)
     if ae_run:
         ae_split = json.loads((Path(ae_run) / "split.json").read_text())
         if not set(ae_split["train_piles"]).isdisjoint(split["val_piles"]):
