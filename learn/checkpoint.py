@@ -7,7 +7,10 @@
   ``exp_avg_sq``), with its ``param_groups`` (hyperparameters, JSON) in the file's metadata,
 - ``rng.torch``: the torch CPU generator state (uint8), so dropout continues identically on resume,
 
-and ``meta`` (epoch, step, best validation loss, ...) as JSON in the metadata. Both files are written
+and ``meta`` (epoch, step, best validation loss, ...) as JSON in the metadata. A model may name tensors
+that are never read and need not be kept (``UNSAVED_PREFIXES``, such as the decoders of an end-to-end
+estimator): ``save`` leaves them out, and ``load`` lets exactly those be missing (older files that
+hold them still load). Both files are written
 atomically (:func:`noodlesim.io.atomic_write`). ``load`` reads with ``safetensors.torch.load_file`` only: the
 format holds tensors and strings, so loading a checkpoint never runs code.
 """
@@ -35,8 +38,10 @@ def save(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors: dict[str, torch.Tensor] = {}
+    unsaved = _unsaved_prefixes(model)
     for k, v in model.state_dict().items():
-        tensors[f"model.{k}"] = v.detach().contiguous().clone()
+        if not k.startswith(unsaved):
+            tensors[f"model.{k}"] = v.detach().contiguous().clone()
     metadata: dict[str, str] = {"meta": json.dumps(meta or {})}
     if optimizer is not None:
         sd = optimizer.state_dict()
@@ -52,6 +57,10 @@ def save(
     if config is not None:
         io.atomic_write_text(path.with_suffix(".json"), json.dumps(config, indent=2))
     return path
+
+
+def _unsaved_prefixes(model: torch.nn.Module) -> tuple[str, ...]:
+    return tuple(getattr(model, "UNSAVED_PREFIXES", ()))
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
@@ -73,7 +82,14 @@ def load(
     md = read_metadata(path)
     state = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     if model is not None:
-        model.load_state_dict(state, strict=True)
+        unsaved = _unsaved_prefixes(model)
+        missing, unexpected = model.load_state_dict(state, strict=not unsaved)
+        missing = [k for k in missing if not k.startswith(unsaved)]
+        if missing or unexpected:  # strict but for the tensors the model does not keep
+            raise RuntimeError(
+                f"{path}: error(s) in loading state_dict for {type(model).__name__}: "
+                f"missing keys {missing}, unexpected keys {list(unexpected)}"
+            )
     if optimizer is not None:
         if "optim.param_groups" not in md:
             raise ValueError(f"{path}: no optimizer state in this checkpoint")

@@ -309,7 +309,13 @@ class Estimator(nn.Module):
 
 
 class EndToEnd(nn.Module):
-    """Encoder + estimator trained together (the paper trains the estimator on frozen codes)."""
+    """Encoder + estimator trained together (the paper trains the estimator on frozen codes).
+
+    The autoencoder's decoders are never read here (no gradient reaches them), and they are 87% of the
+    ``fast`` autoencoder's weights: its checkpoints leave them out (``UNSAVED_PREFIXES``,
+    :mod:`learn.checkpoint`), 6 instead of 39 MiB a run."""
+
+    UNSAVED_PREFIXES = ("autoencoder.dec_rgb.", "autoencoder.dec_depth.")
 
     def __init__(self, autoencoder: Autoencoder, estimator: Estimator):
         super().__init__()

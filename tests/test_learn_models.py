@@ -308,3 +308,41 @@ def test_depth_token_checkpoint_round_trip_restores_the_statistics(tmp_path):
     torch.testing.assert_close(back.eval().score(x[:1], a), est.eval().score(x[:1], a), rtol=0, atol=0)
     with pytest.raises(RuntimeError, match="stats"):  # strict: a plain estimator has no such tensors
         checkpoint.load(path, _depth_token_estimator())
+
+
+def test_an_end_to_end_checkpoint_leaves_out_the_unread_decoders_and_still_loads_older_ones(tmp_path):
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from learn import checkpoint
+    from learn.models import EndToEnd
+
+    def model(seed):
+        torch.manual_seed(seed)
+        est = Estimator(EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=1, dropout=0.0))
+        return EndToEnd(Autoencoder(TINY), est)
+
+    e2e = model(0)
+    path = checkpoint.save(tmp_path / "e2e.safetensors", e2e, torch.optim.AdamW(e2e.parameters()))
+    with safe_open(str(path), framework="pt") as f:
+        keys = list(f.keys())
+    assert keys and not any(k.startswith("model.autoencoder.dec_") for k in keys)
+    assert any(k.startswith("model.autoencoder.enc_rgb.") for k in keys)
+    back = model(1)
+    checkpoint.load(path, back)
+    r, d = _batch(3)
+    a = torch.tensor([[40.0, 0.005], [55.0, 0.01], [70.0, 0.015]])
+    with torch.no_grad():
+        torch.testing.assert_close(back.eval()(r, d, a), e2e.eval()(r, d, a), rtol=0, atol=0)
+    # a file written before, decoders and all, loads as it did; a missing encoder tensor is refused
+    older = tmp_path / "older.safetensors"
+    full = {f"model.{k}": v.contiguous() for k, v in e2e.state_dict().items()}
+    save_file(full, str(older), metadata={"meta": "{}"})
+    again = model(2)
+    checkpoint.load(older, again)
+    for name, value in e2e.state_dict().items():  # the decoders too
+        assert torch.equal(again.state_dict()[name], value), name
+    del full["model.autoencoder.enc_rgb.conv_proj.weight"]
+    save_file(full, str(older), metadata={"meta": "{}"})
+    with pytest.raises(RuntimeError, match="missing keys.*enc_rgb.conv_proj.weight"):
+        checkpoint.load(older, model(3))
