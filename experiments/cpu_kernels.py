@@ -3,6 +3,7 @@ noodlesim's pinning of numpy's and OpenBLAS's kernels (docs/results/2026-12-21-c
 
     python experiments/cpu_kernels.py                    # model hash and a 12-strip pile, three settings
     python experiments/cpu_kernels.py --fixture-pile 1   # also rebuild a stored 150-strip pile (~45 s each)
+    python experiments/cpu_kernels.py --torch            # also torch's kernels: ATen, MKL, oneDNN (a few s)
 
 Each setting runs in a fresh process, since numpy and OpenBLAS read their variables once, at load:
 - ``native``: numpy imported before noodlesim, so numpy's and OpenBLAS's own choice for this CPU;
@@ -66,6 +67,80 @@ print(json.dumps(out))
 """
 
 
+# torch's settings: (noodlesim imported first, the environment); "native" imports torch alone
+TORCH_SETTINGS = {
+    "native": (False, {}),
+    "ATen pinned": (False, {"ATEN_CPU_CAPABILITY": "avx2"}),
+    "MKL, oneDNN pinned": (False, {"MKL_CBWR": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}),
+    "noodlesim default": (True, {}),
+}
+TORCH_CHILD = r"""
+import hashlib, json, os, sys, time
+if sys.argv[1] == "1":
+    import noodlesim
+import torch
+from torch import nn
+torch.set_num_threads(1)
+torch.manual_seed(0)
+# the fast encoder's shape (learn.config.AutoencoderConfig): 10 px patches of a 50 px RGB-D crop,
+# 4 Transformer layers of width 128 (4 heads, MLP 256), then a Gaussian read-out; pure torch, so that
+# "native" runs without noodlesim
+patches = nn.Sequential(nn.Conv2d(4, 128, 10, stride=10), nn.Flatten(2))
+layer = nn.TransformerEncoderLayer(128, 4, 256, dropout=0.0, batch_first=True)
+encoder = nn.TransformerEncoder(layer, 4, enable_nested_tensor=False)
+head = nn.Linear(128, 2)
+params = [*patches.parameters(), *encoder.parameters(), *head.parameters()]
+opt = torch.optim.AdamW(params, lr=1e-3)
+g = torch.Generator().manual_seed(1)
+x, y = torch.rand(64, 4, 50, 50, generator=g), torch.rand(64, generator=g) * 80
+def step():
+    mean, log_std = head(encoder(patches(x).transpose(1, 2))[:, 0]).unbind(-1)
+    loss = (((mean - y) / log_std.exp()) ** 2 / 2 + log_std).mean()
+    opt.zero_grad(); loss.backward(); opt.step()
+for _ in range(5):
+    step()
+digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in params)).hexdigest()
+t = time.perf_counter()
+for _ in range(int(sys.argv[2])):
+    step()
+print(json.dumps({
+    "aten": str(torch.backends.cpu.get_cpu_capability()),
+    "env": {k: os.environ.get(k, "") for k in ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA")},
+    "weights_sha256": digest,
+    "ms_per_step": 1000 * (time.perf_counter() - t) / max(int(sys.argv[2]), 1),
+}))
+"""
+
+
+def run_torch_setting(noodlesim_first: bool, overrides: dict[str, str], steps: int) -> dict:
+    unset = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+    env = {k: v for k, v in os.environ.items() if k not in unset}
+    env.update(overrides)
+    cmd = [sys.executable, "-c", TORCH_CHILD, "1" if noodlesim_first else "0", str(steps)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+    if res.returncode != 0:
+        raise SystemExit(f"cpu_kernels: the torch child process failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def torch_table(steps: int) -> None:
+    """torch's kernels per setting: whether 5 AdamW steps of a model of the fast encoder's shape (batch
+    64, one thread) end in the same weights, and the time of ``steps`` more."""
+    rows = {name: run_torch_setting(*setting, steps) for name, setting in TORCH_SETTINGS.items()}
+    ref = rows["noodlesim default"]["weights_sha256"]
+    print(
+        f"\n{'torch setting':<18} {'ATen':<8} {'MKL_CBWR':<9} {'ONEDNN_MAX_CPU_ISA':<19} "
+        f"{'weights after 5 steps':<24} ms per step ({steps} steps)"
+    )
+    for name, r in rows.items():
+        same = "the default's" if r["weights_sha256"] == ref else "OTHER"
+        env = r["env"]
+        print(
+            f"{name:<18} {r['aten']:<8} {env['MKL_CBWR'] or '-':<9} {env['ONEDNN_MAX_CPU_ISA'] or '-':<19} "
+            f"{r['weights_sha256'][:8] + ' ' + same:<24} {r['ms_per_step']:.1f}"
+        )
+
+
 def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")}
     env.update(overrides)
@@ -79,6 +154,8 @@ def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fixture-pile", type=int, action="append", default=[], help="a pile of warp-c-labels")
+    ap.add_argument("--torch", action="store_true", help="also torch's kernels (needs the learn extra)")
+    ap.add_argument("--torch-steps", type=int, default=20, help="training steps timed per torch setting")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / "tests"))
     from test_numpy_kernels import PILE_STATE_SHA256  # the golden state, kept in one place
@@ -101,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         row = f"{name:<18} {'on' if r['numpy_avx512'] else 'off':<14} {','.join(r['openblas']):<10} {model:<24} {pile12:<16}"
         print(row + "".join(f" {'same bytes' if r['fixture_piles'][k] else 'OTHER':<14}" for k in piles))
+    if args.torch:
+        torch_table(args.torch_steps)
     return 0
 
 

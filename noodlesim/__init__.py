@@ -5,7 +5,8 @@ the variable once, when it is first imported, so this must run before ``import m
 reason it pins numpy's CPU kernels, before numpy loads: off its AVX-512 ones (added to
 ``NPY_DISABLE_CPU_FEATURES``) and its OpenBLAS on the AVX2 ones (``OPENBLAS_CORETYPE=Haswell``, a
 warning where another value was set; see :data:`NUMPY_DISABLED_CPU_FEATURES`), and warns where numpy
-was imported first with other kernels. It also
+was imported first with other kernels. torch's are held on AVX2 the same way (:data:`TORCH_CPU_PINS`).
+It also
 registers the Gymnasium environments ``noodlesim/PickTargetWeight-v0`` (one grasp) and
 ``noodlesim/PickPortion-v0`` (a portion of several grasps) lazily: an environment's module is imported
 only by ``gymnasium.make``.
@@ -29,29 +30,55 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 #: ignored with an ImportWarning.
 NUMPY_DISABLED_CPU_FEATURES = "X86_V4 AVX512_ICL AVX512_SPR"
 OPENBLAS_CORE = "Haswell"
+#: torch's kernels too (the learn extra): ATen's vectorised ops, MKL's BLAS (its conditional numerical
+#: reproducibility mode) and oneDNN's convolutions each take the AVX-512 path on an AVX-512 machine, and
+#: each changes a training run's weights in the last bits. Held on their AVX2 paths, as on the machines
+#: every study so far ran on, at no measured cost in speed. Set only where the CPU has AVX2: ATen would
+#: run AVX2 code on a CPU without it.
+TORCH_CPU_PINS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}
 _X86 = platform.machine().lower() in ("x86_64", "amd64")
 
 
-def _pin_numpy_kernels() -> None:
+def _cpu_has_avx2() -> bool:
+    """Whether /proc/cpuinfo lists AVX2 (True where it cannot be read: not Linux)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return "avx2" in line.split()
+    except OSError:
+        pass
+    return True
+
+
+def _pin(name: str, value: str, loaded: str) -> None:
+    """Sets ``name`` to ``value``, warning where another value was set before the library ``loaded`` loaded."""
+    before = os.environ.get(name, "")
+    os.environ[name] = value
+    if before and before.lower() != value.lower() and loaded not in sys.modules:
+        import warnings
+
+        warnings.warn(
+            f"{name}={before} replaced by {value}: noodlesim's piles, grasps and trainings are made with "
+            "these kernels (docs/results/2026-12-21-cpu-kernels.md)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
+def _pin_cpu_kernels() -> None:
     disabled = os.environ.get("NPY_DISABLE_CPU_FEATURES", "").split()
     disabled += [name for name in NUMPY_DISABLED_CPU_FEATURES.split() if name not in disabled]
     os.environ["NPY_DISABLE_CPU_FEATURES"] = " ".join(disabled)
     if not _X86:
         return
-    before = os.environ.get("OPENBLAS_CORETYPE", "")
-    os.environ["OPENBLAS_CORETYPE"] = OPENBLAS_CORE
-    if before and before.lower() != OPENBLAS_CORE.lower() and "numpy" not in sys.modules:
-        import warnings
-
-        warnings.warn(
-            f"OPENBLAS_CORETYPE={before} replaced by {OPENBLAS_CORE}: noodlesim's piles and grasps are made "
-            "with OpenBLAS's Haswell kernels (docs/results/2026-12-21-cpu-kernels.md)",
-            RuntimeWarning,
-            stacklevel=3,
-        )
+    _pin("OPENBLAS_CORETYPE", OPENBLAS_CORE, "numpy")
+    if _cpu_has_avx2():
+        for name, value in TORCH_CPU_PINS.items():
+            _pin(name, value, "torch")
 
 
-_pin_numpy_kernels()
+_pin_cpu_kernels()
 
 
 def openblas_kernels() -> list[tuple[str, str]]:

@@ -525,7 +525,10 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
     if k is not None:
         state = "OTHER than the datasets' (see the problems)" if k["problem"] else "the datasets' own"
         blas = ", ".join(sorted(set(k["openblas"]))) or "none loaded"
-        click.echo(f"CPU kernels: numpy without {k['numpy_disabled'] or 'nothing'}, OpenBLAS {blas}: {state}")
+        torch_kernels = f", torch {k['torch']}" if k.get("torch") else ""
+        click.echo(
+            f"CPU kernels: numpy without {k['numpy_disabled'] or 'nothing'}, OpenBLAS {blas}{torch_kernels}: {state}"
+        )
     r = rep.get("rendering")
     if r is not None:
         state = f"ok ({r['seconds']:.2f} s)" if r["ok"] else f"FAILED: {r['error']}"

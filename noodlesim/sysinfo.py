@@ -11,8 +11,9 @@
 - ``rendering``: the OpenGL backend (``MUJOCO_GL``) and an off-screen RGB-D render of a tiny inline
   model (the path every dataset, env and benchmark uses), with its time or its error;
 - ``accelerator``: torch's CUDA devices, when torch is installed (``.[learn]``);
-- ``cpu_kernels``: the numpy kernel groups turned off, the OpenBLAS kernels loaded, and why they would
-  not reproduce the stored datasets (:func:`noodlesim.numpy_kernel_problem`), if they would not.
+- ``cpu_kernels``: the numpy kernel groups turned off, the OpenBLAS kernels loaded, torch's CPU
+  capability (``.[learn]``), and why they would not reproduce the stored datasets
+  (:func:`noodlesim.numpy_kernel_problem`), if they would not.
 
 :func:`problems` lists what would stop the core (simulation, rendering, datasets) from working.
 """
@@ -203,10 +204,24 @@ def accelerator() -> dict[str, Any]:
 
 
 def cpu_kernels() -> dict[str, Any]:
-    """{"numpy_disabled": NPY_DISABLE_CPU_FEATURES, "openblas": [kernels of each OpenBLAS loaded], "problem"}."""
+    """{"numpy_disabled": NPY_DISABLE_CPU_FEATURES, "openblas": [kernels of each OpenBLAS loaded],
+    "torch": ATen's CPU capability (None without torch), "problem"}."""
     problem = noodlesim.numpy_kernel_problem()  # imports numpy, so before the OpenBLAS census
     blas = [arch for arch, _ in noodlesim.openblas_kernels()]
-    return {"numpy_disabled": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""), "openblas": blas, "problem": problem}
+    capability = None
+    if installed_version("torch") is not None:
+        try:
+            import torch
+
+            capability = str(torch.backends.cpu.get_cpu_capability())
+        except Exception:  # noqa: BLE001 - a broken torch is the accelerator check's to report
+            capability = None
+    return {
+        "numpy_disabled": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""),
+        "openblas": blas,
+        "torch": capability,
+        "problem": problem,
+    }
 
 
 def report(render: bool = True, gpu: bool = True) -> dict[str, Any]:

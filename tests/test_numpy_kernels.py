@@ -26,7 +26,7 @@ KERNELS = (
 
 
 def _python(code, **preset):
-    unset = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+    unset = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", *noodlesim.TORCH_CPU_PINS)
     env = {k: v for k, v in os.environ.items() if k not in unset}
     res = subprocess.run([sys.executable, "-c", code], env={**env, **preset}, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
@@ -78,6 +78,48 @@ def test_the_openblas_census_names_numpy_s_copy_and_its_pinned_kernels():
     assert census.split() == [raw.split()[1], "numpy"]
 
 
+# torch: a few AdamW steps of a small ViT estimator, end to end; prints ATen's capability and a weights hash
+TRAIN = (
+    "import hashlib, torch; torch.set_num_threads(1); "
+    "from learn.config import AutoencoderConfig, EstimatorConfig; "
+    "from learn.models import Autoencoder, EndToEnd, Estimator; torch.manual_seed(0); "
+    "m = EndToEnd(Autoencoder(AutoencoderConfig(hidden_dim=32, num_layers=1, num_heads=2, mlp_dim=64, "
+    "dec_channels=16)), Estimator(EstimatorConfig(d_model=32, n_heads=2, ff_dim=64, n_layers=1, dropout=0.0))); "
+    "opt = torch.optim.AdamW(m.parameters(), lr=1e-3); g = torch.Generator().manual_seed(1); "
+    "r, d = torch.rand(16, 3, 50, 50, generator=g), torch.rand(16, 1, 50, 50, generator=g) * 2 - 1; "
+    "a = torch.rand(16, 2, generator=g) * torch.tensor([50.0, 0.05]) + torch.tensor([30.0, 0.0025]); "
+    "y = torch.rand(16, generator=g) * 80\n"
+    "for _ in range(3):\n"
+    "    mean, std = m(r, d, a); loss = (((mean - y) / std) ** 2 / 2 + torch.log(std)).mean()\n"
+    "    opt.zero_grad(); loss.backward(); opt.step()\n"
+    "print(torch.backends.cpu.get_cpu_capability(), "
+    "hashlib.sha256(b''.join(p.detach().numpy().tobytes() for p in m.parameters())).hexdigest())"
+)
+AVX2 = noodlesim._X86 and noodlesim._cpu_has_avx2()
+
+
+@pytest.mark.skipif(not AVX2, reason="torch's kernels are pinned on x86 machines with AVX2 only")
+def test_importing_noodlesim_first_holds_torch_on_its_avx2_kernels_as_if_set_before_python_started():
+    pytest.importorskip("torch")
+    pinned = _python(f"import noodlesim\n{TRAIN}").stdout.split()
+    assert pinned[0] == "AVX2"
+    preset = _python(f"import torch\n{TRAIN}", **noodlesim.TORCH_CPU_PINS).stdout.split()
+    assert preset == pinned  # the variables, set before Python starts, give the same weights
+    late = _python(f"import torch, noodlesim\n{TRAIN}").stdout.split()
+    assert late == pinned  # ATen, MKL and oneDNN read them at their first use, not when torch loads
+    replaced = _python(f"import noodlesim\n{TRAIN}", ATEN_CPU_CAPABILITY="avx512")
+    assert replaced.stdout.split() == pinned
+    assert "RuntimeWarning: ATEN_CPU_CAPABILITY=avx512 replaced by avx2" in replaced.stderr
+
+
+def test_torch_is_left_alone_on_a_cpu_without_avx2(monkeypatch):
+    for name in (*noodlesim.TORCH_CPU_PINS, "OPENBLAS_CORETYPE"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(noodlesim, "_cpu_has_avx2", lambda: False)
+    noodlesim._pin_cpu_kernels()
+    assert not any(name in os.environ for name in noodlesim.TORCH_CPU_PINS)  # ATen would run AVX2 code there
+
+
 def test_a_worker_whose_numpy_runs_other_kernels_makes_no_shard(tmp_path, monkeypatch):
     monkeypatch.setattr(noodlesim, "numpy_kernel_problem", lambda: "numpy runs its X86_V4 kernels")
     cfg = GenerationConfig(samples=2, samples_per_pile=2, samples_per_shard=2)
@@ -121,3 +163,15 @@ def test_the_kernel_study_finds_the_stored_model_and_the_golden_pile_under_noodl
     rows = {line[:18].strip(): line for line in capsys.readouterr().out.splitlines()[2:]}
     assert list(rows) == ["native", "numpy pinned", "noodlesim default"]
     assert "ceaa6a14d7f8 stored" in rows["noodlesim default"] and "81de8bfb golden" in rows["noodlesim default"]
+
+
+@pytest.mark.skipif(not AVX2, reason="torch's kernels are pinned on x86 machines with AVX2 only")
+def test_the_kernel_study_s_torch_table_holds_noodlesim_s_default_on_avx2(experiment, capsys):
+    pytest.importorskip("torch")
+    assert experiment("cpu_kernels").main(["--torch", "--torch-steps", "1"]) == 0
+    out = capsys.readouterr().out
+    table = out[out.index("torch setting") :].splitlines()[1:]
+    rows = {line[:18].strip(): line[18:].split() for line in table}
+    assert list(rows) == ["native", "ATen pinned", "MKL, oneDNN pinned", "noodlesim default"]
+    assert rows["noodlesim default"][:3] == ["AVX2", "AVX2", "AVX2"]  # ATen, MKL_CBWR, ONEDNN_MAX_CPU_ISA
+    assert rows["ATen pinned"][0] == "AVX2"
