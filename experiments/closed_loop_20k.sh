@@ -33,11 +33,12 @@
 # - A new checkout holds main alone: the restores also find a checkpoint anchored into main
 #   (data_checkpoint.py anchor). RUNS is anchored into ANCHOR_ONTO (default main; none turns it off)
 #   hourly and at the end. One stop may submit at most 512 MiB, so an anchor that would add more than
-#   ANCHOR_MAX_NEW_MIB (default 150) to main is refused (logged; the next save tries again). The whole
-#   study's finished runs are about 185 MiB: an autoencoder's weights are 37 MiB (three of them: the
-#   study's and the two data levers'), an end-to-end estimator's 6.4 MiB (its checkpoint leaves out
-#   the unread decoders), a frozen-code one's under 2 MiB. By hand:
-#   `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 150`.
+#   ANCHOR_MAX_NEW_MIB (default 250) to main is refused (logged; the next save tries again, with what
+#   came since added). All of RUNS should stay under that: the study's finished runs are about
+#   185 MiB (an autoencoder's weights are 37 MiB, three of them: the study's and the two data levers';
+#   an end-to-end estimator's 6.4 MiB, its checkpoint leaving out the unread decoders; a frozen-code
+#   one's under 2 MiB, its cache of codes left out), and the benchmark piles about 0.2 MiB each.
+#   By hand: `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 250`.
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2", with
 #   CHECKPOINT=none or ANCHOR_ONTO=none so that no smoke run is anchored into main).
@@ -71,7 +72,7 @@ fi
 "$NOODLESIM" validate "$MAIN"
 mkdir -p "$RUNS"
 if [ "$CHECKPOINT" != none ]; then
-  PYTHON="$PYTHON" ANCHOR_ONTO="${ANCHOR_ONTO:-main}" ANCHOR_MAX_NEW_MIB="${ANCHOR_MAX_NEW_MIB:-150}" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" \
+  PYTHON="$PYTHON" ANCHOR_ONTO="${ANCHOR_ONTO:-main}" ANCHOR_MAX_NEW_MIB="${ANCHOR_MAX_NEW_MIB:-250}" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" \
     "$CHECKPOINT" "$CHECKPOINT_EVERY_S" \
     >> "$RUNS/.checkpoints.log" 2>&1 &
   echo "checkpointing $RUNS into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (log $RUNS/.checkpoints.log)"

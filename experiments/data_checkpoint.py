@@ -24,7 +24,8 @@ own object store, without a work tree, an index or a checkout of it:
 - A folder of training and benchmark runs (``experiments/closed_loop_20k.sh``'s RUNS) is saved the same
   way, except that a ``learn.train`` run still training is left out whole (:func:`left_out_of_runs`):
   its checkpoints change every epoch. It goes in once it has finished, without its
-  ``last.safetensors`` (its optimiser state, for resuming it; ``best.safetensors`` holds its weights).
+  ``last.safetensors`` (its optimiser state, for resuming it; ``best.safetensors`` holds its weights)
+  and without a frozen-code run's ``codes.safetensors`` (a cache, made again where missing).
   The benchmarks' trial files are written once and go in as they come.
 - The branch has no history in common with the code, but a new checkout of this project holds main
   alone (session 25 found the branch gone and started the dataset again from zero). ``anchor`` therefore
@@ -106,28 +107,34 @@ def _check_shard(root: Path, rel: PurePosixPath) -> None:
 
 def left_out_of_runs(root: Path) -> tuple[list[PurePosixPath], list[PurePosixPath]]:
     """What of the ``learn.train`` run directories under ``root`` a checkpoint leaves out, relative:
-    (the runs still training, whole; the ``last.safetensors`` of finished runs that have a
-    ``best.safetensors``).
+    (the runs still training, whole; of the finished ones, the ``last.safetensors`` of those that have
+    a ``best.safetensors``, and every ``codes.safetensors``).
 
     A run's checkpoints are rewritten every epoch (an autoencoder's ``last.safetensors`` with its
-    optimiser state is about 116 MB, an end-to-end estimator's 54 MB), so each save would keep another
-    copy: a run goes in once it has finished, and a restored machine trains an unfinished one again from
-    its start. A finished run's ``last.safetensors`` serves only to resume it (its optimiser state); its
-    weights are ``best.safetensors``, and ``last.json`` says that it finished (``learn.runs.run_finished``:
-    the study and ``learn.ensemble`` keep such a run as it is)."""
+    optimiser state is about 111 MiB, an end-to-end estimator's about 19 MiB), so each save would keep
+    another copy: a run goes in once it has finished, and a restored machine trains an unfinished one
+    again from its start. A finished run's ``last.safetensors`` serves only to resume it (its optimiser
+    state); its weights are ``best.safetensors``, and ``last.json`` says that it finished
+    (``learn.runs.run_finished``: the study and ``learn.ensemble`` keep such a run as it is). A
+    frozen-code run's ``codes.safetensors`` caches the autoencoder's code of every crop of the dataset
+    (4 KiB a sample: 80 MiB at 20,000), keyed by the autoencoder checkpoint's sha256:
+    ``learn.train.cached_codes`` makes it again where it is missing."""
     configs = [p for p in sorted(root.rglob("config.json")) if not _hidden(p.relative_to(root))]
     if not configs:
         return [], []
     from learn.runs import is_run, run_finished  # imports torch: only where a config.json exists
 
-    unfinished, optimiser_state = [], []
+    unfinished, regenerable = [], []
     for run in (c.parent for c in configs if is_run(c.parent)):
         rel = PurePosixPath(run.relative_to(root).as_posix())
         if not run_finished(run):
             unfinished.append(rel)
-        elif (run / "best.safetensors").is_file():
-            optimiser_state.append(rel / "last.safetensors")
-    return unfinished, optimiser_state
+            continue
+        if (run / "best.safetensors").is_file():
+            regenerable.append(rel / "last.safetensors")
+        if (run / "codes.safetensors").is_file():
+            regenerable.append(rel / "codes.safetensors")
+    return unfinished, regenerable
 
 
 def _hidden(rel: Path | PurePosixPath) -> bool:
@@ -236,8 +243,8 @@ def save(data: Path, repo: Path, branch: str, message: str = "") -> str | None:
     data = data.resolve()
     if not data.is_dir():
         raise CheckpointError(f"DATA {data} is not a folder")
-    skipped, optimiser_state = left_out_of_runs(data)
-    files = complete_files(data, skipped + optimiser_state)
+    skipped, regenerable = left_out_of_runs(data)
+    files = complete_files(data, skipped + regenerable)
     if not files:
         raise CheckpointError(f"DATA {data} holds no complete file to checkpoint")
     parent = _tip(repo, branch)

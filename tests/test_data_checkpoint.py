@@ -175,6 +175,7 @@ def test_a_training_run_goes_in_once_it_has_finished_and_trials_as_they_come(exp
     _run(runs / "study" / "ae", epochs_done=1)
     _run(runs / "study" / "done", epochs_done=3)
     _run(runs / "study" / "no-best", epochs_done=3, best=False)  # its last.safetensors holds its weights
+    (runs / "study" / "done" / "codes.safetensors").write_bytes(b"a frozen-code run's cache of codes")
     (runs / "bench" / "trials").mkdir(parents=True)
     (runs / "bench" / "config.json").write_text('{"policy": "paper"}')  # a config, but no training run
     (runs / "bench" / "trials" / "t010-000.json").write_text('{"lifted_mass_g": 9.5}')
