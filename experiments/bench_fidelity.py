@@ -29,6 +29,7 @@ import os
 import time
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -68,6 +69,7 @@ def _grasp_row(ep: Episode, action: Action, start_xyz: np.ndarray) -> dict:
     row["flagged"] = bool(r.flagged)
     untouched = 0
     if not r.flagged:
+        assert held.scene is not None and held.data is not None, "an unflagged episode ran its steps"
         clear, _ = classify_strips(held.scene.vertex_positions(held.data), ep.pile_top_z_m, ep.config.clear_margin_m)
         radius = action.width_mm / 2000.0
         inside = np.hypot(start_xyz[..., 0] - action.x_m, start_xyz[..., 1] - action.y_m) < radius
@@ -80,6 +82,7 @@ def _picture(ep: Episode, path: Path) -> None:
     """The held bundle at the end of the hold, from the side, with a camera that follows the gripper."""
     final = FinalState()
     ep.run(PICTURE_ACTION, keep_images=False, recorder=final)
+    assert final.scene is not None and final.data is not None, "the picture's grasp ran no step"
     m, d = final.scene.model, final.data
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -113,7 +116,7 @@ def _run_task(variant: str, pile_index: int, grasps: int, chaos: int, seed: int,
     settle_wall, settle_cpu = time.perf_counter() - t0, time.process_time() - c0
     snap = snapshot.capture(pile.scene, pile.data, pile_cfg)
     top = pile.scene.vertex_positions(pile.data)[..., 2].max(axis=1)
-    result = {
+    result: dict[str, Any] = {
         "variant": variant,
         "preset": VARIANTS[variant],
         "pile": pile_index,

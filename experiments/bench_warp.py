@@ -29,6 +29,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -86,7 +87,9 @@ def main(argv=None) -> dict:
 
     lay = schema.Layout(args.data)
     piles = [int(p) for p in args.piles.split(",") if p.strip()]
-    rows, per_pile, c_offset_rows = [], [], []
+    rows: list[dict[str, Any]] = []
+    per_pile: list[dict[str, Any]] = []
+    c_offset_rows: list[dict[str, Any]] = []
     offsets_mm = [float(v) for v in args.c_offsets_mm.split(",") if v.strip()]
     warmup_s = None
     for pile in piles:
@@ -159,11 +162,11 @@ def main(argv=None) -> dict:
             f"(Warp, {device}); C MuJoCo {p['c_samples_per_s'] or float('nan'):.3f} samples/s",
             flush=True,
         )
-        for r in rows[-len(actions) :]:
+        for row in rows[-len(actions) :]:
             print(
-                f"  sample {r['sample_index']:6d}  lifted C {r['c_lifted_mass_g']:6.2f}  Warp {r['warp_lifted_mass_g']:6.2f} g"
-                f"   load C {r['c_load_mass_g']:6.2f}  Warp {r['warp_load_mass_g']:6.2f} g"
-                + (f"   flagged {r['warp_warnings']}" if r["warp_flagged"] else ""),
+                f"  sample {row['sample_index']:6d}  lifted C {row['c_lifted_mass_g']:6.2f}  Warp {row['warp_lifted_mass_g']:6.2f} g"
+                f"   load C {row['c_load_mass_g']:6.2f}  Warp {row['warp_load_mass_g']:6.2f} g"
+                + (f"   flagged {row['warp_warnings']}" if row["warp_flagged"] else ""),
                 flush=True,
             )
 

@@ -85,8 +85,9 @@ def estimators(args) -> tuple[Path | None, Path | None]:
 
 def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig]:
     """One BenchConfig per policy, all on the same scene, seed, targets and candidate grid."""
-    trained = run_scene(paper or ens) if (paper or ens) else None
-    if (paper or ens) and trained is None:
+    source = paper or ens
+    trained = run_scene(source) if source else None
+    if source and trained is None:
         raise SystemExit("cannot read the scene of the estimator's training data (is its dataset here?)")
     if args.scene is not None:
         given = scene_preset(args.scene)

@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--torch-steps", type=int, default=20, help="training steps timed per torch setting")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_numpy_kernels import PILE_STATE_SHA256  # the golden state, kept in one place
+    from test_numpy_kernels import PILE_STATE_SHA256  # type: ignore[import-not-found]  # the golden state, kept in one place
 
     stored_hash = json.loads((FIXTURES / "dataset-v03c-d73b645" / "meta" / "info.json").read_text())["model_hash"]
     piles = {}

@@ -81,11 +81,11 @@ def _index(rel: PurePosixPath) -> int:
 
 def _sidecar_of(rel: PurePosixPath) -> PurePosixPath:
     """``X/data/shard-N.parquet`` -> ``X/meta/shards/shard-N.json`` (:class:`schema.Layout`)."""
-    return PurePosixPath(Layout(rel.parent.parent).shard_sidecar(_index(rel)).as_posix())
+    return PurePosixPath(Layout(Path(rel.parent.parent)).shard_sidecar(_index(rel)).as_posix())
 
 
 def _shard_of(rel: PurePosixPath) -> PurePosixPath:
-    return PurePosixPath(Layout(rel.parent.parent.parent).shard(_index(rel)).as_posix())
+    return PurePosixPath(Layout(Path(rel.parent.parent.parent)).shard(_index(rel)).as_posix())
 
 
 def generated(rel: PurePosixPath) -> bool:

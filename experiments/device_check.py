@@ -24,6 +24,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
             f"within one strip {100 * a.get('within_one_strip', float('nan')):.0f}%",
             flush=True,
         )
-    agree = {"flagged": 0, "light": {}}
+    agree: dict[str, Any] = {"flagged": 0, "light": {}}
     if not args.no_warp:
         rows = warp_check.agreement_rows(
             fixture,

@@ -122,10 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     for i in todo:
         by_pile.setdefault(int(cols["pile_index"][i]), []).append(i)
     bar = tqdm(total=len(todo), desc="label rules", unit="grasp")
-    for pile, rows in by_pile.items():
+    for pile, indices in by_pile.items():
         snap = snapshot.load(lay.pile_npz(pile))
         with Episode(snap, episode_cfg) as ep:
-            for i in rows:
+            for i in indices:
                 k = int(cols["sample_index"][i])
                 path = out_dir / f"s{k:06d}.json"
                 if not path.is_file():

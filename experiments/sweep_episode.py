@@ -29,6 +29,7 @@ import multiprocessing as mp
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -46,7 +47,7 @@ def parse_variant(text: str) -> tuple[str, dict]:
         raise SystemExit(f"--variant: expected name:field=value,..., got {text!r}")
     name, body = text.split(":", 1)
     fields = {f.name: f for f in dataclasses.fields(EpisodeConfig)}
-    overrides = {}
+    overrides: dict[str, Any] = {}
     for item in filter(None, body.split(",")):
         key, _, value = item.partition("=")
         if key.startswith("action_space."):
@@ -191,7 +192,9 @@ def main(argv: list[str] | None = None) -> int:
         big = rows.sort_values("lifted_mass_g", ascending=False).head((args.per_pile + 1) // 2)
         rest = rows.drop(big.index).head(args.per_pile - len(big))
         for _, r in pd.concat([big, rest]).iterrows():
-            g = {k: float(r[k]) for k in ("x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g")}
+            g: dict[str, Any] = {
+                k: float(r[k]) for k in ("x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "load_mass_g")
+            }
             g["sample_index"] = int(r["sample_index"])
             for item in filter(None, args.set_action.split(",")):
                 key, _, value = item.partition("=")

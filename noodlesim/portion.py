@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
 
 from noodlesim import io
 from noodlesim import snapshot as snapshot_mod
@@ -49,6 +50,9 @@ from noodlesim.scene import GRIPPER_HOME_WIDTH_MM, GRIPPER_PREFIX, Scene
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from noodlesim.episode import Episode
 
 PARK_DEPTH_M = 0.3  # parked (tray) strips float this far below the bin floor, under it, out of view
 # While shedding, the scale is the z-stage force averaged over this window (s): a strip that slips off
@@ -411,7 +415,7 @@ class Portion:
         self._scene = scene
         if scene is not None:
             scene.set_strips_parked(np.arange(snap.scene_config.strips), False)
-        self._episode = None
+        self._episode: Episode | None = None
         self._current = snap
         self.done = False
         self._check_done()

@@ -18,7 +18,7 @@ from typing import Any
 
 from noodlesim.action import Action
 from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
-from noodlesim.episode import Episode, EpisodeConfig
+from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult
 from noodlesim.io import PileStore
 from noodlesim.rendering import RgbdCamera
 
@@ -71,7 +71,7 @@ class PickTargetWeightEnv(gym.Env):
         self._episode: Episode | None = None
         self._camera: RgbdCamera | None = None
         self.target_g = float(np.mean(target_range_g))
-        self.last_result = None
+        self.last_result: EpisodeResult | None = None
 
     def _pile_episode(self, pile_seed: int) -> Episode:
         if pile_seed not in self._episodes:
