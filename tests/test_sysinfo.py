@@ -4,6 +4,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import noodlesim
 from noodlesim import sysinfo
 from noodlesim.cli import main
 
@@ -105,3 +106,5 @@ def test_info_on_this_installation_reports_every_part():
         "CPU kernels: numpy without X86_V4 AVX512_ICL AVX512_SPR"
         in CliRunner().invoke(main, ["info", "--no-gpu"]).output
     )
+    if noodlesim._X86 and noodlesim._cpu_has_avx2() and sysinfo.installed_version("torch"):
+        assert rep["cpu_kernels"]["torch"] == "AVX2"  # held there, whatever this CPU's best
