@@ -22,6 +22,8 @@ from __future__ import annotations
 import argparse
 import time
 
+import noodlesim  # noqa: F401  (before torch, which imports numpy: it pins their CPU kernels)
+
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 

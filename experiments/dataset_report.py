@@ -29,7 +29,9 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np
+import noodlesim  # noqa: F401,E402  (before numpy: it pins numpy's CPU kernels, which replays need)
+
+import numpy as np  # noqa: E402
 
 GOAL_10_80 = 0.50
 GOAL_60_80 = 0.10

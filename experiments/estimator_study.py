@@ -41,6 +41,8 @@ import sys
 import time
 from pathlib import Path
 
+import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels for the trainings)
+
 import numpy as np
 
 VARIANTS: dict[str, list[str]] = {

@@ -31,6 +31,8 @@ import math
 import sys
 from pathlib import Path
 
+import noodlesim  # noqa: F401  (before numpy: it pins numpy's CPU kernels)
+
 import numpy as np
 
 POLICIES = ("paper", "robust", "portion", "oracle")

@@ -175,3 +175,32 @@ def test_the_kernel_study_s_torch_table_holds_noodlesim_s_default_on_avx2(experi
     assert list(rows) == ["native", "ATen pinned", "MKL, oneDNN pinned", "noodlesim default"]
     assert rows["noodlesim default"][:3] == ["AVX2", "AVX2", "AVX2"]  # ATen, MKL_CBWR, ONEDNN_MAX_CPU_ISA
     assert rows["ATen pinned"][0] == "AVX2"
+
+
+# libraries that load numpy (torch, pandas, mujoco, ... all do) or are numpy
+LOADS_NUMPY = {"numpy", "pandas", "pyarrow", "torch", "torchvision", "scipy", "sklearn", "cv2", "matplotlib", "mujoco"}
+
+
+def _top_level_imports(path):
+    import ast
+
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            yield from (alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module.split(".")[0]
+
+
+def test_every_experiment_script_imports_noodlesim_before_numpy():
+    # a script run as __main__ that loads numpy first runs its AVX-512 kernels: its replays fail and its
+    # trainings differ on such a machine (dataset_report.py and estimator_study.py did, until session 26)
+    from pathlib import Path
+
+    late = []
+    for script in sorted((Path(__file__).parents[1] / "experiments").glob("*.py")):
+        names = list(_top_level_imports(script))
+        first = next((k for k, name in enumerate(names) if name in LOADS_NUMPY), None)
+        ours = next((k for k, name in enumerate(names) if name in ("noodlesim", "learn")), None)
+        if first is not None and (ours is None or ours > first):
+            late.append(f"{script.name}: {names[first]} before noodlesim")
+    assert not late, late
