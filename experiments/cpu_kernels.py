@@ -26,11 +26,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import noodlesim  # its pins are what this study switches off and on; it sets them here, and children drop them
+
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures"
 SETTINGS = {  # (the first import, the environment)
     "native": ("numpy", {}),
-    "numpy pinned": ("numpy", {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}),
+    "numpy pinned": ("numpy", {"NPY_DISABLE_CPU_FEATURES": noodlesim.NUMPY_DISABLED_CPU_FEATURES}),
     "noodlesim default": ("noodlesim", {}),
 }
 
@@ -70,8 +72,8 @@ print(json.dumps(out))
 # torch's settings: (noodlesim imported first, the environment); "native" imports torch alone
 TORCH_SETTINGS = {
     "native": (False, {}),
-    "ATen pinned": (False, {"ATEN_CPU_CAPABILITY": "avx2"}),
-    "MKL, oneDNN pinned": (False, {"MKL_CBWR": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}),
+    "ATen pinned": (False, {k: v for k, v in noodlesim.TORCH_CPU_PINS.items() if k == "ATEN_CPU_CAPABILITY"}),
+    "MKL, oneDNN pinned": (False, {k: v for k, v in noodlesim.TORCH_CPU_PINS.items() if k != "ATEN_CPU_CAPABILITY"}),
     "noodlesim default": (True, {}),
 }
 TORCH_CHILD = r"""
@@ -105,19 +107,24 @@ for _ in range(int(sys.argv[2])):
     step()
 print(json.dumps({
     "aten": str(torch.backends.cpu.get_cpu_capability()),
-    "env": {k: os.environ.get(k, "") for k in ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA")},
+    "env": {k: os.environ.get(k, "") for k in json.loads(sys.argv[3])},
     "weights_sha256": digest,
     "ms_per_step": 1000 * (time.perf_counter() - t) / max(int(sys.argv[2]), 1),
 }))
 """
 
 
+def _child_env(overrides: dict[str, str]) -> dict[str, str]:
+    """This process's environment without any of noodlesim's CPU-kernel pins, then ``overrides``: each
+    setting starts from the machine's own kernels and sets exactly its variables."""
+    pins = {"NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", *noodlesim.TORCH_CPU_PINS}
+    return {**{k: v for k, v in os.environ.items() if k not in pins}, **overrides}
+
+
 def run_torch_setting(noodlesim_first: bool, overrides: dict[str, str], steps: int) -> dict:
-    unset = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
-    env = {k: v for k, v in os.environ.items() if k not in unset}
-    env.update(overrides)
-    cmd = [sys.executable, "-c", TORCH_CHILD, "1" if noodlesim_first else "0", str(steps)]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+    pins = json.dumps(list(noodlesim.TORCH_CPU_PINS))
+    cmd = [sys.executable, "-c", TORCH_CHILD, "1" if noodlesim_first else "0", str(steps), pins]
+    res = subprocess.run(cmd, env=_child_env(overrides), capture_output=True, text=True, cwd=ROOT)
     if res.returncode != 0:
         raise SystemExit(f"cpu_kernels: the torch child process failed:\n{res.stderr[-2000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -142,10 +149,8 @@ def torch_table(steps: int) -> None:
 
 
 def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")}
-    env.update(overrides)
     cmd = [sys.executable, "-c", CHILD, json.dumps(fixture_piles), first]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(cmd, env=_child_env(overrides), capture_output=True, text=True, cwd=ROOT)
     if res.returncode != 0:
         raise SystemExit(f"cpu_kernels: the child process failed:\n{res.stderr[-2000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
