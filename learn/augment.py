@@ -51,7 +51,9 @@ def augment_batch(
     return rgb, depth, actions
 
 
-def variant(rgb: torch.Tensor, depth: torch.Tensor, actions: torch.Tensor, flip_lr: bool, flip_ud: bool, turns: int):
+def variant(
+    rgb: torch.Tensor, depth: torch.Tensor, actions: torch.Tensor, flip_lr: bool, flip_ud: bool, turns: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One named variant of a batch (tests, test-time augmentation)."""
     if flip_lr:
         rgb, depth, actions = rgb.flip((3,)), depth.flip((3,)), actions * torch.tensor([1.0, 1.0, -1.0, 1.0])

@@ -20,7 +20,7 @@ def synthetic_mean_g(width_mm, depth_m):
     return 130.0 * (0.3 + 0.7 * w) * d**1.5
 
 
-def _pilot(n=2000, seed=0):
+def _pilot(n: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     acts = [sample_uniform(SPACE, BIN, int(s)) for s in rng.integers(0, 2**62, n)]
     w = np.array([a.width_mm for a in acts])
@@ -84,7 +84,7 @@ def test_the_fit_round_trips_through_json_and_the_generation_config():
 def test_bad_samplers_and_fits_name_the_field():
     fit = fit_covering(*_pilot(400), SPACE).to_dict()
     with pytest.raises(ConfigError, match="generation.actions: must be one of uniform, covering"):
-        GenerationConfig(actions="sobol")
+        GenerationConfig(actions="sobol")  # type: ignore[arg-type]  # deliberately outside the Literal
     with pytest.raises(ConfigError, match="generation.covering: actions covering needs a fit"):
         GenerationConfig(actions="covering")
     with pytest.raises(ConfigError, match="generation.uniform_samples"):

@@ -4,6 +4,7 @@ resumption, parallel workers, option errors."""
 import dataclasses
 import json
 import os
+from typing import Any
 
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
 from noodlesim.cli import main
@@ -125,7 +126,7 @@ def test_bench_option_errors_name_the_option(tmp_path):
     with pytest.raises(ConfigError, match="targets"):
         parse_targets("")
     with pytest.raises(ConfigError) as err:
-        BenchConfig(policy="random", fidelity="medium")
+        BenchConfig(policy="random", fidelity="medium")  # type: ignore[arg-type]  # deliberately outside the Literal
     assert (err.value.field, err.value.allowed) == ("fidelity", "one of full, local")
 
 
@@ -278,13 +279,13 @@ def test_a_config_of_noodlesim_0_1_upgrades_and_refuses_a_resume_under_other_dep
     old["depths_m"] = None  # 0.1 wrote null for its default 2.5-45 mm grid
     (tmp_path / "config.json").write_text(json.dumps(old))
     cfg = BenchConfig.from_dict(old)
+    assert cfg.depths_m is not None  # resolved at construction
     assert cfg.oracle_search == "random" and cfg.depths_m[-1] == pytest.approx(0.045) and len(cfg.depths_m) == 18
     prepare(tmp_path, cfg, resume=True)  # the same run resumes
     with pytest.raises(BenchError, match="depths_m"):
         prepare(tmp_path, BenchConfig(policy="oracle", oracle_budget=16, oracle_search="random"), resume=True)
-    assert BenchConfig(policy="random").depths_m[-1] == pytest.approx(
-        0.055
-    )  # None resolves to the current default grid
+    default = BenchConfig(policy="random").depths_m
+    assert default is not None and default[-1] == pytest.approx(0.055)  # None resolves to the current default grid
 
 
 class FlatEstimator:
@@ -764,13 +765,14 @@ def test_a_portion_config_from_before_the_overshoot_bound_resumes_as_it_ran(tmp_
         prepare(tmp_path, new, resume=True)
     for name, bad in (("portion_overshoot_max_g", -1.0), ("portion_shed_max_s", 31.0), ("portion_shed_stage_g", -2.0)):
         with pytest.raises(ConfigError, match=name):
-            BenchConfig(policy="portion", portion_inner="random", **{name: bad})
+            kwargs: dict[str, Any] = {name: bad}
+            BenchConfig(policy="portion", portion_inner="random", **kwargs)
 
 
 def test_a_bench_config_gives_every_portion_field_to_the_portion():
     from noodlesim.portion import PortionConfig
 
-    values = dict(
+    values: dict[str, Any] = dict(
         tolerance_g=3.0, max_grasps=4, overshoot=0.5, overshoot_max_g=12.0, shed_speed_mm_s=5.0, shed_max_s=8.0,
         shed_stage_g=15.0, shed_aim=0.25, shed_regrip=False, still_g=0.5, transfer_lift_m=0.02, undershoot=0.2,
     )  # fmt: skip

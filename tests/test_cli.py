@@ -2,9 +2,10 @@ import json
 
 from noodlesim.cli import main
 
+import click
 import numpy as np
 from click.testing import CliRunner
-from PIL import Image
+from PIL import Image, PngImagePlugin
 
 
 def _run(*args):
@@ -20,6 +21,7 @@ def test_pile_and_render_end_to_end(tmp_path):
     res = _run("render", str(snap), "--out", str(png))
     assert res.exit_code == 0, res.output
     img = Image.open(png)
+    assert isinstance(img, PngImagePlugin.PngImageFile)
     assert img.size == (640, 240)  # RGB and depth colour map side by side
     meta = json.loads(img.text["noodlesim"])
     assert np.array(meta["camera"]["intrinsics"]).shape == (3, 3)
@@ -79,7 +81,7 @@ def test_options_that_mirror_a_config_field_take_its_default_and_choices():
     from noodlesim.dataset.config import GenerationConfig
     from noodlesim.episode import EpisodeConfig
 
-    mirrored = {
+    mirrored: dict[str, list[tuple[type, str, str]]] = {
         "pile": [(PileConfig, "seed", "seed")],
         "generate": [
             (GenerationConfig, name, name) for name in ("samples", "samples_per_pile", "samples_per_shard", "seed")
@@ -97,13 +99,15 @@ def test_options_that_mirror_a_config_field_take_its_default_and_choices():
             spec, option = field_spec(cls, field), params[param]
             assert option.default == spec.default, (command, field)
             if spec.choices:
+                assert isinstance(option.type, click.Choice), (command, field)
                 assert tuple(option.type.choices) == spec.choices, (command, field)
     # bench builds its scene as the pile and generate commands do: a preset and the strip options over it
     scene_options = ("scene", "strips", "section", "segments", "curl_radius_mm", "young_mpa")
     for command in ("pile", "generate", "bench"):
         params = {p.name: p for p in main.commands[command].params}
         assert all(params[name].default is None for name in scene_options[1:]), command
-        assert tuple(params["scene"].type.choices) == literal_values(ScenePresetName), command
+        scene = params["scene"].type
+        assert isinstance(scene, click.Choice) and tuple(scene.choices) == literal_values(ScenePresetName), command
     assert {p.name: p for p in main.commands["bench"].params}["scene"].default is None  # the estimator's scene
     bench_help = _run("bench", "--help").output
     assert "[default: 10,20,30,40,50,60,70,80]" in bench_help and "[default: adaptive]" in bench_help

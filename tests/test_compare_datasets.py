@@ -5,7 +5,9 @@ import numpy as np
 
 def _cols(lifted, load, x):
     n = len(lifted)
-    cols = {name: np.zeros(n) for name in ("y_m", "depth_m", "dangling_mass_g", "surface_z_m", "target_z_m")}
+    cols: dict[str, np.ndarray] = {
+        name: np.zeros(n) for name in ("y_m", "depth_m", "dangling_mass_g", "surface_z_m", "target_z_m")
+    }
     cols |= {name: np.zeros(n) for name in ("final_width_mm", "sim_time_s")}
     cols |= {name: np.zeros(n, dtype=np.int64) for name in ("pile_index", "pile_seed", "sample_seed")}
     cols |= {name: np.zeros(n, dtype=np.int32) for name in ("n_dangling", "n_simulated_strips", "n_clear")}

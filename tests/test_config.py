@@ -18,14 +18,14 @@ import pytest
     "make, field",
     [
         (lambda: SceneConfig(strips=-1), "strips"),
-        (lambda: SceneConfig(strips=2.5), "strips"),
-        (lambda: StripConfig(section="hex"), "strip.section"),
+        (lambda: SceneConfig(strips=2.5), "strips"),  # type: ignore[arg-type]
+        (lambda: StripConfig(section="hex"), "strip.section"),  # type: ignore[arg-type]
         (lambda: StripConfig(segments=1), "strip.segments"),
         (lambda: StripConfig(segments=40, length_m=0.05), "strip.segments"),
         (lambda: StripConfig(thickness_m=0.02, width_m=0.01), "strip.thickness_m"),
         (lambda: StripConfig(young_pa=float("nan")), "strip.young_pa"),
         (lambda: BinConfig(inner_length_m=0.0), "bin.inner_length_m"),
-        (lambda: PhysicsConfig(solver="PGS"), "physics.solver"),
+        (lambda: PhysicsConfig(solver="PGS"), "physics.solver"),  # type: ignore[arg-type]
         (lambda: PhysicsConfig(timestep_s=0.1), "physics.timestep_s"),
         (lambda: CameraConfig(width_px=0), "camera.width_px"),
         (lambda: PileConfig(seed=-3), "seed"),
@@ -58,7 +58,7 @@ def test_round_trip_and_unknown_fields():
 def test_configs_are_frozen():
     cfg = SceneConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        cfg.strips = 3
+        cfg.strips = 3  # type: ignore[misc]  # frozen: the test is that this raises
 
 
 def test_strip_mass_and_circle_stiffness():
@@ -83,7 +83,7 @@ def test_errors_carry_the_field_and_the_allowed_range_and_survive_pickling():
     assert (e.field, e.allowed) == ("strip.young_pa", "a number in [10000.0, 1000000000.0]")
     assert str(e) == f"strip.young_pa: {e.problem}" and "got 1.0" in e.problem
     with pytest.raises(ConfigError) as err:
-        StripConfig(section="hex")
+        StripConfig(section="hex")  # type: ignore[arg-type]  # deliberately outside the Literal
     assert (err.value.field, err.value.allowed) == ("strip.section", "one of box, circle")
     again = pickle.loads(pickle.dumps(err.value))  # a worker's error crosses the process pool
     assert (again.field, again.allowed, str(again)) == (err.value.field, err.value.allowed, str(err.value))

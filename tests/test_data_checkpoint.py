@@ -204,7 +204,12 @@ def test_an_ensemble_keeps_a_restored_finished_member_and_trains_the_rest(tmp_pa
     import learn.ensemble
 
     calls = []
-    monkeypatch.setattr("learn.train.main", lambda argv: calls.append(argv) or 0)
+
+    def train(argv):
+        calls.append(argv)
+        return 0
+
+    monkeypatch.setattr("learn.train.main", train)
     _run(tmp_path / "ens" / "member-0", epochs_done=3)
     (tmp_path / "ens" / "member-0" / "last.safetensors").unlink()  # as restored from a checkpoint
     _run(tmp_path / "ens" / "member-1", epochs_done=1)

@@ -139,6 +139,7 @@ def _generator_with_a_first_shard(out: Path) -> subprocess.Popen:
         stderr=subprocess.PIPE,
     )
     deadline = time.monotonic() + 120
+    assert proc.stderr is not None  # a pipe
     while not (out / "data" / "shard-000000.parquet").exists():
         assert proc.poll() is None, proc.stderr.read().decode()
         assert time.monotonic() < deadline, "no shard appeared"
@@ -229,8 +230,10 @@ def test_pandas_and_hugging_face_load_the_shards(ref, tmp_path, monkeypatch):
     assert len(df) == N and list(df.columns) == list(schema.COLUMN_NAMES)
     assert df["sample_index"].tolist() == list(range(N))
     b = df["crop_depth_png"].iloc[0]  # the spec's decoding recipe, no noodlesim
-    depth_m = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED).astype(np.float32) / 1e4
-    rgb = cv2.imdecode(np.frombuffer(df["crop_rgb_png"].iloc[0], np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    depth_u16 = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
+    bgr = cv2.imdecode(np.frombuffer(df["crop_rgb_png"].iloc[0], np.uint8), cv2.IMREAD_COLOR)
+    assert depth_u16 is not None and bgr is not None  # both decode
+    depth_m, rgb = depth_u16.astype(np.float32) / 1e4, bgr[..., ::-1]
     assert depth_m.shape == (50, 50) and 0.3 < float(np.median(depth_m)) <= 0.5 and rgb.shape == (50, 50, 3)
 
     monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")

@@ -1,5 +1,6 @@
 import noodlesim.envs  # noqa: F401  (registers the environment)
 from noodlesim.config import SceneConfig
+from noodlesim.envs.pick_portion import PickPortionEnv
 
 import gymnasium
 import numpy as np
@@ -33,6 +34,7 @@ def test_normalized_actions_map_the_unit_box_onto_the_action_ranges():
     env = gymnasium.make(
         "noodlesim/PickTargetWeight-v0", scene_config=SceneConfig(strips=6), pile_seeds=1, normalized_actions=True
     )
+    assert isinstance(env.action_space, gymnasium.spaces.Box)
     assert env.action_space.low.tolist() == [-1.0] * 4 and env.action_space.high.tolist() == [1.0] * 4
     check_env(env.unwrapped, skip_render_check=True)  # and no warning about an unnormalized Box
     env.reset(seed=0, options={"target_g": 20.0})
@@ -65,7 +67,9 @@ def test_the_portion_env_is_a_portion_per_episode_and_a_grasp_per_step():
     # the next portion on the same pile starts from the full pile again: the same first reading
     env.reset(seed=0, options={"target_g": 30.0, "pile_seed": 0})
     _, _, _, _, again = env.step(np.array([0.0, 0.0, 80.0, 0.03], dtype=np.float32))
-    first = env.unwrapped.portion.result_.grasps[0]
+    portion = env.unwrapped.portion if isinstance(env.unwrapped, PickPortionEnv) else None
+    assert portion is not None  # the portion of the reset
+    first = portion.result_.grasps[0]
     assert again["scale_reading_g"] == first.scale_reading_g
     env.close()
 
@@ -78,7 +82,9 @@ def test_the_portion_env_takes_a_whole_portion_config():
         "noodlesim/PickPortion-v0", scene_config=SceneConfig(strips=20), pile_seeds=1, portion=template, max_grasps=2
     )
     env.reset(seed=0, options={"target_g": 1.5, "pile_seed": 0})
-    cfg = env.unwrapped.portion.config
+    portion = env.unwrapped.portion if isinstance(env.unwrapped, PickPortionEnv) else None
+    assert portion is not None  # the portion of the reset
+    cfg = portion.config
     # the template's fields, the keyword's override, the reset's target (and a tolerance it allows)
     assert (cfg.shed_speed_mm_s, cfg.still_g, cfg.transfer_lift_m, cfg.max_grasps) == (0.0, 0.0, 0.0, 2)
     assert cfg.target_g == 1.5 and cfg.tolerance_g == 1.5

@@ -121,7 +121,7 @@ def test_episode_config_errors():
     from noodlesim.config import ConfigError
 
     with pytest.raises(ConfigError, match="episode.fidelity"):
-        EpisodeConfig(fidelity="fast")
+        EpisodeConfig(fidelity="fast")  # type: ignore[arg-type]  # deliberately outside the Literal
     with pytest.raises(ConfigError, match="episode.measure_time_s"):
         EpisodeConfig(hold_time_s=0.1, measure_time_s=0.2)
 
@@ -133,6 +133,7 @@ def test_static_strips_match_the_rods_they_freeze(pile40):
 
     with Episode(pile40, EpisodeConfig()) as ep:
         scene, data = ep.scene, ep.start_data
+        assert scene.strip_ids is not None  # set at construction
         rows = np.arange(len(scene.strip_ids))
         statics = static_strips(scene, data, rows)
         pos = scene.vertex_positions(data)
@@ -156,6 +157,7 @@ def test_local_model_keeps_the_state_of_the_strips_it_simulates(pile40):
         mask = active_strips(ep.scene, ep.start_data, action, 0.005, 0.01, 0.005)
         assert 0 < mask.sum() < len(mask)
         sub, sub_data = local_scene(ep.scene, ep.start_data, mask)
+        assert ep.scene.strip_ids is not None  # set at construction
         np.testing.assert_array_equal(sub.strip_ids, ep.scene.strip_ids[mask])
         np.testing.assert_array_equal(sub.vertex_positions(sub_data), ep.scene.vertex_positions(ep.start_data)[mask])
         # Every inactive strip is there as static geometry (10 boxes each).
@@ -200,7 +202,7 @@ def test_the_body_mass_label_counts_only_strips_the_gripper_carries(pile40):
         r = ep.run(Action(0.0, 0.0, 80.0, 0.03), keep_images=False, recorder=rec)
         pile_top, gripper_kg = ep.pile_top_z_m, ep.gripper_mass_kg
     scene, data = ep.scene, rec.data
-    assert r.n_clear >= 3 and not r.flagged
+    assert data is not None and r.n_clear >= 3 and not r.flagged
     resting = np.flatnonzero(scene.vertex_positions(data)[..., 2].max(axis=1) < pile_top)  # in the pile
     k = int(resting[0])
     b = scene.config.bin
@@ -242,4 +244,4 @@ def test_stored_configs_from_before_the_carried_label_count_every_clear_strip():
     from noodlesim.config import ConfigError
 
     with pytest.raises(ConfigError, match="episode.lifted_label"):
-        EpisodeConfig(lifted_label="felt")
+        EpisodeConfig(lifted_label="felt")  # type: ignore[arg-type]  # deliberately outside the Literal

@@ -22,7 +22,7 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
     assert study.main(argv) == 0
     res = json.loads((out / "study.json").read_text())
     val_nll = {v: res["val"][v]["metrics"]["learned"]["nll"] for v in ("paper", "e2e-depth")}
-    assert res["chosen"] == min(val_nll, key=val_nll.get)
+    assert res["chosen"] == min(val_nll, key=lambda v: val_nll[v])
     name = f"ensemble 2 x {res['chosen']}"
     cal = res["calibration"]  # step 6: fitted on the validation piles, chosen by their cross-fit
     assert set(res["test"]) == {"paper", "e2e-depth", name, cal["test_row"]} and res["test"][name]["members"] == 2

@@ -40,7 +40,8 @@ def test_no_noodlesim_source_imports_learn_even_lazily():
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
-            offenders += [f"{path.relative_to(ROOT)}:{node.lineno}: {n}" for n in names if n.split(".")[0] == "learn"]
+            line = getattr(node, "lineno", 0)  # every import statement has one
+            offenders += [f"{path.relative_to(ROOT)}:{line}: {n}" for n in names if n.split(".")[0] == "learn"]
     assert offenders == []
 
 

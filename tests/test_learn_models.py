@@ -291,7 +291,7 @@ def test_an_estimator_saved_before_the_depth_token_loads_without_it():
     assert EstimatorConfig.from_dict(EstimatorConfig(depth_token=True).to_dict()).depth_token is True
     assert EstimatorConfig().depth_token is False
     with pytest.raises(ConfigError, match="estimator.depth_token"):
-        EstimatorConfig(depth_token=1)
+        EstimatorConfig(depth_token=1)  # type: ignore[arg-type]  # deliberately not a bool
 
 
 def test_depth_token_checkpoint_round_trip_restores_the_statistics(tmp_path):

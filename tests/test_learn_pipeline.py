@@ -430,7 +430,7 @@ def test_the_train_command_line_is_made_from_the_jobs():
     for f in dataclasses.fields(TrainConfig):
         assert flags[f"train.{f.name}"] == "--" + f.name.replace("_", "-")
     with pytest.raises(ConfigError, match="preset"):
-        EstimatorJob(data="d", out="o", preset="huge")
+        EstimatorJob(data="d", out="o", preset="huge")  # type: ignore[arg-type]  # deliberately outside the Literal
     with pytest.raises(ConfigError, match="train_set"):
         AutoencoderJob("d", "o", train_set=frozenset({"colour"}))
 

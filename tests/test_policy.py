@@ -42,8 +42,7 @@ class HandMadeEstimator:
         self.encoded += len(rgb)
         return np.zeros((len(rgb), 8), np.float32)
 
-    @staticmethod
-    def mean(a):  # a: (N, 4) width_mm, depth_m, x_m, y_m
+    def mean(self, a):  # a: (N, 4) width_mm, depth_m, x_m, y_m
         a = np.asarray(a, np.float64)
         return 1000 * a[:, 1] * a[:, 0] / 20 + 100 * a[:, 2]
 

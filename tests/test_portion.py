@@ -4,6 +4,7 @@ pile with a fixed-action stub policy (seconds); and `noodlesim bench --policy po
 import dataclasses
 import json
 import shutil
+from typing import Any
 
 from noodlesim import snapshot
 from noodlesim.action import Action
@@ -73,7 +74,7 @@ def test_an_over_grasp_is_shed_down_to_the_target(pile20):
     snap, grasp = pile20
     # the transfer read over two windows, as in the sheds measured in session 16 that the asserts below
     # follow (three, the default since session 20, changes this grasp's trajectory)
-    two = {"transfer_still_windows": 2}
+    two: dict[str, Any] = {"transfer_still_windows": 2}
     one = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=60.0, max_grasps=1, **two), seed=0)
     (lifted,) = one.grasps
     assert lifted.shed_s == 0.0 and lifted.lifted_reading_g == lifted.scale_reading_g  # nothing to shed

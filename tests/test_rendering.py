@@ -74,7 +74,7 @@ def test_crop_is_50x50x4_and_centred_on_the_world_point(xy):
     data = new_data(scene)
     with RgbdCamera(scene.model, cfg.camera) as cam:
         frame = cam.render(data)
-    crop = crop_rgbd(frame, *xy, cfg.camera)
+    crop = crop_rgbd(frame, xy[0], xy[1], cfg.camera)
     assert crop.shape == (50, 50, 4) and crop.dtype == np.float32
     red = (crop[..., 0] > 0.5) & (crop[..., 1] < 0.3) & (crop[..., 2] < 0.3)
     assert red.sum() > 10
@@ -131,6 +131,7 @@ def test_glb_and_ply_exports_load_back_in_trimesh(small_pile, tmp_path):
     res = CliRunner().invoke(main, ["export", str(snap), "--out", str(tmp_path / "pile.glb")])
     assert res.exit_code == 0, res.output
     glb = trimesh.load(tmp_path / "pile.glb")
+    assert isinstance(glb, trimesh.Scene)  # a glTF of many meshes
     names = set(glb.geometry)
     assert {f"strip{i:03d}" for i in range(12)} <= names and "bin_floor" in names
     assert any(n.startswith("gripper/") for n in names)

@@ -90,9 +90,11 @@ def test_strip_mjcf_takes_every_rewritten_value_from_the_config_not_the_asset():
     import xml.etree.ElementTree as ET
 
     unset = ET.fromstring(strip_mjcf(StripConfig(edge_solref_timeconst_s=None), 0.008, (1, 0, 0, 1)))
-    assert "solref" not in unset.find("./worldbody/flexcomp/edge").attrib
+    edge = unset.find("./worldbody/flexcomp/edge")
+    assert edge is not None and "solref" not in edge.attrib
     stiff = ET.fromstring(strip_mjcf(StripConfig(edge_solref_timeconst_s=0.01), 0.008, (1, 0, 0, 1)))
-    assert stiff.find("./worldbody/flexcomp/edge").get("solref") == "0.01 1"
+    edge = stiff.find("./worldbody/flexcomp/edge")
+    assert edge is not None and edge.get("solref") == "0.01 1"
 
 
 def test_an_empty_bin_compiles_for_every_preset():

@@ -153,6 +153,7 @@ def test_curl_config_errors_name_the_field_and_radii_are_per_config():
     strip = StripConfig(curl_radius_m=0.04, curl_spread=0.3)
     radii = strip.curl_radii_m(50)
     assert radii == strip.curl_radii_m(50) and radii != dataclasses.replace(strip, curl_seed=1).curl_radii_m(50)
+    assert radii is not None  # a curled strip has radii
     assert min(radii) >= 0.04 * 0.7 and max(radii) <= 0.04 * 1.3 and np.std(radii) > 0.004
     assert StripConfig().curl_radii_m(5) is None
 

@@ -3,6 +3,7 @@
 import json
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import noodlesim
 from noodlesim import sysinfo
@@ -73,7 +74,7 @@ def test_the_render_check_sees_the_box_at_its_depth():
 
 
 def test_info_prints_the_report_and_exits_1_on_a_problem(monkeypatch):
-    rep = {
+    rep: dict[str, Any] = {
         "noodlesim": {"version": "0.3.0", "git": {"commit": "0123456789abcdef", "dirty": True}},
         "platform": {"python": "3.11.7", "system": "Linux", "cpus": 2, "usable_cpus": 1},
         "packages": [_pkg("mujoco", "4.0.1", "4.0.1"), _pkg("torch", "2.14.1", None, ["learn"])],

@@ -148,8 +148,8 @@ def test_a_graph_replay_steps_as_mjw_step_does(batch, pile20):
 
     starts, _ = batch.start_states([batch.episode.plan(a, keep_images=False) for a in BATCH[:2]])
     states = []
-    for graph in (True, False):
-        batch.graph = graph
+    for replay in (True, False):
+        batch.graph = replay
         try:
             dw = batch.put_batch(starts)
             with flex_dedup(batch.mjw, batch.flex_dedup_m):
@@ -160,10 +160,10 @@ def test_a_graph_replay_steps_as_mjw_step_does(batch, pile20):
             states.append({k: getattr(dw, k).numpy().copy() for k in ("qpos", "qvel", "nefc", "solver_niter")})
         finally:
             batch.graph = True
-    graph, plain = states
+    graphed, plain = states
     assert plain["nefc"].min() > 0  # the pile's contacts: a constraint solve every step
-    for k in graph:
-        assert np.array_equal(graph[k], plain[k]), k
+    for k in graphed:
+        assert np.array_equal(graphed[k], plain[k]), k
 
 
 def test_a_failed_graph_capture_warns_and_steps_from_python(batch, monkeypatch):
