@@ -12,6 +12,8 @@ explicitly instead. Every policy runs the scene of the estimator's training data
 them share OUT/piles (settled once) and OUT/outcomes (a grasp one policy executed on a pile is not
 simulated again). Each benchmark is ``noodlesim bench``'s (one file per trial), so rerunning the same
 command completes an interrupted study; ``--report-only`` rewrites OUT/report.md from what is done.
+``--backend ray --ray-address ADDR --workers N`` spreads the piles over a Ray cluster instead of local
+processes (about 70 worker-hours for issue 17's final run).
 
 The oracle needs no estimator: ``--policies oracle --scene 0.3`` runs it alone (for example on a
 free core while the estimator study trains), and the later run with ``--study`` resumes it.
@@ -277,7 +279,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strips", type=int, default=0, help="strips per pile (0: the training scene's)")
     p.add_argument("--fidelity", default="full", choices=("full", "local"))
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="worker processes, or Ray tasks in flight")
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="ray: a task per pile on a Ray cluster (noodlesim bench --backend ray; OUT and the estimators on "
+        "storage every node reads at the same path); the trials do not depend on it",
+    )
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray instance)")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -313,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
                     progress=not args.no_progress,
                     pile_cache=out / "piles",
                     outcome_cache=out / "outcomes",
+                    backend=args.backend,
+                    ray_address=args.ray_address,
                 )
             except BenchError as e:
                 raise SystemExit(f"{pol}: {e}") from None

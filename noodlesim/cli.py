@@ -739,8 +739,17 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     type=click.IntRange(min=1, max=512),
     default=1,
     show_default=True,
-    help="Parallel worker processes (one pile, all targets, per task).",
+    help="Parallel worker processes (local) or Ray tasks in flight (one pile, all targets, per task).",
 )
+@click.option(
+    "--backend",
+    type=click.Choice(literal_values(Backend)),
+    default=DEFAULT_BACKEND,
+    show_default=True,
+    help="local: a process pool on this machine; ray: a task per pile on a Ray cluster (--out, --run and the "
+    "caches on storage every node reads at the same path). The trials do not depend on it.",
+)
+@click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
 @click.option("--resume", is_flag=True, help="Complete an interrupted benchmark in --out (same config required).")
 @click.option(
     "--report-only",
@@ -858,6 +867,8 @@ def bench(
     out,
     seed,
     workers,
+    backend,
+    ray_address,
     resume,
     report_only,
     fidelity,
@@ -963,6 +974,8 @@ def bench(
             progress=progress,
             pile_cache=pile_cache,
             outcome_cache=outcome_cache,
+            backend=backend,
+            ray_address=ray_address,
         )
     except BenchError as e:
         _fail(str(e))

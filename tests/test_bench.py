@@ -271,6 +271,26 @@ def test_a_benchmark_moved_together_with_its_run_resumes_and_loads_the_run_at_it
     assert r.exit_code != 0 and "run: stored" in r.output, r.output
 
 
+def test_the_ray_backend_runs_the_same_trials_as_the_local_one(tmp_path, tiny_run):
+    """A task per pile on a local Ray instance: its workers load the estimator and run the same trials
+    (the learned paper policy, so torch in a Ray worker too)."""
+    pytest.importorskip("ray", reason="ray not installed (pip install ray==2.61.0)")
+    from noodlesim.bench import BenchError
+
+    bench = ["bench", "--policy", "paper", "--depths", "5,15", "--run", str(tiny_run), *TINY]
+    r = CliRunner().invoke(main, [*bench, "--out", str(tmp_path / "local")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, [*bench, "--out", str(tmp_path / "ray"), "--backend", "ray", "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    cols = ["target_g", "trial", "pile_seed", "x_m", "y_m", "width_mm", "depth_m", "predicted_mean_g", "lifted_mass_g"]
+    local, ray = (pd.read_csv(tmp_path / d / "trials.csv")[cols] for d in ("local", "ray"))
+    pd.testing.assert_frame_equal(ray, local)
+    with pytest.raises(BenchError, match="in-memory estimator needs workers=1 and the local backend"):
+        run_bench(tmp_path / "mem", BenchConfig(policy="random"), estimator=object(), backend="ray")  # type: ignore[arg-type]
+    with pytest.raises(BenchError, match="backend: must be one of local, ray"):
+        run_bench(tmp_path / "bad", BenchConfig(policy="random"), backend="slurm")  # type: ignore[arg-type]
+
+
 def test_a_config_of_noodlesim_0_1_upgrades_and_refuses_a_resume_under_other_depths(tmp_path):
     from noodlesim.bench import BenchConfig, BenchError, prepare
 

@@ -23,6 +23,8 @@ from noodlesim.bench.config import (
     upgrade_config,
 )
 from noodlesim.bench.report import write_reports
+from noodlesim.config import literal_values
+from noodlesim.dataset.config import Backend
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
 from noodlesim.policy import LEARNED_POLICIES, PolicyContext, make_policy
@@ -50,6 +52,12 @@ def _init_worker() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _ray_pile(out: str, k: int, pile_cache: str | None, outcome_cache: str | None) -> int:
+    """:func:`run_pile` as a Ray task: the worker set up as the local pool's are."""
+    _init_worker()
+    return run_pile(out, k, None, pile_cache, outcome_cache)
 
 
 def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | None = None):
@@ -220,15 +228,25 @@ def run_bench(
     progress: bool = False,
     pile_cache: str | Path | None = None,
     outcome_cache: str | Path | None = None,
+    backend: Backend = "local",
+    ray_address: str | None = None,
 ) -> dict:
     """Runs (or completes) the benchmark in ``out`` and writes its reports. ``estimator``: an in-memory
-    :class:`~noodlesim.estimator.WeightEstimator` instead of ``cfg.run`` (``workers == 1`` only). ``pile_cache``:
+    :class:`~noodlesim.estimator.WeightEstimator` instead of ``cfg.run`` (``workers == 1`` and the local
+    backend only). ``backend``: ``local``, ``workers`` processes on this machine; ``ray``, one task per pile
+    on a Ray cluster (``ray_address``; default a local Ray instance of ``workers`` CPUs), where ``out``,
+    ``cfg.run`` and the caches must be paths that every node reads at the same place (results do not
+    depend on the backend). ``pile_cache``:
     a directory where settled piles are looked up and stored, shared between benchmarks (results do
     not depend on it: a cached pile is used only if its seed and scene config match). ``outcome_cache``: a
     directory of episode outcomes shared between benchmarks on the same piles (results do not depend on it
     either: an outcome is keyed by snapshot, episode config, action and versions)."""
-    cache = str(pile_cache) if pile_cache else None
-    outcomes = str(outcome_cache) if outcome_cache else None
+    if backend not in literal_values(Backend):
+        raise BenchError(f"backend: must be one of {', '.join(literal_values(Backend))}, got {backend!r}")
+    if estimator is not None and (workers > 1 or backend != "local"):
+        raise BenchError("--workers, --backend: an in-memory estimator needs workers=1 and the local backend")
+    cache = str(Path(pile_cache).resolve()) if pile_cache else None
+    outcomes = str(Path(outcome_cache).resolve()) if outcome_cache else None
     if cfg.run and cfg.seed in calibration_bench_seeds(cfg.run):
         raise BenchError(
             f"--seed {cfg.seed}: the run {cfg.run} was calibrated on trials of these very piles; "
@@ -247,13 +265,19 @@ def run_bench(
         disable=not progress,
         desc=f"bench {cfg.policy} ({len(cfg.targets_g)} targets per pile)",
     )
-    if workers <= 1 or len(piles) <= 1:
+    if backend == "ray" and piles:
+        from noodlesim.ray_tasks import RayUnavailable, run_tasks
+
+        try:
+            calls = [(str(out.resolve()), k, cache, outcomes) for k in piles]
+            run_tasks(_ray_pile, calls, workers, ray_address, on_done=lambda _: bar.update(1))
+        except RayUnavailable as e:
+            raise BenchError(str(e)) from None
+    elif workers <= 1 or len(piles) <= 1:
         for k in piles:
             run_pile(str(out), k, estimator, cache, outcomes)
             bar.update(1)
     else:
-        if estimator is not None:
-            raise BenchError("--workers: an in-memory estimator needs workers=1")
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
             futs = {pool.submit(run_pile, str(out), k, None, cache, outcomes): k for k in piles}

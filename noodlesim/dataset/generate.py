@@ -27,7 +27,6 @@ import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any
 
 import noodlesim  # first: MUJOCO_GL=egl before mujoco, numpy off its AVX-512 kernels
 from noodlesim import io, sample
@@ -331,31 +330,12 @@ def _run_local(root: str, todo: list[int], workers: int, bar) -> None:
 
 
 def _run_ray(root: str, todo: list[int], workers: int, bar, address: str | None) -> None:
+    from noodlesim.ray_tasks import RayUnavailable, run_tasks
+
     try:
-        import ray
-    except ImportError as e:
-        raise GenerationError("--backend ray needs the 'ray' package (pip install ray)") from e
-    started = not ray.is_initialized()
-    if started:
-        env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-        if os.environ.get("PYTHONPATH"):
-            env["PYTHONPATH"] = os.environ["PYTHONPATH"]
-        kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
-        if address:
-            ray.init(address=address, **kwargs)
-        else:
-            ray.init(num_cpus=workers, object_store_memory=100 * 1024 * 1024, **kwargs)
-    try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_shard)
-        pending = {task.remote(root, i): i for i in todo}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-            for ref in done:
-                pending.pop(ref)
-                bar.update(ray.get(ref)["rows"])
-    finally:
-        if started:
-            ray.shutdown()
+        run_tasks(run_shard, [(root, i) for i in todo], workers, address, on_done=lambda r: bar.update(r["rows"]))
+    except RayUnavailable as e:
+        raise GenerationError(str(e)) from None
 
 
 def shard_order(cfg: GenerationConfig, todo: list[int], order: str = DEFAULT_SHARD_ORDER) -> list[int]:
