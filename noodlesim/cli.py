@@ -278,6 +278,33 @@ SEED = click_option(PileConfig, "seed", help="Pile seed.")
 PROGRESS = click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 
 
+def parallel_options(default_workers: int, task: str):
+    """``--workers``, ``--backend`` and ``--ray-address`` of the commands that spread their work over
+    processes or a Ray cluster (generate, bench); ``task``: the unit of work."""
+
+    def apply(f):
+        f = click.option(
+            "--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance)."
+        )(f)
+        f = click.option(
+            "--backend",
+            type=click.Choice(literal_values(Backend)),
+            default=DEFAULT_BACKEND,
+            show_default=True,
+            help=f"local: a process pool on this machine; ray: a task per {task} on a Ray cluster (--out and what "
+            "it reads on storage every node reads at the same path). The results do not depend on it.",
+        )(f)
+        return click.option(
+            "--workers",
+            type=click.IntRange(min=1, max=512),
+            default=default_workers,
+            show_default=True,
+            help=f"Parallel worker processes (local) or Ray tasks in flight; a {task} per task.",
+        )(f)
+
+    return apply
+
+
 @main.command()
 @SCENE_OPTIONS
 @SEED
@@ -357,21 +384,7 @@ def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa,
     GenerationConfig, "samples_per_shard", help="Rows per Parquet shard (the unit of work and of resumption)."
 )
 @click_option(GenerationConfig, "seed", help="Dataset seed: every pile and action derives from it and its index.")
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1, max=512),
-    default=os.cpu_count() or 1,
-    show_default=True,
-    help="Parallel worker processes (local) or Ray tasks in flight.",
-)
-@click.option(
-    "--backend",
-    type=click.Choice(literal_values(Backend)),
-    default=DEFAULT_BACKEND,
-    show_default=True,
-    help="local: a process pool on this machine; ray: tasks on a Ray cluster.",
-)
-@click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
+@parallel_options(os.cpu_count() or 1, "shard")
 @click.option(
     "--shard-order",
     type=click.Choice(literal_values(ShardOrder)),
@@ -734,22 +747,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     "seed",
     help="Benchmark seed: pile k's seed is SeedSequence(seed, spawn_key=(2, k)), never a generate pile.",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1, max=512),
-    default=1,
-    show_default=True,
-    help="Parallel worker processes (local) or Ray tasks in flight (one pile, all targets, per task).",
-)
-@click.option(
-    "--backend",
-    type=click.Choice(literal_values(Backend)),
-    default=DEFAULT_BACKEND,
-    show_default=True,
-    help="local: a process pool on this machine; ray: a task per pile on a Ray cluster (--out, --run and the "
-    "caches on storage every node reads at the same path). The trials do not depend on it.",
-)
-@click.option("--ray-address", default=None, help="Ray cluster address (default: start a local Ray instance).")
+@parallel_options(1, "pile (all its targets)")
 @click.option("--resume", is_flag=True, help="Complete an interrupted benchmark in --out (same config required).")
 @click.option(
     "--report-only",
