@@ -187,6 +187,37 @@ def crop_codes(estimator: WeightEstimator, frame, positions: np.ndarray, camera:
     return estimator.encode(rgb, np.ascontiguousarray(crops[..., 3]))
 
 
+#: views whose scores a policy keeps: a portion's later grasps see new views, and a pile's first view,
+#: shared by every target's portion, should still be there when the next target starts
+VIEWS_KEPT = 4
+
+
+@dataclass
+class ScoredView:
+    """One view's scores on the candidate grid (:meth:`LikelihoodPolicy.score_grid`)."""
+
+    frame: Any  # the RgbdFrame scored
+    camera: CameraConfig  # the crops' camera
+    grid_key: tuple[ActionSpace, BinConfig]
+    grid: np.ndarray  # (N, 4)
+    mean_g: np.ndarray  # (N,)
+    std_g: np.ndarray  # (N,)
+    wall_s: float  # the scoring's wall time
+    extra: Any  # a subclass's state for its objective (robust: the members' scores)
+
+
+def same_view(a, b) -> bool:
+    """Whether two :class:`~noodlesim.rendering.RgbdFrame` hold the same pixels, depths and camera."""
+    ca, cb = a.camera, b.camera
+    return (
+        (ca.width_px, ca.height_px) == (cb.width_px, cb.height_px)
+        and np.array_equal(ca.intrinsics, cb.intrinsics)
+        and np.array_equal(ca.world_from_camera, cb.world_from_camera)
+        and np.array_equal(a.rgb, b.rgb)
+        and np.array_equal(a.depth_m, b.depth_m, equal_nan=True)
+    )
+
+
 def grid_positions(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The candidate grid's (x, y) positions in grid order (P, 2), and each one's rows
     ``grid[starts[i] : ends[i]]`` (the grid lists a position's candidates together)."""
@@ -214,8 +245,7 @@ class LikelihoodPolicy:
         self.width_step_mm = width_step_mm
         self._grid_key: tuple[ActionSpace, BinConfig] | None = None
         self._grid: np.ndarray | None = None
-        # (frame, (grid, mean, std), wall s): one scoring per view, whatever the targets
-        self._scores: tuple[Any, tuple[np.ndarray, np.ndarray, np.ndarray], float] | None = None
+        self._views: list[ScoredView] = []  # the last VIEWS_KEPT views scored, the most recent last
 
     def grid(self, context: PolicyContext) -> np.ndarray:
         key = (context.action_space, context.bin)
@@ -244,20 +274,38 @@ class LikelihoodPolicy:
             std[a:b] = np.asarray(s, dtype=np.float64).reshape(-1)
         return grid, mean, std
 
+    def _kept(self, frame, context: PolicyContext) -> ScoredView | None:
+        """The kept scores of this view, if any: the same frame object, or a frame of the same pixels and
+        camera (a portion's first view of a pile is rendered again for every target), on the same grid
+        and crop camera."""
+        key = (context.action_space, context.bin)
+        for i, v in enumerate(self._views):
+            if v.grid_key == key and v.camera == context.camera and (v.frame is frame or same_view(v.frame, frame)):
+                self._views.append(self._views.pop(i))
+                return v
+        return None
+
+    def _view_extra(self) -> Any:
+        """What :meth:`objective` reads besides the mean and std, as the last :meth:`score_grid` left it."""
+        return None
+
+    def _use_view_extra(self, extra: Any) -> None:
+        """Restores :meth:`_view_extra` of a kept view."""
+
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
-        """The best candidate for ``target_g``. The grid's scores depend on the view only, so they are
-        kept for the next target on the same frame object; ``wall_s`` counts the scoring either way."""
+        """The best candidate for ``target_g``. The grid's scores depend on the view only, so the last
+        :data:`VIEWS_KEPT` views' are kept for the next targets on them (:meth:`_kept`); ``wall_s``
+        counts the scoring either way."""
         t0 = time.perf_counter()
-        if (
-            self._scores is not None
-            and self._scores[0] is frame
-            and self._grid_key == (context.action_space, context.bin)
-        ):
-            (grid, mean, std), score_wall = self._scores[1], self._scores[2]
+        view = self._kept(frame, context)
+        if view is not None:
+            self._use_view_extra(view.extra)
         else:
-            grid, mean, std = self.score_grid(frame, context)
-            score_wall = time.perf_counter() - t0
-            self._scores = (frame, (grid, mean, std), score_wall)
+            scores = self.score_grid(frame, context)
+            key = (context.action_space, context.bin)
+            view = ScoredView(frame, context.camera, key, *scores, time.perf_counter() - t0, self._view_extra())
+            self._views = [*self._views[-(VIEWS_KEPT - 1) :], view]
+        grid, mean, std, score_wall = view.grid, view.mean_g, view.std_g, view.wall_s
         t1 = time.perf_counter()
         obj = self.objective(target_g, mean, std)
         k = self._argmax(target_g, obj, mean, std)
@@ -367,6 +415,12 @@ class RobustPolicy(ToleranceLikelihoodPolicy):
         mean = mm.mean(axis=0)
         std = np.sqrt((ss**2).mean(axis=0) + mm.var(axis=0))
         return grid, mean, std
+
+    def _view_extra(self) -> Any:
+        return self._members
+
+    def _use_view_extra(self, extra: Any) -> None:
+        self._members = extra
 
     def objective(self, target_g, mean_g, std_g):
         assert self._members is not None  # set by score_grid, which choose calls first

@@ -331,6 +331,35 @@ def test_a_grasp_executed_twice_on_a_pile_is_simulated_once(tmp_path):
     assert s["overall"]["outcomes_stored"] == 2
 
 
+def test_the_portions_of_a_pile_score_their_shared_first_view_once(tmp_path):
+    """Every target's portion starts from the pile's snapshot and renders its first view again: the
+    same pixels, so the inner policy scores the grid once for all of them."""
+
+    class Counting(FlatEstimator):
+        encodes = 0
+
+        def encode(self, rgb, depth_m):
+            Counting.encodes += 1
+            return super().encode(rgb, depth_m)
+
+    cfg = BenchConfig(
+        policy="portion",
+        portion_inner="paper",
+        run="in-memory",
+        targets_g=(10, 20),
+        trials=1,
+        scene=SceneConfig(strips=12),
+        depths_m=(0.005,),
+        portion_max_grasps=1,
+        portion_shed_speed_mm_s=0.0,
+        portion_transfer_lift_m=0.0,
+    )
+    run_bench(tmp_path / "p", cfg, estimator=Counting())
+    df = pd.read_csv(tmp_path / "p" / "trials.csv")
+    assert len(df) == 2 and df["grasps"].eq(1).all() and not df["flagged"].any()
+    assert Counting.encodes == 1  # one scoring of the first view, for both targets
+
+
 def test_a_shared_outcome_cache_returns_exactly_what_the_simulation_gives(tmp_path):
     from noodlesim import snapshot
     from noodlesim.action import Action

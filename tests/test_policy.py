@@ -2,12 +2,14 @@
 estimator whose answer is known, the random policy and the oracle on a tiny pile."""
 
 import copy
+import dataclasses
 import math
 
 from noodlesim import snapshot
 from noodlesim.action import Action, ActionSpace
 from noodlesim.config import BinConfig
 from noodlesim.policy import (
+    VIEWS_KEPT,
     LikelihoodPolicy,
     OraclePolicy,
     PolicyContext,
@@ -117,8 +119,22 @@ def test_paper_policy_picks_the_best_likelihood(episode):
         # with a fixed std the best likelihood is the closest mean
         assert abs(d.predicted_mean_g - target) == pytest.approx(np.min(np.abs(est.mean(a) - target)), abs=1e-4)
         assert d.predicted_std_g == 2.0 and d.n_candidates == len(grid) and d.wall_s > 0
-    policy.choose(10.0, copy.copy(episode.frame), ctx)  # another view (the next pile) is scored afresh
+    # the same view rendered again (a portion's first view, for every target of the pile) is not scored again
+    policy.choose(10.0, copy.copy(episode.frame), ctx)
+    assert est.encode_calls == 1
+    # another view (the next pile, another crop camera) is scored afresh
+    other = dataclasses.replace(episode.frame, depth_m=episode.frame.depth_m + np.float32(0.001))
+    policy.choose(10.0, other, ctx)
     assert est.encode_calls == 2
+    policy.choose(10.0, other, dataclasses.replace(ctx, camera=dataclasses.replace(ctx.camera, crop_side_m=0.09)))
+    assert est.encode_calls == 3
+    # the last VIEWS_KEPT views are kept: the pile's view again is not scored, until enough others came
+    policy.choose(20.0, episode.frame, ctx)
+    assert est.encode_calls == 3
+    for k in range(VIEWS_KEPT):
+        policy.choose(20.0, dataclasses.replace(episode.frame, depth_m=episode.frame.depth_m + np.float32(k + 1)), ctx)
+    policy.choose(20.0, episode.frame, ctx)
+    assert est.encode_calls == 3 + VIEWS_KEPT + 1
 
 
 class OneGoodAction(HandMadeEstimator):
@@ -331,6 +347,33 @@ class OneMemberWithSupport(TwoCandidates):
 
     def support_distance(self, code, actions):
         return np.where(np.asarray(actions)[:, 0] >= 50.0, 0.0, 3.0)
+
+
+class ViewDependent(TwoCandidates):
+    """TwoCandidates whose members disagree on the narrow candidates in a view of the pile, and on the
+    wide ones in a view whose depths are 1 m deeper."""
+
+    def encode(self, rgb, depth_m):
+        return np.full((len(rgb), 4), float(np.mean(depth_m) > 1.0), np.float32)
+
+    def score_members(self, code, actions):
+        wide = np.asarray(actions)[:, 0] >= 50.0
+        spread = np.where(wide if code[0, 0] > 0.5 else ~wide, 8.0, 0.0)
+        means = self.target_g + np.stack([-spread, spread, 0 * spread])
+        return means, np.ones_like(means)
+
+
+def test_robust_scores_a_kept_view_with_that_view_s_members(episode):
+    from noodlesim.policy import RobustPolicy
+
+    ctx = PolicyContext()
+    deeper = dataclasses.replace(episode.frame, depth_m=episode.frame.depth_m + np.float32(1.0))
+    policy = RobustPolicy(ViewDependent(20.0))
+    first = policy.choose(20.0, episode.frame, ctx)
+    assert first.action.width_mm >= 50.0  # the members agree on the wide candidates here
+    assert policy.choose(20.0, deeper, ctx).action.width_mm < 50.0  # and on the narrow ones there
+    again = policy.choose(20.0, copy.copy(episode.frame), ctx)  # kept: scored with its own members
+    assert again.action == first.action and again.objective == first.objective
 
 
 def test_robust_prefers_a_supported_candidate_over_an_out_of_support_one_with_the_same_mean(episode):
