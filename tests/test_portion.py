@@ -375,3 +375,17 @@ def test_the_transfer_reading_needs_three_still_windows_and_a_shed_s_readings_tw
     target = one.grasps[0].scale_reading_g - 2 * 2.76  # two strips to shed
     shed = run_portion(snap, FixedGrasp(grasp), PortionConfig(target_g=target, tolerance_g=1.0, max_grasps=1), seed=0)
     assert shed.grasps[0].shed_s > 0 and agrees[0] == 3 and set(agrees[1:]) == {2} and len(agrees) >= 2
+
+
+def test_the_portion_profile_finds_the_time_in_mujoco_s_step(small_pile, experiment, tmp_path, capsys):
+    import re
+
+    path = snapshot.save(
+        tmp_path / "pile.npz", snapshot.capture(small_pile.scene, small_pile.data, small_pile.pile_config)
+    )
+    assert experiment("profile_portion").main([str(path), "--target-g", "5", "--top", "3"]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"portion of 5 g: 1 grasp\(s\), .* s wall, ([0-9.]+) s in mj_step \(([0-9.]+)%\)", out)
+    assert m is not None, out
+    assert float(m.group(1)) > 0 and 50.0 < float(m.group(2)) <= 100.0  # the physics, even on 12 strips
+    assert "  grasp: episode " in out and "mj_step" in out.split("Ordered by")[1]
