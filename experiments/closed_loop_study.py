@@ -39,6 +39,7 @@ from noodlesim.bench.report import compare_figure5, comparison_sections, fmt, po
 from noodlesim.cli import bench as bench_command
 from noodlesim.config import SCENE_PRESETS, ConfigError, preset_name, scene_preset
 from noodlesim.io import atomic_write_text
+from noodlesim.ray_tasks import BACKENDS, DEFAULT_BACKEND
 
 import numpy as np
 import pandas as pd
@@ -282,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1, help="worker processes, or Ray tasks in flight")
     p.add_argument(
         "--backend",
-        default="local",
-        choices=("local", "ray"),
+        default=DEFAULT_BACKEND,
+        choices=BACKENDS,
         help="ray: a task per pile on a Ray cluster (noodlesim bench --backend ray; OUT and the estimators on "
         "storage every node reads at the same path); the trials do not depend on it",
     )

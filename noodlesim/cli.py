@@ -37,9 +37,10 @@ from noodlesim.config import (
     scene_preset,
 )
 from noodlesim.config import preset_name as scene_preset_name
-from noodlesim.dataset.config import DEFAULT_BACKEND, DEFAULT_SHARD_ORDER, Backend, GenerationConfig, ShardOrder
+from noodlesim.dataset.config import DEFAULT_SHARD_ORDER, GenerationConfig, ShardOrder
 from noodlesim.episode import EpisodeConfig
 from noodlesim.policy import LEARNED_POLICIES
+from noodlesim.ray_tasks import BACKENDS, DEFAULT_BACKEND
 
 import click
 
@@ -288,7 +289,7 @@ def parallel_options(default_workers: int, task: str):
         )(f)
         f = click.option(
             "--backend",
-            type=click.Choice(literal_values(Backend)),
+            type=click.Choice(BACKENDS),
             default=DEFAULT_BACKEND,
             show_default=True,
             help=f"local: a process pool on this machine; ray: a task per {task} on a Ray cluster (--out and what "

@@ -9,9 +9,16 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import noodlesim
+from noodlesim.config import literal_values
+
+#: where the tasks of ``noodlesim generate`` and ``noodlesim bench`` run: ``local``, worker processes on
+#: this machine; ``ray``, one Ray task per shard or pile (:func:`run_tasks`)
+Backend = Literal["local", "ray"]
+DEFAULT_BACKEND: Backend = "local"
+BACKENDS: tuple[str, ...] = literal_values(Backend)
 
 #: variables a worker process needs before it imports numpy, torch or mujoco: headless rendering, the
 #: checkout's modules, and the CPU kernels every dataset was made with (:mod:`noodlesim`)
@@ -28,15 +35,20 @@ class RayUnavailable(RuntimeError):
     """The ``ray`` package is not installed."""
 
 
+def check_backend(backend: object, error: type[Exception] = ValueError) -> None:
+    """Raises ``error`` naming the field and the allowed values unless ``backend`` is one of
+    :data:`BACKENDS`."""
+    if backend not in BACKENDS:
+        raise error(f"backend: must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 def worker_env() -> dict[str, str]:
     """The environment of every Ray worker: this process's values of :data:`WORKER_ENV_VARS` (set by
     ``import noodlesim``). A worker process of a cluster does not inherit this process's environment. A
     fresh worker has not loaded numpy when its task's module imports noodlesim, which pins the kernels
     itself; these hold them also in a worker that something else made load numpy first (the task would
     refuse to run there: its rows could differ from those made elsewhere)."""
-    env = {k: os.environ[k] for k in WORKER_ENV_VARS if os.environ.get(k)}
-    env.setdefault("MUJOCO_GL", "egl")
-    return env
+    return {k: os.environ[k] for k in WORKER_ENV_VARS if os.environ.get(k)}
 
 
 def run_tasks(

@@ -485,6 +485,15 @@ def test_shards_alternate_between_the_samplers_and_the_data_is_the_same(ref, tmp
         shard_order(cfg, [0], "random")
 
 
+def test_an_unknown_backend_is_refused_before_anything_is_written(tmp_path):
+    from noodlesim.dataset.generate import GenerationError, generate
+
+    cfg = GenerationConfig(samples=2, samples_per_pile=2, samples_per_shard=2)
+    with pytest.raises(GenerationError, match="backend: must be one of local, ray, got 'slurm'"):
+        generate(tmp_path / "ds", cfg, backend="slurm")  # type: ignore[arg-type]
+    assert not (tmp_path / "ds").exists()
+
+
 def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, capsys, experiment):
     """experiments/dataset_report.py on a dataset whose last shard is not written yet: missing shards are
     counted, not failed, the replays reproduce, and the covering goal is pending with no covering rows.

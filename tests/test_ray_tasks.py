@@ -3,7 +3,7 @@
 import os
 
 import noodlesim
-from noodlesim.ray_tasks import WORKER_ENV_VARS, worker_env
+from noodlesim.ray_tasks import BACKENDS, WORKER_ENV_VARS, check_backend, worker_env
 
 import pytest
 
@@ -16,6 +16,15 @@ def test_a_worker_s_environment_carries_the_cpu_kernel_pins():
         assert env["OPENBLAS_CORETYPE"] == noodlesim.OPENBLAS_CORE
     if noodlesim._X86 and noodlesim._cpu_has_avx2():
         assert {k: env[k] for k in noodlesim.TORCH_CPU_PINS} == noodlesim.TORCH_CPU_PINS
+
+
+def test_a_backend_outside_the_choices_names_the_field_and_the_allowed_values():
+    for backend in BACKENDS:
+        check_backend(backend)
+    with pytest.raises(ValueError, match="backend: must be one of local, ray, got 'slurm'"):
+        check_backend("slurm")
+    with pytest.raises(KeyError, match="got None"):
+        check_backend(None, KeyError)
 
 
 def test_every_call_runs_as_a_task_in_the_pinned_environment_and_a_task_s_error_is_raised(monkeypatch):

@@ -23,11 +23,10 @@ from noodlesim.bench.config import (
     upgrade_config,
 )
 from noodlesim.bench.report import write_reports
-from noodlesim.config import literal_values
-from noodlesim.dataset.config import Backend
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
 from noodlesim.policy import LEARNED_POLICIES, PolicyContext, make_policy
+from noodlesim.ray_tasks import Backend, check_backend
 
 import numpy as np
 
@@ -241,8 +240,7 @@ def run_bench(
     not depend on it: a cached pile is used only if its seed and scene config match). ``outcome_cache``: a
     directory of episode outcomes shared between benchmarks on the same piles (results do not depend on it
     either: an outcome is keyed by snapshot, episode config, action and versions)."""
-    if backend not in literal_values(Backend):
-        raise BenchError(f"backend: must be one of {', '.join(literal_values(Backend))}, got {backend!r}")
+    check_backend(backend, BenchError)
     if estimator is not None and (workers > 1 or backend != "local"):
         raise BenchError("--workers, --backend: an in-memory estimator needs workers=1 and the local backend")
     cache = str(Path(pile_cache).resolve()) if pile_cache else None

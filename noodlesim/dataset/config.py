@@ -23,8 +23,6 @@ from noodlesim.episode import EpisodeConfig
 
 # Where the shard tasks run (noodlesim.dataset.generate.generate): a process pool on this machine, or
 # a Ray cluster. Not part of the config: it decides how fast a dataset is made, not its content.
-Backend = Literal["local", "ray"]
-DEFAULT_BACKEND: Backend = "local"
 # The order shards are made in (noodlesim.dataset.generate.shard_order). Not part of the config either:
 # rows depend only on the seed and their index, so the order decides what a dataset read while it
 # generates holds, never what the finished one holds.

@@ -35,6 +35,7 @@ from noodlesim.config import BinConfig, ConfigError, literal_values, preset_name
 from noodlesim.dataset import actions, schema, writer
 from noodlesim.dataset.config import DEFAULT_SHARD_ORDER, GenerationConfig, ShardOrder
 from noodlesim.dataset.piles import DatasetPiles, pile_seed
+from noodlesim.ray_tasks import DEFAULT_BACKEND, Backend, check_backend
 from noodlesim.sample import SampleContext, SampleRow
 
 
@@ -363,7 +364,7 @@ def generate(
     root: str | Path,
     cfg: GenerationConfig,
     workers: int = 1,
-    backend: str = "local",
+    backend: Backend = DEFAULT_BACKEND,
     resume: bool = False,
     progress: bool = True,
     ray_address: str | None = None,
@@ -371,8 +372,7 @@ def generate(
 ) -> dict:
     """Makes (or completes) the dataset at ``root``, its shards in ``order`` (:func:`shard_order`);
     returns a summary dict."""
-    if backend not in ("local", "ray"):
-        raise GenerationError(f"backend: must be one of local, ray, got {backend!r}")
+    check_backend(backend, GenerationError)
     root = Path(root)
     info, todo = prepare(root, cfg, resume)
     todo = shard_order(cfg, todo, order)
@@ -380,7 +380,6 @@ def generate(
     done_before = sum(len(cfg.shard_range(i)) for i in range(cfg.n_shards) if i not in set(todo))
     t0 = time.perf_counter()
     if todo:
-        os.environ.setdefault("MUJOCO_GL", "egl")
         workers = max(1, min(workers, len(todo)))
         bar = _bar(cfg.samples, done_before, progress)
         previous_sigterm = None
