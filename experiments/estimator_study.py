@@ -9,7 +9,8 @@ Steps (each resumable: a finished run is kept, an unfinished one resumes):
    index: ``learn.data.test_pile_mask``) and ``--val-fraction`` of the rest for validation;
 2. one estimator per variant (``--variants``): ``paper`` (frozen codes, the paper's architecture),
    ``e2e`` (trained through the encoder), ``e2e-dihedral`` (plus flips and 90-degree turns),
-   ``e2e-depth`` / ``paper-depth`` (plus the depth-statistics token), ``e2e-dihedral-depth``;
+   ``e2e-depth`` / ``paper-depth`` (plus the depth-statistics token), ``e2e-dihedral-depth``, and
+   ``e2e-dihedral-depth-beta`` (the same, trained on the beta-NLL at beta 0.5: ``learn.models.beta_nll``);
 3. the variant with the lowest **validation** NLL (MAE breaks ties) is chosen, and a deep ensemble of
    ``--members`` of it is trained (seeds 0..M-1, the same split);
 4. every variant and the ensemble are evaluated on the **test** piles, which no choice above has seen,
@@ -52,8 +53,10 @@ VARIANTS: dict[str, list[str]] = {
     "e2e-dihedral": ["--end-to-end", "--augment", "dihedral"],
     "e2e-depth": ["--end-to-end", "--depth-token"],
     "e2e-dihedral-depth": ["--end-to-end", "--augment", "dihedral", "--depth-token"],
+    # beta-NLL (learn.models.beta_nll) at its authors' 0.5: the mean of the rare, wide (heavy) grasps fitted
+    "e2e-dihedral-depth-beta": ["--end-to-end", "--augment", "dihedral", "--depth-token", "--nll-beta", "0.5"],
 }
-DEFAULT_VARIANTS = "paper,paper-depth,e2e,e2e-dihedral,e2e-depth,e2e-dihedral-depth"
+DEFAULT_VARIANTS = "paper,paper-depth,e2e,e2e-dihedral,e2e-depth,e2e-dihedral-depth,e2e-dihedral-depth-beta"
 BASELINES = ("constant", "linear", "gbm")
 HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
 # the data levers: (name, what it is, learn.train options that pick the training piles)

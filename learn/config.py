@@ -234,6 +234,9 @@ class TrainConfig:
     train_sampler: TrainSampler = "all"
     train_pile_fraction: float = 1.0
     grad_clip: float = 1.0
+    # estimator only: the beta of the beta-NLL loss (learn.models.beta_nll); 0 is the paper's plain
+    # Gaussian NLL, 0.5 the value its authors recommend
+    nll_beta: float = 0.0
     num_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -251,6 +254,7 @@ class TrainConfig:
         check_choice("train.train_sampler", self.train_sampler, TrainSampler)
         check_range("train.train_pile_fraction", self.train_pile_fraction, 0.01, 1.0)
         check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
+        check_range("train.nll_beta", self.nll_beta, 0.0, 1.0)
         check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
 
     @property
@@ -318,6 +322,8 @@ class AutoencoderJob(TrainingJob):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_choice("preset", self.preset, AutoencoderPreset)
+        if self.train.nll_beta != 0:
+            raise ConfigError("train.nll_beta", "only the estimator has a Gaussian NLL loss", "0")
 
 
 @dataclass(frozen=True)

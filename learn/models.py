@@ -114,6 +114,19 @@ def gaussian_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torc
     return 0.5 * torch.log(2 * math.pi * std**2) + (y - mean) ** 2 / (2 * std**2)
 
 
+def beta_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, beta: float, scale_g: float = 1.0) -> torch.Tensor:
+    """Per-sample beta-NLL (Seitzer et al., ICLR 2022, "On the pitfalls of heteroscedastic uncertainty
+    estimation"): :func:`gaussian_nll` times ``(std / scale_g)^(2 beta)``, the weight held constant
+    (no gradient). Plain NLL scales the mean's gradient by 1 / std^2, so where the model predicts a wide
+    std (the rare, heavy grasps) it barely fits the mean; the weight gives those samples back a share of
+    the mean's gradient. ``beta=0`` is plain NLL; 1 fits the mean like MSE. ``scale_g`` (the training
+    labels' std) keeps the loss near the plain NLL's size. Shapes (B,) -> (B,)."""
+    nll = gaussian_nll(y, mean, std)
+    if beta == 0:
+        return nll
+    return nll * (std.detach() / scale_g) ** (2 * beta)
+
+
 def depth_stats_tensor(depth_m: np.ndarray) -> torch.Tensor:
     """Raw metric depth crops (N, H, W) -> their depth statistics (N, 7) float32
     (:func:`learn.normalize.depth_stats`), the input of the estimator's depth token."""

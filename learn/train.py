@@ -59,7 +59,15 @@ from learn.config import (
     autoencoder_preset,
 )
 from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile, test_pile_mask
-from learn.models import Autoencoder, EndToEnd, Estimator, append_depth_stats, depth_stats_tensor, gaussian_nll
+from learn.models import (
+    Autoencoder,
+    EndToEnd,
+    Estimator,
+    append_depth_stats,
+    beta_nll,
+    depth_stats_tensor,
+    gaussian_nll,
+)
 from learn.normalize import action_ranges_from_info
 from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
 
@@ -613,8 +621,12 @@ def train_estimator(job: EstimatorJob) -> dict:
     def step_fn(idx):
         rows = tr_t[idx]
         mean, std = train_predict(rows)
-        nll = gaussian_nll(labels[rows], mean, std).mean()
-        return nll, {"mae_g": float((mean.detach() - labels[rows]).abs().mean())}
+        y = labels[rows]
+        extra = {"mae_g": float((mean.detach() - y).abs().mean())}
+        if tcfg.nll_beta == 0:
+            return gaussian_nll(y, mean, std).mean(), extra
+        extra["nll"] = float(gaussian_nll(y, mean.detach(), std.detach()).mean())
+        return beta_nll(y, mean, std, tcfg.nll_beta, est.cfg.label_scale_g).mean(), extra
 
     def val_fn():
         if len(va) == 0:
@@ -679,6 +691,7 @@ HELP = {
     "train_sampler": "learn only from the training piles whose actions this sampler drew (validation and test piles stay)",
     "train_pile_fraction": "learn from this seeded share of the training piles (nested across shares; validation and test piles stay)",
     "grad_clip": "clip the gradient norm to this (0: no clipping)",
+    "nll_beta": "estimator: weight each sample's Gaussian NLL by (std / label std)^(2 beta), no gradient through the weight (beta-NLL, learn.models.beta_nll); 0: plain NLL",
     "num_threads": "torch threads",
 }
 # An estimator takes the split of its autoencoder run unless told otherwise.

@@ -16,6 +16,7 @@ from learn.models import (
     Autoencoder,
     Estimator,
     append_depth_stats,
+    beta_nll,
     depth_stats_tensor,
     estimator_input,
     gaussian_nll,
@@ -94,6 +95,26 @@ def test_gaussian_nll_closed_form():
     assert float(gaussian_nll(torch.tensor([0.0]), torch.tensor([0.0]), torch.tensor([1.0]))) == pytest.approx(
         0.5 * math.log(2 * math.pi)
     )
+
+
+def test_beta_nll_gives_the_wide_samples_their_share_of_the_mean_s_gradient():
+    """beta-NLL: the NLL times (std / scale)^(2 beta), the weight without gradient. beta 0 is the NLL;
+    beta 1 moves the mean like MSE / scale^2 whatever the std, where the NLL's pull on a sample of std
+    10 g is 100 times weaker than on one of 1 g."""
+    y = torch.tensor([10.0, 10.0])
+    std0 = torch.tensor([1.0, 10.0])
+    for beta in (0.0, 0.5, 1.0):
+        mean = torch.tensor([8.0, 8.0], requires_grad=True)
+        std = std0.clone().requires_grad_(True)
+        loss = beta_nll(y, mean, std, beta, scale_g=5.0)
+        weight = (std0 / 5.0) ** (2 * beta)
+        torch.testing.assert_close(loss.detach(), gaussian_nll(y, mean, std).detach() * weight)
+        loss.sum().backward()
+        assert mean.grad is not None and std.grad is not None
+        torch.testing.assert_close(mean.grad, -2.0 / std0**2 * weight)  # d/dmean of the NLL, weighted
+        torch.testing.assert_close(std.grad, (1 / std0 - 4.0 / std0**3) * weight)  # no d(weight)/dstd
+    torch.testing.assert_close(mean.grad, torch.full((2,), -2.0 / 25.0))  # beta 1: the same pull on both
+    assert torch.equal(beta_nll(y, y, std0, 0.0), gaussian_nll(y, y, std0))
 
 
 def test_estimator_std_positive_and_in_grams():

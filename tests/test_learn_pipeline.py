@@ -3,6 +3,7 @@ training step on a real `noodlesim generate` output."""
 
 import csv
 import json
+import math
 import pickle
 import shutil
 
@@ -164,6 +165,25 @@ def test_bad_arguments_exit_2(runs, tmp_path, capsys):
     assert train_main(["autoencoder", "--data", str(data), "--out", str(tmp_path / "r2"), "--lr", "-1"]) == 2
     assert "train.lr" in capsys.readouterr().err
     assert train_main(["estimator", "--data", str(data), "--out", str(tmp_path / "r3")]) == 2
+
+
+def test_an_estimator_trains_on_the_beta_nll_and_the_autoencoder_refuses_it(runs, tmp_path, capsys):
+    data, ae, _ = runs
+    run = tmp_path / "beta"
+    base = ["estimator", "--data", str(data), "--autoencoder", str(ae), "--batch-size", "16", "--epochs", "1"]
+    assert train_main([*base, "--out", str(run), "--nll-beta", "0.5"]) == 0
+    assert json.loads((run / "config.json").read_text())["train"]["nll_beta"] == 0.5
+    steps = list(csv.DictReader((run / "steps.csv").open()))
+    # the loss it descends is the weighted one; the plain NLL of each batch is logged beside it
+    assert steps and all(float(r["nll"]) != float(r["loss"]) for r in steps)
+    log = list(csv.DictReader((run / "log.csv").open()))
+    assert math.isfinite(float(log[-1]["val_loss"]))  # validation (the checkpoint choice) is the plain NLL
+    assert train_main([*base, "--out", str(tmp_path / "wide"), "--nll-beta", "2"]) == 2
+    assert "train.nll_beta" in capsys.readouterr().err
+    assert train_main(["autoencoder", "--data", str(data), "--out", str(tmp_path / "ae"), "--nll-beta", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "train.nll_beta" in err and "only the estimator" in err
+    assert not (tmp_path / "ae" / "last.safetensors").exists()
 
 
 def test_evaluate_and_weight_model(runs, tmp_path):
