@@ -17,6 +17,7 @@ Two presets share all code (``autoencoder_preset``):
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -208,6 +209,8 @@ Augment = Literal["none", "flips", "dihedral"]
 # which training piles a run learns from, by the sampler that drew their actions (noodlesim generate
 # --actions): all, or only the piles whose every row one sampler drew (the data levers of a study)
 TrainSampler = Literal["all", "uniform", "covering"]
+# the learning rate over a run: constant, or a half cosine from ``lr`` down to 0 at the run's last step
+LrSchedule = Literal["constant", "cosine"]
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,7 @@ class TrainConfig:
     epochs: int = 2
     batch_size: int = 64
     lr: float = 1e-3
+    lr_schedule: LrSchedule = "constant"
     weight_decay: float = 1e-4
     val_fraction: float = 0.2
     # share of piles held out as test piles (learn.data.test_pile_mask: by pile index, seed-independent),
@@ -243,6 +247,7 @@ class TrainConfig:
         check_range("train.epochs", self.epochs, 1, 100000, integer=True)
         check_range("train.batch_size", self.batch_size, 1, 65536, integer=True)
         check_range("train.lr", self.lr, 1e-8, 1.0)
+        check_choice("train.lr_schedule", self.lr_schedule, LrSchedule)
         check_range("train.weight_decay", self.weight_decay, 0.0, 1.0)
         check_range("train.val_fraction", self.val_fraction, 0.0, 0.9)
         check_range("train.test_fraction", self.test_fraction, 0.0, 0.5)
@@ -256,6 +261,12 @@ class TrainConfig:
         check_range("train.grad_clip", self.grad_clip, 0.0, 1e6)
         check_range("train.nll_beta", self.nll_beta, 0.0, 1.0)
         check_range("train.num_threads", self.num_threads, 1, 256, integer=True)
+
+    def lr_at(self, step: int, total_steps: int) -> float:
+        """The learning rate of optimisation step ``step`` (0-based) of a run of ``total_steps``."""
+        if self.lr_schedule == "constant" or total_steps <= 0:
+            return self.lr
+        return 0.5 * self.lr * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps))
 
     @property
     def model_seed(self) -> int:

@@ -240,7 +240,8 @@ def _loop(
     resume: bool,
     extra_epoch_end=None,
 ) -> dict:
-    """Shared epoch loop: AdamW, gradient clipping, tqdm, csv logs, checkpoints, plots."""
+    """Shared epoch loop: AdamW at ``tcfg.lr_at`` each step, gradient clipping, tqdm, csv logs, checkpoints,
+    plots."""
     opt = torch.optim.AdamW(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     start_epoch, step, best = 0, 0, math.inf
     if resume:
@@ -254,6 +255,10 @@ def _loop(
     run_config = {**run_config, "train": tcfg.to_dict()}
     atomic_write_text(run / "config.json", json.dumps(run_config, indent=2))
     n_epoch = min(n_train, tcfg.max_samples) if tcfg.max_samples else n_train
+    total_steps = tcfg.epochs * math.ceil(n_epoch / tcfg.batch_size)
+    if tcfg.max_steps:
+        total_steps = min(total_steps, tcfg.max_steps)
+    lr = tcfg.lr_at(step, total_steps)
     summary: dict = {}
     for epoch in range(start_epoch, tcfg.epochs):
         model.train()
@@ -278,6 +283,9 @@ def _loop(
             loss.backward()
             if tcfg.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+            lr = tcfg.lr_at(step, total_steps)
+            for group in opt.param_groups:
+                group["lr"] = lr
             opt.step()
             step += 1
             b = len(idx)
@@ -318,7 +326,7 @@ def _loop(
             "samples": seen,
             "train_wall_s": round(train_wall, 2),
             "samples_per_s": round(seen / train_wall, 2) if train_wall > 0 else math.nan,
-            "lr": tcfg.lr,
+            "lr": lr,
         }
         _append_csv(run / "log.csv", row)
         is_best = not math.isnan(val_loss) and val_loss < best
@@ -680,6 +688,7 @@ HELP = {
     "epochs": "epochs in total",
     "batch_size": "samples per optimisation step",
     "lr": "AdamW learning rate",
+    "lr_schedule": "constant, or cosine: a half cosine from --lr down to 0 at the last step (of --epochs, or --max-steps if fewer)",
     "weight_decay": "AdamW weight decay",
     "val_fraction": "share of piles held out for validation (model selection)",
     "test_fraction": "share of piles held out as test piles, by pile index (learn.data.test_pile_mask); never trained or selected on",

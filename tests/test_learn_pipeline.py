@@ -186,6 +186,31 @@ def test_an_estimator_trains_on_the_beta_nll_and_the_autoencoder_refuses_it(runs
     assert not (tmp_path / "ae" / "last.safetensors").exists()
 
 
+def test_a_cosine_schedule_decays_the_learning_rate_to_zero_at_the_last_step(runs, tmp_path):
+    from noodlesim.config import ConfigError
+
+    from learn.config import TrainConfig
+
+    cos = TrainConfig(lr=1e-3, lr_schedule="cosine")
+    assert [cos.lr_at(s, 10) for s in (0, 5, 10, 12)] == pytest.approx([1e-3, 5e-4, 0.0, 0.0])
+    assert TrainConfig(lr=1e-3).lr_at(7, 10) == 1e-3  # constant: the default, and every older run's
+    older = {k: v for k, v in cos.to_dict().items() if k != "lr_schedule"}  # a run saved before the field
+    assert TrainConfig.from_dict(older).lr_schedule == "constant"
+    with pytest.raises(ConfigError, match="train.lr_schedule"):
+        TrainConfig(lr_schedule="step")  # type: ignore[arg-type]  # deliberately outside the Literal
+    data, ae, _ = runs
+    run = tmp_path / "cos"
+    base = ["estimator", "--data", str(data), "--autoencoder", str(ae), "--batch-size", "16", "--epochs", "3"]
+    assert train_main([*base, "--out", str(run), "--lr-schedule", "cosine", "--lr", "1e-3"]) == 0
+    log = list(csv.DictReader((run / "log.csv").open()))
+    steps = [int(r["step"]) for r in log]
+    total = steps[-1]
+    # each epoch's row holds the rate of its last step; the last step of the run trains at ~0
+    assert [float(r["lr"]) for r in log] == pytest.approx([cos.lr_at(s - 1, total) for s in steps])
+    assert float(log[0]["lr"]) > float(log[1]["lr"]) > float(log[2]["lr"]) >= 0
+    assert json.loads((run / "config.json").read_text())["train"]["lr_schedule"] == "cosine"
+
+
 def test_evaluate_and_weight_model(runs, tmp_path):
     data, ae, est = runs
     out = tmp_path / "eval"
