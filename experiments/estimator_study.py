@@ -141,24 +141,15 @@ def beats_every_baseline(res: dict) -> dict:
 
 
 def _row(name: str, res: dict) -> str:
-    m = res["metrics"]["learned"]
-    cells = [f"{m['nll']:.3f}", f"{m['mae_g']:.2f}", f"{m['bias_g']:+.2f}"]
-    for r in HEAVY_RANGES:
-        v = res["by_label_range"]["learned"][r]
-        cells.append(f"{v['mae_g']:.2f} / {v['nll']:.2f}" if v["n"] else "-")
-    return f"| {name} | " + " | ".join(cells) + " |"
+    from learn.evaluate import metrics_row
+
+    return metrics_row(name, res)
 
 
 def _baseline_rows(res: dict) -> list[str]:
-    out = []
-    for b in BASELINES:
-        m = res["metrics"][b]
-        cells = [f"{m['nll']:.3f}", f"{m['mae_g']:.2f}", f"{m['bias_g']:+.2f}"]
-        for r in HEAVY_RANGES:
-            v = res["by_label_range"][b][r]
-            cells.append(f"{v['mae_g']:.2f} / {v['nll']:.2f}" if v["n"] else "-")
-        out.append(f"| baseline: {b} | " + " | ".join(cells) + " |")
-    return out
+    from learn.evaluate import metrics_row
+
+    return [metrics_row(f"baseline: {b}", res, b) for b in BASELINES]
 
 
 def write_report(out: Path, study: dict) -> None:

@@ -169,6 +169,25 @@ def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
     return out
 
 
+# the label ranges above 10 g, where issue 17's estimator must beat every baseline
+RANGES_ABOVE_10G = ("10-30", "30-60", ">60")
+METRICS_TABLE_HEAD = (
+    "| model | NLL | MAE g | bias g | 10-30 g: MAE / NLL | 30-60 g: MAE / NLL | >60 g: MAE / NLL |\n"
+    "|---|---|---|---|---|---|---|"
+)
+
+
+def metrics_row(name: str, res: dict, model: str = "learned") -> str:
+    """One markdown row under :data:`METRICS_TABLE_HEAD` of ``model`` ("learned" or a baseline) in an
+    :func:`evaluate` result: NLL, MAE and bias overall, then MAE / NLL in each range above 10 g."""
+    m = res["metrics"][model]
+    cells = [f"{m['nll']:.3f}", f"{m['mae_g']:.2f}", f"{m['bias_g']:+.2f}"]
+    for r in RANGES_ABOVE_10G:
+        v = res["by_label_range"][model][r]
+        cells.append(f"{v['mae_g']:.2f} / {v['nll']:.2f}" if v["n"] else "-")
+    return f"| {name} | " + " | ".join(cells) + " |"
+
+
 # Ranges of the *predicted* mean (lo, hi]: what a policy that aims at a target sees. A policy picks the
 # candidates predicted near the target, so the bias given the prediction, not given the true label, is
 # the bias of its picks (before the optimiser's curse adds its own).

@@ -84,3 +84,43 @@ def test_the_data_levers_are_skipped_with_the_reason_on_a_dataset_of_one_sampler
     data = write_synthetic_dataset(tmp_path / "ds", piles=3, per_pile=2, seed=1, flag_rate=0.0)
     args = argparse.Namespace(data=data, out=tmp_path / "study")
     assert study.data_levers(args, [], [], "paper", {}, {}) == {"skipped": "the dataset's actions are all uniform"}
+
+
+def test_compare_runs_tables_runs_and_members_on_one_split_and_refuses_another_split(tmp_path, capsys, experiment):
+    from learn.ensemble import train_ensemble
+    from learn.train import main as train_main
+
+    compare = experiment("compare_runs")
+    data = write_synthetic_dataset(tmp_path / "ds", piles=8, per_pile=10, seed=3, samples_per_shard=40)
+    tiny = ["--data", str(data), "--epochs", "1", "--max-steps", "2", "--batch-size", "16"]
+    ae = tmp_path / "ae"
+    assert train_main(["autoencoder", "--out", str(ae), *tiny, "--test-fraction", "0.25"]) == 0
+    single, ens = tmp_path / "single", tmp_path / "ens"
+    assert train_main(["estimator", "--out", str(single), "--autoencoder", str(ae), *tiny]) == 0
+    assert train_ensemble(["--out", str(ens), "--members", "2", "--autoencoder", str(ae), *tiny]) == 0
+    table_md = tmp_path / "val.md"
+    argv = ["--data", str(data), str(single), str(ens), "--members", "--out", str(table_md)]
+    assert compare.main(argv) == 0
+    table = table_md.read_text()
+    assert capsys.readouterr().out.endswith(table)  # after learn.evaluate's own lines
+    names = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines() if line.startswith("| ")][1:]
+    assert names == [
+        "single", "ens", "ens / member-0", "ens / member-1", "ens: 2 members, mean ± SD",
+        "baseline: constant", "baseline: linear", "baseline: gbm",
+    ]  # fmt: skip
+    members = [json.loads((ens / m / "eval-val" / "metrics.json").read_text()) for m in ("member-0", "member-1")]
+    nlls = [m["metrics"]["learned"]["nll"] for m in members]
+    spread = next(line for line in table.splitlines() if "mean ± SD" in line)
+    mean, sd = sum(nlls) / 2, abs(nlls[0] - nlls[1]) / 2**0.5
+    assert f"| {mean:.3f} ± {sd:.3f} |" in spread
+    assert "validation piles" in table.splitlines()[0]
+    # a second call reuses every result: nothing is evaluated again
+    made = (single / "eval-val" / "metrics.json").stat().st_mtime_ns
+    assert compare.main(argv) == 0 and (single / "eval-val" / "metrics.json").stat().st_mtime_ns == made
+    capsys.readouterr()
+    # a run that holds out other piles (its own autoencoder's split, another seed) is refused by name
+    other_ae, other = tmp_path / "ae2", tmp_path / "other"
+    assert train_main(["autoencoder", "--out", str(other_ae), *tiny, "--seed", "9"]) == 0
+    assert train_main(["estimator", "--out", str(other), "--autoencoder", str(other_ae), *tiny]) == 0
+    assert compare.main(["--data", str(data), str(single), str(other)]) == 2
+    assert f"{other}: holds out other rows" in capsys.readouterr().err

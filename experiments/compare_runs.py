@@ -1,0 +1,118 @@
+"""Estimator runs and ensembles side by side on one split of their dataset, as a markdown table.
+
+    python experiments/compare_runs.py --data RUNS/study/data RUNS/study/e2e RUNS/study/ens3-e2e \\
+        --split val --members --out RUNS/levers-val.md
+
+Each run (a ``learn.train estimator`` run, a ``learn.ensemble`` directory or a ``learn.calibrate``
+one) is scored by ``learn.evaluate`` on ``--split``: ``val`` to choose between levers, ``test`` only for
+figures no choice will read. A result already in ``RUN/eval-SPLIT/metrics.json`` for the same data is
+reused; otherwise it is made there. ``--members`` adds a row per ensemble member and the members' mean
++/- sample SD: one seed's difference between two levers is often within that spread. Every run must
+hold out the same piles; the baselines are those of the first run (fitted on its training piles).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels)
+
+import numpy as np
+
+BASELINES = ("constant", "linear", "gbm")
+
+
+def result_of(run: Path, data: Path, split: str) -> dict:
+    """``learn.evaluate``'s result of ``run`` on ``split`` of ``data``, reused from ``RUN/eval-SPLIT``
+    when it was made on the same data and split."""
+    from learn.evaluate import evaluate
+
+    cached = run / f"eval-{split}" / "metrics.json"
+    if cached.is_file():
+        res = json.loads(cached.read_text())
+        if res.get("split") == split and res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best":
+            return res
+    return evaluate(run, data, run / f"eval-{split}", split_name=split)
+
+
+def spread_row(name: str, results: list[dict]) -> str:
+    """A markdown row of the mean +/- sample SD of several results' learned figures."""
+    from learn.evaluate import RANGES_ABOVE_10G
+
+    def ms(values: list[float], digits: int, sign: str = "") -> str:
+        v = np.asarray(values, float)
+        sd = v.std(ddof=1) if len(v) > 1 else 0.0
+        return f"{v.mean():{sign}.{digits}f} ± {sd:.{digits}f}"
+
+    learned = [r["metrics"]["learned"] for r in results]
+    cells = [
+        ms([m["nll"] for m in learned], 3),
+        ms([m["mae_g"] for m in learned], 2),
+        ms([m["bias_g"] for m in learned], 2, "+"),
+    ]
+    for rng in RANGES_ABOVE_10G:
+        per = [r["by_label_range"]["learned"][rng] for r in results]
+        if not all(p["n"] for p in per):
+            cells.append("-")
+            continue
+        cells.append(f"{ms([p['mae_g'] for p in per], 2)} / {ms([p['nll'] for p in per], 2)}")
+    return f"| {name} | " + " | ".join(cells) + " |"
+
+
+def compare(runs: list[Path], data: Path, split: str, members: bool) -> str:
+    """The markdown table (see the module's docstring)."""
+    from learn.ensemble import is_ensemble, member_runs
+    from learn.evaluate import METRICS_TABLE_HEAD, metrics_row
+    from learn.runs import RunError
+
+    rows, first = [], None
+    for run in runs:
+        res = result_of(run, data, split)
+        piles = res["rows"]
+        if first is None:
+            first = res
+        elif piles != first["rows"]:
+            raise RunError(f"{run}: holds out other rows ({piles}) than {runs[0]} ({first['rows']})")
+        rows.append(metrics_row(run.name, res))
+        if members and is_ensemble(run):
+            each = [result_of(m, data, split) for m in member_runs(run)]
+            rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(member_runs(run), each, strict=True)]
+            rows.append(spread_row(f"{run.name}: {len(each)} members, mean ± SD", each))
+    assert first is not None
+    rows += [metrics_row(f"baseline: {b}", first, b) for b in BASELINES]
+    n = first["by_label_range"]["learned"]
+    counts = ", ".join(f"{k} {v['n']}" for k, v in n.items())
+    head = f"{first['rows']}: {first['n_test']} rows ({counts}); baselines fitted on {first['n_train_baselines']}"
+    return "\n".join([head, "", METRICS_TABLE_HEAD, *rows]) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", type=Path, nargs="+", help="estimator runs, ensembles or calibrated runs")
+    ap.add_argument("--data", type=Path, required=True, help="the dataset the runs were trained on")
+    ap.add_argument("--split", choices=("val", "test"), default="val", help="the held-out piles to score on")
+    ap.add_argument("--members", action="store_true", help="also each ensemble member, and their mean ± SD")
+    ap.add_argument("--out", type=Path, default=None, help="also write the table here")
+    args = ap.parse_args(argv)
+    from learn.runs import RunError
+
+    missing = [str(r) for r in args.runs if not r.is_dir()]
+    if missing:
+        ap.error(f"runs: not a directory: {', '.join(missing)}")
+    try:
+        table = compare(args.runs, args.data, args.split, args.members)
+    except RunError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(table)
+    print(table, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
