@@ -1,7 +1,7 @@
 """Estimator runs and ensembles side by side on one split of their dataset, as a markdown table.
 
     python experiments/compare_runs.py --data RUNS/study/data RUNS/study/e2e RUNS/study/ens3-e2e \\
-        --split val --members --out RUNS/levers-val.md
+        --split val --members --out RUNS/levers-val.md --plot RUNS/levers-val.png
 
 Each run (a ``learn.train estimator`` run, a ``learn.ensemble`` directory or a ``learn.calibrate``
 one) is scored by ``learn.evaluate`` on ``--split``: ``val`` to choose between levers, ``test`` only for
@@ -62,13 +62,52 @@ def spread_row(name: str, results: list[dict]) -> str:
     return f"| {name} | " + " | ".join(cells) + " |"
 
 
-def compare(runs: list[Path], data: Path, split: str, members: bool) -> str:
-    """The markdown table (see the module's docstring)."""
+def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], split: str) -> None:
+    """MAE and NLL overall and per label range above 10 g: a bar per run and per baseline but the
+    constant one (off the scale), a dot per member."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from learn.evaluate import RANGES_ABOVE_10G
+
+    first = next(iter(results.values()))
+    groups = ["all", *RANGES_ABOVE_10G]
+
+    def value(res: dict, model: str, group: str, key: str) -> float:
+        return res["metrics"][model][key] if group == "all" else res["by_label_range"][model][group].get(key, np.nan)
+
+    bars = [(name, res, "learned") for name, res in results.items()]
+    bars += [(f"baseline {b}", first, b) for b in BASELINES if b != "constant"]  # (its 25-55 g MAE: in the table)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    width = 0.8 / len(bars)
+    x = np.arange(len(groups))
+    for k, (name, res, model) in enumerate(bars):
+        for ax, key in zip(axes, ("mae_g", "nll"), strict=True):
+            ax.bar(x + k * width, [value(res, model, g, key) for g in groups], width, label=name)
+            for m in members.get(name, []):
+                ax.plot(x + k * width, [value(m, "learned", g, key) for g in groups], "k.", ms=4)
+    n = {g: first["n_test"] if g == "all" else first["by_label_range"]["learned"][g]["n"] for g in groups}
+    where = "validation" if split == "val" else "test"
+    for ax, title in zip(axes, ("MAE (g)", "NLL (nats)"), strict=True):
+        ax.set_xticks(x + 0.4 - width / 2, [f"{g}{'' if g == 'all' else ' g'}\nn={n[g]}" for g in groups])
+        ax.set_title(f"{title} on the {where} piles (dots: ensemble members)")
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Path | None = None) -> str:
+    """The markdown table (see the module's docstring); with ``plot_to``, also :func:`plot` there."""
     from learn.ensemble import is_ensemble, member_runs
     from learn.evaluate import METRICS_TABLE_HEAD, metrics_row
     from learn.runs import RunError
 
     rows, first = [], None
+    results: dict[str, dict] = {}
+    each_of: dict[str, list[dict]] = {}
     for run in runs:
         res = result_of(run, data, split)
         piles = res["rows"]
@@ -77,8 +116,9 @@ def compare(runs: list[Path], data: Path, split: str, members: bool) -> str:
         elif piles != first["rows"]:
             raise RunError(f"{run}: holds out other rows ({piles}) than {runs[0]} ({first['rows']})")
         rows.append(metrics_row(run.name, res))
+        results[run.name] = res
         if members and is_ensemble(run):
-            each = [result_of(m, data, split) for m in member_runs(run)]
+            each = each_of[run.name] = [result_of(m, data, split) for m in member_runs(run)]
             rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(member_runs(run), each, strict=True)]
             rows.append(spread_row(f"{run.name}: {len(each)} members, mean ± SD", each))
     assert first is not None
@@ -86,6 +126,9 @@ def compare(runs: list[Path], data: Path, split: str, members: bool) -> str:
     n = first["by_label_range"]["learned"]
     counts = ", ".join(f"{k} {v['n']}" for k, v in n.items())
     head = f"{first['rows']}: {first['n_test']} rows ({counts}); baselines fitted on {first['n_train_baselines']}"
+    if plot_to is not None:
+        plot_to.parent.mkdir(parents=True, exist_ok=True)
+        plot(plot_to, results, each_of, split)
     return "\n".join([head, "", METRICS_TABLE_HEAD, *rows]) + "\n"
 
 
@@ -96,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", choices=("val", "test"), default="val", help="the held-out piles to score on")
     ap.add_argument("--members", action="store_true", help="also each ensemble member, and their mean ± SD")
     ap.add_argument("--out", type=Path, default=None, help="also write the table here")
+    ap.add_argument("--plot", type=Path, default=None, help="also draw MAE and NLL per range here (PNG)")
     args = ap.parse_args(argv)
     from learn.runs import RunError
 
@@ -103,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         ap.error(f"runs: not a directory: {', '.join(missing)}")
     try:
-        table = compare(args.runs, args.data, args.split, args.members)
+        table = compare(args.runs, args.data, args.split, args.members, args.plot)
     except RunError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -10,8 +10,8 @@ Steps (each resumable: a finished run is kept, an unfinished one resumes):
 2. one estimator per variant (``--variants``): ``paper`` (frozen codes, the paper's architecture),
    ``e2e`` (trained through the encoder), ``e2e-dihedral`` (plus flips and 90-degree turns),
    ``e2e-depth`` / ``paper-depth`` (plus the depth-statistics token), ``e2e-dihedral-depth``, and
-   ``e2e-dihedral-depth-beta`` (the same, trained on the beta-NLL at beta 0.5: ``learn.models.beta_nll``)
-   and ``e2e-dihedral-depth-cosine`` (the same, its learning rate decayed on a half cosine);
+   ``e2e-dihedral-depth-cosine`` (the same, its learning rate decayed on a half cosine), and on request
+   ``e2e-dihedral-depth-beta`` (trained on the beta-NLL at beta 0.5: ``learn.models.beta_nll``);
 3. the variant with the lowest **validation** NLL (MAE breaks ties) is chosen, and a deep ensemble of
    ``--members`` of it is trained (seeds 0..M-1, the same split);
 4. every variant and the ensemble are evaluated on the **test** piles, which no choice above has seen,
@@ -59,7 +59,9 @@ VARIANTS: dict[str, list[str]] = {
     # the learning rate decayed to 0 over the run (a half cosine) instead of held at --lr
     "e2e-dihedral-depth-cosine": ["--end-to-end", "--augment", "dihedral", "--depth-token", "--lr-schedule", "cosine"],
 }
-DEFAULT_VARIANTS = ",".join(VARIANTS)
+# every variant but -beta, which lost on the validation piles at 3,100 samples (NLL 3.062 +/- 0.012 over
+# 3 seeds against 2.983 +/- 0.008, docs/results/2026-12-21-estimator-levers.md); --variants runs it
+DEFAULT_VARIANTS = ",".join(v for v in VARIANTS if v != "e2e-dihedral-depth-beta")
 BASELINES = ("constant", "linear", "gbm")
 HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
 # the data levers: (name, what it is, learn.train options that pick the training piles)

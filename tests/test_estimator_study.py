@@ -100,7 +100,8 @@ def test_compare_runs_tables_runs_and_members_on_one_split_and_refuses_another_s
     assert train_ensemble(["--out", str(ens), "--members", "2", "--autoencoder", str(ae), *tiny]) == 0
     table_md = tmp_path / "val.md"
     argv = ["--data", str(data), str(single), str(ens), "--members", "--out", str(table_md)]
-    assert compare.main(argv) == 0
+    assert compare.main([*argv, "--plot", str(tmp_path / "val.png")]) == 0
+    assert (tmp_path / "val.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = table_md.read_text()
     assert capsys.readouterr().out.endswith(table)  # after learn.evaluate's own lines
     names = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines() if line.startswith("| ")][1:]
