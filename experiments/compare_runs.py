@@ -22,8 +22,6 @@ import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU k
 
 import numpy as np
 
-BASELINES = ("constant", "linear", "gbm")
-
 
 def result_of(run: Path, data: Path, split: str) -> dict:
     """``learn.evaluate``'s result of ``run`` on ``split`` of ``data``, reused from ``RUN/eval-SPLIT``
@@ -70,7 +68,7 @@ def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from learn.evaluate import RANGES_ABOVE_10G
+    from learn.evaluate import BASELINES, RANGES_ABOVE_10G
 
     first = next(iter(results.values()))
     groups = ["all", *RANGES_ABOVE_10G]
@@ -102,7 +100,7 @@ def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], s
 def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Path | None = None) -> str:
     """The markdown table (see the module's docstring); with ``plot_to``, also :func:`plot` there."""
     from learn.ensemble import is_ensemble, member_runs
-    from learn.evaluate import METRICS_TABLE_HEAD, metrics_row
+    from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, metrics_row
     from learn.runs import RunError
 
     rows, first = [], None
@@ -118,8 +116,9 @@ def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Pa
         rows.append(metrics_row(run.name, res))
         results[run.name] = res
         if members and is_ensemble(run):
-            each = each_of[run.name] = [result_of(m, data, split) for m in member_runs(run)]
-            rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(member_runs(run), each, strict=True)]
+            dirs = member_runs(run)
+            each = each_of[run.name] = [result_of(m, data, split) for m in dirs]
+            rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(dirs, each, strict=True)]
             rows.append(spread_row(f"{run.name}: {len(each)} members, mean ± SD", each))
     assert first is not None
     rows += [metrics_row(f"baseline: {b}", first, b) for b in BASELINES]

@@ -47,6 +47,9 @@ import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU k
 
 import numpy as np
 
+from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, metrics_row
+from learn.evaluate import RANGES_ABOVE_10G as HEAVY_RANGES  # the label ranges above 10 g the goal names
+
 VARIANTS: dict[str, list[str]] = {
     "paper": [],
     "paper-depth": ["--depth-token"],
@@ -62,8 +65,6 @@ VARIANTS: dict[str, list[str]] = {
 # every variant but -beta, which lost on the validation piles at 3,100 samples (NLL 3.062 +/- 0.012 over
 # 3 seeds against 2.983 +/- 0.008, docs/results/2026-12-21-estimator-levers.md); --variants runs it
 DEFAULT_VARIANTS = ",".join(v for v in VARIANTS if v != "e2e-dihedral-depth-beta")
-BASELINES = ("constant", "linear", "gbm")
-HEAVY_RANGES = ("10-30", "30-60", ">60")  # the label ranges above 10 g the goal names
 # the data levers: (name, what it is, learn.train options that pick the training piles)
 DATA_LEVERS = (
     ("uniform-half", "the uniform piles (the paper's design)", ["--train-sampler", "uniform"]),
@@ -142,25 +143,12 @@ def beats_every_baseline(res: dict) -> dict:
     return {"overall": overall, "ranges": ranges, "empty_ranges": empty, "all": overall and all(ranges.values())}
 
 
-def _row(name: str, res: dict) -> str:
-    from learn.evaluate import metrics_row
-
-    return metrics_row(name, res)
-
-
 def _baseline_rows(res: dict) -> list[str]:
-    from learn.evaluate import metrics_row
-
     return [metrics_row(f"baseline: {b}", res, b) for b in BASELINES]
 
 
 def write_report(out: Path, study: dict) -> None:
-    head = (
-        "| model | NLL | MAE g | bias g | "
-        + " | ".join(f"{r} g: MAE / NLL" for r in HEAVY_RANGES)
-        + " |\n|---|---|---|---|"
-        + "---|" * len(HEAVY_RANGES)
-    )
+    head = METRICS_TABLE_HEAD
     view = study.get("data_view", {})
     lines = [f"# Estimator study ({view.get('source', study['data'])})", ""]
     if view:
@@ -173,10 +161,10 @@ def write_report(out: Path, study: dict) -> None:
         f"validation piles {study['val_piles']}, test piles {study['test_piles']} ({study['n_test']} samples)."
     )
     lines += ["", "## Validation piles (the choice)", "", head]
-    lines += [_row(v, r) for v, r in study["val"].items()]
+    lines += [metrics_row(v, r) for v, r in study["val"].items()]
     lines += ["", f"Chosen on validation NLL: **{study['chosen']}**; ensemble of {study['members']} of it.", ""]
     lines += ["## Test piles (no choice has seen them)", "", head]
-    lines += [_row(v, r) for v, r in study["test"].items()]
+    lines += [metrics_row(v, r) for v, r in study["test"].items()]
     lines += _baseline_rows(next(iter(study["test"].values())))
     lines += [""]
     for v, b in study["beats"].items():
@@ -198,7 +186,7 @@ def write_report(out: Path, study: dict) -> None:
             + "---|" * len(HEAVY_RANGES),
         ]
         for row in levers["rows"]:
-            cells = _row(row["what"], row["test"]).removeprefix(f"| {row['what']} |")
+            cells = metrics_row(row["what"], row["test"]).removeprefix(f"| {row['what']} |")
             lines.append(f"| {row['what']} | {row['piles']} | {row['samples']} |{cells}")
         lines.append("")
     elif levers:

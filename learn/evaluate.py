@@ -171,6 +171,7 @@ def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
 
 # the label ranges above 10 g, where issue 17's estimator must beat every baseline
 RANGES_ABOVE_10G = ("10-30", "30-60", ">60")
+BASELINES = ("constant", "linear", "gbm")  # the models of fit_baselines, in table order
 METRICS_TABLE_HEAD = (
     "| model | NLL | MAE g | bias g | 10-30 g: MAE / NLL | 30-60 g: MAE / NLL | >60 g: MAE / NLL |\n"
     "|---|---|---|---|---|---|---|"

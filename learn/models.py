@@ -121,10 +121,14 @@ def beta_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, beta: float
     std (the rare, heavy grasps) it barely fits the mean; the weight gives those samples back a share of
     the mean's gradient. ``beta=0`` is plain NLL; 1 fits the mean like MSE. ``scale_g`` (the training
     labels' std) keeps the loss near the plain NLL's size. Shapes (B,) -> (B,)."""
-    nll = gaussian_nll(y, mean, std)
+    return gaussian_nll(y, mean, std) * beta_nll_weight(std, beta, scale_g)
+
+
+def beta_nll_weight(std: torch.Tensor, beta: float, scale_g: float = 1.0) -> torch.Tensor:
+    """The weight of :func:`beta_nll`, ``(std / scale_g)^(2 beta)`` without gradient (1 at beta 0)."""
     if beta == 0:
-        return nll
-    return nll * (std.detach() / scale_g) ** (2 * beta)
+        return torch.ones_like(std)
+    return (std.detach() / scale_g) ** (2 * beta)
 
 
 def depth_stats_tensor(depth_m: np.ndarray) -> torch.Tensor:

@@ -64,7 +64,7 @@ from learn.models import (
     EndToEnd,
     Estimator,
     append_depth_stats,
-    beta_nll,
+    beta_nll_weight,
     depth_stats_tensor,
     gaussian_nll,
 )
@@ -249,8 +249,6 @@ def _loop(
         start_epoch = int(info["meta"]["epoch"])
         step = int(info["meta"]["step"])
         best = float(info["meta"].get("best_val_loss", math.inf))
-        for group in opt.param_groups:  # a resumed run keeps its optimiser hyperparameters
-            group["lr"] = tcfg.lr
         print(f"resumed {run} at epoch {start_epoch}, step {step}")
     run_config = {**run_config, "train": tcfg.to_dict()}
     atomic_write_text(run / "config.json", json.dumps(run_config, indent=2))
@@ -630,11 +628,12 @@ def train_estimator(job: EstimatorJob) -> dict:
         rows = tr_t[idx]
         mean, std = train_predict(rows)
         y = labels[rows]
+        nll = gaussian_nll(y, mean, std)
         extra = {"mae_g": float((mean.detach() - y).abs().mean())}
         if tcfg.nll_beta == 0:
-            return gaussian_nll(y, mean, std).mean(), extra
-        extra["nll"] = float(gaussian_nll(y, mean.detach(), std.detach()).mean())
-        return beta_nll(y, mean, std, tcfg.nll_beta, est.cfg.label_scale_g).mean(), extra
+            return nll.mean(), extra
+        extra["nll"] = float(nll.detach().mean())  # the weighted loss is descended; the plain NLL is logged
+        return (nll * beta_nll_weight(std, tcfg.nll_beta, est.cfg.label_scale_g)).mean(), extra
 
     def val_fn():
         if len(va) == 0:
