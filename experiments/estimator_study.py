@@ -47,6 +47,7 @@ import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU k
 
 import numpy as np
 
+from learn.data import DatasetError, frozen_view
 from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, metrics_row
 from learn.evaluate import RANGES_ABOVE_10G as HEAVY_RANGES  # the label ranges above 10 g the goal names
 
@@ -70,39 +71,6 @@ DATA_LEVERS = (
     ("uniform-half", "the uniform piles (the paper's design)", ["--train-sampler", "uniform"]),
     ("random-half", "a random half of all piles (both samplers)", ["--train-pile-fraction", "0.5"]),
 )
-
-
-def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
-    """``out/data``: ``data``'s complete shards now (written atomically by the generator, so any
-    ``shard-*.parquet`` there is whole) and its ``meta/info.json`` and shard sidecars; made once, then
-    reused as it is. Returns the view and its record (source, shards, when)."""
-    import os
-    import shutil
-
-    view = out / "data"
-    if (view / "view.json").is_file():
-        return view, json.loads((view / "view.json").read_text())
-    if not (data / "meta" / "info.json").is_file():
-        raise SystemExit(f"--data {data}: not a noodlesim dataset (no meta/info.json)")
-    tmp = out / "data.partial"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    (tmp / "data").mkdir(parents=True)
-    (tmp / "meta" / "shards").mkdir(parents=True)
-    shutil.copy2(data / "meta" / "info.json", tmp / "meta" / "info.json")
-    shards = sorted((data / "data").glob("shard-*.parquet"))
-    for src in shards:
-        try:
-            os.link(src, tmp / "data" / src.name)
-        except OSError:  # another file system
-            shutil.copy2(src, tmp / "data" / src.name)
-        side = data / "meta" / "shards" / (src.stem + ".json")
-        if side.is_file():
-            shutil.copy2(side, tmp / "meta" / "shards" / side.name)
-    record = {"source": str(data), "shards": len(shards), "frozen_at": time.strftime("%Y-%m-%d %H:%M:%S")}
-    (tmp / "view.json").write_text(json.dumps(record, indent=2))
-    tmp.rename(view)
-    return view, record
 
 
 def _done(run: Path) -> bool:
@@ -354,7 +322,10 @@ def main(argv=None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     source = args.data
-    args.data, view = frozen_view(source, args.out)
+    try:
+        args.data, view = frozen_view(source, args.out)
+    except DatasetError as e:
+        raise SystemExit(str(e)) from None
     print(f"data: {view['shards']} shards of {source}, frozen {view['frozen_at']} in {args.data}", flush=True)
     common = ["--data", str(args.data), "--batch-size", str(args.batch_size), "--num-threads", str(args.threads)]
     if args.max_steps:

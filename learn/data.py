@@ -215,3 +215,38 @@ class NoodleDataset(Dataset):
     @property
     def pile_index(self) -> np.ndarray:
         return self.samples.pile_index
+
+
+def frozen_view(data: Path, out: Path) -> tuple[Path, dict]:
+    """``out/data``: a view of the dataset ``data`` as it is now, for runs that must read the same rows
+    while a generation still adds shards: its complete shards now (written atomically by the generator, so any
+    ``shard-*.parquet`` there is whole) and its ``meta/info.json`` and shard sidecars; made once, then
+    reused as it is. Returns the view and its record (source, shards, when)."""
+    import os
+    import shutil
+    import time
+
+    view = out / "data"
+    if (view / "view.json").is_file():
+        return view, json.loads((view / "view.json").read_text())
+    if not (data / "meta" / "info.json").is_file():
+        raise DatasetError(f"--data {data}: not a noodlesim dataset (no meta/info.json)")
+    tmp = out / "data.partial"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "data").mkdir(parents=True)
+    (tmp / "meta" / "shards").mkdir(parents=True)
+    shutil.copy2(data / "meta" / "info.json", tmp / "meta" / "info.json")
+    shards = sorted((data / "data").glob("shard-*.parquet"))
+    for src in shards:
+        try:
+            os.link(src, tmp / "data" / src.name)
+        except OSError:  # another file system
+            shutil.copy2(src, tmp / "data" / src.name)
+        side = data / "meta" / "shards" / (src.stem + ".json")
+        if side.is_file():
+            shutil.copy2(side, tmp / "meta" / "shards" / side.name)
+    record = {"source": str(data), "shards": len(shards), "frozen_at": time.strftime("%Y-%m-%d %H:%M:%S")}
+    (tmp / "view.json").write_text(json.dumps(record, indent=2))
+    tmp.rename(view)
+    return view, record

@@ -39,7 +39,9 @@ import argparse
 import csv
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from noodlesim.io import linked_path
 
@@ -92,6 +94,44 @@ def predict_mixture(models: list, s: Samples, calibration=None) -> tuple[np.ndar
     if calibration is not None:
         means, stds = calibration.members(means, stds)
     return mixture(means, stds)
+
+
+@dataclass(frozen=True)
+class LearnedRun:
+    """What :func:`evaluate` reads of an estimator run, a deep ensemble of them, or either calibrated:
+    ``base`` the run under a calibration (``run`` itself otherwise), its member runs, the first
+    member's ``config.json`` and the members' common ``split.json``."""
+
+    run: Path
+    base: Path
+    members: list[Path]
+    config: dict
+    split: dict
+    calibration: Any = None  # a learn.calibrate.Calibration, or None
+    calibration_record: dict | None = None
+
+    def models(self, which: str = "best") -> list:
+        """The members' (estimator, autoencoder) pairs at checkpoint ``which`` ("best" or "last")."""
+        return [load_estimator(d, which) for d in self.members]
+
+
+def learned_run(run: str | Path) -> LearnedRun:
+    """Reads ``run`` (:class:`LearnedRun`); refuses a run that is no estimator and an ensemble whose
+    members were trained on different splits, naming ``--run``."""
+    run = Path(run)
+    calibration, cal_record = None, None
+    base_run = run
+    if is_calibrated(run):
+        base_run, calibration, cal_record = read_calibration(run)
+    member_dirs = member_runs(base_run) if is_ensemble(base_run) else [base_run]
+    cfg = read_run_config(member_dirs[0])
+    if cfg.get("kind") != "estimator":
+        raise RunError(f"--run: {member_dirs[0]} is a {cfg.get('kind')!r} run; evaluate an estimator run or ensemble")
+    split = json.loads((member_dirs[0] / "split.json").read_text())
+    for member in member_dirs[1:]:
+        if json.loads((member / "split.json").read_text()) != split:
+            raise RunError(f"--run: ensemble member {member} was trained on another split than {member_dirs[0]}")
+    return LearnedRun(run, base_run, member_dirs, cfg, split, calibration, cal_record)
 
 
 def fit_baselines(train: Samples, seed: int = 0) -> dict:
@@ -274,18 +314,9 @@ def evaluate(
     if split_name not in ("val", "test"):
         raise RunError(f"--split: 'val' or 'test', got {split_name!r}")
     run = Path(run)
-    calibration, cal_record = None, None
-    base_run = run
-    if is_calibrated(run):
-        base_run, calibration, cal_record = read_calibration(run)
-    member_dirs = member_runs(base_run) if is_ensemble(base_run) else [base_run]
-    cfg = read_run_config(member_dirs[0])
-    if cfg.get("kind") != "estimator":
-        raise RunError(f"--run: {member_dirs[0]} is a {cfg.get('kind')!r} run; evaluate an estimator run or ensemble")
-    split = json.loads((member_dirs[0] / "split.json").read_text())
-    for member in member_dirs[1:]:
-        if json.loads((member / "split.json").read_text()) != split:
-            raise RunError(f"--run: ensemble member {member} was trained on another split than {member_dirs[0]}")
+    lr = learned_run(run)
+    base_run, calibration, cal_record = lr.base, lr.calibration, lr.calibration_record
+    member_dirs, cfg, split = lr.members, lr.config, lr.split
     out = Path(out) if out else run / "eval"
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
@@ -311,7 +342,7 @@ def evaluate(
     if len(test) == 0:
         raise DatasetError("--data: no held-out rows to evaluate (validation split empty?)")
     y = test.labels
-    preds = {"learned": predict_mixture([load_estimator(d, which) for d in member_dirs], test, calibration)}
+    preds = {"learned": predict_mixture(lr.models(which), test, calibration)}
     for name, f in fit_baselines(train, seed=int(cfg["train"]["seed"])).items():
         m, s = f(test)
         preds[name] = (np.asarray(m, np.float64), np.asarray(s, np.float64))
