@@ -261,7 +261,7 @@ def parse_scales(text: str) -> tuple[float, ...]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", type=Path, help="dataset directory (default with --run: the run's own)")
+    ap.add_argument("--data", type=Path, help="dataset directory (with --run: the run's own, the default)")
     ap.add_argument("--run", type=Path, help="truth from this estimator run or ensemble (default: --truth gbm)")
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     ap.add_argument("--noise-scales", default=",".join(f"{k:g}" for k in DEFAULT_SCALES))
@@ -285,24 +285,24 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     threadpool_limits(args.threads)
     lr = learned_run(args.run) if args.run is not None else None
-    data = args.data
-    if lr is not None and data is None:
+    view = None
+    if lr is not None:
         data = linked_path(lr.members[0], lr.config, "data")
         if data is None:
-            raise SystemExit(f"--run: {lr.members[0]}/config.json names no dataset; give --data")
-    view = None
-    if lr is None:  # the dataset as it is now, kept for reruns (a generation may still add shards)
-        args.out.mkdir(parents=True, exist_ok=True)
-        try:
-            data, view = frozen_view(Path(data), args.out)
-        except DatasetError as e:
-            raise SystemExit(str(e)) from None
-    samples = load_samples(data, verbose=False)
-    if lr is not None:
+            raise SystemExit(f"--run: {lr.members[0]}/config.json names no dataset")
+        if args.data is not None and args.data.resolve() != data.resolve():
+            raise SystemExit(f"--data: a run is bounded on its own dataset ({data}), got {args.data}")
+        samples = load_samples(data, verbose=False)
         tr = np.flatnonzero(np.isin(samples.pile_index, lr.split["train_piles"]))
         va = np.flatnonzero(np.isin(samples.pile_index, lr.split["val_piles"]))
-        rows = f"{args.run.name}'s split of {Path(data).name}"
-    else:
+        rows = f"{args.run.name}'s split of {data.name}"
+    else:  # the dataset as it is now, kept for reruns (a generation may still add shards)
+        args.out.mkdir(parents=True, exist_ok=True)
+        try:
+            data, view = frozen_view(args.data, args.out)
+        except DatasetError as e:
+            raise SystemExit(str(e)) from None
+        samples = load_samples(data, verbose=False)
         rest = np.flatnonzero(~test_pile_mask(samples.pile_index, args.test_fraction))
         t, v = split_by_pile(samples.pile_index[rest], args.val_fraction, args.seed)
         tr, va = rest[t], rest[v]

@@ -85,6 +85,8 @@ def test_the_bound_runs_on_a_dataset_and_on_a_run_without_reading_a_test_pile(tm
     n_val = sum(int((s.pile_index == p).sum()) for p in split["val_piles"])
     assert res2["real"]["metrics"]["run"]["overall"]["n"] == n_val
     assert "est's split" in res2["rows"] and res2["val_piles"] == split["val_piles"]
+    with pytest.raises(SystemExit, match="--data: a run is bounded on its own dataset"):
+        b.main(["--run", str(est), "--data", str(out / "data"), "--out", str(out2)])
 
 
 def test_bad_arguments_are_refused_by_name(tmp_path, experiment):
