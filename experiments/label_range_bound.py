@@ -228,8 +228,8 @@ def plot(result: dict, path: Path) -> None:
         for m, rs in tab.items():
             mean = np.array([v[0] for v in rs[r]])
             sd = np.array([v[1] for v in rs[r]])
-            if m == "constant" and r == "overall":
-                continue  # far above the others; it would flatten the panel
+            if m == "constant" and r in ("overall", ">60"):
+                continue  # 3-5 times the others' there; it would flatten the panel
             ax.plot(scales, mean, "-" if m == BAYES else "--", color=colours.get(m), label=m)
             ax.fill_between(scales, mean - sd, mean + sd, color=colours.get(m), alpha=0.15)
         for m, rs in result["real"]["metrics"].items():
