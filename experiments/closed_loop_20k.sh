@@ -39,6 +39,9 @@
 #   an end-to-end estimator's 6.4 MiB, its checkpoint leaving out the unread decoders; a frozen-code
 #   one's under 2 MiB, its cache of codes left out), and the benchmark piles about 0.2 MiB each.
 #   By hand: `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 250`.
+# - Once the study has chosen, experiments/label_range_bound.py bounds its ensemble's 30-60 g cell
+#   (RUNS/study-20k/label-range-bound, BOUND_REPS repetitions a noise scale, default 5; skipped once
+#   written; a failure there is logged and the closed loop goes on).
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2", with
 #   CHECKPOINT=none or ANCHOR_ONTO=none so that no smoke run is anchored into main).
@@ -83,6 +86,12 @@ oracle=$!
 trap 'kill "$oracle" 2>/dev/null || true' INT TERM EXIT
 "$PYTHON" experiments/estimator_study.py --data "$MAIN" --out "$STUDY" --threads 1 "${study_args[@]}"
 ENSEMBLE=$("$PYTHON" -c 'import json, sys; print(sys.argv[1] + "/ensemble-" + json.load(open(sys.argv[1] + "/study.json"))["chosen"])' "$STUDY")
+BOUND="$STUDY/label-range-bound"  # how much spread 30-60 g tolerates (docs/results/2026-12-22-label-range-bound.md)
+if [ ! -f "$BOUND/label-range-bound.json" ]; then
+  "$PYTHON" experiments/label_range_bound.py --run "$ENSEMBLE" --out "$BOUND" --reps "${BOUND_REPS:-5}" \
+    > "$STUDY/label-range-bound.log" 2>&1 ||
+    echo "the label-range bound failed (see $STUDY/label-range-bound.log); the closed loop goes on" >&2
+fi
 "$PYTHON" experiments/closed_loop_study.py --ensemble "$ENSEMBLE" --out "$TUNING" --policies robust --seed 1 \
   --workers 1 "${loop_args[@]}" --trials "$TUNING_TRIALS"
 CALIBRATED="$STUDY/robust-calibrated-on-trials"

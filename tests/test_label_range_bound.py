@@ -85,6 +85,14 @@ def test_the_bound_runs_on_a_dataset_and_on_a_run_without_reading_a_test_pile(tm
     n_val = sum(int((s.pile_index == p).sum()) for p in split["val_piles"])
     assert res2["real"]["metrics"]["run"]["overall"]["n"] == n_val
     assert "est's split" in res2["rows"] and res2["val_piles"] == split["val_piles"]
+    # an ensemble: its members' mixture is the truth
+    from learn.ensemble import train_ensemble
+
+    ens = tmp_path / "ens"
+    assert train_ensemble(["--out", str(ens), "--members", "2", "--autoencoder", str(ae), *tiny]) == 0
+    assert b.main(["--run", str(ens), "--out", str(tmp_path / "bound-ens"), "--noise-scales", "0", "--reps", "1"]) == 0
+    res3 = json.loads((tmp_path / "bound-ens" / "label-range-bound.json").read_text())
+    assert "(2 member(s))" in res3["truth"] and res3["val_piles"] == split["val_piles"]
     with pytest.raises(SystemExit, match="--data: a run is bounded on its own dataset"):
         b.main(["--run", str(est), "--data", str(out / "data"), "--out", str(out2)])
 
