@@ -63,18 +63,13 @@ def gbm_truth(x: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int = 0) -
     """The features-level truth: ``mu`` (N,) gradient boosting on ``x`` (N, F) -> ``y`` (N,) grams,
     clipped at 0; ``sd`` (N,) the square root of gradient boosting on the squared out-of-fold residuals
     (group k-fold by ``groups``, the piles), at least 0.5 g."""
-    from sklearn.ensemble import HistGradientBoostingRegressor
-    from sklearn.model_selection import GroupKFold, cross_val_predict
+    from learn.evaluate import baseline_regressor, out_of_fold
 
-    def make():
-        return HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, random_state=seed)
-
-    k = min(5, len(np.unique(groups)))
-    if k < 2:
+    oof = out_of_fold("gbm", x, y, groups, seed)
+    if oof is None:
         raise SystemExit("--truth gbm: the rows span fewer than 2 piles; no out-of-fold residuals")
-    oof = cross_val_predict(make(), x, y, groups=groups, cv=GroupKFold(n_splits=k))
-    mu = np.maximum(make().fit(x, y).predict(x), 0.0)
-    var = make().fit(x, (y - oof) ** 2).predict(x)
+    mu = np.maximum(baseline_regressor("gbm", seed).fit(x, y).predict(x), 0.0)
+    var = baseline_regressor("gbm", seed).fit(x, (y - oof) ** 2).predict(x)
     return mu, np.sqrt(np.maximum(var, 0.25))
 
 

@@ -134,31 +134,43 @@ def learned_run(run: str | Path) -> LearnedRun:
     return LearnedRun(run, base_run, member_dirs, cfg, split, calibration, cal_record)
 
 
-def fit_baselines(train: Samples, seed: int = 0) -> dict:
-    """{'constant'|'linear'|'gbm': predict(Samples) -> (mean, std)}."""
+def baseline_regressor(name: str, seed: int = 0):
+    """A fresh, unfitted scikit-learn regressor of baseline ``name``: ``'linear'`` (standardised
+    ridge, alpha 1) or ``'gbm'`` (histogram gradient boosting, 200 rounds at rate 0.05)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
     from sklearn.linear_model import Ridge
-    from sklearn.model_selection import GroupKFold, cross_val_predict
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
+    if name == "linear":
+        return make_pipeline(StandardScaler(), Ridge(alpha=1.0))
+    if name == "gbm":
+        return HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, random_state=seed)
+    raise ValueError(f"baseline {name!r}: must be one of 'linear', 'gbm'")
+
+
+def out_of_fold(name: str, x: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int = 0) -> np.ndarray | None:
+    """Out-of-fold predictions (N,) of baseline ``name`` on ``x`` (N, F) -> ``y`` (N,), by group
+    k-fold over ``groups`` (the piles) with k = min(5, piles); ``None`` where the rows span fewer
+    than 2 piles."""
+    from sklearn.model_selection import GroupKFold, cross_val_predict
+
+    k = min(5, len(np.unique(groups)))
+    if k < 2:
+        return None
+    return cross_val_predict(baseline_regressor(name, seed), x, y, groups=groups, cv=GroupKFold(n_splits=k))
+
+
+def fit_baselines(train: Samples, seed: int = 0) -> dict:
+    """{'constant'|'linear'|'gbm': predict(Samples) -> (mean, std)}."""
     y = train.labels
     mu, sd = float(y.mean()), float(max(y.std(), 1e-3))
     out = {"constant": lambda s: (np.full(len(s), mu), np.full(len(s), sd))}
     x = features(train)
-    groups = train.pile_index
-    k = min(5, len(np.unique(groups)))
-    makers = {
-        "linear": lambda: make_pipeline(StandardScaler(), Ridge(alpha=1.0)),
-        "gbm": lambda: HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, random_state=seed),
-    }
-    for name, make in makers.items():
-        if k >= 2:
-            oof = cross_val_predict(make(), x, y, groups=groups, cv=GroupKFold(n_splits=k))
-            std = float(max(np.sqrt(np.mean((oof - y) ** 2)), 1e-3))
-        else:
-            std = sd
-        model = make().fit(x, y)
+    for name in ("linear", "gbm"):
+        oof = out_of_fold(name, x, y, train.pile_index, seed)
+        std = sd if oof is None else float(max(np.sqrt(np.mean((oof - y) ** 2)), 1e-3))
+        model = baseline_regressor(name, seed).fit(x, y)
         out[name] = (lambda m, st: lambda s: (m.predict(features(s)), np.full(len(s), st)))(model, std)
     return out
 
