@@ -97,15 +97,14 @@ def simulate(samples, train_rows, val_rows, mu, sd, scales, reps: int, seed: int
     and scored on those of ``val_rows`` (row indices into ``samples``, a ``learn.data.Samples``)."""
     from learn.evaluate import fit_baselines
 
+    train, val = samples.subset(train_rows), samples.subset(val_rows)
     out: dict[str, dict[str, list]] = {}
     for i, k in enumerate(scales):
         runs: dict[str, list] = {}
         for rep in range(reps):
             rng = np.random.default_rng([seed, i, rep])
             ys = synthetic_labels(mu, sd, k, rng)
-            train = samples.subset(train_rows)
             train.labels = ys[train_rows]
-            val = samples.subset(val_rows)
             preds = {BAYES: (mu[val_rows], np.maximum(k * sd[val_rows], STD_FLOOR_G))}
             for name, f in fit_baselines(train, seed=seed).items():
                 preds[name] = f(val)
