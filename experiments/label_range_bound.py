@@ -126,7 +126,7 @@ def mean_mae(runs: list[dict], r: str) -> tuple[float, float]:
 def crossover(scales, bayes: list[float], base: list[float]) -> float | None:
     """The noise scale at which the Bayes predictor's mean MAE first reaches ``base``'s, linearly
     interpolated between grid points (``scales`` ascending); ``None`` where it stays lower over the
-    whole grid, the first scale where it is never lower."""
+    whole grid, and the first scale itself where it is not lower there already."""
     d = np.asarray(bayes) - np.asarray(base)
     for i, v in enumerate(d):
         if not np.isfinite(v):
