@@ -274,6 +274,24 @@ def test_bias_by_predicted_mean_and_the_coverage_curve_on_known_predictions():
     assert all(coverage_curve(true, noisy, 2 * std)[k] > v for k, v in cov.items())
 
 
+def test_out_of_fold_baselines_never_see_their_own_pile_and_need_two_piles():
+    from learn.evaluate import baseline_regressor, out_of_fold
+
+    rng = np.random.default_rng(0)
+    groups = np.repeat(np.arange(6), 40)
+    x = (groups + rng.uniform(-0.2, 0.2, groups.shape))[:, None]
+    # Neighbouring piles alternate between 0 and 50 g: fitted on every pile, boosting learns each one;
+    # out of fold, a pile is predicted from its neighbours, which say the opposite.
+    y = 50.0 * (groups % 2)
+    oof = out_of_fold("gbm", x, y, groups)
+    fitted = baseline_regressor("gbm").fit(x, y).predict(x)
+    assert oof is not None and oof.shape == y.shape
+    assert np.abs(fitted - y).mean() < 2.0 and np.abs(oof - y).mean() > 20.0
+    assert out_of_fold("linear", x, y, np.zeros(len(y), dtype=int)) is None
+    with pytest.raises(ValueError, match="'linear', 'gbm'"):
+        baseline_regressor("forest")
+
+
 def test_a_calibrated_run_is_fitted_on_validation_piles_and_loads_and_evaluates_like_a_run(runs, tmp_path, capsys):
     from learn.calibrate import CalibratedModel, read
     from learn.calibrate import main as calibrate_main
