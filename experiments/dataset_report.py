@@ -92,23 +92,6 @@ def forecast_covering(root: Path, cols: dict, k: int = 15, seed: int = 0) -> dic
     }
 
 
-def not_yet_written(root: Path, missing_shards: list[int]) -> set[str]:
-    """The files (as ``validate`` names them) that a generation still running has not written: the
-    missing shards, and the files of every pile with a sample in one of them. Their ``missing``
-    problems are counted as pending; any other problem fails the report."""
-    from noodlesim.dataset import schema
-    from noodlesim.dataset.generate import config_from_info, read_info
-
-    cfg = config_from_info(read_info(root))
-    lay = schema.Layout(root)
-    names = {f"data/{lay.shard(i).name}" for i in missing_shards}
-    piles = {k // cfg.samples_per_pile for i in missing_shards for k in cfg.shard_range(i)}
-    for p in piles:
-        names.add(f"piles/{lay.pile_json(p).name}")
-        names.update(f"piles/{f.name}" for f in lay.pile_files(p).values())
-    return names
-
-
 def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
     """Replay ``n`` samples drawn without replacement from ``rows`` (sample indices present)."""
     from noodlesim.dataset.replay import ReplayError, replay
@@ -230,21 +213,23 @@ def main(argv=None) -> int:
         s = summarize(a.dataset, figure=figure)
     except GenerationError as e:  # an unreadable shard: no figures, and validate says what else is wrong
         print(f"cannot summarize: {e}")
-        for p in validate(a.dataset).problems[:20]:
+        for p in validate(a.dataset, partial=True).problems[:20]:
             print(f"  - {p}")
         return 1
-    # after summarize: a shard written in between is then no problem, never a missing one left unexplained
-    rep = validate(a.dataset)
-    pending = not_yet_written(a.dataset, s["missing_shards"])
-    missing = [p for p in rep.problems if p.split(": missing", 1)[0] in pending and ": missing" in p]
-    others = [p for p in rep.problems if p not in missing]
+    # after summarize, and partial: a shard written in between is then checked, never missing unexplained
+    rep = validate(a.dataset, partial=True)
     if rep.ok:
-        verdict = f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles"
-    elif not others:
-        verdict = f"OK so far: {rep.samples} samples written, {len(missing)} problems all of them missing shards or piles (still generating)"
+        verdict = rep.verdict(a.dataset.name)
     else:
-        verdict = f"{len(others)} problem(s): " + "; ".join(others[:5])
-    v = {"ok": rep.ok, "verdict": verdict, "problems_other_than_missing": others, "missing": len(missing)}
+        verdict = f"{len(rep.problems)} problem(s): " + "; ".join(rep.problems[:5])
+    v = {
+        "ok": rep.ok,
+        "complete": rep.complete,
+        "verdict": verdict,
+        "problems": rep.problems,
+        "missing_shards": len(rep.missing_shards),
+        "missing_piles": len(rep.missing_piles),
+    }
     _, cols, _ = read_scalars(a.dataset)
     reps = replays(a.dataset, a.replays, a.seed, np.asarray(cols["sample_index"])) if a.replays else []
     g = goal(s["by_sampler"])
@@ -257,7 +242,7 @@ def main(argv=None) -> int:
         payload = {"summary": s, "validate": v, "goal": g, "replays": reps, "covering_forecast": fc}
         (a.out / "report.json").write_text(json.dumps(payload, indent=1, default=str))
         print(f"wrote {a.out / 'report.md'}")
-    bad = others or any(not r["reproduced"] for r in reps)
+    bad = not rep.ok or any(not r["reproduced"] for r in reps)
     return 1 if bad else 0
 
 

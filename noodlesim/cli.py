@@ -499,19 +499,29 @@ def generate(
 
 @main.command()
 @click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
-def validate(dataset: Path) -> None:
+@click.option(
+    "--partial",
+    is_flag=True,
+    help="The dataset is still generating (or was stopped part-way): shards not written yet, and piles "
+    "no written shard uses, are counted as pending, not problems. Every file that is there is checked.",
+)
+def validate(dataset: Path, partial: bool) -> None:
     """Check a dataset (schema, counts, images, hashes, labels); list every problem, exit 1 if any."""
     from noodlesim.dataset.validate import validate as run_validate
 
-    rep = run_validate(dataset)
+    rep = run_validate(dataset, partial=partial, progress=True)
     for note in rep.notes:
         click.echo(f"note: {note}")
+    click.echo(rep.verdict(dataset) + (":" if not rep.ok else ""))
     if rep.ok:
-        click.echo(f"OK: {rep.samples} samples in {rep.shards} shards, {rep.piles} piles ({dataset})")
         return
-    click.echo(f"{len(rep.problems)} problem(s) in {dataset}:")
     for problem in rep.problems:
         click.echo(f"  - {problem}")
+    if rep.missing_shards and len(rep.problems) == rep.pending_problems:
+        click.echo(
+            "Each of these is a shard or pile not made yet, or a temporary file: still generating? "
+            "--partial checks what is there."
+        )
     sys.exit(1)
 
 

@@ -275,6 +275,44 @@ def test_validate_passes_then_names_every_problem(ref, tmp_path):
     assert "6 problem(s)" in out  # the truncated shard: its hash and its unreadability
 
 
+def test_partial_validation_counts_what_is_not_made_yet_and_checks_what_is(ref, tmp_path):
+    """A dataset stopped after 7 of its 10 shards: the full check lists the missing shards and piles as
+    runs, one line each, and says --partial; --partial passes it, notes a temporary file, and still
+    fails a pile that a written shard uses or a corrupt shard."""
+    from noodlesim.dataset.validate import validate
+
+    grow = tmp_path / "grow"
+    shutil.copytree(ref, grow)
+    for i in (7, 8, 9):  # samples 28-39: the end of pile 2 and all of pile 3
+        (grow / "data" / f"shard-00000{i}.parquet").unlink()
+        (grow / "meta" / "shards" / f"shard-00000{i}.json").unlink()
+    for f in (grow / "piles").glob("pile-000003*"):
+        f.unlink()
+    (grow / "data" / ".shard-000007.parquet.tmp").write_bytes(b"half a shard")
+    res = _run("validate", grow)
+    assert res.exit_code == 1
+    assert "data/shard-000007..shard-000009.parquet: 3 shards missing (samples 28-39)" in res.output
+    assert "piles/pile-000003.json: missing (pile 3; no written shard uses it yet" in res.output
+    assert "--partial checks what is there" in res.output and "3 problem(s)" in res.output  # and the .tmp
+
+    rep = validate(grow, partial=True)
+    assert rep.ok and not rep.complete
+    assert (rep.missing_shards, rep.missing_piles, rep.samples, rep.pending_samples) == ([7, 8, 9], [3], 28, 12)
+    res = _run("validate", "--partial", grow)
+    assert res.exit_code == 0, res.output
+    assert "OK so far: 28 of 40 samples, 7 of 10 shards, 3 of 4 piles" in res.output
+    assert "note: data/.shard-000007.parquet.tmp: temporary file" in res.output
+
+    (grow / "piles" / "pile-000002.json").unlink()  # shards 5 and 6 use pile 2: it must be there
+    shard0 = grow / "data" / "shard-000000.parquet"
+    shard0.write_bytes(shard0.read_bytes()[:100])
+    res = _run("validate", "--partial", grow)
+    assert res.exit_code == 1 and "2 problem(s)" not in res.output
+    assert "piles/pile-000002.json: missing (pile 2 incomplete)" in res.output
+    assert "data/shard-000000.parquet: unreadable Parquet" in res.output
+    assert "still to make" not in res.output
+
+
 def test_replay_reproduces_stored_labels_and_films_it(ref, tmp_path):
     rows = _rows(ref)
     k = next((r["sample_index"] for r in rows if r["n_clear"] > 0 and not r["flagged"]), 0)
@@ -505,7 +543,7 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     (ds / "meta" / "shards" / "shard-000009.json").unlink()
     assert rep.main([str(ds), "--replays", "2", "--seed", "3", "--out", str(tmp_path / "r")]) == 0
     out = json.loads((tmp_path / "r" / "report.json").read_text())
-    assert out["validate"]["verdict"].startswith("OK so far") and out["validate"]["missing"] >= 1
+    assert out["validate"]["verdict"].startswith("OK so far") and out["validate"]["missing_shards"] == 1
     assert [r["reproduced"] for r in out["replays"]] == [True, True]
     assert all(r["sample"] < N - N // 10 for r in out["replays"])  # drawn from the rows written
     assert out["goal"] == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}

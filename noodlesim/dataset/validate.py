@@ -8,6 +8,13 @@ its .json records, the snapshot loadable and of the dataset's model hash; label 
 within [0, pile mass] and equal to n_clear strips, NaN only when flagged, counts >= 0, the action
 inside the ActionSpace); no temporary files left over. Notes (not problems): the installation's
 MuJoCo version or asset hashes differ from the dataset's.
+
+``partial=True`` checks a dataset that is still generating (or was stopped part-way): the shards not
+written yet, and the piles none of whose samples is in a written shard, are counted as pending, not
+reported as problems, and temporary files are noted (a running generation writes them). Every file
+that is there is checked as in a full validation. A pile with a sample in a written shard must be
+complete: generation saves a pile before the shards that use it, and a shard's sidecar before the
+shard, so a dataset read while it grows is never half-seen.
 """
 
 from __future__ import annotations
@@ -29,21 +36,61 @@ from noodlesim.dataset.generate import (
 )
 
 import pyarrow.parquet as pq
+from tqdm import tqdm
 
 MAX_PER_KIND = 20  # problems of one kind in one file listed one by one, then counted
 
 
 @dataclass
 class Report:
+    """What ``validate`` found. ``shards`` and ``piles`` are the dataset's totals (from its config),
+    ``samples`` the rows read, ``pending_samples`` those of the missing shards; ``missing_shards`` and ``missing_piles`` (indices, ascending) are the
+    shards not written and the piles none of whose samples is in a written shard. With ``partial``
+    they are pending, not problems."""
+
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     samples: int = 0
     shards: int = 0
     piles: int = 0
+    partial: bool = False
+    missing_shards: list[int] = field(default_factory=list)
+    missing_piles: list[int] = field(default_factory=list)
+    pending_samples: int = 0  # the rows of the missing shards
+    pending_problems: int = 0  # how many of ``problems`` --partial would not raise (missing, temporary)
 
     @property
     def ok(self) -> bool:
         return not self.problems
+
+    @property
+    def complete(self) -> bool:
+        """Every shard and pile is there (``ok`` may still be false)."""
+        return not self.missing_shards and not self.missing_piles
+
+    def verdict(self, root: str | Path) -> str:
+        """One line: ``OK``, ``OK so far`` (partial, pending work) or the problem count."""
+        if not self.ok:
+            return f"{len(self.problems)} problem(s) in {root}"
+        if self.complete:
+            return f"OK: {self.samples} samples in {self.shards} shards, {self.piles} piles ({root})"
+        return (
+            f"OK so far: {self.samples} of {self.samples + self.pending_samples} samples, "
+            f"{self.shards - len(self.missing_shards)} of {self.shards} shards, "
+            f"{self.piles - len(self.missing_piles)} of {self.piles} piles ({root}); "
+            f"{len(self.missing_shards)} shard(s) still to make: generate --resume makes them"
+        )
+
+
+def _runs(indices: list[int]) -> list[tuple[int, int]]:
+    """Ascending indices as inclusive runs of consecutive ones: [1, 2, 3, 7] -> [(1, 3), (7, 7)]."""
+    out: list[tuple[int, int]] = []
+    for i in indices:
+        if out and i == out[-1][1] + 1:
+            out[-1] = (out[-1][0], i)
+        else:
+            out.append((i, i))
+    return out
 
 
 def _decode_checks(tag: str, rgb_b: bytes, depth_b: bytes, px: int) -> list[str]:
@@ -117,9 +164,8 @@ def _check_shard(lay: schema.Layout, i: int, info: dict, cfg, rep: Report) -> No
     expected = cfg.shard_range(i)
     version = info["schema_version"]
     if not path.exists():
-        rep.problems.append(
-            f"{name}: missing (samples {expected.start}-{expected.stop - 1}); run generate --resume to make it"
-        )
+        rep.missing_shards.append(i)
+        rep.pending_samples += len(expected)
         return
     sidecar_path = lay.shard_sidecar(i)
     try:
@@ -246,9 +292,11 @@ def _check_pile(lay: schema.Layout, p: int, info: dict, cfg, rep: Report) -> Non
                 rep.problems.append(f"piles/{files[key].name}: {e}")
 
 
-def validate(root: str | Path) -> Report:
+def validate(root: str | Path, partial: bool = False, progress: bool = False) -> Report:
+    """Check the dataset at ``root``; see the module docstring. ``progress``: a bar on stderr when it
+    is a terminal."""
     lay = schema.Layout(root)
-    rep = Report()
+    rep = Report(partial=partial)
     if not lay.root.is_dir():
         rep.problems.append(f"{lay.root}: not a directory")
         return rep
@@ -288,21 +336,66 @@ def validate(root: str | Path) -> Report:
         return rep
 
     rep.shards, rep.piles = cfg.n_shards, cfg.n_piles
+    bar = tqdm(total=cfg.n_shards + cfg.n_piles, desc="validating", unit="file", disable=None if progress else True)
     for i in range(cfg.n_shards):
         _check_shard(lay, i, info, cfg, rep)
+        bar.update()
+    if rep.missing_shards and not partial:
+        rep.pending_problems += len(_runs(rep.missing_shards))
+        for a, b in _runs(rep.missing_shards):
+            first, last = cfg.shard_range(a).start, cfg.shard_range(b).stop - 1
+            if a == b:
+                rep.problems.append(
+                    f"data/{lay.shard(a).name}: missing (samples {first}-{last}); run generate --resume to make it"
+                )
+            else:
+                rep.problems.append(
+                    f"data/{lay.shard(a).stem}..{lay.shard(b).name}: {b - a + 1} shards missing "
+                    f"(samples {first}-{last}); run generate --resume to make them"
+                )
     expected_names = {lay.shard(i).name for i in range(cfg.n_shards)}
     for p in sorted(lay.data.glob("*")) if lay.data.is_dir() else []:
         if p.name not in expected_names and not p.name.endswith(io.TMP_SUFFIX):
             rep.problems.append(f"data/{p.name}: unexpected file (the dataset has {cfg.n_shards} shards)")
-    if rep.samples != cfg.samples and not any("missing" in x or "unreadable" in x for x in rep.problems):
+    if (
+        rep.samples != cfg.samples
+        and not rep.missing_shards
+        and not any("missing" in x or "unreadable" in x for x in rep.problems)
+    ):
         rep.problems.append(f"{rep.samples} rows in the shards, meta/info.json says n_samples = {cfg.samples}")
+    written = set(range(cfg.n_shards)) - set(rep.missing_shards)
+    used = {k // cfg.samples_per_pile for i in written for k in cfg.shard_range(i)}
     for pile in range(cfg.n_piles):
-        _check_pile(lay, pile, info, cfg, rep)
+        if pile not in used and not lay.pile_json(pile).exists():
+            rep.missing_piles.append(pile)  # not started, or still being built
+        else:
+            _check_pile(lay, pile, info, cfg, rep)
+        bar.update()
+    bar.close()
+    if rep.missing_piles and not partial:
+        rep.pending_problems += len(_runs(rep.missing_piles))
+        for a, b in _runs(rep.missing_piles):
+            if a == b:
+                rep.problems.append(
+                    f"piles/{lay.pile_json(a).name}: missing (pile {a}; no written shard uses it yet, "
+                    "generate --resume builds it)"
+                )
+            else:
+                rep.problems.append(
+                    f"piles/{lay.pile_json(a).stem}..{lay.pile_json(b).name}: {b - a + 1} piles missing "
+                    f"(piles {a}-{b}; no written shard uses them yet, generate --resume builds them)"
+                )
     for folder in (lay.meta, lay.meta / "shards", lay.data, lay.piles):
         for t in sorted(folder.glob(f".*{io.TMP_SUFFIX}")) if folder.is_dir() else []:
-            rep.problems.append(
-                f"{t.relative_to(lay.root)}: temporary file left by an interrupted run (generate --resume removes it)"
-            )
+            if partial:
+                rep.notes.append(
+                    f"{t.relative_to(lay.root)}: temporary file (a running generation's, or an interrupted one's)"
+                )
+            else:
+                rep.pending_problems += 1
+                rep.problems.append(
+                    f"{t.relative_to(lay.root)}: temporary file left by an interrupted run (generate --resume removes it)"
+                )
 
     import mujoco
 
