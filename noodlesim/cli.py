@@ -505,11 +505,15 @@ def generate(
     help="The dataset is still generating (or was stopped part-way): shards not written yet, and piles "
     "no written shard uses, are counted as pending, not problems. Every file that is there is checked.",
 )
-def validate(dataset: Path, partial: bool) -> None:
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (missing shards and piles as runs).")
+def validate(dataset: Path, partial: bool, as_json: bool) -> None:
     """Check a dataset (schema, counts, images, hashes, labels); list every problem, exit 1 if any."""
     from noodlesim.dataset.validate import validate as run_validate
 
-    rep = run_validate(dataset, partial=partial, progress=True)
+    rep = run_validate(dataset, partial=partial, progress=not as_json)
+    if as_json:
+        click.echo(json.dumps(rep.as_dict(), indent=1))
+        sys.exit(0 if rep.ok else 1)
     for note in rep.notes:
         click.echo(f"note: {note}")
     click.echo(rep.verdict(dataset) + (":" if not rep.ok else ""))

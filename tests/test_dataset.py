@@ -302,6 +302,10 @@ def test_partial_validation_counts_what_is_not_made_yet_and_checks_what_is(ref, 
     assert res.exit_code == 0, res.output
     assert "OK so far: 28 of 40 samples, 7 of 10 shards, 3 of 4 piles" in res.output
     assert "note: data/.shard-000007.parquet.tmp: temporary file" in res.output
+    res = _run("validate", "--partial", "--json", grow)
+    out = json.loads(res.output)
+    assert res.exit_code == 0 and out["ok"] and not out["complete"]
+    assert (out["missing_shards"], out["missing_piles"], out["pending_samples"]) == ([[7, 9]], [[3, 3]], 12)
 
     (grow / "piles" / "pile-000002.json").unlink()  # shards 5 and 6 use pile 2: it must be there
     shard0 = grow / "data" / "shard-000000.parquet"

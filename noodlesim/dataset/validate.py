@@ -68,6 +68,22 @@ class Report:
         """Every shard and pile is there (``ok`` may still be false)."""
         return not self.missing_shards and not self.missing_piles
 
+    def as_dict(self) -> dict:
+        """The report as JSON-ready data; missing shards and piles as inclusive ``[first, last]`` runs."""
+        return {
+            "ok": self.ok,
+            "complete": self.complete,
+            "partial": self.partial,
+            "samples": self.samples,
+            "pending_samples": self.pending_samples,
+            "shards": self.shards,
+            "piles": self.piles,
+            "missing_shards": [list(r) for r in _runs(self.missing_shards)],
+            "missing_piles": [list(r) for r in _runs(self.missing_piles)],
+            "problems": self.problems,
+            "notes": self.notes,
+        }
+
     def verdict(self, root: str | Path) -> str:
         """One line: ``OK``, ``OK so far`` (partial, pending work) or the problem count."""
         if not self.ok:
