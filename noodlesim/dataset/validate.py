@@ -44,9 +44,9 @@ MAX_PER_KIND = 20  # problems of one kind in one file listed one by one, then co
 @dataclass
 class Report:
     """What ``validate`` found. ``shards`` and ``piles`` are the dataset's totals (from its config),
-    ``samples`` the rows read, ``pending_samples`` those of the missing shards; ``missing_shards`` and ``missing_piles`` (indices, ascending) are the
-    shards not written and the piles none of whose samples is in a written shard. With ``partial``
-    they are pending, not problems."""
+    ``samples`` the rows read and ``pending_samples`` those of the missing shards. ``missing_shards``
+    and ``missing_piles`` (indices, ascending) are the shards not written and the piles that are not
+    there and that no written shard uses. With ``partial`` they are pending, not problems."""
 
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
