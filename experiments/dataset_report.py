@@ -147,15 +147,18 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
         ),
         f"- validate: {v['verdict']}",
         "",
-        "| sampler | samples | flagged per 100 | empty | 10-80 g | 60-80 g | mean | median | p90 | max |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| sampler | samples | flagged per 100 | empty | 10-80 g | 60-80 g | mean | median | p90 | max "
+        "| samples/s per working worker |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, b in s["by_sampler"].items():
         m = b["lifted_mass_g"]
+        rate = gen.get("by_sampler", {}).get(name, {}).get("samples_per_active_worker_s", float("nan"))
         lines.append(
             f"| {name} | {b['samples']} | {b['flagged_per_100']:.2f} | {100 * b['empty_share']:.1f}% | "
             f"{100 * b['share_10_80_g']:.1f}% | {100 * b['share_60_80_g']:.1f}% | {m.get('mean', float('nan')):.2f} g | "
-            f"{m.get('median', float('nan')):.2f} g | {m.get('p90', float('nan')):.2f} g | {m.get('max', float('nan')):.2f} g |"
+            f"{m.get('median', float('nan')):.2f} g | {m.get('p90', float('nan')):.2f} g | {m.get('max', float('nan')):.2f} g "
+            f"| {rate:.3f} |"
         )
     lines += [
         "",

@@ -713,10 +713,18 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
                 f"{PAUSE_FACTOR:g}x the median wall time: a worker stopped, or starved by other jobs): "
                 f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
             )
+        if len(g["by_sampler"]) > 1:
+            for name, b in g["by_sampler"].items():
+                click.echo(
+                    f"  {name}: {b['samples']} samples, {b['samples_per_active_worker_s']:.3f} samples/s per working "
+                    f"worker, {b['remaining_samples']} to make"
+                )
         if g["remaining_samples"] > 0 and math.isfinite(g["remaining_worker_s"]):
             click.echo(
                 f"  to finish: {g['remaining_samples']} samples, about {g['remaining_worker_s'] / 3600:.0f} "
-                "worker-hours at the working rate (divide by the workers that will run them)"
+                "worker-hours at the working rate"
+                + (" of each sampler" if len(g["by_sampler"]) > 1 else "")
+                + " (divide by the workers that will run them)"
             )
     click.echo(
         f"on disk: {d['total'] / 2**20:.1f} MiB ("

@@ -494,6 +494,14 @@ def test_covering_generation_records_its_sampler_and_fit_and_refuses_another_on_
     assert fc["covering_samples_to_come"] == 2 and fc["uniform_rows_used"] == 2
     assert fc["mean_width_mm"] == pytest.approx(np.mean([r["width_mm"] for r in rows[2:]]))
     assert experiment("dataset_report").forecast_covering(out, cols, k=2) is None  # nothing left to forecast
+    # the cost per sampler: the one shard holds both, its wall time is shared by row count
+    from noodlesim.dataset.summarize import generation_cost
+
+    cost = generation_cost(out, cols["wall_time_s"], cols["action_sampler"])
+    by = cost["by_sampler"]
+    assert sorted(by) == ["covering", "uniform"] and by["uniform"]["samples"] == by["covering"]["samples"] == 2
+    assert by["uniform"]["worker_s"] == pytest.approx(cost["worker_s"] / 2) == by["covering"]["worker_s"]
+    assert cost["remaining_worker_s"] == 0.0 and all(b["remaining_samples"] == 0 for b in by.values())
 
 
 def test_shards_alternate_between_the_samplers_and_the_data_is_the_same(ref, tmp_path):
@@ -523,6 +531,17 @@ def test_shards_alternate_between_the_samplers_and_the_data_is_the_same(ref, tmp
     assert shard_order(cfg, [3, 2, 1, 0], "index") == [0, 1, 2, 3]
     uniform = GenerationConfig.from_dict(json.loads((ref / "meta" / "info.json").read_text())["generation"])
     assert shard_order(uniform, [4, 1, 7]) == [1, 4, 7]  # one sampler: ascending
+    # what finishing costs is priced per sampler: a covering shard left costs the covering rate
+    from noodlesim.dataset.summarize import generation_cost
+
+    sides = [json.loads((made["index"] / "meta" / "shards" / f"shard-00000{i}.json").read_text()) for i in range(4)]
+    (made["index"] / "data" / "shard-000003.parquet").unlink()
+    cost = generation_cost(made["index"])
+    cov, uni = cost["by_sampler"]["covering"], cost["by_sampler"]["uniform"]
+    assert (cov["samples"], cov["remaining_samples"], uni["samples"], uni["remaining_samples"]) == (2, 2, 4, 0)
+    assert cov["samples_per_active_worker_s"] == pytest.approx(2 / sides[2]["wall_s"])
+    assert uni["samples_per_active_worker_s"] == pytest.approx(4 / (sides[0]["wall_s"] + sides[1]["wall_s"]))
+    assert cost["remaining_worker_s"] == pytest.approx(sides[2]["wall_s"])  # 2 samples at shard 2's rate
     with pytest.raises(GenerationError, match="shard order.*alternate, index"):
         shard_order(cfg, [0], "random")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from noodlesim.dataset import schema
@@ -79,7 +80,7 @@ def paused_seconds(wall_time_s: np.ndarray) -> tuple[int, float]:
     return int(stopped.size), float((stopped - med).sum())
 
 
-def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> dict:
+def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sampler: np.ndarray | None = None) -> dict:
     """What the present shards cost to make, from their sidecars (``meta/shards/*.json``).
 
     ``worker_s`` sums each shard's wall time inside its worker process (pile builds included); every
@@ -89,28 +90,67 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> 
     how much of that was a stopped process (:func:`paused_seconds`), and ``active_worker_s`` and
     ``samples_per_active_worker_s`` leave it out. ``remaining_samples`` are those of the config not in
     a counted shard, and ``remaining_worker_s`` what they would cost at the working rate (an estimate:
-    a grasp's cost depends on what it lifts)."""
+    a grasp's cost depends on what it lifts).
+
+    ``by_sampler`` gives the same per action sampler (``uniform``, ``covering``): a shard's wall time is
+    shared among its rows' samplers by row count, and with ``sampler`` (each row's, aligned with
+    ``wall_time_s``) its stopped time is told apart per sampler. Covering grasps lift more and cost more,
+    so ``remaining_worker_s`` prices each sampler's remaining samples at that sampler's working rate
+    (at the pooled one for a sampler with no counted row yet)."""
     lay = schema.Layout(root)
-    total = config_from_info(read_info(root)).samples
+    cfg = config_from_info(read_info(root))
+    total = cfg.samples
     worker_s: float  # starts as the int 0 (kept as such when no sidecar is read)
     shards = rows = worker_s = piles = 0
     pids = set()
-    for i in range(config_from_info(read_info(root)).n_shards):
-        if not lay.shard(i).exists():
+    per: dict[str, dict[str, float]] = {}
+    remaining: dict[str, int] = {}
+    for i in range(cfg.n_shards):
+        samplers = [cfg.sampler_of(k) for k in cfg.shard_range(i)]
+        side = None
+        if lay.shard(i).exists():
+            try:
+                side = json.loads(lay.shard_sidecar(i).read_text())
+                n, w = int(side["rows"]), float(side["wall_s"])
+            except (OSError, ValueError, KeyError, TypeError):
+                side = None  # validate reports missing or unreadable sidecars; the cost figures skip them
+        if side is None:
+            for name in samplers:
+                remaining[name] = remaining.get(name, 0) + 1
             continue
-        try:
-            side = json.loads(lay.shard_sidecar(i).read_text())
-            n, w = int(side["rows"]), float(side["wall_s"])
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # validate reports missing or unreadable sidecars; the cost figures skip them
         shards += 1
         rows += n
         worker_s += w
         piles += len(side.get("piles_built", []))
         pids.add(side.get("pid"))
+        for name in set(samplers):
+            share = samplers.count(name) / len(samplers)
+            acc = per.setdefault(name, {"samples": 0.0, "worker_s": 0.0})
+            acc["samples"] += n * share
+            acc["worker_s"] += w * share
     paused_rows, paused_s = paused_seconds(wall_time_s) if wall_time_s is not None else (0, 0.0)
     active = worker_s - paused_s
     rate = rows / active if active > 0 else float("nan")
+    by_sampler = {}
+    for name in sorted(set(per) | set(remaining)):
+        acc = per.get(name, {"samples": 0.0, "worker_s": 0.0})
+        p_s = 0.0
+        if wall_time_s is not None and sampler is not None:
+            p_s = paused_seconds(np.asarray(wall_time_s)[np.asarray(sampler) == name])[1]
+        elif worker_s > 0:
+            p_s = paused_s * acc["worker_s"] / worker_s
+        act = acc["worker_s"] - p_s
+        r = acc["samples"] / act if act > 0 and acc["samples"] > 0 else float("nan")
+        left = remaining.get(name, 0)
+        by_sampler[name] = {
+            "samples": int(round(acc["samples"])),
+            "worker_s": acc["worker_s"],
+            "paused_s": p_s,
+            "active_worker_s": act,
+            "samples_per_active_worker_s": r,
+            "remaining_samples": left,
+            "remaining_worker_s": left / (r if math.isfinite(r) else rate) if left else 0.0,
+        }
     return {
         "shards": shards,
         "samples": rows,
@@ -123,7 +163,8 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None) -> 
         "active_worker_s": active,
         "samples_per_active_worker_s": rate,
         "remaining_samples": total - rows,
-        "remaining_worker_s": (total - rows) / rate if rows < total else 0.0,
+        "remaining_worker_s": sum(b["remaining_worker_s"] for b in by_sampler.values()) if rows < total else 0.0,
+        "by_sampler": by_sampler,
     }
 
 
@@ -169,7 +210,7 @@ def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
         "n_clear": _stats(c["n_clear"].astype(float)[ok]),
         "wall_time_s": _stats(c["wall_time_s"].astype(float)),
         "by_sampler": _by_sampler(c, ok),
-        "generation": generation_cost(root, c["wall_time_s"].astype(float)),
+        "generation": generation_cost(root, c["wall_time_s"].astype(float), c["action_sampler"]),
         "disk_bytes": disk_usage(root),
     }
     if figure is not None and n:
