@@ -6,7 +6,7 @@
 Each step of ``generate_20k.sh`` and ``closed_loop_20k.sh`` still to run is priced at a unit cost
 measured in an earlier run, times the units the final run needs:
 
-  - the dataset's rest: ``noodlesim.dataset.summarize.generation_cost`` (its working rate);
+  - the dataset's rest: ``noodlesim.dataset.summarize.generation_cost`` (each sampler's working rate);
   - the estimator study: the training seconds of a smaller study (every ``log.csv`` under ``--study``,
     autoencoders, variants, ensemble members and data levers alike), scaled by the training rows (the
     final study trains on the same fractions of ``--samples`` rows; its evaluations are left out);
@@ -118,7 +118,7 @@ def forecast(args) -> tuple[list[dict], float]:
     from noodlesim.dataset.summarize import generation_cost
 
     steps: list[dict] = []
-    gen = generation_cost(args.data, _wall_times(args.data))
+    gen = generation_cost(args.data, *_wall_times(args.data))
     steps.append(
         dict(
             step="dataset: the rest",
@@ -175,13 +175,18 @@ def forecast(args) -> tuple[list[dict], float]:
 
 
 def _wall_times(data: Path):
-    """The rows' wall times (for the stopped-time correction), or None if no shard is readable."""
-    import pandas as pd
+    """The rows' wall times and samplers (for the stopped-time correction, per sampler), or (None, None)
+    if no shard is readable."""
+    from noodlesim.dataset.generate import GenerationError
+    from noodlesim.dataset.summarize import read_scalars
 
     try:
-        return pd.read_parquet(data / "data", columns=["wall_time_s"])["wall_time_s"].to_numpy()
-    except (OSError, ValueError, KeyError):
-        return None
+        _, cols, _ = read_scalars(data)
+    except (OSError, ValueError, KeyError, GenerationError):
+        return None, None
+    if not len(cols["sample_index"]):
+        return None, None
+    return cols["wall_time_s"].astype(float), cols["action_sampler"]
 
 
 def main(argv: list[str] | None = None) -> int:
