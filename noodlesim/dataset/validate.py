@@ -357,8 +357,9 @@ def validate(root: str | Path, partial: bool = False, progress: bool = False) ->
         _check_shard(lay, i, info, cfg, rep)
         bar.update()
     if rep.missing_shards and not partial:
-        rep.pending_problems += len(_runs(rep.missing_shards))
-        for a, b in _runs(rep.missing_shards):
+        shard_runs = _runs(rep.missing_shards)
+        rep.pending_problems += len(shard_runs)
+        for a, b in shard_runs:
             first, last = cfg.shard_range(a).start, cfg.shard_range(b).stop - 1
             if a == b:
                 rep.problems.append(
@@ -389,8 +390,9 @@ def validate(root: str | Path, partial: bool = False, progress: bool = False) ->
         bar.update()
     bar.close()
     if rep.missing_piles and not partial:
-        rep.pending_problems += len(_runs(rep.missing_piles))
-        for a, b in _runs(rep.missing_piles):
+        pile_runs = _runs(rep.missing_piles)
+        rep.pending_problems += len(pile_runs)
+        for a, b in pile_runs:
             if a == b:
                 rep.problems.append(
                     f"piles/{lay.pile_json(a).name}: missing (pile {a}; no written shard uses it yet, "
