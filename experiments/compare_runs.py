@@ -9,6 +9,11 @@ figures no choice will read. A result already in ``RUN/eval-SPLIT/metrics.json``
 reused; otherwise it is made there. ``--members`` adds a row per ensemble member and the members' mean
 +/- sample SD: one seed's difference between two levers is often within that spread. Every run must
 hold out the same piles; the baselines are those of the first run (fitted on its training piles).
+
+``--own-data`` scores each run on the dataset it was trained on (its ``config.json``'s) instead of
+``--data``: runs trained on ``learn.recrop`` views of one dataset hold the same rows with other crops,
+and each must be shown its own. The rows must still be the same (checked), and the baselines are still
+the first run's, on its data (list the run on ``--data``'s own crops first).
 """
 
 from __future__ import annotations
@@ -34,6 +39,20 @@ def result_of(run: Path, data: Path, split: str) -> dict:
         if res.get("split") == split and res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best":
             return res
     return evaluate(run, data, run / f"eval-{split}", split_name=split)
+
+
+def own_data(run: Path) -> Path:
+    """The dataset ``run`` (a run, an ensemble or a calibrated run) was trained on."""
+    from noodlesim.io import linked_path
+
+    from learn.evaluate import learned_run
+    from learn.runs import RunError
+
+    lr = learned_run(run)
+    data = linked_path(lr.members[0], lr.config, "data")
+    if data is None:
+        raise RunError(f"{run}: its config.json names no dataset")
+    return data
 
 
 def spread_row(name: str, results: list[dict]) -> str:
@@ -97,8 +116,11 @@ def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], s
     plt.close(fig)
 
 
-def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Path | None = None) -> str:
-    """The markdown table (see the module's docstring); with ``plot_to``, also :func:`plot` there."""
+def compare(
+    runs: list[Path], data: Path, split: str, members: bool, plot_to: Path | None = None, own: bool = False
+) -> str:
+    """The markdown table (see the module's docstring); with ``plot_to``, also :func:`plot` there; with
+    ``own``, each run scored on its own dataset (``--own-data``)."""
     from learn.ensemble import is_ensemble, member_runs
     from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, metrics_row
     from learn.runs import RunError
@@ -107,7 +129,8 @@ def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Pa
     results: dict[str, dict] = {}
     each_of: dict[str, list[dict]] = {}
     for run in runs:
-        res = result_of(run, data, split)
+        run_data = own_data(run) if own else data
+        res = result_of(run, run_data, split)
         piles = res["rows"]
         if first is None:
             first = res
@@ -117,7 +140,7 @@ def compare(runs: list[Path], data: Path, split: str, members: bool, plot_to: Pa
         results[run.name] = res
         if members and is_ensemble(run):
             dirs = member_runs(run)
-            each = each_of[run.name] = [result_of(m, data, split) for m in dirs]
+            each = each_of[run.name] = [result_of(m, run_data, split) for m in dirs]
             rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(dirs, each, strict=True)]
             rows.append(spread_row(f"{run.name}: {len(each)} members, mean ± SD", each))
     assert first is not None
@@ -137,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="the dataset the runs were trained on")
     ap.add_argument("--split", choices=("val", "test"), default="val", help="the held-out piles to score on")
     ap.add_argument("--members", action="store_true", help="also each ensemble member, and their mean ± SD")
+    ap.add_argument(
+        "--own-data", action="store_true", help="score each run on the dataset it was trained on (recropped views)"
+    )
     ap.add_argument("--out", type=Path, default=None, help="also write the table here")
     ap.add_argument("--plot", type=Path, default=None, help="also draw MAE and NLL per range here (PNG)")
     args = ap.parse_args(argv)
@@ -146,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         ap.error(f"runs: not a directory: {', '.join(missing)}")
     try:
-        table = compare(args.runs, args.data, args.split, args.members, args.plot)
+        table = compare(args.runs, args.data, args.split, args.members, args.plot, args.own_data)
     except RunError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

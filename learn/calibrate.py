@@ -161,6 +161,9 @@ class CalibratedModel:
 
     def __init__(self, base, calibration: Calibration):
         self.base, self.calibration = base, calibration
+        # the crops the base reads (None: the scene camera's, as noodlesim.estimator.crop_camera reads it)
+        self.crop_px = getattr(base, "crop_px", None)
+        self.crop_side_m = getattr(base, "crop_side_m", None)
 
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray):
         return self.base.encode(rgb, depth_m)

@@ -85,6 +85,20 @@ def read_info(data_dir: str | Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+def crop_geometry(data_dir: str | Path) -> dict:
+    """The crops' geometry of a dataset: ``{"crop_px": px, "crop_side_m": m at the bin floor}`` from its
+    info.json camera (:mod:`learn.recrop` views record theirs there); without one, the geometry every
+    generated dataset has (:class:`noodlesim.config.CameraConfig`'s)."""
+    from noodlesim.config import CameraConfig
+
+    cam = read_info(data_dir).get("camera") or {}
+    default = CameraConfig()
+    return {
+        "crop_px": int(cam.get("crop_px", default.crop_px)),
+        "crop_side_m": float(cam.get("crop_side_m", default.crop_side_m)),
+    }
+
+
 def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bool = True) -> Samples:
     if label not in LABELS:
         raise DatasetError(f"label: must be one of {', '.join(LABELS)}, got {label!r}")

@@ -53,7 +53,11 @@ class EnsembleModel:
     def __init__(self, members: list[WeightModel]):
         if not members:
             raise ValueError("members: an ensemble needs at least one member")
+        crops = {(m.crop_px, m.crop_side_m) for m in members}
+        if len(crops) > 1:
+            raise ValueError(f"members: trained on different crop geometries (px, m): {sorted(crops)}")
         self.members = members
+        self.crop_px, self.crop_side_m = members[0].crop_px, members[0].crop_side_m
 
     @classmethod
     def from_dir(cls, path: str | Path, which: str = "best") -> EnsembleModel:

@@ -50,11 +50,11 @@ import torch
 
 from learn.calibrate import CalibrationError, is_calibrated
 from learn.calibrate import read as read_calibration
-from learn.data import DatasetError, Samples, load_samples
+from learn.data import DatasetError, Samples, crop_geometry, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
-from learn.runs import RunError, load_estimator, read_run_config
+from learn.runs import RunError, load_estimator, read_run_config, run_crop
 from learn.train import gaussian_metrics
 
 
@@ -332,6 +332,12 @@ def evaluate(
     out = Path(out) if out else run / "eval"
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
+    trained, crop = run_crop(read_run_config(member_dirs[0])), crop_geometry(data)
+    if crop != trained:
+        raise RunError(
+            f"--data: its crops are {crop['crop_px']} px over {crop['crop_side_m'] * 1000:g} mm, the run was "
+            f"trained on {trained['crop_px']} px over {trained['crop_side_m'] * 1000:g} mm (a learn.recrop view?)"
+        )
     samples = load_samples(data)
     own = linked_path(member_dirs[0], cfg, "data")
     if own is None:

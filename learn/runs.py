@@ -44,6 +44,19 @@ def read_run_config(run: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
+def run_crop(cfg: dict) -> dict:
+    """The crop geometry a run was trained on, from its config: ``{"crop_px", "crop_side_m"}``. Runs
+    from before it was recorded were all trained on generated datasets' crops (50 px over 100 mm)."""
+    from noodlesim.config import CameraConfig
+
+    default = CameraConfig()
+    crop = cfg.get("crop") or {}
+    return {
+        "crop_px": int(crop.get("crop_px", default.crop_px)),
+        "crop_side_m": float(crop.get("crop_side_m", default.crop_side_m)),
+    }
+
+
 def is_run(run: str | Path) -> bool:
     """Whether ``run`` is a ``learn.train`` run directory (its ``config.json`` has a ``train`` section)."""
     try:
@@ -114,14 +127,18 @@ def load_estimator(run: str | Path, which: str = "best") -> tuple[Estimator, Aut
 class WeightModel:
     """Predicts the lifted mass (g) of candidate actions on a crop: encode the crop once, score many."""
 
-    def __init__(self, autoencoder: Autoencoder, estimator: Estimator):
+    def __init__(self, autoencoder: Autoencoder, estimator: Estimator, crop: dict | None = None):
         self.autoencoder = autoencoder.eval()
         self.estimator = estimator.eval()
+        crop = run_crop({"crop": crop})
+        #: the crops it reads (:class:`noodlesim.estimator.WeightEstimator`): px, and m at the bin floor
+        self.crop_px: int = crop["crop_px"]
+        self.crop_side_m: float = crop["crop_side_m"]
 
     @classmethod
     def from_run(cls, estimator_run: str | Path, which: str = "best") -> WeightModel:
         est, ae = load_estimator(estimator_run, which)
-        return cls(ae, est)
+        return cls(ae, est, run_crop(read_run_config(estimator_run)))
 
     @torch.no_grad()
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> torch.Tensor:

@@ -58,7 +58,7 @@ from learn.config import (
     TrainingJob,
     autoencoder_preset,
 )
-from learn.data import DatasetError, NoodleDataset, load_samples, split_by_pile, test_pile_mask
+from learn.data import DatasetError, NoodleDataset, crop_geometry, load_samples, split_by_pile, test_pile_mask
 from learn.models import (
     Autoencoder,
     EndToEnd,
@@ -69,11 +69,25 @@ from learn.models import (
     gaussian_nll,
 )
 from learn.normalize import action_ranges_from_info
-from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config
+from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config, run_crop
 
 
 class UsageError(ValueError):
     pass
+
+
+def _same_crop(data: str | Path, crop: dict, trained: dict | None, what: str) -> None:
+    """Refuses ``--data`` whose crops (:func:`learn.data.crop_geometry`) differ from ``trained``'s, the
+    geometry ``what`` (a run being resumed, or the autoencoder read) was trained on."""
+    if trained is not None and crop != trained:
+        raise UsageError(
+            f"--data: its crops are {_crop_text(crop)}, {what} was trained on {_crop_text(trained)}; "
+            "train on a dataset of the same crop geometry (learn.recrop makes one)"
+        )
+
+
+def _crop_text(crop: dict) -> str:
+    return f"{crop['crop_px']} px over {crop['crop_side_m'] * 1000:g} mm"
 
 
 # ----------------------------------------------------------------------------------------------- utils
@@ -390,7 +404,11 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     tcfg = _train_config(job, saved)
     if tcfg.augment != "none":
         raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
+    crop = crop_geometry(job.data)
+    _same_crop(job.data, crop, run_crop(saved) if saved else None, "the run being resumed")
     mcfg = AutoencoderConfig.from_dict(saved["model"]) if saved else autoencoder_preset(job.preset)
+    if mcfg.crop_px != crop["crop_px"]:  # the decoders' output size follows the data's crops
+        mcfg = dataclasses.replace(mcfg, crop_px=crop["crop_px"])
     samples, tr, va, split = _samples_and_split(job.data, tcfg, run, saved)
     atomic_write_text(run / "split.json", json.dumps(split, indent=2))
     dtr, dva = NoodleDataset(samples, tr), NoodleDataset(samples, va)
@@ -423,6 +441,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     run_config = {
         "kind": "autoencoder",
         "model": mcfg.to_dict(),
+        "crop": crop,
         **links_from(run, data=job.data),
         "data_report": samples.report,
         "split": {k: split[k] for k in ("val_fraction", "seed", "n_train", "n_val")},
@@ -532,6 +551,9 @@ def train_estimator(job: EstimatorJob) -> dict:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
         raise UsageError(f"--preset: {job.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
+    crop = crop_geometry(job.data)
+    _same_crop(job.data, crop, run_crop(saved) if saved else None, "the run being resumed")
+    _same_crop(job.data, crop, run_crop(ae_saved) if ae_saved else None, f"the autoencoder run {ae_run}")
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
     # added to the dataset since the autoencoder ran (generation still going) go to training.
     ae_val_piles = None
@@ -657,6 +679,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         "kind": "estimator",
         "model": ecfg.to_dict(),
         "end_to_end": end_to_end,
+        "crop": crop,
         **links_from(run, autoencoder_run=ae_run, data=job.data),
         "autoencoder_checkpoint": ae_which,
         "autoencoder_model": ae_model_cfg,

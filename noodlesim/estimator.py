@@ -10,10 +10,13 @@ that a dotted path names (default :data:`DEFAULT_LOADER`) only when a run direct
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+from noodlesim.config import CameraConfig
 
 import numpy as np
 
@@ -31,6 +34,10 @@ class WeightEstimator(Protocol):
       (width_mm, depth_m, x_m, y_m), x and y in the bin frame (m) -> (mean_g (N,), std_g (N,)): the
       Gaussian N(mean, std) of the lifted mass in grams, std > 0. An estimator trained without x and y
       reads the first two columns only.
+
+    An estimator may also name the crops it was trained on: ``crop_px`` (px) and ``crop_side_m`` (m at
+    the bin floor), as ``learn``'s runs do. The policies then cut its crops with that geometry
+    (:func:`crop_camera`); without them, or where they are None, with the scene camera's.
     """
 
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> Any: ...
@@ -55,6 +62,18 @@ class SupportAware(Protocol):
     estimator's own normalised units, 0 inside the support and about 1 at its edge."""
 
     def support_distance(self, code: Any, actions: np.ndarray) -> np.ndarray: ...
+
+
+def crop_camera(estimator: Any, camera: CameraConfig) -> CameraConfig:
+    """``camera`` with the crop geometry ``estimator`` declares (``crop_px``, ``crop_side_m``), where it
+    declares one: an estimator trained on recropped data (``learn.recrop``) must be shown the same crops."""
+    px, side_m = getattr(estimator, "crop_px", None), getattr(estimator, "crop_side_m", None)
+    changes: dict[str, Any] = {}
+    if px is not None and px != camera.crop_px:
+        changes["crop_px"] = int(px)
+    if side_m is not None and side_m != camera.crop_side_m:
+        changes["crop_side_m"] = float(side_m)
+    return dataclasses.replace(camera, **changes) if changes else camera
 
 
 def resolve_loader(spec: str) -> Callable[[str], WeightEstimator]:

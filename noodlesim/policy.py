@@ -179,9 +179,13 @@ class RandomPolicy:
 
 
 def crop_codes(estimator: WeightEstimator, frame, positions: np.ndarray, camera: CameraConfig):
-    """Cuts the 50 x 50 RGB-D crop at every (x, y) of ``positions`` (P, 2) and encodes them in one batch."""
+    """Cuts the RGB-D crop at every (x, y) of ``positions`` (P, 2) and encodes them in one batch: ``camera``'s
+    crop geometry (50 x 50 px over 100 mm), or the estimator's own where it names one
+    (:func:`noodlesim.estimator.crop_camera`)."""
+    from noodlesim.estimator import crop_camera
     from noodlesim.rendering import crop_rgbd
 
+    camera = crop_camera(estimator, camera)
     crops = np.stack([crop_rgbd(frame, float(x), float(y), camera) for x, y in positions])
     rgb = np.clip(np.rint(crops[..., :3].astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
     return estimator.encode(rgb, np.ascontiguousarray(crops[..., 3]))

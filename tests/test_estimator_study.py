@@ -2,6 +2,7 @@
 validation piles, every model is reported on the test piles, and a rerun trains nothing again."""
 
 import json
+import shutil
 
 import pytest
 
@@ -125,3 +126,27 @@ def test_compare_runs_tables_runs_and_members_on_one_split_and_refuses_another_s
     assert train_main(["estimator", "--out", str(other), "--autoencoder", str(other_ae), *tiny]) == 0
     assert compare.main(["--data", str(data), str(single), str(other)]) == 2
     assert f"{other}: holds out other rows" in capsys.readouterr().err
+
+
+def test_compare_runs_scores_each_run_on_its_own_crops_with_own_data(tmp_path, capsys, experiment):
+    from learn.train import main as train_main
+
+    compare = experiment("compare_runs")
+    data = write_synthetic_dataset(tmp_path / "ds", piles=6, per_pile=10, seed=4, samples_per_shard=30)
+    wide = tmp_path / "wide"  # the same rows, recorded as 150 mm crops (what learn.recrop records)
+    shutil.copytree(data, wide)
+    info = json.loads((wide / "meta" / "info.json").read_text())
+    info.setdefault("camera", {}).update(crop_px=50, crop_side_m=0.150)
+    (wide / "meta" / "info.json").write_text(json.dumps(info))
+    tiny = ["--epochs", "1", "--max-steps", "2", "--batch-size", "16", "--end-to-end"]
+    narrow_run, wide_run = tmp_path / "r100", tmp_path / "r150"
+    assert train_main(["estimator", "--data", str(data), "--out", str(narrow_run), *tiny]) == 0
+    assert train_main(["estimator", "--data", str(wide), "--out", str(wide_run), *tiny]) == 0
+    capsys.readouterr()
+    assert compare.main(["--data", str(data), str(narrow_run), str(wide_run)]) == 2
+    assert "the run was trained on 50 px over 150 mm" in capsys.readouterr().err
+    assert compare.main(["--data", str(data), str(narrow_run), str(wide_run), "--own-data"]) == 0
+    table = capsys.readouterr().out
+    assert "| r100 |" in table and "| r150 |" in table
+    res = json.loads((wide_run / "eval-val" / "metrics.json").read_text())
+    assert res["data"] == str(wide.resolve())

@@ -727,3 +727,54 @@ def test_a_study_folder_moved_whole_still_finds_its_dataset_and_autoencoder(runs
     alone = tmp_path / "alone"
     shutil.copytree(est, alone)
     assert linked_path(alone, json.loads((alone / "config.json").read_text()), "autoencoder_run") == ae.resolve()
+
+
+def _relabelled_crops(data, out, crop_side_m: float):
+    """A copy of ``data`` whose info.json says its crops cover ``crop_side_m`` (a learn.recrop view's
+    record, without cutting: the geometry checks read only the record)."""
+    shutil.copytree(data, out)
+    info = json.loads((out / "meta" / "info.json").read_text())
+    info.setdefault("camera", {}).update(crop_px=50, crop_side_m=crop_side_m)
+    (out / "meta" / "info.json").write_text(json.dumps(info))
+    return out
+
+
+def test_a_run_records_its_crop_geometry_and_refuses_data_of_another(runs, tmp_path, capsys):
+    from learn.evaluate import evaluate
+    from learn.runs import RunError
+
+    data, ae, est = runs
+    assert json.loads((est / "config.json").read_text())["crop"] == {"crop_px": 50, "crop_side_m": 0.1}
+    wide = _relabelled_crops(data, tmp_path / "wide", 0.150)
+    # an autoencoder of 100 mm crops cannot feed an estimator of 150 mm ones
+    args = ["estimator", "--data", str(wide), "--autoencoder", str(ae), "--out", str(tmp_path / "e"), "--epochs", "1"]
+    assert train_main(args) == 2
+    assert "its crops are 50 px over 150 mm, the autoencoder run" in capsys.readouterr().err
+    # trained on the wide view end to end, it says so, and the policy's loader carries it
+    run = tmp_path / "e2e-wide"
+    one = ["--end-to-end", "--epochs", "1", "--batch-size", "16", "--max-steps", "1"]
+    assert train_main(["estimator", "--data", str(wide), "--out", str(run), *one]) == 0
+    assert json.loads((run / "config.json").read_text())["crop"] == {"crop_px": 50, "crop_side_m": 0.15}
+    wm = WeightModel.from_run(run)
+    assert (wm.crop_px, wm.crop_side_m) == (50, 0.15)
+    assert (WeightModel.from_run(est).crop_side_m) == 0.1
+    # scored on crops of another geometry: refused, naming both
+    with pytest.raises(RunError, match="its crops are 50 px over 100 mm, the run was trained on 50 px over 150 mm"):
+        evaluate(run, data, tmp_path / "ev")
+    # a resume on the other geometry is refused too
+    assert train_main(["estimator", "--data", str(data), "--out", str(run), *one, "--resume"]) == 2
+    assert "the run being resumed was trained on 50 px over 150 mm" in capsys.readouterr().err
+
+
+def test_an_ensemble_of_members_with_different_crops_is_refused(runs, tmp_path):
+    from learn.ensemble import EnsembleModel
+
+    data, _, est = runs
+    wide = _relabelled_crops(data, tmp_path / "wide", 0.150)
+    run = tmp_path / "e2e-wide"
+    one = ["--end-to-end", "--epochs", "1", "--batch-size", "16", "--max-steps", "1"]
+    assert train_main(["estimator", "--data", str(wide), "--out", str(run), *one]) == 0
+    same = EnsembleModel([WeightModel.from_run(est), WeightModel.from_run(est)])
+    assert (same.crop_px, same.crop_side_m) == (50, 0.1)
+    with pytest.raises(ValueError, match="different crop geometries"):
+        EnsembleModel([WeightModel.from_run(est), WeightModel.from_run(run)])

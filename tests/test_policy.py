@@ -406,3 +406,47 @@ def test_robust_prefers_a_supported_candidate_over_an_out_of_support_one_with_th
     assert make_policy("robust", est).name == "robust"
     with pytest.raises(PolicyError, match="support_scale"):
         RobustPolicy(est, support_scale=0.0)
+
+
+class _CropRecorder:
+    """A stub estimator that names its crop geometry and keeps the crops it is shown."""
+
+    def __init__(self, crop_px=None, crop_side_m=None):
+        self.crop_px, self.crop_side_m, self.seen = crop_px, crop_side_m, []
+
+    def encode(self, rgb, depth_m):
+        self.seen.append((rgb, depth_m))
+        return np.zeros((len(rgb), 1))
+
+    def score(self, code, actions):
+        return np.zeros(len(actions)), np.ones(len(actions))
+
+
+def test_crops_are_cut_with_the_estimators_own_geometry_where_it_names_one():
+    from noodlesim.config import CameraConfig
+    from noodlesim.policy import crop_codes
+    from noodlesim.rendering import CameraModel, RgbdFrame, crop_rgbd
+
+    # a top-down camera 0.5 m over the floor, 1 px per mm there, over a random image
+    k = np.array([[500.0, 0.0, 159.5], [0.0, 500.0, 119.5], [0.0, 0.0, 1.0]])
+    pose = np.eye(4)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    pose[2, 3] = 0.5
+    rng = np.random.default_rng(0)
+    frame = RgbdFrame(
+        rng.integers(0, 256, (240, 320, 3), dtype=np.uint8),
+        rng.uniform(0.45, 0.5, (240, 320)).astype(np.float32),
+        CameraModel(320, 240, k, pose),
+    )
+    camera = CameraConfig()
+    pos = np.array([[0.01, -0.02]])
+    default, wide = _CropRecorder(), _CropRecorder(crop_side_m=0.150)
+    crop_codes(default, frame, pos, camera)
+    crop_codes(wide, frame, pos, camera)
+    for est, side_m in ((default, 0.100), (wide, 0.150)):
+        expect = crop_rgbd(frame, 0.01, -0.02, dataclasses.replace(camera, crop_side_m=side_m))
+        np.testing.assert_array_equal(est.seen[0][1][0], expect[..., 3])
+    assert not np.array_equal(default.seen[0][1], wide.seen[0][1])
+    finer = _CropRecorder(crop_px=32)
+    crop_codes(finer, frame, pos, camera)
+    assert finer.seen[0][0].shape == (1, 32, 32, 3)
