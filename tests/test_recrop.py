@@ -88,3 +88,15 @@ def test_bad_input_names_the_option_and_writes_nothing(dataset, tmp_path, capsys
         recrop(view, tmp_path / "v1", 0.1, progress=False)
     assert not (tmp_path / "v1").exists()
     assert recrop(view, tmp_path / "v2", 0.1, frames=dataset, progress=False)["max_abs_diff_rgb"] <= 1
+
+
+def test_crop_views_draws_the_same_grasps_in_each_view(dataset, tmp_path, experiment):
+    views = experiment("crop_views")
+    wide = tmp_path / "wide"
+    recrop(dataset, wide, 0.150, progress=False)
+    out = tmp_path / "crops.png"
+    picks = views.draw([dataset, wide], 2, 0, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(picks) == 2 and set(picks) <= set(load_samples(dataset, verbose=False).sample_index.tolist())
+    with pytest.raises(SystemExit):
+        views.main([str(dataset), "--rows", "0", "--out", str(out)])
