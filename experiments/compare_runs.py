@@ -55,6 +55,13 @@ def own_data(run: Path) -> Path:
     return data
 
 
+def run_names(runs: list[Path]) -> dict[Path, str]:
+    """Each run's row name: its folder's name, or ``parent/name`` where two runs share a folder name
+    (the same variant in two studies)."""
+    leaf = [r.name for r in runs]
+    return {r: (f"{r.parent.name}/{r.name}" if leaf.count(r.name) > 1 else r.name) for r in runs}
+
+
 def spread_row(name: str, results: list[dict]) -> str:
     """A markdown row of the mean +/- sample SD of several results' learned figures."""
     from learn.evaluate import RANGES_ABOVE_10G
@@ -126,6 +133,7 @@ def compare(
     from learn.runs import RunError
 
     rows, first = [], None
+    names = run_names(runs)
     results: dict[str, dict] = {}
     each_of: dict[str, list[dict]] = {}
     for run in runs:
@@ -136,13 +144,14 @@ def compare(
             first = res
         elif piles != first["rows"]:
             raise RunError(f"{run}: holds out other rows ({piles}) than {runs[0]} ({first['rows']})")
-        rows.append(metrics_row(run.name, res))
-        results[run.name] = res
+        name = names[run]
+        rows.append(metrics_row(name, res))
+        results[name] = res
         if members and is_ensemble(run):
             dirs = member_runs(run)
-            each = each_of[run.name] = [result_of(m, run_data, split) for m in dirs]
-            rows += [metrics_row(f"{run.name} / {m.name}", r) for m, r in zip(dirs, each, strict=True)]
-            rows.append(spread_row(f"{run.name}: {len(each)} members, mean ± SD", each))
+            each = each_of[name] = [result_of(m, run_data, split) for m in dirs]
+            rows += [metrics_row(f"{name} / {m.name}", r) for m, r in zip(dirs, each, strict=True)]
+            rows.append(spread_row(f"{name}: {len(each)} members, mean ± SD", each))
     assert first is not None
     rows += [metrics_row(f"baseline: {b}", first, b) for b in BASELINES]
     n = first["by_label_range"]["learned"]

@@ -73,7 +73,7 @@ def draw(views: list[Path], rows: int, seed: int, out: Path) -> list[int]:
                 ax_rgb.set_ylabel(f"#{k}: {s.labels[i]:.1f} g", fontsize=8)
                 ax_d.set_ylabel(f"width {width_mm:.0f} mm", fontsize=8)
     fig.suptitle("the same grasps in each view (depth: height above the median surface, -20..20 mm)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.985))  # room for the title above the column heads
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)
     plt.close(fig)

@@ -150,3 +150,7 @@ def test_compare_runs_scores_each_run_on_its_own_crops_with_own_data(tmp_path, c
     assert "| r100 |" in table and "| r150 |" in table
     res = json.loads((wide_run / "eval-val" / "metrics.json").read_text())
     assert res["data"] == str(wide.resolve())
+    from pathlib import Path
+
+    runs = [Path("study-a/e2e"), Path("study-b/e2e"), Path("study-b/other")]
+    assert list(compare.run_names(runs).values()) == ["study-a/e2e", "study-b/e2e", "other"]
