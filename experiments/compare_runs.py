@@ -117,8 +117,10 @@ def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], s
     for ax, title in zip(axes, ("MAE (g)", "NLL (nats)"), strict=True):
         ax.set_xticks(x + 0.4 - width / 2, [f"{g}{'' if g == 'all' else ' g'}\nn={n[g]}" for g in groups])
         ax.set_title(f"{title} on the {where} piles (dots: ensemble members)")
-    axes[1].legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    rows = -(-len(labels) // 3)  # the legend below both panels, 3 columns, off the bars
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.035 * rows + 0.01, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
