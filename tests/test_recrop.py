@@ -100,3 +100,24 @@ def test_crop_views_draws_the_same_grasps_in_each_view(dataset, tmp_path, experi
     assert len(picks) == 2 and set(picks) <= set(load_samples(dataset, verbose=False).sample_index.tolist())
     with pytest.raises(SystemExit):
         views.main([str(dataset), "--rows", "0", "--out", str(out)])
+
+
+def test_learn_trains_on_a_view_of_another_pixel_count(dataset, tmp_path):
+    """A 32 px view: the autoencoder's decoders follow the data's crops, the estimator reads that
+    autoencoder, and the run says which crops it knows."""
+    from learn.runs import WeightModel
+    from learn.train import main as train_main
+
+    view = tmp_path / "px32"
+    recrop(dataset, view, 0.100, crop_px=32, progress=False)
+    assert load_samples(view, verbose=False).rgb.shape[1:] == (32, 32, 3)
+    one = ["--data", str(view), "--epochs", "1", "--batch-size", "2", "--max-steps", "1", "--val-fraction", "0"]
+    assert train_main(["autoencoder", "--out", str(tmp_path / "ae"), *one]) == 0
+    ae_cfg = json.loads((tmp_path / "ae" / "config.json").read_text())
+    assert ae_cfg["model"]["crop_px"] == 32 and ae_cfg["crop"] == {"crop_px": 32, "crop_side_m": 0.1}
+    assert train_main(["estimator", "--out", str(tmp_path / "est"), "--autoencoder", str(tmp_path / "ae"), *one]) == 0
+    wm = WeightModel.from_run(tmp_path / "est")
+    assert (wm.crop_px, wm.crop_side_m) == (32, 0.1)
+    s = load_samples(view, verbose=False)
+    mean, std = wm.predict(s.rgb[0], s.depth_m[0], np.array([[50.0, 0.02, 0.0, 0.0]]))
+    assert np.isfinite(mean).all() and (std > 0).all()
