@@ -85,18 +85,28 @@ def read_info(data_dir: str | Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def crop_geometry(data_dir: str | Path) -> dict:
-    """The crops' geometry of a dataset: ``{"crop_px": px, "crop_side_m": m at the bin floor}`` from its
-    info.json camera (:mod:`learn.recrop` views record theirs there); without one, the geometry every
-    generated dataset has (:class:`noodlesim.config.CameraConfig`'s)."""
+def crop_record(record: dict | None) -> dict:
+    """``{"crop_px": px, "crop_side_m": m at the bin floor}`` from a record holding them (an info.json
+    camera, a run's ``crop``); what it lacks is the geometry every generated dataset has
+    (:class:`noodlesim.config.CameraConfig`'s: 50 px over 100 mm)."""
     from noodlesim.config import CameraConfig
 
-    cam = read_info(data_dir).get("camera") or {}
-    default = CameraConfig()
+    record, default = record or {}, CameraConfig()
     return {
-        "crop_px": int(cam.get("crop_px", default.crop_px)),
-        "crop_side_m": float(cam.get("crop_side_m", default.crop_side_m)),
+        "crop_px": int(record.get("crop_px", default.crop_px)),
+        "crop_side_m": float(record.get("crop_side_m", default.crop_side_m)),
     }
+
+
+def crop_text(crop: dict) -> str:
+    """A crop geometry as people read it: ``"50 px over 100 mm"``."""
+    return f"{crop['crop_px']} px over {crop['crop_side_m'] * 1000:g} mm"
+
+
+def crop_geometry(data_dir: str | Path) -> dict:
+    """The crops' geometry of a dataset (:func:`crop_record`) from its info.json camera;
+    :mod:`learn.recrop` views record theirs there."""
+    return crop_record(read_info(data_dir).get("camera"))
 
 
 def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bool = True) -> Samples:

@@ -50,7 +50,7 @@ import torch
 
 from learn.calibrate import CalibrationError, is_calibrated
 from learn.calibrate import read as read_calibration
-from learn.data import DatasetError, Samples, crop_geometry, load_samples
+from learn.data import DatasetError, Samples, crop_geometry, crop_text, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
@@ -335,8 +335,7 @@ def evaluate(
     trained, crop = run_crop(read_run_config(member_dirs[0])), crop_geometry(data)
     if crop != trained:
         raise RunError(
-            f"--data: its crops are {crop['crop_px']} px over {crop['crop_side_m'] * 1000:g} mm, the run was "
-            f"trained on {trained['crop_px']} px over {trained['crop_side_m'] * 1000:g} mm (a learn.recrop view?)"
+            f"--data: its crops are {crop_text(crop)}, the run was trained on {crop_text(trained)} (a learn.recrop view?)"
         )
     samples = load_samples(data)
     own = linked_path(member_dirs[0], cfg, "data")

@@ -47,14 +47,9 @@ def read_run_config(run: str | Path) -> dict:
 def run_crop(cfg: dict) -> dict:
     """The crop geometry a run was trained on, from its config: ``{"crop_px", "crop_side_m"}``. Runs
     from before it was recorded were all trained on generated datasets' crops (50 px over 100 mm)."""
-    from noodlesim.config import CameraConfig
+    from learn.data import crop_record
 
-    default = CameraConfig()
-    crop = cfg.get("crop") or {}
-    return {
-        "crop_px": int(crop.get("crop_px", default.crop_px)),
-        "crop_side_m": float(crop.get("crop_side_m", default.crop_side_m)),
-    }
+    return crop_record(cfg.get("crop"))
 
 
 def is_run(run: str | Path) -> bool:
@@ -130,7 +125,7 @@ class WeightModel:
     def __init__(self, autoencoder: Autoencoder, estimator: Estimator, crop: dict | None = None):
         self.autoencoder = autoencoder.eval()
         self.estimator = estimator.eval()
-        crop = run_crop({"crop": crop})
+        crop = run_crop({"crop": crop})  # None: 50 px over 100 mm
         #: the crops it reads (:class:`noodlesim.estimator.WeightEstimator`): px, and m at the bin floor
         self.crop_px: int = crop["crop_px"]
         self.crop_side_m: float = crop["crop_side_m"]

@@ -58,7 +58,15 @@ from learn.config import (
     TrainingJob,
     autoencoder_preset,
 )
-from learn.data import DatasetError, NoodleDataset, crop_geometry, load_samples, split_by_pile, test_pile_mask
+from learn.data import (
+    DatasetError,
+    NoodleDataset,
+    crop_geometry,
+    crop_text,
+    load_samples,
+    split_by_pile,
+    test_pile_mask,
+)
 from learn.models import (
     Autoencoder,
     EndToEnd,
@@ -76,18 +84,14 @@ class UsageError(ValueError):
     pass
 
 
-def _same_crop(data: str | Path, crop: dict, trained: dict | None, what: str) -> None:
+def _same_crop(crop: dict, trained: dict | None, what: str) -> None:
     """Refuses ``--data`` whose crops (:func:`learn.data.crop_geometry`) differ from ``trained``'s, the
     geometry ``what`` (a run being resumed, or the autoencoder read) was trained on."""
     if trained is not None and crop != trained:
         raise UsageError(
-            f"--data: its crops are {_crop_text(crop)}, {what} was trained on {_crop_text(trained)}; "
+            f"--data: its crops are {crop_text(crop)}, {what} was trained on {crop_text(trained)}; "
             "train on a dataset of the same crop geometry (learn.recrop makes one)"
         )
-
-
-def _crop_text(crop: dict) -> str:
-    return f"{crop['crop_px']} px over {crop['crop_side_m'] * 1000:g} mm"
 
 
 # ----------------------------------------------------------------------------------------------- utils
@@ -405,7 +409,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     if tcfg.augment != "none":
         raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
     crop = crop_geometry(job.data)
-    _same_crop(job.data, crop, run_crop(saved) if saved else None, "the run being resumed")
+    _same_crop(crop, run_crop(saved) if saved else None, "the run being resumed")
     mcfg = AutoencoderConfig.from_dict(saved["model"]) if saved else autoencoder_preset(job.preset)
     if mcfg.crop_px != crop["crop_px"]:  # the decoders' output size follows the data's crops
         mcfg = dataclasses.replace(mcfg, crop_px=crop["crop_px"])
@@ -552,8 +556,8 @@ def train_estimator(job: EstimatorJob) -> dict:
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
         raise UsageError(f"--preset: {job.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
     crop = crop_geometry(job.data)
-    _same_crop(job.data, crop, run_crop(saved) if saved else None, "the run being resumed")
-    _same_crop(job.data, crop, run_crop(ae_saved) if ae_saved else None, f"the autoencoder run {ae_run}")
+    _same_crop(crop, run_crop(saved) if saved else None, "the run being resumed")
+    _same_crop(crop, run_crop(ae_saved) if ae_saved else None, f"the autoencoder run {ae_run}")
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
     # added to the dataset since the autoencoder ran (generation still going) go to training.
     ae_val_piles = None
