@@ -32,6 +32,7 @@ from pathlib import Path
 from noodlesim import sample
 from noodlesim.config import CameraConfig, ConfigError
 from noodlesim.dataset.schema import Layout
+from noodlesim.io import sha256_bytes
 from noodlesim.rendering import CameraModel, RgbdFrame, crop_rgbd
 
 import numpy as np
@@ -63,14 +64,29 @@ def camera_of(info: dict) -> tuple[CameraModel, CameraConfig]:
     return model, crop
 
 
-def pile_frame(root: Path, pile: int, camera: CameraModel) -> RgbdFrame:
-    """Pile ``pile``'s stored top-down frame, decoded: rgb (H, W, 3) uint8, depth (H, W) float32 m."""
+def pile_frame(root: Path, pile: int, camera: CameraModel, pile_seed: int | None = None) -> RgbdFrame:
+    """Pile ``pile``'s stored top-down frame, decoded: rgb (H, W, 3) uint8, depth (H, W) float32 m.
+
+    The frame files must match the sha256 that the pile's ``.json`` records, and with ``pile_seed``
+    the pile must be that one (frames taken from another dataset than the rows are refused)."""
     lay = Layout(root)
+    name = f"piles/pile-{pile:06d}"
     try:
-        rgb = sample.decode_rgb_png(lay.pile_rgb(pile).read_bytes())
-        depth = sample.decode_depth_png(lay.pile_depth(pile).read_bytes())
+        meta = json.loads(lay.pile_json(pile).read_text())
+        rgb_bytes, depth_bytes = lay.pile_rgb(pile).read_bytes(), lay.pile_depth(pile).read_bytes()
+        rgb = sample.decode_rgb_png(rgb_bytes)
+        depth = sample.decode_depth_png(depth_bytes)
     except (OSError, ValueError) as e:
-        raise DatasetError(f"piles/pile-{pile:06d}: its frame cannot be read ({e})") from None
+        raise DatasetError(f"{name}: its frame cannot be read ({e})") from None
+    sha = meta.get("sha256") or {}
+    for key, data in (("rgb_png", rgb_bytes), ("depth_png", depth_bytes)):
+        if sha.get(key) != sha256_bytes(data):
+            raise DatasetError(f"{name}: its {key} does not match the sha256 in {lay.pile_json(pile).name}")
+    if pile_seed is not None and meta.get("pile_seed") != pile_seed:
+        raise DatasetError(
+            f"{name}: pile_seed {meta.get('pile_seed')} in {root}, the rows say {pile_seed} "
+            "(--frames is another dataset than --data?)"
+        )
     if rgb.shape[:2] != (camera.height_px, camera.width_px) or depth.shape != rgb.shape[:2]:
         raise DatasetError(
             f"piles/pile-{pile:06d}: frame is {rgb.shape[1]}x{rgb.shape[0]} px (depth {depth.shape[::-1]}), "
@@ -139,13 +155,14 @@ def recrop(
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{shard}: not a readable shard: {e}") from None
             piles = table.column("pile_index").to_numpy()
+            seeds = table.column("pile_seed").to_numpy()
             xs, ys = table.column("x_m").to_numpy(), table.column("y_m").to_numpy()
             rgb_png, depth_png = [], []
             for i, pile in enumerate(piles):
                 pile = int(pile)
                 if pile not in cached:
                     cached.clear()  # rows are grouped by pile: one frame in memory at a time
-                    cached[pile] = pile_frame(frames, pile, camera)
+                    cached[pile] = pile_frame(frames, pile, camera, int(seeds[i]))
                 cut = crop_rgbd(cached[pile], float(xs[i]), float(ys[i]), crop)
                 rgb_b, depth_b = sample.encode_crop(cut)
                 rgb_png.append(rgb_b)

@@ -121,3 +121,25 @@ def test_learn_trains_on_a_view_of_another_pixel_count(dataset, tmp_path):
     s = load_samples(view, verbose=False)
     mean, std = wm.predict(s.rgb[0], s.depth_m[0], np.array([[50.0, 0.02, 0.0, 0.0]]))
     assert np.isfinite(mean).all() and (std > 0).all()
+
+
+def test_a_frame_that_is_not_the_rows_pile_is_refused(dataset, tmp_path):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(dataset, bad)
+    frame = bad / "piles" / "pile-000000_rgb.png"
+    rgb = sample.decode_rgb_png(frame.read_bytes()).copy()
+    rgb[0, 0] ^= 1
+    frame.write_bytes(sample.encode_rgb_png(rgb))
+    with pytest.raises(DatasetError, match="rgb_png does not match the sha256"):
+        recrop(dataset, tmp_path / "v1", 0.15, frames=bad, progress=False)
+    other = tmp_path / "other"
+    shutil.copytree(dataset, other)
+    meta_path = other / "piles" / "pile-000000.json"
+    meta = json.loads(meta_path.read_text())
+    meta["pile_seed"] += 1
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="another dataset than --data"):
+        recrop(dataset, tmp_path / "v2", 0.15, frames=other, progress=False)
+    assert not (tmp_path / "v1").exists() and not (tmp_path / "v2").exists()
