@@ -43,16 +43,9 @@ def result_of(run: Path, data: Path, split: str) -> dict:
 
 def own_data(run: Path) -> Path:
     """The dataset ``run`` (a run, an ensemble or a calibrated run) was trained on."""
-    from noodlesim.io import linked_path
-
     from learn.evaluate import learned_run
-    from learn.runs import RunError
 
-    lr = learned_run(run)
-    data = linked_path(lr.members[0], lr.config, "data")
-    if data is None:
-        raise RunError(f"{run}: its config.json names no dataset")
-    return data
+    return learned_run(run).data()
 
 
 def run_names(runs: list[Path]) -> dict[Path, str]:

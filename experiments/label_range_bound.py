@@ -49,7 +49,6 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's CPU kernels)
-from noodlesim.io import linked_path
 
 import numpy as np
 
@@ -275,15 +274,17 @@ def main(argv: list[str] | None = None) -> int:
 
     from learn.data import DatasetError, frozen_view, load_samples, split_by_pile, test_pile_mask
     from learn.evaluate import features, fit_baselines, learned_run, predict_mixture
+    from learn.runs import RunError
 
     torch.set_num_threads(args.threads)
     threadpool_limits(args.threads)
     lr = learned_run(args.run) if args.run is not None else None
     view = None
     if lr is not None:
-        data = linked_path(lr.members[0], lr.config, "data")
-        if data is None:
-            raise SystemExit(f"--run: {lr.members[0]}/config.json names no dataset")
+        try:
+            data = lr.data()
+        except RunError as e:
+            raise SystemExit(str(e)) from None
         if args.data is not None and args.data.resolve() != data.resolve():
             raise SystemExit(f"--data: a run is bounded on its own dataset ({data}), got {args.data}")
         samples = load_samples(data, verbose=False)

@@ -110,6 +110,13 @@ class LearnedRun:
     calibration: Any = None  # a learn.calibrate.Calibration, or None
     calibration_record: dict | None = None
 
+    def data(self) -> Path:
+        """The dataset the members were trained on (the first member's ``config.json``)."""
+        own = linked_path(self.members[0], self.config, "data")
+        if own is None:
+            raise RunError(f"--run: {self.members[0]}/config.json names no dataset")
+        return own
+
     def models(self, which: str = "best") -> list:
         """The members' (estimator, autoencoder) pairs at checkpoint ``which`` ("best" or "last")."""
         return [load_estimator(d, which) for d in self.members]
@@ -332,15 +339,13 @@ def evaluate(
     out = Path(out) if out else run / "eval"
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
-    trained, crop = run_crop(read_run_config(member_dirs[0])), crop_geometry(data)
+    trained, crop = run_crop(cfg), crop_geometry(data)
     if crop != trained:
         raise RunError(
             f"--data: its crops are {crop_text(crop)}, the run was trained on {crop_text(trained)} (a learn.recrop view?)"
         )
     samples = load_samples(data)
-    own = linked_path(member_dirs[0], cfg, "data")
-    if own is None:
-        raise RunError(f"--run: {member_dirs[0]}/config.json names no dataset")
+    own = lr.data()
     same = Path(data).resolve() == own.resolve()
     train_src = samples if same else load_samples(own)
     train = train_src.subset(np.flatnonzero(np.isin(train_src.pile_index, split["train_piles"])))

@@ -125,7 +125,9 @@ class WeightModel:
     def __init__(self, autoencoder: Autoencoder, estimator: Estimator, crop: dict | None = None):
         self.autoencoder = autoencoder.eval()
         self.estimator = estimator.eval()
-        crop = run_crop({"crop": crop})  # None: 50 px over 100 mm
+        from learn.data import crop_record
+
+        crop = crop_record(crop)  # None: 50 px over 100 mm
         #: the crops it reads (:class:`noodlesim.estimator.WeightEstimator`): px, and m at the bin floor
         self.crop_px: int = crop["crop_px"]
         self.crop_side_m: float = crop["crop_side_m"]

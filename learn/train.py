@@ -84,9 +84,10 @@ class UsageError(ValueError):
     pass
 
 
-def _same_crop(crop: dict, trained: dict | None, what: str) -> None:
-    """Refuses ``--data`` whose crops (:func:`learn.data.crop_geometry`) differ from ``trained``'s, the
-    geometry ``what`` (a run being resumed, or the autoencoder read) was trained on."""
+def _same_crop(crop: dict, run_config: dict | None, what: str) -> None:
+    """Refuses ``--data`` whose crops (:func:`learn.data.crop_geometry`) differ from those that ``what``
+    (a run being resumed, or the autoencoder read; its ``config.json`` is ``run_config``) was trained on."""
+    trained = run_crop(run_config) if run_config else None
     if trained is not None and crop != trained:
         raise UsageError(
             f"--data: its crops are {crop_text(crop)}, {what} was trained on {crop_text(trained)}; "
@@ -409,7 +410,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     if tcfg.augment != "none":
         raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
     crop = crop_geometry(job.data)
-    _same_crop(crop, run_crop(saved) if saved else None, "the run being resumed")
+    _same_crop(crop, saved, "the run being resumed")
     mcfg = AutoencoderConfig.from_dict(saved["model"]) if saved else autoencoder_preset(job.preset)
     if mcfg.crop_px != crop["crop_px"]:  # the decoders' output size follows the data's crops
         mcfg = dataclasses.replace(mcfg, crop_px=crop["crop_px"])
@@ -556,8 +557,8 @@ def train_estimator(job: EstimatorJob) -> dict:
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
         raise UsageError(f"--preset: {job.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
     crop = crop_geometry(job.data)
-    _same_crop(crop, run_crop(saved) if saved else None, "the run being resumed")
-    _same_crop(crop, run_crop(ae_saved) if ae_saved else None, f"the autoencoder run {ae_run}")
+    _same_crop(crop, saved, "the run being resumed")
+    _same_crop(crop, ae_saved, f"the autoencoder run {ae_run}")
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles
     # added to the dataset since the autoencoder ran (generation still going) go to training.
     ae_val_piles = None
