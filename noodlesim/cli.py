@@ -604,16 +604,45 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
     type=click.IntRange(1, 1000),
     default=5,
     show_default=True,
-    help="Video: one frame every this many physics steps.",
+    help="Video: one frame every this many physics steps (the viewer: one update).",
 )
-def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> None:
+@click.option(
+    "--viewer",
+    is_flag=True,
+    help="Watch the grasp in MuJoCo's interactive viewer as it runs (needs a display; macOS: mjpython).",
+)
+@click.option(
+    "--speed",
+    type=click.FloatRange(min=0.01, max=100.0),
+    default=1.0,
+    show_default=True,
+    help="Viewer: at most this many times real time (a 150-strip pile simulates slower than real time).",
+)
+@click.option(
+    "--hold/--no-hold",
+    default=True,
+    show_default=True,
+    help="Viewer: keep the window open on the last frame until it is closed.",
+)
+def replay(
+    dataset: Path, sample_index: int, video: Path | None, every: int, viewer: bool, speed: float, hold: bool
+) -> None:
     """Re-simulate a sample from its pile snapshot and action; check its stored labels (exit 1 if they differ)."""
     from noodlesim.dataset.replay import COMPARED, ReplayError
     from noodlesim.dataset.replay import replay as run_replay
 
+    watch = None
+    if viewer:
+        from noodlesim.viewer import ViewerRecorder, display_problem
+
+        if problem := display_problem():
+            raise click.UsageError(f"--viewer: {problem}")
+        watch = ViewerRecorder(speed=speed, every=every, title=f"sample {sample_index}")
     try:
-        res = run_replay(dataset, sample_index, video=video, every=every)
+        res = run_replay(dataset, sample_index, video=video, every=every, viewer=watch)
     except ReplayError as e:
+        if watch is not None:
+            watch.close()
         click.echo(f"cannot replay: {e}", err=True)
         sys.exit(1)
     for note in res.notes:
@@ -631,11 +660,36 @@ def replay(dataset: Path, sample_index: int, video: Path | None, every: int) -> 
         click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
     if res.video is not None:
         click.echo(f"video: {res.frames} frames -> {res.video}")
-    if res.reproduced:
+    reproduced = res.reproduced
+    if reproduced:
         click.echo(f"reproduced exactly ({len(COMPARED)} columns; wall_time_s is not compared)")
     else:
         click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
+    if watch is not None:
+        if watch.closed_by_user:
+            click.echo("viewer: closed during the episode (the episode ran on without it)")
+        elif hold and watch.syncs:
+            click.echo("viewer: showing the last frame; close its window to finish")
+            watch.hold()
+        watch.close()
+    if not reproduced:
         sys.exit(1)
+
+
+@main.command()
+@click.argument("snapshot_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+def view(snapshot_file: Path) -> None:
+    """Open a pile snapshot (noodlesim pile's .npz, or a dataset's piles/pile-NNNNNN.npz) in MuJoCo's
+    interactive viewer, its physics running live from the stored state (needs a display)."""
+    from noodlesim import snapshot
+    from noodlesim.viewer import ViewerError, view_snapshot
+
+    try:
+        view_snapshot(snapshot_file)
+    except ViewerError as e:
+        raise click.UsageError(str(e)) from e
+    except snapshot.SnapshotError as e:
+        _fail(str(e))
 
 
 @main.command()

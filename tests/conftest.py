@@ -1,5 +1,6 @@
 """Shared fixtures. The default pile is settled once per test process (one to two minutes)."""
 
+import contextlib
 import importlib.util
 import os
 from pathlib import Path
@@ -52,3 +53,62 @@ def load_experiment(name: str):
 def experiment():
     """``experiment("shed_study")``: an experiments/ script as a module."""
     return load_experiment
+
+
+class FakeHandle:
+    """What ``mujoco.viewer.launch_passive`` returns, as far as ViewerRecorder uses it; it "closes" (as a
+    user closing the window) after ``running_for`` calls of is_running."""
+
+    def __init__(self, model, data, running_for: int | None = None):
+        self.model, self.data, self.running_for = model, data, running_for
+        self.syncs, self.closed = 0, False
+        self.texts: list[tuple] = []
+        self.seen_qpos: list[np.ndarray] = []
+
+    def is_running(self) -> bool:
+        if self.running_for is not None:
+            self.running_for -= 1
+            if self.running_for < 0:
+                return False
+        return not self.closed
+
+    def lock(self):
+        return contextlib.nullcontext()
+
+    def set_texts(self, texts):
+        self.texts.append(texts)
+
+    def sync(self):
+        self.syncs += 1
+        self.seen_qpos.append(self.data.qpos.copy())
+
+    def close(self):
+        self.closed = True
+
+
+class FakeLauncher:
+    def __init__(self, running_for: int | None = None):
+        self.handles: list[FakeHandle] = []
+        self.launched: list[tuple] = []
+        self.running_for = running_for
+
+    def __call__(self, model, data, **kwargs):
+        assert kwargs == {"show_left_ui": False, "show_right_ui": False}
+        self.handles.append(FakeHandle(model, data, self.running_for))
+        return self.handles[-1]
+
+    def managed(self, model, data):
+        """Stands in for ``mujoco.viewer.launch`` (which blocks until the window closes)."""
+        self.launched.append((model, data))
+
+
+@pytest.fixture
+def fake_viewer(monkeypatch):
+    """A display (DISPLAY set, Linux) whose MuJoCo viewers are fakes: ``launch_passive`` returns
+    :class:`FakeHandle` objects (in ``.handles``), ``launch`` records its (model, data) in ``.launched``."""
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr("sys.platform", "linux")
+    launcher = FakeLauncher()
+    monkeypatch.setattr("mujoco.viewer.launch_passive", launcher)
+    monkeypatch.setattr("mujoco.viewer.launch", launcher.managed)
+    return launcher

@@ -317,6 +317,39 @@ def test_partial_validation_counts_what_is_not_made_yet_and_checks_what_is(ref, 
     assert "still to make" not in res.output
 
 
+def test_replay_in_the_viewer_reproduces_the_labels_and_view_opens_a_pile(ref, monkeypatch, fake_viewer):
+    from noodlesim import snapshot
+
+    rows = _rows(ref)
+    k = next(r["sample_index"] for r in rows if r["n_clear"] > 0 and not r["flagged"])
+    res = _run("replay", ref, "--sample", k, "--viewer", "--speed", 100, "--no-hold")
+    assert res.exit_code == 0, res.output
+    assert "reproduced exactly" in res.output and "viewer: closed" not in res.output
+    (handle,) = fake_viewer.handles
+    assert handle.syncs > 20 and handle.closed and handle.texts[-1][2] == f"sample {k}  hold"
+    # the user closes the window half way: the episode runs on and still reproduces
+    fake_viewer.running_for = 5
+    res = _run("replay", ref, "--sample", k, "--viewer", "--speed", 100)
+    assert res.exit_code == 0 and "reproduced exactly" in res.output
+    assert "viewer: closed during the episode" in res.output and fake_viewer.handles[-1].syncs == 5
+    # view: the pile's snapshot restored into the managed viewer, bit for bit
+    pile = ref / "piles" / "pile-000000.npz"
+    assert _run("view", pile).exit_code == 0
+    ((model, data),) = fake_viewer.launched
+    _, expect = snapshot.restore(snapshot.load(pile))
+    np.testing.assert_array_equal(data.qpos, expect.qpos)
+    assert model.nq == len(expect.qpos)
+    res = CliRunner().invoke(main, ["view", str(ref / "meta" / "info.json")])
+    assert res.exit_code == 2 and "info.json" in res.output  # not a snapshot: refused by name
+    # no display: refused by name before anything is simulated, the headless alternative named
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    for args in (["replay", ref, "--sample", k, "--viewer"], ["view", pile]):
+        res = CliRunner().invoke(main, [str(a) for a in args])
+        assert res.exit_code == 2 and "no display" in res.output and "--video" in res.output
+    assert len(fake_viewer.handles) == 2 and len(fake_viewer.launched) == 1
+
+
 def test_replay_reproduces_stored_labels_and_films_it(ref, tmp_path):
     rows = _rows(ref)
     k = next((r["sample_index"] for r in rows if r["n_clear"] > 0 and not r["flagged"]), 0)

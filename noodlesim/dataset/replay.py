@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, cast
@@ -180,7 +181,13 @@ def write_video(frames: list[tuple[str, float, np.ndarray]], path: Path, fps: fl
     return path, "png strip"
 
 
-def replay(root: str | Path, k: int, video: str | Path | None = None, every: int = 5) -> ReplayResult:
+def replay(
+    root: str | Path, k: int, video: str | Path | None = None, every: int = 5, viewer: Callable | None = None
+) -> ReplayResult:
+    """Re-simulates sample ``k`` of the dataset ``root`` from its pile snapshot and stored action and
+    compares the labels (:class:`ReplayResult`). ``video``: also film the side camera every ``every``
+    steps into an mp4 (or a PNG strip). ``viewer``: an episode recorder that watches the grasp as it
+    runs, such as :class:`noodlesim.viewer.ViewerRecorder` (it must not change the simulation)."""
     import noodlesim
     from noodlesim import snapshot
     from noodlesim.episode import Episode
@@ -241,9 +248,15 @@ def replay(root: str | Path, k: int, video: str | Path | None = None, every: int
     if row.action_sampler != sampler:
         notes.append(f"the row says action_sampler {row.action_sampler!r}, its config draws it with {sampler!r}")
     recorder = SideRecorder(every) if video is not None else None
+    watchers = [w for w in (recorder, viewer) if w is not None]
+
+    def record(phase: str, scene, data) -> None:
+        for w in watchers:
+            w(phase, scene, data)
+
     try:
         with Episode(snap, cfg.episode, scene=scene) as ep:
-            result = ep.run(action, recorder=recorder)
+            result = ep.run(action, recorder=record if watchers else None)
     finally:
         if recorder is not None:
             recorder.close()

@@ -10,6 +10,9 @@
 - reward: -|lifted_mass_g - target_g| with the body-mass label; ``info`` carries both mass measures,
   flags and the simulated time (wall timings are in ``env.unwrapped.last_result``). Every episode
   terminates after its one step.
+- render_mode: ``"rgb_array"`` (``render()`` returns the top camera's RGB frame) or ``"human"`` (each
+  step's grasp plays in MuJoCo's interactive viewer as it is simulated, :class:`noodlesim.viewer.ViewerRecorder`;
+  needs a display). Watching does not change the episode.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from gymnasium import spaces
 
 
 class PickTargetWeightEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1}
 
     def __init__(
         self,
@@ -43,7 +46,15 @@ class PickTargetWeightEnv(gym.Env):
         self.episode_config = episode_config or EpisodeConfig()
         self.target_range_g = target_range_g
         self.pile_seeds = pile_seeds
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
+        self._viewer = None
+        if render_mode == "human":
+            from noodlesim.viewer import ViewerRecorder, require_display
+
+            require_display()  # before a pile is settled: ViewerError names what is missing
+            self._viewer = ViewerRecorder()
         cam = self.scene_config.camera
         space = self.episode_config.action_space
         hx, hy = space.xy_limits_m(self.scene_config.bin, space.width_min_mm)
@@ -117,7 +128,7 @@ class PickTargetWeightEnv(gym.Env):
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
         executed = self._executed_action(action)
-        result = self._episode.run(executed, keep_images=False)
+        result = self._episode.run(executed, keep_images=False, recorder=self._viewer)
         reward = -abs(result.lifted_mass_g - self.target_g)
         # Wall-clock timings stay out of info (it must be deterministic); see self.last_result.
         self.last_result = result
@@ -126,11 +137,13 @@ class PickTargetWeightEnv(gym.Env):
         return self._obs(), float(reward), True, False, info
 
     def render(self):
-        if self._episode is None:
-            return None
+        if self._episode is None or self.render_mode == "human":
+            return None  # human: the viewer shows each step as it runs
         return self._episode.frame.rgb.copy()
 
     def close(self):
+        if self._viewer is not None:
+            self._viewer.close()
         # All episodes share one renderer (the first one made it): close it once.
         if self._camera is not None:
             self._camera.close()
