@@ -154,8 +154,23 @@ class ViewerRecorder:
         while self._handle is not None and not self.closed_by_user and self._handle.is_running():
             time.sleep(poll_s)
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Closes the window and waits (at most ``timeout_s``) for the viewer's thread to let go of it:
+        a process that exits while that thread still tears the window down crashes in GLFW."""
         if self._handle is not None:
-            self._handle.close()
-            self._handle = None
+            handle, self._handle = self._handle, None
+            handle.close()
+            _wait_released(handle, timeout_s)
             self._model = self._view_model = self._view_data = None
+
+
+def _wait_released(handle: Any, timeout_s: float) -> None:
+    """Waits until the passive viewer behind ``handle`` has been destroyed. MuJoCo's ``Handle`` holds its
+    simulate object by a weak reference (``_sim``), which dies once the viewer's thread has finished;
+    a handle without one (another MuJoCo, a test's fake) returns at once."""
+    ref = getattr(handle, "_sim", None)
+    if not callable(ref):
+        return
+    deadline = time.perf_counter() + timeout_s
+    while ref() is not None and time.perf_counter() < deadline:
+        time.sleep(0.02)

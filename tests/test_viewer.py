@@ -1,6 +1,10 @@
 """noodlesim.viewer: the interactive viewer's display checks, and a passive viewer that watches an episode
-without changing it. No window opens here: MuJoCo's launchers are replaced by fakes that record what
-they are given (the CI machine has no display)."""
+without changing it. MuJoCo's launchers are replaced by fakes that record what they are given, and one
+test opens the real viewer on a virtual display (xvfb-run, which .ci/run installs)."""
+
+import shutil
+import subprocess
+import sys
 
 import noodlesim.envs  # noqa: F401  (registers the environments)
 from noodlesim.config import SceneConfig
@@ -105,3 +109,41 @@ def test_human_render_mode_needs_a_display_and_plays_the_grasp_unchanged(monkeyp
     (handle,) = fake_viewer.handles
     assert handle.syncs > 10 and handle.closed
     assert infos[0]["lifted_mass_g"] > 0 and infos[0] == infos[1]  # a strip lifted; watching changed nothing
+
+
+REAL_VIEWER = """
+import noodlesim, gymnasium, mujoco, numpy as np
+from noodlesim.config import SceneConfig
+from noodlesim.viewer import ViewerRecorder
+model = mujoco.MjModel.from_xml_string({ball!r})
+data = mujoco.MjData(model)
+class Scene: pass
+scene = Scene(); scene.model = model
+rec = ViewerRecorder(speed=50.0, every=5)
+for _ in range(200):
+    mujoco.mj_step(model, data)
+    rec("fall", scene, data)
+handle = rec._handle
+assert handle.is_running() and rec.syncs == 40 and not rec.closed_by_user
+rec.close()
+assert handle._sim() is None, "the viewer's thread still holds its window"
+env = gymnasium.make("noodlesim/PickTargetWeight-v0", scene_config=SceneConfig(strips=6), pile_seeds=1,
+                     render_mode="human").unwrapped
+env.reset(seed=0, options={{"target_g": 10.0, "pile_seed": 0}})
+info = env.step(np.array([0.0, 0.0, 70.0, 0.02], dtype=np.float32))[4]
+print("lifted", info["lifted_mass_g"], "syncs", env._viewer.syncs)
+env.close()
+"""
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run (a virtual display); .ci/run installs it")
+def test_the_real_viewer_opens_follows_and_releases_its_window_on_a_virtual_display():
+    code = REAL_VIEWER.format(ball=BALL)
+    out = subprocess.run(
+        ["xvfb-run", "-a", "-s", "-screen 0 1024x768x24", sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr  # a crash in GLFW's teardown exits with -11 / 139
+    assert "lifted 2.76" in out.stdout and "syncs" in out.stdout
