@@ -707,22 +707,35 @@ def view(snapshot_file: Path) -> None:
     help="Write the dataset card, DATASET/README.md (Hugging Face layout); a README.md that noodlesim did not "
     "write is left as it is.",
 )
-def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> None:
+@click.option(
+    "--gallery/--no-gallery",
+    default=True,
+    show_default=True,
+    help="Also draw sample crops per label range, with the finger circle, beside the figure (crops.png, or "
+    "OUT's name + '-crops.png').",
+)
+def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, gallery: bool) -> None:
     """Counts and label statistics; a PNG with the label histogram and the label against width and depth;
-    the dataset card."""
+    a gallery of crops per label range; the dataset card."""
     from noodlesim.dataset.card import CardError, write_card
     from noodlesim.dataset.generate import GenerationError, read_info
     from noodlesim.dataset.summarize import PAUSE_FACTOR
     from noodlesim.dataset.summarize import summarize as run_summarize
 
+    figure = out or dataset / "meta" / "summary.png"
+    crops = None
+    if gallery:
+        from noodlesim.dataset.gallery import GALLERY_FILE
+
+        crops = figure.with_name(GALLERY_FILE) if out is None else figure.with_name(f"{figure.stem}-crops.png")
     try:
-        s = run_summarize(dataset, out or dataset / "meta" / "summary.png")
+        s = run_summarize(dataset, figure, gallery=crops)
     except GenerationError as e:
         _fail(str(e))
     card_note = None
     if card:
         try:
-            card_note = f"card -> {write_card(dataset, s, read_info(dataset), s.get('figure'))}"
+            card_note = f"card -> {write_card(dataset, s, read_info(dataset), s.get('figure'), s.get('gallery'))}"
         except CardError as e:
             card_note = f"card: {e}"
     if as_json:
@@ -787,6 +800,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool) -> Non
     )
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")
+    if "gallery" in s:
+        click.echo(f"crops -> {s['gallery']}")
     if card_note:
         click.echo(card_note)
 

@@ -39,6 +39,8 @@ def test_summarize_writes_a_card_with_the_command_the_columns_and_the_samplers(t
     assert "body-mass label rule `carried`" in text and "150 strips a pile" in text and "2.76 g" in text
     assert "| covering | 2 | 0.0 |" in text and "| uniform | 1 | 0.0 | 100.0% |" in text  # sample 0 is empty
     assert "![labels, and the label against width and depth](meta/summary.png)" in text
+    assert "![sample crops per range of the lifted mass, with the finger circle](meta/crops.png)" in text
+    assert (ds / "meta" / "crops.png").read_bytes()[:4] == b"\x89PNG"
     columns = json.loads((ds / "meta" / "info.json").read_text())["columns"]
     for name, col in columns.items():
         assert f"| `{name}` | {col['dtype']} | {col['unit']} |" in text

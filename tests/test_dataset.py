@@ -389,6 +389,38 @@ def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     d = s["disk_bytes"]
     assert d["data"] > 0 and d["piles"] > 0 and d["total"] == sum(v for k, v in d.items() if k != "total")
     assert "worker-hours" in res.output and "on disk:" in res.output
+    # the crop gallery beside the figure, and none with --no-gallery
+    crops = tmp_path / "summary-crops.png"
+    assert f"crops -> {crops}" in res.output and crops.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    crops.unlink()
+    assert _run("summarize", ref, "--out", fig, "--no-gallery", "--no-card").exit_code == 0
+    assert not crops.exists()
+
+
+def test_the_gallery_draws_unflagged_samples_per_label_range_lightest_first(ref):
+    from noodlesim.dataset.gallery import LABEL_RANGES_G, choose, read_crops
+
+    rows = _rows(ref)
+    index = np.array([r["sample_index"] for r in rows])
+    lifted = np.array([r["lifted_mass_g"] for r in rows], dtype=float)
+    ok = np.array([not r["flagged"] for r in rows])
+    ok[0] = False  # a flagged row is never shown
+    chosen = choose(index, lifted, ok, per_range=3, seed=1)
+    assert list(chosen) == [name for name, _, _ in LABEL_RANGES_G]
+    assert chosen == choose(index, lifted, ok, per_range=3, seed=1)  # seeded
+    by_index = dict(zip(index.tolist(), lifted.tolist(), strict=True))
+    for (_name, lo, hi), ks in zip(LABEL_RANGES_G, chosen.values(), strict=True):
+        masses = [by_index[k] for k in ks]
+        assert len(ks) <= 3 and masses == sorted(masses) and int(index[0]) not in ks
+        assert all(m == 0.0 for m in masses) if hi == 0.0 else all(lo < m <= hi for m in masses)
+        n_in = sum(1 for m, good in zip(lifted, ok, strict=True) if good and (m == 0 if hi == 0 else lo < m <= hi))
+        assert len(ks) == min(3, n_in)
+    wanted = {k for ks in chosen.values() for k in ks}
+    crops = read_crops(ref, wanted)
+    assert set(crops) == wanted
+    some = crops[min(wanted)]
+    assert some["crop_rgb"].shape == (50, 50, 3) and some["crop_depth_m"].shape == (50, 50)
+    assert some["lifted_mass_g"] == by_index[min(wanted)]
 
 
 def test_stopped_workers_are_told_apart_from_slow_grasps():

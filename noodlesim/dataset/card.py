@@ -55,8 +55,9 @@ def generate_command(cfg: GenerationConfig) -> str:
     return " ".join(parts) + " --out DIR"
 
 
-def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | None) -> str:
-    """The card's text. ``figure``: the summary figure's path relative to ``root``, or None."""
+def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | None, gallery: str | None = None) -> str:
+    """The card's text. ``figure`` and ``gallery``: the summary figure's and the crop gallery's paths
+    relative to ``root``, or None."""
     root = Path(root)
     cfg = config_from_info(info)
     n, expected = summary["samples"], summary["expected_samples"]
@@ -121,6 +122,8 @@ def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | Non
         )
     if figure:
         lines += ["", f"![labels, and the label against width and depth]({figure})"]
+    if gallery:
+        lines += ["", f"![sample crops per range of the lifted mass, with the finger circle]({gallery})"]
     lines += [
         "",
         "## How it was made",
@@ -173,17 +176,22 @@ def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | Non
     return "\n".join(lines)
 
 
-def write_card(root: str | Path, summary: dict, info: dict, figure: str | Path | None) -> Path:
+def write_card(
+    root: str | Path, summary: dict, info: dict, figure: str | Path | None, gallery: str | Path | None = None
+) -> Path:
     """Writes ``root/README.md`` (atomically). Raises :class:`CardError` when a README.md is there that
     noodlesim did not write."""
     root = Path(root)
     path = root / "README.md"
     if path.is_file() and MARKER not in path.read_text(errors="replace"):
         raise CardError(f"{path}: not written by noodlesim, left as it is (remove it to get the card)")
-    rel = None
-    if figure is not None:
+
+    def inside(p: str | Path | None) -> str | None:  # a figure outside the dataset: the card cannot link it
+        if p is None:
+            return None
         try:
-            rel = Path(figure).resolve().relative_to(root.resolve()).as_posix()
+            return Path(p).resolve().relative_to(root.resolve()).as_posix()
         except ValueError:
-            pass  # a figure outside the dataset: the card cannot link it
-    return atomic_write_text(path, card_markdown(root, summary, info, rel))
+            return None
+
+    return atomic_write_text(path, card_markdown(root, summary, info, inside(figure), inside(gallery)))

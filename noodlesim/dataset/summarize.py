@@ -185,7 +185,10 @@ def disk_usage(root: str | Path) -> dict:
     return {"total": sum(parts.values()), **parts}
 
 
-def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
+def summarize(root: str | Path, figure: str | Path | None = None, gallery: str | Path | None = None) -> dict:
+    """Counts, label statistics, generation cost and disk use of the dataset ``root`` (also while it
+    generates); with ``figure``, the summary figure there (``summary["figure"]``); with ``gallery``, the
+    crop gallery there (:func:`noodlesim.dataset.gallery.crop_gallery`, ``summary["gallery"]``)."""
     info, c, missing = read_scalars(root)
     n = len(c["sample_index"])
     flagged = c["flagged"].astype(bool)
@@ -215,6 +218,12 @@ def summarize(root: str | Path, figure: str | Path | None = None) -> dict:
     }
     if figure is not None and n:
         summary["figure"] = str(_figure(c, ok, Path(figure), root))
+    if gallery is not None and n:
+        from noodlesim.dataset.gallery import crop_gallery
+
+        made = crop_gallery(root, gallery, c["sample_index"], lifted, ok)
+        if made is not None:
+            summary["gallery"] = str(made)
     return summary
 
 
