@@ -591,8 +591,18 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
 
 
 @main.command()
-@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--sample", "sample_index", type=click.IntRange(min=0), required=True, help="Sample index to replay.")
+@click.argument("path", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--sample", "sample_index", type=click.IntRange(min=0), default=None, help="A dataset's sample index to replay."
+)
+@click.option("--target-g", type=float, default=None, help="A benchmark's target (g) whose trial to replay.")
+@click.option("--trial", type=click.IntRange(min=0), default=None, help="A benchmark's trial (held-out pile) index.")
+@click.option(
+    "--pile-cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Benchmark: settled piles shared by benchmarks (noodlesim bench --pile-cache); else OUT/piles, else settled again.",
+)
 @click.option(
     "--video",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -625,24 +635,69 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
     help="Viewer: keep the window open on the last frame until it is closed.",
 )
 def replay(
-    dataset: Path, sample_index: int, video: Path | None, every: int, viewer: bool, speed: float, hold: bool
+    path: Path,
+    sample_index: int | None,
+    target_g: float | None,
+    trial: int | None,
+    pile_cache: Path | None,
+    video: Path | None,
+    every: int,
+    viewer: bool,
+    speed: float,
+    hold: bool,
 ) -> None:
-    """Re-simulate a sample from its pile snapshot and action; check its stored labels (exit 1 if they differ)."""
-    from noodlesim.dataset.replay import COMPARED, ReplayError
-    from noodlesim.dataset.replay import replay as run_replay
-
+    """Re-simulate a dataset sample (PATH a dataset, --sample K) or a benchmark trial (PATH a noodlesim bench
+    directory, --target-g G --trial K) and check its stored outcome (exit 1 if it differs)."""
+    is_bench = (path / "config.json").is_file() and (path / "trials").is_dir()
+    if is_bench:
+        if sample_index is not None:
+            raise click.UsageError("--sample: PATH is a benchmark directory; name a trial with --target-g and --trial")
+        if target_g is None or trial is None:
+            raise click.UsageError("--target-g and --trial: both are needed to replay a benchmark trial")
+        title = f"{target_g:g} g, trial {trial}"
+    else:
+        if target_g is not None or trial is not None or pile_cache is not None:
+            raise click.UsageError("--target-g, --trial, --pile-cache: for a benchmark directory; PATH is a dataset")
+        if sample_index is None:
+            raise click.UsageError("--sample: which sample of the dataset to replay")
+        title = f"sample {sample_index}"
     watch = None
     if viewer:
         from noodlesim.viewer import ViewerRecorder, display_problem
 
         if problem := display_problem():
             raise click.UsageError(f"--viewer: {problem}")
-        watch = ViewerRecorder(speed=speed, every=every, title=f"sample {sample_index}")
+        watch = ViewerRecorder(speed=speed, every=every, title=title)
+    done = False
+    try:
+        if is_bench:
+            assert target_g is not None and trial is not None
+            reproduced = _replay_trial(path, target_g, trial, pile_cache, video, every, watch)
+        else:
+            assert sample_index is not None
+            reproduced = _replay_sample(path, sample_index, video, every, watch)
+        done = True
+    finally:  # the window stays open only to be held on the last frame of a finished replay
+        if watch is not None and not (done and hold and watch.syncs and not watch.closed_by_user):
+            watch.close()
+    if watch is not None:
+        if watch.closed_by_user:
+            click.echo("viewer: closed during the episode (the episode ran on without it)")
+        elif hold and watch.syncs:
+            click.echo("viewer: showing the last frame; close its window to finish")
+            watch.hold()
+            watch.close()
+    if not reproduced:
+        sys.exit(1)
+
+
+def _replay_sample(dataset: Path, sample_index: int, video: Path | None, every: int, watch) -> bool:
+    from noodlesim.dataset.replay import COMPARED, ReplayError
+    from noodlesim.dataset.replay import replay as run_replay
+
     try:
         res = run_replay(dataset, sample_index, video=video, every=every, viewer=watch)
     except ReplayError as e:
-        if watch is not None:
-            watch.close()
         click.echo(f"cannot replay: {e}", err=True)
         sys.exit(1)
     for note in res.notes:
@@ -660,20 +715,52 @@ def replay(
         click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
     if res.video is not None:
         click.echo(f"video: {res.frames} frames -> {res.video}")
-    reproduced = res.reproduced
-    if reproduced:
+    if res.reproduced:
         click.echo(f"reproduced exactly ({len(COMPARED)} columns; wall_time_s is not compared)")
     else:
         click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
-    if watch is not None:
-        if watch.closed_by_user:
-            click.echo("viewer: closed during the episode (the episode ran on without it)")
-        elif hold and watch.syncs:
-            click.echo("viewer: showing the last frame; close its window to finish")
-            watch.hold()
-        watch.close()
-    if not reproduced:
+    return res.reproduced
+
+
+def _replay_trial(
+    out: Path, target_g: float, trial: int, pile_cache: Path | None, video: Path | None, every: int, watch
+) -> bool:
+    from noodlesim.bench import BenchError
+    from noodlesim.bench.replay import COMPARED, replay_trial
+
+    try:
+        res = replay_trial(out, target_g, trial, pile_cache=pile_cache, video=video, every=every, viewer=watch)
+    except BenchError as e:
+        click.echo(f"cannot replay: {e}", err=True)
         sys.exit(1)
+    for note in res.notes:
+        click.echo(f"note: {note}")
+    s = res.stored
+    click.echo(
+        f"{s.get('policy')} trial {trial} of {target_g:g} g: pile seed {s['pile_seed']}, action x={s['x_m']:.4f} m "
+        f"y={s['y_m']:.4f} m width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm"
+        + (
+            f", predicted {s['predicted_mean_g']:.2f} +/- {s['predicted_std_g']:.2f} g"
+            if _finite(s, "predicted_mean_g")
+            else ""
+        )
+    )
+    for name in COMPARED:
+        if name in s:
+            mark = "differs" if name in res.differences else "same"
+            click.echo(f"  {name:14s} stored {s[name]!s:>22}  replayed {res.replayed[name]!s:>22}  {mark}")
+    if res.video is not None:
+        click.echo(f"video: {res.frames} frames -> {res.video}")
+    if res.reproduced:
+        click.echo(f"reproduced exactly ({', '.join(n for n in COMPARED if n in s)})")
+    else:
+        click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
+    return res.reproduced
+
+
+def _finite(row: dict, key: str) -> bool:
+    v = row.get(key)
+    return isinstance(v, float | int) and math.isfinite(v)
 
 
 @main.command()

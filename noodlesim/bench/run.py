@@ -78,7 +78,7 @@ def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | Non
     return _WORKER["policy"]
 
 
-def _pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
+def pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
     """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
     benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
     store = io.PileStore(cfg.scene, [out / "piles", pile_cache])
@@ -104,7 +104,7 @@ def run_pile(
     if problem := noodlesim.numpy_kernel_problem():  # its piles would not be the ones stored elsewhere
         raise BenchError(f"pile {k} not run: {problem}")
     policy = _policy(cfg, stored_run(out, record), estimator)
-    snap = _pile_snapshot(out, cfg, k, pile_cache)
+    snap = pile_snapshot(out, cfg, k, pile_cache)
     ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)
     scene = cfg.scene
     with Episode(snap, ecfg) as ep:

@@ -148,6 +148,19 @@ class SideRecorder:
         return 1.0 / (self.every * timestep_s)
 
 
+def tee(*recorders: Callable | None) -> Callable | None:
+    """One episode recorder that calls each of ``recorders`` (None ones left out) in turn; None if none."""
+    watchers = [r for r in recorders if r is not None]
+    if not watchers:
+        return None
+
+    def record(phase: str, scene, data) -> None:
+        for w in watchers:
+            w(phase, scene, data)
+
+    return record
+
+
 def _label(img: np.ndarray, text: str) -> np.ndarray:
     import cv2
 
@@ -248,15 +261,9 @@ def replay(
     if row.action_sampler != sampler:
         notes.append(f"the row says action_sampler {row.action_sampler!r}, its config draws it with {sampler!r}")
     recorder = SideRecorder(every) if video is not None else None
-    watchers = [w for w in (recorder, viewer) if w is not None]
-
-    def record(phase: str, scene, data) -> None:
-        for w in watchers:
-            w(phase, scene, data)
-
     try:
         with Episode(snap, cfg.episode, scene=scene) as ep:
-            result = ep.run(action, recorder=record if watchers else None)
+            result = ep.run(action, recorder=tee(recorder, viewer))
     finally:
         if recorder is not None:
             recorder.close()
