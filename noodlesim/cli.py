@@ -700,26 +700,13 @@ def _replay_sample(dataset: Path, sample_index: int, video: Path | None, every: 
     except ReplayError as e:
         click.echo(f"cannot replay: {e}", err=True)
         sys.exit(1)
-    for note in res.notes:
-        click.echo(f"note: {note}")
     s = res.stored
-    click.echo(
+    header = (
         f"sample {sample_index}: pile {s['pile_index']}, action x={s['x_m']:.4f} m y={s['y_m']:.4f} m "
         f"width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm"
     )
-    for name in COMPARED:
-        a, b = s[name], res.replayed[name]
-        if isinstance(a, bytes):
-            a, b = f"<{len(a)} B PNG>", f"<{len(b)} B PNG>"
-        mark = "differs" if name in res.differences else "same"
-        click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
-    if res.video is not None:
-        click.echo(f"video: {res.frames} frames -> {res.video}")
-    if res.reproduced:
-        click.echo(f"reproduced exactly ({len(COMPARED)} columns; wall_time_s is not compared)")
-    else:
-        click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
-    return res.reproduced
+    exact = f"{len(COMPARED)} columns; wall_time_s is not compared"
+    return _report_replay(res, header, list(COMPARED), exact)
 
 
 def _replay_trial(
@@ -733,26 +720,35 @@ def _replay_trial(
     except BenchError as e:
         click.echo(f"cannot replay: {e}", err=True)
         sys.exit(1)
+    s = res.stored
+    predicted = (
+        f", predicted {s['predicted_mean_g']:.2f} +/- {s['predicted_std_g']:.2f} g"
+        if _finite(s, "predicted_mean_g")
+        else ""
+    )
+    header = (
+        f"{s.get('policy')} trial {trial} of {target_g:g} g: pile seed {s['pile_seed']}, action x={s['x_m']:.4f} m "
+        f"y={s['y_m']:.4f} m width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm{predicted}"
+    )
+    columns = [n for n in COMPARED if n in s]
+    return _report_replay(res, header, columns, ", ".join(columns))
+
+
+def _report_replay(res, header: str, columns: list[str], exact: str) -> bool:
+    """Prints a replay's notes, the compared columns side by side and the verdict; True if reproduced."""
     for note in res.notes:
         click.echo(f"note: {note}")
-    s = res.stored
-    click.echo(
-        f"{s.get('policy')} trial {trial} of {target_g:g} g: pile seed {s['pile_seed']}, action x={s['x_m']:.4f} m "
-        f"y={s['y_m']:.4f} m width={s['width_mm']:.2f} mm depth={1e3 * s['depth_m']:.2f} mm"
-        + (
-            f", predicted {s['predicted_mean_g']:.2f} +/- {s['predicted_std_g']:.2f} g"
-            if _finite(s, "predicted_mean_g")
-            else ""
-        )
-    )
-    for name in COMPARED:
-        if name in s:
-            mark = "differs" if name in res.differences else "same"
-            click.echo(f"  {name:14s} stored {s[name]!s:>22}  replayed {res.replayed[name]!s:>22}  {mark}")
+    click.echo(header)
+    for name in columns:
+        a, b = res.stored[name], res.replayed[name]
+        if isinstance(a, bytes):
+            a, b = f"<{len(a)} B PNG>", f"<{len(b)} B PNG>"
+        mark = "differs" if name in res.differences else "same"
+        click.echo(f"  {name:20s} stored {a!s:>24}  replayed {b!s:>24}  {mark}")
     if res.video is not None:
         click.echo(f"video: {res.frames} frames -> {res.video}")
     if res.reproduced:
-        click.echo(f"reproduced exactly ({', '.join(n for n in COMPARED if n in s)})")
+        click.echo(f"reproduced exactly ({exact})")
     else:
         click.echo(f"NOT reproduced: {', '.join(res.differences)} differ", err=True)
     return res.reproduced

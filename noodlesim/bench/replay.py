@@ -11,37 +11,24 @@ run. Portion trials (several grasps, sheds and tray transfers) are not replayed 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from noodlesim.bench.config import BenchConfig, BenchError, trial_path
+from noodlesim.dataset.replay import ReplayOutcome, differing
 
 #: the trial row's outcome columns that a replay must reproduce
 COMPARED = ("lifted_mass_g", "load_mass_g", "n_clear", "n_dangling", "flagged")
 
 
 @dataclass
-class TrialReplay:
-    target_g: float
-    trial: int
-    stored: dict  # the trial file's row
-    replayed: dict  # COMPARED, as the simulation gives them now
-    differences: list[str]
-    notes: list[str] = field(default_factory=list)
-    video: Path | None = None
-    frames: int = 0
+class TrialReplay(ReplayOutcome):
+    """A benchmark trial's replay: ``stored`` the trial file's row, ``replayed`` the :data:`COMPARED`
+    columns as the simulation gives them now."""
 
-    @property
-    def reproduced(self) -> bool:
-        return not self.differences
-
-
-def _same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    return a == b
+    target_g: float = field(kw_only=True)
+    trial: int = field(kw_only=True)
 
 
 def read_trial(out: str | Path, target_g: float, k: int) -> tuple[BenchConfig, dict]:
@@ -122,8 +109,8 @@ def replay_trial(
         "n_dangling": int(r.n_dangling),
         "flagged": bool(r.flagged),
     }
-    diffs = [name for name in COMPARED if name in row and not _same(row[name], replayed[name])]
-    res = TrialReplay(float(target_g), k, row, replayed, diffs, notes)
+    compared = [name for name in COMPARED if name in row]  # rows of older runs may lack a column
+    res = TrialReplay(row, replayed, differing(compared, row, replayed), notes, target_g=float(target_g), trial=k)
     if recorder is not None:
         assert video is not None
         title = f"{cfg.policy}, {target_g:g} g, trial {k}: lifted {r.lifted_mass_g:.2f} g"

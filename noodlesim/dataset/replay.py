@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from noodlesim import io
 from noodlesim.dataset import schema
@@ -58,13 +58,13 @@ class ReplayError(RuntimeError):
 
 
 @dataclass
-class ReplayResult:
-    """``stored``: the row as read from its shard; ``replayed``: the row the episode gives now, with the
-    stored row's context (indices, seeds, action, sampler)."""
+class ReplayOutcome:
+    """What a replay found: ``stored`` what was recorded, ``replayed`` what the simulation gives now, the
+    names of the compared columns that ``differences`` (NaN equals NaN), ``notes`` to show, and the video
+    written (``video``, ``frames``) if one was asked for."""
 
-    sample_index: int
-    stored: SampleRow
-    replayed: SampleRow
+    stored: Any
+    replayed: Any
     differences: list[str]
     notes: list[str] = field(default_factory=list)
     video: Path | None = None
@@ -73,6 +73,25 @@ class ReplayResult:
     @property
     def reproduced(self) -> bool:
         return not self.differences
+
+
+@dataclass
+class ReplayResult(ReplayOutcome):
+    """A dataset sample's replay: ``stored`` the row as read from its shard, ``replayed`` the row the
+    episode gives now, with the stored row's context (indices, seeds, action, sampler)."""
+
+    sample_index: int = field(kw_only=True)
+
+
+def differing(columns, stored, replayed) -> list[str]:
+    """The ``columns`` whose stored and replayed values differ (NaN equals NaN)."""
+    return [name for name in columns if not same_value(stored[name], replayed[name])]
+
+
+def same_value(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
 
 
 def read_sample(root: str | Path, k: int) -> tuple[dict, SampleRow]:
@@ -100,12 +119,6 @@ def read_sample(root: str | Path, k: int) -> tuple[dict, SampleRow]:
         raise ReplayError(
             f"{path}: no column {e} (schema v{info.get('schema_version')}?); run noodlesim validate"
         ) from e
-
-
-def _same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    return a == b
 
 
 class SideRecorder:
@@ -268,8 +281,7 @@ def replay(
         if recorder is not None:
             recorder.close()
     replayed = SampleRow.from_episode(row.context, result)
-    diffs = [name for name in COMPARED if not _same(row[name], replayed[name])]
-    out = ReplayResult(k, row, replayed, diffs, notes)
+    out = ReplayResult(row, replayed, differing(COMPARED, row, replayed), notes, sample_index=k)
     if recorder is not None:
         assert video is not None  # the recorder is made only for a video
         title = f"sample {k}: lifted {result.lifted_mass_g:.2f} g"
