@@ -561,6 +561,10 @@ def info(as_json: bool, render: bool, gpu: bool) -> None:
     if r is not None:
         state = f"ok ({r['seconds']:.2f} s)" if r["ok"] else f"FAILED: {r['error']}"
         click.echo(f"rendering: MUJOCO_GL={r['backend']}, off-screen RGB-D {state}")
+    v = rep.get("viewer")
+    if v is not None:
+        where = f"display {v['display']}" if v["ok"] else f"not here: {v['reason']}"
+        click.echo(f"interactive viewer (noodlesim view, replay --viewer): {where}")
     a = rep.get("accelerator")
     if a is not None:
         if a["torch"] is None:

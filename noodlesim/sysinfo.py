@@ -10,6 +10,9 @@
   the checkout's pyproject.toml or the installed metadata;
 - ``rendering``: the OpenGL backend (``MUJOCO_GL``) and an off-screen RGB-D render of a tiny inline
   model (the path every dataset, env and benchmark uses), with its time or its error;
+- ``viewer``: whether MuJoCo's interactive viewer can open a window here (``noodlesim view``, ``replay
+  --viewer``, ``render_mode="human"``), and why not (:func:`noodlesim.viewer.display_problem`); headless
+  machines are fine for everything else;
 - ``accelerator``: torch's CUDA devices, when torch is installed (``.[learn]``);
 - ``cpu_kernels``: the numpy kernel groups turned off, the OpenBLAS kernels loaded, torch's CPU
   capability (``.[learn]``), and why they would not reproduce the stored datasets
@@ -189,6 +192,16 @@ def render_check(width_px: int = 64, height_px: int = 48) -> dict[str, Any]:
     }
 
 
+def viewer_check() -> dict[str, Any]:
+    """{"display": DISPLAY or WAYLAND_DISPLAY or None, "ok": bool, "reason": why not, or None}. It opens no
+    window: a missing display (or mjpython on macOS) is what stops the viewer in practice."""
+    from noodlesim.viewer import display_problem
+
+    problem = display_problem()
+    display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or None
+    return {"display": display, "ok": problem is None, "reason": problem}
+
+
 def accelerator() -> dict[str, Any]:
     """torch's view of CUDA: {"torch", "cuda", "devices": [name, ...]}; {"torch": None} without torch."""
     if installed_version("torch") is None:
@@ -243,6 +256,7 @@ def report(render: bool = True, gpu: bool = True) -> dict[str, Any]:
     out["cpu_kernels"] = cpu_kernels()
     if render:
         out["rendering"] = render_check()
+    out["viewer"] = viewer_check()
     if gpu:
         out["accelerator"] = accelerator()
     return out

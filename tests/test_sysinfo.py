@@ -80,6 +80,7 @@ def test_info_prints_the_report_and_exits_1_on_a_problem(monkeypatch):
         "packages": [_pkg("mujoco", "4.0.1", "4.0.1"), _pkg("torch", "2.14.1", None, ["learn"])],
         "pins_from": "pyproject.toml",
         "rendering": {"backend": "egl", "ok": True, "seconds": 0.25, "depth_m": 0.46, "error": None},
+        "viewer": {"display": None, "ok": False, "reason": "no display: DISPLAY and WAYLAND_DISPLAY are unset"},
     }
     monkeypatch.setattr(sysinfo, "report", lambda render=True, gpu=True: rep)
     res = CliRunner().invoke(main, ["info", "--no-gpu"], catch_exceptions=False)
@@ -88,6 +89,7 @@ def test_info_prints_the_report_and_exits_1_on_a_problem(monkeypatch):
     assert "2 CPUs, 1 usable" in res.output
     assert "rendering: MUJOCO_GL=egl, off-screen RGB-D ok (0.25 s)" in res.output
     assert "core: mujoco 4.0.1" in res.output and "not installed: torch (learn)" in res.output
+    assert "interactive viewer (noodlesim view, replay --viewer): not here: no display" in res.output
     assert res.output.rstrip().endswith("no problems found")
     rep["packages"][0] = _pkg("mujoco", "4.0.1", "4.0.2")
     res = CliRunner().invoke(main, ["info", "--json"], catch_exceptions=False)
@@ -98,7 +100,8 @@ def test_info_prints_the_report_and_exits_1_on_a_problem(monkeypatch):
 def test_info_on_this_installation_reports_every_part():
     res = CliRunner().invoke(main, ["info", "--json", "--no-gpu"], catch_exceptions=False)
     rep = json.loads(res.output)
-    assert set(rep) >= {"noodlesim", "platform", "packages", "pins_from", "rendering", "problems"}
+    assert set(rep) >= {"noodlesim", "platform", "packages", "pins_from", "rendering", "viewer", "problems"}
+    assert rep["viewer"]["ok"] == (rep["viewer"]["reason"] is None)  # no display is no problem: not listed
     assert "accelerator" not in rep  # --no-gpu
     assert res.exit_code == (1 if rep["problems"] else 0)
     assert {p["name"] for p in rep["packages"]} >= {"mujoco", "numpy", "dm-control", "trimesh"}
