@@ -19,7 +19,6 @@ the first run's, on its data (list the run on ``--data``'s own crops first).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -31,14 +30,9 @@ import numpy as np
 def result_of(run: Path, data: Path, split: str) -> dict:
     """``learn.evaluate``'s result of ``run`` on ``split`` of ``data``, reused from ``RUN/eval-SPLIT``
     when it was made on the same data and split."""
-    from learn.evaluate import evaluate
+    from learn.evaluate import evaluate_cached
 
-    cached = run / f"eval-{split}" / "metrics.json"
-    if cached.is_file():
-        res = json.loads(cached.read_text())
-        if res.get("split") == split and res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best":
-            return res
-    return evaluate(run, data, run / f"eval-{split}", split_name=split)
+    return evaluate_cached(run, data, split)
 
 
 def own_data(run: Path) -> Path:

@@ -36,15 +36,9 @@ RANGES = ("10-30", "30-60", ">60")
 
 def result_of(run: Path, split: str) -> dict:
     """``learn.evaluate``'s result of ``run`` on ``split`` of its own dataset, reused when already made."""
-    from learn.evaluate import evaluate, learned_run
+    from learn.evaluate import evaluate_cached, learned_run
 
-    data = learned_run(run).data()
-    cached = run / f"eval-{split}" / "metrics.json"
-    if cached.is_file():
-        res = json.loads(cached.read_text())
-        if res.get("split") == split and res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best":
-            return res
-    return evaluate(run, data, run / f"eval-{split}", split_name=split)
+    return evaluate_cached(run, learned_run(run).data(), split)
 
 
 def point(res: dict) -> dict:

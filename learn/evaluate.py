@@ -477,6 +477,19 @@ def evaluate(
     return result
 
 
+def evaluate_cached(run: str | Path, data: str | Path, split_name: str = "val") -> dict:
+    """:func:`evaluate`'s result of ``run`` on ``split_name`` of ``data``, written to ``RUN/eval-SPLIT`` and
+    reused from there when it was made on the same data and split at the best checkpoint."""
+    run, data = Path(run), Path(data)
+    cached = run / f"eval-{split_name}" / "metrics.json"
+    if cached.is_file():
+        res = json.loads(cached.read_text())
+        same = res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best"
+        if same and res.get("split") == split_name:
+            return res
+    return evaluate(run, data, run / f"eval-{split_name}", split_name=split_name)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m learn.evaluate", description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, help="estimator run directory")
