@@ -53,6 +53,7 @@ def test_a_stored_trial_replays_exactly_on_its_own_and_a_changed_one_is_caught(t
         return CliRunner().invoke(main, ["replay", *map(str, args)])
 
     out = FIXTURES / "oracle"
+    files = sorted(p.relative_to(out) for p in out.rglob("*"))
     for path in sorted((out / "trials").glob("*.json")):
         target, k = path.stem[1:].split("-K")
         res = replay(out, "--target-g", target, "--trial", int(k))
@@ -65,6 +66,9 @@ def test_a_stored_trial_replays_exactly_on_its_own_and_a_changed_one_is_caught(t
     res = replay(out, "--target-g", 20, "--trial", 1, "--viewer", "--speed", 100, "--no-hold")
     assert res.exit_code == 0 and "reproduced exactly" in res.output
     assert fake_viewer.handles[-1].syncs > 20 and fake_viewer.handles[-1].texts[-1][2] == "20 g, trial 1  hold"
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == files  # a replay writes nothing into OUT
+    res = replay(out, "--target-g", 20, "--trial", 1, "--pile-cache", tmp_path / "cache")
+    assert res.exit_code == 0 and (tmp_path / "cache").is_dir() and any((tmp_path / "cache").iterdir())
     # a trial file whose outcome was changed is not reproduced (exit 1, the column named)
     changed = Path(shutil.copytree(out, tmp_path / "changed"))
     trial = changed / "trials" / "T20-K00001.json"

@@ -1,7 +1,8 @@
 """Replaying one benchmark trial: its held-out pile, its executed grasp, its outcome compared exactly.
 
 ``noodlesim replay OUT --target-g 30 --trial 4`` (``OUT`` a ``noodlesim bench`` directory) restores
-trial 4's pile (from ``OUT/piles``, a ``--pile-cache`` or settled again from its seed), runs the grasp
+trial 4's pile (from ``OUT/piles``, a ``--pile-cache`` or settled again from its seed; nothing is
+written into ``OUT``), runs the grasp
 the policy executed there for the 30 g target, and compares what the trial file stored with what the
 simulation gives now. ``--video`` films it and ``--viewer`` shows it, as for a dataset sample. It needs
 no estimator: the executed action is in the trial file, so a learned policy's trial replays without its
@@ -90,7 +91,7 @@ def replay_trial(
     notes = []
     if problem := noodlesim.numpy_kernel_problem():
         notes.append(problem)
-    snap = pile_snapshot(out, cfg, k, pile_cache)
+    snap = pile_snapshot(out, cfg, k, pile_cache, keep=False)
     if snap.pile_config.seed != row.get("pile_seed"):
         raise BenchError(f"pile {k}: seed {snap.pile_config.seed} is not the trial's pile_seed {row.get('pile_seed')}")
     action = Action(float(row["x_m"]), float(row["y_m"]), float(row["width_mm"]), float(row["depth_m"]))

@@ -78,11 +78,16 @@ def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | Non
     return _WORKER["policy"]
 
 
-def pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None):
+def pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None, keep: bool = True):
     """Pile k's snapshot: from OUT/piles, else from ``pile_cache`` (a directory of piles other
-    benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now."""
-    store = io.PileStore(cfg.scene, [out / "piles", pile_cache])
-    return store.get(bench_pile_seed(cfg.seed, k), k)
+    benchmarks on the same seed and scene built: settling a pile costs ~30 s), else settled now.
+    ``keep`` False (a replay, which checks and changes nothing): OUT/piles is read, never written, and
+    a pile settled now is saved only into ``pile_cache``."""
+    seed = bench_pile_seed(cfg.seed, k)
+    if keep:
+        return io.PileStore(cfg.scene, [out / "piles", pile_cache]).get(seed, k)
+    own = io.PileStore(cfg.scene).load_pile(out / "piles", k, seed)
+    return own if own is not None else io.PileStore(cfg.scene, [pile_cache]).get(seed, k)
 
 
 def run_pile(
