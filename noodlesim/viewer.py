@@ -27,6 +27,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import mujoco
+
 
 class ViewerError(RuntimeError):
     """No interactive viewer can open here (no display, or macOS without mjpython)."""
@@ -105,14 +107,12 @@ class ViewerRecorder:
         self.syncs = 0
 
     def _open(self, model, data) -> None:
-        import mujoco
-
         self.close()
         launch = self._launch
         if launch is None:
-            import mujoco.viewer
+            from mujoco import viewer  # imports GLFW: only once a window is wanted
 
-            launch = mujoco.viewer.launch_passive
+            launch = viewer.launch_passive
         self._view_model = copy.copy(model)  # the viewer's own: its panels cannot touch the episode's
         self._view_data = mujoco.MjData(self._view_model)
         mujoco.mj_copyData(self._view_data, self._view_model, data)
@@ -141,8 +141,6 @@ class ViewerRecorder:
         ahead_s = (float(data.time) - sim0) / self.speed - (time.perf_counter() - wall0)
         if ahead_s > 0:
             time.sleep(ahead_s)
-        import mujoco
-
         with handle.lock():
             mujoco.mj_copyData(self._view_data, self._view_model, data)
         handle.set_texts((None, None, f"{self.title}  {phase}".strip(), f"t = {float(data.time):.3f} s"))

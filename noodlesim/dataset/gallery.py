@@ -48,10 +48,11 @@ def choose(
     return out
 
 
-def read_crops(root: str | Path, wanted: set[int]) -> dict[int, dict]:
+def read_crops(root: str | Path, wanted: set[int], info: dict | None = None) -> dict[int, dict]:
     """The rows of ``wanted`` sample indices: their action, label and decoded crops (``crop_rgb`` (H, W, 3)
-    uint8, ``crop_depth_m`` (H, W) float32, m along the optical axis). Only the shards holding them are read for the image columns."""
-    info = read_info(root)
+    uint8, ``crop_depth_m`` (H, W) float32, m along the optical axis). Only the shards holding them are
+    read for the image columns. ``info``: the dataset's ``meta/info.json``, if already read."""
+    info = read_info(root) if info is None else info
     cfg = config_from_info(info)
     lay = schema.Layout(root)
     columns = ["sample_index", "x_m", "y_m", "width_mm", "depth_m", "lifted_mass_g", "crop_rgb_png", "crop_depth_png"]
@@ -91,8 +92,9 @@ def crop_gallery(
     chosen = choose(sample_index, lifted_mass_g, ok, per_range, seed)
     if not any(chosen.values()):
         return None
-    rows = read_crops(root, {k for ks in chosen.values() for k in ks})
-    camera = read_info(root).get("camera", {})
+    info = read_info(root)
+    rows = read_crops(root, {k for ks in chosen.values() for k in ks}, info)
+    camera = info.get("camera", {})
     side_mm = 1e3 * float(camera.get("crop_side_m", 0.1))
 
     import matplotlib
