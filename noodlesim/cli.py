@@ -39,7 +39,7 @@ from noodlesim.config import (
 from noodlesim.config import preset_name as scene_preset_name
 from noodlesim.dataset.config import DEFAULT_SHARD_ORDER, GenerationConfig, ShardOrder
 from noodlesim.episode import EpisodeConfig
-from noodlesim.policy import LEARNED_POLICIES
+from noodlesim.policy import CUSTOM_POLICY, LEARNED_POLICIES
 from noodlesim.ray_tasks import BACKENDS, DEFAULT_BACKEND
 
 import click
@@ -70,6 +70,7 @@ FLAG_OF_FIELD = {
     "episode.lifted_label": "--lifted-label",
     # bench (BenchConfig; its seed, strips, section and segments are above)
     "policy": "--policy",
+    "policy_factory": "--policy-factory",
     "run": "--run",
     "targets_g": "--targets",
     "trials": "--trials",
@@ -900,8 +901,18 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     "policy",
     help="paper: max likelihood of the target; tolerance: max P(within +/-10%); robust: max P(within "
     "+/-10%) under the ensemble's mixture, out-of-support candidates discounted; random: uniform action; "
-    "oracle: best of --oracle-budget simulated candidates; portion: several grasps of --portion-inner toward "
-    "the target, the z-stage scale read after each (noodlesim.portion).",
+    "oracle: best of --oracle-budget simulated candidates; custom: your own, built by --policy-factory; "
+    "portion: several grasps of --portion-inner toward the target, the z-stage scale read after each "
+    "(noodlesim.portion).",
+)
+@click_option(
+    BenchConfig,
+    "policy_factory",
+    type=str,
+    help="--policy custom (or --portion-inner custom): 'module:attribute' or 'path/to/file.py:attribute' of a "
+    "callable factory(estimator=, depths_m=) returning a policy with choose(target_g, frame, context) -> "
+    "noodlesim.policy.Decision; the estimator is --run's, or None. Its file's sha256 is stored: a --resume "
+    "under another version of it is refused.",
 )
 @click_option(
     BenchConfig,
@@ -909,7 +920,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     "--run",
     "run_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Estimator run directory (learn.train estimator), for --policy paper/tolerance/robust.",
+    help="Estimator run directory (learn.train estimator), for --policy paper/tolerance/robust (and, "
+    "optionally, custom).",
 )
 @click_option(
     BenchConfig,
@@ -1038,6 +1050,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
 @PROGRESS
 def bench(
     policy,
+    policy_factory,
     run_dir,
     targets,
     trials,
@@ -1097,7 +1110,8 @@ def bench(
         target_values = parse_targets(targets)
         depth_values = parse_depths_mm(depths)
     grasp_policy = portion_inner if policy == "portion" else policy
-    if grasp_policy in LEARNED_POLICIES:
+    reads_run = grasp_policy in LEARNED_POLICIES or (grasp_policy == CUSTOM_POLICY and run_dir is not None)
+    if reads_run:
         if run_dir is None:
             raise click.BadParameter(f"the {grasp_policy!r} policy needs an estimator run", param_hint="--run")
         if not (run_dir / "config.json").is_file() and not (run_dir / "ensemble.json").is_file():
@@ -1105,7 +1119,7 @@ def bench(
                 f"{run_dir} is not a learn.train run (no config.json) nor a learn.ensemble (no ensemble.json)",
                 param_hint="--run",
             )
-    trained_on = run_scene(run_dir) if grasp_policy in LEARNED_POLICIES and run_dir is not None else None
+    trained_on = run_scene(run_dir) if reads_run and run_dir is not None else None
     base: str | SceneConfig = scene if scene is not None else (trained_on or DEFAULT_SCENE)
     scene_config = _scene_config(base, strips, section, segments, curl_radius_mm, young_mpa)
     if trained_on is not None and scene_config != trained_on:
@@ -1118,6 +1132,7 @@ def bench(
         cfg = BenchConfig(
             policy=policy,
             run=str(run_dir) if run_dir else None,
+            policy_factory=policy_factory,
             targets_g=target_values,
             trials=trials,
             seed=seed,

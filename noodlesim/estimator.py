@@ -11,11 +11,11 @@ that a dotted path names (default :data:`DEFAULT_LOADER`) only when a run direct
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from noodlesim import plugins
 from noodlesim.config import CameraConfig
 
 import numpy as np
@@ -77,20 +77,10 @@ def crop_camera(estimator: Any, camera: CameraConfig) -> CameraConfig:
 
 
 def resolve_loader(spec: str) -> Callable[[str], WeightEstimator]:
-    """The callable a ``"module:attribute"`` path names (the attribute may be dotted, e.g.
-    ``"learn.runs:WeightModel.from_run"``), its module imported now."""
-    module, sep, attribute = spec.partition(":")
-    if not sep or not module or not attribute:
-        raise ValueError(f"loader: must be 'module:attribute', got {spec!r}")
-    obj: Any = importlib.import_module(module)
-    for part in attribute.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError as e:
-            raise ValueError(f"loader: {spec!r}: no attribute {part!r} there") from e
-    if not callable(obj):
-        raise ValueError(f"loader: {spec!r} is not callable")
-    return obj
+    """The callable a ``"module:attribute"`` (or ``"file.py:attribute"``) path names, the attribute
+    possibly dotted (e.g. ``"learn.runs:WeightModel.from_run"``), its module imported now
+    (:func:`noodlesim.plugins.resolve`)."""
+    return plugins.resolve(spec, "loader")
 
 
 def load_weight_estimator(run_dir: str | Path, loader: str = DEFAULT_LOADER) -> WeightEstimator:

@@ -16,6 +16,8 @@ Every policy answers ``choose(target_g, frame, context) -> Decision``:
   pile's snapshot (half a width x depth stratified design shared by the pile's targets, half a search
   directed at the target; or a seeded random subset) and keeps the one whose lifted mass is closest
   to the target: the practical limit of any action-selection policy over that grid and budget.
+- ``custom`` (:func:`custom_policy`): the user's own, built by the callable a ``"module:attribute"`` or
+  ``"file.py:attribute"`` path names (``noodlesim bench --policy-factory``).
 
 Each candidate position's crop is cut once from the frame (:func:`noodlesim.rendering.crop_rgbd`) and
 encoded once; all its (width, depth) actions are scored in one batch. The estimator is any
@@ -33,20 +35,24 @@ any other list.
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+from noodlesim import plugins
 from noodlesim.action import Action, ActionSpace
 from noodlesim.config import BinConfig, CameraConfig, literal_values
 from noodlesim.estimator import WeightEstimator
 
 import numpy as np
 
-PolicyName = Literal["random", "paper", "tolerance", "robust", "oracle", "portion"]
+PolicyName = Literal["random", "paper", "tolerance", "robust", "oracle", "custom", "portion"]
 POLICIES = literal_values(PolicyName)
 LEARNED_POLICIES = ("paper", "tolerance", "robust")  # the policies that score with an estimator (--run)
+CUSTOM_POLICY = "custom"  # a user's own policy, built by the factory a "module:attribute" path names
 # portion (noodlesim.portion) is several grasps, each chosen by one of the single-grasp policies
 SINGLE_GRASP_POLICIES = tuple(p for p in POLICIES if p != "portion")
 TOLERANCE_REL = 0.10
@@ -658,18 +664,61 @@ class OraclePolicy:
         )
 
 
+def policy_factory(factory: str) -> Callable[..., Policy]:
+    """The callable a custom policy's ``factory`` path names (``"module:attribute"`` or
+    ``"file.py:attribute"``, :mod:`noodlesim.plugins`), checked to accept the keywords ``estimator`` and
+    ``depths_m``; a PolicyError naming ``policy_factory`` otherwise."""
+    try:
+        make = plugins.resolve(factory, "policy_factory")
+    except ValueError as e:
+        raise PolicyError(str(e)) from None
+    try:
+        inspect.signature(make).bind(estimator=None, depths_m=None)
+    except TypeError as e:
+        raise PolicyError(
+            f"policy_factory: {factory!r} must accept the keywords estimator and depths_m "
+            f"(a factory that needs neither can take **kwargs): {e}"
+        ) from None
+    except ValueError:  # no signature to read (some builtins): the call will say what is wrong
+        pass
+    return make
+
+
+def custom_policy(
+    factory: str, estimator: WeightEstimator | None = None, depths_m: list[float] | None = None
+) -> Policy:
+    """The user's policy that ``factory`` builds (:func:`policy_factory`), called as
+    ``factory(estimator=..., depths_m=...)``: the estimator of the benchmark's run (None without one) and
+    the candidate depths in m. What it returns must have ``choose(target_g, frame, context) -> Decision``
+    (:class:`Policy`); ``context.seed`` is the decision's own seed, so a seeded policy is reproducible."""
+    policy = policy_factory(factory)(estimator=estimator, depths_m=None if depths_m is None else list(depths_m))
+    if not callable(getattr(policy, "choose", None)):
+        raise PolicyError(
+            f"policy_factory: {factory!r} returned {type(policy).__name__}, which has no choose(target_g, frame, context)"
+        )
+    return policy
+
+
 def make_policy(
     name: str,
     estimator: WeightEstimator | None = None,
     depths_m: list[float] | None = None,
     oracle_budget: int = 32,
     oracle_search: str = "adaptive",
+    factory: str | None = None,
 ) -> Policy:
-    """A policy by name; ``paper`` and ``tolerance`` need an estimator (:class:`~noodlesim.estimator.WeightEstimator`)."""
+    """A policy by name; ``paper``, ``tolerance`` and ``robust`` need an estimator
+    (:class:`~noodlesim.estimator.WeightEstimator`), ``custom`` a ``factory`` (:func:`custom_policy`)."""
     if name == "random":
         return RandomPolicy()
     if name == "oracle":
         return OraclePolicy(oracle_budget, depths_m, search=oracle_search)
+    if name == CUSTOM_POLICY:
+        if not factory:
+            raise PolicyError(
+                "policy_factory: the 'custom' policy needs a factory, 'module:attribute' or 'file.py:attribute'"
+            )
+        return custom_policy(factory, estimator, depths_m)
     if name in LEARNED_POLICIES:
         if estimator is None:
             raise PolicyError(f"--run: the {name!r} policy needs an estimator run")

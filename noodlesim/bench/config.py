@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import noodlesim  # noqa: F401  (MUJOCO_GL before mujoco)
+from noodlesim import plugins
 from noodlesim.config import (
     DEFAULT_SCENE,
     ConfigError,
@@ -23,7 +24,14 @@ from noodlesim.config import (
 )
 from noodlesim.io import linked_path, links_from
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
-from noodlesim.policy import LEARNED_POLICIES, SINGLE_GRASP_POLICIES, OracleSearch, PolicyName, default_depths_m
+from noodlesim.policy import (
+    CUSTOM_POLICY,
+    LEARNED_POLICIES,
+    SINGLE_GRASP_POLICIES,
+    OracleSearch,
+    PolicyName,
+    default_depths_m,
+)
 
 if TYPE_CHECKING:  # imported where used: noodlesim.portion builds scenes
     from noodlesim.portion import PortionConfig
@@ -50,6 +58,12 @@ class BenchConfig:
     # depths a run really used and a resume under another default action space is refused
     depths_m: tuple | None = None
     oracle_search: OracleSearch = "adaptive"
+    # policy custom (noodlesim.policy.custom_policy): "module:attribute" or "file.py:attribute" (made
+    # absolute) of a callable factory(estimator=, depths_m=) -> Policy; `run`, where given, is its estimator
+    policy_factory: str | None = None
+    # sha256 of the file that defines the factory, taken when the config is made (None: now). A resume, and
+    # every worker, under another version of that file is refused: its trials would not be one policy's.
+    policy_factory_sha256: str | None = None
     # policy portion (noodlesim.portion): the single-grasp policy of each grasp, and when to stop
     portion_inner: PolicyName = "robust"
     portion_tolerance_g: float = 2.0
@@ -77,6 +91,7 @@ class BenchConfig:
         check_choice("lifted_label", self.lifted_label, LiftedLabel)
         if self.grasp_policy in LEARNED_POLICIES and not self.run:
             raise ConfigError("run", f"the {self.grasp_policy!r} policy needs an estimator run")
+        self._check_factory()
         check_range("portion_tolerance_g", self.portion_tolerance_g, 0.0, 1000.0)
         check_range("portion_max_grasps", self.portion_max_grasps, 1, 100, integer=True)
         check_range("portion_undershoot", self.portion_undershoot, 0.0, 0.9)
@@ -121,6 +136,27 @@ class BenchConfig:
                     f"{1e3 * space.depth_max_m:g}] mm, got {1e3 * d:g} mm",
                     f"depths in [{1e3 * space.depth_min_m:g}, {1e3 * space.depth_max_m:g}] mm",
                 )
+
+    def _check_factory(self) -> None:
+        """policy_factory: given exactly for the custom policy, made absolute where it is a file, and its
+        source's sha256 taken unless the config already holds one (a stored config: see run.py's check)."""
+        if self.grasp_policy != CUSTOM_POLICY:
+            if self.policy_factory is not None or self.policy_factory_sha256 is not None:
+                raise ConfigError(
+                    "policy_factory", f"only for the {CUSTOM_POLICY!r} policy, not {self.grasp_policy!r}", "none"
+                )
+            return
+        allowed = "'module:attribute' or 'file.py:attribute'"
+        if not self.policy_factory:
+            raise ConfigError("policy_factory", f"the {CUSTOM_POLICY!r} policy needs a factory", allowed)
+        try:
+            object.__setattr__(self, "policy_factory", plugins.normalized(self.policy_factory, "policy_factory"))
+            if self.policy_factory_sha256 is None:
+                object.__setattr__(
+                    self, "policy_factory_sha256", plugins.source_sha256(self.policy_factory, "policy_factory")
+                )
+        except ValueError as e:
+            raise ConfigError("policy_factory", str(e).removeprefix("policy_factory: "), allowed) from None
 
     def portion_config(self, target_g: float) -> PortionConfig:
         """The :class:`noodlesim.portion.PortionConfig` of a portion toward ``target_g``: every
@@ -196,6 +232,8 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("portion_shed_max_s", 4.0)  # PortionConfig's limit from shedding's start to session 16
     d.setdefault("portion_shed_stage_g", 0.0)  # before stages: one opening
     d.setdefault("lifted_label", "clear")  # before the carried label: every strip clear of the pile
+    d.setdefault("policy_factory", None)  # before custom policies
+    d.setdefault("policy_factory_sha256", None)
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

@@ -86,6 +86,8 @@ def table_markdown(summary: dict) -> str:
             + ")"
         )
         if cfg["policy"] == "oracle"
+        else f" (`{factory_name(cfg)}`)"
+        if cfg.get("policy_factory") and cfg.get("policy") == "custom"
         else ""
     )
     lines = [
@@ -298,6 +300,16 @@ def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
+def factory_name(cfg: dict) -> str:
+    """A custom policy's factory as a report names it: the file's name (not its folder) and the attribute,
+    or the module path, with the first 12 hex digits of the source's sha256."""
+    spec = str(cfg.get("policy_factory"))
+    source, _, attribute = spec.rpartition(":")
+    name = f"{Path(source).name}:{attribute}" if source.endswith(".py") else spec
+    sha = cfg.get("policy_factory_sha256")
+    return f"{name}, sha256 {sha[:12]}" if sha else name
+
+
 def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
     """A note per benchmark on how its policy ran, from its own config (not a caller's defaults): the
     oracle's search and budget; a portion's inner policy, grasp budget, aim, shedding, transfer lift,
@@ -307,6 +319,8 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
         c = upgrade_config(s.get("config", {})) if s.get("config") else {}
         if c.get("policy") == "oracle":
             notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
+        elif c.get("policy") == "custom" and c.get("policy_factory"):
+            notes[name] = f" ({factory_name(c)})"
         elif c.get("policy") == "portion":
             shed = c.get("portion_shed_speed_mm_s", 0.0)
             cap = c.get("portion_overshoot_max_g", 0.0)
@@ -321,7 +335,9 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
                 else f"{c.get('portion_undershoot', 0.0):.0%} under, no shedding"
             )
             notes[name] = (
-                f" (inner {c.get('portion_inner')}, at most {c.get('portion_max_grasps')} grasps, {aim}, "
+                f" (inner {c.get('portion_inner')}"
+                + (f" = {factory_name(c)}" if c.get("portion_inner") == "custom" and c.get("policy_factory") else "")
+                + f", at most {c.get('portion_max_grasps')} grasps, {aim}, "
                 f"scale read {1e3 * c.get('portion_transfer_lift_m', 0.0):g} mm above the hold"
                 + (", regrip after a shed" if shed > 0 and c.get("portion_shed_regrip") else "")
                 + (

@@ -12,7 +12,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import noodlesim  # first: MUJOCO_GL before mujoco, numpy off its AVX-512 kernels
-from noodlesim import io, sample
+from noodlesim import io, plugins, sample
 from noodlesim.bench.config import (
     BenchConfig,
     BenchError,
@@ -25,7 +25,7 @@ from noodlesim.bench.config import (
 from noodlesim.bench.report import write_reports
 from noodlesim.estimator import WeightEstimator, load_weight_estimator
 from noodlesim.io import BENCH_DECISION_STREAM, BENCH_PILE_STREAM, atomic_write_text
-from noodlesim.policy import LEARNED_POLICIES, PolicyContext, make_policy
+from noodlesim.policy import CUSTOM_POLICY, LEARNED_POLICIES, PolicyContext, PolicyError, make_policy, policy_factory
 from noodlesim.ray_tasks import Backend, check_backend
 
 import numpy as np
@@ -62,20 +62,41 @@ def _ray_pile(out: str, k: int, pile_cache: str | None, outcome_cache: str | Non
 def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | None = None):
     """The worker's policy (estimator loaded once, from ``run``: :func:`stored_run`). Called before any
     Episode is opened: importing torch in a process that already holds a MuJoCo EGL context segfaults
-    (MuJoCo 4.0.1, torch 2.x, this machine)."""
+    (MuJoCo 4.0.1, torch 2.x, this machine). A custom policy's factory is loaded only from the source
+    the benchmark started with (``policy_factory_sha256``)."""
     name = cfg.grasp_policy  # a portion's grasps are chosen by its single-grasp policy
-    key = (name, run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, id(estimator))
+    if name == CUSTOM_POLICY:
+        check_factory_source(cfg)
+    key = (name, run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, cfg.policy_factory, id(estimator))
     if _WORKER.get("policy_key") != key:
-        if estimator is None and name in LEARNED_POLICIES:
+        if estimator is None and (name in LEARNED_POLICIES or (name == CUSTOM_POLICY and run is not None)):
             # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
-            assert run is not None  # BenchConfig requires a run for these policies
+            assert run is not None  # BenchConfig requires a run for the learned policies
             estimator = load_weight_estimator(run)
         assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
-        _WORKER.update(
-            policy_key=key,
-            policy=make_policy(name, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search),
-        )
+        try:
+            policy = make_policy(
+                name, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search, cfg.policy_factory
+            )
+        except PolicyError as e:
+            raise BenchError(str(e)) from None
+        _WORKER.update(policy_key=key, policy=policy)
     return _WORKER["policy"]
+
+
+def check_factory_source(cfg: BenchConfig) -> None:
+    """Raises BenchError unless the custom policy's source file is the one the benchmark started with."""
+    assert cfg.policy_factory is not None  # BenchConfig requires one for the custom policy
+    try:
+        now = plugins.source_sha256(cfg.policy_factory, "policy_factory")
+    except ValueError as e:
+        raise BenchError(str(e)) from None
+    if now != cfg.policy_factory_sha256:
+        raise BenchError(
+            f"policy_factory: the source of {cfg.policy_factory} changed since this benchmark started "
+            f"(sha256 {now[:12]}, stored {str(cfg.policy_factory_sha256)[:12]}): restore that file, or "
+            "benchmark the new version in another --out"
+        )
 
 
 def pile_snapshot(out: Path, cfg: BenchConfig, k: int, pile_cache: str | Path | None = None, keep: bool = True):
@@ -255,6 +276,12 @@ def run_bench(
             f"--seed {cfg.seed}: the run {cfg.run} was calibrated on trials of these very piles; "
             "benchmark it on piles of another seed"
         )
+    if cfg.grasp_policy == CUSTOM_POLICY:  # before any file or worker: a bad factory fails once, here
+        check_factory_source(cfg)
+        try:
+            policy_factory(str(cfg.policy_factory))
+        except PolicyError as e:
+            raise BenchError(str(e)) from None
     out = Path(out)
     prepare(out, cfg, resume)
     piles = [k for k in range(cfg.trials) if any(not trial_path(out, t, k).is_file() for t in cfg.targets_g)]
