@@ -71,6 +71,7 @@ FLAG_OF_FIELD = {
     # bench (BenchConfig; its seed, strips, section and segments are above)
     "policy": "--policy",
     "policy_factory": "--policy-factory",
+    "policy_options": "--policy-option",
     "run": "--run",
     "targets_g": "--targets",
     "trials": "--trials",
@@ -914,6 +915,13 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     "noodlesim.policy.Decision; the estimator is --run's, or None. Its file's sha256 is stored: a --resume "
     "under another version of it is refused.",
 )
+@click.option(
+    "--policy-option",
+    "policy_option",
+    multiple=True,
+    metavar="NAME=TEXT",
+    help="--policy custom: a keyword for --policy-factory, as text (repeat for more): e.g. weights=runs/mine.safetensors.",
+)
 @click_option(
     BenchConfig,
     "run",
@@ -1051,6 +1059,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
 def bench(
     policy,
     policy_factory,
+    policy_option,
     run_dir,
     targets,
     trials,
@@ -1091,7 +1100,14 @@ def bench(
     progress,
 ) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
-    from noodlesim.bench import BenchError, parse_depths_mm, parse_targets, report_bench, run_bench
+    from noodlesim.bench import (
+        BenchError,
+        parse_depths_mm,
+        parse_policy_options,
+        parse_targets,
+        report_bench,
+        run_bench,
+    )
     from noodlesim.bench.config import run_scene
 
     if report_only:
@@ -1109,6 +1125,7 @@ def bench(
     with options_of_config_errors():
         target_values = parse_targets(targets)
         depth_values = parse_depths_mm(depths)
+        option_pairs = parse_policy_options(policy_option)
     grasp_policy = portion_inner if policy == "portion" else policy
     reads_run = grasp_policy in LEARNED_POLICIES or (grasp_policy == CUSTOM_POLICY and run_dir is not None)
     if reads_run:
@@ -1133,6 +1150,7 @@ def bench(
             policy=policy,
             run=str(run_dir) if run_dir else None,
             policy_factory=policy_factory,
+            policy_options=option_pairs,
             targets_g=target_values,
             trials=trials,
             seed=seed,

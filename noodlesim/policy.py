@@ -664,20 +664,21 @@ class OraclePolicy:
         )
 
 
-def policy_factory(factory: str) -> Callable[..., Policy]:
+def policy_factory(factory: str, options: dict[str, str] | None = None) -> Callable[..., Policy]:
     """The callable a custom policy's ``factory`` path names (``"module:attribute"`` or
     ``"file.py:attribute"``, :mod:`noodlesim.plugins`), checked to accept the keywords ``estimator`` and
-    ``depths_m``; a PolicyError naming ``policy_factory`` otherwise."""
+    ``depths_m`` and those of ``options``; a PolicyError naming ``policy_factory`` otherwise."""
     try:
         make = plugins.resolve(factory, "policy_factory")
     except ValueError as e:
         raise PolicyError(str(e)) from None
+    names = ", ".join(["estimator", "depths_m", *(options or {})])
     try:
-        inspect.signature(make).bind(estimator=None, depths_m=None)
+        inspect.signature(make).bind(estimator=None, depths_m=None, **(options or {}))
     except TypeError as e:
         raise PolicyError(
-            f"policy_factory: {factory!r} must accept the keywords estimator and depths_m "
-            f"(a factory that needs neither can take **kwargs): {e}"
+            f"policy_factory: {factory!r} must accept the keywords {names} "
+            f"(a factory that needs none of them can take **kwargs): {e}"
         ) from None
     except ValueError:  # no signature to read (some builtins): the call will say what is wrong
         pass
@@ -685,13 +686,18 @@ def policy_factory(factory: str) -> Callable[..., Policy]:
 
 
 def custom_policy(
-    factory: str, estimator: WeightEstimator | None = None, depths_m: list[float] | None = None
+    factory: str,
+    estimator: WeightEstimator | None = None,
+    depths_m: list[float] | None = None,
+    options: dict[str, str] | None = None,
 ) -> Policy:
     """The user's policy that ``factory`` builds (:func:`policy_factory`), called as
-    ``factory(estimator=..., depths_m=...)``: the estimator of the benchmark's run (None without one) and
-    the candidate depths in m. What it returns must have ``choose(target_g, frame, context) -> Decision``
+    ``factory(estimator=..., depths_m=..., **options)``: the estimator of the benchmark's run (None without
+    one), the candidate depths in m, and the benchmark's ``--policy-option NAME=TEXT`` (text, for the
+    factory to parse). What it returns must have ``choose(target_g, frame, context) -> Decision``
     (:class:`Policy`); ``context.seed`` is the decision's own seed, so a seeded policy is reproducible."""
-    policy = policy_factory(factory)(estimator=estimator, depths_m=None if depths_m is None else list(depths_m))
+    make = policy_factory(factory, options)
+    policy = make(estimator=estimator, depths_m=None if depths_m is None else list(depths_m), **(options or {}))
     if not callable(getattr(policy, "choose", None)):
         raise PolicyError(
             f"policy_factory: {factory!r} returned {type(policy).__name__}, which has no choose(target_g, frame, context)"
@@ -706,6 +712,7 @@ def make_policy(
     oracle_budget: int = 32,
     oracle_search: str = "adaptive",
     factory: str | None = None,
+    factory_options: dict[str, str] | None = None,
 ) -> Policy:
     """A policy by name; ``paper``, ``tolerance`` and ``robust`` need an estimator
     (:class:`~noodlesim.estimator.WeightEstimator`), ``custom`` a ``factory`` (:func:`custom_policy`)."""
@@ -718,7 +725,7 @@ def make_policy(
             raise PolicyError(
                 "policy_factory: the 'custom' policy needs a factory, 'module:attribute' or 'file.py:attribute'"
             )
-        return custom_policy(factory, estimator, depths_m)
+        return custom_policy(factory, estimator, depths_m, factory_options)
     if name in LEARNED_POLICIES:
         if estimator is None:
             raise PolicyError(f"--run: the {name!r} policy needs an estimator run")

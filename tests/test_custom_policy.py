@@ -24,6 +24,7 @@ from click.testing import CliRunner
 import learn  # noqa: F401  (torch before any MuJoCo EGL context)
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "power_law_policy.py"
+MY_ESTIMATOR = EXAMPLE.parent / "my_estimator.py"
 TINY = ["--strips", "12", "--targets", "10,20", "--trials", "2", "--no-progress"]
 
 
@@ -83,7 +84,7 @@ def test_a_factory_must_take_estimator_and_depths_and_return_something_that_choo
         "class P:\n    name = 'p'\n    def __init__(self, estimator, depths_m):\n        self.depths_m = depths_m\n"
         "    def choose(self, target_g, frame, context):\n        raise NotImplementedError\n"
     )
-    with pytest.raises(PolicyError, match="policy_factory: .* must accept the keywords estimator and depths_m"):
+    with pytest.raises(PolicyError, match="policy_factory: .* must accept the keywords estimator, depths_m"):
         custom_policy(f"{f}:positional")
     with pytest.raises(PolicyError, match="policy_factory: .* returned int, which has no choose"):
         custom_policy(f"{f}:not_a_policy")
@@ -166,7 +167,7 @@ def test_custom_policy_option_errors_name_the_option_and_write_nothing(tmp_path)
         ([], "--policy-factory"),
         (["--policy-factory", "nowhere/p.py:make_policy"], "--policy-factory"),
         (["--policy-factory", f"{EXAMPLE}"], "--policy-factory"),
-        (["--policy-factory", f"{bad}:positional"], "estimator and depths_m"),
+        (["--policy-factory", f"{bad}:positional"], "estimator, depths_m"),
     ):
         out = tmp_path / "x"
         r = CliRunner().invoke(main, ["bench", "--policy", "custom", "--out", str(out), *TINY, *extra])
@@ -228,3 +229,82 @@ def test_the_example_policy_chooses_the_depth_its_law_inverts():
     assert d.predicted_mean_g == pytest.approx(float(grid[0]))
     assert abs(d.predicted_mean_g - 30.0) < 3.0 and d.action.depth_m in policy.depths_m
     d.action.validate(ctx.action_space, ctx.bin)
+
+
+def test_policy_options_reach_the_factory_as_text_and_are_part_of_the_config(tmp_path):
+    f = tmp_path / "scaled.py"
+    f.write_text(
+        "class P:\n    name = 'scaled'\n    def __init__(self, scale):\n        self.scale = scale\n"
+        "    def choose(self, target_g, frame, context):\n        raise NotImplementedError\n\n"
+        "def make(estimator=None, depths_m=None, scale='1'):\n    return P(float(scale))\n"
+    )
+    spec = f"{f}:make"
+    p = make_policy(CUSTOM_POLICY, None, [0.01], factory=spec, factory_options={"scale": "2.5"})
+    assert vars(p) == {"scale": 2.5}
+    with pytest.raises(PolicyError, match="must accept the keywords estimator, depths_m, width"):
+        make_policy(CUSTOM_POLICY, None, [0.01], factory=spec, factory_options={"width": "60"})
+    cfg = BenchConfig(policy="custom", policy_factory=spec, policy_options=(("scale", "2.5"), ("alpha", "x")))
+    assert cfg.policy_options == (("alpha", "x"), ("scale", "2.5"))  # sorted: one config whatever the order
+    assert cfg.to_dict()["policy_options"] == {"alpha": "x", "scale": "2.5"}
+    assert BenchConfig.from_dict(cfg.to_dict()) == cfg
+    for options, problem in (
+        ((("estimator", "x"),), "not a keyword the factory can take"),
+        ((("not a name", "x"),), "not a keyword the factory can take"),
+        ((("a", 1),), "the value must be text"),
+        ((("a", "1"), ("a", "2")), "a name given twice"),
+    ):
+        with pytest.raises(ConfigError, match=problem) as err:
+            BenchConfig(policy="custom", policy_factory=spec, policy_options=options)
+        assert err.value.field == "policy_options"
+    with pytest.raises(ConfigError, match="only for the 'custom' policy") as err:
+        BenchConfig(policy="random", policy_options=(("a", "1"),))
+    assert err.value.field == "policy_options"
+    out = tmp_path / "x"
+    for extra, needle in (
+        (["--policy-option", "no-equals-sign"], "--policy-option"),
+        (["--policy-option", "width=60"], "estimator, depths_m, width"),
+    ):
+        r = CliRunner().invoke(
+            main, ["bench", "--policy", "custom", "--policy-factory", spec, "--out", str(out), *TINY, *extra]
+        )
+        assert r.exit_code != 0 and needle in r.output, (extra, r.output)
+        assert not out.exists()
+
+
+def test_your_own_estimator_trains_and_drives_the_paper_policy_in_the_benchmark(tmp_path, capsys):
+    from learn.synthetic import write_synthetic_dataset
+
+    mine = sys.modules[plugins.resolve(f"{MY_ESTIMATOR}:make_policy", "policy_factory").__module__]
+    data = write_synthetic_dataset(tmp_path / "syn", piles=6, per_pile=20)
+    mine.main(["--data", str(data), "--out", str(tmp_path / "mine"), "--epochs", "2"])
+    assert "validation MAE" in capsys.readouterr().out
+    metrics = json.loads((tmp_path / "mine" / "metrics.json").read_text())
+    assert metrics["train_rows"] > 0 and metrics["val_rows"] > 0 and np.isfinite(metrics["val_nll"])
+    weights = tmp_path / "mine" / "model.safetensors"
+    est = mine.CropCnnEstimator(weights)
+    rgb, depth = np.zeros((3, 50, 50, 3), np.uint8), np.full((3, 50, 50), 0.45, np.float32)
+    code = est.encode(rgb, depth)
+    mean, std = est.score(code[:1], np.array([[60.0, 0.02, 0.0, 0.0], [40.0, 0.01, 0.0, 0.0]], np.float32))
+    assert mean.shape == std.shape == (2,) and (std > 0).all()
+    with pytest.raises(ValueError, match="weights: give --policy-option weights="):
+        mine.make_policy()
+    out = tmp_path / "bench"
+    args = ["--policy", "custom", "--policy-factory", f"{MY_ESTIMATOR}:make_policy"]
+    args += ["--policy-option", f"weights={weights}", "--policy-option", "objective=tolerance"]
+    r = CliRunner().invoke(
+        main, ["bench", *args, "--out", str(out), "--strips", "12", "--targets", "20", "--trials", "1", "--no-progress"]
+    )
+    assert r.exit_code == 0, r.output
+    row = pd.read_csv(out / "trials.csv").iloc[0]
+    assert not row["flagged"] and np.isfinite(row["lifted_mass_g"]) and np.isfinite(row["predicted_mean_g"])
+    assert row["n_candidates"] > 1000  # the paper's grid, scored with the CNN
+    assert json.loads((out / "config.json").read_text())["policy_options"] == {
+        "objective": "tolerance",
+        "weights": str(weights),
+    }
+
+
+def test_your_own_estimator_example_refuses_an_unknown_objective(tmp_path):
+    mine = sys.modules[plugins.resolve(f"{MY_ESTIMATOR}:make_policy", "policy_factory").__module__]
+    with pytest.raises(ValueError, match="objective: must be one of paper, tolerance, robust"):
+        mine.make_policy(weights=str(tmp_path / "w.safetensors"), objective="greedy")

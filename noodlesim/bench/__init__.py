@@ -18,7 +18,14 @@ atomically: the unit of resumption), then ``trials.csv``, ``summary.json``, ``ta
 The unit of parallel work is a pile (all targets on it, in a spawn process pool of ``workers``).
 """
 
-from noodlesim.bench.config import BenchConfig, BenchError, parse_depths_mm, parse_targets, trial_path
+from noodlesim.bench.config import (
+    BenchConfig,
+    BenchError,
+    parse_depths_mm,
+    parse_policy_options,
+    parse_targets,
+    trial_path,
+)
 from noodlesim.bench.metrics import EMPTY_BELOW_G, summarize
 from noodlesim.bench.report import CSV_COLUMNS, figure5, load_trials, report_bench, table_markdown, write_reports
 from noodlesim.bench.run import bench_pile_seed, decision_seed, prepare, run_bench, run_pile
@@ -42,6 +49,7 @@ __all__ = [
     "figure5",
     "load_trials",
     "parse_depths_mm",
+    "parse_policy_options",
     "parse_targets",
     "prepare",
     "report_bench",

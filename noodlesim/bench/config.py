@@ -64,6 +64,9 @@ class BenchConfig:
     # sha256 of the file that defines the factory, taken when the config is made (None: now). A resume, and
     # every worker, under another version of that file is refused: its trials would not be one policy's.
     policy_factory_sha256: str | None = None
+    # more keywords for the factory, as (name, text) pairs sorted by name (config.json: an object); files they
+    # name are the user's to keep unchanged, only the factory's own file is fingerprinted
+    policy_options: tuple = ()
     # policy portion (noodlesim.portion): the single-grasp policy of each grasp, and when to stop
     portion_inner: PolicyName = "robust"
     portion_tolerance_g: float = 2.0
@@ -140,11 +143,32 @@ class BenchConfig:
     def _check_factory(self) -> None:
         """policy_factory: given exactly for the custom policy, made absolute where it is a file, and its
         source's sha256 taken unless the config already holds one (a stored config: see run.py's check)."""
+        options = self.policy_options
+        if isinstance(options, dict):
+            options = tuple(options.items())
+        try:
+            pairs = tuple(sorted((str(k), v) for k, v in options))
+        except (TypeError, ValueError):
+            raise ConfigError("policy_options", f"must be (name, value) pairs, got {options!r}") from None
+        object.__setattr__(self, "policy_options", pairs)
+        for k, v in pairs:
+            if not k.isidentifier() or k in ("estimator", "depths_m"):
+                raise ConfigError(
+                    "policy_options",
+                    f"{k!r} is not a keyword the factory can take",
+                    "a Python name other than estimator and depths_m",
+                )
+            if not isinstance(v, str):
+                raise ConfigError("policy_options", f"{k}: the value must be text, got {v!r}")
+        if len({k for k, _ in pairs}) != len(pairs):
+            raise ConfigError("policy_options", f"a name given twice in {[k for k, _ in pairs]}")
         if self.grasp_policy != CUSTOM_POLICY:
             if self.policy_factory is not None or self.policy_factory_sha256 is not None:
                 raise ConfigError(
                     "policy_factory", f"only for the {CUSTOM_POLICY!r} policy, not {self.grasp_policy!r}", "none"
                 )
+            if pairs:
+                raise ConfigError("policy_options", f"only for the {CUSTOM_POLICY!r} policy, not {self.grasp_policy!r}")
             return
         allowed = "'module:attribute' or 'file.py:attribute'"
         if not self.policy_factory:
@@ -182,6 +206,7 @@ class BenchConfig:
         d["targets_g"] = list(self.targets_g)
         assert self.depths_m is not None  # resolved by __post_init__
         d["depths_m"] = list(self.depths_m)
+        d["policy_options"] = dict(self.policy_options)
         return json.loads(json.dumps(d))  # as config.json holds it: lists, not tuples (the scene's)
 
     def record(self, out: str | Path) -> dict:
@@ -198,6 +223,7 @@ class BenchConfig:
         d = upgrade_config(d)
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"])
+        d["policy_options"] = tuple(d["policy_options"].items())
         d["scene"] = SceneConfig.from_dict(d["scene"])
         return cls(**d)
 
@@ -234,6 +260,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("lifted_label", "clear")  # before the carried label: every strip clear of the pile
     d.setdefault("policy_factory", None)  # before custom policies
     d.setdefault("policy_factory_sha256", None)
+    d.setdefault("policy_options", {})
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})
@@ -322,3 +349,15 @@ def parse_depths_mm(text: str | None) -> tuple | None:
 def trial_path(out: Path, target_g: float, k: int) -> Path:
     """The trial file of target ``target_g`` on pile ``k`` in the benchmark directory ``out``."""
     return out / "trials" / f"T{target_g:g}-K{k:05d}.json"
+
+
+def parse_policy_options(texts) -> tuple[tuple[str, str], ...]:
+    """``("name=text", ...)`` (``--policy-option``, repeated) as (name, text) pairs; a ConfigError naming
+    ``policy_options`` for an item without ``=``."""
+    pairs = []
+    for t in texts:
+        name, sep, value = str(t).partition("=")
+        if not sep or not name.strip():
+            raise ConfigError("policy_options", f"must be NAME=TEXT, got {t!r}", "NAME=TEXT")
+        pairs.append((name.strip(), value))
+    return tuple(pairs)

@@ -67,7 +67,16 @@ def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | Non
     name = cfg.grasp_policy  # a portion's grasps are chosen by its single-grasp policy
     if name == CUSTOM_POLICY:
         check_factory_source(cfg)
-    key = (name, run, cfg.depths_m, cfg.oracle_budget, cfg.oracle_search, cfg.policy_factory, id(estimator))
+    key = (
+        name,
+        run,
+        cfg.depths_m,
+        cfg.oracle_budget,
+        cfg.oracle_search,
+        cfg.policy_factory,
+        cfg.policy_options,
+        id(estimator),
+    )
     if _WORKER.get("policy_key") != key:
         if estimator is None and (name in LEARNED_POLICIES or (name == CUSTOM_POLICY and run is not None)):
             # The default loader (learn.runs.load_weight_model) limits torch to one thread, as in the pool workers.
@@ -76,7 +85,13 @@ def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | Non
         assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__
         try:
             policy = make_policy(
-                name, estimator, list(cfg.depths_m), cfg.oracle_budget, cfg.oracle_search, cfg.policy_factory
+                name,
+                estimator,
+                list(cfg.depths_m),
+                cfg.oracle_budget,
+                cfg.oracle_search,
+                cfg.policy_factory,
+                dict(cfg.policy_options),
             )
         except PolicyError as e:
             raise BenchError(str(e)) from None
@@ -279,7 +294,7 @@ def run_bench(
     if cfg.grasp_policy == CUSTOM_POLICY:  # before any file or worker: a bad factory fails once, here
         check_factory_source(cfg)
         try:
-            policy_factory(str(cfg.policy_factory))
+            policy_factory(str(cfg.policy_factory), dict(cfg.policy_options))
         except PolicyError as e:
             raise BenchError(str(e)) from None
     out = Path(out)
