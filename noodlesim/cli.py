@@ -9,6 +9,7 @@ noodlesim info                       # versions, rendering, GPU: for bug reports
 noodlesim replay DIR --sample K [--video out.mp4]
 noodlesim summarize DIR
 noodlesim bench --policy paper --run RUN --targets 10,20,30 --trials 100 --out DIR [--workers N] [--resume]
+noodlesim compare BENCH_A BENCH_B ... --out DIR   # side by side on the piles they share, paired
 """
 
 from __future__ import annotations
@@ -1195,6 +1196,50 @@ def bench(
         f"(trials.csv, summary.json, table.md, figure5.png; {summary['wall_s']:.1f} s)"
         + (f"; MAE {o['mae_g']:.1f} g, within +/-10% {100 * o['within_10pct']:.0f}%" if o else "")
     )
+
+
+@main.command()
+@click.argument("dirs", nargs=-1, required=True, type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output directory.")
+@click.option(
+    "--name",
+    "names",
+    multiple=True,
+    help="A name for each benchmark, in the order of DIRS (default: its policy, a custom one's factory file).",
+)
+@click.option(
+    "--unpaired",
+    is_flag=True,
+    help="Report benchmarks that ran on other piles (another seed or scene) side by side, without the paired table.",
+)
+@click.option(
+    "--bootstrap",
+    type=click.IntRange(100, 100_000),
+    default=2000,
+    show_default=True,
+    help="Resamples of the piles for the paired table's 95% intervals (seeded: the same report each time).",
+)
+def compare(dirs, out, names, unpaired, bootstrap) -> None:
+    """Benchmarks side by side on the trials they share: Table 1, our metrics, Figure 5 for every policy,
+    and each one paired against the first, pile by pile (OUT/compare.md, compare.json, figure5_all.png)."""
+    from noodlesim.bench import BenchError
+    from noodlesim.bench.compare import compare_benchmarks
+
+    try:
+        record = compare_benchmarks(list(dirs), out, list(names), unpaired=unpaired, n_boot=bootstrap)
+    except BenchError as e:
+        _fail(str(e))
+    click.echo(
+        f"{len(record['benchmarks'])} benchmarks on {record['cells']} shared trials ({record['piles']} piles) -> "
+        f"{out}/compare.md, figure5_all.png"
+    )
+    for name, p in record["paired"].items():
+        if p.get("n"):
+            lo, hi = p["mae_diff_ci_g"]
+            click.echo(
+                f"  {name} vs {record['reference']}: MAE {p['mae_diff_g']:+.2f} g [{lo:+.2f}, {hi:+.2f}], "
+                f"within +/-10% {p['within_10pct_diff_pp']:+.1f} points"
+            )
 
 
 if __name__ == "__main__":

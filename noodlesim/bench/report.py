@@ -371,8 +371,9 @@ def comparison_sections(summaries: dict[str, dict], figure: str = "figure5_all.p
     ]
 
 
-def compare_figure5(bench_dirs: dict[str, Path], out: Path) -> None:
-    """Figure 5 of several benchmark directories side by side (one panel each), the paper's points in each."""
+def compare_figure5(bench_dirs: dict, out: Path) -> None:
+    """Figure 5 of several benchmarks side by side (one panel each), the paper's points in each:
+    ``{name: directory}`` (its trials.csv) or ``{name: DataFrame}`` of trial rows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -381,7 +382,7 @@ def compare_figure5(bench_dirs: dict[str, Path], out: Path) -> None:
 
     fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
     for ax, (name, d) in zip(axes[0], bench_dirs.items()):
-        df = pd.read_csv(d / "trials.csv")
+        df = d if isinstance(d, pd.DataFrame) else pd.read_csv(Path(d) / "trials.csv")
         targets = sorted(df["target_g"].unique())
         data = [df[df.target_g == t]["lifted_mass_g"].dropna().to_numpy() for t in targets]
         ax.boxplot(data, positions=targets, widths=5, showfliers=True, manage_ticks=False)
