@@ -139,6 +139,12 @@ def test_a_custom_policy_is_benchmarked_resumed_and_refused_after_its_file_chang
     sha = cfg["policy_factory_sha256"]
     assert f"Policy `custom` (`power_law.py:make_policy, sha256 {sha[:12]}`)" in (out / "table.md").read_text()
 
+    # a trial replays from its file alone (the action is stored: no factory is loaded)
+    r = CliRunner().invoke(
+        main, ["replay", str(out), "--target-g", "20", "--trial", "1", "--pile-cache", str(tmp_path / "pc")]
+    )
+    assert r.exit_code == 0 and "reproduced exactly" in r.output, r.output
+
     # interrupted, then resumed: the same rows
     rows = df.set_index(["target_g", "trial"]).sort_index()
     (out / "trials" / "T20-K00001.json").unlink()
