@@ -141,8 +141,10 @@ class BenchConfig:
                 )
 
     def _check_factory(self) -> None:
-        """policy_factory: given exactly for the custom policy, made absolute where it is a file, and its
-        source's sha256 taken unless the config already holds one (a stored config: see run.py's check)."""
+        """policy_options as sorted (name, text) pairs of keywords a factory can take; policy_factory and
+        policy_options only for the custom policy (its own, or a portion's inner one); the factory made
+        absolute where it is a file, and its source's sha256 taken unless the config already holds one (a
+        stored config: run.py's workers compare it with the file)."""
         options = self.policy_options
         if isinstance(options, dict):
             options = tuple(options.items())
