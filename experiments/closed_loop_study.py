@@ -53,7 +53,9 @@ POLICIES = ("paper", "robust", "portion", "oracle")
 # 3.9 g with 10; docs/results/2026-12-17-closed-loop-pilot.md), a bound no single grasp of a learned
 # estimator nears.
 ISSUE_ORACLE_BUDGET = 10
-OPTIONAL = ("tolerance", "random")
+OPTIONAL = ("tolerance", "random", "power-law")
+# power-law: the learning-free example policy (examples/power_law_policy.py, `noodlesim bench --policy custom`)
+POWER_LAW_FACTORY = Path(__file__).resolve().parents[1] / "examples" / "power_law_policy.py"
 # The portion's options, as `noodlesim bench` has them (its --portion-inner is robust here).
 PORTION_FIELDS = [
     f for f in dataclasses.fields(BenchConfig) if f.name.startswith("portion_") and f.name != "portion_inner"
@@ -122,6 +124,11 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
             extra = dict(oracle_budget=args.oracle_budget, trials=args.oracle_trials or args.trials)
         if pol == "portion":
             extra = {"portion_inner": "robust", **{f.name: getattr(args, f.name) for f in PORTION_FIELDS}}
+        if pol == "power-law":
+            out[pol] = BenchConfig(
+                policy="custom", policy_factory=f"{POWER_LAW_FACTORY}:make_policy", trials=args.trials, **common
+            )
+            continue
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})
     return out
 

@@ -314,3 +314,16 @@ def test_your_own_estimator_example_refuses_an_unknown_objective(tmp_path):
     mine = sys.modules[plugins.resolve(f"{MY_ESTIMATOR}:make_policy", "policy_factory").__module__]
     with pytest.raises(ValueError, match="objective: must be one of paper, tolerance, robust"):
         mine.make_policy(weights=str(tmp_path / "w.safetensors"), objective="greedy")
+
+
+def test_the_closed_loop_study_runs_the_learning_free_policy_beside_the_others(tmp_path, experiment):
+    cls = experiment("closed_loop_study")
+    out = tmp_path / "cl"
+    argv = ["--out", str(out), "--policies", "power-law,oracle", "--scene", "0.3", "--strips", "12"]
+    argv += ["--targets", "10", "--trials", "1", "--oracle-budget", "2", "--depths", "5,15", "--no-progress"]
+    assert cls.main(argv) == 0
+    cfg = json.loads((out / "bench-power-law" / "config.json").read_text())
+    assert cfg["policy"] == "custom" and cfg["policy_factory"] == f"{EXAMPLE}:make_policy"
+    assert cfg["depths_m"] == [0.005, 0.015] and cfg["scene"]["strips"] == 12
+    text = (out / "report.md").read_text()
+    assert "| Mean (ours, power-law) |" in text and "power_law_policy.py:make_policy, sha256" in text
