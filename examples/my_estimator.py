@@ -33,8 +33,8 @@ import numpy as np
 import torch
 from torch import nn
 
-# actions are scaled by these before the head reads them: (width_mm, depth_m)
-ACTION_SCALE = (80.0, 0.055)
+# the head reads log(action / this): (width_mm, depth_m)
+ACTION_REF = (60.0, 0.03)
 
 
 class CropCnn(nn.Module):
@@ -59,9 +59,16 @@ class CropCnn(nn.Module):
         return self.trunk(torch.cat([rgb, depth], dim=1))
 
     def head_of(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        scaled = actions[:, :2] / torch.tensor(ACTION_SCALE, dtype=actions.dtype)
+        """One code (1, 64) or one per row (N, 64), actions (N, >=2) -> mean (g) and log-std (N,)."""
+        # log width and depth: the lifted mass is close to a power law of them (examples/power_law_policy.py),
+        # which is linear in these inputs
+        scaled = torch.log(actions[:, :2] / torch.tensor(ACTION_REF, dtype=actions.dtype))
         out = self.head(torch.cat([code.expand(len(actions), -1), scaled], dim=1))
-        return 50.0 * out[:, 0], out[:, 1].clamp(-3.0, 5.0)
+        # mean 30 g exp(a), a softly bounded to +/-5; std 0.5 g + 20 g softplus(b) / softplus(0): smooth
+        # everywhere, so the loss never stalls against a clamp
+        mean = 30.0 * torch.exp(5.0 * torch.tanh(out[:, 0] / 5.0))
+        std = 0.5 + 20.0 * nn.functional.softplus(out[:, 1]) / math.log(2.0)
+        return mean, std.log()
 
 
 class CropCnnEstimator:
@@ -125,9 +132,7 @@ def train(data: str | Path, out: str | Path, epochs: int = 10, seed: int = 0, te
     def evaluate() -> dict:
         model.eval()
         with torch.no_grad():
-            code = model.encode(val_set.rgb, val_set.depth)
-            out = model.head(torch.cat([code, val_set.actions[:, :2] / torch.tensor(ACTION_SCALE)], dim=1))
-            mean, log_std = 50.0 * out[:, 0], out[:, 1].clamp(-3.0, 5.0)
+            mean, log_std = model.head_of(model.encode(val_set.rgb, val_set.depth), val_set.actions)
             y = val_set.labels
         model.train()
         constant = float(train_set.labels.mean())
@@ -142,9 +147,7 @@ def train(data: str | Path, out: str | Path, epochs: int = 10, seed: int = 0, te
     t0 = time.perf_counter()
     for epoch in range(epochs):
         for rgb, depth, actions, y in loader:
-            code = model.encode(rgb, depth)
-            out_ = model.head(torch.cat([code, actions[:, :2] / torch.tensor(ACTION_SCALE)], dim=1))
-            loss = gaussian_nll(50.0 * out_[:, 0], out_[:, 1].clamp(-3.0, 5.0), y)
+            loss = gaussian_nll(*model.head_of(model.encode(rgb, depth), actions), y)
             opt.zero_grad()
             loss.backward()
             opt.step()
