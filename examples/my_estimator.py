@@ -64,8 +64,8 @@ class CropCnn(nn.Module):
         # which is linear in these inputs
         scaled = torch.log(actions[:, :2] / torch.tensor(ACTION_REF, dtype=actions.dtype))
         out = self.head(torch.cat([code.expand(len(actions), -1), scaled], dim=1))
-        # mean 30 g exp(a), a softly bounded to +/-5; std 0.5 g + 20 g softplus(b) / softplus(0): smooth
-        # everywhere, so the loss never stalls against a clamp
+        # mean 30 g exp(a), a softly bounded to +/-5; std 0.5 g + 20 g softplus(b) / softplus(0). No hard
+        # clamp: a clamped log-std stalls training once it reaches the bound (its gradient is 0 there)
         mean = 30.0 * torch.exp(5.0 * torch.tanh(out[:, 0] / 5.0))
         std = 0.5 + 20.0 * nn.functional.softplus(out[:, 1]) / math.log(2.0)
         return mean, std.log()

@@ -327,3 +327,25 @@ def test_the_closed_loop_study_runs_the_learning_free_policy_beside_the_others(t
     assert cfg["depths_m"] == [0.005, 0.015] and cfg["scene"]["strips"] == 12
     text = (out / "report.md").read_text()
     assert "| Mean (ours, power-law) |" in text and "power_law_policy.py:make_policy, sha256" in text
+
+
+def test_your_own_estimator_example_keeps_its_gradients_where_a_clamp_would_stall():
+    """A head whose std has grown far too wide, or whose mean far too heavy, still gets a gradient back
+    toward the labels: a clamped log-std trained to its clamp and stayed there (NLL 5.94 on real data)."""
+    import torch
+
+    mine = sys.modules[plugins.resolve(f"{MY_ESTIMATOR}:make_policy", "policy_factory").__module__]
+    labels = torch.tensor([20.0, 25.0, 30.0, 35.0])
+    actions = torch.tensor([[60.0, 0.03, 0.0, 0.0]] * 4)
+    for bias, check in (
+        ([0.0, 10.0], lambda g: g[1] > 0.05),  # mean 30 g, std ~290 g: narrow the std
+        ([3.0, 0.0], lambda g: g[0] > 0.05),  # mean ~550 g, std ~20 g: lighten the mean
+    ):
+        model = mine.CropCnn()
+        with torch.no_grad():
+            model.head[-1].weight.zero_()
+            model.head[-1].bias.copy_(torch.tensor(bias))
+        mean, log_std = model.head_of(model.encode(torch.rand(4, 3, 50, 50), torch.zeros(4, 1, 50, 50)), actions)
+        mine.gaussian_nll(mean, log_std, labels).backward()
+        grad = model.head[-1].bias.grad
+        assert grad is not None and check(grad), (bias, grad)  # gradient descent moves the bias against it
