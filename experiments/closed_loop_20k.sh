@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Issue 17's final figures: the estimator study on the finished 20,000-sample dataset, then paper,
-# robust, portion and the oracle on 100 held-out piles per target. Made outside the repository; not run
+# robust, portion and the oracle (and a learning-free baseline) on 100 held-out piles per target. Made outside the repository; not run
 # by the tests.
 #
 #   experiments/closed_loop_20k.sh DATA RUNS    # DATA as for generate_20k.sh; RUNS/study-20k, RUNS/closed-loop-20k
@@ -42,6 +42,9 @@
 # - Once the study has chosen, experiments/label_range_bound.py bounds its ensemble's 30-60 g cell
 #   (RUNS/study-20k/label-range-bound, BOUND_REPS repetitions a noise scale, default 5; skipped once
 #   written; a failure there is logged and the closed loop goes on).
+# - BASELINES (default power-law: the learning-free example policy, examples/power_law_policy.py) are
+#   policies that need no estimator; they run on the oracle's core after it, on the same piles, and go
+#   into the report beside the others (about 5 worker-hours for power-law; BASELINES= leaves them out).
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2", with
 #   CHECKPOINT=none or ANCHOR_ONTO=none so that no smoke run is anchored into main).
@@ -57,6 +60,7 @@ LOOP="$RUNS/closed-loop-20k"
 TUNING="$RUNS/closed-loop-20k-tuning"
 TUNING_TRIALS=${TUNING_TRIALS:-20}
 SEED=2
+BASELINES=${BASELINES-power-law}
 
 CHECKPOINT=${CHECKPOINT:-runs/20k-$(git rev-parse --short HEAD)}
 DATA_CHECKPOINT=${DATA_CHECKPOINT:-data/20k-d73b645}
@@ -80,7 +84,7 @@ if [ "$CHECKPOINT" != none ]; then
     >> "$RUNS/.checkpoints.log" 2>&1 &
   echo "checkpointing $RUNS into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (log $RUNS/.checkpoints.log)"
 fi
-"$PYTHON" experiments/closed_loop_study.py --out "$LOOP" --policies oracle --scene 0.3 --seed "$SEED" \
+"$PYTHON" experiments/closed_loop_study.py --out "$LOOP" --policies "oracle${BASELINES:+,$BASELINES}" --scene 0.3 --seed "$SEED" \
   --workers 1 --no-progress "${loop_args[@]}" > "$RUNS/closed-loop-20k-oracle.log" 2>&1 &
 oracle=$!
 trap 'kill "$oracle" 2>/dev/null || true' INT TERM EXIT
@@ -109,4 +113,4 @@ fi
 wait "$oracle" || { echo "the oracle's run failed: see $RUNS/closed-loop-20k-oracle.log" >&2; exit 1; }
 trap - INT TERM EXIT
 "$PYTHON" experiments/closed_loop_study.py --study "$STUDY" "${ens_args[@]}" --out "$LOOP" --seed "$SEED" \
-  --workers "$WORKERS" "${loop_args[@]}"
+  --policies "paper,robust,portion,oracle${BASELINES:+,$BASELINES}" --workers "$WORKERS" "${loop_args[@]}"

@@ -29,6 +29,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -126,7 +127,11 @@ def configs(args, paper: Path | None, ens: Path | None) -> dict[str, BenchConfig
             extra = {"portion_inner": "robust", **{f.name: getattr(args, f.name) for f in PORTION_FIELDS}}
         if pol == "power-law":
             out[pol] = BenchConfig(
-                policy="custom", policy_factory=f"{POWER_LAW_FACTORY}:make_policy", trials=args.trials, **common
+                policy="custom",
+                # relative to the working directory: the final run restored into another checkout resumes
+                policy_factory=f"{os.path.relpath(POWER_LAW_FACTORY)}:make_policy",
+                trials=args.trials,
+                **common,
             )
             continue
         out[pol] = BenchConfig(policy=pol, run=str(run) if run else None, **{"trials": args.trials, **common, **extra})

@@ -2,10 +2,10 @@
 
 The estimator loader (:func:`noodlesim.estimator.load_weight_estimator`) and a benchmark's own
 policy (``noodlesim bench --policy custom --policy-factory SPEC``) are named so. The attribute may be
-dotted (``"learn.runs:WeightModel.from_run"``). A module is imported from the Python path; a file is
-loaded as a module of its own, under a name made from its absolute path (``noodlesim_user_<hash>``),
-so that two files of the same name do not collide. A file's own imports see the Python path, not
-its folder.
+dotted (``"learn.runs:WeightModel.from_run"``). A module is imported from the Python path; a file
+(relative paths from the working directory) is loaded as a module of its own, under a name made from
+its absolute path (``noodlesim_user_<hash>``), so that two files of the same name do not collide. A
+file's own imports see the Python path, not its folder.
 
 :func:`source_sha256` fingerprints the file that defines the object, so a run can refuse to go on
 under another version of it. Every error is a ``ValueError`` whose message starts with the name of
@@ -35,15 +35,6 @@ def parse(spec: Any, field: str) -> tuple[str, str]:
 
 def is_file_source(source: str) -> bool:
     return source.endswith(".py")
-
-
-def normalized(spec: str, field: str) -> str:
-    """``spec`` with a file made absolute (a module path is unchanged), so the same file is the same
-    spec from any working directory. The file need not exist (a stored spec is kept as it is)."""
-    source, attribute = parse(spec, field)
-    if not is_file_source(source):
-        return spec
-    return f"{Path(source).expanduser().resolve()}:{attribute}"
 
 
 def source_file(spec: str, field: str) -> Path:

@@ -2,6 +2,7 @@
 user code (noodlesim.plugins), and the example policy of examples/power_law_policy.py."""
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -46,9 +47,8 @@ def test_a_path_names_a_module_attribute_or_a_file_attribute(tmp_path):
     assert plugins.source_file("noodlesim.policy:make_policy", "f") == Path(
         str(sys.modules["noodlesim.policy"].__file__)
     )
-    # a relative file is made absolute, a module path is left as it is
-    assert plugins.normalized("x/y.py:z", "f") == f"{Path('x/y.py').resolve()}:z"
-    assert plugins.normalized("a.b:c", "f") == "a.b:c"
+    # a relative file is read from the working directory
+    assert plugins.source_file(f"{os.path.relpath(f)}:factory", "f") == f.resolve()
 
 
 @pytest.mark.parametrize(
@@ -134,7 +134,7 @@ def test_a_custom_policy_is_benchmarked_resumed_and_refused_after_its_file_chang
     assert by_target[20.0] > by_target[10.0] and (df["predicted_mean_g"] - df["target_g"]).abs().max() < 3.0
     assert df.groupby("trial")[["x_m", "y_m"]].nunique().le(2).all().all()
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg["policy_factory"] == f"{policy_file.resolve()}:make_policy"
+    assert cfg["policy_factory"] == f"{policy_file}:make_policy"  # as given
     assert cfg["policy_factory_sha256"] == plugins.source_sha256(cfg["policy_factory"], "f")
     sha = cfg["policy_factory_sha256"]
     assert f"Policy `custom` (`power_law.py:make_policy, sha256 {sha[:12]}`)" in (out / "table.md").read_text()
@@ -323,7 +323,7 @@ def test_the_closed_loop_study_runs_the_learning_free_policy_beside_the_others(t
     argv += ["--targets", "10", "--trials", "1", "--oracle-budget", "2", "--depths", "5,15", "--no-progress"]
     assert cls.main(argv) == 0
     cfg = json.loads((out / "bench-power-law" / "config.json").read_text())
-    assert cfg["policy"] == "custom" and cfg["policy_factory"] == f"{EXAMPLE}:make_policy"
+    assert cfg["policy"] == "custom" and cfg["policy_factory"] == f"{os.path.relpath(EXAMPLE)}:make_policy"
     assert cfg["depths_m"] == [0.005, 0.015] and cfg["scene"]["strips"] == 12
     text = (out / "report.md").read_text()
     assert "| Mean (ours, power-law) |" in text and "power_law_policy.py:make_policy, sha256" in text

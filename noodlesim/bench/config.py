@@ -58,8 +58,10 @@ class BenchConfig:
     # depths a run really used and a resume under another default action space is refused
     depths_m: tuple | None = None
     oracle_search: OracleSearch = "adaptive"
-    # policy custom (noodlesim.policy.custom_policy): "module:attribute" or "file.py:attribute" (made
-    # absolute) of a callable factory(estimator=, depths_m=) -> Policy; `run`, where given, is its estimator
+    # policy custom (noodlesim.policy.custom_policy): "module:attribute" or "file.py:attribute" (a relative
+    # file from the working directory, every worker's: a benchmark restored on another machine finds its
+    # factory in the same checkout layout) of a callable factory(estimator=, depths_m=, **policy_options)
+    # -> Policy; `run`, where given, is its estimator
     policy_factory: str | None = None
     # sha256 of the file that defines the factory, taken when the config is made (None: now). A resume, and
     # every worker, under another version of that file is refused: its trials would not be one policy's.
@@ -142,9 +144,9 @@ class BenchConfig:
 
     def _check_factory(self) -> None:
         """policy_options as sorted (name, text) pairs of keywords a factory can take; policy_factory and
-        policy_options only for the custom policy (its own, or a portion's inner one); the factory made
-        absolute where it is a file, and its source's sha256 taken unless the config already holds one (a
-        stored config: run.py's workers compare it with the file)."""
+        policy_options only for the custom policy (its own, or a portion's inner one); the factory's source
+        sha256 taken unless the config already holds one (a stored config: run.py's workers compare it
+        with the file)."""
         options = self.policy_options
         if isinstance(options, dict):
             options = tuple(options.items())
@@ -176,7 +178,6 @@ class BenchConfig:
         if not self.policy_factory:
             raise ConfigError("policy_factory", f"the {CUSTOM_POLICY!r} policy needs a factory", allowed)
         try:
-            object.__setattr__(self, "policy_factory", plugins.normalized(self.policy_factory, "policy_factory"))
             if self.policy_factory_sha256 is None:
                 object.__setattr__(
                     self, "policy_factory_sha256", plugins.source_sha256(self.policy_factory, "policy_factory")
