@@ -44,7 +44,9 @@
 #   written; a failure there is logged and the closed loop goes on).
 # - BASELINES (default power-law: the learning-free example policy, examples/power_law_policy.py) are
 #   policies that need no estimator; they run on the oracle's core after it, on the same piles, and go
-#   into the report beside the others (about 5 worker-hours for power-law; BASELINES= leaves them out).
+#   into the report beside the others (about 5 worker-hours for power-law, priced as a paper trial; with
+#   the oracle's 8 and the piles' 3 that core's share still ends before the study's 17 on the other;
+#   BASELINES= leaves them out).
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2", with
 #   CHECKPOINT=none or ANCHOR_ONTO=none so that no smoke run is anchored into main).
