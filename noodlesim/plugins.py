@@ -4,8 +4,9 @@ The estimator loader (:func:`noodlesim.estimator.load_weight_estimator`) and a b
 policy (``noodlesim bench --policy custom --policy-factory SPEC``) are named so. The attribute may be
 dotted (``"learn.runs:WeightModel.from_run"``). A module is imported from the Python path; a file
 (relative paths from the working directory) is loaded as a module of its own, under a name made from
-its absolute path (``noodlesim_user_<hash>``), so that two files of the same name do not collide. A
-file's own imports see the Python path, not its folder.
+its absolute path and its content (``noodlesim_user_<hash>``), so that two files of the same name do
+not collide and a file edited since it was loaded is loaded again (a module edited since this module
+first resolved it is reloaded). A file's own imports see the Python path, not its folder.
 
 :func:`source_sha256` fingerprints the file that defines the object, so a run can refuse to go on
 under another version of it. Every error is a ``ValueError`` whose message starts with the name of
@@ -23,6 +24,7 @@ from types import ModuleType
 from typing import Any
 
 USER_MODULE_PREFIX = "noodlesim_user_"
+_MODULE_SHA: dict[str, str] = {}  # module -> sha256 of its source when resolve() last saw it
 
 
 def parse(spec: Any, field: str) -> tuple[str, str]:
@@ -63,7 +65,9 @@ def source_sha256(spec: str, field: str) -> str:
 
 
 def _load_file(path: Path, spec: str, field: str) -> ModuleType:
-    name = USER_MODULE_PREFIX + hashlib.sha256(str(path).encode()).hexdigest()[:16]
+    # named by the path and the content: a file edited since it was loaded in this process loads anew
+    content = hashlib.sha256(path.read_bytes()).hexdigest()
+    name = USER_MODULE_PREFIX + hashlib.sha256(f"{path}\0{content}".encode()).hexdigest()[:16]
     loaded = sys.modules.get(name)
     if loaded is not None:
         return loaded
@@ -93,6 +97,12 @@ def resolve(spec: str, field: str, *, must_be_callable: bool = True) -> Any:
             if e.name is None or not (source == e.name or source.startswith(e.name + ".")):
                 raise  # the module exists and one of its own imports failed
             raise ValueError(f"{field}: {spec!r}: no module {source!r} on the Python path") from None
+        origin = getattr(obj, "__file__", None)
+        if origin and Path(origin).is_file():
+            now = hashlib.sha256(Path(origin).read_bytes()).hexdigest()
+            if _MODULE_SHA.setdefault(source, now) != now:  # edited since it was first resolved here
+                obj = importlib.reload(obj)
+                _MODULE_SHA[source] = now
     for part in attribute.split("."):
         try:
             obj = getattr(obj, part)

@@ -51,6 +51,20 @@ def test_a_path_names_a_module_attribute_or_a_file_attribute(tmp_path):
     assert plugins.source_file(f"{os.path.relpath(f)}:factory", "f") == f.resolve()
 
 
+def test_a_file_or_module_edited_since_it_was_loaded_is_loaded_again(tmp_path, monkeypatch):
+    f = tmp_path / "versions.py"
+    f.write_text("def version(**kwargs):\n    return 1\n")
+    assert plugins.resolve(f"{f}:version", "f")() == 1
+    f.write_text("def version(**kwargs):\n    return 2  # edited\n")
+    assert plugins.resolve(f"{f}:version", "f")() == 2
+    monkeypatch.syspath_prepend(str(tmp_path))
+    m = tmp_path / "versioned_user_module.py"
+    m.write_text("def version(**kwargs):\n    return 1\n")
+    assert plugins.resolve("versioned_user_module:version", "f")() == 1
+    m.write_text("def version(**kwargs):\n    return 2  # edited\n")
+    assert plugins.resolve("versioned_user_module:version", "f")() == 2
+
+
 @pytest.mark.parametrize(
     "spec, message",
     [

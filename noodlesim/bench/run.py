@@ -74,6 +74,7 @@ def _policy(cfg: BenchConfig, run: Path | None, estimator: WeightEstimator | Non
         cfg.oracle_budget,
         cfg.oracle_search,
         cfg.policy_factory,
+        cfg.policy_factory_sha256,
         cfg.policy_options,
         id(estimator),
     )
