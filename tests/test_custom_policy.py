@@ -363,3 +363,30 @@ def test_your_own_estimator_example_keeps_its_gradients_where_a_clamp_would_stal
         mine.gaussian_nll(mean, log_std, labels).backward()
         grad = model.head[-1].bias.grad
         assert grad is not None and check(grad), (bias, grad)  # gradient descent moves the bias against it
+
+
+def test_a_ray_task_reads_a_relative_factory_from_the_drivers_working_directory(tmp_path, monkeypatch):
+    """Ray may start its workers elsewhere: each task gets the driver's working directory (called here
+    as the Ray worker calls it, without Ray)."""
+    from noodlesim.bench.run import _ray_pile
+
+    home = tmp_path / "checkout"
+    (home / "examples").mkdir(parents=True)
+    shutil.copy(EXAMPLE, home / "examples" / "power_law_policy.py")
+    monkeypatch.chdir(home)
+    out = tmp_path / "bench"
+    cfg = BenchConfig(
+        policy="custom",
+        policy_factory="examples/power_law_policy.py:make_policy",
+        targets_g=(10, 20),
+        trials=1,
+        scene=SceneConfig(strips=12),
+    )
+    run_bench(out, cfg, pile_cache=tmp_path / "piles")
+    assert json.loads((out / "config.json").read_text())["policy_factory"] == "examples/power_law_policy.py:make_policy"
+    (out / "trials" / "T20-K00000.json").unlink()
+    monkeypatch.chdir(tmp_path)  # elsewhere: the relative path names no file here
+    with pytest.raises(BenchError, match="no file examples/power_law_policy.py"):
+        _ray_pile(str(out), 0, str(tmp_path / "piles"), None)
+    assert _ray_pile(str(out), 0, str(tmp_path / "piles"), None, str(home)) == 1
+    assert (out / "trials" / "T20-K00000.json").is_file()

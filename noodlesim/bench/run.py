@@ -53,9 +53,12 @@ def _init_worker() -> None:
         pass
 
 
-def _ray_pile(out: str, k: int, pile_cache: str | None, outcome_cache: str | None) -> int:
-    """:func:`run_pile` as a Ray task: the worker set up as the local pool's are."""
+def _ray_pile(out: str, k: int, pile_cache: str | None, outcome_cache: str | None, cwd: str | None = None) -> int:
+    """:func:`run_pile` as a Ray task: the worker set up as the local pool's are, in the driver's working
+    directory ``cwd`` where a node has it (a custom policy's relative factory path is read from there)."""
     _init_worker()
+    if cwd and os.path.isdir(cwd):
+        os.chdir(cwd)
     return run_pile(out, k, None, pile_cache, outcome_cache)
 
 
@@ -315,7 +318,7 @@ def run_bench(
         from noodlesim.ray_tasks import RayUnavailable, run_tasks
 
         try:
-            calls = [(str(out.resolve()), k, cache, outcomes) for k in piles]
+            calls = [(str(out.resolve()), k, cache, outcomes, os.getcwd()) for k in piles]
             run_tasks(_ray_pile, calls, workers, ray_address, on_done=lambda _: bar.update(1))
         except RayUnavailable as e:
             raise BenchError(str(e)) from None
