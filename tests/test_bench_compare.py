@@ -80,40 +80,21 @@ def test_compare_refuses_other_piles_unless_unpaired(benches, tmp_path):
 
 
 def test_compare_errors_name_what_is_wrong(benches, tmp_path):
-    runner = CliRunner()
-    r = runner.invoke(main, ["compare", str(benches / "random"), "--out", str(tmp_path / "o")])
-    assert r.exit_code == 2 and "at least two" in r.output
-    r = runner.invoke(main, ["compare", str(benches / "random"), str(tmp_path), "--out", str(tmp_path / "o")])
-    assert r.exit_code == 2 and "no config.json" in r.output
-    r = runner.invoke(
-        main,
-        [
-            "compare",
-            str(benches / "random"),
-            str(benches / "power"),
-            "--name",
-            "only-one",
-            "--out",
-            str(tmp_path / "o"),
-        ],
-    )
-    assert r.exit_code == 2 and "--name: give one per benchmark" in r.output
-    r = runner.invoke(
-        main,
-        [
-            "compare",
-            str(benches / "random"),
-            str(benches / "power"),
-            "--name",
-            "a",
-            "--name",
-            "a",
-            "--out",
-            str(tmp_path / "o"),
-        ],
-    )
-    assert r.exit_code == 2 and "called the same" in r.output
-    assert not (tmp_path / "o").exists()
+    out = tmp_path / "o"
+
+    def run(*args):
+        return CliRunner().invoke(main, ["compare", *map(str, args), "--out", str(out)])
+
+    random, power = benches / "random", benches / "power"
+    for args, message in (
+        ((random,), "at least two"),
+        ((random, tmp_path), "no config.json"),
+        ((random, power, "--name", "only-one"), "--name: give one per benchmark"),
+        ((random, power, "--name", "a", "--name", "a"), "called the same"),
+    ):
+        r = run(*args)
+        assert r.exit_code == 2 and message in r.output, (args, r.output)
+    assert not out.exists()
 
 
 def test_the_paired_interval_covers_a_known_difference():
