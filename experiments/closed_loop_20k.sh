@@ -47,6 +47,9 @@
 #   into the report beside the others (about 5 worker-hours for power-law, priced as a paper trial; with
 #   the oracle's 8 and the piles' 3 that core's share still ends before the study's 17 on the other;
 #   BASELINES= leaves them out).
+# - WAIT_FOR_GENERATION=1 (experiments/resume_final.sh sets it) first waits, looking every WAIT_POLL_S
+#   seconds (default 300), while a generation into DATA (resume_20k.sh's generate_20k.sh) or its checkpoint
+#   saver still runs, so that the final run starts as soon as the last shard and its checkpoint are written.
 # - STUDY_ARGS and LOOP_ARGS add options to every estimator-study and closed-loop call (smoke runs:
 #   STUDY_ARGS="--max-steps 2" LOOP_ARGS="--trials 1 --targets 10 --strips 12 --oracle-budget 2", with
 #   CHECKPOINT=none or ANCHOR_ONTO=none so that no smoke run is anchored into main).
@@ -67,6 +70,20 @@ BASELINES=${BASELINES-power-law}
 CHECKPOINT=${CHECKPOINT:-runs/20k-$(git rev-parse --short HEAD)}
 DATA_CHECKPOINT=${DATA_CHECKPOINT:-data/20k-d73b645}
 CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
+
+if [ -n "${WAIT_FOR_GENERATION:-}" ]; then  # resume_final.sh: start once the dataset and its last checkpoint are written
+  command -v pgrep > /dev/null || { echo "WAIT_FOR_GENERATION: pgrep (procps) is missing" >&2; exit 2; }
+  data_abs=$(realpath -m "$DATA")  # as resume_20k.sh names it to the generation and its saver
+  generating() {
+    pgrep -f "generate_20k.sh $data_abs( |$)" > /dev/null || pgrep -f "checkpoint_every.sh [0-9]+ $data_abs " > /dev/null
+  }
+  if generating; then
+    echo "$(date -u +%FT%TZ) waiting for the generation into $data_abs and its checkpoint saver to end" \
+      "(looked at every ${WAIT_POLL_S:-300} s)"
+    while generating; do sleep "${WAIT_POLL_S:-300}"; done
+    echo "$(date -u +%FT%TZ) the generation has ended"
+  fi
+fi
 
 read -r -a study_args <<< "${STUDY_ARGS:-}"
 read -r -a loop_args <<< "${LOOP_ARGS:-}"
