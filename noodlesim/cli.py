@@ -42,6 +42,7 @@ from noodlesim.dataset.config import DEFAULT_SHARD_ORDER, GenerationConfig, Shar
 from noodlesim.episode import EpisodeConfig
 from noodlesim.policy import CUSTOM_POLICY, LEARNED_POLICIES
 from noodlesim.ray_tasks import BACKENDS, DEFAULT_BACKEND
+from noodlesim.sensor import SensorName
 
 import click
 
@@ -185,7 +186,10 @@ def _load_snapshot(path: Path):
         _fail(str(e))
 
 
-def _render_snapshot(path: Path, out: Path, ply: Path | None = None) -> dict:
+def _render_snapshot(
+    path: Path, out: Path, ply: Path | None = None, sensor_noise: str = "none", noise_seed: int = 0
+) -> dict:
+    from noodlesim import sensor
     from noodlesim.rendering import RgbdCamera, depth_colormap
 
     import numpy as np
@@ -195,6 +199,7 @@ def _render_snapshot(path: Path, out: Path, ply: Path | None = None) -> dict:
     cfg = scene.config
     with RgbdCamera(scene.model, cfg.camera) as cam:
         frame = cam.render(data)
+    frame = sensor.observe_preset(frame, sensor_noise, np.random.default_rng(noise_seed))
     floor_depth = cfg.camera.height_m
     near = floor_depth - cfg.bin.wall_height_m
     side_by_side = np.concatenate([frame.rgb, depth_colormap(frame.depth_m, near, floor_depth)], axis=1)
@@ -206,6 +211,7 @@ def _render_snapshot(path: Path, out: Path, ply: Path | None = None) -> dict:
         "scene_config": cfg.to_dict(),
         "model_hash": scene.model_hash,
         "noodlesim_version": noodlesim.__version__,
+        "sensor_noise": {"preset": sensor_noise, "seed": noise_seed, **sensor.sensor_preset(sensor_noise).to_dict()},
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     info = PngImagePlugin.PngInfo()
@@ -328,9 +334,20 @@ def pile(scene, strips, section, segments, curl_radius_mm, young_mpa, seed: int,
     default=None,
     help="Also write the frame as a coloured point cloud (PLY, world frame, m) from the depth and the camera model.",
 )
-def render(snapshot_file: Path, out: Path, ply: Path | None) -> None:
+@click.option(
+    "--sensor-noise",
+    type=click.Choice(literal_values(SensorName)),
+    default="none",
+    show_default=True,
+    help="The frame as a stereo RGB-D sensor reports it (noodlesim.sensor): depth noise growing with the "
+    "square of the distance, 1 mm units, colour read noise; d435-shadows also loses the stereo shadows beside depth edges and fills them.",
+)
+@click.option(
+    "--noise-seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise."
+)
+def render(snapshot_file: Path, out: Path, ply: Path | None, sensor_noise: str, noise_seed: int) -> None:
     """Render a pile snapshot from the top-down camera: RGB and a depth colour map side by side."""
-    _render_snapshot(snapshot_file, out, ply)
+    _render_snapshot(snapshot_file, out, ply, sensor_noise, noise_seed)
 
 
 @main.command()
@@ -1037,6 +1054,13 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     help="--policy portion: how many 0.15 s windows in a row the reading at the transfer height needs (2-10; a "
     "shed's readings need two).",
 )
+@click_option(
+    BenchConfig,
+    "sensor_noise",
+    help="What the policy sees through: the exact render, or a stereo RGB-D sensor's errors on every view it "
+    "decides on (noodlesim.sensor; d435-shadows also loses the stereo shadows beside depth edges and fills them). Grasps still "
+    "plan from the exact depth.",
+)
 @click.option(
     "--pile-cache",
     type=click.Path(file_okay=False, path_type=Path),
@@ -1090,6 +1114,7 @@ def bench(
     portion_shed_aim,
     portion_still_g,
     portion_transfer_still_windows,
+    sensor_noise,
     pile_cache,
     outcome_cache,
     scene,
@@ -1175,6 +1200,7 @@ def bench(
             portion_shed_aim=portion_shed_aim,
             portion_still_g=portion_still_g,
             portion_transfer_still_windows=portion_transfer_still_windows,
+            sensor_noise=sensor_noise,
         )
     try:
         summary = run_bench(

@@ -175,6 +175,7 @@ BENCH_DECISION_STREAM = 3  # bench: the random/oracle decision of trial k at tar
 PORTION_GRASP_STREAM = 4  # portion: grasp j of a portion seeded s: the policy's seed, index (j,)
 STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index
 SHED_STUDY_ACTION_STREAM = 8  # experiments/shed_study.py: the grasp of pile k at target i, index (k, i)
+SENSOR_NOISE_STREAM = 9  # bench: the sensor noise of pile k's view before grasp j, index (k, j)
 SEED_STREAMS: dict[int, str] = {
     SAMPLE_ACTION_STREAM: "generate: sample k's action draw (k)",
     DATASET_PILE_STREAM: "generate: pile p's PileConfig.seed (p)",
@@ -183,6 +184,7 @@ SEED_STREAMS: dict[int, str] = {
     PORTION_GRASP_STREAM: "portion: grasp j's policy seed, from the portion's own seed (j)",
     STRIP_CURL_STREAM: "StripConfig.curl_seed: the strips' rest curl radii ()",
     SHED_STUDY_ACTION_STREAM: "experiments/shed_study.py: the grasp of pile k at target index i (k, i)",
+    SENSOR_NOISE_STREAM: "bench: the sensor noise of pile k's view before grasp j (k, j)",
 }
 
 

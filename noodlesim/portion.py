@@ -567,10 +567,12 @@ def run_portion(
     episode_config=None,
     scene: Scene | None = None,
     observe=None,
+    view=None,
 ) -> PortionResult:
     """Picks one portion from the pile ``snap`` with ``policy`` (see the module docstring). ``seed`` fixes
     the policy's per-grasp seeds (stream :data:`noodlesim.io.PORTION_GRASP_STREAM`); ``observe(k, frame)``
-    is called with each view before its grasp (tests, films)."""
+    is called with each view before its grasp (tests, films); ``view(k, frame)``, where given, is what the
+    policy sees of the exact view before grasp k (a sensor's noise: :func:`noodlesim.sensor.observe`)."""
     p = Portion(snap, config, episode_config, scene)
     try:
         while not p.done:
@@ -586,7 +588,7 @@ def run_portion(
                 seed=io.stream_seed(seed, io.PORTION_GRASP_STREAM, k),
                 episode=ep,
             )
-            d = policy.choose(p.sub_target_g, ep.frame, ctx)
+            d = policy.choose(p.sub_target_g, ep.frame if view is None else view(k, ep.frame), ctx)
             p.grasp(d.action, d)
         result = p.result()
     finally:

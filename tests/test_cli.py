@@ -27,6 +27,16 @@ def test_pile_and_render_end_to_end(tmp_path):
     assert np.array(meta["camera"]["intrinsics"]).shape == (3, 3)
     assert json.loads((tmp_path / "frame.json").read_text())["model_hash"] == meta["model_hash"]
     assert np.load(tmp_path / "frame.depth.npy").shape == (240, 320)
+    assert meta["sensor_noise"]["preset"] == "none"
+    # the same frame through a stereo sensor: about 0.8 mm of noise on the bin floor, 0.5 m away
+    res = _run("render", str(snap), "--out", str(tmp_path / "noisy.png"), "--sensor-noise", "d435", "--noise-seed", "4")
+    assert res.exit_code == 0, res.output
+    exact, noisy = np.load(tmp_path / "frame.depth.npy"), np.load(tmp_path / "noisy.depth.npy")
+    floor = np.abs(exact - 0.5) < 1e-4
+    assert 5e-4 < float(np.std(noisy[floor] - exact[floor])) < 1.2e-3
+    assert json.loads((tmp_path / "noisy.json").read_text())["sensor_noise"]["disparity_rms_px"] == 0.08
+    res = _run("render", str(snap), "--out", str(tmp_path / "x.png"), "--sensor-noise", "kinect")
+    assert res.exit_code == 2 and "'--sensor-noise'" in res.output and "d435-shadows" in res.output
 
 
 def test_bad_values_name_the_option(tmp_path):

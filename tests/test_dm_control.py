@@ -56,3 +56,17 @@ def test_the_dm_control_portion_task_is_a_portion_per_episode_and_a_grasp_per_st
     assert step.discount == (1.0 if p.stop == "budget" else 0.0)  # the budget truncates
     assert env.step(grasp).first() and env.physics.portion.result_.grasps == []  # a new portion, a full pile
     env.physics.close()
+
+
+def test_the_dm_control_observation_can_come_through_a_stereo_sensor():
+    exact = nd.load(scene=SceneConfig(strips=6), pile_seeds=1, random=0)
+    noisy = nd.load(scene=SceneConfig(strips=6), pile_seeds=1, random=0, sensor_noise="d435-shadows")
+    again = nd.load(scene=SceneConfig(strips=6), pile_seeds=1, random=0, sensor_noise="d435-shadows")
+    e, a, b = (env.reset().observation for env in (exact, noisy, again))
+    assert np.array_equal(a["depth"], b["depth"]) and not np.array_equal(a["depth"], e["depth"])
+    assert a["target_g"][0] == e["target_g"][0]  # the noise draws come after the episode's own
+    near = e["depth"] < 3.0
+    assert 2e-4 < float(np.median(np.abs(a["depth"][near] - e["depth"][near]))) < 3e-3
+    assert np.array_equal(noisy.task.get_observation(noisy.physics)["depth"], a["depth"])  # one draw a view
+    for env in (exact, noisy, again):
+        env.physics.close()

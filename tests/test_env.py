@@ -91,3 +91,24 @@ def test_the_portion_env_takes_a_whole_portion_config():
     env.close()
     with pytest.raises(TypeError, match="portion"):
         gymnasium.make("noodlesim/PickPortion-v0", scene_config=SceneConfig(strips=20), portion={"max_grasps": 2})
+
+
+def test_the_observation_can_come_through_a_stereo_sensor_and_a_seed_fixes_it():
+    make = dict(scene_config=SceneConfig(strips=6), pile_seeds=1)
+    exact = gymnasium.make("noodlesim/PickTargetWeight-v0", **make)
+    noisy = gymnasium.make("noodlesim/PickTargetWeight-v0", sensor_noise="d435", **make)
+    check_env(noisy.unwrapped, skip_render_check=True)  # deterministic per seed, within the spaces
+    e, _ = exact.reset(seed=0, options={"target_g": 20.0})
+    a, _ = noisy.reset(seed=0, options={"target_g": 20.0})
+    b, _ = noisy.reset(seed=0, options={"target_g": 20.0})
+    c, _ = noisy.reset(seed=1, options={"target_g": 20.0, "pile_seed": 0})
+    assert np.array_equal(a["depth"], b["depth"]) and np.array_equal(a["rgb"], b["rgb"])
+    assert not np.array_equal(a["depth"], c["depth"])  # a new photograph of the same pile
+    near = e["depth"] < 3.0  # in the sensor's range (the far plane around the bin is left as rendered)
+    assert 2e-4 < float(np.median(np.abs(a["depth"][near] - e["depth"][near]))) < 2e-3
+    assert np.array_equal(a["depth"][~near], e["depth"][~near])
+    after, *_ = noisy.step(np.array([0.0, 0.0, 60.0, 0.01], dtype=np.float32))
+    assert np.array_equal(after["depth"], c["depth"])  # the step's observation is the view it was chosen from
+    with pytest.raises(ValueError, match="sensor_noise: must be one of none, d435, d435-shadows"):
+        gymnasium.make("noodlesim/PickTargetWeight-v0", sensor_noise="kinect", **make)
+    exact.close(), noisy.close()

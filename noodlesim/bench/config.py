@@ -32,6 +32,7 @@ from noodlesim.policy import (
     PolicyName,
     default_depths_m,
 )
+from noodlesim.sensor import SensorName
 
 if TYPE_CHECKING:  # imported where used: noodlesim.portion builds scenes
     from noodlesim.portion import PortionConfig
@@ -84,6 +85,9 @@ class BenchConfig:
     portion_shed_regrip: bool = True  # the fingers close back once a shed has reached the remainder
     portion_still_g: float = 1.0  # a scale reading repeats until windows agree within this (0: one window)
     portion_transfer_still_windows: int = 3  # ... this many in a row at the transfer height (a shed's: two)
+    # what the policy sees through (noodlesim.sensor.SENSOR_PRESETS): the exact render, or a stereo RGB-D
+    # sensor's noise on every view it decides on (the grasp's heights still come from the exact depth)
+    sensor_noise: SensorName = "none"
 
     @property
     def grasp_policy(self) -> str:
@@ -94,6 +98,7 @@ class BenchConfig:
         check_choice("policy", self.policy, PolicyName)
         check_choice("portion_inner", self.portion_inner, SINGLE_GRASP_POLICIES)
         check_choice("lifted_label", self.lifted_label, LiftedLabel)
+        check_choice("sensor_noise", self.sensor_noise, SensorName)
         if self.grasp_policy in LEARNED_POLICIES and not self.run:
             raise ConfigError("run", f"the {self.grasp_policy!r} policy needs an estimator run")
         self._check_factory()
@@ -238,7 +243,7 @@ def upgrade_config(d: dict) -> dict:
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
     hold height, and those from before the regrip and still readings neither regrip nor wait, and shed to the edge
     of the tolerance; those from before the overshoot's bound in grams have none, and shed in one opening of
-    at most 4 s. The record's link to its run (``run_from_run``, :meth:`BenchConfig.record`) is not an
+    at most 4 s; those from before sensor noise saw the exact render. The record's link to its run (``run_from_run``, :meth:`BenchConfig.record`) is not an
     option and is dropped."""
     d = dict(d)
     d.pop("run_from_run", None)
@@ -264,6 +269,7 @@ def upgrade_config(d: dict) -> dict:
     d.setdefault("policy_factory", None)  # before custom policies
     d.setdefault("policy_factory_sha256", None)
     d.setdefault("policy_options", {})
+    d.setdefault("sensor_noise", "none")  # before sensor noise: the exact render
     if "scene" not in d:  # before the scene field: scene 0.2's strips with these three options
         old = {k: d.pop(k) for k in ("strips", "section", "segments") if k in d}
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})

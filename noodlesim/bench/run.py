@@ -12,7 +12,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import noodlesim  # first: MUJOCO_GL before mujoco, numpy off its AVX-512 kernels
-from noodlesim import io, plugins, sample
+from noodlesim import io, plugins, sample, sensor
 from noodlesim.bench.config import (
     BenchConfig,
     BenchError,
@@ -150,6 +150,11 @@ def run_pile(
         raise BenchError(f"pile {k} not run: {problem}")
     policy = _policy(cfg, stored_run(out, record), estimator)
     snap = pile_snapshot(out, cfg, k, pile_cache)
+    noise = sensor.sensor_preset(cfg.sensor_noise)
+
+    def view(j: int, frame):  # what the policy sees before grasp j (of a portion; 0: the trial's only grasp)
+        return sensor.observe(frame, noise, sensor.view_rng(cfg.seed, k, j))
+
     ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)
     scene = cfg.scene
     with Episode(snap, ecfg) as ep:
@@ -164,11 +169,11 @@ def run_pile(
             )
             row = {"target_g": float(target), "trial": k, "pile_seed": snap.pile_config.seed, "policy": cfg.policy}
             if cfg.policy == "portion":
-                row.update(_portion_row(cfg, snap, ep, policy, float(target), decision_seed(cfg.seed, k, i)))
+                row.update(_portion_row(cfg, snap, ep, policy, float(target), decision_seed(cfg.seed, k, i), view))
                 atomic_write_text(trial_path(out, target, k), json.dumps(row, default=float))
                 continue
             try:
-                d = policy.choose(float(target), ep.frame, ctx)
+                d = policy.choose(float(target), view(0, ep.frame), ctx)
                 t0 = time.perf_counter()
                 r, stored = (d.result, False) if d.result is not None else cache.run(ep, d.action)
                 row.update(
@@ -200,7 +205,7 @@ def run_pile(
     return len(todo)
 
 
-def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int) -> dict:
+def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int, view=None) -> dict:
     """One portion (noodlesim.portion) toward ``target_g`` on the pile, as a trial row: ``lifted_mass_g``
     is the tray's mass (the outcome), ``load_mass_g`` the scale's sum (what the policy believed),
     ``grasps`` and ``portion_wall_s`` the portion's cost; ``portion`` lists the grasps."""
@@ -208,7 +213,7 @@ def _portion_row(cfg: BenchConfig, snap, ep, policy, target_g: float, seed: int)
 
     try:
         pcfg = cfg.portion_config(target_g)
-        res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene)
+        res = run_portion(snap, policy, pcfg, seed, ep.config, scene=ep.scene, view=view)
     except Exception as e:  # noqa: BLE001  (kept as a flagged row, never dropped)
         return {
             "lifted_mass_g": math.nan,

@@ -32,6 +32,7 @@ from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
 from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, FinalState
 from noodlesim.io import PileStore
 from noodlesim.portion import Portion, PortionConfig
+from noodlesim.sensor import observe, sensor_preset
 
 import mujoco
 import numpy as np
@@ -112,8 +113,12 @@ class PickTargetWeight(base.Task):
         pile_seeds: int,
         target_range_g: tuple[float, float],
         random=None,
+        sensor_noise: str = "none",
     ):
         super().__init__(random=random)
+        self.sensor_noise = sensor_noise
+        self._noise = sensor_preset(sensor_noise, "sensor_noise")  # a ConfigError names the presets
+        self._view: tuple | None = None  # (exact frame, as the sensor reported it) of the current view
         lo, hi = target_range_g
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo <= hi):
             raise ValueError(f"target_range_g: must be 0 <= low <= high, got {target_range_g!r}")
@@ -124,10 +129,21 @@ class PickTargetWeight(base.Task):
         self.target_g = float(np.mean(target_range_g))
         self._grasped = False
 
+    def seen(self, frame):
+        """``frame`` as the sensor reports it: drawn once per view (from the task's random state, only
+        when there is noise) and kept while the view lasts; the exact frame itself without noise."""
+        if self._noise.exact:
+            return frame
+        if self._view is None or self._view[0] is not frame:
+            rng = np.random.default_rng(int(self.random.randint(2**31 - 1)))
+            self._view = (frame, observe(frame, self._noise, rng))
+        return self._view[1]
+
     def initialize_episode(self, physics: PilePhysics) -> None:
         self.target_g = float(self.random.uniform(*self.target_range_g))
         physics.load_pile(int(self.random.randint(self.pile_seeds)))
         self._grasped = False
+        self._view = None  # a new episode: a new photograph, even of the same pile
 
     def action_spec(self, physics: PilePhysics) -> specs.BoundedArray:
         """(x_m, y_m, width_mm, depth_m); x and y are clipped per width to keep the fingers inside the bin."""
@@ -159,7 +175,7 @@ class PickTargetWeight(base.Task):
         self._grasped = True
 
     def get_observation(self, physics: PilePhysics) -> collections.OrderedDict:
-        frame = physics.episode.frame  # the pile before the grasp: what the robot saw
+        frame = self.seen(physics.episode.frame)  # the pile before the grasp: what the robot saw
         return collections.OrderedDict(
             rgb=frame.rgb.copy(), depth=frame.depth_m.copy(), target_g=np.array([self.target_g])
         )
@@ -180,13 +196,18 @@ def load(
     pile_seeds: int = 4,
     target_range_g: tuple[float, float] = (10.0, 80.0),
     random=None,
+    sensor_noise: str = "none",
 ) -> control.Environment:
     """A ``dm_control.rl.control.Environment`` of the task (``scene``: a preset name or a SceneConfig;
-    ``random``: a seed or numpy RandomState for targets and pile choice). Piles are built on first use."""
+    ``random``: a seed or numpy RandomState for targets and pile choice; ``sensor_noise``: a
+    :data:`noodlesim.sensor.SENSOR_PRESETS` name for what the observation shows). Piles are built on
+    first use."""
     scene_config = scene_preset(scene) if isinstance(scene, str) else scene
     episode_config = episode_config or EpisodeConfig()
     physics = PilePhysics.for_scene(scene_config, episode_config)
-    task = PickTargetWeight(scene_config, episode_config, pile_seeds, target_range_g, random=random)
+    task = PickTargetWeight(
+        scene_config, episode_config, pile_seeds, target_range_g, random=random, sensor_noise=sensor_noise
+    )
     return control.Environment(physics, task, n_sub_steps=1, time_limit=float("inf"))
 
 
@@ -250,6 +271,7 @@ class PickPortion(PickTargetWeight):
         physics.start_portion(
             int(self.random.randint(self.pile_seeds)), self.portion_defaults.for_target(self.target_g)
         )
+        self._view = None
 
     def observation_spec(self, physics: PilePhysics) -> collections.OrderedDict:
         spec = super().observation_spec(physics)
@@ -258,7 +280,7 @@ class PickPortion(PickTargetWeight):
 
     def get_observation(self, physics: PortionPhysics) -> collections.OrderedDict:  # type: ignore[override]
         assert physics.portion is not None
-        frame = physics.frame
+        frame = self.seen(physics.frame)
         return collections.OrderedDict(
             rgb=frame.rgb.copy(),
             depth=frame.depth_m.copy(),
@@ -286,11 +308,20 @@ def load_portion(
     target_range_g: tuple[float, float] = (10.0, 80.0),
     portion: PortionConfig | None = None,
     random=None,
+    sensor_noise: str = "none",
 ) -> control.Environment:
     """The portion task (module docstring) as a ``dm_control.rl.control.Environment``; ``portion`` sets
     every field of each episode's :class:`~noodlesim.portion.PortionConfig` but its target."""
     scene_config = scene_preset(scene) if isinstance(scene, str) else scene
     episode_config = episode_config or EpisodeConfig()
     physics = PortionPhysics.for_scene(scene_config, episode_config)
-    task = PickPortion(scene_config, episode_config, pile_seeds, target_range_g, portion=portion, random=random)
+    task = PickPortion(
+        scene_config,
+        episode_config,
+        pile_seeds,
+        target_range_g,
+        portion=portion,
+        random=random,
+        sensor_noise=sensor_noise,
+    )
     return control.Environment(physics, task, n_sub_steps=1, time_limit=float("inf"))

@@ -4,8 +4,9 @@ The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
 
 - reset(seed, options={"target_g": float, "pile_seed": int}): a pile (made or reused) and an empty tray.
 - observation: {"rgb": (H, W, 3) uint8, "depth": (H, W) float32 m, "target_g": (1,), "scale_g": (1,)}:
-  the top-down view of the pile as it is now, the target and the scale's sum so far (the z-stage load
-  readings: never the strips' true mass).
+  the top-down view of the pile as it is now (exact, or through ``sensor_noise`` as in
+  ``PickTargetWeight-v0``), the target and the scale's sum so far (the z-stage load readings: never the
+  strips' true mass).
 - action: Box[x_m, y_m, width_mm, depth_m] (or each in [-1, 1] with ``normalized_actions=True``),
   clipped as in ``PickTargetWeight-v0``.
 - step: one grasp; an excess over the remainder is shed (``shed_speed_mm_s``, 0: never), the strips
@@ -55,11 +56,9 @@ class PickPortionEnv(PickTargetWeightEnv):
         self.portion: Portion | None = None
 
     def _obs(self) -> dict:
-        if self.portion is None:  # the parent's reset, before this one makes the portion
-            assert self._episode is not None
-            frame, scale = self._episode.frame, 0.0
-        else:
-            frame, scale = self._frame, self.portion.result_.scale_total_g
+        frame = self._view  # the view as the sensor reports it (PickTargetWeightEnv._seen)
+        assert frame is not None
+        scale = 0.0 if self.portion is None else self.portion.result_.scale_total_g
         return {
             "rgb": frame.rgb.copy(),
             "depth": frame.depth_m.copy(),
@@ -90,6 +89,7 @@ class PickPortionEnv(PickTargetWeightEnv):
         terminated = done and not truncated
         if not done:
             self._frame = self.portion.frame
+            self._view = self._seen(self._frame)
         result = self.portion.result()
         reward = -abs(result.tray_mass_g - self.target_g) if done else 0.0
         info = {

@@ -3,7 +3,10 @@
 - reset(seed, options={"target_g": float, "pile_seed": int}): makes (or reuses) a pile and renders it.
   Without options the target is drawn uniformly from ``target_range_g`` and the pile seed from the
   environment's RNG (``pile_seeds`` piles are cached; a new seed builds and settles a new pile).
-- observation: {"rgb": (H, W, 3) uint8, "depth": (H, W) float32 metres} from the top-down camera.
+- observation: {"rgb": (H, W, 3) uint8, "depth": (H, W) float32 metres} from the top-down camera:
+  exact, or through a stereo RGB-D sensor's errors (``sensor_noise="d435"`` or ``"d435-shadows"``,
+  :mod:`noodlesim.sensor`; drawn from the environment's RNG once per view, so a seed fixes them; the
+  grasp still plans from the exact depth, and ``render()`` shows the exact frame).
 - action: Box[x_m, y_m, width_mm, depth_m]. x and y are clipped to the range that keeps the fingers
   inside the bin at the commanded width (an RL action space must be a box); ``info["action"]`` holds
   the executed action.
@@ -23,7 +26,8 @@ from noodlesim.action import Action
 from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
 from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult
 from noodlesim.io import PileStore
-from noodlesim.rendering import RgbdCamera
+from noodlesim.rendering import RgbdCamera, RgbdFrame
+from noodlesim.sensor import observe, sensor_preset
 
 import gymnasium as gym
 import numpy as np
@@ -41,8 +45,11 @@ class PickTargetWeightEnv(gym.Env):
         pile_seeds: int = 4,
         render_mode: str | None = None,
         normalized_actions: bool = False,
+        sensor_noise: str = "none",
     ):
         self.scene_config = scene_config or scene_preset(DEFAULT_SCENE)
+        self.sensor_noise = sensor_noise
+        self._noise = sensor_preset(sensor_noise, "sensor_noise")  # a ConfigError names the presets
         self.episode_config = episode_config or EpisodeConfig()
         self.target_range_g = target_range_g
         self.pile_seeds = pile_seeds
@@ -83,6 +90,11 @@ class PickTargetWeightEnv(gym.Env):
         self._camera: RgbdCamera | None = None
         self.target_g = float(np.mean(target_range_g))
         self.last_result: EpisodeResult | None = None
+        self._view: RgbdFrame | None = None  # what the observation shows of the current view
+
+    def _seen(self, frame: RgbdFrame) -> RgbdFrame:
+        """``frame`` as the sensor reports it (the exact frame itself without noise)."""
+        return observe(frame, self._noise, self.np_random)
 
     def _pile_episode(self, pile_seed: int) -> Episode:
         if pile_seed not in self._episodes:
@@ -93,9 +105,8 @@ class PickTargetWeightEnv(gym.Env):
         return self._episodes[pile_seed]
 
     def _obs(self) -> dict:
-        assert self._episode is not None  # set by reset (step checks it first)
-        frame = self._episode.frame
-        return {"rgb": frame.rgb.copy(), "depth": frame.depth_m.copy()}
+        assert self._view is not None  # set by reset (step checks it first)
+        return {"rgb": self._view.rgb.copy(), "depth": self._view.depth_m.copy()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -106,6 +117,7 @@ class PickTargetWeightEnv(gym.Env):
             raise ValueError(f"options.target_g: must be a finite mass >= 0 g, got {self.target_g!r}")
         pile_seed = int(options.get("pile_seed", self.np_random.integers(self.pile_seeds)))
         self._episode = self._pile_episode(pile_seed)
+        self._view = self._seen(self._episode.frame)
         return self._obs(), {
             "target_g": self.target_g,
             "pile_seed": pile_seed,
