@@ -153,3 +153,26 @@ def test_the_benchmark_policy_sees_the_noisy_view_one_per_pile_and_the_grasp_is_
 
 def test_a_benchmark_from_before_sensor_noise_resumes_with_the_exact_view():
     assert upgrade_config({"policy": "random"})["sensor_noise"] == "none"
+
+
+def test_the_sensor_robustness_study_cuts_the_datasets_own_crops_again_and_scores_every_sensor(tmp_path, experiment):
+    from noodlesim.cli import main
+
+    from click.testing import CliRunner
+
+    data = tmp_path / "ds"
+    args = ["generate", "--samples", "12", "--strips", "6", "--samples-per-pile", "4", "--samples-per-shard", "4"]
+    res = CliRunner().invoke(main, [*args, "--seed", "3", "--out", str(data), "--workers", "1", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    study = experiment("sensor_robustness")
+    out = tmp_path / "study"
+    study.main(["--data", str(data), "--out", str(out), "--epochs", "1", "--test-fraction", "0", "--no-progress"])
+    record = json.loads((out / "results.json").read_text())
+    assert record["exact_crops_equal_stored"] == {"rgb": 12, "depth": 12, "of": 12}  # the pipeline is the dataset's
+    assert record["rows"] == {"train": 8, "val": 4, "piles": 3}
+    assert set(record["results"]) == {"none", "d435-shadows"}
+    for trained in record["results"].values():
+        scored = trained["scored_on"]
+        assert set(scored) == {"none", "d435", "d435-shadows"} and scored["none"]["shift_from_exact_g"] == 0.0
+        assert all(np.isfinite(s["nll"]) and s["shift_from_exact_g"] >= 0 for s in scored.values())
+    assert (out / "sensor-robustness.png").stat().st_size > 0 and (out / "data" / "view.json").is_file()
