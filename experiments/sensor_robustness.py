@@ -29,6 +29,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy, torch and mujoco)
 from noodlesim import plugins, sensor, snapshot
@@ -79,7 +80,7 @@ def with_crops(samples: Samples, crops: tuple[np.ndarray, np.ndarray]) -> Sample
     return replace(samples, rgb=crops[0], depth_m=crops[1])
 
 
-def train_cnn(train: Samples, epochs: int, seed: int) -> tuple[torch.nn.Module, float]:
+def train_cnn(train: Samples, epochs: int, seed: int) -> tuple[Any, float]:
     """The example's CNN trained on ``train`` for ``epochs`` epochs (the last one kept); (model, wall s)."""
     from torch.utils.data import DataLoader
 
@@ -101,7 +102,7 @@ def train_cnn(train: Samples, epochs: int, seed: int) -> tuple[torch.nn.Module, 
 
 
 @torch.no_grad()
-def predict(model: torch.nn.Module, s: Samples) -> tuple[np.ndarray, np.ndarray]:
+def predict(model: Any, s: Samples) -> tuple[np.ndarray, np.ndarray]:
     d = NoodleDataset(s)
     mean, log_std = model.head_of(model.encode(d.rgb, d.depth), d.actions)
     return mean.numpy().astype(np.float64), log_std.exp().numpy().astype(np.float64)

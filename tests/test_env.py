@@ -1,3 +1,5 @@
+from typing import Any
+
 import noodlesim.envs  # noqa: F401  (registers the environment)
 from noodlesim.config import SceneConfig
 from noodlesim.envs.pick_portion import PickPortionEnv
@@ -94,7 +96,7 @@ def test_the_portion_env_takes_a_whole_portion_config():
 
 
 def test_the_observation_can_come_through_a_stereo_sensor_and_a_seed_fixes_it():
-    make = dict(scene_config=SceneConfig(strips=6), pile_seeds=1)
+    make: dict[str, Any] = dict(scene_config=SceneConfig(strips=6), pile_seeds=1)
     exact = gymnasium.make("noodlesim/PickTargetWeight-v0", **make)
     noisy = gymnasium.make("noodlesim/PickTargetWeight-v0", sensor_noise="d435", **make)
     check_env(noisy.unwrapped, skip_render_check=True)  # deterministic per seed, within the spaces
@@ -111,4 +113,5 @@ def test_the_observation_can_come_through_a_stereo_sensor_and_a_seed_fixes_it():
     assert np.array_equal(after["depth"], c["depth"])  # the step's observation is the view it was chosen from
     with pytest.raises(ValueError, match="sensor_noise: must be one of none, d435, d435-shadows"):
         gymnasium.make("noodlesim/PickTargetWeight-v0", sensor_noise="kinect", **make)
-    exact.close(), noisy.close()
+    exact.close()
+    noisy.close()
