@@ -47,10 +47,27 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_estimator.py"
 RANGES_G = ((10.0, 30.0), (30.0, 60.0), (60.0, math.inf))
 
 
+def sensor_config(name: str) -> sensor.SensorNoiseConfig:
+    """A preset, or ``PRESET*K``: the preset with its disparity noise K times larger (a sweep of how much
+    noise the estimator tolerates; the correlation, units and shadows stay)."""
+    from dataclasses import replace
+
+    base, _, scale = name.partition("*")
+    cfg = sensor.sensor_preset(base, "--sensors")
+    if not scale:
+        return cfg
+    try:
+        k = float(scale)
+    except ValueError:
+        raise SystemExit(f"--sensors: {name!r}: the factor after * must be a number") from None
+    return replace(cfg, disparity_rms_px=cfg.disparity_rms_px * k)
+
+
 def sensor_crops(data: Path, samples: Samples, names: list[str], seed: int, progress: bool = True) -> dict:
     """{preset: (rgb (N, 50, 50, 3) uint8, depth_m (N, 50, 50) float32)} for the rows of ``samples``, cut
     from each pile's frame as the preset sees it, stored as a dataset stores them."""
     out = {n: (np.zeros_like(samples.rgb), np.zeros_like(samples.depth_m)) for n in names}
+    configs = {n: sensor_config(n) for n in names}
     scene = camera = None
     piles = np.unique(samples.pile_index)
     try:
@@ -62,7 +79,7 @@ def sensor_crops(data: Path, samples: Samples, names: list[str], seed: int, prog
             exact = camera.render(state)
             rows = np.flatnonzero(samples.pile_index == p)
             for n in names:
-                frame = sensor.observe(exact, sensor.sensor_preset(n), sensor.view_rng(seed, int(p), 0))
+                frame = sensor.observe(exact, configs[n], sensor.view_rng(seed, int(p), 0))
                 for r in rows:
                     width_mm, depth_m, x_m, y_m = samples.actions[r]
                     crop = crop_rgbd(frame, float(x_m), float(y_m), scene.config.camera)
@@ -124,30 +141,33 @@ def scores(mean: np.ndarray, std: np.ndarray, y: np.ndarray, exact_mean: np.ndar
 
 
 def figure(path: Path, crops: dict, example_row: int, results: dict, names: list[str]) -> None:
+    """Top: one validation crop's depth through every sensor. Bottom: each trained model's validation MAE
+    and NLL on every sensor's crops, less its own on the exact crops."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    trained = list(results)
-    fig = plt.figure(figsize=(4 + 2.4 * len(names), 6.4), constrained_layout=True)
-    grid = fig.add_gridspec(2, max(len(names), 2))
-    depths = [crops[n][1][example_row] for n in names]
+    fig = plt.figure(figsize=(max(8.0, 2.2 * len(names)), 6.6), constrained_layout=True)
+    grid = fig.add_gridspec(2, len(names))
+    depths = [crops[n][1][example_row] * 1e3 for n in names]
     lo, hi = float(min(d.min() for d in depths)), float(max(d.max() for d in depths))
     for i, n in enumerate(names):
         ax = fig.add_subplot(grid[0, i])
-        ax.imshow(depths[i] * 1e3, cmap="turbo_r", vmin=lo * 1e3, vmax=hi * 1e3)
-        ax.set_title(f"{n}: depth (mm)", fontsize=9)
+        im = ax.imshow(depths[i], cmap="turbo_r", vmin=lo, vmax=hi)
+        ax.set_title(n, fontsize=9)
         ax.axis("off")
-    for j, metric in enumerate(("mae_g", "nll")):
-        ax = fig.add_subplot(grid[1, j])
-        width = 0.8 / len(trained)
-        for k, t in enumerate(trained):
-            vals = [results[t]["scored_on"][n][metric] for n in names]
-            ax.bar(np.arange(len(names)) + k * width, vals, width, label=f"trained on {t}")
-        ax.set_xticks(np.arange(len(names)) + width * (len(trained) - 1) / 2, names)
+    fig.colorbar(im, ax=fig.axes[len(names) - 1], label="depth (mm)", shrink=0.8)
+    half = len(names) // 2
+    for j, (metric, label) in enumerate((("mae_g", "MAE minus on exact crops (g)"), ("nll", "NLL minus on exact"))):
+        ax = fig.add_subplot(grid[1, : half or 1] if j == 0 else grid[1, half:])
+        for t, r in results.items():
+            sc = r["scored_on"]
+            ax.plot(names, [sc[n][metric] - sc["none"][metric] for n in names], "o-", label=f"trained on {t}")
+        ax.axhline(0.0, color="0.6", lw=0.8)
         ax.set_xlabel("validation crops seen through")
-        ax.set_ylabel("MAE (g)" if metric == "mae_g" else "NLL")
+        ax.set_ylabel(label)
+        ax.tick_params(axis="x", labelsize=8)
         if j == 0:
             ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
@@ -158,7 +178,11 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True, help="a noodlesim generate dataset (its piles/ are rendered)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--sensors", default="none,d435,d435-shadows", help="presets to score on (none first)")
+    p.add_argument(
+        "--sensors",
+        default="none,d435,d435-shadows",
+        help="presets to score on, none first; PRESET*K: the preset with K times its disparity noise",
+    )
     p.add_argument("--train-on", default="none,d435-shadows", help="presets whose training crops train a model")
     p.add_argument("--epochs", type=int, default=15)
     p.add_argument("--seed", type=int, default=0, help="the validation piles, the training and the sensor noise")
@@ -168,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     names = [n.strip() for n in args.sensors.split(",") if n.strip()]
     train_on = [n.strip() for n in args.train_on.split(",") if n.strip()]
     for n in {*names, *train_on}:
-        sensor.sensor_preset(n, "--sensors/--train-on")
+        sensor_config(n)
     if names[0] != "none" or not set(train_on) <= set(names):
         raise SystemExit("--sensors must start with none and hold every --train-on preset")
     torch.set_num_threads(1)
@@ -200,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:
         "val_piles": int(len(np.unique(samples.pile_index[va]))),
         "exact_crops_equal_stored": {"rgb": int(same_rgb.sum()), "depth": int(same_depth.sum()), "of": len(samples)},
         "render_s": render_s,
-        "sensors": {n: sensor.sensor_preset(n).to_dict() for n in names},
+        "sensors": {n: sensor_config(n).to_dict() for n in names},
         "results": results,
         "constant_mae_g": float(np.abs(samples.labels[tr].mean() - y_val).mean()),
     }
