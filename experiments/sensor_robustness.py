@@ -15,7 +15,9 @@ dataset's own piles, rendered once and seen through each sensor preset.
 3. The CNN of ``examples/my_estimator.py`` is trained on the training rows' crops of each preset of
    ``--train-on`` for a fixed ``--epochs`` (no epoch is chosen on the validation piles, so their figures
    are not selected on), then scored on the validation rows' crops of every preset: NLL, MAE, bias, MAE per
-   range of the true label, and how far its predicted means move from those on the exact crops.
+   range of the true label, and how far its predicted means move from those on the exact crops. Two
+   controls say how much it reads depth at all: the exact crops with each crop's depth set to its median
+   (level kept, shape gone) and to one median (no depth).
 
 Writes OUT/results.json, OUT/results.md and OUT/sensor-robustness.png (an example crop through each
 sensor, and the validation MAE and NLL per training and scoring sensor).
@@ -28,6 +30,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -50,8 +53,6 @@ RANGES_G = ((10.0, 30.0), (30.0, 60.0), (60.0, math.inf))
 def sensor_config(name: str) -> sensor.SensorNoiseConfig:
     """A preset, or ``PRESET*K``: the preset with its disparity noise K times larger (a sweep of how much
     noise the estimator tolerates; the correlation, units and shadows stay)."""
-    from dataclasses import replace
-
     base, _, scale = name.partition("*")
     cfg = sensor.sensor_preset(base, "--sensors")
     if not scale:
@@ -92,12 +93,20 @@ def sensor_crops(data: Path, samples: Samples, names: list[str], seed: int, prog
 
 
 def with_crops(samples: Samples, crops: tuple[np.ndarray, np.ndarray]) -> Samples:
-    from dataclasses import replace
-
     return replace(samples, rgb=crops[0], depth_m=crops[1])
 
 
-def train_cnn(train: Samples, epochs: int, seed: int) -> tuple[Any, float]:
+def depth_controls(s: Samples) -> dict[str, np.ndarray]:
+    """What the estimator takes from depth at all: each exact crop's depth replaced by its own median
+    (its level kept, its shape gone), and by the median over all crops (depth gone)."""
+    own = np.median(s.depth_m, axis=(1, 2), keepdims=True)
+    return {
+        "depth: each crop's median": np.broadcast_to(own, s.depth_m.shape).astype(np.float32),
+        "depth: one median": np.full_like(s.depth_m, float(np.median(s.depth_m))),
+    }
+
+
+def train_cnn(train: Samples, epochs: int, seed: int, progress: bool = True) -> tuple[Any, float]:
     """The example's CNN trained on ``train`` for ``epochs`` epochs (the last one kept); (model, wall s)."""
     from torch.utils.data import DataLoader
 
@@ -108,7 +117,7 @@ def train_cnn(train: Samples, epochs: int, seed: int) -> tuple[Any, float]:
     model = ex.CropCnn()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
     t0 = time.perf_counter()
-    for _ in tqdm(range(epochs), desc="epochs", unit="epoch", leave=False):
+    for _ in tqdm(range(epochs), desc="epochs", unit="epoch", leave=False, disable=not progress):
         for rgb, depth, actions, y in loader:
             loss = ex.gaussian_nll(*model.head_of(model.encode(rgb, depth), actions), y)
             opt.zero_grad()
@@ -210,12 +219,19 @@ def main(argv: list[str] | None = None) -> None:
     y_val = samples.labels[va]
     results: dict = {}
     for t in train_on:
-        model, wall_s = train_cnn(with_crops(samples, crops[t]).subset(tr), args.epochs, args.seed)
+        model, wall_s = train_cnn(
+            with_crops(samples, crops[t]).subset(tr), args.epochs, args.seed, not args.no_progress
+        )
         preds = {n: predict(model, with_crops(samples, crops[n]).subset(va)) for n in names}
         exact_mean = preds["none"][0]
+        val_exact = with_crops(samples, crops["none"]).subset(va)
+        controls = {
+            name: predict(model, replace(val_exact, depth_m=d)) for name, d in depth_controls(val_exact).items()
+        }
         results[t] = {
             "train_wall_s": wall_s,
             "scored_on": {n: scores(m, s, y_val, exact_mean) for n, (m, s) in preds.items()},
+            "controls": {n: scores(m, s, y_val, exact_mean) for n, (m, s) in controls.items()},
         }
     record = {
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
@@ -239,7 +255,7 @@ def main(argv: list[str] | None = None) -> None:
         "|---|---|" + "---|" * len(cols),
     ]
     for t, r in results.items():
-        for n, sc in r["scored_on"].items():
+        for n, sc in [*r["scored_on"].items(), *(("control: " + k, v) for k, v in r["controls"].items())]:
             lines.append(f"| {t} | {n} | " + " | ".join(f"{sc[c]:.3f}" for c in cols) + " |")
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     val_rows = va[np.argsort(-y_val)]

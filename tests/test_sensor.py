@@ -175,4 +175,5 @@ def test_the_sensor_robustness_study_cuts_the_datasets_own_crops_again_and_score
         scored = trained["scored_on"]
         assert set(scored) == {"none", "d435", "d435-shadows"} and scored["none"]["shift_from_exact_g"] == 0.0
         assert all(np.isfinite(s["nll"]) and s["shift_from_exact_g"] >= 0 for s in scored.values())
+        assert set(trained["controls"]) == {"depth: each crop's median", "depth: one median"}
     assert (out / "sensor-robustness.png").stat().st_size > 0 and (out / "data" / "view.json").is_file()
