@@ -138,6 +138,8 @@ def test_the_benchmark_policy_sees_the_noisy_view_one_per_pile_and_the_grasp_is_
         rec = _Recorder()
         run_bench(tmp_path / name, cfg, estimator=rec)
         assert json.loads((tmp_path / name / "config.json").read_text())["sensor_noise"] == name
+        seen = "seen through sensor d435-shadows" in (tmp_path / name / "table.md").read_text()
+        assert seen == (name != "none")  # the report says what the policy saw
         runs[name] = (rec.crops, pd.read_csv(tmp_path / name / "trials.csv"))
     (exact, df_exact), (noisy, df_noisy) = runs["none"], runs["d435-shadows"]
     assert len(exact) == len(noisy) == 1  # one view a pile, scored once for both targets
@@ -177,3 +179,15 @@ def test_the_sensor_robustness_study_cuts_the_datasets_own_crops_again_and_score
         assert all(np.isfinite(s["nll"]) and s["shift_from_exact_g"] >= 0 for s in scored.values())
         assert set(trained["controls"]) == {"depth: each crop's median", "depth: one median"}
     assert (out / "sensor-robustness.png").stat().st_size > 0 and (out / "data" / "view.json").is_file()
+
+
+def test_reports_and_comparisons_name_the_sensor_a_policy_saw_through():
+    from noodlesim.bench.report import policy_notes
+
+    paper = BenchConfig(policy="paper", run="in-memory", sensor_noise="d435").to_dict()
+    portion = BenchConfig(policy="portion", run="in-memory", sensor_noise="d435-shadows").to_dict()
+    exact = BenchConfig(policy="paper", run="in-memory").to_dict()
+    notes = policy_notes({"a": {"config": paper}, "b": {"config": portion}, "c": {"config": exact}})
+    assert notes["a"] == " (sensor d435)"
+    assert notes["b"].startswith(" (inner robust") and notes["b"].endswith(", sensor d435-shadows)")
+    assert "c" not in notes

@@ -70,6 +70,12 @@ def _scene_words(cfg: dict) -> str:
     return f"scene {preset_name(scene) or 'custom'}, {scene.strips} strips"
 
 
+def _sensor_words(cfg: dict) -> str:
+    """', seen through sensor d435' where the policy saw a sensor's view (noodlesim.sensor), else ''."""
+    name = upgrade_config(cfg).get("sensor_noise", "none")
+    return "" if name == "none" else f", seen through sensor {name}"
+
+
 def table_markdown(summary: dict) -> str:
     cfg = summary["config"]
     per = summary["per_target"]
@@ -92,7 +98,7 @@ def table_markdown(summary: dict) -> str:
     )
     lines = [
         f"Policy `{cfg['policy']}`{budget}; {cfg['trials']} trials per target on held-out piles "
-        f"({_scene_words(cfg)}, fidelity {cfg['fidelity']}, seed {cfg['seed']}); "
+        f"({_scene_words(cfg)}, fidelity {cfg['fidelity']}, seed {cfg['seed']}{_sensor_words(cfg)}); "
         f"{summary['trials_done']}/{summary['trials_expected']} trials done.",
         "",
         "Table 1 layout (picked weight, g; flagged episodes left out):",
@@ -313,14 +319,17 @@ def factory_name(cfg: dict) -> str:
 def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
     """A note per benchmark on how its policy ran, from its own config (not a caller's defaults): the
     oracle's search and budget; a portion's inner policy, grasp budget, aim, shedding, transfer lift,
-    regrip and still readings."""
+    regrip and still readings; the sensor it saw through, where not the exact render."""
     notes = {}
     for name, s in summaries.items():
         c = upgrade_config(s.get("config", {})) if s.get("config") else {}
+        sensor = c.get("sensor_noise", "none")
+        if sensor != "none":
+            notes[name] = f" (sensor {sensor})"
         if c.get("policy") == "oracle":
             notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
         elif c.get("policy") == "custom" and c.get("policy_factory"):
-            notes[name] = f" ({factory_name(c)})"
+            notes[name] = f" ({factory_name(c)}" + (f"; sensor {sensor})" if sensor != "none" else ")")
         elif c.get("policy") == "portion":
             shed = c.get("portion_shed_speed_mm_s", 0.0)
             cap = c.get("portion_overshoot_max_g", 0.0)
@@ -346,6 +355,7 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
                     if c.get("portion_still_g")
                     else ", one window"
                 )
+                + (f", sensor {sensor}" if sensor != "none" else "")
                 + ")"
             )
     return notes
