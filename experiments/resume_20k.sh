@@ -42,16 +42,11 @@ HERE=$(cd "$(dirname "$0")/.." && pwd)
 NOODLESIM=${NOODLESIM:-$HERE/.venv/bin/noodlesim}
 PYTHON=${PYTHON:-$HERE/.venv/bin/python}
 CK="$HERE/experiments/data_checkpoint.py"
-run() { if [ -n "${DRY_RUN:-}" ]; then echo "would run: $*"; else "$@"; fi; }
+# shellcheck source=experiments/pinned_worktree.sh
+. "$HERE/experiments/pinned_worktree.sh"
 
-[ -x "$NOODLESIM" ] || { echo "no noodlesim at $NOODLESIM: run install.sh in this checkout first" >&2; exit 2; }
-want=$(git -C "$HERE" rev-parse --verify "$COMMIT^{commit}")
-if [ ! -d "$WT" ]; then
-  run git -C "$HERE" worktree add --detach "$WT" "$want"
-elif [ "$(git -C "$WT" rev-parse HEAD)" != "$want" ]; then
-  echo "$WT is at $(git -C "$WT" rev-parse --short HEAD), not at COMMIT $COMMIT: refused" >&2
-  exit 2
-fi
+require_noodlesim "$NOODLESIM"
+pin_worktree "$HERE" "$WT" "$COMMIT"
 WT=$(realpath -m "$WT")
 DATA=$(realpath -m "$DATA")  # as the running generation's command line names it (pgrep below)
 if ! command -v pgrep > /dev/null; then

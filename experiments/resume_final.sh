@@ -30,16 +30,11 @@ WAIT_FOR_GENERATION=${WAIT_FOR_GENERATION-1}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 NOODLESIM=${NOODLESIM:-$HERE/.venv/bin/noodlesim}
 PYTHON=${PYTHON:-$HERE/.venv/bin/python}
-run() { if [ -n "${DRY_RUN:-}" ]; then echo "would run: $*"; else "$@"; fi; }
+# shellcheck source=experiments/pinned_worktree.sh
+. "$HERE/experiments/pinned_worktree.sh"
 
-[ -x "$NOODLESIM" ] || { echo "no noodlesim at $NOODLESIM: run install.sh in this checkout first" >&2; exit 2; }
-want=$(git -C "$HERE" rev-parse --verify "$COMMIT^{commit}")
-if [ ! -d "$WT" ]; then
-  run git -C "$HERE" worktree add --detach "$WT" "$want"
-elif [ "$(git -C "$WT" rev-parse HEAD)" != "$want" ]; then
-  echo "$WT is at $(git -C "$WT" rev-parse --short HEAD), not at COMMIT $COMMIT: refused" >&2
-  exit 2
-fi
+require_noodlesim "$NOODLESIM"
+pin_worktree "$HERE" "$WT" "$COMMIT"
 WT=$(realpath -m "$WT")
 DATA=$(realpath -m "$DATA")
 RUNS=$(realpath -m "$RUNS")
@@ -60,7 +55,7 @@ if pgrep -f "generate_20k.sh $DATA( |$)" > /dev/null; then
 else
   state="no generation into $DATA is running"
 fi
-echo "final run from $WT ($(git -C "$HERE" rev-parse --short "$want")) into $RUNS at nice $NICE; $state; log $LOG"
+echo "final run from $WT ($(git -C "$HERE" rev-parse --short "$COMMIT^{commit}")) into $RUNS at nice $NICE; $state; log $LOG"
 cmd=(env PYTHONPATH="$WT" PYTHON="$PYTHON" NOODLESIM="$NOODLESIM" WAIT_FOR_GENERATION="$WAIT_FOR_GENERATION"
   nohup nice -n "$NICE" bash experiments/closed_loop_20k.sh "$DATA" "$RUNS")
 if [ -n "${DRY_RUN:-}" ]; then
