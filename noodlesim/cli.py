@@ -199,7 +199,8 @@ def _render_snapshot(
     cfg = scene.config
     with RgbdCamera(scene.model, cfg.camera) as cam:
         frame = cam.render(data)
-    frame = sensor.observe_preset(frame, sensor_noise, np.random.default_rng(noise_seed))
+    noise = sensor.sensor_preset(sensor_noise)
+    frame = sensor.observe(frame, noise, np.random.default_rng(noise_seed))
     floor_depth = cfg.camera.height_m
     near = floor_depth - cfg.bin.wall_height_m
     side_by_side = np.concatenate([frame.rgb, depth_colormap(frame.depth_m, near, floor_depth)], axis=1)
@@ -211,7 +212,7 @@ def _render_snapshot(
         "scene_config": cfg.to_dict(),
         "model_hash": scene.model_hash,
         "noodlesim_version": noodlesim.__version__,
-        "sensor_noise": {"preset": sensor_noise, "seed": noise_seed, **sensor.sensor_preset(sensor_noise).to_dict()},
+        "sensor_noise": {"preset": sensor_noise, "seed": noise_seed, **noise.to_dict()},
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     info = PngImagePlugin.PngInfo()

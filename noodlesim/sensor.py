@@ -151,13 +151,12 @@ def _fill_from_rim(depth: np.ndarray, lost: np.ndarray) -> np.ndarray:
         for du in (-1, 0, 1):
             if dv == du == 0:
                 continue
-            p = lost[max(0, -dv) : h - max(0, dv), max(0, -du) : w - max(0, du)]  # a lost pixel ...
-            q_kept = ~lost[max(0, dv) : h - max(0, -dv), max(0, du) : w - max(0, -du)]  # ... beside a kept one
-            both = p & q_kept
+            # a lost pixel (here) beside a kept one (there, at the offset)
+            here = (slice(max(0, -dv), h - max(0, dv)), slice(max(0, -du), w - max(0, du)))
+            there = (slice(max(0, dv), h - max(0, -dv)), slice(max(0, du), w - max(0, -du)))
+            both = lost[here] & ~lost[there]
             if both.any():
-                lab = labels[max(0, -dv) : h - max(0, dv), max(0, -du) : w - max(0, du)][both]
-                val = depth[max(0, dv) : h - max(0, -dv), max(0, du) : w - max(0, -du)][both]
-                np.maximum.at(best, lab, val.astype(np.float64))
+                np.maximum.at(best, labels[here][both], depth[there][both].astype(np.float64))
     out = depth.copy()
     fill = lost & np.isfinite(best[labels])
     out[fill] = best[labels[fill]]
@@ -174,9 +173,9 @@ def observe(frame: RgbdFrame, config: SensorNoiseConfig, rng: np.random.Generato
     if not np.all(np.isfinite(exact)) or exact.min() <= 0:
         raise ValueError("frame.depth_m: the sensor model needs finite depths > 0 m")
     in_range = exact <= config.max_range_m
+    fb = float(frame.camera.intrinsics[0, 0]) * config.baseline_m  # f b, px m
     depth = exact
     if config.disparity_rms_px > 0:
-        fb = float(frame.camera.intrinsics[0, 0]) * config.baseline_m  # px m
         disparity = fb / exact + config.disparity_rms_px * _correlated_normal(exact.shape, config.correlation_px, rng)
         depth = fb / np.maximum(disparity, 1e-6)
     if config.depth_unit_m > 0:
@@ -184,7 +183,7 @@ def observe(frame: RgbdFrame, config: SensorNoiseConfig, rng: np.random.Generato
     depth = np.where(in_range, depth, exact)
     depth32 = depth.astype(np.float32)
     if config.shadows:
-        lost = stereo_shadows(exact, float(frame.camera.intrinsics[0, 0]) * config.baseline_m, in_range)
+        lost = stereo_shadows(exact, fb, in_range)
         if lost.any():
             depth32 = _fill_from_rim(depth32, lost)
     rgb = frame.rgb
@@ -194,18 +193,11 @@ def observe(frame: RgbdFrame, config: SensorNoiseConfig, rng: np.random.Generato
     return RgbdFrame(rgb=rgb, depth_m=depth32, camera=frame.camera)
 
 
-def observe_preset(frame: RgbdFrame, name: str, rng: np.random.Generator) -> RgbdFrame:
-    """:func:`observe` with the preset ``name``."""
-    return observe(frame, sensor_preset(name), rng)
-
-
 __all__ = [
     "SENSOR_PRESETS",
-    "ConfigError",
     "SensorName",
     "SensorNoiseConfig",
     "observe",
-    "observe_preset",
     "sensor_preset",
     "view_rng",
 ]

@@ -324,9 +324,7 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
     for name, s in summaries.items():
         c = upgrade_config(s.get("config", {})) if s.get("config") else {}
         sensor = c.get("sensor_noise", "none")
-        if sensor != "none":
-            notes[name] = f" (sensor {sensor})"
-        if c.get("policy") == "oracle":
+        if c.get("policy") == "oracle":  # it decides by simulating, never from a view
             notes[name] = f" ({c.get('oracle_search')} search, budget {c.get('oracle_budget')})"
         elif c.get("policy") == "custom" and c.get("policy_factory"):
             notes[name] = f" ({factory_name(c)}" + (f"; sensor {sensor})" if sensor != "none" else ")")
@@ -358,6 +356,8 @@ def policy_notes(summaries: dict[str, dict]) -> dict[str, str]:
                 + (f", sensor {sensor}" if sensor != "none" else "")
                 + ")"
             )
+        elif sensor != "none":
+            notes[name] = f" (sensor {sensor})"
     return notes
 
 
