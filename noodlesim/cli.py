@@ -57,6 +57,11 @@ FLAG_OF_FIELD = {
     "strip.segments": "--segments",
     "strip.curl_radius_m": "--curl-radius-mm",
     "strip.young_pa": "--young-mpa",
+    "strip.friction": "--friction",
+    "strip.mass_spread": "--mass-spread",
+    "strip.friction_spread": "--friction-spread",
+    "strip.young_spread": "--young-spread",
+    "strip.material_seed": "--material-seed",
     "seed": "--seed",
     # generate (GenerationConfig, EpisodeConfig, CoveringFit)
     "generation.samples": "--samples",
@@ -132,9 +137,14 @@ def _scene_config(
     segments: int | None = None,
     curl_radius_mm: float | None = None,
     young_mpa: float | None = None,
+    friction: float | None = None,
+    mass_spread: float | None = None,
+    friction_spread: float | None = None,
+    young_spread: float | None = None,
+    material_seed: int | None = None,
 ) -> SceneConfig:
     """The preset ``scene`` (a name, or a scene config) with the options given on the command line (None:
-    the preset's value)."""
+    the preset's value); the keywords are :func:`scene_options`' parameters."""
     import dataclasses
 
     preset = scene_preset(scene) if isinstance(scene, str) else scene
@@ -147,6 +157,9 @@ def _scene_config(
         strip["curl_radius_m"] = None if curl_radius_mm == 0 else curl_radius_mm / 1000.0
     if young_mpa is not None:
         strip["young_pa"] = young_mpa * 1e6
+    given = dict(friction=friction, mass_spread=mass_spread, friction_spread=friction_spread)
+    given |= dict(young_spread=young_spread, material_seed=material_seed)
+    strip |= {name: value for name, value in given.items() if value is not None}
     with options_of_config_errors():
         return dataclasses.replace(
             preset, strips=preset.strips if strips is None else strips, strip=dataclasses.replace(preset.strip, **strip)
@@ -273,6 +286,33 @@ def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = "
             default=None,
             help="Young's modulus of the strips in MPa: their bending stiffness." + preset,
         ),
+        click_option(StripConfig, "friction", default=None, help="Friction coefficient of the strips." + preset),
+        click_option(
+            StripConfig,
+            "mass_spread",
+            default=None,
+            help="Strips differ: each strip's mass is the nominal times a factor drawn once per scene within "
+            "+/- this share (0.1: +/-10%), so labels are no longer whole numbers of strips. [default: the "
+            "preset's, 0 for every preset]",
+        ),
+        click_option(
+            StripConfig,
+            "friction_spread",
+            default=None,
+            help="Each strip's friction within +/- this share of --friction. [default: the preset's, 0]",
+        ),
+        click_option(
+            StripConfig,
+            "young_spread",
+            default=None,
+            help="Each strip's Young's modulus within +/- this share. [default: the preset's, 0]",
+        ),
+        click_option(
+            StripConfig,
+            "material_seed",
+            default=None,
+            help="Seed of the strips' material draws (the spreads above; one model serves every pile)." + preset,
+        ),
     ]
 
     def decorate(command):
@@ -321,9 +361,9 @@ def parallel_options(default_workers: int, task: str):
 @SEED
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Snapshot file (.npz).")
 @PROGRESS
-def pile(scene, strips, section, segments, curl_radius_mm, young_mpa, seed: int, out: Path, progress: bool) -> None:
+def pile(scene, seed: int, out: Path, progress: bool, **strip_options) -> None:
     """Drop the strips from seeded random poses, settle them, and save the exact state."""
-    _make_and_save_pile(_scene_config(scene, strips, section, segments, curl_radius_mm, young_mpa), seed, out, progress)
+    _make_and_save_pile(_scene_config(scene, **strip_options), seed, out, progress)
 
 
 @main.command()
@@ -377,9 +417,9 @@ def export(snapshot_file: Path, out: Path, gripper: bool) -> None:
 @SCENE_OPTIONS
 @SEED
 @PROGRESS
-def demo(out: Path, scene, strips, section, segments, curl_radius_mm, young_mpa, seed: int, progress: bool) -> None:
+def demo(out: Path, scene, seed: int, progress: bool, **strip_options) -> None:
     """The default job: build the default pile, save its snapshot, render it, write a summary."""
-    scene_config = _scene_config(scene, strips, section, segments, curl_radius_mm, young_mpa)
+    scene_config = _scene_config(scene, **strip_options)
     out.mkdir(parents=True, exist_ok=True)
     report = _make_and_save_pile(scene_config, seed, out / "pile.npz", progress)
     _render_snapshot(out / "pile.npz", out / "frame.png")
@@ -457,18 +497,14 @@ def generate(
     uniform_samples,
     pilot,
     scene,
-    strips,
-    section,
-    segments,
-    curl_radius_mm,
-    young_mpa,
     progress,
+    **strip_options,
 ) -> None:
     """Generate a dataset of random grasps, headless and in parallel (resumable)."""
     from noodlesim.dataset.generate import GenerationError, GenerationFailed, fit_from_pilot
     from noodlesim.dataset.generate import generate as run_generate
 
-    scene_config = _scene_config(scene, strips, section, segments, curl_radius_mm, young_mpa)
+    scene_config = _scene_config(scene, **strip_options)
     with options_of_config_errors():
         episode = EpisodeConfig(fidelity=fidelity, lifted_label=lifted_label)
     if (action_sampler == "covering") != (pilot is not None):
@@ -1119,12 +1155,8 @@ def bench(
     pile_cache,
     outcome_cache,
     scene,
-    strips,
-    section,
-    segments,
-    curl_radius_mm,
-    young_mpa,
     progress,
+    **strip_options,
 ) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import (
@@ -1165,7 +1197,7 @@ def bench(
             )
     trained_on = run_scene(run_dir) if reads_run and run_dir is not None else None
     base: str | SceneConfig = scene if scene is not None else (trained_on or DEFAULT_SCENE)
-    scene_config = _scene_config(base, strips, section, segments, curl_radius_mm, young_mpa)
+    scene_config = _scene_config(base, **strip_options)
     if trained_on is not None and scene_config != trained_on:
         click.echo(
             f"note: the estimator was trained on scene {scene_preset_name(trained_on) or 'custom'} piles; this "

@@ -15,7 +15,10 @@ import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class ConfigError(ValueError):
@@ -80,6 +83,21 @@ SECTIONS = literal_values(Section)
 SOLVERS = literal_values(Solver)
 
 
+# The StripConfig fields that change a strip's material but not its shape or the model's sizes: a
+# pile's state carries over between scenes that differ only in these (noodlesim.snapshot.with_materials).
+MATERIAL_FIELDS = (
+    "density_kg_m3",
+    "young_pa",
+    "poisson",
+    "damping_s",
+    "friction",
+    "mass_spread",
+    "friction_spread",
+    "young_spread",
+    "material_seed",
+)
+
+
 @dataclass(frozen=True)
 class StripConfig:
     """One rubber strip (paper: 8 mm x 100 mm rubber bands). See assets/rubber_bands/README.md."""
@@ -104,6 +122,14 @@ class StripConfig:
     curl_radius_m: float | None = None
     curl_spread: float = 0.0
     curl_seed: int = 0
+    # Cut strips differ from one another. Each strip's mass, friction coefficient and Young's modulus is
+    # the nominal value times a factor drawn once per scene (from ``material_seed``, so one compiled model
+    # serves every pile) uniformly within +/- the spread (relative). 0: identical strips (every preset).
+    # The three factors come from one draw, so a strip's friction factor does not depend on mass_spread.
+    mass_spread: float = 0.0
+    friction_spread: float = 0.0
+    young_spread: float = 0.0
+    material_seed: int = 0
     # Time constant of the edge-length equality constraints (inextensibility), s. None: MuJoCo's
     # default 0.02 s, under which a hanging 6-segment strip stretches 3-5% under its own weight (scene
     # 0.2); 2 time steps (0.008 s) keeps it near 1%.
@@ -127,6 +153,17 @@ class StripConfig:
         if self.edge_solref_timeconst_s is not None:
             check_range("strip.edge_solref_timeconst_s", self.edge_solref_timeconst_s, 0.0005, 1.0)
         check_range("strip.curl_seed", self.curl_seed, 0, 2**63 - 1, integer=True)
+        check_range("strip.mass_spread", self.mass_spread, 0.0, 0.5)
+        check_range("strip.friction_spread", self.friction_spread, 0.0, 0.9)
+        check_range("strip.young_spread", self.young_spread, 0.0, 0.9)
+        check_range("strip.material_seed", self.material_seed, 0, 2**63 - 1, integer=True)
+        if self.friction * (1.0 + self.friction_spread) > 3.0:  # the range strip.friction allows
+            allowed = f"a number in [0.0, {3.0 / self.friction - 1.0:.3g}] with strip.friction {self.friction}"
+            raise ConfigError(
+                "strip.friction_spread",
+                f"must be {allowed} (the stickiest strip's friction at most 3.0), got {self.friction_spread!r}",
+                allowed,
+            )
         if self.curl_radius_m is not None:
             # The tightest strip must stay an open arc of at most 3/4 of a turn (its ends never meet).
             lo = self.length_m / (1.5 * math.pi) / (1.0 - self.curl_spread)
@@ -172,6 +209,25 @@ class StripConfig:
 
         rng = np.random.default_rng(seed_sequence(self.curl_seed, STRIP_CURL_STREAM))
         return [float(self.curl_radius_m * (1.0 + self.curl_spread * u)) for u in rng.uniform(-1.0, 1.0, count)]
+
+    @property
+    def varies(self) -> bool:
+        """Whether strips differ in mass, friction or stiffness (any spread above 0)."""
+        return bool(self.mass_spread or self.friction_spread or self.young_spread)
+
+    def material_factors(self, count: int) -> np.ndarray:
+        """(count, 3) factors on each strip's nominal mass, friction and Young's modulus (columns in that
+        order); all ones when no spread is set. Seeded by ``material_seed`` and the strip index only, so the
+        same config always compiles the same model, and a strip's factors do not depend on ``count``."""
+        import numpy as np
+
+        if not self.varies:
+            return np.ones((count, 3))
+        from noodlesim.io import STRIP_MATERIAL_STREAM, seed_sequence  # io imports config only for types
+
+        rng = np.random.default_rng(seed_sequence(self.material_seed, STRIP_MATERIAL_STREAM))
+        u = rng.uniform(-1.0, 1.0, (count, 3))
+        return 1.0 + u * np.array([self.mass_spread, self.friction_spread, self.young_spread])
 
     @property
     def circle_radius_m(self) -> float:

@@ -42,8 +42,15 @@ def strip_prefix(index: int) -> str:
     return f"strip{index:03d}/"
 
 
-def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float, ...]) -> str:
-    """The rubber_band asset with its resolution and section rewritten from the config."""
+def strip_mjcf(
+    strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float, ...], factors: Sequence[float] = (1.0, 1.0, 1.0)
+) -> str:
+    """The rubber_band asset with its resolution and section rewritten from the config; ``factors`` scale
+    this strip's mass, friction and Young's modulus (:meth:`StripConfig.material_factors`)."""
+    mass_f, friction_f, young_f = (float(f) for f in factors)
+    # An unscaled strip writes the config's own values (x 1.0 is exact), so models without a spread
+    # compile to the hashes they always had; float() writes a numpy scalar as a number.
+    friction = float(strip.friction * friction_f)
     root = ET.parse(assets.require(assets.RUBBER_BAND_XML)).getroot()
     # The scene's physics options come from the scene config, not from the standalone asset.
     for option in root.findall("option"):
@@ -55,15 +62,15 @@ def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float,
     flexcomp.set("count", f"{strip.segments + 1} 1 1")
     flexcomp.set("spacing", f"{segment_m!r} 1 1")
     flexcomp.set("pos", "0 0 0")  # grid points are centred on the flexcomp position
-    flexcomp.set("mass", repr(strip.mass_kg))
+    flexcomp.set("mass", repr(float(strip.mass_kg * mass_f)))
     flexcomp.set("radius", repr(strip.collision_radius_m))
     flexcomp.set("rgba", " ".join(f"{c:g}" for c in rgba))
     # The rubber_band asset's <flexcomp> holds <edge>, <elasticity> and <contact>; as before, an asset
     # without them fails at the first .set (find's None is not checked).
     elasticity = cast(ET.Element, flexcomp.find("elasticity"))
-    elasticity.set("young", repr(strip.rod_young_pa))
-    elasticity.set("poisson", repr(strip.poisson))
-    elasticity.set("damping", repr(strip.damping_s))
+    elasticity.set("young", repr(float(strip.rod_young_pa * young_f)))
+    elasticity.set("poisson", repr(float(strip.poisson)))
+    elasticity.set("damping", repr(float(strip.damping_s)))
     elasticity.set("section", strip.section)
     edge = cast(ET.Element, flexcomp.find("edge"))
     if strip.edge_solref_timeconst_s is not None:
@@ -75,12 +82,12 @@ def strip_mjcf(strip: StripConfig, solref_timeconst_s: float, rgba: tuple[float,
     if strip.section == "box":
         elasticity.set("sectionsize", f"{strip.width_m / 2!r} {strip.thickness_m / 2!r}")
         contact.set("condim", "3")
-        contact.set("friction", repr(strip.friction))
+        contact.set("friction", repr(friction))
     else:
         elasticity.attrib.pop("sectionsize", None)
         # Circle rods roll freely on contact without rolling friction and never come to rest.
         contact.set("condim", "6")
-        contact.set("friction", f"{strip.friction!r} 0.005 {strip.circle_rolling_friction_m!r}")
+        contact.set("friction", f"{friction!r} 0.005 {strip.circle_rolling_friction_m!r}")
     return ET.tostring(root, encoding="unicode")
 
 
@@ -149,11 +156,13 @@ def compose_spec(
 
     positions = compiled_strip_positions(config)
     radii = config.strip.curl_radii_m(config.strips)
+    factors = config.strip.material_factors(config.strips)
     ids = range(config.strips) if strip_ids is None else strip_ids
     for i in ids:
         pos = positions[i]
         rgba = STRIP_COLOURS[i % len(STRIP_COLOURS)]
-        child = mujoco.MjSpec.from_string(strip_mjcf(config.strip, config.physics.contact_solref_timeconst_s, rgba))
+        mjcf = strip_mjcf(config.strip, config.physics.contact_solref_timeconst_s, rgba, factors[i])
+        child = mujoco.MjSpec.from_string(mjcf)
         if radii is not None:
             # A rod's rest curvature is its curvature in qpos0: compile the vertices on the arc.
             for k, vertex in enumerate(strip_rest_shape(config.strip, radii[i])):
@@ -183,7 +192,8 @@ class StaticStrip:
 def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticStrip) -> None:
     strip = config.strip
     rgba = STRIP_COLOURS[static.index % len(STRIP_COLOURS)]
-    friction = [strip.friction, 0.005, strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001]
+    mu = strip.friction * float(strip.material_factors(config.strips)[static.index, 1])
+    friction = [mu, 0.005, strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001]
     common = dict(
         contype=1,
         conaffinity=3,

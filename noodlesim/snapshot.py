@@ -12,6 +12,7 @@ Files are written atomically (:func:`noodlesim.io.atomic_write`): an interrupted
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import zipfile
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
 
-from noodlesim.config import ConfigError, PileConfig, SceneConfig, from_dict
+from noodlesim.config import MATERIAL_FIELDS, ConfigError, PileConfig, SceneConfig, from_dict
 from noodlesim.io import atomic_write, normalize_zip
 from noodlesim.scene import Scene, build_scene
 
@@ -122,3 +123,36 @@ def restore(snapshot: Snapshot, scene: Scene | None = None) -> tuple[Scene, mujo
     mujoco.mj_setState(scene.model, data, snapshot.state, STATE_SPEC)
     mujoco.mj_forward(scene.model, data)
     return scene, data
+
+
+def with_materials(snapshot: Snapshot, scene_config: SceneConfig, scene: Scene | None = None) -> Snapshot:
+    """The same pile state in a scene whose strips differ from the snapshot's only in their material
+    (``noodlesim.config.MATERIAL_FIELDS``: density, stiffness, damping, friction and their per-strip
+    spreads): a what-if on one pile, such as grasping the same strips with more friction.
+
+    The pile was settled under the snapshot's materials. With other friction or stiffness it is at rest
+    all the same; with other masses its contacts carry other loads and it settles a little further in
+    the first steps of a grasp. The returned snapshot's ``settle_report`` records where it came from.
+    ``scene``: the new scene if already built (it must be ``scene_config``'s; restore it with it). Raises :class:`SnapshotError` naming the first other field that differs."""
+    old, new = snapshot.scene_config, scene_config
+    if dataclasses.replace(new, strip=old.strip) != old:
+        diffs = [f.name for f in dataclasses.fields(old) if getattr(old, f.name) != getattr(new, f.name)]
+        diffs = [d for d in diffs if d != "strip"]
+        raise SnapshotError(f"only strip materials may differ from the snapshot's scene; {', '.join(diffs)} differ")
+    for f in dataclasses.fields(old.strip):
+        if f.name not in MATERIAL_FIELDS and getattr(old.strip, f.name) != getattr(new.strip, f.name):
+            raise SnapshotError(
+                f"strip.{f.name} differs from the snapshot's ({getattr(old.strip, f.name)!r} vs "
+                f"{getattr(new.strip, f.name)!r}); only {', '.join('strip.' + n for n in MATERIAL_FIELDS)} may"
+            )
+    if scene is not None and scene.config != new:
+        raise SnapshotError("the scene given is not scene_config's")
+    scene = scene or build_scene(new)
+    expected = mujoco.mj_stateSize(scene.model, STATE_SPEC)
+    if snapshot.state.shape != (expected,):  # guards the field list above
+        raise SnapshotError(f"state has {snapshot.state.shape} values, the model needs {expected}")
+    report = {
+        **snapshot.settle_report,
+        "materials_from": {"model_hash": snapshot.model_hash, "strip": dataclasses.asdict(old.strip)},
+    }
+    return dataclasses.replace(snapshot, scene_config=new, model_hash=scene.model_hash, settle_report=report)

@@ -243,7 +243,7 @@ def upgrade_config(d: dict) -> dict:
     those from before shedding do not shed, and those from before the transfer lift read the scale at the
     hold height, and those from before the regrip and still readings neither regrip nor wait, and shed to the edge
     of the tolerance; those from before the overshoot's bound in grams have none, and shed in one opening of
-    at most 4 s; those from before sensor noise saw the exact render. The record's link to its run (``run_from_run``, :meth:`BenchConfig.record`) is not an
+    at most 4 s; those from before sensor noise saw the exact render, and scenes from before the strips' material spreads have none. The record's link to its run (``run_from_run``, :meth:`BenchConfig.record`) is not an
     option and is dropped."""
     d = dict(d)
     d.pop("run_from_run", None)
@@ -275,6 +275,11 @@ def upgrade_config(d: dict) -> dict:
         strip = StripConfig(**{k: old[k] for k in ("section", "segments") if k in old})
         scene = SceneConfig(**({"strips": old["strips"]} if "strips" in old else {}), strip=strip)
         d["scene"] = json.loads(json.dumps(scene.to_dict()))  # as a config.json holds it
+    else:  # fields added to the scene since (the strips' material spreads) take their defaults
+        try:
+            d["scene"] = json.loads(json.dumps(SceneConfig.from_dict(d["scene"]).to_dict()))
+        except ConfigError:
+            pass  # an invalid stored scene shows up as a difference (or fails where it is built)
     return d
 
 

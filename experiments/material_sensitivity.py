@@ -1,0 +1,264 @@
+"""How much do a grasp's outcomes depend on the strips' material, against the chaos floor? The same stored
+grasps on the same settled piles, with the strips' friction or stiffness changed, or made to differ from
+strip to strip (StripConfig's spreads), each set against the grasp moved by 0.1 mm.
+
+    python experiments/material_sensitivity.py --data DATA/noodlesim-20k-0.3 --piles 200,201,202,203,204,205 \\
+        --per-pile 4 --out RUNS/material-sensitivity
+
+1. The first ``--per-pile`` unflagged stored grasps of each pile of ``--piles`` (whatever they lifted, so
+   the selection does not lean on the outcome). The nominal outcome is the stored one; each pile's first
+   grasp is simulated again under the nominal materials and must reproduce it (the replay is exact).
+2. Every arm re-runs those grasps (``noodlesim.episode.Episode``, the dataset's episode config):
+   - ``shift``: the nominal strips, the grasp moved ``--shift-mm`` in x: the chaos floor;
+   - material arms: the pile's exact state carried into a scene whose strips differ only in material
+     (``noodlesim.snapshot.with_materials``). The pile was settled under the nominal material, so a
+     slipperier or softer pile may slump a little while the gripper descends: that is part of the answer.
+3. Per arm, over the grasps: the mean paired difference from the nominal label (g) with a 95% bootstrap
+   interval, the mean |difference|, the share changed by half a strip or more, and the same for the load
+   label. An arm whose mean |difference| is within the chaos floor's changes grasps no more than a
+   0.1 mm shift does.
+
+One JSON per grasp and arm in OUT/grasps (a rerun completes an interrupted run), then OUT/report.md,
+OUT/results.json and OUT/material-sensitivity.png (each arm's paired differences beside the shift's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
+from noodlesim import io, snapshot
+from noodlesim.action import Action
+from noodlesim.config import SceneConfig
+from noodlesim.dataset import schema
+from noodlesim.dataset.generate import config_from_info
+from noodlesim.dataset.summarize import read_scalars
+from noodlesim.episode import Episode
+from noodlesim.scene import build_scene
+
+import numpy as np
+from tqdm import tqdm
+
+# arm -> (x shift in mm, StripConfig changes as factors on the nominal value or spreads)
+ARMS: dict[str, tuple[float, dict[str, float]]] = {
+    "shift": (0.1, {}),
+    "friction x0.75": (0.0, {"friction": 0.75}),
+    "friction x1.25": (0.0, {"friction": 1.25}),
+    "stiffness x0.5": (0.0, {"young_pa": 0.5}),
+    "stiffness x2": (0.0, {"young_pa": 2.0}),
+    "strips differ": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}),
+}
+SCALED = ("friction", "young_pa")  # arm values that multiply the nominal; the others are set as given
+
+
+def arm_scene(nominal: SceneConfig, changes: dict[str, float]) -> SceneConfig:
+    """The nominal scene with an arm's strip changes (factors on SCALED fields, the rest set)."""
+    strip = nominal.strip
+    values: dict[str, Any] = {k: getattr(strip, k) * v if k in SCALED else v for k, v in changes.items()}
+    return dataclasses.replace(nominal, strip=dataclasses.replace(strip, **values))
+
+
+def bootstrap_mean_ci(x: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), (reps, len(x)))].mean(axis=1)
+    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+
+
+def arm_stats(rows: list[dict], arm: str, half_strip_g: float) -> dict:
+    """Paired differences of ``arm`` from the nominal (stored) labels over the grasps where it ran
+    unflagged."""
+    ok = [r for r in rows if arm in r["arms"] and not r["arms"][arm]["flagged"]]
+    out: dict = {"grasps": len(ok), "flagged": sum(1 for r in rows if arm in r["arms"] and r["arms"][arm]["flagged"])}
+    for label, stored in (("lifted", "stored_lifted_g"), ("load", "stored_load_g")):
+        d = np.array([r["arms"][arm][f"{label}_g"] - r[stored] for r in ok])
+        if not len(d):
+            continue
+        lo, hi = bootstrap_mean_ci(d)
+        lo_abs, hi_abs = bootstrap_mean_ci(np.abs(d))
+        out[label] = {
+            "mean_diff_g": float(d.mean()),
+            "mean_diff_ci_g": [lo, hi],
+            "mean_abs_diff_g": float(np.abs(d).mean()),
+            "mean_abs_diff_ci_g": [lo_abs, hi_abs],
+            "changed_share": float(np.mean(np.abs(d) >= half_strip_g)),
+            "arm_mean_g": float(np.mean([r["arms"][arm][f"{label}_g"] for r in ok])),
+            "nominal_mean_g": float(np.mean([r[stored] for r in ok])),
+        }
+    return out
+
+
+def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tuple[str, dict]:
+    stats = {arm: arm_stats(rows, arm, half_strip_g) for arm in ARMS}
+    lines = [
+        f"{len(rows)} grasps on {len({r['pile'] for r in rows})} piles; nominal replays not reproduced: "
+        f"{replay_mismatches}; half a strip = {half_strip_g:.2f} g",
+        "",
+        "| arm | grasps (flagged) | nominal mean g | arm mean g | mean diff g [95% CI] | mean abs diff g [95% CI] | "
+        "changed by >= half a strip | load: mean diff g | load: mean abs diff g |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for arm, s in stats.items():
+        if "lifted" not in s:
+            lines.append(f"| {arm} | 0 ({s['flagged']}) | | | | | | | |")
+            continue
+        a, b = s["lifted"], s["load"]
+        lines.append(
+            f"| {arm} | {s['grasps']} ({s['flagged']}) | {a['nominal_mean_g']:.1f} | {a['arm_mean_g']:.1f} | "
+            f"{a['mean_diff_g']:+.2f} [{a['mean_diff_ci_g'][0]:+.2f}, {a['mean_diff_ci_g'][1]:+.2f}] | "
+            f"{a['mean_abs_diff_g']:.2f} [{a['mean_abs_diff_ci_g'][0]:.2f}, {a['mean_abs_diff_ci_g'][1]:.2f}] | "
+            f"{a['changed_share']:.0%} | {b['mean_diff_g']:+.2f} | {b['mean_abs_diff_g']:.2f} |"
+        )
+    return "\n".join(lines), stats
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    for k, arm in enumerate(ARMS):
+        d = np.array(
+            [
+                r["arms"][arm]["lifted_g"] - r["stored_lifted_g"]
+                for r in rows
+                if arm in r["arms"] and not r["arms"][arm]["flagged"]
+            ]
+        )
+        if not len(d):
+            continue
+        jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
+        ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k}")
+        ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
+    ax.axhline(0, color="0.7", lw=0.8)
+    ax.set_xticks(range(len(ARMS)), list(ARMS), rotation=15)
+    ax.set_ylabel("lifted mass: arm - stored (g)")
+    ax.set_title("The same grasps on the same piles: material changes against a 0.1 mm shift (grey)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--piles", required=True, help="pile indices, comma-separated")
+    p.add_argument("--per-pile", type=int, default=4)
+    p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")
+    args = p.parse_args(argv)
+    try:
+        piles = [int(v) for v in args.piles.split(",") if v.strip()]
+    except ValueError:
+        p.error(f"--piles: comma-separated integers, got {args.piles!r}")
+    if not 0 < args.per_pile <= 1000:
+        p.error(f"--per-pile: 1..1000, got {args.per_pile}")
+    arms = [a.strip() for a in args.arms.split(",") if a.strip()]
+    unknown = [a for a in arms if a not in ARMS]
+    if unknown:
+        p.error(f"--arms: unknown {', '.join(unknown)}; known: {', '.join(ARMS)}")
+    info, cols, _ = read_scalars(args.data)
+    cfg = config_from_info(info)
+    lay = schema.Layout(args.data)
+    by_pile: dict[int, list[int]] = {}
+    for pile in piles:
+        idx = [
+            i for i in range(len(cols["sample_index"])) if int(cols["pile_index"][i]) == pile and not cols["flagged"][i]
+        ]
+        if idx:
+            by_pile[pile] = sorted(idx, key=lambda i: int(cols["sample_index"][i]))[: args.per_pile]
+    if not by_pile:
+        p.error(f"--piles {args.piles}: no unflagged stored grasps on these piles in {args.data} (complete shards)")
+    out_dir = args.out / "grasps"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    io.atomic_write_json(
+        args.out / "config.json",
+        {"data": str(args.data), "piles": piles, "per_pile": args.per_pile, "arms": {a: ARMS[a] for a in arms}},
+    )
+
+    def row_path(k: int) -> Path:
+        return out_dir / f"s{k:06d}.json"
+
+    def action_of(i: int, dx_mm: float = 0.0) -> Action:
+        return Action(
+            float(cols["x_m"][i]) + 1e-3 * dx_mm,
+            float(cols["y_m"][i]),
+            float(cols["width_mm"][i]),
+            float(cols["depth_m"][i]),
+        )
+
+    def load_row(i: int, pile: int) -> dict:
+        k = int(cols["sample_index"][i])
+        if row_path(k).is_file():
+            return json.loads(row_path(k).read_text())
+        return {
+            "sample_index": k,
+            "pile": pile,
+            "action_sampler": str(cols["action_sampler"][i]) if "action_sampler" in cols else "uniform",
+            "stored_lifted_g": float(cols["lifted_mass_g"][i]),
+            "stored_load_g": float(cols["load_mass_g"][i]),
+            "arms": {},
+        }
+
+    mismatches = 0
+    total = sum(len(v) for v in by_pile.values()) * len(arms)
+    done = sum(1 for idx in by_pile.values() for i in idx for a in arms if a in load_row(i, -1)["arms"])
+    bar = tqdm(total=total, initial=done, desc="material sensitivity", unit="grasp")
+    for pile, indices in by_pile.items():
+        snap = snapshot.load(lay.pile_npz(pile))
+        check_path = args.out / f"replay-pile-{pile:06d}.json"
+        if not check_path.is_file():  # the nominal replay of the pile's first grasp must be exact
+            with Episode(snap, cfg.episode) as ep:
+                r = ep.run(action_of(indices[0]), keep_images=False)
+            first = load_row(indices[0], pile)
+            same = r.lifted_mass_g == first["stored_lifted_g"] and r.load_mass_g == first["stored_load_g"]
+            io.atomic_write_json(
+                check_path,
+                {
+                    "sample_index": first["sample_index"],
+                    "lifted_g": r.lifted_mass_g,
+                    "load_g": r.load_mass_g,
+                    "same": same,
+                },
+            )
+        mismatches += 0 if json.loads(check_path.read_text())["same"] else 1
+        for arm in arms:
+            todo = [i for i in indices if arm not in load_row(i, pile)["arms"]]
+            if not todo:
+                continue
+            dx_mm, changes = ARMS[arm]
+            scene_config = arm_scene(snap.scene_config, changes)
+            scene = build_scene(scene_config)
+            arm_snap = snapshot.with_materials(snap, scene_config, scene) if changes else snap
+            with Episode(arm_snap, cfg.episode, scene=scene) as ep:
+                for i in todo:
+                    r = ep.run(action_of(i, dx_mm), keep_images=False)
+                    row = load_row(i, pile)
+                    row["arms"][arm] = {
+                        "lifted_g": float(r.lifted_mass_g),
+                        "load_g": float(r.load_mass_g),
+                        "n_clear": int(r.n_clear),
+                        "flagged": bool(r.flagged),
+                        "wall_s": float(r.wall_time_s),
+                    }
+                    io.atomic_write_json(row_path(row["sample_index"]), row)
+                    bar.update()
+    bar.close()
+    rows = [json.loads(f.read_text()) for f in sorted(out_dir.glob("*.json"))]
+    half = 0.5e3 * cfg.scene.strip.mass_kg
+    text, stats = report(rows, half, mismatches)
+    io.atomic_write_json(args.out / "results.json", {"arms": stats, "replay_mismatches": mismatches})
+    (args.out / "report.md").write_text(text + "\n")
+    figure(rows, args.out / "material-sensitivity.png")
+    print(text)
+    return 1 if mismatches else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

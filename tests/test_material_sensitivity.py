@@ -1,0 +1,50 @@
+"""experiments/material_sensitivity.py's arms and table, from rows made by hand (no simulation)."""
+
+from noodlesim.config import scene_preset
+
+import pytest
+
+
+def _row(stored, arms):
+    return {
+        "sample_index": 0,
+        "pile": 0,
+        "stored_lifted_g": stored,
+        "stored_load_g": stored + 0.5,
+        "arms": {a: {"lifted_g": v, "load_g": v + 0.5, "flagged": f} for a, (v, f) in arms.items()},
+    }
+
+
+def test_arm_scenes_scale_friction_and_stiffness_and_set_spreads(experiment):
+    ms = experiment("material_sensitivity")
+    nominal = scene_preset("0.3")
+    sticky = ms.arm_scene(nominal, {"friction": 1.25})
+    assert sticky.strip.friction == pytest.approx(1.0) and sticky.strip.young_pa == nominal.strip.young_pa
+    soft = ms.arm_scene(nominal, {"young_pa": 0.5})
+    assert soft.strip.young_pa == pytest.approx(2.4e5)
+    differ = ms.arm_scene(nominal, ms.ARMS["strips differ"][1])
+    assert differ.strip.friction == nominal.strip.friction and differ.strip.friction_spread == 0.3
+    assert ms.arm_scene(nominal, {}) == nominal
+
+
+def test_the_table_pairs_each_arm_with_the_stored_labels_and_leaves_flagged_runs_out(experiment):
+    ms = experiment("material_sensitivity")
+    rows = [
+        _row(10.0, {"shift": (12.76, False), "friction x0.75": (10.0, False)}),
+        _row(20.0, {"shift": (20.0, False), "friction x0.75": (99.0, True)}),
+        _row(30.0, {"shift": (30.0, False), "friction x0.75": (24.48, False)}),
+    ]
+    text, stats = ms.report(rows, half_strip_g=1.38, replay_mismatches=0)
+    shift, fric = stats["shift"], stats["friction x0.75"]
+    assert shift["grasps"] == 3 and shift["flagged"] == 0
+    assert shift["lifted"]["mean_diff_g"] == pytest.approx(2.76 / 3)
+    assert shift["lifted"]["changed_share"] == pytest.approx(1 / 3)
+    assert fric["grasps"] == 2 and fric["flagged"] == 1  # the flagged run is left out, and counted
+    assert fric["lifted"]["mean_diff_g"] == pytest.approx(-2.76) and fric["lifted"]["mean_abs_diff_g"] == pytest.approx(
+        2.76
+    )
+    assert fric["load"]["mean_diff_g"] == pytest.approx(-2.76)  # the load label pairs with the stored load
+    lo, hi = fric["lifted"]["mean_diff_ci_g"]
+    assert lo <= -2.76 <= hi
+    assert "| stiffness x2 | 0 (0) |" in text  # an arm that has not run yet has an empty row
+    assert text.startswith("3 grasps on 1 piles; nominal replays not reproduced: 0")

@@ -1,0 +1,142 @@
+"""Strips that differ in mass, friction and stiffness (StripConfig's spreads), and a pile's state carried
+into a scene of other materials (snapshot.with_materials)."""
+
+import dataclasses
+
+from noodlesim import snapshot
+from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, scene_preset
+from noodlesim.scene import build_scene, new_data
+
+import mujoco
+import numpy as np
+import pytest
+
+
+def _scene(strips: int = 4, **strip) -> SceneConfig:
+    base = scene_preset("0.3")
+    return dataclasses.replace(base, strips=strips, strip=dataclasses.replace(base.strip, **strip))
+
+
+def test_material_factors_are_seeded_per_strip_and_within_their_spreads():
+    strip = StripConfig(mass_spread=0.1, friction_spread=0.3, young_spread=0.5, material_seed=3)
+    f = strip.material_factors(400)
+    assert f.shape == (400, 3)
+    np.testing.assert_array_equal(f, strip.material_factors(400))  # the same config, the same strips
+    np.testing.assert_array_equal(f[:10], strip.material_factors(10))  # a strip's factors do not depend on count
+    assert not np.array_equal(f, dataclasses.replace(strip, material_seed=4).material_factors(400))
+    for column, spread in enumerate((0.1, 0.3, 0.5)):
+        assert 1 - spread <= f[:, column].min() and f[:, column].max() <= 1 + spread
+        assert f[:, column].std() > spread / 2.5  # uniform on +/- spread: std = spread / sqrt(3)
+    # each column is its own: setting another spread leaves a strip's friction factor as it was
+    only_friction = StripConfig(friction_spread=0.3, material_seed=3).material_factors(400)
+    np.testing.assert_array_equal(only_friction[:, 1], f[:, 1])
+    np.testing.assert_array_equal(only_friction[:, [0, 2]], 1.0)
+    np.testing.assert_array_equal(StripConfig().material_factors(5), np.ones((5, 3)))
+
+
+def test_spread_errors_name_the_field_and_its_range():
+    with pytest.raises(ConfigError, match=r"strip.mass_spread: must be a number in \[0.0, 0.5\]"):
+        StripConfig(mass_spread=0.6)
+    with pytest.raises(ConfigError, match="strip.young_spread"):
+        StripConfig(young_spread=-0.1)
+    with pytest.raises(ConfigError, match=r"strip.friction_spread: must be a number in \[0.0, 0.5\] with strip"):
+        StripConfig(friction=2.0, friction_spread=0.6)  # the stickiest strip would be at 3.2
+    with pytest.raises(ConfigError, match="strip.material_seed"):
+        StripConfig(material_seed=-1)
+
+
+def test_identical_strips_compile_as_before_whatever_the_material_seed():
+    a = build_scene(_scene(3))
+    assert build_scene(_scene(3, material_seed=7)).model_hash == a.model_hash
+    assert build_scene(_scene(3, mass_spread=0.1)).model_hash != a.model_hash
+
+
+def test_each_strip_compiles_with_its_own_mass_friction_and_stiffness():
+    config = _scene(4, mass_spread=0.2, friction_spread=0.4, young_spread=0.5, material_seed=1)
+    scene = build_scene(config)
+    f = config.strip.material_factors(4)
+    nominal = config.strip
+    np.testing.assert_allclose(scene.strip_mass_kg, nominal.mass_kg * f[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(scene.model.flex_friction[:, 0], nominal.friction * f[:, 1], rtol=1e-12)
+    # a strip's bending data equals its own in a scene of strips that all have its modulus
+    m = scene.model
+    for i in (0, 3):
+        same = build_scene(_scene(4, young_pa=float(nominal.young_pa * f[i, 2]))).model
+        start, stop = m.flex_bendingadr[i], m.flex_bendingadr[i] + same.flex_bending.size // 4
+        np.testing.assert_allclose(m.flex_bending[start:stop], same.flex_bending[start:stop], rtol=1e-9)
+        assert not np.allclose(m.flex_bending[start:stop], build_scene(_scene(4)).model.flex_bending[start:stop])
+
+
+def test_labels_weigh_each_strip_by_its_own_mass():
+    """The body-mass label sums the model's strip masses, so with a mass spread it is no longer a whole
+    number of nominal strips."""
+    from noodlesim.episode.labels import classify_strips
+
+    config = _scene(4, mass_spread=0.3, material_seed=2)
+    scene = build_scene(config)
+    data = new_data(scene)
+    mujoco.mj_forward(scene.model, data)
+    pos = scene.vertex_positions(data)
+    rows = np.array([2, 3])
+    scene.set_strip_positions(data, rows, pos[rows] + [0.0, 0.0, 0.05])  # two strips lifted 5 cm
+    mujoco.mj_forward(scene.model, data)
+    clear, _ = classify_strips(scene.vertex_positions(data), float(pos[..., 2].max()) + 0.01, 0.0)
+    lifted_g = 1e3 * scene.strip_mass_kg[clear].sum()
+    assert list(np.flatnonzero(clear)) == [2, 3]
+    strips = lifted_g / (1e3 * config.strip.mass_kg)
+    assert abs(strips - round(strips)) > 1e-3
+
+
+def _tiny_snapshot(config: SceneConfig) -> snapshot.Snapshot:
+    scene = build_scene(config)
+    data = new_data(scene)
+    mujoco.mj_forward(scene.model, data)
+    for _ in range(20):
+        mujoco.mj_step(scene.model, data)
+    return snapshot.capture(scene, data, PileConfig(seed=0), {"settled": False})
+
+
+def test_a_pile_state_carries_into_other_materials_and_restores_exactly(tmp_path):
+    snap = _tiny_snapshot(_scene(3))
+    sticky = _scene(3, friction=1.2, friction_spread=0.2, young_pa=9.6e5, density_kg_m3=1200.0)
+    moved = snapshot.with_materials(snap, sticky)
+    assert moved.scene_config == sticky and moved.model_hash == build_scene(sticky).model_hash
+    assert moved.settle_report["materials_from"]["model_hash"] == snap.model_hash
+    np.testing.assert_array_equal(moved.state, snap.state)
+    path = snapshot.save(tmp_path / "sticky.npz", moved)
+    scene, data = snapshot.restore(snapshot.load(path))
+    a, b = snapshot.restore(snap)[1], data
+    np.testing.assert_array_equal(a.qpos, b.qpos)  # the same pile, in the other model
+    np.testing.assert_allclose(scene.model.flex_friction[:, 0], 1.2 * sticky.strip.material_factors(3)[:, 1])
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [(dict(segments=5), "strip.segments"), (dict(curl_radius_m=0.05), "strip.curl_radius_m")],
+)
+def test_only_materials_may_differ_when_a_state_is_carried_over(change, field):
+    snap = _tiny_snapshot(_scene(3))
+    with pytest.raises(snapshot.SnapshotError, match=field):
+        snapshot.with_materials(snap, _scene(3, **change))
+    with pytest.raises(snapshot.SnapshotError, match="strips differ"):
+        snapshot.with_materials(snap, dataclasses.replace(_scene(3), strips=4))
+    with pytest.raises(snapshot.SnapshotError, match="not scene_config's"):
+        snapshot.with_materials(snap, _scene(3, friction=1.0), scene=build_scene(_scene(3)))
+
+
+def test_cli_spread_options_reach_the_scene_and_bad_ones_name_the_option(tmp_path):
+    from noodlesim.cli import _scene_config, main
+
+    from click.testing import CliRunner
+
+    config = _scene_config("0.3", strips=5, friction=1.1, mass_spread=0.1, young_spread=0.2, material_seed=4)
+    assert config.strip.friction == 1.1 and config.strip.mass_spread == 0.1 and config.strip.material_seed == 4
+    assert config.strip.young_spread == 0.2 and config.strip.friction_spread == 0.0
+    assert _scene_config("0.3") == scene_preset("0.3")
+    res = CliRunner().invoke(main, ["pile", "--mass-spread", "0.7", "--out", str(tmp_path / "p.npz")])
+    assert res.exit_code == 2 and "'--mass-spread'" in res.output and "[0.0, 0.5]" in res.output
+    res = CliRunner().invoke(
+        main, ["pile", "--friction", "2.5", "--friction-spread", "0.5", "--out", str(tmp_path / "p.npz")]
+    )
+    assert res.exit_code == 2 and "'--friction-spread'" in res.output
+    assert not (tmp_path / "p.npz").exists()
