@@ -79,3 +79,39 @@ def test_hugging_face_datasets_loads_the_dataset_from_its_card(tmp_path, monkeyp
     assert CliRunner().invoke(main, ["summarize", str(ds)]).exit_code == 0
     train = datasets.load_dataset(str(ds), cache_dir=str(tmp_path / "hf-cache"))["train"]  # the card's data_files
     assert train.num_rows == 3 and train[1]["action_sampler"] == "covering" and train[1]["n_clear"] == 9
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(strips=40, strip=dict(mass_spread=0.1, friction_spread=0.3, young_spread=0.2, material_seed=3)),
+        dict(strip=dict(curl_radius_m=None, young_pa=1.2e6, friction=0.9, segments=8)),
+        dict(strip=dict(curl_radius_m=0.0437, young_pa=2.0 / 3.0 * 1e6, friction=0.1 + 0.2, mass_spread=1 / 7)),
+        dict(strip=dict(section="circle", curl_radius_m=None)),
+    ],
+)
+def test_the_card_s_scene_options_rebuild_the_scene(changes):
+    """The card's ``noodlesim generate`` command gives the preset and the strip options that make the
+    dataset's scene: parsed by the command line again, they build the same scene."""
+    import dataclasses
+    import shlex
+
+    from noodlesim.cli import generate
+    from noodlesim.config import scene_preset
+    from noodlesim.dataset.card import scene_flags
+
+    base = scene_preset("0.3")
+    strip = dataclasses.replace(base.strip, **changes.get("strip", {}))
+    scene = dataclasses.replace(base, strips=changes.get("strips", base.strips), strip=strip)
+    flags = scene_flags(scene)
+    assert flags[0] == "--scene 0.3" and flags != ["--scene 0.3"]
+    ctx = generate.make_context("generate", ["--out", "x", *shlex.split(" ".join(flags))])
+    p = ctx.params
+    from noodlesim.cli import _scene_config
+
+    names = ("strips", "section", "segments", "curl_radius_mm", "young_mpa", "friction")
+    names += ("mass_spread", "friction_spread", "young_spread", "material_seed")
+    assert _scene_config(p["scene"], **{k: p[k] for k in names}) == scene
+    assert scene_flags(scene_preset("0.2")) == ["--scene 0.2"]
+    bigger_bin = dataclasses.replace(base, bin=dataclasses.replace(base.bin, inner_length_m=0.2))
+    assert scene_flags(bigger_bin) == ["--scene CUSTOM"]

@@ -9,9 +9,12 @@ is never overwritten.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from noodlesim.config import preset_name
+from noodlesim.config import SCENE_PRESETS, SceneConfig, StripConfig, preset_name
 from noodlesim.dataset.config import GenerationConfig
 from noodlesim.dataset.generate import config_from_info
 from noodlesim.episode import EpisodeConfig
@@ -39,11 +42,59 @@ def _pct(x: float) -> str:
     return "-" if x != x else f"{100 * x:.1f}%"  # NaN: no unflagged sample
 
 
+def _number(value: float, per_unit: float = 1.0, to_si: Callable[[float], float] = lambda x: x) -> str:
+    """``value`` (SI) in option units (``value * per_unit``) as short a text as the command line reads back
+    (``to_si``, as noodlesim.cli does) to exactly ``value``."""
+    for fmt in ("g", ".12g", ".17g"):
+        text = format(value * per_unit, fmt)
+        if to_si(float(text)) == value:
+            break
+    return text
+
+
+# The strip options of the command line (noodlesim.cli.scene_options): StripConfig field -> (flag, its
+# value on the command line from the field's).
+_STRIP_FLAGS: dict[str, tuple[str, Callable[[Any], str]]] = {
+    "section": ("--section", str),
+    "segments": ("--segments", str),
+    "curl_radius_m": ("--curl-radius-mm", lambda v: "0" if v is None else _number(v, 1e3, lambda mm: mm / 1000.0)),
+    "young_pa": ("--young-mpa", lambda v: _number(v, 1e-6, lambda mpa: mpa * 1e6)),
+    "friction": ("--friction", _number),
+    "mass_spread": ("--mass-spread", _number),
+    "friction_spread": ("--friction-spread", _number),
+    "young_spread": ("--young-spread", _number),
+    "material_seed": ("--material-seed", str),
+}
+
+
+def scene_flags(scene: SceneConfig) -> list[str]:
+    """``--scene PRESET`` and the strip options that make ``scene`` from it (the first preset that does,
+    versioned names first), or ``--scene CUSTOM`` when no preset and options make it (its options are in
+    info.json)."""
+    for name in sorted(SCENE_PRESETS, key=lambda n: not n[0].isdigit()):
+        preset = SCENE_PRESETS[name]
+        if dataclasses.replace(scene, strips=preset.strips, strip=preset.strip) != preset:
+            continue  # the bin, camera or physics differ: no option sets them
+        changed = [
+            f.name
+            for f in dataclasses.fields(StripConfig)
+            if getattr(scene.strip, f.name) != getattr(preset.strip, f.name)
+        ]
+        if set(changed) - set(_STRIP_FLAGS):
+            continue
+        flags = [f"--scene {name}"] + ([f"--strips {scene.strips}"] if scene.strips != preset.strips else [])
+        for field in _STRIP_FLAGS:
+            if field in changed:
+                flag, text = _STRIP_FLAGS[field]
+                flags.append(f"{flag} {text(getattr(scene.strip, field))}")
+        return flags
+    return ["--scene CUSTOM"]
+
+
 def generate_command(cfg: GenerationConfig) -> str:
     """The ``noodlesim generate`` command of a dataset's config (the pilot's folder and the output are
     placeholders: the card names no path of one machine; a custom scene's options are in info.json)."""
-    preset = preset_name(cfg.scene)
-    parts = ["noodlesim generate", f"--scene {preset}" if preset else "--scene CUSTOM"]
+    parts = ["noodlesim generate", *scene_flags(cfg.scene)]
     parts += [f"--samples {cfg.samples}", f"--samples-per-pile {cfg.samples_per_pile}"]
     parts += [f"--samples-per-shard {cfg.samples_per_shard}", f"--seed {cfg.seed}"]
     if cfg.actions != "uniform":
@@ -99,7 +150,17 @@ def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | Non
         f"- {scene.strips} strips a pile, each {1e3 * strip.width_m:g} x {1e3 * strip.length_m:g} x "
         f"{1e3 * strip.thickness_m:g} mm, {1e3 * strip.mass_kg:.2f} g ({1e3 * strip.mass_kg * scene.strips:.0f} g "
         f"a pile), {strip.segments} rod segments, Young's modulus {strip.young_pa / 1e6:g} MPa"
-        + (f", rest curl radius {1e3 * strip.curl_radius_m:g} mm" if strip.curl_radius_m else ", straight"),
+        + (f", rest curl radius {1e3 * strip.curl_radius_m:g} mm" if strip.curl_radius_m else ", straight")
+        + f", friction {strip.friction:g}",
+        *(
+            [
+                f"- Strips differ (drawn once per scene, material seed {strip.material_seed}): mass +/- "
+                f"{100 * strip.mass_spread:g}%, friction +/- {100 * strip.friction_spread:g}%, Young's modulus +/- "
+                f"{100 * strip.young_spread:g}% of the nominal"
+            ]
+            if strip.varies
+            else []
+        ),
         f"- Bin {1e3 * scene.bin.inner_length_m:g} x {1e3 * scene.bin.inner_width_m:g} mm inside; top camera "
         f"{scene.camera.height_m:g} m above the floor; crops {scene.camera.crop_px} px over "
         f"{1e3 * scene.camera.crop_side_m:g} mm",
