@@ -140,3 +140,25 @@ def test_cli_spread_options_reach_the_scene_and_bad_ones_name_the_option(tmp_pat
     )
     assert res.exit_code == 2 and "'--friction-spread'" in res.output
     assert not (tmp_path / "p.npz").exists()
+
+
+def test_frozen_strips_of_a_local_model_keep_their_own_friction():
+    """Local-fidelity episodes freeze far strips as static geoms (scene.StaticStrip): each keeps the
+    friction of the strip it stands for."""
+    from noodlesim.scene import StaticStrip, compose_spec
+
+    config = _scene(4, friction_spread=0.5, material_seed=5)
+    n = config.strip.segments
+    seg = config.strip.length_m / n
+    static = StaticStrip(
+        index=2,
+        centres=np.stack([np.arange(n) * seg, np.zeros(n), np.full(n, 0.01)], axis=1),
+        frames=np.repeat(np.eye(3)[None], n, axis=0),
+        lengths=np.full(n, seg),
+    )
+    model = compose_spec(config, strip_ids=[0], static_strips=[static]).compile()
+    geoms = [g for g in range(model.ngeom) if model.geom(g).name.startswith("strip002/static_")]
+    assert len(geoms) == n
+    mu = config.strip.friction * config.strip.material_factors(4)[2, 1]
+    np.testing.assert_allclose(model.geom_friction[geoms, 0], mu, rtol=1e-12)
+    assert abs(mu - config.strip.friction) > 1e-3  # the factor is not 1: the test tells the strips apart

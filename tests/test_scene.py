@@ -62,9 +62,10 @@ def test_bin_sized_from_config():
     assert wall.pos[2] + wall.size[2] == pytest.approx(cfg.bin.wall_height_m)
 
 
-@pytest.mark.parametrize("preset", sorted(SCENE_PRESETS))
+@pytest.mark.parametrize("preset", [*sorted(SCENE_PRESETS), "0.3 with strips that differ"])
 def test_every_scene_preset_compiles_and_steps_without_warnings(preset):
-    """Each preset as a 10-strip pile: compiles, drops and steps 0.2 s with no MuJoCo warning."""
+    """Each preset as a 10-strip pile: compiles, drops and steps 0.2 s with no MuJoCo warning; and 0.3
+    with the widest material spreads the config allows."""
     import dataclasses
 
     from noodlesim.config import PileConfig
@@ -72,7 +73,12 @@ def test_every_scene_preset_compiles_and_steps_without_warnings(preset):
 
     import mujoco
 
-    config = dataclasses.replace(SCENE_PRESETS[preset], strips=10)
+    if preset == "0.3 with strips that differ":
+        base = SCENE_PRESETS["0.3"]
+        spreads = dict(mass_spread=0.5, friction_spread=0.9, young_spread=0.9, material_seed=1)
+        config = dataclasses.replace(base, strips=10, strip=dataclasses.replace(base.strip, **spreads))
+    else:
+        config = dataclasses.replace(SCENE_PRESETS[preset], strips=10)
     scene = build_scene(config)
     data = mujoco.MjData(scene.model)
     plan = initial_state(config, PileConfig(seed=0))
