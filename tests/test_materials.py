@@ -162,3 +162,34 @@ def test_frozen_strips_of_a_local_model_keep_their_own_friction():
     mu = config.strip.friction * config.strip.material_factors(4)[2, 1]
     np.testing.assert_allclose(model.geom_friction[geoms, 0], mu, rtol=1e-12)
     assert abs(mu - config.strip.friction) > 1e-3  # the factor is not 1: the test tells the strips apart
+
+
+def test_a_dataset_of_strips_that_differ_validates_and_a_label_no_strips_weigh_is_named(tmp_path):
+    import json
+
+    from noodlesim.cli import main
+    from noodlesim.dataset import schema
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from click.testing import CliRunner
+
+    root = tmp_path / "varied"
+    args = ["generate", "--samples", "2", "--samples-per-pile", "2", "--samples-per-shard", "2", "--strips", "12"]
+    args += ["--mass-spread", "0.1", "--friction-spread", "0.3", "--material-seed", "2", "--workers", "1"]
+    res = CliRunner().invoke(main, [*args, "--out", str(root), "--no-progress"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    info = json.loads((root / "meta" / "info.json").read_text())
+    strip = StripConfig(**info["generation"]["scene"]["strip"])
+    masses_g = 1e3 * strip.mass_kg * strip.material_factors(12)[:, 0]
+    assert info["pile_mass_g"] == pytest.approx(masses_g.sum(), rel=1e-12)
+    assert info["strip_mass_range_g"] == pytest.approx([masses_g.min(), masses_g.max()], rel=1e-12)
+    res = CliRunner().invoke(main, ["validate", str(root)])
+    assert res.exit_code == 0, res.output
+    shard = root / "data" / "shard-000000.parquet"
+    rows = pq.read_table(shard).to_pylist()
+    rows[0]["n_clear"] = 1
+    rows[0]["lifted_mass_g"] = float(masses_g.max()) + 0.01  # heavier than any one strip of the scene
+    pq.write_table(pa.Table.from_pylist(rows, schema=schema.ARROW_SCHEMA), shard)
+    res = CliRunner().invoke(main, ["validate", str(root)])
+    assert res.exit_code == 1 and "is not the mass of n_clear (1) strips of this scene" in res.output

@@ -120,6 +120,11 @@ def build_info(cfg: GenerationConfig) -> dict:
     camera = camera_model(scene.model, new_data(scene), "top", cam.width_px, cam.height_px).to_dict()
     camera.update(name="top", crop_px=cam.crop_px, crop_side_m=cam.crop_side_m, height_m=cam.height_m)
     strip_mass_g = 1e3 * cfg.scene.strip.mass_kg
+    # Strips that differ (StripConfig's spreads): the nominal strip mass stays, the pile weighs its own
+    # strips, and the range says how far one strip may be from the nominal.
+    varies = cfg.scene.strip.varies
+    masses_g = 1e3 * scene.strip_mass_kg
+    spread = {"strip_mass_range_g": [float(masses_g.min()), float(masses_g.max())]} if varies else {}
     return {
         "format": "noodlesim grasp dataset, see docs/dataset_format.md",
         "schema_version": schema.SCHEMA_VERSION,
@@ -139,7 +144,8 @@ def build_info(cfg: GenerationConfig) -> dict:
         "asset_hashes": asset_hashes(),
         "camera": camera,
         "strip_mass_g": strip_mass_g,
-        "pile_mass_g": strip_mass_g * cfg.scene.strips,
+        "pile_mass_g": float(masses_g.sum()) if varies else strip_mass_g * cfg.scene.strips,
+        **spread,
         "depth_png": {"units_per_m": sample.DEPTH_UNITS_PER_M, "max_value": sample.DEPTH_MAX_VALUE},
         "columns": schema.columns_info(),
         "nondeterministic_columns": list(schema.NONDETERMINISTIC_COLUMNS),

@@ -19,6 +19,7 @@ shard, so a dataset read while it grows is never half-seen.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ from noodlesim.dataset.generate import (
     sample_seed,
 )
 
+import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
@@ -128,6 +130,13 @@ def _decode_checks(tag: str, rgb_b: bytes, depth_b: bytes, px: int) -> list[str]
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _sorted_strip_masses_g(scene) -> np.ndarray:
+    """The scene's strip masses (g), lightest first (StripConfig.material_factors; a SceneConfig is hashable)."""
+    strip = scene.strip
+    return np.sort(1e3 * strip.mass_kg * strip.material_factors(scene.strips)[:, 0])
+
+
 def _label_checks(tag: str, r: dict, info: dict, cfg) -> list[str]:
     from noodlesim.action import Action, ActionError
 
@@ -145,8 +154,17 @@ def _label_checks(tag: str, r: dict, info: dict, cfg) -> list[str]:
     if lifted is not None and math.isfinite(lifted):
         if not -1e-9 <= lifted <= pile_g + 1e-6:
             out.append(f"{tag}: lifted_mass_g {lifted} outside [0, {pile_g:.3f}] (the pile's mass)")
-        if not math.isclose(lifted, r["n_clear"] * strip_g, rel_tol=1e-6, abs_tol=1e-6):
-            out.append(f"{tag}: lifted_mass_g {lifted} is not n_clear ({r['n_clear']}) x strip mass {strip_g:.4f} g")
+        n = int(r["n_clear"])
+        if cfg.scene.strip.varies:  # strips of their own masses: between the n lightest and the n heaviest
+            masses = _sorted_strip_masses_g(cfg.scene)
+            lo, hi = float(masses[:n].sum()), float(masses[len(masses) - n :].sum()) if n else 0.0
+            if not lo - 1e-6 <= lifted <= hi + 1e-6:
+                out.append(
+                    f"{tag}: lifted_mass_g {lifted} is not the mass of n_clear ({n}) strips of this scene "
+                    f"([{lo:.4f}, {hi:.4f}] g)"
+                )
+        elif not math.isclose(lifted, n * strip_g, rel_tol=1e-6, abs_tol=1e-6):
+            out.append(f"{tag}: lifted_mass_g {lifted} is not n_clear ({n}) x strip mass {strip_g:.4f} g")
     for name in ("n_clear", "n_dangling", "n_simulated_strips"):
         if not 0 <= r[name] <= cfg.scene.strips:
             out.append(f"{tag}: {name} {r[name]} outside [0, {cfg.scene.strips}]")
