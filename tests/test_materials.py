@@ -193,3 +193,20 @@ def test_a_dataset_of_strips_that_differ_validates_and_a_label_no_strips_weigh_i
     pq.write_table(pa.Table.from_pylist(rows, schema=schema.ARROW_SCHEMA), shard)
     res = CliRunner().invoke(main, ["validate", str(root)])
     assert res.exit_code == 1 and "is not the mass of n_clear (1) strips of this scene" in res.output
+
+
+def test_a_benchmark_of_strips_that_differ_claims_no_whole_strip_floor():
+    """Whole nominal strips cannot reach some targets within +/-10%; strips of their own masses can, so
+    the benchmark's summary gives no whole-strip floor for them (and still does for identical strips)."""
+    from noodlesim.bench.config import BenchConfig
+    from noodlesim.bench.metrics import summarize
+
+    import pandas as pd
+
+    df = pd.DataFrame({"target_g": [10.0, 10.0], "lifted_mass_g": [8.9, 11.2], "flagged": [False, False]})
+    df["decision_wall_s"], df["episode_wall_s"], df["predicted_mean_g"] = 1.0, 20.0, float("nan")
+    df["outcome_stored"] = False
+    varied = BenchConfig(policy="random", targets_g=(10.0,), trials=2, scene=_scene(150, mass_spread=0.1))
+    assert "whole_strips" not in summarize(df, varied)["per_target"]["10"]
+    same = BenchConfig(policy="random", targets_g=(10.0,), trials=2, scene=_scene(150))
+    assert summarize(df, same)["per_target"]["10"]["whole_strips"]["strip_mass_g"] == pytest.approx(2.76)

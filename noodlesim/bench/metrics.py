@@ -113,7 +113,8 @@ def summarize(df, cfg: BenchConfig) -> dict:
         m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
         m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
         m["picked_minus_predicted_g"] = picked_minus_predicted(d)
-        m["whole_strips"] = whole_strips(float(t), strip_g)
+        if not cfg.scene.strip.varies:  # strips of their own masses reach any weight: no whole-strip floor
+            m["whole_strips"] = whole_strips(float(t), strip_g)
         paper = table1(t)
         if paper is not None:
             m["paper_mean_g"], m["paper_sd_g"] = paper
