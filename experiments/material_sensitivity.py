@@ -12,7 +12,11 @@ strip to strip (StripConfig's spreads), each set against the grasp moved by 0.1 
    - ``shift``: the nominal strips, the grasp moved ``--shift-mm`` in x: the chaos floor;
    - material arms: the pile's exact state carried into a scene whose strips differ only in material
      (``noodlesim.snapshot.with_materials``). The pile was settled under the nominal material, so a
-     slipperier or softer pile may slump a little while the gripper descends: that is part of the answer.
+     slipperier or softer pile may slump while the gripper descends;
+   - ``..., resettled``: the same, but the pile first settled again in the arm's materials
+     (``noodlesim.snapshot.resettled``, kept in OUT/piles with how far the strips moved), so the grasp
+     meets a pile at rest in them. ``resettled`` alone settles the nominal pile again: what settling
+     again does by itself.
 3. Per arm, over the grasps: the mean paired difference from the nominal label (g) with a 95% bootstrap
    interval, the mean |difference|, the share changed by half a strip or more, and the same for the load
    label. An arm whose mean |difference| is within the chaos floor's changes grasps no more than a
@@ -44,14 +48,21 @@ from noodlesim.scene import build_scene
 import numpy as np
 from tqdm import tqdm
 
-# arm -> (x shift in mm, StripConfig changes as factors on the nominal value or spreads)
-ARMS: dict[str, tuple[float, dict[str, float]]] = {
-    "shift": (0.1, {}),
-    "friction x0.75": (0.0, {"friction": 0.75}),
-    "friction x1.25": (0.0, {"friction": 1.25}),
-    "stiffness x0.5": (0.0, {"young_pa": 0.5}),
-    "stiffness x2": (0.0, {"young_pa": 2.0}),
-    "strips differ": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}),
+# arm -> (x shift in mm, StripConfig changes as factors on the nominal value or spreads, settle the pile
+# again in the arm's materials before the grasps)
+ARMS: dict[str, tuple[float, dict[str, float], bool]] = {
+    "shift": (0.1, {}, False),
+    "friction x0.75": (0.0, {"friction": 0.75}, False),
+    "friction x1.25": (0.0, {"friction": 1.25}, False),
+    "stiffness x0.5": (0.0, {"young_pa": 0.5}, False),
+    "stiffness x2": (0.0, {"young_pa": 2.0}, False),
+    "strips differ": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}, False),
+    "resettled": (0.0, {}, True),
+    "friction x0.75, resettled": (0.0, {"friction": 0.75}, True),
+    "friction x1.25, resettled": (0.0, {"friction": 1.25}, True),
+    "stiffness x0.5, resettled": (0.0, {"young_pa": 0.5}, True),
+    "stiffness x2, resettled": (0.0, {"young_pa": 2.0}, True),
+    "strips differ, resettled": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}, True),
 }
 SCALED = ("friction", "young_pa")  # arm values that multiply the nominal; the others are set as given
 
@@ -61,6 +72,27 @@ def arm_scene(nominal: SceneConfig, changes: dict[str, float]) -> SceneConfig:
     strip = nominal.strip
     values: dict[str, Any] = {k: getattr(strip, k) * v if k in SCALED else v for k, v in changes.items()}
     return dataclasses.replace(nominal, strip=dataclasses.replace(strip, **values))
+
+
+def resettled_pile(out: Path, pile: int, arm: str, snap: snapshot.Snapshot, scene) -> snapshot.Snapshot:
+    """The arm's pile settled again (``snapshot.resettled``), kept in OUT/piles so a rerun reuses it; the
+    settling's report and how far the strips moved (mm: max and mass-weighted RMS) in its JSON."""
+    path = out / "piles" / f"pile-{pile:06d}-{arm.replace(', ', '-').replace(' ', '-')}.npz"
+    if path.is_file():
+        return snapshot.load(path)
+    before = scene.vertex_positions(snapshot.restore(snap, scene)[1])
+    settled = snapshot.resettled(snap, scene)
+    after = scene.vertex_positions(snapshot.restore(settled, scene)[1])
+    moved = np.linalg.norm(after - before, axis=-1)
+    w = scene.vertex_mass_kg
+    report = settled.settle_report["resettle"] | {
+        "moved_max_mm": float(1e3 * moved.max()),
+        "moved_rms_mm": float(1e3 * np.sqrt((w * moved**2).sum() / w.sum())),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    io.atomic_write_json(path.with_suffix(".json"), report)
+    snapshot.save(path, settled)
+    return settled
 
 
 def bootstrap_mean_ci(x: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
@@ -122,7 +154,7 @@ def figure(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = plt.subplots(figsize=(11, 4.2))
     for k, arm in enumerate(ARMS):
         d = np.array(
             [
@@ -134,10 +166,10 @@ def figure(rows: list[dict], path: Path) -> None:
         if not len(d):
             continue
         jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
-        ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k}")
+        ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
         ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
     ax.axhline(0, color="0.7", lw=0.8)
-    ax.set_xticks(range(len(ARMS)), list(ARMS), rotation=15)
+    ax.set_xticks(range(len(ARMS)), [a.replace(", ", "\n") for a in ARMS], fontsize=8)
     ax.set_ylabel("lifted mass: arm - stored (g)")
     ax.set_title("The same grasps on the same piles: material changes against a 0.1 mm shift (grey)")
     fig.tight_layout()
@@ -232,10 +264,12 @@ def main(argv: list[str] | None = None) -> int:
             todo = [i for i in indices if arm not in load_row(i, pile)["arms"]]
             if not todo:
                 continue
-            dx_mm, changes = ARMS[arm]
+            dx_mm, changes, settle_again = ARMS[arm]
             scene_config = arm_scene(snap.scene_config, changes)
             scene = build_scene(scene_config)
             arm_snap = snapshot.with_materials(snap, scene_config, scene) if changes else snap
+            if settle_again:
+                arm_snap = resettled_pile(args.out, pile, arm, arm_snap, scene)
             with Episode(arm_snap, cfg.episode, scene=scene) as ep:
                 for i in todo:
                     r = ep.run(action_of(i, dx_mm), keep_images=False)

@@ -156,3 +156,16 @@ def with_materials(snapshot: Snapshot, scene_config: SceneConfig, scene: Scene |
         "materials_from": {"model_hash": snapshot.model_hash, "strip": dataclasses.asdict(old.strip)},
     }
     return dataclasses.replace(snapshot, scene_config=new, model_hash=scene.model_hash, settle_report=report)
+
+
+def resettled(snapshot: Snapshot, scene: Scene | None = None, progress: bool = False) -> Snapshot:
+    """The snapshot's pile settled again in its own scene, as a pile is settled when it is made
+    (:func:`noodlesim.pile.settle` under its ``pile_config``: the drop's damping for at least 0.1 s, then
+    the model's own physics until the strips have been at rest for ``rest_window_s``). For a pile carried
+    into other materials (:func:`with_materials`): a slipperier or softer pile slumps here, not under the
+    gripper. ``settle_report["resettle"]`` holds this settling's report."""
+    from noodlesim.pile import settle  # the pile step builds on the scene, not on snapshots
+
+    scene, data = restore(snapshot, scene)
+    report = settle(scene, data, snapshot.pile_config, progress=progress)
+    return capture(scene, data, snapshot.pile_config, {**snapshot.settle_report, "resettle": report.to_dict()})

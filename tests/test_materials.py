@@ -93,7 +93,7 @@ def _tiny_snapshot(config: SceneConfig) -> snapshot.Snapshot:
     mujoco.mj_forward(scene.model, data)
     for _ in range(20):
         mujoco.mj_step(scene.model, data)
-    return snapshot.capture(scene, data, PileConfig(seed=0), {"settled": False})
+    return snapshot.capture(scene, data, PileConfig(seed=0, max_settle_s=0.5), {"settled": False})
 
 
 def test_a_pile_state_carries_into_other_materials_and_restores_exactly(tmp_path):
@@ -210,3 +210,14 @@ def test_a_benchmark_of_strips_that_differ_claims_no_whole_strip_floor():
     assert "whole_strips" not in summarize(df, varied)["per_target"]["10"]
     same = BenchConfig(policy="random", targets_g=(10.0,), trials=2, scene=_scene(150))
     assert summarize(df, same)["per_target"]["10"]["whole_strips"]["strip_mass_g"] == pytest.approx(2.76)
+
+
+def test_a_carried_over_pile_settles_again_in_its_new_materials():
+    snap = _tiny_snapshot(_scene(3))
+    slippery = snapshot.with_materials(snap, _scene(3, friction=0.4))
+    settled = snapshot.resettled(slippery)
+    report = settled.settle_report["resettle"]
+    assert 0.1 <= report["settle_time_s"] <= 0.5 + 1e-9  # at least the drop phase, at most max_settle_s
+    assert settled.settle_report["materials_from"]["model_hash"] == snap.model_hash
+    assert settled.model_hash == slippery.model_hash and not np.array_equal(settled.state, slippery.state)
+    snapshot.restore(settled)  # restores in the new materials' model
