@@ -13,7 +13,7 @@ strip to strip (StripConfig's spreads), each set against the grasp moved by 0.1 
    - material arms: the pile's exact state carried into a scene whose strips differ only in material
      (``noodlesim.snapshot.with_materials``). The pile was settled under the nominal material, so a
      slipperier or softer pile may slump while the gripper descends;
-   - ``..., resettled``: the same, but the pile first settled again in the arm's materials
+   - ``... resettled``: the same, but the pile first settled again in the arm's materials
      (``noodlesim.snapshot.resettled``, kept in OUT/piles with how far the strips moved), so the grasp
      meets a pile at rest in them. ``resettled`` alone settles the nominal pile again: what settling
      again does by itself.
@@ -58,11 +58,11 @@ ARMS: dict[str, tuple[float, dict[str, float], bool]] = {
     "stiffness x2": (0.0, {"young_pa": 2.0}, False),
     "strips differ": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}, False),
     "resettled": (0.0, {}, True),
-    "friction x0.75, resettled": (0.0, {"friction": 0.75}, True),
-    "friction x1.25, resettled": (0.0, {"friction": 1.25}, True),
-    "stiffness x0.5, resettled": (0.0, {"young_pa": 0.5}, True),
-    "stiffness x2, resettled": (0.0, {"young_pa": 2.0}, True),
-    "strips differ, resettled": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}, True),
+    "friction x0.75 resettled": (0.0, {"friction": 0.75}, True),
+    "friction x1.25 resettled": (0.0, {"friction": 1.25}, True),
+    "stiffness x0.5 resettled": (0.0, {"young_pa": 0.5}, True),
+    "stiffness x2 resettled": (0.0, {"young_pa": 2.0}, True),
+    "strips differ resettled": (0.0, {"mass_spread": 0.1, "friction_spread": 0.3, "young_spread": 0.3}, True),
 }
 SCALED = ("friction", "young_pa")  # arm values that multiply the nominal; the others are set as given
 
@@ -77,7 +77,7 @@ def arm_scene(nominal: SceneConfig, changes: dict[str, float]) -> SceneConfig:
 def resettled_pile(out: Path, pile: int, arm: str, snap: snapshot.Snapshot, scene) -> snapshot.Snapshot:
     """The arm's pile settled again (``snapshot.resettled``), kept in OUT/piles so a rerun reuses it; the
     settling's report and how far the strips moved (mm: max and mass-weighted RMS) in its JSON."""
-    path = out / "piles" / f"pile-{pile:06d}-{arm.replace(', ', '-').replace(' ', '-')}.npz"
+    path = out / "piles" / f"pile-{pile:06d}-{arm.replace(' ', '-')}.npz"
     if path.is_file():
         return snapshot.load(path)
     before = scene.vertex_positions(snapshot.restore(snap, scene)[1])
@@ -169,7 +169,7 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
         ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
     ax.axhline(0, color="0.7", lw=0.8)
-    ax.set_xticks(range(len(ARMS)), [a.replace(", ", "\n") for a in ARMS], fontsize=8)
+    ax.set_xticks(range(len(ARMS)), [a.replace(" resettled", "\nresettled") for a in ARMS], fontsize=8)
     ax.set_ylabel("lifted mass: arm - stored (g)")
     ax.set_title("The same grasps on the same piles: material changes against a 0.1 mm shift (grey)")
     fig.tight_layout()
