@@ -19,8 +19,8 @@ strip to strip (StripConfig's spreads), each set against the grasp moved by 0.1 
      again does by itself.
 3. Per arm, over the grasps: the mean paired difference from the nominal label (g) with a 95% bootstrap
    interval, the mean |difference|, the share changed by half a strip or more, and the same for the load
-   label. An arm whose mean |difference| is within the chaos floor's changes grasps no more than a
-   0.1 mm shift does.
+   label; the resettled material arms also against the resettled control. An arm whose mean
+   |difference| is within the chaos floor's changes grasps no more than a 0.1 mm shift does.
 
 One JSON per grasp and arm in OUT/grasps (a rerun completes an interrupted run), then OUT/report.md,
 OUT/results.json and OUT/material-sensitivity.png (each arm's paired differences beside the shift's).
@@ -101,13 +101,34 @@ def bootstrap_mean_ci(x: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[f
     return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
-def arm_stats(rows: list[dict], arm: str, half_strip_g: float) -> dict:
-    """Paired differences of ``arm`` from the nominal (stored) labels over the grasps where it ran
-    unflagged."""
-    ok = [r for r in rows if arm in r["arms"] and not r["arms"][arm]["flagged"]]
-    out: dict = {"grasps": len(ok), "flagged": sum(1 for r in rows if arm in r["arms"] and r["arms"][arm]["flagged"])}
-    for label, stored in (("lifted", "stored_lifted_g"), ("load", "stored_load_g")):
-        d = np.array([r["arms"][arm][f"{label}_g"] - r[stored] for r in ok])
+CONTROL = "resettled"  # the baseline of the resettled arms: the nominal pile settled again
+
+
+def _label(row: dict, arm: str | None, label: str) -> float:
+    """A row's label (``lifted`` or ``load``, g): the stored one (``arm`` None) or an arm's."""
+    return row[f"stored_{label}_g"] if arm is None else row["arms"][arm][f"{label}_g"]
+
+
+def _ran(row: dict, arm: str | None) -> bool:
+    return arm is None or (arm in row["arms"] and not row["arms"][arm]["flagged"])
+
+
+def baseline_of(arm: str) -> str | None:
+    """What an arm is paired with: the resettled control for a resettled material arm, else the stored label."""
+    return CONTROL if arm.endswith(" resettled") else None
+
+
+def arm_stats(rows: list[dict], arm: str, half_strip_g: float, baseline: str | None = None) -> dict:
+    """Paired differences of ``arm`` from ``baseline`` (None: the stored labels; else another arm) over the
+    grasps where both ran unflagged."""
+    ok = [r for r in rows if _ran(r, arm) and _ran(r, baseline)]
+    out: dict = {
+        "baseline": baseline or "stored",
+        "grasps": len(ok),
+        "flagged": sum(1 for r in rows if arm in r["arms"] and r["arms"][arm]["flagged"]),
+    }
+    for label in ("lifted", "load"):
+        d = np.array([_label(r, arm, label) - _label(r, baseline, label) for r in ok])
         if not len(d):
             continue
         lo, hi = bootstrap_mean_ci(d)
@@ -118,20 +139,16 @@ def arm_stats(rows: list[dict], arm: str, half_strip_g: float) -> dict:
             "mean_abs_diff_g": float(np.abs(d).mean()),
             "mean_abs_diff_ci_g": [lo_abs, hi_abs],
             "changed_share": float(np.mean(np.abs(d) >= half_strip_g)),
-            "arm_mean_g": float(np.mean([r["arms"][arm][f"{label}_g"] for r in ok])),
-            "nominal_mean_g": float(np.mean([r[stored] for r in ok])),
+            "arm_mean_g": float(np.mean([_label(r, arm, label) for r in ok])),
+            "nominal_mean_g": float(np.mean([_label(r, baseline, label) for r in ok])),
         }
     return out
 
 
-def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tuple[str, dict]:
-    stats = {arm: arm_stats(rows, arm, half_strip_g) for arm in ARMS}
+def _table(stats: dict[str, dict], baseline_name: str) -> list[str]:
     lines = [
-        f"{len(rows)} grasps on {len({r['pile'] for r in rows})} piles; nominal replays not reproduced: "
-        f"{replay_mismatches}; half a strip = {half_strip_g:.2f} g",
-        "",
-        "| arm | grasps (flagged) | nominal mean g | arm mean g | mean diff g [95% CI] | mean abs diff g [95% CI] | "
-        "changed by >= half a strip | load: mean diff g | load: mean abs diff g |",
+        f"| arm | grasps (flagged) | {baseline_name} mean g | arm mean g | mean diff g [95% CI] | mean abs diff g "
+        "[95% CI] | changed by >= half a strip | load: mean diff g | load: mean abs diff g |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for arm, s in stats.items():
@@ -145,33 +162,60 @@ def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tup
             f"{a['mean_abs_diff_g']:.2f} [{a['mean_abs_diff_ci_g'][0]:.2f}, {a['mean_abs_diff_ci_g'][1]:.2f}] | "
             f"{a['changed_share']:.0%} | {b['mean_diff_g']:+.2f} | {b['mean_abs_diff_g']:.2f} |"
         )
-    return "\n".join(lines), stats
+    return lines
+
+
+def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tuple[str, dict]:
+    """Two tables: every arm against the stored labels, then each resettled material arm against the
+    resettled control (the same grasps on the nominal pile settled again)."""
+    stats = {arm: arm_stats(rows, arm, half_strip_g) for arm in ARMS}
+    paired = {arm: arm_stats(rows, arm, half_strip_g, CONTROL) for arm in ARMS if baseline_of(arm) == CONTROL}
+    lines = [
+        f"{len(rows)} grasps on {len({r['pile'] for r in rows})} piles; nominal replays not reproduced: "
+        f"{replay_mismatches}; half a strip = {half_strip_g:.2f} g",
+        "",
+        "Against the stored labels:",
+        "",
+        *_table(stats, "stored"),
+        "",
+        f"Resettled material arms against the resettled control ({CONTROL!r}):",
+        "",
+        *_table(paired, "control"),
+    ]
+    return "\n".join(lines), {"against_stored": stats, "against_control": paired}
 
 
 def figure(rows: list[dict], path: Path) -> None:
+    """Left: the arms on the stored pile against the stored labels; right: the resettled arms against the
+    resettled control (and the control against the stored labels). Grey: the 0.1 mm shift in both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(11, 4.2))
-    for k, arm in enumerate(ARMS):
-        d = np.array(
-            [
-                r["arms"][arm]["lifted_g"] - r["stored_lifted_g"]
-                for r in rows
-                if arm in r["arms"] and not r["arms"][arm]["flagged"]
-            ]
-        )
-        if not len(d):
-            continue
-        jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
-        ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
-        ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
-    ax.axhline(0, color="0.7", lw=0.8)
-    ax.set_xticks(range(len(ARMS)), [a.replace(" resettled", "\nresettled") for a in ARMS], fontsize=8)
-    ax.set_ylabel("lifted mass: arm - stored (g)")
-    ax.set_title("The same grasps on the same piles: material changes against a 0.1 mm shift (grey)")
+    in_place = [a for a in ARMS if not ARMS[a][2]]
+    settled = ["shift", CONTROL] + [a for a in ARMS if baseline_of(a) == CONTROL]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for ax, arms, title in (
+        (axes[0], in_place, "on the stored pile: arm - stored"),
+        (axes[1], settled, "pile settled again: arm - resettled control"),
+    ):
+        for k, arm in enumerate(arms):
+            base = baseline_of(arm)
+            d = np.array(
+                [_label(r, arm, "lifted") - _label(r, base, "lifted") for r in rows if _ran(r, arm) and _ran(r, base)]
+            )
+            if not len(d):
+                continue
+            jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
+            ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
+            ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
+        ax.axhline(0, color="0.7", lw=0.8)
+        labels = [a.replace(" resettled", "") if a != CONTROL else "resettled\n- stored" for a in arms]
+        ax.set_xticks(range(len(arms)), labels, fontsize=8, rotation=20)
+        ax.set_title(title, fontsize=10)
+    axes[0].set_ylabel("lifted mass difference (g), same grasp")
+    fig.suptitle("Material changes against a 0.1 mm shift of the grasp (grey): 24 grasps on 6 piles", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -27,24 +27,31 @@ def test_arm_scenes_scale_friction_and_stiffness_and_set_spreads(experiment):
     assert ms.arm_scene(nominal, {}) == nominal
 
 
-def test_the_table_pairs_each_arm_with_the_stored_labels_and_leaves_flagged_runs_out(experiment):
+def test_the_tables_pair_each_arm_with_its_baseline_and_leave_flagged_runs_out(experiment):
     ms = experiment("material_sensitivity")
     rows = [
-        _row(10.0, {"shift": (12.76, False), "friction x0.75": (10.0, False)}),
-        _row(20.0, {"shift": (20.0, False), "friction x0.75": (99.0, True)}),
-        _row(30.0, {"shift": (30.0, False), "friction x0.75": (24.48, False)}),
+        _row(10.0, {"shift": (12.76, False), "friction x0.75": (10.0, False), "resettled": (12.0, False)}),
+        _row(20.0, {"shift": (20.0, False), "friction x0.75": (99.0, True), "resettled": (20.0, False)}),
+        _row(30.0, {"shift": (30.0, False), "friction x0.75": (24.48, False), "resettled": (31.0, False)}),
     ]
+    for r, v in zip(rows, (15.0, 21.0, 30.0)):
+        r["arms"]["friction x0.75 resettled"] = {"lifted_g": v, "load_g": v + 0.5, "flagged": False}
     text, stats = ms.report(rows, half_strip_g=1.38, replay_mismatches=0)
-    shift, fric = stats["shift"], stats["friction x0.75"]
+    shift, fric = stats["against_stored"]["shift"], stats["against_stored"]["friction x0.75"]
     assert shift["grasps"] == 3 and shift["flagged"] == 0
     assert shift["lifted"]["mean_diff_g"] == pytest.approx(2.76 / 3)
     assert shift["lifted"]["changed_share"] == pytest.approx(1 / 3)
     assert fric["grasps"] == 2 and fric["flagged"] == 1  # the flagged run is left out, and counted
-    assert fric["lifted"]["mean_diff_g"] == pytest.approx(-2.76) and fric["lifted"]["mean_abs_diff_g"] == pytest.approx(
-        2.76
-    )
+    assert fric["lifted"]["mean_diff_g"] == pytest.approx(-2.76)
+    assert fric["lifted"]["mean_abs_diff_g"] == pytest.approx(2.76)
     assert fric["load"]["mean_diff_g"] == pytest.approx(-2.76)  # the load label pairs with the stored load
     lo, hi = fric["lifted"]["mean_diff_ci_g"]
     assert lo <= -2.76 <= hi
+    # a resettled material arm is paired with the resettled control, not with the stored labels
+    paired = stats["against_control"]["friction x0.75 resettled"]
+    assert paired["baseline"] == "resettled" and paired["grasps"] == 3
+    assert paired["lifted"]["mean_diff_g"] == pytest.approx((3.0 + 1.0 - 1.0) / 3)
+    assert set(stats["against_control"]) == {a for a in ms.ARMS if a.endswith(" resettled")}
     assert "| stiffness x2 | 0 (0) |" in text  # an arm that has not run yet has an empty row
     assert text.startswith("3 grasps on 1 piles; nominal replays not reproduced: 0")
+    assert "against the resettled control ('resettled')" in text
