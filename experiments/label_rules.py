@@ -29,9 +29,10 @@ from pathlib import Path
 import noodlesim  # noqa: F401  (selects the OpenGL backend before mujoco is imported)
 from noodlesim import io, snapshot
 from noodlesim.action import Action
+from noodlesim.cli_options import comma_ints, int_in
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import config_from_info
-from noodlesim.dataset.summarize import read_scalars
+from noodlesim.dataset.summarize import first_grasps, read_scalars
 from noodlesim.episode import Episode, FinalState, classify_strips
 
 import numpy as np
@@ -89,38 +90,26 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--piles", default="0,1,2,3,4,5", help="pile indices, comma-separated")
-    p.add_argument("--per-pile", type=int, default=4)
+    p.add_argument("--piles", type=comma_ints, default=[0, 1, 2, 3, 4, 5], help="pile indices, comma-separated")
+    p.add_argument("--per-pile", type=int_in(1, 1000), default=4)
     p.add_argument("--shift-mm", type=float, default=0.1)
     args = p.parse_args(argv)
-    try:
-        piles = [int(v) for v in args.piles.split(",") if v.strip()]
-    except ValueError:
-        p.error(f"--piles: comma-separated integers, got {args.piles!r}")
-    if not 0 < args.per_pile <= 1000:
-        p.error(f"--per-pile: 1..1000, got {args.per_pile}")
+    piles = args.piles
     if not 0 < args.shift_mm <= 10:
         p.error(f"--shift-mm: 0 < shift <= 10, got {args.shift_mm}")
     info, cols, _ = read_scalars(args.data)
     cfg = config_from_info(info)
     stored_rule = cfg.episode.lifted_label
     lay = schema.Layout(args.data)
-    todo = []
-    for pile in piles:
-        idx = [
-            i for i in range(len(cols["sample_index"])) if int(cols["pile_index"][i]) == pile and not cols["flagged"][i]
-        ]
-        todo += sorted(idx, key=lambda i: int(cols["sample_index"][i]))[: args.per_pile]
+    by_pile = first_grasps(cols, piles, args.per_pile)
+    todo = [i for rows in by_pile.values() for i in rows]
     if not todo:
-        p.error(f"--piles {args.piles}: no unflagged stored grasps on these piles in {args.data}")
+        p.error(f"--piles {','.join(map(str, piles))}: no unflagged stored grasps on these piles in {args.data}")
     out_dir = args.out / "grasps"
     out_dir.mkdir(parents=True, exist_ok=True)
     offsets = {"0": 0.0, f"+{args.shift_mm:g}": args.shift_mm, f"-{args.shift_mm:g}": -args.shift_mm}
     episode_cfg = dataclasses.replace(cfg.episode, lifted_label="carried")
     mismatches = 0
-    by_pile: dict[int, list[int]] = {}
-    for i in todo:
-        by_pile.setdefault(int(cols["pile_index"][i]), []).append(i)
     bar = tqdm(total=len(todo), desc="label rules", unit="grasp")
     for pile, indices in by_pile.items():
         snap = snapshot.load(lay.pile_npz(pile))

@@ -38,10 +38,11 @@ from typing import Any
 import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot
 from noodlesim.action import Action
+from noodlesim.cli_options import comma_ints, int_in
 from noodlesim.config import SceneConfig
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import config_from_info
-from noodlesim.dataset.summarize import read_scalars
+from noodlesim.dataset.summarize import first_grasps, read_scalars
 from noodlesim.episode import Episode
 from noodlesim.scene import build_scene
 
@@ -225,16 +226,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--piles", required=True, help="pile indices, comma-separated")
-    p.add_argument("--per-pile", type=int, default=4)
+    p.add_argument("--piles", type=comma_ints, required=True, help="pile indices, comma-separated")
+    p.add_argument("--per-pile", type=int_in(1, 1000), default=4)
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")
     args = p.parse_args(argv)
-    try:
-        piles = [int(v) for v in args.piles.split(",") if v.strip()]
-    except ValueError:
-        p.error(f"--piles: comma-separated integers, got {args.piles!r}")
-    if not 0 < args.per_pile <= 1000:
-        p.error(f"--per-pile: 1..1000, got {args.per_pile}")
+    piles = args.piles
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     unknown = [a for a in arms if a not in ARMS]
     if unknown:
@@ -242,15 +238,11 @@ def main(argv: list[str] | None = None) -> int:
     info, cols, _ = read_scalars(args.data)
     cfg = config_from_info(info)
     lay = schema.Layout(args.data)
-    by_pile: dict[int, list[int]] = {}
-    for pile in piles:
-        idx = [
-            i for i in range(len(cols["sample_index"])) if int(cols["pile_index"][i]) == pile and not cols["flagged"][i]
-        ]
-        if idx:
-            by_pile[pile] = sorted(idx, key=lambda i: int(cols["sample_index"][i]))[: args.per_pile]
+    by_pile = first_grasps(cols, piles, args.per_pile)
     if not by_pile:
-        p.error(f"--piles {args.piles}: no unflagged stored grasps on these piles in {args.data} (complete shards)")
+        p.error(
+            f"--piles {','.join(map(str, piles))}: no unflagged stored grasps on these piles in {args.data} (complete shards)"
+        )
     out_dir = args.out / "grasps"
     out_dir.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(

@@ -123,3 +123,29 @@ def add_argument(
     elif spec.value_type is not bool and default is not None:
         help = f"{help} (default: {default})"
     return parser.add_argument(*(flags or (_flag(name),)), help=help, **kwargs)
+
+
+def comma_ints(text: str) -> list[int]:
+    """An argparse ``type``: comma-separated integers ("0,1,5"), at least one."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"comma-separated integers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"at least one integer, got {text!r}")
+    return values
+
+
+def int_in(lo: int, hi: int):
+    """An argparse ``type``: an integer in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"an integer in [{lo}, {hi}], got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"an integer in [{lo}, {hi}], got {value}")
+        return value
+
+    return parse

@@ -55,3 +55,27 @@ def test_the_tables_pair_each_arm_with_its_baseline_and_leave_flagged_runs_out(e
     assert "| stiffness x2 | 0 (0) |" in text  # an arm that has not run yet has an empty row
     assert text.startswith("3 grasps on 1 piles; nominal replays not reproduced: 0")
     assert "against the resettled control ('resettled')" in text
+
+
+def test_the_first_unflagged_grasps_of_each_pile_are_taken_whatever_they_lifted():
+    import argparse
+
+    from noodlesim.cli_options import comma_ints, int_in
+    from noodlesim.dataset.summarize import first_grasps
+
+    import numpy as np
+
+    cols = {
+        "pile_index": np.array([1, 0, 0, 1, 0, 0, 2]),
+        "sample_index": np.array([10, 3, 1, 11, 2, 0, 20]),
+        "flagged": np.array([False, False, False, True, True, False, True]),
+        "lifted_mass_g": np.array([0.0, 5.0, 9.0, 2.0, 1.0, 0.0, 3.0]),
+    }
+    # pile 0: samples 0, 1, 3 (2 is flagged), first two by sample index; pile 1: sample 10; pile 2: none
+    assert first_grasps(cols, [0, 1, 2], 2) == {0: [5, 2], 1: [0]}
+    assert comma_ints("400, 401,") == [400, 401]
+    for bad in ("", "a,1"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            comma_ints(bad)
+    with pytest.raises(argparse.ArgumentTypeError, match=r"\[1, 1000\]"):
+        int_in(1, 1000)("0")

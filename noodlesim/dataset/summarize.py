@@ -45,6 +45,19 @@ def read_scalars(root: str | Path) -> tuple[dict, dict[str, np.ndarray], list[in
     return info, cols, missing
 
 
+def first_grasps(cols: dict[str, np.ndarray], piles: list[int], per_pile: int) -> dict[int, list[int]]:
+    """Row indices (into ``cols``, :func:`read_scalars`' columns) of the first ``per_pile`` unflagged stored
+    grasps of each pile of ``piles``, by sample index: {pile: rows}, piles without such a grasp left out.
+    The first ones, whatever they lifted, so that a study's selection does not lean on the outcome."""
+    pile, flagged, k = cols["pile_index"].astype(int), cols["flagged"].astype(bool), cols["sample_index"]
+    out = {}
+    for p in piles:
+        rows = np.flatnonzero((pile == p) & ~flagged)
+        if len(rows):
+            out[p] = [int(i) for i in rows[np.argsort(k[rows], kind="stable")][:per_pile]]
+    return out
+
+
 def _stats(x: np.ndarray) -> dict:
     x = x[np.isfinite(x)]
     if not x.size:
