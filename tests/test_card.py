@@ -109,8 +109,8 @@ def test_the_card_s_scene_options_rebuild_the_scene(changes):
     p = ctx.params
     from noodlesim.cli import _scene_config
 
-    names = ("strips", "section", "segments", "curl_radius_mm", "young_mpa", "friction")
-    names += ("mass_spread", "friction_spread", "young_spread", "material_seed")
+    names = ["strips", "section", "segments", "curl_radius_mm", "young_mpa", "friction"]
+    names += ["mass_spread", "friction_spread", "young_spread", "material_seed"]
     assert _scene_config(p["scene"], **{k: p[k] for k in names}) == scene
     assert scene_flags(scene_preset("0.2")) == ["--scene 0.2"]
     bigger_bin = dataclasses.replace(base, bin=dataclasses.replace(base.bin, inner_length_m=0.2))

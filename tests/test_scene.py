@@ -75,8 +75,8 @@ def test_every_scene_preset_compiles_and_steps_without_warnings(preset):
 
     if preset == "0.3 with strips that differ":
         base = SCENE_PRESETS["0.3"]
-        spreads = dict(mass_spread=0.5, friction_spread=0.9, young_spread=0.9, material_seed=1)
-        config = dataclasses.replace(base, strips=10, strip=dataclasses.replace(base.strip, **spreads))
+        strip = dataclasses.replace(base.strip, mass_spread=0.5, friction_spread=0.9, young_spread=0.9, material_seed=1)
+        config = dataclasses.replace(base, strips=10, strip=strip)
     else:
         config = dataclasses.replace(SCENE_PRESETS[preset], strips=10)
     scene = build_scene(config)
