@@ -192,7 +192,8 @@ class StaticStrip:
 def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticStrip) -> None:
     strip = config.strip
     rgba = STRIP_COLOURS[static.index % len(STRIP_COLOURS)]
-    mu = strip.friction * float(strip.material_factors(config.strips)[static.index, 1])
+    # the strip it stands for keeps its own friction (factors do not depend on the count drawn)
+    mu = strip.friction * float(strip.material_factors(max(config.strips, static.index + 1))[static.index, 1])
     friction = [mu, 0.005, strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001]
     common = dict(
         contype=1,
