@@ -187,6 +187,14 @@ def _make_and_save_pile(scene_config: SceneConfig, seed: int, out: Path, progres
         + (f", MuJoCo warnings {pile.report.warnings}" if pile.report.warnings else "")
         + f" -> {out}"
     )
+    strip = scene_config.strip
+    if strip.varies:
+        f = strip.material_factors(scene_config.strips)
+        mass_g, mu, e_mpa = 1e3 * strip.mass_kg * f[:, 0], strip.friction * f[:, 1], strip.young_pa / 1e6 * f[:, 2]
+        click.echo(
+            f"strips differ (material seed {strip.material_seed}): mass {mass_g.min():.2f}-{mass_g.max():.2f} g, "
+            f"friction {mu.min():.2f}-{mu.max():.2f}, Young's modulus {e_mpa.min():.3g}-{e_mpa.max():.3g} MPa"
+        )
     return report
 
 

@@ -140,6 +140,13 @@ def test_cli_spread_options_reach_the_scene_and_bad_ones_name_the_option(tmp_pat
     )
     assert res.exit_code == 2 and "'--friction-spread'" in res.output
     assert not (tmp_path / "p.npz").exists()
+    res = CliRunner().invoke(
+        main,
+        ["pile", "--strips", "3", "--mass-spread", "0.1", "--material-seed", "1", "--out", str(tmp_path / "p.npz")],
+    )
+    assert res.exit_code == 0, res.output
+    assert "strips differ (material seed 1): mass " in res.output and "friction 0.80-0.80" in res.output
+    assert snapshot.load(tmp_path / "p.npz").scene_config.strip.mass_spread == 0.1
 
 
 def test_frozen_strips_of_a_local_model_keep_their_own_friction():
