@@ -157,9 +157,14 @@ def _scene_config(
         strip["curl_radius_m"] = None if curl_radius_mm == 0 else curl_radius_mm / 1000.0
     if young_mpa is not None:
         strip["young_pa"] = young_mpa * 1e6
-    given = dict(friction=friction, mass_spread=mass_spread, friction_spread=friction_spread)
-    given |= dict(young_spread=young_spread, material_seed=material_seed)
-    strip |= {name: value for name, value in given.items() if value is not None}
+    as_given = dict(
+        friction=friction,
+        mass_spread=mass_spread,
+        friction_spread=friction_spread,
+        young_spread=young_spread,
+        material_seed=material_seed,
+    )
+    strip |= {name: value for name, value in as_given.items() if value is not None}
     with options_of_config_errors():
         return dataclasses.replace(
             preset, strips=preset.strips if strips is None else strips, strip=dataclasses.replace(preset.strip, **strip)

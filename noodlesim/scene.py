@@ -156,7 +156,8 @@ def compose_spec(
 
     positions = compiled_strip_positions(config)
     radii = config.strip.curl_radii_m(config.strips)
-    factors = config.strip.material_factors(config.strips)
+    # one draw for every strip, frozen ones included (a strip's factors do not depend on the count drawn)
+    factors = config.strip.material_factors(max([config.strips, *(s.index + 1 for s in static_strips)]))
     ids = range(config.strips) if strip_ids is None else strip_ids
     for i in ids:
         pos = positions[i]
@@ -171,7 +172,7 @@ def compose_spec(
         spec.attach(child, frame=frame, prefix=strip_prefix(i))
 
     for static in static_strips:
-        _add_static_strip(spec, config, static)
+        _add_static_strip(spec, config, static, float(factors[static.index, 1]))
 
     # Static strips near moving rods add many flex-geom candidate pairs to the narrow phase: budget
     # them like moving strips.
@@ -189,12 +190,15 @@ class StaticStrip:
     lengths: np.ndarray  # (segments,) segment lengths (m)
 
 
-def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticStrip) -> None:
+def _add_static_strip(spec: mujoco.MjSpec, config: SceneConfig, static: StaticStrip, friction_factor: float) -> None:
+    """``friction_factor``: the frozen strip's own (StripConfig.material_factors), as when it moved."""
     strip = config.strip
     rgba = STRIP_COLOURS[static.index % len(STRIP_COLOURS)]
-    # the strip it stands for keeps its own friction (factors do not depend on the count drawn)
-    mu = strip.friction * float(strip.material_factors(max(config.strips, static.index + 1))[static.index, 1])
-    friction = [mu, 0.005, strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001]
+    friction = [
+        strip.friction * friction_factor,
+        0.005,
+        strip.circle_rolling_friction_m if strip.section == "circle" else 0.0001,
+    ]
     common = dict(
         contype=1,
         conaffinity=3,

@@ -130,10 +130,12 @@ def with_materials(snapshot: Snapshot, scene_config: SceneConfig, scene: Scene |
     (``noodlesim.config.MATERIAL_FIELDS``: density, stiffness, damping, friction and their per-strip
     spreads): a what-if on one pile, such as grasping the same strips with more friction.
 
-    The pile was settled under the snapshot's materials. With other friction or stiffness it is at rest
-    all the same; with other masses its contacts carry other loads and it settles a little further in
-    the first steps of a grasp. The returned snapshot's ``settle_report`` records where it came from.
-    ``scene``: the new scene if already built (it must be ``scene_config``'s; restore it with it). Raises :class:`SnapshotError` naming the first other field that differs."""
+    The pile was settled under the snapshot's materials and need not be at rest in the new ones: a
+    slipperier or softer pile slumps, and a grasp on it meets the slump (measured in
+    docs/results/2026-12-23-material-sensitivity.md). Settle it again first with :func:`resettled`. The
+    returned snapshot's ``settle_report`` records where it came from. ``scene``: the new scene if already
+    built (it must be ``scene_config``'s; restore it with it). Raises :class:`SnapshotError` naming what
+    differs beyond the material."""
     old, new = snapshot.scene_config, scene_config
     if dataclasses.replace(new, strip=old.strip) != old:
         diffs = [f.name for f in dataclasses.fields(old) if getattr(old, f.name) != getattr(new, f.name)]

@@ -157,7 +157,7 @@ def _label_checks(tag: str, r: dict, info: dict, cfg) -> list[str]:
         n = int(r["n_clear"])
         if cfg.scene.strip.varies:  # strips of their own masses: between the n lightest and the n heaviest
             masses = _sorted_strip_masses_g(cfg.scene)
-            lo, hi = float(masses[:n].sum()), float(masses[len(masses) - n :].sum()) if n else 0.0
+            lo, hi = float(masses[:n].sum()), float(masses[len(masses) - n :].sum())
             if not lo - 1e-6 <= lifted <= hi + 1e-6:
                 out.append(
                     f"{tag}: lifted_mass_g {lifted} is not the mass of n_clear ({n}) strips of this scene "
