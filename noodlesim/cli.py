@@ -26,7 +26,7 @@ from typing import Any
 
 import noodlesim
 from noodlesim.bench import BenchConfig
-from noodlesim.cli_options import click_option, field_spec
+from noodlesim.cli_options import STRIP_OPTIONS, click_option, field_spec, strip_changes
 from noodlesim.config import (
     DEFAULT_SCENE,
     ConfigError,
@@ -53,15 +53,7 @@ FLAG_OF_FIELD = {
     # the scene options (SceneConfig, StripConfig) and the pile seed (PileConfig)
     "scene": "--scene",
     "strips": "--strips",
-    "strip.section": "--section",
-    "strip.segments": "--segments",
-    "strip.curl_radius_m": "--curl-radius-mm",
-    "strip.young_pa": "--young-mpa",
-    "strip.friction": "--friction",
-    "strip.mass_spread": "--mass-spread",
-    "strip.friction_spread": "--friction-spread",
-    "strip.young_spread": "--young-spread",
-    "strip.material_seed": "--material-seed",
+    **{f"strip.{o.field}": o.flag for o in STRIP_OPTIONS},
     "seed": "--seed",
     # generate (GenerationConfig, EpisodeConfig, CoveringFit)
     "generation.samples": "--samples",
@@ -130,41 +122,14 @@ def _fail(message: str) -> None:
     raise click.UsageError(message)
 
 
-def _scene_config(
-    scene: str | SceneConfig,
-    strips: int | None = None,
-    section: str | None = None,
-    segments: int | None = None,
-    curl_radius_mm: float | None = None,
-    young_mpa: float | None = None,
-    friction: float | None = None,
-    mass_spread: float | None = None,
-    friction_spread: float | None = None,
-    young_spread: float | None = None,
-    material_seed: int | None = None,
-) -> SceneConfig:
+def _scene_config(scene: str | SceneConfig, strips: int | None = None, **strip_options: Any) -> SceneConfig:
     """The preset ``scene`` (a name, or a scene config) with the options given on the command line (None:
-    the preset's value); the keywords are :func:`scene_options`' parameters."""
+    the preset's value); ``strip_options`` are :func:`scene_options`' strip parameters
+    (``noodlesim.cli_options.STRIP_OPTIONS``, e.g. ``curl_radius_mm``, ``young_mpa``)."""
     import dataclasses
 
     preset = scene_preset(scene) if isinstance(scene, str) else scene
-    strip: dict[str, Any] = {}
-    if section is not None:
-        strip["section"] = section
-    if segments is not None:
-        strip["segments"] = segments
-    if curl_radius_mm is not None:
-        strip["curl_radius_m"] = None if curl_radius_mm == 0 else curl_radius_mm / 1000.0
-    if young_mpa is not None:
-        strip["young_pa"] = young_mpa * 1e6
-    as_given = dict(
-        friction=friction,
-        mass_spread=mass_spread,
-        friction_spread=friction_spread,
-        young_spread=young_spread,
-        material_seed=material_seed,
-    )
-    strip |= {name: value for name, value in as_given.items() if value is not None}
+    strip = strip_changes(strip_options)
     with options_of_config_errors():
         return dataclasses.replace(
             preset, strips=preset.strips if strips is None else strips, strip=dataclasses.replace(preset.strip, **strip)
@@ -270,6 +235,20 @@ LIFTED_LABEL_HELP = (
 SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
 
 
+_STRIP_OPTION_HELP = {
+    "section": SECTION_HELP,
+    "segments": "Rod segments per strip.",
+    "curl_radius_m": "Rest curl radius of the strips in mm, 0 for straight strips.",
+    "young_pa": "Young's modulus of the strips in MPa: their bending stiffness.",
+    "friction": "Friction coefficient of the strips.",
+    "mass_spread": "Strips differ: each strip's mass is the nominal times a factor drawn once per scene within "
+    "+/- this share (0.1: +/-10%), so labels are no longer whole numbers of strips (0 for every preset).",
+    "friction_spread": "Each strip's friction within +/- this share of --friction (0 for every preset).",
+    "young_spread": "Each strip's Young's modulus within +/- this share (0 for every preset).",
+    "material_seed": "Seed of the strips' material draws (the spreads above; one model serves every pile).",
+}
+
+
 def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = ""):
     """--scene PRESET and the strip options that override it (each defaults to the preset's value); with
     ``scene_default`` None the command resolves the preset itself (``scene_help`` says how)."""
@@ -283,48 +262,9 @@ def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = "
             help="Scene preset (noodlesim.config.SCENE_PRESETS); the options below override it." + scene_help,
         ),
         click_option(SceneConfig, "strips", default=None, help="Number of strips in the bin." + preset),
-        click_option(StripConfig, "section", default=None, help=SECTION_HELP + preset),
-        click_option(StripConfig, "segments", default=None, help="Rod segments per strip." + preset),
-        click_option(
-            StripConfig,
-            "curl_radius_m",
-            "--curl-radius-mm",
-            default=None,
-            help="Rest curl radius of the strips in mm, 0 for straight strips." + preset,
-        ),
-        click_option(
-            StripConfig,
-            "young_pa",
-            "--young-mpa",
-            default=None,
-            help="Young's modulus of the strips in MPa: their bending stiffness." + preset,
-        ),
-        click_option(StripConfig, "friction", default=None, help="Friction coefficient of the strips." + preset),
-        click_option(
-            StripConfig,
-            "mass_spread",
-            default=None,
-            help="Strips differ: each strip's mass is the nominal times a factor drawn once per scene within "
-            "+/- this share (0.1: +/-10%), so labels are no longer whole numbers of strips. [default: the "
-            "preset's, 0 for every preset]",
-        ),
-        click_option(
-            StripConfig,
-            "friction_spread",
-            default=None,
-            help="Each strip's friction within +/- this share of --friction. [default: the preset's, 0]",
-        ),
-        click_option(
-            StripConfig,
-            "young_spread",
-            default=None,
-            help="Each strip's Young's modulus within +/- this share. [default: the preset's, 0]",
-        ),
-        click_option(
-            StripConfig,
-            "material_seed",
-            default=None,
-            help="Seed of the strips' material draws (the spreads above; one model serves every pile)." + preset,
+        *(
+            click_option(StripConfig, o.field, o.flag, default=None, help=_STRIP_OPTION_HELP[o.field] + preset)
+            for o in STRIP_OPTIONS
         ),
     ]
 

@@ -13,6 +13,7 @@ import argparse
 import dataclasses
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -123,6 +124,74 @@ def add_argument(
     elif spec.value_type is not bool and default is not None:
         help = f"{help} (default: {default})"
     return parser.add_argument(*(flags or (_flag(name),)), help=help, **kwargs)
+
+
+def option_text(value: float, per_unit: float = 1.0, to_si: Callable[[float], float] = lambda x: x) -> str:
+    """``value`` (SI) in option units (``value * per_unit``) as short a text as ``to_si`` reads back to
+    exactly ``value``."""
+    for fmt in ("g", ".12g", ".17g"):
+        text = format(value * per_unit, fmt)
+        if to_si(float(text)) == value:
+            break
+    return text
+
+
+@dataclass(frozen=True)
+class StripOption:
+    """A command-line option of one StripConfig field: its flag, and the conversions between the option's
+    value (in the option's unit) and the field's (SI)."""
+
+    field: str
+    flag: str
+    to_field: Callable[[Any], Any]  # the parsed option value -> the field's value
+    to_text: Callable[[Any], str]  # the field's value -> option text that ``to_field`` reads back exactly
+
+    @property
+    def keyword(self) -> str:
+        """The option's parameter name in a click command (``--curl-radius-mm``: ``curl_radius_mm``)."""
+        return self.flag.removeprefix("--").replace("-", "_")
+
+
+def _mm_to_curl_radius_m(mm: float) -> float | None:
+    return None if mm == 0 else mm / 1000.0
+
+
+def _same(value: Any) -> Any:
+    return value
+
+
+# The strip options that every scene-building command takes (noodlesim.cli.scene_options), the one table
+# of their flags and units: the command line reads them with it, config errors name them with it, and
+# the dataset card writes a scene's command line with it.
+STRIP_OPTIONS: tuple[StripOption, ...] = (
+    StripOption("section", "--section", _same, str),
+    StripOption("segments", "--segments", _same, str),
+    StripOption(
+        "curl_radius_m",
+        "--curl-radius-mm",
+        _mm_to_curl_radius_m,
+        lambda m: "0" if m is None else option_text(m, 1e3, lambda mm: mm / 1000.0),
+    ),
+    StripOption(
+        "young_pa", "--young-mpa", lambda mpa: mpa * 1e6, lambda pa: option_text(pa, 1e-6, lambda mpa: mpa * 1e6)
+    ),
+    StripOption("friction", "--friction", _same, option_text),
+    StripOption("mass_spread", "--mass-spread", _same, option_text),
+    StripOption("friction_spread", "--friction-spread", _same, option_text),
+    StripOption("young_spread", "--young-spread", _same, option_text),
+    StripOption("material_seed", "--material-seed", _same, str),
+)
+STRIP_OPTION_OF_FIELD: dict[str, StripOption] = {o.field: o for o in STRIP_OPTIONS}
+
+
+def strip_changes(options: dict[str, Any]) -> dict[str, Any]:
+    """StripConfig field -> value for the strip options given (``options``: keyword -> parsed value, None
+    where not given). A keyword that is no strip option is a TypeError."""
+    known = {o.keyword: o for o in STRIP_OPTIONS}
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise TypeError(f"no strip option {unknown}; the strip options are {sorted(known)}")
+    return {known[k].field: known[k].to_field(v) for k, v in options.items() if v is not None}
 
 
 def comma_ints(text: str) -> list[int]:

@@ -10,10 +10,9 @@ is never overwritten.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
+from noodlesim.cli_options import STRIP_OPTION_OF_FIELD, STRIP_OPTIONS
 from noodlesim.config import SCENE_PRESETS, SceneConfig, StripConfig, preset_name
 from noodlesim.dataset.config import GenerationConfig
 from noodlesim.dataset.generate import config_from_info
@@ -42,31 +41,6 @@ def _pct(x: float) -> str:
     return "-" if x != x else f"{100 * x:.1f}%"  # NaN: no unflagged sample
 
 
-def _number(value: float, per_unit: float = 1.0, to_si: Callable[[float], float] = lambda x: x) -> str:
-    """``value`` (SI) in option units (``value * per_unit``) as short a text as the command line reads back
-    (``to_si``, as noodlesim.cli does) to exactly ``value``."""
-    for fmt in ("g", ".12g", ".17g"):
-        text = format(value * per_unit, fmt)
-        if to_si(float(text)) == value:
-            break
-    return text
-
-
-# The strip options of the command line (noodlesim.cli.scene_options): StripConfig field -> (flag, its
-# value on the command line from the field's).
-_STRIP_FLAGS: dict[str, tuple[str, Callable[[Any], str]]] = {
-    "section": ("--section", str),
-    "segments": ("--segments", str),
-    "curl_radius_m": ("--curl-radius-mm", lambda v: "0" if v is None else _number(v, 1e3, lambda mm: mm / 1000.0)),
-    "young_pa": ("--young-mpa", lambda v: _number(v, 1e-6, lambda mpa: mpa * 1e6)),
-    "friction": ("--friction", _number),
-    "mass_spread": ("--mass-spread", _number),
-    "friction_spread": ("--friction-spread", _number),
-    "young_spread": ("--young-spread", _number),
-    "material_seed": ("--material-seed", str),
-}
-
-
 def scene_flags(scene: SceneConfig) -> list[str]:
     """``--scene PRESET`` and the strip options that make ``scene`` from it (the first preset that does,
     versioned names first), or ``--scene CUSTOM`` when no preset and options make it (its options are in
@@ -80,13 +54,12 @@ def scene_flags(scene: SceneConfig) -> list[str]:
             for f in dataclasses.fields(StripConfig)
             if getattr(scene.strip, f.name) != getattr(preset.strip, f.name)
         ]
-        if set(changed) - set(_STRIP_FLAGS):
+        if set(changed) - set(STRIP_OPTION_OF_FIELD):
             continue
         flags = [f"--scene {name}"] + ([f"--strips {scene.strips}"] if scene.strips != preset.strips else [])
-        for field in _STRIP_FLAGS:
-            if field in changed:
-                flag, text = _STRIP_FLAGS[field]
-                flags.append(f"{flag} {text(getattr(scene.strip, field))}")
+        for option in STRIP_OPTIONS:
+            if option.field in changed:
+                flags.append(f"{option.flag} {option.to_text(getattr(scene.strip, option.field))}")
         return flags
     return ["--scene CUSTOM"]
 
