@@ -30,24 +30,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
-from noodlesim import io, snapshot
-from noodlesim.action import Action
-from noodlesim.cli_options import comma_ints, int_in
-from noodlesim.config import SceneConfig
-from noodlesim.dataset import schema
-from noodlesim.dataset.generate import config_from_info
-from noodlesim.dataset.summarize import first_grasps, read_scalars
-from noodlesim.episode import Episode
-from noodlesim.scene import build_scene
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, beside this script
+import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
+from noodlesim import io, snapshot  # noqa: E402
+from noodlesim.cli_options import comma_ints, int_in  # noqa: E402
+from noodlesim.config import SceneConfig  # noqa: E402
+from noodlesim.scene import Scene, build_scene  # noqa: E402
 
-import numpy as np
-from tqdm import tqdm
+import numpy as np  # noqa: E402
+from paired_grasps import Arm, NoGrasps, arm_stats, label_of, ran, resettled_pile, run_arms, table  # noqa: E402
 
 # arm -> (x shift in mm, StripConfig changes as factors on the nominal value or spreads, settle the pile
 # again in the arm's materials before the grasps)
@@ -75,95 +70,12 @@ def arm_scene(nominal: SceneConfig, changes: dict[str, float]) -> SceneConfig:
     return dataclasses.replace(nominal, strip=dataclasses.replace(strip, **values))
 
 
-def resettled_pile(out: Path, pile: int, arm: str, snap: snapshot.Snapshot, scene) -> snapshot.Snapshot:
-    """The arm's pile settled again (``snapshot.resettled``), kept in OUT/piles so a rerun reuses it; the
-    settling's report and how far the strips moved (mm: max and mass-weighted RMS) in its JSON."""
-    path = out / "piles" / f"pile-{pile:06d}-{arm.replace(' ', '-')}.npz"
-    if path.is_file():
-        return snapshot.load(path)
-    before = scene.vertex_positions(snapshot.restore(snap, scene)[1])
-    settled = snapshot.resettled(snap, scene)
-    after = scene.vertex_positions(snapshot.restore(settled, scene)[1])
-    moved = np.linalg.norm(after - before, axis=-1)
-    w = scene.vertex_mass_kg
-    report = settled.settle_report["resettle"] | {
-        "moved_max_mm": float(1e3 * moved.max()),
-        "moved_rms_mm": float(1e3 * np.sqrt((w * moved**2).sum() / w.sum())),
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    io.atomic_write_json(path.with_suffix(".json"), report)
-    snapshot.save(path, settled)
-    return settled
-
-
-def bootstrap_mean_ci(x: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), (reps, len(x)))].mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
-
-
 CONTROL = "resettled"  # the baseline of the resettled arms: the nominal pile settled again
-
-
-def _label(row: dict, arm: str | None, label: str) -> float:
-    """A row's label (``lifted`` or ``load``, g): the stored one (``arm`` None) or an arm's."""
-    return row[f"stored_{label}_g"] if arm is None else row["arms"][arm][f"{label}_g"]
-
-
-def _ran(row: dict, arm: str | None) -> bool:
-    return arm is None or (arm in row["arms"] and not row["arms"][arm]["flagged"])
 
 
 def baseline_of(arm: str) -> str | None:
     """What an arm is paired with: the resettled control for a resettled material arm, else the stored label."""
     return CONTROL if arm.endswith(" resettled") else None
-
-
-def arm_stats(rows: list[dict], arm: str, half_strip_g: float, baseline: str | None = None) -> dict:
-    """Paired differences of ``arm`` from ``baseline`` (None: the stored labels; else another arm) over the
-    grasps where both ran unflagged."""
-    ok = [r for r in rows if _ran(r, arm) and _ran(r, baseline)]
-    out: dict = {
-        "baseline": baseline or "stored",
-        "grasps": len(ok),
-        "flagged": sum(1 for r in rows if arm in r["arms"] and r["arms"][arm]["flagged"]),
-    }
-    for label in ("lifted", "load"):
-        d = np.array([_label(r, arm, label) - _label(r, baseline, label) for r in ok])
-        if not len(d):
-            continue
-        lo, hi = bootstrap_mean_ci(d)
-        lo_abs, hi_abs = bootstrap_mean_ci(np.abs(d))
-        out[label] = {
-            "mean_diff_g": float(d.mean()),
-            "mean_diff_ci_g": [lo, hi],
-            "mean_abs_diff_g": float(np.abs(d).mean()),
-            "mean_abs_diff_ci_g": [lo_abs, hi_abs],
-            "changed_share": float(np.mean(np.abs(d) >= half_strip_g)),
-            "arm_mean_g": float(np.mean([_label(r, arm, label) for r in ok])),
-            "nominal_mean_g": float(np.mean([_label(r, baseline, label) for r in ok])),
-        }
-    return out
-
-
-def _table(stats: dict[str, dict], baseline_name: str) -> list[str]:
-    lines = [
-        f"| arm | grasps (flagged) | {baseline_name} mean g | arm mean g | mean diff g [95% CI] | mean abs diff g "
-        "[95% CI] | changed by >= half a strip | load: mean diff g | load: mean abs diff g |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for arm, s in stats.items():
-        if "lifted" not in s:
-            lines.append(f"| {arm} | 0 ({s['flagged']}) | | | | | | | |")
-            continue
-        a, b = s["lifted"], s["load"]
-        lines.append(
-            f"| {arm} | {s['grasps']} ({s['flagged']}) | {a['nominal_mean_g']:.1f} | {a['arm_mean_g']:.1f} | "
-            f"{a['mean_diff_g']:+.2f} [{a['mean_diff_ci_g'][0]:+.2f}, {a['mean_diff_ci_g'][1]:+.2f}] | "
-            f"{a['mean_abs_diff_g']:.2f} [{a['mean_abs_diff_ci_g'][0]:.2f}, {a['mean_abs_diff_ci_g'][1]:.2f}] | "
-            f"{a['changed_share']:.0%} | {b['mean_diff_g']:+.2f} | {b['mean_abs_diff_g']:.2f} |"
-        )
-    return lines
 
 
 def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tuple[str, dict]:
@@ -177,11 +89,11 @@ def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tup
         "",
         "Against the stored labels:",
         "",
-        *_table(stats, "stored"),
+        *table(stats, "stored"),
         "",
         f"Resettled material arms against the resettled control ({CONTROL!r}):",
         "",
-        *_table(paired, "control"),
+        *table(paired, "control"),
     ]
     return "\n".join(lines), {"against_stored": stats, "against_control": paired}
 
@@ -204,7 +116,7 @@ def figure(rows: list[dict], path: Path) -> None:
         for k, arm in enumerate(arms):
             base = baseline_of(arm)
             d = np.array(
-                [_label(r, arm, "lifted") - _label(r, base, "lifted") for r in rows if _ran(r, arm) and _ran(r, base)]
+                [label_of(r, arm, "lifted") - label_of(r, base, "lifted") for r in rows if ran(r, arm) and ran(r, base)]
             )
             if not len(d):
                 continue
@@ -235,93 +147,37 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [a for a in arms if a not in ARMS]
     if unknown:
         p.error(f"--arms: unknown {', '.join(unknown)}; known: {', '.join(ARMS)}")
-    info, cols, _ = read_scalars(args.data)
-    cfg = config_from_info(info)
-    lay = schema.Layout(args.data)
-    by_pile = first_grasps(cols, piles, args.per_pile)
-    if not by_pile:
-        p.error(
-            f"--piles {','.join(map(str, piles))}: no unflagged stored grasps on these piles in {args.data} (complete shards)"
-        )
-    out_dir = args.out / "grasps"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    io.atomic_write_json(
-        args.out / "config.json",
-        {"data": str(args.data), "piles": piles, "per_pile": args.per_pile, "arms": {a: ARMS[a] for a in arms}},
-    )
 
-    def row_path(k: int) -> Path:
-        return out_dir / f"s{k:06d}.json"
+    def prepare(arm: str):
+        _, changes, settle_again = ARMS[arm]
 
-    def action_of(i: int, dx_mm: float = 0.0) -> Action:
-        return Action(
-            float(cols["x_m"][i]) + 1e-3 * dx_mm,
-            float(cols["y_m"][i]),
-            float(cols["width_mm"][i]),
-            float(cols["depth_m"][i]),
-        )
-
-    def load_row(i: int, pile: int) -> dict:
-        k = int(cols["sample_index"][i])
-        if row_path(k).is_file():
-            return json.loads(row_path(k).read_text())
-        return {
-            "sample_index": k,
-            "pile": pile,
-            "action_sampler": str(cols["action_sampler"][i]) if "action_sampler" in cols else "uniform",
-            "stored_lifted_g": float(cols["lifted_mass_g"][i]),
-            "stored_load_g": float(cols["load_mass_g"][i]),
-            "arms": {},
-        }
-
-    mismatches = 0
-    total = sum(len(v) for v in by_pile.values()) * len(arms)
-    done = sum(1 for idx in by_pile.values() for i in idx for a in arms if a in load_row(i, -1)["arms"])
-    bar = tqdm(total=total, initial=done, desc="material sensitivity", unit="grasp")
-    for pile, indices in by_pile.items():
-        snap = snapshot.load(lay.pile_npz(pile))
-        check_path = args.out / f"replay-pile-{pile:06d}.json"
-        if not check_path.is_file():  # the nominal replay of the pile's first grasp must be exact
-            with Episode(snap, cfg.episode) as ep:
-                r = ep.run(action_of(indices[0]), keep_images=False)
-            first = load_row(indices[0], pile)
-            same = r.lifted_mass_g == first["stored_lifted_g"] and r.load_mass_g == first["stored_load_g"]
-            io.atomic_write_json(
-                check_path,
-                {
-                    "sample_index": first["sample_index"],
-                    "lifted_g": r.lifted_mass_g,
-                    "load_g": r.load_mass_g,
-                    "same": same,
-                },
-            )
-        mismatches += 0 if json.loads(check_path.read_text())["same"] else 1
-        for arm in arms:
-            todo = [i for i in indices if arm not in load_row(i, pile)["arms"]]
-            if not todo:
-                continue
-            dx_mm, changes, settle_again = ARMS[arm]
+        def pile_of(pile: int, snap: snapshot.Snapshot) -> tuple[Scene, snapshot.Snapshot]:
             scene_config = arm_scene(snap.scene_config, changes)
             scene = build_scene(scene_config)
             arm_snap = snapshot.with_materials(snap, scene_config, scene) if changes else snap
             if settle_again:
                 arm_snap = resettled_pile(args.out, pile, arm, arm_snap, scene)
-            with Episode(arm_snap, cfg.episode, scene=scene) as ep:
-                for i in todo:
-                    r = ep.run(action_of(i, dx_mm), keep_images=False)
-                    row = load_row(i, pile)
-                    row["arms"][arm] = {
-                        "lifted_g": float(r.lifted_mass_g),
-                        "load_g": float(r.load_mass_g),
-                        "n_clear": int(r.n_clear),
-                        "flagged": bool(r.flagged),
-                        "wall_s": float(r.wall_time_s),
-                    }
-                    io.atomic_write_json(row_path(row["sample_index"]), row)
-                    bar.update()
-    bar.close()
-    rows = [json.loads(f.read_text()) for f in sorted(out_dir.glob("*.json"))]
-    half = 0.5e3 * cfg.scene.strip.mass_kg
+            return scene, arm_snap
+
+        return pile_of
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    io.atomic_write_json(
+        args.out / "config.json",
+        {"data": str(args.data), "piles": piles, "per_pile": args.per_pile, "arms": {a: ARMS[a] for a in arms}},
+    )
+    try:
+        result = run_arms(
+            args.data,
+            args.out,
+            piles,
+            args.per_pile,
+            {a: Arm(prepare(a), dx_mm=ARMS[a][0]) for a in arms},
+            "material sensitivity",
+        )
+    except NoGrasps as e:
+        p.error(str(e))
+    rows, mismatches, half = result.rows, result.replay_mismatches, result.half_strip_g
     text, stats = report(rows, half, mismatches)
     io.atomic_write_json(args.out / "results.json", {"arms": stats, "replay_mismatches": mismatches})
     (args.out / "report.md").write_text(text + "\n")
