@@ -1,0 +1,42 @@
+"""experiments/settle_sensitivity.py's stop times and creep table, from series made by hand (no simulation)."""
+
+import pytest
+
+
+def _series(pile, speeds, check_s=0.02):
+    t = [check_s * (k + 1) for k in range(len(speeds))]
+    return {
+        "pile": pile,
+        "until_s": t[-1],
+        "check_s": check_s,
+        "stored_rms_speed_mm_s": 4.0,
+        "t_s": t,
+        "rms_speed_mm_s": speeds,
+        "moved_t_s": t,
+        "moved_rms_mm": [0.1 * k for k in range(len(speeds))],
+        "moved_max_mm": [0.5 * k for k in range(len(speeds))],
+    }
+
+
+def test_a_stricter_criterion_stops_at_the_end_of_its_first_calm_window(experiment):
+    ss = experiment("settle_sensitivity")
+    t = [0.02 * (k + 1) for k in range(30)]
+    # calm (< 2 mm/s) at checks 3-7, broken at 8, calm again from 9 on: a 0.2 s window needs 10 checks
+    speeds = [3.0, 3.0] + [1.5] * 5 + [2.5] + [1.0] * 22
+    assert ss.stop_time_s(t, speeds, 2.0, 0.2) == pytest.approx(t[8 + 9])
+    assert ss.stop_time_s(t, speeds, 2.0, 0.1) == pytest.approx(t[6])  # 5 calm checks suffice
+    assert ss.stop_time_s(t, speeds, 0.5, 0.2) is None  # never that calm
+    assert ss.stop_time_s([], [], 2.0, 0.2) is None
+
+
+def test_the_creep_table_reads_each_pile_at_each_time(experiment):
+    ss = experiment("settle_sensitivity")
+    a = _series(1, [3.0] * 10 + [1.0] * 40)
+    b = _series(2, [6.0] * 50)
+    lines, creep = ss.creep_lines([a, b], [0.2, 1.0], [2.0], 0.2)
+    at = creep["at"]
+    assert at["0.2"]["rms_speed_mm_s"] == [3.0, 6.0] and at["1"]["rms_speed_mm_s"] == [1.0, 6.0]
+    assert at["1"]["moved_rms_mm"] == pytest.approx([4.9, 4.9])  # the sample at t = 1.0 s (index 49)
+    assert creep["stricter"]["2"][1] is None and creep["stricter"]["2"][0] == pytest.approx(0.02 * 20)
+    assert "| 2 | 1 of 2 | 0.40 | 0.40-0.40 |" in lines
+    assert ss.continued_name(0.5) == "continued 0.5 s" and ss.continued_name(2.0) == "continued 2 s"
