@@ -25,6 +25,10 @@ converges.
    a lift that has converged shows differences within the chaos floor. From the speed series: when a
    stricter criterion (``--stricter-mm-s``, over the same window) would have stopped each pile.
 
+``--physics`` runs every arm with another friction cone and impratio set on the compiled model (PHYSICS):
+does a pile come to rest when friction sticks better? ``--creep-only`` continues the piles and reports
+their creep without any grasp (a minute or two a pile).
+
 OUT/report.md, OUT/results.json, OUT/settle-sensitivity.png (speed and displacement against time; the
 paired differences per arm).
 """
@@ -41,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, besid
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
 from noodlesim.cli_options import comma_ints, int_in  # noqa: E402
+from noodlesim.dataset import schema  # noqa: E402
 from noodlesim.scene import Scene, build_scene  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -49,15 +54,36 @@ from paired_grasps import (  # noqa: E402
     Arm,
     NoGrasps,
     arm_stats,
-    as_stored,
     differences,
     resettled_pile,
     run_arms,
     table,
 )
+from tqdm import tqdm  # noqa: E402
 
 CHECK_STEPS = 5  # as noodlesim.pile.settle: the speed is read every 5 steps
 MOVED_EVERY_S = 0.1
+# --physics: MuJoCo's friction cone and impratio set on the compiled scene at run time (None: as built,
+# pyramidal cones, impratio 1). MuJoCo's regularised friction has no exact stick state: a persistent
+# tangential load slips at a steady rate, which elliptic cones with a larger impratio reduce (MuJoCo's
+# modeling guide, "Slow slippage"; noslip is unsupported with flex under the discrete integrator).
+PHYSICS: dict[str, tuple[mujoco.mjtCone, float] | None] = {
+    "as-built": None,
+    "elliptic": (mujoco.mjtCone.mjCONE_ELLIPTIC, 1.0),
+    "elliptic-impratio10": (mujoco.mjtCone.mjCONE_ELLIPTIC, 10.0),
+    "elliptic-impratio100": (mujoco.mjtCone.mjCONE_ELLIPTIC, 100.0),
+}
+
+
+def with_physics(scene: Scene, physics: str) -> Scene:
+    """``scene`` with the friction options of ``physics`` (PHYSICS) set on its compiled model. The model
+    hash is read first, so the stored piles (compiled as built) still restore into it: a study's variant,
+    not a scene of its own (a scene preset would compile the options and get a hash of its own)."""
+    options = PHYSICS[physics]
+    scene.model_hash  # noqa: B018  (cached before the change: the snapshots' hash check passes)
+    if options is not None:
+        scene.model.opt.cone, scene.model.opt.impratio = options
+    return scene
 
 
 def continued_name(t_s: float) -> str:
@@ -225,6 +251,10 @@ def main(argv: list[str] | None = None) -> int:
         "--stricter-mm-s", default="2.5,1.25,0.6", help="stricter rest speeds (mm/s) to time, comma-separated"
     )
     p.add_argument("--no-resettled", action="store_true", help="leave out the resettled arm")
+    p.add_argument(
+        "--physics", choices=list(PHYSICS), default="as-built", help="friction cone and impratio of every arm (PHYSICS)"
+    )
+    p.add_argument("--creep-only", action="store_true", help="only the continued piles' creep series, no grasps")
     args = p.parse_args(argv)
     try:
         times_s = sorted({float(t) for t in args.times.split(",") if t.strip()})
@@ -241,8 +271,11 @@ def main(argv: list[str] | None = None) -> int:
 
     def scene_of(pile: int, snap: snapshot.Snapshot) -> Scene:
         if pile not in scenes:
-            scenes[pile] = build_scene(snap.scene_config)
+            scenes[pile] = with_physics(build_scene(snap.scene_config), args.physics)
         return scenes[pile]
+
+    def stored(pile: int, snap: snapshot.Snapshot) -> tuple[Scene | None, snapshot.Snapshot]:
+        return (None if args.physics == "as-built" else scene_of(pile, snap)), snap
 
     def resettled(pile: int, snap: snapshot.Snapshot) -> tuple[Scene, snapshot.Snapshot]:
         scene = scene_of(pile, snap)
@@ -256,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return prepare
 
-    arms: dict[str, Arm] = {"shift": Arm(as_stored, dx_mm=0.1)}
+    arms: dict[str, Arm] = {"shift": Arm(stored, dx_mm=0.1)}
     if not args.no_resettled:
         arms["resettled"] = Arm(resettled)
     arms |= {continued_name(t): Arm(continued(t)) for t in times_s}
@@ -269,8 +302,26 @@ def main(argv: list[str] | None = None) -> int:
             "per_pile": args.per_pile,
             "times_s": times_s,
             "arms": list(arms),
+            "physics": args.physics,
+            "creep_only": args.creep_only,
         },
     )
+    if args.creep_only:
+        lay = schema.Layout(args.data)
+        for pile in tqdm(args.piles, desc="continued piles", unit="pile"):
+            snap = snapshot.load(lay.pile_npz(pile))
+            series[pile] = continued_piles(args.out, pile, snap, scene_of(pile, snap), times_s)
+        ordered = [series[k] for k in sorted(series)]
+        rest = snapshot.load(lay.pile_npz(args.piles[0])).pile_config
+        creep, creep_stats = creep_lines(ordered, times_s, stricter, rest.rest_window_s)
+        text = "\n".join(
+            [f"{len(ordered)} piles continued, physics {args.physics}; no grasps (--creep-only)", "", *creep]
+        )
+        io.atomic_write_json(args.out / "results.json", {"creep": creep_stats, "physics": args.physics})
+        (args.out / "report.md").write_text(text + "\n")
+        figure([], ordered, [], args.out / "settle-sensitivity.png", 1e3 * rest.rest_speed_m_s)
+        print(text)
+        return 0
     try:
         result = run_arms(args.data, args.out, args.piles, args.per_pile, arms, "settle sensitivity")
     except NoGrasps as e:
@@ -293,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = [
         f"{len(rows)} grasps on {len(ordered)} piles; nominal replays not reproduced: {result.replay_mismatches}; "
         f"half a strip = {result.half_strip_g:.2f} g; rest criterion of the stored piles: RMS speed under "
-        f"{1e3 * rest.rest_speed_m_s:g} mm/s for {rest.rest_window_s:g} s",
+        f"{1e3 * rest.rest_speed_m_s:g} mm/s for {rest.rest_window_s:g} s; physics {args.physics}",
         "",
         "Against the stored labels:",
         "",
