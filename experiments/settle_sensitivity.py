@@ -63,26 +63,33 @@ from tqdm import tqdm  # noqa: E402
 
 CHECK_STEPS = 5  # as noodlesim.pile.settle: the speed is read every 5 steps
 MOVED_EVERY_S = 0.1
-# --physics: MuJoCo's friction cone and impratio set on the compiled scene at run time (None: as built,
-# pyramidal cones, impratio 1). MuJoCo's regularised friction has no exact stick state: a persistent
-# tangential load slips at a steady rate, which elliptic cones with a larger impratio reduce (MuJoCo's
-# modeling guide, "Slow slippage"; noslip is unsupported with flex under the discrete integrator).
-PHYSICS: dict[str, tuple[mujoco.mjtCone, float] | None] = {
-    "as-built": None,
-    "elliptic": (mujoco.mjtCone.mjCONE_ELLIPTIC, 1.0),
-    "elliptic-impratio10": (mujoco.mjtCone.mjCONE_ELLIPTIC, 10.0),
-    "elliptic-impratio100": (mujoco.mjtCone.mjCONE_ELLIPTIC, 100.0),
+# --physics: options set on the compiled scene at run time ({}: as built: pyramidal cones, impratio 1, CG
+# tolerance 1e-4, rod damping 0.01 s). MuJoCo's regularised friction has no exact stick state: a
+# persistent tangential load slips at a steady rate, which elliptic cones with a larger impratio reduce
+# (MuJoCo's modeling guide, "Slow slippage"; noslip is unsupported with flex under the discrete
+# integrator). An unconverged solver leaves residual forces (tolerance), and the rods' own damping
+# (flex_damping, StripConfig.damping_s) takes energy out of their bending.
+PHYSICS: dict[str, dict[str, float | mujoco.mjtCone]] = {
+    "as-built": {},
+    "elliptic": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC},
+    "elliptic-impratio10": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC, "impratio": 10.0},
+    "elliptic-impratio100": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC, "impratio": 100.0},
+    "tolerance1e-6": {"tolerance": 1e-6},
+    "rod-damping0.1": {"flex_damping": 0.1},
 }
 
 
 def with_physics(scene: Scene, physics: str) -> Scene:
-    """``scene`` with the friction options of ``physics`` (PHYSICS) set on its compiled model. The model
-    hash is read first, so the stored piles (compiled as built) still restore into it: a study's variant,
-    not a scene of its own (a scene preset would compile the options and get a hash of its own)."""
-    options = PHYSICS[physics]
+    """``scene`` with the options of ``physics`` (PHYSICS) set on its compiled model: mjOption fields, and
+    ``flex_damping`` on every strip. The model hash is read first, so the stored piles (compiled as built)
+    still restore into it: a study's variant, not a scene of its own (a scene preset would compile the
+    options and get a hash of its own)."""
     scene.model_hash  # noqa: B018  (cached before the change: the snapshots' hash check passes)
-    if options is not None:
-        scene.model.opt.cone, scene.model.opt.impratio = options
+    for name, value in PHYSICS[physics].items():
+        if name == "flex_damping":
+            scene.model.flex_damping[:] = value
+        else:
+            setattr(scene.model.opt, name, value)
     return scene
 
 

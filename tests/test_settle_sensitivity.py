@@ -40,3 +40,36 @@ def test_the_creep_table_reads_each_pile_at_each_time(experiment):
     assert creep["stricter"]["2"][1] is None and creep["stricter"]["2"][0] == pytest.approx(0.02 * 20)
     assert "| 2 | 1 of 2 | 0.40 | 0.40-0.40 |" in lines
     assert ss.continued_name(0.5) == "continued 0.5 s" and ss.continued_name(2.0) == "continued 2 s"
+
+
+def test_a_physics_variant_changes_the_compiled_options_and_keeps_the_stored_hash(experiment):
+    """Every variant sets what it names on the compiled model, and the stored piles still restore into it
+    (the hash is the one compiled); the rods' damping reaches their dynamics."""
+    import dataclasses
+
+    from noodlesim import snapshot
+    from noodlesim.config import PileConfig, scene_preset
+    from noodlesim.scene import build_scene, new_data
+
+    import mujoco
+    import numpy as np
+
+    ss = experiment("settle_sensitivity")
+    config = dataclasses.replace(scene_preset("0.3"), strips=2)
+    nominal = build_scene(config)
+    data = new_data(nominal)
+    data.qvel[nominal.vertex_dofs] = 0.05  # the strips moving, so that damping shows
+    snap = snapshot.capture(nominal, data, PileConfig())
+    after = {}
+    for name, options in ss.PHYSICS.items():
+        scene = ss.with_physics(build_scene(config), name)
+        assert scene.model_hash == nominal.model_hash, name
+        for field, value in options.items():
+            got = scene.model.flex_damping if field == "flex_damping" else getattr(scene.model.opt, field)
+            assert np.all(got == value), (name, field)
+        scene, d = snapshot.restore(snap, scene)
+        for _ in range(20):
+            mujoco.mj_step(scene.model, d)
+        after[name] = d.qpos.copy()
+    assert not np.array_equal(after["rod-damping0.1"], after["as-built"])
+    assert not np.array_equal(after["elliptic"], after["as-built"])
