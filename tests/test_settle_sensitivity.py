@@ -73,3 +73,21 @@ def test_a_physics_variant_changes_the_compiled_options_and_keeps_the_stored_has
         after[name] = d.qpos.copy()
     assert not np.array_equal(after["rod-damping0.1"], after["as-built"])
     assert not np.array_equal(after["elliptic"], after["as-built"])
+
+
+def test_the_comparison_reads_speed_displacement_and_creep_rate_per_interval(experiment):
+    sc = experiment("settle_compare")
+    t = [0.02 * (k + 1) for k in range(250)]  # 5 s
+    steady = {"pile": 1, "t_s": t, "rms_speed_mm_s": [2.0] * 250, "moved_t_s": t, "moved_rms_mm": [1.0 * x for x in t]}
+    resting = {
+        "pile": 2,
+        "t_s": t,
+        "rms_speed_mm_s": [0.1] * 250,
+        "moved_t_s": t,
+        "moved_rms_mm": [min(x, 1.0) for x in t],
+    }
+    one = sc.summary([steady], [1.0, 5.0])["at"]
+    assert one["1"]["speed_mm_s"] == pytest.approx(2.0) and one["5"]["moved_rms_mm"] == pytest.approx(5.0)
+    assert one["1"]["creep_mm_s"] == pytest.approx(1.0) and one["5"]["creep_mm_s"] == pytest.approx(1.0)
+    rest = sc.summary([resting], [1.0, 5.0])["at"]
+    assert rest["5"]["creep_mm_s"] == pytest.approx(0.0) and rest["1"]["creep_mm_s"] == pytest.approx(1.0)
