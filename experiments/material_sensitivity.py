@@ -37,12 +37,19 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, beside this script
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
-from noodlesim.cli_options import comma_ints, int_in  # noqa: E402
 from noodlesim.config import SceneConfig  # noqa: E402
 from noodlesim.scene import Scene, build_scene  # noqa: E402
 
-import numpy as np  # noqa: E402
-from paired_grasps import Arm, NoGrasps, arm_stats, label_of, ran, resettled_pile, run_arms, table  # noqa: E402
+from paired_grasps import (  # noqa: E402
+    Arm,
+    NoGrasps,
+    add_selection_arguments,
+    arm_stats,
+    resettled_pile,
+    run_arms,
+    strip_plot,
+    table,
+)
 
 # arm -> (x shift in mm, StripConfig changes as factors on the nominal value or spreads, settle the pile
 # again in the arm's materials before the grasps)
@@ -113,16 +120,7 @@ def figure(rows: list[dict], path: Path) -> None:
         (axes[0], in_place, "on the stored pile: arm - stored"),
         (axes[1], settled, "pile settled again: arm - resettled control"),
     ):
-        for k, arm in enumerate(arms):
-            base = baseline_of(arm)
-            d = np.array(
-                [label_of(r, arm, "lifted") - label_of(r, base, "lifted") for r in rows if ran(r, arm) and ran(r, base)]
-            )
-            if not len(d):
-                continue
-            jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
-            ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
-            ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
+        strip_plot(ax, rows, arms, baseline_of)
         ax.axhline(0, color="0.7", lw=0.8)
         labels = [a.replace(" resettled", "") if a != CONTROL else "resettled\n- stored" for a in arms]
         ax.set_xticks(range(len(arms)), labels, fontsize=8, rotation=20)
@@ -136,10 +134,7 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--piles", type=comma_ints, required=True, help="pile indices, comma-separated")
-    p.add_argument("--per-pile", type=int_in(1, 1000), default=4)
+    add_selection_arguments(p)
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")
     args = p.parse_args(argv)
     piles = args.piles

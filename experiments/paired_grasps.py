@@ -13,14 +13,17 @@ arm's outcomes set against the stored labels or another arm's, grasp by grasp.
 
 from __future__ import annotations
 
+import argparse
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot
 from noodlesim.action import Action
+from noodlesim.cli_options import comma_ints, int_in
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import config_from_info
 from noodlesim.dataset.summarize import first_grasps, read_scalars
@@ -141,6 +144,26 @@ def table(stats: dict[str, dict], baseline_name: str) -> list[str]:
             f"{a['changed_share']:.0%} | {b['mean_diff_g']:+.2f} | {b['mean_abs_diff_g']:.2f} |"
         )
     return lines
+
+
+def strip_plot(ax: Any, rows: list[dict], arms: list[str], baseline_of: Callable[[str], str | None]) -> None:
+    """Each arm's paired differences of the lifted mass from its baseline (g) as jittered points at x = its
+    position, with their mean as a black bar; the shift arm (the chaos floor) in grey."""
+    for k, arm in enumerate(arms):
+        d = differences(rows, arm, baseline_of(arm))
+        if not len(d):
+            continue
+        jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
+        ax.scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
+        ax.plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
+
+
+def add_selection_arguments(p: argparse.ArgumentParser) -> None:
+    """--data, --out, --piles, --per-pile: which stored grasps a study re-runs, and where its rows go."""
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--piles", type=comma_ints, required=True, help="pile indices, comma-separated")
+    p.add_argument("--per-pile", type=int_in(1, 1000), default=4)
 
 
 class NoGrasps(ValueError):

@@ -44,7 +44,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, beside this script
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
-from noodlesim.cli_options import comma_ints, int_in  # noqa: E402
 from noodlesim.dataset import schema  # noqa: E402
 from noodlesim.scene import Scene, build_scene  # noqa: E402
 
@@ -53,10 +52,11 @@ import numpy as np  # noqa: E402
 from paired_grasps import (  # noqa: E402
     Arm,
     NoGrasps,
+    add_selection_arguments,
     arm_stats,
-    differences,
     resettled_pile,
     run_arms,
+    strip_plot,
     table,
 )
 from tqdm import tqdm  # noqa: E402
@@ -231,13 +231,7 @@ def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, st
     axes[0].set(yscale="log", xlabel="continued (s)", ylabel="RMS vertex speed (mm/s)", title="speed")
     axes[0].legend(fontsize=7)
     axes[1].set(xlabel="continued (s)", ylabel="moved from the stored state, RMS (mm)", title="creep")
-    for k, arm in enumerate(arms):
-        d = differences(rows, arm)
-        if not len(d):
-            continue
-        jitter = np.random.default_rng(k).uniform(-0.18, 0.18, len(d))
-        axes[2].scatter(k + jitter, d, s=14, alpha=0.7, color="0.45" if arm == "shift" else f"C{k % 10}")
-        axes[2].plot([k - 0.3, k + 0.3], [d.mean()] * 2, color="k", lw=1.5)
+    strip_plot(axes[2], rows, arms, lambda arm: None)
     axes[2].axhline(0, color="0.7", lw=0.8)
     axes[2].set_xticks(range(len(arms)), [a.replace("continued ", "cont.\n") for a in arms], fontsize=8)
     axes[2].set(ylabel="lifted mass - stored (g), same grasp", title="the same grasps")
@@ -249,10 +243,7 @@ def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, st
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--piles", type=comma_ints, required=True, help="pile indices, comma-separated")
-    p.add_argument("--per-pile", type=int_in(1, 1000), default=4)
+    add_selection_arguments(p)
     p.add_argument("--times", default="0.5,2,5", help="continued settling times (s), comma-separated, 0.02-60")
     p.add_argument(
         "--stricter-mm-s", default="2.5,1.25,0.6", help="stricter rest speeds (mm/s) to time, comma-separated"
