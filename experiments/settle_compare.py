@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+import noodlesim  # noqa: F401  (first: CPU-kernel pins before numpy)
+
 import numpy as np
 
 
