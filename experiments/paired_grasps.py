@@ -43,16 +43,10 @@ class Arm:
     dx_mm: float = 0.0
 
 
-def as_stored(pile: int, snap: snapshot.Snapshot) -> tuple[Scene | None, snapshot.Snapshot]:
-    """The stored pile as it is (the shift arm's)."""
-    return None, snap
-
-
-def moved_mm(scene: Scene, before: snapshot.Snapshot, after: snapshot.Snapshot) -> dict[str, float]:
-    """How far the strips moved from ``before`` to ``after`` (mm): max and mass-weighted RMS over vertices."""
-    a = scene.vertex_positions(snapshot.restore(before, scene)[1])
-    b = scene.vertex_positions(snapshot.restore(after, scene)[1])
-    moved = np.linalg.norm(b - a, axis=-1)
+def moved_mm(scene: Scene, before_m: np.ndarray, after_m: np.ndarray) -> dict[str, float]:
+    """How far the strips moved between two sets of vertex positions (``scene.vertex_positions``, m), in mm:
+    max and mass-weighted RMS over the vertices."""
+    moved = np.linalg.norm(after_m - before_m, axis=-1)
     w = scene.vertex_mass_kg
     return {
         "moved_max_mm": float(1e3 * moved.max()),
@@ -68,7 +62,8 @@ def resettled_pile(out: Path, pile: int, arm: str, snap: snapshot.Snapshot, scen
     if path.is_file():
         return snapshot.load(path)
     settled = snapshot.resettled(snap, scene)
-    report = settled.settle_report["resettle"] | moved_mm(scene, snap, settled)
+    before, after = (scene.vertex_positions(snapshot.restore(x, scene)[1]) for x in (snap, settled))
+    report = settled.settle_report["resettle"] | moved_mm(scene, before, after)
     path.parent.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(path.with_suffix(".json"), report)
     snapshot.save(path, settled)

@@ -54,6 +54,7 @@ from paired_grasps import (  # noqa: E402
     NoGrasps,
     add_selection_arguments,
     arm_stats,
+    moved_mm,
     resettled_pile,
     run_arms,
     strip_plot,
@@ -114,7 +115,6 @@ def continued_piles(out: Path, pile: int, snap: snapshot.Snapshot, scene: Scene,
     scene, data = snapshot.restore(snap, scene)
     m = scene.model
     start = scene.vertex_positions(data).copy()
-    w = scene.vertex_mass_kg
     total_mass = float(scene.strip_mass_kg.sum())
     dt = m.opt.timestep
     until_s = max(times_s)
@@ -131,10 +131,10 @@ def continued_piles(out: Path, pile: int, snap: snapshot.Snapshot, scene: Scene,
         t_s.append(t)
         speed.append(1e3 * math.sqrt(2 * scene.kinetic_energy_j(data) / total_mass))
         if k % moved_every == 0 or k in save_at:
-            d = np.linalg.norm(scene.vertex_positions(data) - start, axis=-1)
+            moved = moved_mm(scene, start, scene.vertex_positions(data))
             moved_t.append(t)
-            moved_rms.append(float(1e3 * np.sqrt((w * d**2).sum() / w.sum())))
-            moved_max.append(float(1e3 * d.max()))
+            moved_rms.append(moved["moved_rms_mm"])
+            moved_max.append(moved["moved_max_mm"])
         if k in save_at:
             report = {**snap.settle_report, "continued_s": save_at[k]}
             path = _pile_path(out, pile, save_at[k])
