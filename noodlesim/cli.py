@@ -26,10 +26,11 @@ from typing import Any
 
 import noodlesim
 from noodlesim.bench import BenchConfig
-from noodlesim.cli_options import STRIP_OPTIONS, click_option, field_spec, strip_changes
+from noodlesim.cli_options import SCENE_FIELD_OPTIONS, click_option, field_spec, scene_changes
 from noodlesim.config import (
     DEFAULT_SCENE,
     ConfigError,
+    PhysicsConfig,
     PileConfig,
     SceneConfig,
     ScenePresetName,
@@ -50,10 +51,10 @@ import click
 # ConfigError names the field; a field not here is looked up by its dotted parents, e.g. every
 # covering.* field by "covering").
 FLAG_OF_FIELD = {
-    # the scene options (SceneConfig, StripConfig) and the pile seed (PileConfig)
+    # the scene options (SceneConfig, StripConfig, PhysicsConfig) and the pile seed (PileConfig)
     "scene": "--scene",
     "strips": "--strips",
-    **{f"strip.{o.field}": o.flag for o in STRIP_OPTIONS},
+    **{o.path: o.flag for o in SCENE_FIELD_OPTIONS},
     "seed": "--seed",
     # generate (GenerationConfig, EpisodeConfig, CoveringFit)
     "generation.samples": "--samples",
@@ -122,17 +123,20 @@ def _fail(message: str) -> None:
     raise click.UsageError(message)
 
 
-def _scene_config(scene: str | SceneConfig, strips: int | None = None, **strip_options: Any) -> SceneConfig:
+def _scene_config(scene: str | SceneConfig, strips: int | None = None, **field_options: Any) -> SceneConfig:
     """The preset ``scene`` (a name, or a scene config) with the options given on the command line (None:
-    the preset's value); ``strip_options`` are :func:`scene_options`' strip parameters
-    (``noodlesim.cli_options.STRIP_OPTIONS``, e.g. ``curl_radius_mm``, ``young_mpa``)."""
+    the preset's value); ``field_options`` are :func:`scene_options`' strip and physics parameters
+    (``noodlesim.cli_options.SCENE_FIELD_OPTIONS``, e.g. ``curl_radius_mm``, ``young_mpa``, ``impratio``)."""
     import dataclasses
 
     preset = scene_preset(scene) if isinstance(scene, str) else scene
-    strip = strip_changes(strip_options)
+    changes = scene_changes(field_options)
     with options_of_config_errors():
         return dataclasses.replace(
-            preset, strips=preset.strips if strips is None else strips, strip=dataclasses.replace(preset.strip, **strip)
+            preset,
+            strips=preset.strips if strips is None else strips,
+            strip=dataclasses.replace(preset.strip, **changes["strip"]),
+            physics=dataclasses.replace(preset.physics, **changes["physics"]),
         )
 
 
@@ -235,7 +239,7 @@ LIFTED_LABEL_HELP = (
 SECTION_HELP = "Rod cross-section: box (flat strip, faithful) or circle (cheaper)."
 
 
-_STRIP_OPTION_HELP = {
+_SCENE_FIELD_OPTION_HELP = {
     "section": SECTION_HELP,
     "segments": "Rod segments per strip.",
     "curl_radius_m": "Rest curl radius of the strips in mm, 0 for straight strips.",
@@ -246,6 +250,10 @@ _STRIP_OPTION_HELP = {
     "friction_spread": "Each strip's friction within +/- this share of --friction (0 for every preset).",
     "young_spread": "Each strip's Young's modulus within +/- this share (0 for every preset).",
     "material_seed": "Seed of the strips' material draws (the spreads above; one model serves every pile).",
+    "cone": "MuJoCo's friction cone; elliptic with --impratio above 1 holds a resting pile still where "
+    "pyramidal lets it creep (every preset: pyramidal).",
+    "impratio": "MuJoCo's ratio of friction to normal contact impedance, above 1 only with elliptic cones "
+    "(every preset: 1).",
 }
 
 
@@ -263,8 +271,14 @@ def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = "
         ),
         click_option(SceneConfig, "strips", default=None, help="Number of strips in the bin." + preset),
         *(
-            click_option(StripConfig, o.field, o.flag, default=None, help=_STRIP_OPTION_HELP[o.field] + preset)
-            for o in STRIP_OPTIONS
+            click_option(
+                {"strip": StripConfig, "physics": PhysicsConfig}[o.config],
+                o.field,
+                o.flag,
+                default=None,
+                help=_SCENE_FIELD_OPTION_HELP[o.field] + preset,
+            )
+            for o in SCENE_FIELD_OPTIONS
         ),
     ]
 
@@ -276,7 +290,7 @@ def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = "
     return decorate
 
 
-SCENE_OPTIONS = scene_options()  # --scene (default DEFAULT_SCENE) and the strip options over it
+SCENE_OPTIONS = scene_options()  # --scene (default DEFAULT_SCENE) and the strip and physics options over it
 
 SEED = click_option(PileConfig, "seed", help="Pile seed.")
 PROGRESS = click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
@@ -314,9 +328,9 @@ def parallel_options(default_workers: int, task: str):
 @SEED
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Snapshot file (.npz).")
 @PROGRESS
-def pile(scene, seed: int, out: Path, progress: bool, **strip_options) -> None:
+def pile(scene, seed: int, out: Path, progress: bool, **field_options) -> None:
     """Drop the strips from seeded random poses, settle them, and save the exact state."""
-    _make_and_save_pile(_scene_config(scene, **strip_options), seed, out, progress)
+    _make_and_save_pile(_scene_config(scene, **field_options), seed, out, progress)
 
 
 @main.command()
@@ -370,9 +384,9 @@ def export(snapshot_file: Path, out: Path, gripper: bool) -> None:
 @SCENE_OPTIONS
 @SEED
 @PROGRESS
-def demo(out: Path, scene, seed: int, progress: bool, **strip_options) -> None:
+def demo(out: Path, scene, seed: int, progress: bool, **field_options) -> None:
     """The default job: build the default pile, save its snapshot, render it, write a summary."""
-    scene_config = _scene_config(scene, **strip_options)
+    scene_config = _scene_config(scene, **field_options)
     out.mkdir(parents=True, exist_ok=True)
     report = _make_and_save_pile(scene_config, seed, out / "pile.npz", progress)
     _render_snapshot(out / "pile.npz", out / "frame.png")
@@ -451,13 +465,13 @@ def generate(
     pilot,
     scene,
     progress,
-    **strip_options,
+    **field_options,
 ) -> None:
     """Generate a dataset of random grasps, headless and in parallel (resumable)."""
     from noodlesim.dataset.generate import GenerationError, GenerationFailed, fit_from_pilot
     from noodlesim.dataset.generate import generate as run_generate
 
-    scene_config = _scene_config(scene, **strip_options)
+    scene_config = _scene_config(scene, **field_options)
     with options_of_config_errors():
         episode = EpisodeConfig(fidelity=fidelity, lifted_label=lifted_label)
     if (action_sampler == "covering") != (pilot is not None):
@@ -1109,7 +1123,7 @@ def bench(
     outcome_cache,
     scene,
     progress,
-    **strip_options,
+    **field_options,
 ) -> None:
     """Closed-loop benchmark: Table 1 and Figure 5 of the paper for a policy, on held-out piles (resumable)."""
     from noodlesim.bench import (
@@ -1150,7 +1164,7 @@ def bench(
             )
     trained_on = run_scene(run_dir) if reads_run and run_dir is not None else None
     base: str | SceneConfig = scene if scene is not None else (trained_on or DEFAULT_SCENE)
-    scene_config = _scene_config(base, **strip_options)
+    scene_config = _scene_config(base, **field_options)
     if trained_on is not None and scene_config != trained_on:
         click.echo(
             f"note: the estimator was trained on scene {scene_preset_name(trained_on) or 'custom'} piles; this "

@@ -15,7 +15,7 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from noodlesim.config import literal_values
 
@@ -137,10 +137,12 @@ def option_text(value: float, per_unit: float = 1.0, to_si: Callable[[float], fl
 
 
 @dataclass(frozen=True)
-class StripOption:
-    """A command-line option of one StripConfig field: its flag, and the conversions between the option's
-    value (in the option's unit) and the field's (SI)."""
+class SceneOption:
+    """A command-line option of one field of a scene's strip or physics config (``config``: the
+    SceneConfig field that holds it): its flag, and the conversions between the option's value (in the
+    option's unit) and the field's (SI)."""
 
+    config: Literal["strip", "physics"]
     field: str
     flag: str
     to_field: Callable[[Any], Any]  # the parsed option value -> the field's value
@@ -151,6 +153,11 @@ class StripOption:
         """The option's parameter name in a click command (``--curl-radius-mm``: ``curl_radius_mm``)."""
         return self.flag.removeprefix("--").replace("-", "_")
 
+    @property
+    def path(self) -> str:
+        """The field as a ConfigError names it (``strip.curl_radius_m``)."""
+        return f"{self.config}.{self.field}"
+
 
 def _mm_to_curl_radius_m(mm: float) -> float | None:
     return None if mm == 0 else mm / 1000.0
@@ -160,38 +167,50 @@ def _same(value: Any) -> Any:
     return value
 
 
-# The strip options that every scene-building command takes (noodlesim.cli.scene_options), the one table
-# of their flags and units: the command line reads them with it, config errors name them with it, and
-# the dataset card writes a scene's command line with it.
-STRIP_OPTIONS: tuple[StripOption, ...] = (
-    StripOption("section", "--section", _same, str),
-    StripOption("segments", "--segments", _same, str),
-    StripOption(
+# The strip and physics options that every scene-building command takes (noodlesim.cli.scene_options),
+# the one table of their flags and units: the command line reads them with it, config errors name them
+# with it, and the dataset card writes a scene's command line with it.
+SCENE_FIELD_OPTIONS: tuple[SceneOption, ...] = (
+    SceneOption("strip", "section", "--section", _same, str),
+    SceneOption("strip", "segments", "--segments", _same, str),
+    SceneOption(
+        "strip",
         "curl_radius_m",
         "--curl-radius-mm",
         _mm_to_curl_radius_m,
         lambda m: "0" if m is None else option_text(m, 1e3, lambda mm: mm / 1000.0),
     ),
-    StripOption(
-        "young_pa", "--young-mpa", lambda mpa: mpa * 1e6, lambda pa: option_text(pa, 1e-6, lambda mpa: mpa * 1e6)
+    SceneOption(
+        "strip",
+        "young_pa",
+        "--young-mpa",
+        lambda mpa: mpa * 1e6,
+        lambda pa: option_text(pa, 1e-6, lambda mpa: mpa * 1e6),
     ),
-    StripOption("friction", "--friction", _same, option_text),
-    StripOption("mass_spread", "--mass-spread", _same, option_text),
-    StripOption("friction_spread", "--friction-spread", _same, option_text),
-    StripOption("young_spread", "--young-spread", _same, option_text),
-    StripOption("material_seed", "--material-seed", _same, str),
+    SceneOption("strip", "friction", "--friction", _same, option_text),
+    SceneOption("strip", "mass_spread", "--mass-spread", _same, option_text),
+    SceneOption("strip", "friction_spread", "--friction-spread", _same, option_text),
+    SceneOption("strip", "young_spread", "--young-spread", _same, option_text),
+    SceneOption("strip", "material_seed", "--material-seed", _same, str),
+    SceneOption("physics", "cone", "--friction-cone", _same, str),
+    SceneOption("physics", "impratio", "--impratio", _same, option_text),
 )
-STRIP_OPTION_OF_FIELD: dict[str, StripOption] = {o.field: o for o in STRIP_OPTIONS}
+OPTION_OF_PATH: dict[str, SceneOption] = {o.path: o for o in SCENE_FIELD_OPTIONS}
 
 
-def strip_changes(options: dict[str, Any]) -> dict[str, Any]:
-    """StripConfig field -> value for the strip options given (``options``: keyword -> parsed value, None
-    where not given). A keyword that is no strip option is a TypeError."""
-    known = {o.keyword: o for o in STRIP_OPTIONS}
+def scene_changes(options: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{"strip": {field: value}, "physics": {field: value}}`` for the scene options given (``options``:
+    keyword -> parsed value, None where not given). A keyword that is no scene option is a TypeError."""
+    known = {o.keyword: o for o in SCENE_FIELD_OPTIONS}
     unknown = sorted(set(options) - set(known))
     if unknown:
-        raise TypeError(f"no strip option {unknown}; the strip options are {sorted(known)}")
-    return {known[k].field: known[k].to_field(v) for k, v in options.items() if v is not None}
+        raise TypeError(f"no scene option {unknown}; the scene options are {sorted(known)}")
+    changes: dict[str, dict[str, Any]] = {"strip": {}, "physics": {}}
+    for keyword, value in options.items():
+        if value is not None:
+            option = known[keyword]
+            changes[option.config][option.field] = option.to_field(value)
+    return changes
 
 
 def comma_ints(text: str) -> list[int]:

@@ -73,6 +73,7 @@ def check_choice(name: str, value: Any, choices: Any) -> None:
 # read the allowed values from these Literal types, so each is written once.
 Section = Literal["box", "circle"]
 Solver = Literal["CG", "Newton"]
+FrictionCone = Literal["pyramidal", "elliptic"]
 # Episode fidelity (noodlesim.episode): the whole pile simulated, or only the strips a grasp can move.
 Fidelity = Literal["full", "local"]
 # Which clear strips make the body-mass label: all of them, or those the gripper carries (see
@@ -285,6 +286,12 @@ class PhysicsConfig:
     # The arena is reserved, not touched, until used: generous costs nothing; a deep grasp makes
     # ~100 contacts per strip.
     memory_bytes_per_strip: int = 4_000_000
+    # MuJoCo's friction is regularised: a contact has no exact stick state, so a pile under its own
+    # weight keeps creeping (about 1 mm/s at the defaults, docs/results/2026-12-24-settle-sensitivity.md).
+    # Elliptic cones with impratio > 1 make the friction dimensions harder than the normal one and cut the
+    # creep tenfold (impratio 10) or more; every preset keeps MuJoCo's defaults, pyramidal and 1.
+    cone: FrictionCone = "pyramidal"
+    impratio: float = 1.0
 
     def __post_init__(self) -> None:
         check_range("physics.timestep_s", self.timestep_s, 1e-4, 0.01)
@@ -293,6 +300,15 @@ class PhysicsConfig:
         check_range("physics.iterations", self.iterations, 1, 10_000, integer=True)
         check_range("physics.contact_solref_timeconst_s", self.contact_solref_timeconst_s, 2 * self.timestep_s, 0.1)
         check_range("physics.memory_bytes_per_strip", self.memory_bytes_per_strip, 100_000, 100_000_000, integer=True)
+        check_choice("physics.cone", self.cone, FrictionCone)
+        check_range("physics.impratio", self.impratio, 1.0, 1000.0)
+        if self.cone == "pyramidal" and self.impratio != 1.0:
+            raise ConfigError(
+                "physics.impratio",
+                f"{self.impratio} needs elliptic cones (physics.cone); MuJoCo's pyramidal cones mix normal and "
+                "friction dimensions, where a large impratio is not recommended",
+                "1 with pyramidal cones, [1, 1000] with elliptic",
+            )
 
 
 @dataclass(frozen=True)

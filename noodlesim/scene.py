@@ -259,7 +259,10 @@ def _set_options(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     spec.option.solver = {"CG": mujoco.mjtSolver.mjSOL_CG, "Newton": mujoco.mjtSolver.mjSOL_NEWTON}[phys.solver]
     spec.option.tolerance = phys.tolerance
     spec.option.iterations = phys.iterations
-    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[
+        phys.cone
+    ]
+    spec.option.impratio = phys.impratio
     cam = config.camera
     spec.visual.global_.offwidth = max(cam.width_px, 640)
     spec.visual.global_.offheight = max(cam.height_px, 480)

@@ -88,6 +88,8 @@ def test_hugging_face_datasets_loads_the_dataset_from_its_card(tmp_path, monkeyp
         dict(strip=dict(curl_radius_m=None, young_pa=1.2e6, friction=0.9, segments=8)),
         dict(strip=dict(curl_radius_m=0.0437, young_pa=2.0 / 3.0 * 1e6, friction=0.1 + 0.2, mass_spread=1 / 7)),
         dict(strip=dict(section="circle", curl_radius_m=None)),
+        dict(physics=dict(cone="elliptic", impratio=10.0), strip=dict(friction=0.6)),
+        dict(physics=dict(cone="elliptic")),
     ],
 )
 def test_the_card_s_scene_options_rebuild_the_scene(changes):
@@ -102,7 +104,8 @@ def test_the_card_s_scene_options_rebuild_the_scene(changes):
 
     base = scene_preset("0.3")
     strip = dataclasses.replace(base.strip, **changes.get("strip", {}))
-    scene = dataclasses.replace(base, strips=changes.get("strips", base.strips), strip=strip)
+    physics = dataclasses.replace(base.physics, **changes.get("physics", {}))
+    scene = dataclasses.replace(base, strips=changes.get("strips", base.strips), strip=strip, physics=physics)
     flags = scene_flags(scene)
     assert flags[0] == "--scene 0.3" and flags != ["--scene 0.3"]
     ctx = generate.make_context("generate", ["--out", "x", *shlex.split(" ".join(flags))])
@@ -110,8 +113,10 @@ def test_the_card_s_scene_options_rebuild_the_scene(changes):
     from noodlesim.cli import _scene_config
 
     names = ["strips", "section", "segments", "curl_radius_mm", "young_mpa", "friction"]
-    names += ["mass_spread", "friction_spread", "young_spread", "material_seed"]
+    names += ["mass_spread", "friction_spread", "young_spread", "material_seed", "friction_cone", "impratio"]
     assert _scene_config(p["scene"], **{k: p[k] for k in names}) == scene
     assert scene_flags(scene_preset("0.2")) == ["--scene 0.2"]
     bigger_bin = dataclasses.replace(base, bin=dataclasses.replace(base.bin, inner_length_m=0.2))
     assert scene_flags(bigger_bin) == ["--scene CUSTOM"]
+    finer = dataclasses.replace(base, physics=dataclasses.replace(base.physics, tolerance=1e-6))
+    assert scene_flags(finer) == ["--scene CUSTOM"]  # no option sets the solver's tolerance

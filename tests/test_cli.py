@@ -47,8 +47,13 @@ def test_bad_values_name_the_option(tmp_path):
     assert res.exit_code == 2 and "'--section'" in res.output and "box" in res.output
     res = _run("pile", "--segments", "99", "--out", out)
     assert res.exit_code == 2 and "--segments" in res.output and "[2, 40]" in res.output
+    res = _run("pile", "--impratio", "10", "--out", out)  # the presets' cones are pyramidal
+    assert res.exit_code == 2 and "'--impratio'" in res.output and "elliptic" in res.output
+    res = _run("pile", "--friction-cone", "exact", "--out", out)
+    assert res.exit_code == 2 and "'--friction-cone'" in res.output and "pyramidal" in res.output
     res = _run("render", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "f.png"))
     assert res.exit_code == 2 and "does not exist" in res.output
+    assert not (tmp_path / "p.npz").exists()
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"garbage")
     res = _run("render", str(corrupt), "--out", str(tmp_path / "f.png"))
@@ -123,38 +128,46 @@ def test_options_that_mirror_a_config_field_take_its_default_and_choices():
     assert "[default: 10,20,30,40,50,60,70,80]" in bench_help and "[default: adaptive]" in bench_help
 
 
-def test_the_strip_option_table_is_what_every_scene_command_reads():
-    """One table (cli_options.STRIP_OPTIONS) gives the flags, the errors' options and the card's command
-    line: each entry is a StripConfig field and an option of every scene-building command, and its text
-    of a field value reads back to exactly that value."""
+def test_the_scene_option_table_is_what_every_scene_command_reads():
+    """One table (cli_options.SCENE_FIELD_OPTIONS) gives the flags, the errors' options and the card's
+    command line: each entry is a StripConfig or PhysicsConfig field and an option of every scene-building
+    command, and its text of a field value reads back to exactly that value."""
     import dataclasses
 
     from noodlesim.cli import FLAG_OF_FIELD, _scene_config
-    from noodlesim.cli_options import STRIP_OPTIONS, strip_changes
-    from noodlesim.config import StripConfig, scene_preset
+    from noodlesim.cli_options import SCENE_FIELD_OPTIONS, scene_changes
+    from noodlesim.config import PhysicsConfig, StripConfig, scene_preset
 
     import pytest
 
-    fields = {f.name for f in dataclasses.fields(StripConfig)}
+    fields = {
+        "strip": {f.name for f in dataclasses.fields(StripConfig)},
+        "physics": {f.name for f in dataclasses.fields(PhysicsConfig)},
+    }
     for name in ("pile", "demo", "generate", "bench"):
         params = {p.name: p for p in main.commands[name].params}
-        for o in STRIP_OPTIONS:
-            assert o.field in fields and FLAG_OF_FIELD[f"strip.{o.field}"] == o.flag
+        for o in SCENE_FIELD_OPTIONS:
+            assert o.field in fields[o.config] and FLAG_OF_FIELD[o.path] == o.flag
             assert o.flag in params[o.keyword].opts, (name, o.flag)
     values: dict[str, tuple[object, ...]] = {"curl_radius_m": (None, 0.04, 0.0123456789)}
     values |= {"young_pa": (4.8e5, 3e6, 123456.789), "friction": (0.8, 1 / 3), "mass_spread": (0.1, 0.07)}
-    values |= {"material_seed": (0, 12)}
+    values |= {"material_seed": (0, 12), "cone": ("pyramidal", "elliptic"), "impratio": (10.0, 100 / 3)}
     for field, cases in values.items():
-        (option,) = [o for o in STRIP_OPTIONS if o.field == field]
+        (option,) = [o for o in SCENE_FIELD_OPTIONS if o.field == field]
         param = {p.name: p for p in main.commands["pile"].params}[option.keyword]
         for value in cases:
             parsed = param.type.convert(option.to_text(value), param, None)
-            assert strip_changes({option.keyword: parsed}) == {field: value}
-    assert _scene_config("0.3", young_mpa=0.96, curl_radius_mm=0).strip == dataclasses.replace(
-        scene_preset("0.3").strip, young_pa=0.96e6, curl_radius_m=None
+            assert scene_changes({option.keyword: parsed})[option.config] == {field: value}
+    base = scene_preset("0.3")
+    assert _scene_config("0.3", young_mpa=0.96, curl_radius_mm=0, friction_cone="elliptic", impratio=10.0) == (
+        dataclasses.replace(
+            base,
+            strip=dataclasses.replace(base.strip, young_pa=0.96e6, curl_radius_m=None),
+            physics=dataclasses.replace(base.physics, cone="elliptic", impratio=10.0),
+        )
     )
     with pytest.raises(TypeError, match="thickness_mm"):
-        strip_changes({"thickness_mm": 2.0})
+        scene_changes({"thickness_mm": 2.0})
 
 
 def test_config_errors_are_mapped_to_options_by_their_field():

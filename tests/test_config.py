@@ -27,6 +27,9 @@ import pytest
         (lambda: BinConfig(inner_length_m=0.0), "bin.inner_length_m"),
         (lambda: PhysicsConfig(solver="PGS"), "physics.solver"),  # type: ignore[arg-type]
         (lambda: PhysicsConfig(timestep_s=0.1), "physics.timestep_s"),
+        (lambda: PhysicsConfig(cone="exact"), "physics.cone"),  # type: ignore[arg-type]
+        (lambda: PhysicsConfig(impratio=10.0), "physics.impratio"),  # large impratio needs elliptic cones
+        (lambda: PhysicsConfig(cone="elliptic", impratio=0.5), "physics.impratio"),
         (lambda: CameraConfig(width_px=0), "camera.width_px"),
         (lambda: PileConfig(seed=-3), "seed"),
         (lambda: PileConfig(rest_speed_m_s=0), "pile.rest_speed_m_s"),

@@ -131,3 +131,40 @@ def test_without_a_config_the_default_scene_is_built_not_scene_0_2(monkeypatch):
     assert built == [default]
     small = SceneConfig(strips=0)
     assert pile_module.make_pile(small, progress=False).scene.config == small  # a given config is kept
+
+
+def test_the_friction_cone_and_impratio_reach_the_compiled_model():
+    from noodlesim.config import PhysicsConfig
+
+    default = build_scene(SceneConfig(strips=2))
+    assert default.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and default.model.opt.impratio == 1.0
+    held = build_scene(SceneConfig(strips=2, physics=PhysicsConfig(cone="elliptic", impratio=10.0)))
+    assert held.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and held.model.opt.impratio == 10.0
+    assert held.model_hash != default.model_hash
+
+
+def test_elliptic_cones_with_impratio_hold_a_box_that_pyramidal_cones_let_creep():
+    """A 10 g box at rest on a 15 degree slope of friction 1 (well inside the cone) still slips: MuJoCo's
+    friction has no exact stick state. The scene's options (``_set_options``) decide how fast."""
+    from noodlesim.config import PhysicsConfig
+    from noodlesim.scene import _set_options
+
+    xml = """<mujoco><worldbody>
+      <geom type="plane" size="1 1 .1" euler="0 15 0" friction="1"/>
+      <body pos="0 0 .0051" euler="0 15 0"><freejoint/><geom type="box" size=".02 .02 .005" mass=".01"/></body>
+    </worldbody></mujoco>"""
+
+    def slip_mm_s(physics: PhysicsConfig) -> float:
+        spec = mujoco.MjSpec.from_string(xml)
+        _set_options(spec, SceneConfig(physics=physics))
+        m = spec.compile()
+        d = mujoco.MjData(m)
+        mujoco.mj_step(m, d, 250)  # 1 s: the contact has formed
+        start = d.qpos[:3].copy()
+        mujoco.mj_step(m, d, 500)
+        return 1e3 * float(np.linalg.norm(d.qpos[:3] - start)) / (500 * m.opt.timestep)
+
+    pyramidal = slip_mm_s(PhysicsConfig())
+    elliptic10 = slip_mm_s(PhysicsConfig(cone="elliptic", impratio=10.0))
+    assert pyramidal > 0.5  # about 1.2 mm/s, the rate of a scene 0.3 pile's creep
+    assert elliptic10 < pyramidal / 10

@@ -12,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from noodlesim.cli_options import STRIP_OPTION_OF_FIELD, STRIP_OPTIONS
-from noodlesim.config import SCENE_PRESETS, SceneConfig, StripConfig, preset_name
+from noodlesim.cli_options import OPTION_OF_PATH, SCENE_FIELD_OPTIONS
+from noodlesim.config import SCENE_PRESETS, SceneConfig, preset_name
 from noodlesim.dataset.config import GenerationConfig
 from noodlesim.dataset.generate import config_from_info
 from noodlesim.episode import EpisodeConfig
@@ -42,24 +42,25 @@ def _pct(x: float) -> str:
 
 
 def scene_flags(scene: SceneConfig) -> list[str]:
-    """``--scene PRESET`` and the strip options that make ``scene`` from it (the first preset that does,
-    versioned names first), or ``--scene CUSTOM`` when no preset and options make it (its options are in
-    info.json)."""
+    """``--scene PRESET`` and the strip and physics options that make ``scene`` from it (the first preset
+    that does, versioned names first), or ``--scene CUSTOM`` when no preset and options make it (its
+    options are in info.json)."""
     for name in sorted(SCENE_PRESETS, key=lambda n: not n[0].isdigit()):
         preset = SCENE_PRESETS[name]
-        if dataclasses.replace(scene, strips=preset.strips, strip=preset.strip) != preset:
-            continue  # the bin, camera or physics differ: no option sets them
+        if dataclasses.replace(scene, strips=preset.strips, strip=preset.strip, physics=preset.physics) != preset:
+            continue  # the bin or camera differ: no option sets them
         changed = [
-            f.name
-            for f in dataclasses.fields(StripConfig)
-            if getattr(scene.strip, f.name) != getattr(preset.strip, f.name)
+            f"{config}.{f.name}"
+            for config in ("strip", "physics")
+            for f in dataclasses.fields(getattr(scene, config))
+            if getattr(getattr(scene, config), f.name) != getattr(getattr(preset, config), f.name)
         ]
-        if set(changed) - set(STRIP_OPTION_OF_FIELD):
+        if set(changed) - set(OPTION_OF_PATH):
             continue
         flags = [f"--scene {name}"] + ([f"--strips {scene.strips}"] if scene.strips != preset.strips else [])
-        for option in STRIP_OPTIONS:
-            if option.field in changed:
-                flags.append(f"{option.flag} {option.to_text(getattr(scene.strip, option.field))}")
+        for option in SCENE_FIELD_OPTIONS:
+            if option.path in changed:
+                flags.append(f"{option.flag} {option.to_text(getattr(getattr(scene, option.config), option.field))}")
         return flags
     return ["--scene CUSTOM"]
 
