@@ -6,8 +6,11 @@
 Variants are scene presets (``noodlesim.config.SCENE_PRESETS``): (a) ``0.2``, today's stiff 3 mm
 strip; (b) ``drape``, the 3 mm strip with the thin band's bending length; (c) ``drape-curl``, (b) plus
 the rest curl of a cut band; (d) ``thin-band``, the real 8 x 1.2 mm band (1.1 g, 375 strips for the
-same pile mass), curled, the reference. Every variant gets the same pile seeds and the same random
-actions (the dataset's own sampler, ``noodlesim.dataset.generate.sample_action``, seeded per grasp).
+same pile mass), curled, the reference. (e) and (f) are (c) and (d) under elliptic friction cones with
+impratio 10 (``--friction-cone elliptic --impratio 10``), whose piles creep a tenth as fast
+(docs/results/2026-12-24-settle-sensitivity.md); not in the default run. Every variant gets the same
+pile seeds and the same random actions (the dataset's own sampler,
+``noodlesim.dataset.generate.sample_action``, seeded per grasp).
 
 Per variant it prints the pile's settle time, grasp steps/s and seconds per grasp (CPU seconds of
 the single-threaded worker, so that variants run beside other jobs compare fairly), pile depth (90th
@@ -23,6 +26,7 @@ an interrupted run resumes where it stopped; ``--report-only`` rebuilds the tabl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -40,7 +44,7 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 from noodlesim import snapshot  # noqa: E402
 from noodlesim.action import Action  # noqa: E402
-from noodlesim.config import PileConfig, scene_preset  # noqa: E402
+from noodlesim.config import PileConfig, SceneConfig, scene_preset  # noqa: E402
 from noodlesim.dataset.generate import pile_seed, sample_action, sample_seed  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig, FinalState, classify_strips  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
@@ -51,7 +55,27 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-VARIANTS = {"a": "0.2", "b": "drape", "c": "drape-curl", "d": "thin-band"}
+VARIANTS = {
+    "a": "0.2",
+    "b": "drape",
+    "c": "drape-curl",
+    "d": "thin-band",
+    "e": "drape-curl+elliptic10",
+    "f": "thin-band+elliptic10",
+}
+# A variant's name: a preset, or a preset + these physics changes.
+PHYSICS_CHANGES: dict[str, dict[str, Any]] = {"elliptic10": {"cone": "elliptic", "impratio": 10.0}}
+
+
+def variant_config(variant: str) -> SceneConfig:
+    """The scene of ``variant`` (VARIANTS): its preset, with the physics changes its name adds."""
+    preset, *changes = VARIANTS[variant].split("+")
+    config = scene_preset(preset)
+    for change in changes:
+        config = dataclasses.replace(config, physics=dataclasses.replace(config.physics, **PHYSICS_CHANGES[change]))
+    return config
+
+
 SHIFT_M = 1e-4
 # The held-bundle picture: this grasp on pile 0 of every variant.
 PICTURE_ACTION = Action(x_m=0.0, y_m=0.0, width_mm=70.0, depth_m=0.035)
@@ -109,7 +133,7 @@ def _run_task(variant: str, pile_index: int, grasps: int, chaos: int, seed: int,
     path = Path(out) / f"{variant}_pile{pile_index}.json"
     if path.exists():
         return str(path)
-    config = scene_preset(VARIANTS[variant])
+    config = variant_config(variant)
     pile_cfg = PileConfig(seed=pile_seed(seed, pile_index))
     t0, c0 = time.perf_counter(), time.process_time()
     pile = make_pile(config, pile_cfg, progress=False)
@@ -258,6 +282,40 @@ def distance_to_reference(row: dict, ref: dict) -> float:
     return float(sum(distance_components(row, ref).values()))
 
 
+# (elliptic variant, the same strip under pyramidal cones)
+FRICTION_PAIRS = (("e", "c"), ("f", "d"))
+
+
+def friction_lines(out: Path, rows: list[dict]) -> list[str]:
+    """Each elliptic variant against its pyramidal twin (FRICTION_PAIRS, where both ran): the distance
+    components, each variant's split-half floor, and the ratio of CPU seconds per grasp and per settle."""
+    by = {r["variant"]: r for r in rows}
+    pairs = [(x, y) for x, y in FRICTION_PAIRS if x in by and y in by]
+    if not pairs:
+        return []
+    lines = [
+        "",
+        "The friction model: elliptic cones with impratio 10 against the same strip under pyramidal cones "
+        "(distance components as above; each variant's split halves are the sampling floor):",
+        "",
+        "| variants | ks | empty | 10_80_g | grid | total | CPU s per grasp, ratio | settle CPU s, ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for x, y in pairs:
+        comps = [(f"{x} against {y}", distance_components(by[x], by[y]))]
+        comps += [(f"{v}, half vs half", f) for v in (y, x) if (f := split_half_distance(out, v)) is not None]
+        for i, (name, c) in enumerate(comps):
+            cost = ["-", "-"]
+            if i == 0:
+                cost = [
+                    f"{by[x]['s_per_grasp'] / by[y]['s_per_grasp']:.2f}",
+                    f"{by[x]['settle_cpu_s'] / by[y]['settle_cpu_s']:.2f}",
+                ]
+            cells = [f"{v:.3f}" for v in c.values()] + [f"{sum(c.values()):.3f}", *cost]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def report(out: Path, rows: list[dict]) -> str:
     ref = next((r for r in rows if r["variant"] == "d"), None)
     base = next((r for r in rows if r["variant"] == "a"), None)
@@ -336,6 +394,7 @@ def report(out: Path, rows: list[dict]) -> str:
                 "Closest to the thin band (d) at <= 2x the 0.2 cost per grasp: "
                 f"in grams {best['variant']} ({best['preset']}), in strips {best_n['variant']} ({best_n['preset']}).",
             ]
+    lines += friction_lines(out, rows)
     text = "\n".join(lines)
     _figures(out, rows)
     (out / "table.md").write_text(text + "\n")
