@@ -250,8 +250,8 @@ _SCENE_FIELD_OPTION_HELP = {
     "friction_spread": "Each strip's friction within +/- this share of --friction (0 for every preset).",
     "young_spread": "Each strip's Young's modulus within +/- this share (0 for every preset).",
     "material_seed": "Seed of the strips' material draws (the spreads above; one model serves every pile).",
-    "cone": "MuJoCo's friction cone; elliptic with --impratio above 1 holds a resting pile still where "
-    "pyramidal lets it creep (every preset: pyramidal).",
+    "cone": "MuJoCo's friction cone; elliptic with --impratio 10 slows the creep of a resting pile tenfold "
+    "(every preset: pyramidal).",
     "impratio": "MuJoCo's ratio of friction to normal contact impedance, above 1 only with elliptic cones "
     "(every preset: 1).",
 }
