@@ -20,7 +20,8 @@ under the finger circle (lifted by entanglement), and the chaos floor: the mean 
 the share that changes by a strip or more when the grasp moves 0.1 mm in x. Also the mean lift over a
 3 x 3 width x depth grid, and for each variant the held bundle seen from the side at the end of the
 hold (a free camera that follows the gripper). Results are kept per (variant, pile) in ``--out``, so
-an interrupted run resumes where it stopped; ``--report-only`` rebuilds the table and figures.
+an interrupted run resumes where it stopped; ``--report-only`` rebuilds the table and figures, and
+``--reference`` measures the distances to another variant than d (f: the thin band under elliptic cones).
 """
 
 from __future__ import annotations
@@ -316,8 +317,9 @@ def friction_lines(out: Path, rows: list[dict]) -> list[str]:
     return lines
 
 
-def report(out: Path, rows: list[dict]) -> str:
-    ref = next((r for r in rows if r["variant"] == "d"), None)
+def report(out: Path, rows: list[dict], reference: str = "d") -> str:
+    """The table, the figures, table.md and summary.json; distances are to variant ``reference``."""
+    ref = next((r for r in rows if r["variant"] == reference), None)
     base = next((r for r in rows if r["variant"] == "a"), None)
     cols = [
         ("variant", "{}"),
@@ -338,7 +340,7 @@ def report(out: Path, rows: list[dict]) -> str:
         ("chaos_mean_abs_g", "{:.1f}"),
         ("chaos_share_ge_strip", "{:.2f}"),
     ]
-    head = [c for c, _ in cols] + ["cost_vs_0.2", "distance_to_d"]
+    head = [c for c, _ in cols] + ["cost_vs_0.2", f"distance_to_{reference}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [f.format(r[c]) for c, f in cols]
@@ -358,16 +360,16 @@ def report(out: Path, rows: list[dict]) -> str:
     if ref:
         lines += [
             "",
-            "Distance to d by component (KS of the lifted mass, |difference| of the empty and 10-80 g "
-            "shares, grid MAE / d's mean lift):",
+            f"Distance to {reference} by component (KS of the lifted mass, |difference| of the empty and 10-80 g "
+            f"shares, grid MAE / {reference}'s mean lift):",
             "",
             "| variant | ks | empty | 10_80_g | grid | total |",
             "|---|---|---|---|---|---|",
         ]
-        comps = [(r["variant"], distance_components(r, ref)) for r in rows if r["variant"] != "d"]
-        floor = split_half_distance(out, "d")
+        comps = [(r["variant"], distance_components(r, ref)) for r in rows if r["variant"] != reference]
+        floor = split_half_distance(out, reference)
         if floor is not None:
-            comps.append(("d, half vs half (sampling floor)", floor))
+            comps.append((f"{reference}, half vs half (sampling floor)", floor))
         for name, c in comps:
             lines.append(f"| {name} | " + " | ".join(f"{v:.3f}" for v in c.values()) + f" | {sum(c.values()):.3f} |")
         lines += [
@@ -379,19 +381,21 @@ def report(out: Path, rows: list[dict]) -> str:
             "|---|---|---|---|---|---|",
         ]
         for r in rows:
-            if r["variant"] != "d":
+            if r["variant"] != reference:
                 c = distance_components(in_strips(r), in_strips(ref))
                 lines.append(
                     f"| {r['variant']} | " + " | ".join(f"{v:.3f}" for v in c.values()) + f" | {sum(c.values()):.3f} |"
                 )
     if ref:
-        cands = [r for r in rows if r["variant"] != "d" and base and r["s_per_grasp"] <= 2.0 * base["s_per_grasp"]]
+        cands = [
+            r for r in rows if r["variant"] != reference and base and r["s_per_grasp"] <= 2.0 * base["s_per_grasp"]
+        ]
         if cands:
             best = min(cands, key=lambda r: distance_to_reference(r, ref))
             best_n = min(cands, key=lambda r: distance_to_reference(in_strips(r), in_strips(ref)))
             lines += [
                 "",
-                "Closest to the thin band (d) at <= 2x the 0.2 cost per grasp: "
+                f"Closest to {reference} ({ref['preset']}) at <= 2x the 0.2 cost per grasp: "
                 f"in grams {best['variant']} ({best['preset']}), in strips {best_n['variant']} ({best_n['preset']}).",
             ]
     lines += friction_lines(out, rows)
@@ -444,6 +448,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--reference", default="d", help="the variant whose outcomes the others are measured against")
     args = ap.parse_args(argv)
     variants = [v for v in args.variants if v in VARIANTS]
     if not variants or len(variants) != len(args.variants):
@@ -469,7 +474,9 @@ def main(argv: list[str] | None = None) -> None:
             for path in tqdm(pool.imap_unordered(run_task, tasks), total=len(tasks), desc="variant x pile"):
                 if path.endswith(".error"):
                     tqdm.write(f"failed: {Path(path).name}: {Path(path).read_text().strip()}")
-    print(report(args.out, summarize(args.out, variants)))
+    if args.reference not in VARIANTS:
+        ap.error(f"--reference: one of {', '.join(VARIANTS)}, got {args.reference!r}")
+    print(report(args.out, summarize(args.out, variants), args.reference))
 
 
 if __name__ == "__main__":

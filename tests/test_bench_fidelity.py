@@ -59,3 +59,6 @@ def test_the_friction_table_sets_each_elliptic_variant_beside_its_pyramidal_twin
     assert cells[-2:] == ["1.50", "1.50"]  # 3 against 2 CPU s per grasp, 30 against 20 per settle
     assert any(line.startswith("| c, half vs half |") for line in lines)
     assert bf.friction_lines(tmp_path, rows[:1]) == []  # no twin, no table
+    text = bf.report(tmp_path, rows, reference="e")
+    assert "distance_to_e" in text and "| e, half vs half (sampling floor) |" in text
+    assert (tmp_path / "table.md").read_text() == text + "\n"
