@@ -226,6 +226,8 @@ def _variant_row(v: str, parts: list[dict]) -> dict:
         "strip_mass_g": strip_g,
         # CPU seconds of the single-threaded worker: fair between variants run beside other jobs
         "settle_cpu_s": float(np.mean([p["settle_cpu_s"] for p in parts])),
+        # piles of which a drop batch did not meet the rest criterion within max_settle_s (grasped all the same)
+        "unsettled_piles": int(sum(not p["settle"]["settled"] for p in parts)),
         "steps_per_s": float(sum(g["steps"] for g in grasps) / sum(g["cpu_s"] for g in grasps)),
         "s_per_grasp": float(np.mean([g["cpu_s"] for g in grasps])),
         "wall_s_per_grasp": float(np.mean([g["wall_s"] for g in grasps])),
@@ -327,6 +329,7 @@ def report(out: Path, rows: list[dict], reference: str = "d") -> str:
         ("strips", "{}"),
         ("grasps", "{}"),
         ("settle_cpu_s", "{:.0f}"),
+        ("unsettled_piles", "{}"),
         ("steps_per_s", "{:.0f}"),
         ("s_per_grasp", "{:.1f}"),
         ("pile_top_p90_mm", "{:.0f}"),

@@ -23,6 +23,7 @@ def _pile(variant, pile, lifts, cpu_s):
         "preset": variant,
         "pile": pile,
         "settle_cpu_s": 10.0 * cpu_s,
+        "settle": {"settled": pile == 0},
         "pile_top_p90_m": 0.05,
         "strips": 150,
         "strip_mass_g": 2.76,
@@ -59,6 +60,7 @@ def test_the_friction_table_sets_each_elliptic_variant_beside_its_pyramidal_twin
     assert cells[-2:] == ["1.50", "1.50"]  # 3 against 2 CPU s per grasp, 30 against 20 per settle
     assert any(line.startswith("| c, half vs half |") for line in lines)
     assert bf.friction_lines(tmp_path, rows[:1]) == []  # no twin, no table
+    assert [r["unsettled_piles"] for r in rows] == [1, 1]  # pile 1 of each met no rest criterion
     text = bf.report(tmp_path, rows, reference="e")
     assert "distance_to_e" in text and "| e, half vs half (sampling floor) |" in text
     assert (tmp_path / "table.md").read_text() == text + "\n"
