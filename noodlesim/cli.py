@@ -30,11 +30,9 @@ from noodlesim.cli_options import SCENE_FIELD_OPTIONS, click_option, field_spec,
 from noodlesim.config import (
     DEFAULT_SCENE,
     ConfigError,
-    PhysicsConfig,
     PileConfig,
     SceneConfig,
     ScenePresetName,
-    StripConfig,
     literal_values,
     scene_preset,
 )
@@ -271,13 +269,7 @@ def scene_options(scene_default: str | None = DEFAULT_SCENE, scene_help: str = "
         ),
         click_option(SceneConfig, "strips", default=None, help="Number of strips in the bin." + preset),
         *(
-            click_option(
-                {"strip": StripConfig, "physics": PhysicsConfig}[o.config],
-                o.field,
-                o.flag,
-                default=None,
-                help=_SCENE_FIELD_OPTION_HELP[o.field] + preset,
-            )
+            click_option(o.config_class, o.field, o.flag, default=None, help=_SCENE_FIELD_OPTION_HELP[o.field] + preset)
             for o in SCENE_FIELD_OPTIONS
         ),
     ]

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from noodlesim.config import literal_values
+from noodlesim.config import SceneConfig, literal_values
 
 MISSING: Any = dataclasses.MISSING
 
@@ -136,13 +136,17 @@ def option_text(value: float, per_unit: float = 1.0, to_si: Callable[[float], fl
     return text
 
 
+# The SceneConfig fields whose own fields scene options set.
+OptionConfig = Literal["strip", "physics"]
+
+
 @dataclass(frozen=True)
 class SceneOption:
     """A command-line option of one field of a scene's strip or physics config (``config``: the
     SceneConfig field that holds it): its flag, and the conversions between the option's value (in the
     option's unit) and the field's (SI)."""
 
-    config: Literal["strip", "physics"]
+    config: OptionConfig
     field: str
     flag: str
     to_field: Callable[[Any], Any]  # the parsed option value -> the field's value
@@ -157,6 +161,11 @@ class SceneOption:
     def path(self) -> str:
         """The field as a ConfigError names it (``strip.curl_radius_m``)."""
         return f"{self.config}.{self.field}"
+
+    @property
+    def config_class(self) -> type:
+        """The config dataclass that holds the field (SceneConfig's annotation of ``config``)."""
+        return typing.get_type_hints(SceneConfig)[self.config]
 
 
 def _mm_to_curl_radius_m(mm: float) -> float | None:
@@ -205,7 +214,7 @@ def scene_changes(options: dict[str, Any]) -> dict[str, dict[str, Any]]:
     unknown = sorted(set(options) - set(known))
     if unknown:
         raise TypeError(f"no scene option {unknown}; the scene options are {sorted(known)}")
-    changes: dict[str, dict[str, Any]] = {"strip": {}, "physics": {}}
+    changes: dict[str, dict[str, Any]] = {config: {} for config in literal_values(OptionConfig)}
     for keyword, value in options.items():
         if value is not None:
             option = known[keyword]

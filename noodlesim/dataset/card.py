@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
-from noodlesim.cli_options import OPTION_OF_PATH, SCENE_FIELD_OPTIONS
-from noodlesim.config import SCENE_PRESETS, SceneConfig, preset_name
+from noodlesim.cli_options import OPTION_OF_PATH, SCENE_FIELD_OPTIONS, OptionConfig
+from noodlesim.config import SCENE_PRESETS, SceneConfig, literal_values, preset_name
 from noodlesim.dataset.config import GenerationConfig
 from noodlesim.dataset.generate import config_from_info
 from noodlesim.episode import EpisodeConfig
@@ -41,26 +42,32 @@ def _pct(x: float) -> str:
     return "-" if x != x else f"{100 * x:.1f}%"  # NaN: no unflagged sample
 
 
+def _option_field_values(scene: SceneConfig) -> dict[str, Any]:
+    """Every field of the configs that scene options set, by its path (``physics.impratio``: 1.0)."""
+    return {
+        f"{config}.{f.name}": getattr(getattr(scene, config), f.name)
+        for config in literal_values(OptionConfig)
+        for f in dataclasses.fields(getattr(scene, config))
+    }
+
+
 def scene_flags(scene: SceneConfig) -> list[str]:
     """``--scene PRESET`` and the strip and physics options that make ``scene`` from it (the first preset
     that does, versioned names first), or ``--scene CUSTOM`` when no preset and options make it (its
     options are in info.json)."""
+    values = _option_field_values(scene)
     for name in sorted(SCENE_PRESETS, key=lambda n: not n[0].isdigit()):
         preset = SCENE_PRESETS[name]
         if dataclasses.replace(scene, strips=preset.strips, strip=preset.strip, physics=preset.physics) != preset:
             continue  # the bin or camera differ: no option sets them
-        changed = [
-            f"{config}.{f.name}"
-            for config in ("strip", "physics")
-            for f in dataclasses.fields(getattr(scene, config))
-            if getattr(getattr(scene, config), f.name) != getattr(getattr(preset, config), f.name)
-        ]
-        if set(changed) - set(OPTION_OF_PATH):
+        preset_values = _option_field_values(preset)
+        changed = {path for path, value in values.items() if value != preset_values[path]}
+        if changed - set(OPTION_OF_PATH):
             continue
         flags = [f"--scene {name}"] + ([f"--strips {scene.strips}"] if scene.strips != preset.strips else [])
         for option in SCENE_FIELD_OPTIONS:
             if option.path in changed:
-                flags.append(f"{option.flag} {option.to_text(getattr(getattr(scene, option.config), option.field))}")
+                flags.append(f"{option.flag} {option.to_text(values[option.path])}")
         return flags
     return ["--scene CUSTOM"]
 
