@@ -451,7 +451,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--reference", default="d", help="the variant whose outcomes the others are measured against")
+    ap.add_argument(
+        "--reference", default="d", choices=sorted(VARIANTS), help="the variant the others are measured against"
+    )
     args = ap.parse_args(argv)
     variants = [v for v in args.variants if v in VARIANTS]
     if not variants or len(variants) != len(args.variants):
@@ -477,8 +479,6 @@ def main(argv: list[str] | None = None) -> None:
             for path in tqdm(pool.imap_unordered(run_task, tasks), total=len(tasks), desc="variant x pile"):
                 if path.endswith(".error"):
                     tqdm.write(f"failed: {Path(path).name}: {Path(path).read_text().strip()}")
-    if args.reference not in VARIANTS:
-        ap.error(f"--reference: one of {', '.join(VARIANTS)}, got {args.reference!r}")
     print(report(args.out, summarize(args.out, variants), args.reference))
 
 
