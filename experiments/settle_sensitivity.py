@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, besid
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
 from noodlesim.dataset import schema  # noqa: E402
-from noodlesim.scene import Scene, build_scene  # noqa: E402
+from noodlesim.scene import CONES, Scene, build_scene  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -72,9 +72,9 @@ MOVED_EVERY_S = 0.1
 # (flex_damping, StripConfig.damping_s) takes energy out of their bending.
 PHYSICS: dict[str, dict[str, float | mujoco.mjtCone]] = {
     "as-built": {},
-    "elliptic": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC},
-    "elliptic-impratio10": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC, "impratio": 10.0},
-    "elliptic-impratio100": {"cone": mujoco.mjtCone.mjCONE_ELLIPTIC, "impratio": 100.0},
+    "elliptic": {"cone": CONES["elliptic"]},
+    "elliptic-impratio10": {"cone": CONES["elliptic"], "impratio": 10.0},
+    "elliptic-impratio100": {"cone": CONES["elliptic"], "impratio": 100.0},
     "tolerance1e-6": {"tolerance": 1e-6},
     "rod-damping0.1": {"flex_damping": 0.1},
 }

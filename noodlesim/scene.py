@@ -19,7 +19,7 @@ from typing import cast
 
 import noodlesim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from noodlesim import assets
-from noodlesim.config import DEFAULT_SCENE, SceneConfig, StripConfig, scene_preset
+from noodlesim.config import DEFAULT_SCENE, FrictionCone, SceneConfig, Solver, StripConfig, scene_preset
 
 import mujoco
 import numpy as np
@@ -30,6 +30,12 @@ GRIPPER_HOME_Z_M = 0.40
 GRIPPER_HOME_WIDTH_MM = 80.0
 # Geom groups: 0 bin/world, 2 gripper visual, 3 gripper collision (see assets/gripper6/gripper6.xml).
 TOP_CAMERA_GEOMGROUPS = (1, 1, 0, 0, 0, 0)
+# PhysicsConfig's choices as MuJoCo's enums (the one translation: studies that set them at run time use it).
+SOLVERS: dict[Solver, mujoco.mjtSolver] = {"CG": mujoco.mjtSolver.mjSOL_CG, "Newton": mujoco.mjtSolver.mjSOL_NEWTON}
+CONES: dict[FrictionCone, mujoco.mjtCone] = {
+    "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
+    "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
+}
 STRIP_COLOURS = (
     (0.85, 0.35, 0.25, 1.0),
     (0.95, 0.75, 0.20, 1.0),
@@ -256,12 +262,10 @@ def _set_options(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     phys = config.physics
     spec.option.timestep = phys.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
-    spec.option.solver = {"CG": mujoco.mjtSolver.mjSOL_CG, "Newton": mujoco.mjtSolver.mjSOL_NEWTON}[phys.solver]
+    spec.option.solver = SOLVERS[phys.solver]
     spec.option.tolerance = phys.tolerance
     spec.option.iterations = phys.iterations
-    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[
-        phys.cone
-    ]
+    spec.option.cone = CONES[phys.cone]
     spec.option.impratio = phys.impratio
     cam = config.camera
     spec.visual.global_.offwidth = max(cam.width_px, 640)

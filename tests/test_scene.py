@@ -143,6 +143,16 @@ def test_the_friction_cone_and_impratio_reach_the_compiled_model():
     assert held.model_hash != default.model_hash
 
 
+def test_every_solver_and_cone_choice_has_its_mujoco_enum():
+    from typing import get_args
+
+    from noodlesim.config import FrictionCone, Solver
+    from noodlesim.scene import CONES, SOLVERS
+
+    assert set(CONES) == set(get_args(FrictionCone)) and set(SOLVERS) == set(get_args(Solver))
+    assert len(set(CONES.values())) == len(CONES) and len(set(SOLVERS.values())) == len(SOLVERS)
+
+
 def test_elliptic_cones_with_impratio_hold_a_box_that_pyramidal_cones_let_creep():
     """A 10 g box at rest on a 15 degree slope of friction 1 (well inside the cone) still slips: MuJoCo's
     friction has no exact stick state. The scene's options (``_set_options``) decide how fast."""
