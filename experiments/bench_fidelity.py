@@ -431,12 +431,12 @@ def _figures(out: Path, rows: list[dict]) -> None:
     plt.close(fig)
     pictures = [(r, out / f"bundle_{r['variant']}.png") for r in rows if (out / f"bundle_{r['variant']}.png").exists()]
     if pictures:
-        fig, axes = plt.subplots(1, len(pictures), figsize=(4 * len(pictures), 3.2))
+        # Constrained layout keeps room for the titles above the 4:3 pictures (tight_layout clipped them).
+        fig, axes = plt.subplots(1, len(pictures), figsize=(4 * len(pictures), 3.4), layout="constrained")
         for ax, (r, p) in zip(np.atleast_1d(axes), pictures):
             ax.imshow(plt.imread(p))
             ax.set_title(f"{r['variant']}: {r['preset']}")
             ax.axis("off")
-        fig.tight_layout()
         fig.savefig(out / "bundles.png", dpi=110)
         plt.close(fig)
 
