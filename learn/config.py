@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from noodlesim.config import CameraConfig, ConfigError, check_choice, check_range, literal_values
+from noodlesim.config import CameraConfig, ConfigError, check_choice, check_divides, check_range, literal_values
 
 from learn.normalize import DEFAULT_RANGES, N_DEPTH_STATS
 
@@ -68,17 +68,11 @@ class AutoencoderConfig:
         check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
         check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
         check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
-        if self.image_size % self.patch_size:
-            raise ConfigError(
-                "autoencoder.patch_size", f"must divide image_size {self.image_size}, got {self.patch_size}"
-            )
+        check_divides("autoencoder.patch_size", self.patch_size, "image_size", self.image_size)
         check_range("autoencoder.num_layers", self.num_layers, 1, 24, integer=True)
         check_range("autoencoder.num_heads", self.num_heads, 1, 32, integer=True)
         check_range("autoencoder.hidden_dim", self.hidden_dim, 8, 2048, integer=True)
-        if self.hidden_dim % self.num_heads:
-            raise ConfigError(
-                "autoencoder.num_heads", f"must divide hidden_dim {self.hidden_dim}, got {self.num_heads}"
-            )
+        check_divides("autoencoder.num_heads", self.num_heads, "hidden_dim", self.hidden_dim)
         check_range("autoencoder.mlp_dim", self.mlp_dim, 8, 8192, integer=True)
         check_range("autoencoder.code_dim", self.code_dim, 2, 8192, integer=True)
         if self.code_dim % 2:
@@ -159,15 +153,11 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         check_range("estimator.code_dim", self.code_dim, 2, 8192, integer=True)
         check_range("estimator.n_code_tokens", self.n_code_tokens, 1, 1024, integer=True)
-        if self.code_dim % self.n_code_tokens:
-            raise ConfigError(
-                "estimator.n_code_tokens", f"must divide code_dim {self.code_dim}, got {self.n_code_tokens}"
-            )
+        check_divides("estimator.n_code_tokens", self.n_code_tokens, "code_dim", self.code_dim)
         check_range("estimator.d_model", self.d_model, 8, 2048, integer=True)
         check_range("estimator.n_layers", self.n_layers, 1, 24, integer=True)
         check_range("estimator.n_heads", self.n_heads, 1, 32, integer=True)
-        if self.d_model % self.n_heads:
-            raise ConfigError("estimator.n_heads", f"must divide d_model {self.d_model}, got {self.n_heads}")
+        check_divides("estimator.n_heads", self.n_heads, "d_model", self.d_model)
         check_range("estimator.ff_dim", self.ff_dim, 8, 8192, integer=True)
         check_range("estimator.dropout", self.dropout, 0.0, 0.9)
         for name in ("use_xy", "isolate_code_tokens", "depth_token"):

@@ -60,6 +60,13 @@ def check_range(name: str, value: Any, lo: float, hi: float, *, integer: bool = 
         raise ConfigError(name, f"must be {allowed}, got {value!r}", allowed)
 
 
+def check_divides(name: str, value: int, of_name: str, of_value: int) -> None:
+    """Raises ConfigError naming field ``name`` unless ``value`` divides ``of_value`` (the field
+    ``of_name``): a patch size its image, a head count its model width. Check both ranges first."""
+    if of_value % value:
+        raise ConfigError(name, f"must divide {of_name} {of_value}, got {value}")
+
+
 def check_choice(name: str, value: Any, choices: Any) -> None:
     """Raises ConfigError naming field ``name`` unless ``value`` is one of ``choices``: a ``Literal``
     type (the field's annotation, so a choice is written once) or a sequence of strings."""

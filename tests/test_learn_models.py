@@ -175,11 +175,15 @@ def test_use_xy_changes_action_token():
 
 
 def test_configs_name_the_field():
-    with pytest.raises(ConfigError, match="autoencoder.patch_size"):
-        AutoencoderConfig(patch_size=7)
+    with pytest.raises(ConfigError, match="autoencoder.patch_size: must divide image_size 50, got 7"):
+        AutoencoderConfig(image_size=50, patch_size=7)
+    with pytest.raises(ConfigError, match="autoencoder.num_heads: must divide hidden_dim 64, got 5"):
+        AutoencoderConfig(hidden_dim=64, num_heads=5)
+    with pytest.raises(ConfigError, match="estimator.n_heads: must divide d_model 64, got 5"):
+        EstimatorConfig(d_model=64, n_heads=5)
     with pytest.raises(ConfigError, match="preset"):
         autoencoder_preset("huge")
-    with pytest.raises(ConfigError, match="estimator.n_code_tokens"):
+    with pytest.raises(ConfigError, match="estimator.n_code_tokens: must divide code_dim 1024, got 7"):
         EstimatorConfig(n_code_tokens=7)
     with pytest.raises(ConfigError, match="estimator.std_floor_g"):
         EstimatorConfig(std_floor_g=0.0)
