@@ -9,10 +9,12 @@
 #   estimator study freezes the shards it starts with, so a partial dataset would be studied for good.
 # - Benchmark piles of seed 2: seed 0 held the closed-loop pilots and seed 1 the shed study's tuning,
 #   so no choice has seen these piles.
-# - The cores stay busy: the oracle needs no estimator, so it runs on one core while the estimator study
-#   trains on the other (one thread); once the study is done, paper, robust and portion take that core;
-#   when both are done, a last pass on WORKERS processes (default 2) completes whatever is left and
-#   writes RUNS/closed-loop-20k/report.md with all four.
+# - The cores stay busy: the oracle (and BASELINES) need no estimator, so they run on one core while the
+#   estimator study, its bound and robust's tuning trials run on the other (one thread); once both are
+#   done, one pass on WORKERS processes (default 2) runs paper, robust and portion and completes whatever
+#   else is left, and writes RUNS/closed-loop-20k/report.md with all of them. (Until session 39 paper,
+#   robust and portion ran on one worker before that pass, and the oracle's core idled for the ~40
+#   worker-hours they take.)
 # - robust's calibration on its own picks: once the study is done, robust (the study's ensemble,
 #   uncalibrated) runs TUNING_TRIALS (default 20) trials per target on tuning piles of seed 1, and
 #   `learn.calibrate --trials` fits E[lifted | predicted] where it picks. If that fit's cross-fit by pile
@@ -23,7 +25,7 @@
 #   commit, as for the dataset, so that code changed later never mixes into the study).
 # - The machine's disk may keep only the repository (experiments/data_checkpoint.py), so before anything
 #   else DATA is restored from the branch DATA_CHECKPOINT (default data/20k-d73b645, the dataset's) and
-#   RUNS from CHECKPOINT (default runs/20k-COMMIT, COMMIT this worktree's), where they exist; then RUNS
+#   RUNS from CHECKPOINT (default runs/20k-COMMIT, COMMIT the first 7 hex digits of this worktree's), where they exist; then RUNS
 #   is saved into CHECKPOINT every CHECKPOINT_EVERY_S seconds (default 900) and when the script ends
 #   (experiments/checkpoint_every.sh, log RUNS/.checkpoints.log). A training run goes in once it has
 #   finished, the trials as they come. Rerun the same command on a new machine, with RUNS where it is
@@ -67,7 +69,9 @@ TUNING_TRIALS=${TUNING_TRIALS:-20}
 SEED=2
 BASELINES=${BASELINES-power-law}
 
-CHECKPOINT=${CHECKPOINT:-runs/20k-$(git rev-parse --short HEAD)}
+# the first 7 hex digits of this worktree's commit: `rev-parse --short` grows with the objects git holds,
+# and a longer name on a later machine would miss the checkpoint and start again from zero
+CHECKPOINT=${CHECKPOINT:-runs/20k-$(git rev-parse HEAD | cut -c1-7)}
 DATA_CHECKPOINT=${DATA_CHECKPOINT:-data/20k-d73b645}
 CHECKPOINT_EVERY_S=${CHECKPOINT_EVERY_S:-900}
 
@@ -127,8 +131,9 @@ if "$PYTHON" -m learn.calibrate --trials "$TUNING/bench-robust" --out "$CALIBRAT
 else
   echo "robust and portion use the study's choice (the calibration on the tuning trials does not help or was not fitted)"
 fi
-"$PYTHON" experiments/closed_loop_study.py --study "$STUDY" "${ens_args[@]}" --out "$LOOP" \
-  --policies paper,robust,portion --seed "$SEED" --workers 1 "${loop_args[@]}"
+if kill -0 "$oracle" 2> /dev/null; then
+  echo "$(date -u +%FT%TZ) waiting for the oracle's run (log $RUNS/closed-loop-20k-oracle.log) before paper, robust and portion take both cores"
+fi
 wait "$oracle" || { echo "the oracle's run failed: see $RUNS/closed-loop-20k-oracle.log" >&2; exit 1; }
 trap - INT TERM EXIT
 "$PYTHON" experiments/closed_loop_study.py --study "$STUDY" "${ens_args[@]}" --out "$LOOP" --seed "$SEED" \

@@ -16,6 +16,9 @@ pin_worktree() {
   local repo=$1 wt=$2 commit=$3 want
   want=$(git -C "$repo" rev-parse --verify "$commit^{commit}")
   if [ ! -d "$wt" ]; then
+    # a folder deleted while git still lists it as a worktree ("missing but already registered") would
+    # make `worktree add` fail: prune drops only the records of worktrees whose folders are gone
+    run git -C "$repo" worktree prune
     run git -C "$repo" worktree add --detach "$wt" "$want"
   elif [ "$(git -C "$wt" rev-parse HEAD)" != "$want" ]; then
     echo "$wt is at $(git -C "$wt" rev-parse --short HEAD), not at COMMIT $commit: refused" >&2

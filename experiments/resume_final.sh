@@ -7,7 +7,7 @@
 #   DRY_RUN=1 COMMIT=... bash experiments/resume_final.sh ...         # print what it would run, run nothing
 #
 # - COMMIT has no default: it is the final run's commit, chosen when the run first starts and given again
-#   at every resume (the run's checkpoint branch is runs/20k-COMMIT). A worktree at another commit is
+#   at every resume (the run's checkpoint branch is runs/20k- and the commit's first 7 hex digits). A worktree at another commit is
 #   refused, so code changed later never mixes into the study.
 # - The worktree's code runs (PYTHONPATH=WT), with this checkout's .venv (PYTHON, NOODLESIM): a worktree
 #   has no environment of its own, and the editable install would otherwise import this checkout's code.

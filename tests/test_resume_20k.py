@@ -19,17 +19,18 @@ def test_a_missing_worktree_is_made_at_the_commit_and_its_code_runs(tmp_path):
     res = _resume(tmp_path, tmp_path / "wt")
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
-    assert lines[0].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
-    assert lines[1].endswith(
+    assert lines[0].endswith("worktree prune")  # records of worktrees whose folders are gone
+    assert lines[1].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
+    assert lines[2].endswith(
         f"restore {tmp_path / 'data'} --repo {SCRIPT.parents[1]} --branch data/20k-HEAD --missing-ok"
     )
-    assert "0 complete shards of 800, 2 workers at nice 19" in lines[2]
-    assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[3]
+    assert "0 complete shards of 800, 2 workers at nice 19" in lines[3]
+    assert f"PYTHONPATH={tmp_path / 'wt'} NOODLESIM=/bin/true WORKERS=2 nohup nice -n 19" in lines[4]
     # the pinned commit predates noodlesim pinning numpy's and OpenBLAS's kernels: the script does it
     kernels = f"NPY_DISABLE_CPU_FEATURES='{noodlesim.NUMPY_DISABLED_CPU_FEATURES}' OPENBLAS_CORETYPE=Haswell "
-    assert kernels + "PYTHONPATH=" in lines[3] and noodlesim.OPENBLAS_CORE == "Haswell"
-    assert lines[3].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
-    assert lines[4] == (
+    assert kernels + "PYTHONPATH=" in lines[4] and noodlesim.OPENBLAS_CORE == "Haswell"
+    assert lines[4].endswith(f"generate_20k.sh {tmp_path / 'data'} >> {tmp_path / 'gen.log'} 2>&1 &")
+    assert lines[5] == (
         f"would checkpoint {tmp_path / 'data'} into branch data/20k-HEAD every 900 s, anchored into main every 3600 s"
     )
     assert not (tmp_path / "wt").exists() and not (tmp_path / "data").exists()  # a dry run makes nothing

@@ -21,9 +21,10 @@ def test_the_final_run_starts_from_a_worktree_at_the_commit_with_this_checkouts_
     res = _resume(tmp_path, tmp_path / "wt", COMMIT="HEAD")
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
-    assert lines[0].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
-    assert f"into {tmp_path / 'runs'} at nice 19; no generation into {tmp_path / 'data'} is running" in lines[1]
-    assert lines[2] == (
+    assert lines[0].endswith("worktree prune")  # records of worktrees whose folders are gone
+    assert lines[1].endswith(f"worktree add --detach {tmp_path / 'wt'} {head.stdout.strip()}")
+    assert f"into {tmp_path / 'runs'} at nice 19; no generation into {tmp_path / 'data'} is running" in lines[2]
+    assert lines[3] == (
         f"would run: cd {tmp_path / 'wt'} && env PYTHONPATH={tmp_path / 'wt'} PYTHON={sys.executable} "
         f"NOODLESIM=/bin/true WAIT_FOR_GENERATION=1 nohup nice -n 19 bash experiments/closed_loop_20k.sh "
         f"{tmp_path / 'data'} {tmp_path / 'runs'} >> {tmp_path / 'final.log'} 2>&1 &"
@@ -40,6 +41,21 @@ def test_the_final_run_needs_its_commit_and_refuses_a_worktree_at_another(tmp_pa
     subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "another commit"], check=True)
     res = _resume(tmp_path, wt, COMMIT="HEAD")
     assert res.returncode == 2 and "not at COMMIT HEAD: refused" in res.stderr
+
+
+def test_a_worktree_folder_deleted_while_git_still_lists_it_is_made_again(tmp_path):
+    # a machine that kept the repository's .git/worktrees but not the worktree's folder
+    repo, wt = tmp_path / "repo", tmp_path / "wt"
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "the run's commit"], check=True)
+    subprocess.run(git + ["worktree", "add", "-q", "--detach", str(wt), "HEAD"], check=True)
+    subprocess.run(["rm", "-rf", str(wt)], check=True)
+    pin = f". {EXPERIMENTS / 'pinned_worktree.sh'} && pin_worktree {repo} {wt} HEAD"
+    res = subprocess.run(["bash", "-c", pin], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    head = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True).stdout
+    assert subprocess.run(["git", "-C", str(wt), "rev-parse", "HEAD"], capture_output=True, text=True).stdout == head
 
 
 def _closed_loop(tmp_path, **env):
