@@ -177,6 +177,7 @@ STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index
 SHED_STUDY_ACTION_STREAM = 8  # experiments/shed_study.py: the grasp of pile k at target i, index (k, i)
 SENSOR_NOISE_STREAM = 9  # bench: the sensor noise of pile k's view before grasp j, index (k, j)
 STRIP_MATERIAL_STREAM = 10  # StripConfig: the strips' mass, friction and stiffness factors, no index
+BENCH_DESIGN_STREAM = 11  # bench: the oracle's design shared by the targets of pile k, index (k,)
 SEED_STREAMS: dict[int, str] = {
     SAMPLE_ACTION_STREAM: "generate: sample k's action draw (k)",
     DATASET_PILE_STREAM: "generate: pile p's PileConfig.seed (p)",
@@ -187,6 +188,7 @@ SEED_STREAMS: dict[int, str] = {
     SHED_STUDY_ACTION_STREAM: "experiments/shed_study.py: the grasp of pile k at target index i (k, i)",
     SENSOR_NOISE_STREAM: "bench: the sensor noise of pile k's view before grasp j (k, j)",
     STRIP_MATERIAL_STREAM: "StripConfig.material_seed: the strips' mass, friction and stiffness factors ()",
+    BENCH_DESIGN_STREAM: "bench: the oracle's design shared by the targets of pile k (k)",
 }
 
 

@@ -165,6 +165,9 @@ class PolicyContext:
     camera: CameraConfig = field(default_factory=CameraConfig)
     seed: int = 0  # per-decision seed (random and oracle policies)
     episode: Any = None  # an open noodlesim.episode.Episode on the pile's snapshot (oracle only)
+    # a seed shared by every decision on ``episode``'s snapshot, whichever target comes first (the
+    # oracle's design); None: ``seed``
+    design_seed: int | None = None
 
 
 class Policy(Protocol):
@@ -464,9 +467,10 @@ class OraclePolicy:
     grasp lifts more on average; every candidate is a grid action.
 
     Outcomes are cached per open Episode (one pile's snapshot): the shared design is simulated by the
-    pile's first decision and reused by later ones. A target's directed search uses the design and its
-    own steps only, never another target's, so a decision is a function of (snapshot, seed, target)
-    alone and an interrupted benchmark resumes to the same result. An episode is a deterministic
+    pile's first decision and reused by later ones. The design is drawn from the context's
+    ``design_seed``, the same for every target of a pile whichever comes first, and a target's directed
+    search uses the design and its own steps only, never another target's, so a decision is a function
+    of (snapshot, design seed, target) alone and an interrupted benchmark resumes to the same result. An episode is a deterministic
     function of (snapshot, action), so reusing the design is what re-simulating it would give."""
 
     name = "oracle"
@@ -500,9 +504,10 @@ class OraclePolicy:
         return candidate_grid(context.action_space, context.bin, self.depths_m, self.xy_step_m, self.width_step_mm)
 
     def candidates(self, context: PolicyContext) -> np.ndarray:
-        """The shared design of a pile: ``design_size`` grid rows drawn with the context's seed."""
+        """The shared design of a pile: ``design_size`` grid rows drawn with the context's
+        ``design_seed`` (its ``seed`` where that is None)."""
         grid = self._grid(context)
-        rng = np.random.default_rng(context.seed)
+        rng = np.random.default_rng(context.seed if context.design_seed is None else context.design_seed)
         k = min(self.design_size, len(grid))
         if self.search == "random":
             return grid[np.sort(rng.choice(len(grid), size=k, replace=False))]

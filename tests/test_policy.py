@@ -276,6 +276,28 @@ def test_adaptive_oracle_search_beats_its_design_and_shares_only_the_design():
     assert alone.action == decisions[80.0].action and alone.tried == decisions[80.0].tried
 
 
+def test_an_oracle_decision_is_the_same_whichever_target_of_its_pile_comes_first():
+    # as the benchmark asks: each target its own decision seed, one design seed per pile; a pile resumed
+    # after its first targets were written starts at a later one, and must decide it as before
+    from noodlesim.bench.config import BenchConfig
+    from noodlesim.bench.run import decision_context
+
+    cfg = BenchConfig(policy="oracle", targets_g=(10.0, 40.0, 80.0), trials=2)
+    for search in ("adaptive", "random"):
+        pile, oracle = _MonotonePile(), OraclePolicy(budget=12, search=search)
+        first = {t: oracle.choose(t, None, decision_context(cfg, 1, i, pile)) for i, t in enumerate(cfg.targets_g)}
+        resumed_pile, resumed = _MonotonePile(), OraclePolicy(budget=12, search=search)
+        for i in (2, 1):
+            t = cfg.targets_g[i]
+            d = resumed.choose(t, None, decision_context(cfg, 1, i, resumed_pile))
+            assert d.action == first[t].action and d.tried == first[t].tried, (search, t)
+        # the targets' own seeds differ, the design's does not; another pile gets another design
+        ctx = [decision_context(cfg, 1, i, pile) for i in range(3)]
+        assert len({c.seed for c in ctx}) == 3 and len({c.design_seed for c in ctx}) == 1
+        other = decision_context(cfg, 0, 0, pile)
+        assert not np.array_equal(oracle.candidates(other), oracle.candidates(ctx[0]))
+
+
 def test_oracle_search_is_checked():
     with pytest.raises(PolicyError, match="--oracle-search"):
         OraclePolicy(budget=4, search="greedy")

@@ -39,6 +39,22 @@ def decision_seed(seed: int, k: int, target_index: int) -> int:
     return io.stream_seed(seed, BENCH_DECISION_STREAM, k, target_index)
 
 
+def decision_context(cfg: BenchConfig, k: int, target_index: int, episode) -> PolicyContext:
+    """What the policy sees besides the frame at trial ``k``'s target ``target_index``: its own decision
+    seed, and a design seed per pile, not per target, since a resumed pile's first target may be any."""
+    from noodlesim.episode import EpisodeConfig
+
+    scene = cfg.scene
+    return PolicyContext(
+        action_space=EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label).action_space,
+        bin=scene.bin,
+        camera=scene.camera,
+        seed=decision_seed(cfg.seed, k, target_index),
+        episode=episode,
+        design_seed=io.stream_seed(cfg.seed, io.BENCH_DESIGN_STREAM, k),
+    )
+
+
 # ----------------------------------------------------------------------------------------- worker
 _WORKER: dict = {}
 
@@ -156,17 +172,10 @@ def run_pile(
         return sensor.observe(frame, noise, sensor.view_rng(cfg.seed, k, j))
 
     ecfg = EpisodeConfig(fidelity=cfg.fidelity, lifted_label=cfg.lifted_label)
-    scene = cfg.scene
     with Episode(snap, ecfg) as ep:
         cache = OutcomeCache(outcome_cache)  # in memory only when no directory is shared
         for i, target in todo:
-            ctx = PolicyContext(
-                action_space=ecfg.action_space,
-                bin=scene.bin,
-                camera=scene.camera,
-                seed=decision_seed(cfg.seed, k, i),
-                episode=ep,
-            )
+            ctx = decision_context(cfg, k, i, ep)
             row = {"target_g": float(target), "trial": k, "pile_seed": snap.pile_config.seed, "policy": cfg.policy}
             if cfg.policy == "portion":
                 row.update(_portion_row(cfg, snap, ep, policy, float(target), decision_seed(cfg.seed, k, i), view))
