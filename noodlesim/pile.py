@@ -196,17 +196,21 @@ def mujoco_warnings(data: mujoco.MjData) -> dict:
     return out
 
 
-def rest_kinetic_energy_j(scene: Scene, pile: PileConfig) -> float:
-    """Kinetic energy of all strips moving at the rest speed: the rest threshold (J)."""
-    return 0.5 * float(scene.strip_mass_kg.sum()) * pile.rest_speed_m_s**2
+def rest_kinetic_energy_j(scene: Scene, pile: PileConfig, rows: np.ndarray | None = None) -> float:
+    """Kinetic energy of strip ``rows`` (None: all strips) moving at the rest speed: the rest threshold (J)."""
+    mass = scene.strip_mass_kg if rows is None else scene.strip_mass_kg[rows]
+    return 0.5 * float(mass.sum()) * pile.rest_speed_m_s**2
 
 
-def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool = True) -> SettleReport:
-    """Steps ``data`` until the strips are at rest (see module docstring) or ``max_settle_s`` passes."""
+def settle(
+    scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool = True, rows: np.ndarray | None = None
+) -> SettleReport:
+    """Steps ``data`` until the strips are at rest (see module docstring) or ``max_settle_s`` passes.
+    ``rows``: the strips whose motion counts (those poured so far; None: all of them)."""
     m = scene.model
     start_wall, start_time = time.perf_counter(), data.time
     dofs = scene.vertex_dofs
-    total_mass = float(scene.strip_mass_kg.sum())
+    total_mass = float((scene.strip_mass_kg if rows is None else scene.strip_mass_kg[rows]).sum())
     base_damping = m.dof_damping[dofs].copy()
     vertex_mass = np.repeat(scene.vertex_mass_kg.reshape(-1), 3)
     # Terminal speed v = m g / c for a damped falling point mass.
@@ -214,13 +218,13 @@ def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool =
     guards = scene.drop_guard_geom_ids
     m.geom_contype[guards] = 1
     m.geom_conaffinity[guards] = 1
-    rest_ke = rest_kinetic_energy_j(scene, pile)
+    rest_ke = rest_kinetic_energy_j(scene, pile, rows)
     landed_ke = 0.5 * total_mass * (0.1 * pile.drop_speed_m_s) ** 2
     dt = m.opt.timestep
     check_every = 5
     window_checks = max(1, int(round(pile.rest_window_s / (check_every * dt))))
     calm_checks, steps, dropping, drop_time = 0, 0, True, float("nan")
-    ke = scene.kinetic_energy_j(data)
+    ke = scene.kinetic_energy_j(data, rows)
     bar = tqdm(
         total=round(pile.max_settle_s, 3),
         unit="sim s",
@@ -235,7 +239,7 @@ def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool =
             steps += check_every
             if not np.all(np.isfinite(data.qpos)):
                 raise PileError(f"simulation diverged at t={data.time:.3f} s (warnings: {mujoco_warnings(data)})")
-            ke = scene.kinetic_energy_j(data)
+            ke = scene.kinetic_energy_j(data, rows)
             if dropping:
                 if ke < landed_ke and data.time - start_time > 0.1:
                     m.dof_damping[dofs] = base_damping
@@ -257,7 +261,7 @@ def settle(scene: Scene, data: mujoco.MjData, pile: PileConfig, progress: bool =
         m.geom_contype[guards] = 0
         m.geom_conaffinity[guards] = 0
         bar.close()
-    speeds = np.linalg.norm(scene.vertex_velocities(data), axis=-1)
+    speeds = np.linalg.norm(scene.vertex_velocities(data)[slice(None) if rows is None else rows], axis=-1)
     return SettleReport(
         settled=bool(not dropping and calm_checks >= window_checks),
         drop_time_s=float(drop_time),
@@ -307,27 +311,29 @@ def make_pile(
 
 def _pour(scene: Scene, data: mujoco.MjData, pile: PileConfig, plan: DropPlan, progress: bool) -> SettleReport:
     """Drops the plan's batches one after the other, each onto the settled strips before it; strips
-    not yet poured are parked (see :meth:`Scene.set_strips_parked`) where they were compiled."""
+    not yet poured are parked (see :meth:`Scene.set_strips_parked`) where they were compiled, and only
+    the poured strips' motion counts toward rest."""
     batches = int(plan.batch.max()) + 1
     rows_of = [np.flatnonzero(plan.batch == b) for b in range(batches)]
     reports = []
     try:
-        scene.set_strips_parked(np.flatnonzero(plan.batch > 0), True)
+        scene.set_strips_parked(data, np.flatnonzero(plan.batch > 0), True)
         for b, rows in enumerate(rows_of):
             positions = plan.positions[rows]
             if b > 0:
                 below = np.flatnonzero(plan.batch < b)
                 top = float(scene.vertex_positions(data)[below][..., 2].max())
                 positions = positions + [0.0, 0.0, top - float(plan.positions[rows][..., 2].min()) + pile.layer_gap_m]
-                scene.set_strips_parked(rows, False)
+                scene.set_strips_parked(data, rows, False)
             scene.set_strip_positions(data, rows, positions)
             dofs = scene.strip_vertex_dof_adr[rows].reshape(-1)[:, None] + np.arange(3)
             data.qvel[dofs.reshape(-1)] = 0.0
             scene.set_strip_twist(data, rows, plan.twist_rad[rows])
             mujoco.mj_forward(scene.model, data)
-            reports.append(settle(scene, data, pile, progress=progress))
+            poured = None if b == batches - 1 else np.flatnonzero(plan.batch <= b)
+            reports.append(settle(scene, data, pile, progress=progress, rows=poured))
     finally:
-        scene.set_strips_parked(np.arange(len(plan.batch)), False)
+        scene.set_strips_parked(data, np.arange(len(plan.batch)), False)
     last = reports[-1]
     return dataclasses.replace(
         last,

@@ -220,9 +220,10 @@ def held_rows(scene: Scene, data: mujoco.MjData, pile_top_z_m: float, margin_m: 
 
 def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: int) -> None:
     """Moves strip ``rows`` out of the pile: their shapes translated under the bin floor (each tray strip
-    at its own depth, ``already`` strips being there before), at rest, without gravity or contact. This
-    changes the scene's model (see :meth:`Scene.set_strips_parked`); :func:`run_portion` un-parks all
-    strips when it starts."""
+    at its own depth, ``already`` strips being there before), at rest, without gravity or contact
+    (:meth:`Scene.set_strips_parked`: contacts off in the scene's model, the weight held in ``data``, so
+    the tray strips stay put through the snapshots of later grasps); a :class:`Portion` restores the
+    model's contacts when it starts and when it closes."""
     rows = np.asarray(rows, dtype=np.int64)
     if not rows.size:
         return
@@ -233,7 +234,7 @@ def park_in_tray(scene: Scene, data: mujoco.MjData, rows: np.ndarray, already: i
     scene.set_strip_positions(data, rows, target)
     adr = scene.strip_vertex_dof_adr[rows]
     data.qvel[adr[..., None] + np.arange(3)] = 0.0
-    scene.set_strips_parked(rows, True)
+    scene.set_strips_parked(data, rows, True)
 
 
 def still_reading(
@@ -414,7 +415,7 @@ class Portion:
         self._t0 = time.perf_counter()
         self._scene = scene
         if scene is not None:
-            scene.set_strips_parked(np.arange(snap.scene_config.strips), False)
+            scene.reset_strip_contacts()
         self._episode: Episode | None = None
         self._current = snap
         self.done = False
@@ -556,7 +557,7 @@ class Portion:
             self._episode.close()
             self._episode = None
         if self._scene is not None:
-            self._scene.set_strips_parked(np.arange(self.snap.scene_config.strips), False)
+            self._scene.reset_strip_contacts()
 
 
 def run_portion(

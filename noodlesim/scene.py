@@ -427,25 +427,41 @@ class Scene:
             adr = self.model.flex_plasticadr[row]
             data.plastic[adr : adr + 6 * n + n - 1] = 0.0
 
-    def set_strips_parked(self, rows: np.ndarray, parked: bool) -> None:
-        """Parks strip rows (no gravity on their vertices, no contacts) or brings them back. This
-        changes the model: the pile step parks strips that it pours in later, and un-parks them all."""
+    def set_strips_parked(self, data: mujoco.MjData, rows: np.ndarray, parked: bool) -> None:
+        """Parks strip rows (no contacts, and gravity held off their vertices, so a parked strip at rest
+        stays where it is) or brings them back. Contacts are switched in the model (the pile step parks
+        the strips it pours in later and un-parks them all; :meth:`reset_strip_contacts`), gravity in
+        ``data``: each vertex body gets its weight back as an upward ``xfrc_applied``, which a snapshot
+        keeps with the state. (``body_gravcomp`` set after compiling does nothing here: MuJoCo skips
+        gravity compensation in a model compiled without a compensated body, ``ngravcomp`` 0.)"""
         m = self.model
         rows = np.asarray(rows, dtype=np.int64)
         contype, conaffinity = self.flex_collision_masks  # as compiled (read before any strip is parked)
-        m.body_gravcomp[self.strip_vertex_body_ids[rows].reshape(-1)] = 1.0 if parked else 0.0
         m.flex_contype[rows] = 0 if parked else contype[rows]
         m.flex_conaffinity[rows] = 0 if parked else conaffinity[rows]
+        ids = self.strip_vertex_body_ids[rows].reshape(-1)
+        data.xfrc_applied[ids] = 0.0
+        if parked:
+            data.xfrc_applied[ids, :3] = -m.body_mass[ids, None] * m.opt.gravity
+
+    def reset_strip_contacts(self) -> None:
+        """Every strip's contacts as compiled: the model's side of un-parking all strips (a data made
+        later from a snapshot of an un-parked pile has no parking force)."""
+        contype, conaffinity = self.flex_collision_masks
+        self.model.flex_contype[:] = contype
+        self.model.flex_conaffinity[:] = conaffinity
 
     @cached_property
     def flex_collision_masks(self) -> tuple[np.ndarray, np.ndarray]:
         """(contype, conaffinity) of every strip's flex as compiled."""
         return self.model.flex_contype.copy(), self.model.flex_conaffinity.copy()
 
-    def kinetic_energy_j(self, data: mujoco.MjData) -> float:
-        """Translational kinetic energy of all strip vertices (J)."""
+    def kinetic_energy_j(self, data: mujoco.MjData, rows: np.ndarray | None = None) -> float:
+        """Translational kinetic energy of the vertices of strip ``rows`` (J); None: every strip."""
         v = self.vertex_velocities(data)
-        return float(0.5 * np.sum(self.vertex_mass_kg[..., None] * v * v))
+        if rows is None:
+            return float(0.5 * np.sum(self.vertex_mass_kg[..., None] * v * v))
+        return float(0.5 * np.sum(self.vertex_mass_kg[rows, :, None] * v[rows] * v[rows]))
 
     def gripper_home(self, data: mujoco.MjData) -> None:
         """Puts the gripper at its parking pose (above the camera's field of interest) and holds it."""

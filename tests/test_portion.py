@@ -271,7 +271,7 @@ def test_strips_in_the_tray_are_gone_from_the_next_view(pile20):
 
         mujoco.mj_forward(scene.model, data)
         after = cam.render(data)
-    scene.set_strips_parked(np.arange(20), False)
+    scene.set_strips_parked(data, np.arange(20), False)
     # the empty bin: no surface above the floor anywhere inside the walls (the pile rose > 1 cm before)
     b = scene.config.bin
     h, w = after.depth_m.shape

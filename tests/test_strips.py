@@ -230,23 +230,39 @@ def test_a_stored_sample_of_the_20k_dataset_s_commit_replays_exactly(tmp_path):
 def test_parked_strips_float_without_contact_and_come_back():
     scene = build_scene(SceneConfig(strips=3, strip=StripConfig(curl_radius_m=0.04)))
     m = scene.model
+    assert m.ngravcomp == 0  # so body_gravcomp set now would do nothing: the parking force is in data
+    data = new_data(scene)
+    mujoco.mj_forward(m, data)
     contype = m.flex_contype.copy()
-    scene.set_strips_parked(np.array([1, 2]), True)
-    assert list(m.flex_contype) == [contype[0], 0, 0] and m.body_gravcomp[scene.strip_vertex_body_ids[1]].min() == 1.0
-    scene.set_strips_parked(np.arange(3), False)
+    start = scene.vertex_positions(data)
+    scene.set_strips_parked(data, np.array([1, 2]), True)
+    assert list(m.flex_contype) == [contype[0], 0, 0]
+    for _ in range(100):  # 0.4 s: a free fall of 0.78 m
+        mujoco.mj_step(m, data)
+    moved = np.linalg.norm(scene.vertex_positions(data) - start, axis=-1).max(axis=1)
+    assert moved[1:].max() < 1e-4 and moved[0] > 1e-3, moved  # parked ones float, the other one falls
+    scene.set_strips_parked(data, np.arange(3), False)
     np.testing.assert_array_equal(m.flex_contype, contype)
-    assert m.body_gravcomp.max() == 0.0
+    assert not data.xfrc_applied.any()
+    before = scene.vertex_positions(data)[1:]
+    for _ in range(25):
+        mujoco.mj_step(m, data)
+    assert (before - scene.vertex_positions(data)[1:])[..., 2].min() > 1e-3  # un-parked: gravity pulls them again
+    scene.set_strips_parked(data, np.array([2]), True)
+    scene.reset_strip_contacts()  # the model's side alone
+    np.testing.assert_array_equal(m.flex_contype, contype)
 
 
 def test_a_pile_poured_in_batches_lands_inside_the_bin():
     """More curled strips than the drop space holds at once (90 thin bands in a 105 x 60 mm bin): poured
-    in batches, each onto the strips before it; all land inside the bin with no MuJoCo warning."""
+    in batches, each onto the strips before it; all land inside the bin with no MuJoCo warning, and each
+    batch comes to rest by the criterion (the later batches, parked, wait without falling)."""
     from noodlesim.config import BinConfig
 
     config = dataclasses.replace(
         scene_preset("thin-band"), strips=90, bin=BinConfig(inner_length_m=0.105, inner_width_m=0.06)
     )
-    pile_config = PileConfig(seed=0, max_settle_s=3.0)
+    pile_config = PileConfig(seed=0, max_settle_s=6.0)  # each batch rests in 3-4 s
     plan = initial_state(config, pile_config)
     assert plan.batch.max() >= 1
     pile = make_pile(config, pile_config, progress=False)
@@ -255,5 +271,8 @@ def test_a_pile_poured_in_batches_lands_inside_the_bin():
     assert np.all(np.abs(pos[..., 0]) < config.bin.inner_length_m / 2)
     assert np.all(np.abs(pos[..., 1]) < config.bin.inner_width_m / 2)
     assert 0.0 < pos[..., 2].min() and pos[..., 2].max() < config.bin.wall_height_m
-    assert pile.report.rms_speed_m_s < 0.05  # landed (settling to 5 mm/s takes longer than this test)
-    assert pile.scene.model.body_gravcomp.max() == 0.0  # nothing is left parked
+    # every batch met the rest criterion: parked strips that fell freely (until the parking force was
+    # in data) kept the first batch's kinetic energy high until its budget ran out
+    assert pile.report.settled and pile.report.rms_speed_m_s < pile_config.rest_speed_m_s, pile.report
+    np.testing.assert_array_equal(pile.scene.model.flex_contype, pile.scene.flex_collision_masks[0])
+    assert not pile.data.xfrc_applied.any()  # nothing is left parked
