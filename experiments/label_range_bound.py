@@ -49,6 +49,7 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's CPU kernels)
+from noodlesim.io import atomic_write_text
 
 import numpy as np
 
@@ -364,10 +365,11 @@ def main(argv: list[str] | None = None) -> int:
         "runs": sim,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "label-range-bound.json").write_text(json.dumps(result, indent=1))
     md = markdown(result)
     (args.out / "label-range-bound.md").write_text(md)
     plot(result, args.out / "label-range-bound.png")
+    # last and atomic: closed_loop_20k.sh takes the json for a finished bound and skips it
+    atomic_write_text(args.out / "label-range-bound.json", json.dumps(result, indent=1))
     print(md)
     print(f"wrote {args.out}/label-range-bound.json, .md, .png")
     return 0

@@ -39,7 +39,7 @@ from typing import Any
 
 from noodlesim.cli_options import add_argument, field_spec
 from noodlesim.config import ConfigError
-from noodlesim.io import atomic_write_text, linked_path, links_from, sha256_file
+from noodlesim.io import atomic_write, atomic_write_text, linked_path, links_from, sha256_file
 
 import numpy as np
 import torch
@@ -505,7 +505,9 @@ def compute_codes(ae: Autoencoder, ds: NoodleDataset, batch_size: int = 256, des
 
 def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torch.Tensor:
     """Codes of every sample of ``ds`` from the autoencoder's checkpoint, cached in run/codes.safetensors
-    (keyed by the checkpoint's sha256 and the sample indices)."""
+    (keyed by the checkpoint's sha256 and the sample indices; written atomically, and a cache that cannot
+    be read is made again)."""
+    from safetensors import SafetensorError
     from safetensors.torch import load_file, save_file
 
     ck = checkpoint_path(ae_run, which)
@@ -513,19 +515,21 @@ def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torc
     cache = run / "codes.safetensors"
     sidx = torch.from_numpy(ds.samples.sample_index.copy())
     if cache.exists():
-        t = load_file(str(cache))
-        md = checkpoint.read_metadata(cache)
-        if md.get("autoencoder_sha256") == key and torch.equal(t["sample_index"], sidx):
-            return t["codes"]
+        try:
+            t = load_file(str(cache))
+            md = checkpoint.read_metadata(cache)
+        except (OSError, ValueError, SafetensorError) as e:  # cut short by a kill before this was atomic
+            print(f"{cache}: cannot be read ({e}); encoding again")
+        else:
+            if md.get("autoencoder_sha256") == key and torch.equal(t["sample_index"], sidx):
+                return t["codes"]
     ae = load_autoencoder(ae_run, which)
     t0 = time.perf_counter()
     codes = compute_codes(ae, ds)
     print(f"encoded {len(ds)} crops in {time.perf_counter() - t0:.1f} s -> {cache}")
-    save_file(
-        {"codes": codes.contiguous(), "sample_index": sidx},
-        str(cache),
-        metadata={"autoencoder_sha256": json.dumps(key), "checkpoint": json.dumps(str(ck))},
-    )
+    tensors = {"codes": codes.contiguous(), "sample_index": sidx}
+    metadata = {"autoencoder_sha256": json.dumps(key), "checkpoint": json.dumps(str(ck))}
+    atomic_write(cache, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
     return codes
 
 

@@ -128,6 +128,25 @@ def test_train_writes_run_and_resumes(runs, capsys):
     assert cfg["train"]["epochs"] == 3 and cfg["kind"] == "estimator" and not cfg["end_to_end"]
 
 
+def test_a_cache_of_codes_cut_short_is_made_again(runs, tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    data, _, est = runs
+    copy = tmp_path / "est"
+    shutil.copytree(est, copy)
+    cache = copy / "codes.safetensors"
+    good = {k: v.clone() for k, v in load_file(str(cache)).items()}  # not the file's pages: it is cut next
+    cache.write_bytes(cache.read_bytes()[:1000])  # a kill in the middle of writing it
+    epochs = len(list(csv.DictReader((copy / "log.csv").open())))
+    assert (
+        train_main(["estimator", "--data", str(data), "--out", str(copy), "--resume", "--epochs", str(epochs + 1)]) == 0
+    )
+    assert "cannot be read" in capsys.readouterr().out
+    again = load_file(str(cache))
+    assert torch.equal(again["codes"], good["codes"]) and torch.equal(again["sample_index"], good["sample_index"])
+    assert not list(copy.glob("*.tmp*"))  # written atomically, nothing left beside it
+
+
 def test_autoencoder_resumes_to_more_epochs(runs, tmp_path):
     data, ae, _ = runs
     copy = tmp_path / "ae"
