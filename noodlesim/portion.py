@@ -192,6 +192,8 @@ class PortionResult:
     scale_total_g: float  # what the policy believed it had
     grasps: list[PortionGrasp] = field(default_factory=list)
     stop: str = ""  # "tolerance", "over", "budget" or "flagged"
+    # the portion's wall time, every decision at its full cost (a view a policy had scored for an
+    # earlier target is charged its scoring, as a single-grasp trial's decision is)
     wall_s: float = 0.0
 
     @property
@@ -413,6 +415,7 @@ class Portion:
         self.tray: list[int] = []
         self.result_ = PortionResult(target_g=float(config.target_g), tray_mass_g=0.0, scale_total_g=0.0)
         self._t0 = time.perf_counter()
+        self._reused_s = 0.0  # scoring the policies reused from earlier targets' views (see wall_s)
         self._scene = scene
         if scene is not None:
             scene.reset_strip_contacts()
@@ -548,8 +551,13 @@ class Portion:
 
     def result(self) -> PortionResult:
         self.result_.tray_mass_g = self.tray_mass_g
-        self.result_.wall_s = time.perf_counter() - self._t0
+        self.result_.wall_s = time.perf_counter() - self._t0 + self._reused_s
         return self.result_
+
+    def charge_reused(self, seconds: float) -> None:
+        """Adds ``seconds`` of a decision's cost that did not run now (a kept view's scoring) to the
+        portion's wall time."""
+        self._reused_s += max(0.0, float(seconds))
 
     def close(self) -> None:
         """Closes the open episode and un-parks the tray strips (the compiled model as it was)."""
@@ -589,7 +597,9 @@ def run_portion(
                 seed=io.stream_seed(seed, io.PORTION_GRASP_STREAM, k),
                 episode=ep,
             )
+            t0 = time.perf_counter()
             d = policy.choose(p.sub_target_g, ep.frame if view is None else view(k, ep.frame), ctx)
+            p.charge_reused(d.wall_s - (time.perf_counter() - t0))
             p.grasp(d.action, d)
         result = p.result()
     finally:

@@ -3,7 +3,9 @@ resumption, parallel workers, option errors."""
 
 import dataclasses
 import json
+import math
 import os
+import time
 from typing import Any
 
 from noodlesim.bench import BENCH_PILE_STREAM, BenchConfig, bench_pile_seed, parse_targets, run_bench
@@ -340,6 +342,7 @@ def test_the_portions_of_a_pile_score_their_shared_first_view_once(tmp_path):
 
         def encode(self, rgb, depth_m):
             Counting.encodes += 1
+            time.sleep(2.0)  # a costly scoring, so that its charge to the second portion shows
             return super().encode(rgb, depth_m)
 
     cfg = BenchConfig(
@@ -358,6 +361,41 @@ def test_the_portions_of_a_pile_score_their_shared_first_view_once(tmp_path):
     df = pd.read_csv(tmp_path / "p" / "trials.csv")
     assert len(df) == 2 and df["grasps"].eq(1).all() and not df["flagged"].any()
     assert Counting.encodes == 1  # one scoring of the first view, for both targets
+    # yet each portion's seconds count that scoring, as each single-grasp trial's decision does
+    assert (df["decision_wall_s"] >= 2.0).all()
+    assert (df["portion_wall_s"] >= df["decision_wall_s"] + df["episode_wall_s"]).all(), df
+
+
+def test_the_reports_of_a_target_whose_trials_were_all_flagged():
+    from noodlesim.bench.metrics import summarize
+    from noodlesim.bench.report import compare_metrics, compare_table1, table_markdown
+
+    df = pd.DataFrame(
+        {
+            "target_g": [10.0, 10.0, 20.0, 20.0],
+            "trial": [0, 1, 0, 1],
+            "lifted_mass_g": [9.0, 11.0, 25.0, 30.0],
+            "flagged": [False, False, True, True],
+            "decision_wall_s": [0.1] * 4,
+            "episode_wall_s": [1.0] * 4,
+            "predicted_mean_g": [10.0] * 4,
+            "outcome_stored": [False] * 4,
+        }
+    )
+    s = summarize(df, BenchConfig(policy="random", targets_g=(10, 20), trials=2))
+    assert s["per_target"]["20"]["n"] == 0 and s["per_target"]["20"]["flagged"] == 2
+    o = s["overall"]
+    assert o["n"] == 2 and o["cv"] == pytest.approx(np.std([0.9, 1.1], ddof=1) / 1.0)  # of picked / target
+    for table in table_markdown(s).split("\n\n"):
+        rows = [r for r in table.splitlines() if r.startswith("|")]
+        assert len({r.count("|") for r in rows}) <= 1, table  # every row as wide as its header
+    t1 = compare_table1({"a": s, "b": s})
+    assert "| Mean (ours, a) | 10.0 | - |" in t1 and "| S.D. (ours, b) | 1.4 | - |" in t1
+    assert compare_metrics({"a": s}, {}).splitlines()[-1].startswith("| a | 4 | 0.0 | 0.0 | 1.4 | 1.4 |")
+    # a portion's first-grasp prediction is of a sub-target, not of the portion: no picked - predicted
+    portion = summarize(df, BenchConfig(policy="portion", run="in-memory", targets_g=(10, 20), trials=2))
+    assert math.isnan(portion["overall"]["picked_minus_predicted_g"])
+    assert math.isnan(portion["per_target"]["10"]["predicted_mean_g"])
 
 
 def test_a_shared_outcome_cache_returns_exactly_what_the_simulation_gives(tmp_path):

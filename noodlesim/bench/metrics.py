@@ -98,6 +98,14 @@ def picked_minus_predicted(d) -> float:
     return float((d["lifted_mass_g"].to_numpy(float)[has] - pred[has]).mean()) if has.any() else math.nan
 
 
+def single_grasp_mean(d, cfg: BenchConfig, column: str) -> float:
+    """The mean of ``column`` over the trials ``d``; NaN without any, and for a portion, whose first
+    grasp's prediction is of a sub-target, not of the portion's weight."""
+    if not len(d) or cfg.policy == "portion" or column not in d:
+        return math.nan
+    return float(d[column].astype(float).mean())
+
+
 def summarize(df, cfg: BenchConfig) -> dict:
     ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
     per = {}
@@ -111,8 +119,8 @@ def summarize(df, cfg: BenchConfig) -> dict:
             m["sd_g"] = float(lifted.std(ddof=1)) if len(lifted) > 1 else math.nan
             m["cv"] = m["sd_g"] / m["mean_g"] if m["mean_g"] > 0 else math.nan
         m["flagged"] = int(((df["target_g"] == float(t)) & df["flagged"].astype(bool)).sum())
-        m["predicted_mean_g"] = float(d["predicted_mean_g"].astype(float).mean()) if len(d) else math.nan
-        m["picked_minus_predicted_g"] = picked_minus_predicted(d)
+        m["predicted_mean_g"] = single_grasp_mean(d, cfg, "predicted_mean_g")
+        m["picked_minus_predicted_g"] = picked_minus_predicted(d) if cfg.policy != "portion" else math.nan
         if not cfg.scene.strip.varies:  # strips of their own masses reach any weight: no whole-strip floor
             m["whole_strips"] = whole_strips(float(t), strip_g)
         paper = table1(t)
@@ -125,8 +133,11 @@ def summarize(df, cfg: BenchConfig) -> dict:
     overall: dict = {}
     if len(ok):
         overall = figures(tg, lifted, ok)
+        # over targets, the CV of the picked weight as a share of its own target (one target: its CV)
+        rel = lifted / tg
+        overall["cv"] = float(rel.std(ddof=1) / rel.mean()) if len(rel) > 1 and rel.mean() > 0 else math.nan
         overall["flagged"] = int(df["flagged"].astype(bool).sum())
-        overall["picked_minus_predicted_g"] = picked_minus_predicted(ok)
+        overall["picked_minus_predicted_g"] = picked_minus_predicted(ok) if cfg.policy != "portion" else math.nan
         # grasps not simulated again: an earlier target on the pile or a shared --outcome-cache had them
         overall["outcomes_stored"] = int(ok["outcome_stored"].fillna(False).astype(bool).sum())
     assert cfg.depths_m is not None  # resolved by BenchConfig.__post_init__

@@ -118,7 +118,7 @@ def table_markdown(summary: dict) -> str:
     for k in keys:
         m = per[k]
         if not m.get("n"):
-            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 11)
+            lines.append(f"| {k} | 0 | {m.get('flagged', 0)} |" + " - |" * 10)
             continue
         lines.append(
             f"| {k} | {m['n']} | {m['flagged']} | {_f(m['bias_g'])} | {_f(m['mae_g'])} | {_f(m['mae_pct'])} | "
@@ -174,7 +174,8 @@ def portioning_markdown(summary: dict) -> str:
     +/-10%, mean giveaway (g over target), underweight rate, CV, grasps, seconds per decision / portion."""
     per = summary["per_target"]
     lines = [
-        "Portioning metrics (giveaway: grams over the target, 0 for a portion under it; CV = SD / mean):",
+        "Portioning metrics (giveaway: grams over the target, 0 for a portion under it; CV = SD / mean, "
+        "over all targets of the picked weight as a share of its target):",
         "",
         "| target (g) | n | within +/-2 g | within +/-5% | within +/-10% | giveaway (g) | underweight | CV | grasps | s per decision | s per portion |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -265,6 +266,10 @@ def fmt(v, nd=1) -> str:
     return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
 
 
+def _mean_or_nan(values: list[float]) -> float:
+    return float(sum(values) / len(values)) if values else math.nan
+
+
 def compare_table1(summaries: dict[str, dict]) -> str:
     """Table 1 layout for several benchmarks (``{name: summary.json}``, e.g. one per policy on the same
     piles): one column per target, mean and SD rows per benchmark, the published ones first."""
@@ -280,8 +285,9 @@ def compare_table1(summaries: dict[str, dict]) -> str:
     )
     for name, s in summaries.items():
         pt = s["per_target"]
-        lines.append(f"| Mean (ours, {name}) | " + " | ".join(fmt(pt[t]["mean_g"]) for t in targets) + " |")
-        lines.append(f"| S.D. (ours, {name}) | " + " | ".join(fmt(pt[t]["sd_g"]) for t in targets) + " |")
+        # a target whose trials were all flagged has no mean: "-"
+        lines.append(f"| Mean (ours, {name}) | " + " | ".join(fmt(pt[t].get("mean_g")) for t in targets) + " |")
+        lines.append(f"| S.D. (ours, {name}) | " + " | ".join(fmt(pt[t].get("sd_g")) for t in targets) + " |")
     return "\n".join(lines)
 
 
@@ -294,11 +300,16 @@ def compare_metrics(summaries: dict[str, dict], budgets: dict[str, str]) -> str:
     ]
     for name, s in summaries.items():
         pt, o = s["per_target"], s["overall"]
-        bias = [abs(v["bias_g"]) for v in pt.values()]
-        sd = [v["sd_g"] for v in pt.values()]
+        if not o:
+            lines.append(f"| {name}{budgets.get(name, '')} | {s['trials_done']} |" + " - |" * 11)
+            continue
+        # over the targets that have the figure (a target of flagged trials only has none, of one trial no SD)
+        bias = [abs(v["bias_g"]) for v in pt.values() if v.get("n")]
+        sd = [v["sd_g"] for v in pt.values() if v.get("n") and math.isfinite(v.get("sd_g", math.nan))]
         lines.append(
-            f"| {name}{budgets.get(name, '')} | {s['trials_done']} | {fmt(float(sum(bias) / len(bias)))} | "
-            f"{fmt(float(max(bias)))} | {fmt(float(sum(sd) / len(sd)))} | {fmt(float(max(sd)))} | "
+            f"| {name}{budgets.get(name, '')} | {s['trials_done']} | {fmt(_mean_or_nan(bias))} | "
+            f"{fmt(float(max(bias)) if bias else math.nan)} | {fmt(_mean_or_nan(sd))} | "
+            f"{fmt(float(max(sd)) if sd else math.nan)} | "
             f"{fmt(o['mae_g'])} | {fmt(o['mae_pct'], 0)}% | "
             f"{fmt(o['rmse_g'])} | {100 * o['within_10pct']:.0f}% | {100 * o['within_5g']:.0f}% | "
             f"{100 * o['empty_rate']:.0f}% | {fmt(o['decision_wall_s'], 2)} |"
@@ -393,6 +404,7 @@ def compare_figure5(bench_dirs: dict, out: Path) -> None:
     fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
     for ax, (name, d) in zip(axes[0], bench_dirs.items()):
         df = d if isinstance(d, pd.DataFrame) else pd.read_csv(Path(d) / "trials.csv")
+        df = df[~df["flagged"].astype(bool)]  # as Table 1 and each benchmark's own Figure 5
         targets = sorted(df["target_g"].unique())
         data = [df[df.target_g == t]["lifted_mass_g"].dropna().to_numpy() for t in targets]
         ax.boxplot(data, positions=targets, widths=5, showfliers=True, manage_ticks=False)
