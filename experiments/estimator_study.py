@@ -210,7 +210,7 @@ def data_levers(args, common: list[str], ae_args: list[str], chosen: str, split:
     on all the training piles. Skipped, with the reason, when the dataset holds one sampler only."""
     from noodlesim.dataset.summarize import read_scalars
 
-    from learn.evaluate import evaluate
+    from learn.evaluate import evaluate_cached
 
     samplers = set(read_scalars(args.data)[1]["action_sampler"].tolist())  # (no crop is decoded)
     if not {"uniform", "covering"} <= samplers:
@@ -239,7 +239,7 @@ def data_levers(args, common: list[str], ae_args: list[str], chosen: str, split:
                 "run": str(run),
                 "piles": len(lever_split["train_piles"]),
                 "samples": lever_split["n_train"],
-                "test": evaluate(run, args.data, run / "eval-test", split_name="test"),
+                "test": evaluate_cached(run, args.data, "test"),
             }
         )
     main_split = json.loads((args.out / chosen / "split.json").read_text())
@@ -262,7 +262,7 @@ def calibrate_step(args, chosen: str, test: dict) -> dict:
     decides whether robust and portion use it; the test figures of both are reported, the choice is not
     made on them."""
     from learn.calibrate import CalibrationError, calibrate
-    from learn.evaluate import evaluate
+    from learn.evaluate import evaluate_cached
 
     base = args.out / (f"ensemble-{chosen}" if args.members > 0 else chosen)
     name = f"ensemble {args.members} x {chosen}" if args.members > 0 else chosen
@@ -274,7 +274,7 @@ def calibrate_step(args, chosen: str, test: dict) -> dict:
         print(f"calibration: not fitted ({e})", flush=True)
         return {"skipped": str(e), "chosen_run": str(base)}
     cal_name = f"{name}, calibrated on validation"
-    test[cal_name] = evaluate(cal_dir, args.data, cal_dir / "eval-test", split_name="test")
+    test[cal_name] = evaluate_cached(cal_dir, args.data, "test")
     helps = bool(rec["helps_on_crossfit"])
     return {
         "base": name,
@@ -318,7 +318,7 @@ def main(argv=None) -> int:
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         ap.error(f"--variants: unknown {unknown}; choose from {', '.join(VARIANTS)}")
-    from learn.evaluate import evaluate
+    from learn.evaluate import evaluate_cached
 
     args.out.mkdir(parents=True, exist_ok=True)
     source = args.data
@@ -341,12 +341,12 @@ def main(argv=None) -> int:
         print(f"estimator {v}", flush=True)
         run = args.out / v
         _train("estimator", run, [*est_common, *VARIANTS[v]])
-        val[v] = evaluate(run, args.data, run / "eval-val", split_name="val")
+        val[v] = evaluate_cached(run, args.data, "val")
     chosen = min(variants, key=lambda v: (val[v]["metrics"]["learned"]["nll"], val[v]["metrics"]["learned"]["mae_g"]))
     print(f"chosen on validation NLL: {chosen}", flush=True)
     for v in variants:
         run = args.out / v
-        test[v] = evaluate(run, args.data, run / "eval-test", split_name="test")
+        test[v] = evaluate_cached(run, args.data, "test")
     if args.members > 0:
         from learn.ensemble import train_ensemble
 
@@ -356,8 +356,8 @@ def main(argv=None) -> int:
         if code != 0:
             raise SystemExit(f"learn.ensemble failed with exit code {code}")
         name = f"ensemble {args.members} x {chosen}"
-        val[name] = evaluate(ens, args.data, ens / "eval-val", split_name="val")
-        test[name] = evaluate(ens, args.data, ens / "eval-test", split_name="test")
+        val[name] = evaluate_cached(ens, args.data, "val")
+        test[name] = evaluate_cached(ens, args.data, "test")
     calibration = calibrate_step(args, chosen, test) if args.calibrate else {"skipped": "--no-calibrate"}
     split = json.loads((ae / "split.json").read_text())
     levers = (

@@ -37,13 +37,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from noodlesim.io import linked_path
+from noodlesim.io import atomic_write_text, linked_path, sha256_file
 
 import numpy as np
 import torch
@@ -54,7 +55,7 @@ from learn.data import DatasetError, Samples, crop_geometry, crop_text, load_sam
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
-from learn.runs import RunError, load_estimator, read_run_config, run_crop
+from learn.runs import RunError, checkpoint_path, load_estimator, read_run_config, run_crop
 from learn.train import gaussian_metrics
 
 
@@ -139,6 +140,22 @@ def learned_run(run: str | Path) -> LearnedRun:
         if json.loads((member / "split.json").read_text()) != split:
             raise RunError(f"--run: ensemble member {member} was trained on another split than {member_dirs[0]}")
     return LearnedRun(run, base_run, member_dirs, cfg, split, calibration, cal_record)
+
+
+def models_fingerprint(lr: LearnedRun, which: str = "best") -> str:
+    """sha256 over what a learned run predicts with: each member's ``which`` checkpoint, a frozen-code
+    member's autoencoder checkpoint, and the calibration record, if any. An evaluation is reused only
+    for the very same models (:func:`evaluate_cached`)."""
+    h = hashlib.sha256()
+    for member in lr.members:
+        h.update(sha256_file(checkpoint_path(member, which)).encode())
+        cfg = read_run_config(member)
+        ae_run = None if cfg.get("end_to_end") else linked_path(member, cfg, "autoencoder_run")
+        if ae_run is not None:
+            h.update(sha256_file(checkpoint_path(ae_run, cfg.get("autoencoder_checkpoint", "best"))).encode())
+    if lr.calibration_record is not None:
+        h.update(json.dumps(lr.calibration_record, sort_keys=True).encode())
+    return h.hexdigest()
 
 
 def baseline_regressor(name: str, seed: int = 0):
@@ -406,6 +423,7 @@ def evaluate(
         "calibration": cal_info,
         "data": str(Path(data).resolve()),
         "checkpoint": which,
+        "models_sha256": models_fingerprint(lr, which),
         "rows": which_rows,
         "split": split_name if same and not all_rows else "all",
         "n_test": int(len(test)),
@@ -419,7 +437,6 @@ def evaluate(
         "verdict": verdict,
         "data_report": samples.report,
     }
-    (out / "metrics.json").write_text(json.dumps(result, indent=2))
     with (out / "predictions.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
@@ -451,6 +468,8 @@ def evaluate(
         f"{run.name}: {len(test)} held-out samples",
     )
     calibration_figure(out / "calibration.png", y, preds, coverage, f"{run.name}: {len(test)} held-out samples")
+    # last and atomic: evaluate_cached takes it for a finished evaluation
+    atomic_write_text(out / "metrics.json", json.dumps(result, indent=2))
     print(f"evaluated on {len(test)} samples ({which_rows}); baselines fitted on {len(train)} training samples")
     if cal_info and cal_info["scored_on_its_fit_rows"]:
         print("note: the calibration was fitted on these validation rows; its figures here are in-sample")
@@ -479,13 +498,17 @@ def evaluate(
 
 def evaluate_cached(run: str | Path, data: str | Path, split_name: str = "val") -> dict:
     """:func:`evaluate`'s result of ``run`` on ``split_name`` of ``data``, written to ``RUN/eval-SPLIT`` and
-    reused from there when it was made on the same data and split at the best checkpoint."""
+    reused from there when it was made on the same data and split at the best checkpoint of the very
+    same models (:func:`models_fingerprint`; an evaluation written before the fingerprint is made again)."""
     run, data = Path(run), Path(data)
     cached = run / f"eval-{split_name}" / "metrics.json"
     if cached.is_file():
-        res = json.loads(cached.read_text())
+        try:
+            res = json.loads(cached.read_text())
+        except json.JSONDecodeError:  # cut short before it was written atomically: evaluated again
+            res = {}
         same = res.get("data") == str(data.resolve()) and res.get("checkpoint") == "best"
-        if same and res.get("split") == split_name:
+        if same and res.get("split") == split_name and res.get("models_sha256") == models_fingerprint(learned_run(run)):
             return res
     return evaluate(run, data, run / f"eval-{split_name}", split_name=split_name)
 

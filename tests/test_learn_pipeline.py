@@ -147,6 +147,43 @@ def test_a_cache_of_codes_cut_short_is_made_again(runs, tmp_path, capsys):
     assert not list(copy.glob("*.tmp*"))  # written atomically, nothing left beside it
 
 
+def test_a_cached_evaluation_is_reused_only_for_the_same_models(runs, tmp_path, monkeypatch):
+    import learn.evaluate as ev
+
+    data, _, est = runs
+    copy = tmp_path / "est"
+    shutil.copytree(est, copy)
+    shutil.rmtree(copy / "eval-val", ignore_errors=True)
+    calls: list = []
+    real = ev.evaluate
+
+    def counted(*a, **k):
+        calls.append(a[0])
+        return real(*a, **k)
+
+    monkeypatch.setattr(ev, "evaluate", counted)
+    first = ev.evaluate_cached(copy, data, "val")
+    assert ev.evaluate_cached(copy, data, "val") == first and len(calls) == 1  # reused
+    assert first["models_sha256"] == ev.models_fingerprint(ev.learned_run(copy))
+    # other weights at the best checkpoint (as a run trained on would have): evaluated again
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    best = copy / "best.safetensors"
+    with safe_open(str(best), "pt") as f:
+        meta = f.metadata()
+        tensors = {k: f.get_tensor(k).clone() for k in f.keys()}
+    name = next(k for k, v in tensors.items() if v.is_floating_point())
+    tensors[name] += 1e-3
+    save_file(tensors, str(best), metadata=meta)
+    assert ev.models_fingerprint(ev.learned_run(copy)) != first["models_sha256"]
+    ev.evaluate_cached(copy, data, "val")
+    assert len(calls) == 2
+    (copy / "eval-val" / "metrics.json").write_text('{"data": ')  # cut short (before it was atomic)
+    ev.evaluate_cached(copy, data, "val")
+    assert len(calls) == 3 and json.loads((copy / "eval-val" / "metrics.json").read_text())["split"] == "val"
+
+
 def test_autoencoder_resumes_to_more_epochs(runs, tmp_path):
     data, ae, _ = runs
     copy = tmp_path / "ae"
