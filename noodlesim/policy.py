@@ -382,7 +382,9 @@ class RobustPolicy(ToleranceLikelihoodPolicy):
     *mixture* (:func:`mixture_tolerance_probability`; a plain estimator is a one-member ensemble), times
     ``exp(-d^2 / (2 support_scale^2))`` where the estimator reports a support distance d
     (:class:`~noodlesim.estimator.SupportAware`): candidates outside the training support, or where the
-    members disagree, lose to supported ones of the same mean. ``predicted_std_g`` of the decision is
+    members disagree, lose to supported ones of the same mean. No estimator shipped with noodlesim or
+    ``learn`` reports a support distance: with them, out-of-support candidates are discounted only
+    through the members' disagreement, which widens the mixture. ``predicted_std_g`` of the decision is
     the mixture's (members' variance plus the spread of their means)."""
 
     name = "robust"
