@@ -51,7 +51,7 @@ WT=$(realpath -m "$WT")
 DATA=$(realpath -m "$DATA")  # as the running generation's command line names it (pgrep below)
 if ! command -v pgrep > /dev/null; then
   echo "pgrep (procps) is missing: cannot tell whether a generation into $DATA already runs" >&2
-elif pgrep -f "generate_20k.sh $DATA" > /dev/null; then
+elif pgrep -f "generate_20k.sh $DATA( |$)" > /dev/null; then
   echo "a generation into $DATA is already running (pgrep -af generate_20k.sh): left alone"
   exit 0
 fi
