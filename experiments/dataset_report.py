@@ -5,17 +5,21 @@ generation cost, validation, and exact replays of random samples.
 
 Prints a markdown block (and writes DIR/report.md, DIR/report.json and DIR/summary.png):
 
-  - samples, piles, flagged, size on disk, worker-hours, samples/s per busy worker (one core each);
+  - samples, piles, flagged, size on disk (file sizes and allocated), worker-hours, samples/s per
+    worker (wall clock: lower where the cores were shared) and, where the shards record their CPU
+    seconds, per core;
   - per action sampler: samples, flagged per 100, shares empty / in 10-80 g / in 60-80 g, label stats;
   - the goal of the 20k dataset (issue 15): >= 50% of covering samples in 10-80 g, >= 10% in 60-80 g,
     and no more flagged per 100 than the uniform half (``pending`` while a sampler has no rows yet);
-  - ``noodlesim validate`` (on a dataset still generating: the missing shards are counted, not failed);
+  - ``noodlesim validate``, strict: a missing shard or a temporary file left behind fails the report
+    (``--partial``, for a dataset still generating: the missing shards are counted, not failed), and
+    its notes (temporary files, another MuJoCo version) are listed;
   - with ``--forecast``, what the covering samples still to come should lift (their actions, drawn
     exactly as the generator will, labelled by their nearest uniform grasps so far: not a measurement);
   - ``--replays`` samples drawn with ``--seed`` from the rows written so far, re-simulated from their
     pile snapshots and compared column by column (``noodlesim replay``).
 
-Safe to run while a generation writes into the dataset: it only reads complete shards.
+Safe to run with ``--partial`` while a generation writes into the dataset: it only reads complete shards.
 """
 
 from __future__ import annotations
@@ -131,21 +135,35 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
     lines = [
         f"`{root.name}`: {s['samples']} of {s['expected_samples']} samples, {s['piles']} piles, {s['flagged']} flagged"
         + (f" ({len(s['missing_shards'])} shards not yet written)" if s["missing_shards"] else ""),
-        f"- on disk: {disk['total'] * mib:.1f} MiB (data {disk.get('data', 0) * mib:.1f}, piles "
-        f"{disk.get('piles', 0) * mib:.1f}); {gen['worker_s'] / 3600:.2f} worker-hours over "
-        f"{gen['worker_processes']} worker processes: {gen['samples_per_worker_s']:.3f} samples/s per busy worker"
+        f"- on disk: {disk['total'] * mib:.1f} MiB of files ("
+        + ", ".join(f"{k} {v * mib:.1f}" for k, v in disk.items() if not k.startswith(("total", ".")))
+        + f"), {disk.get('total_allocated', disk['total']) * mib:.1f} MiB allocated",
+        f"- cost: {gen['worker_s'] / 3600:.2f} worker-hours over {gen['worker_processes']} worker processes"
         + (
-            f" ({gen['paused_s'] / 3600:.2f} h of it stopped, in {gen['paused_rows']} rows: "
-            f"{gen['samples_per_active_worker_s']:.3f} samples/s per working worker)"
-            if gen.get("paused_rows")
+            f" (with {gen['piles_built_elsewhere']} pile builds of shards lost and made again)"
+            if gen.get("piles_built_elsewhere")
             else ""
+        )
+        + f": {gen['samples_per_worker_s']:.3f} samples/s per worker, wall clock (lower where the cores were shared)"
+        + (
+            f" ({gen['paused_s'] / 3600:.2f} h of it stopped, in {gen.get('paused_rows', 0)} rows and "
+            f"{gen.get('paused_builds', 0)} pile builds: {gen['samples_per_active_worker_s']:.3f} samples/s per "
+            "working worker)"
+            if gen.get("paused_rows") or gen.get("paused_builds")
+            else ""
+        )
+        + (
+            f"; {gen['cpu_s'] / 3600:.2f} CPU-hours: {gen['samples_per_cpu_s']:.3f} samples/s per core"
+            if gen.get("cpu_s")
+            else "; no CPU seconds recorded (shards made before noodlesim 0.3.0 recorded cpu_s)"
         )
         + (
             f"; to finish, {gen['remaining_samples']} samples: about {gen['remaining_worker_s'] / 3600:.0f} worker-hours"
             if gen.get("remaining_samples", 0) > 0
             else ""
         ),
-        f"- validate: {v['verdict']}",
+        f"- validate{' (partial)' if v.get('partial') else ''}: {v['verdict']}",
+        *[f"  - note: {n}" for n in v.get("notes", [])],
         "",
         "| sampler | samples | flagged per 100 | empty | 10-80 g | 60-80 g | mean | median | p90 | max "
         "| samples/s per working worker |",
@@ -201,6 +219,11 @@ def main(argv=None) -> int:
         help="forecast the covering samples still to come from the uniform rows so far (nearest grasps in "
         "width and depth)",
     )
+    ap.add_argument(
+        "--partial",
+        action="store_true",
+        help="a dataset still generating: missing shards and piles, and temporary files, are counted, not failed",
+    )
     a = ap.parse_args(argv)
     if a.replays < 0:
         ap.error(f"--replays: 0 or more, got {a.replays}")
@@ -210,17 +233,18 @@ def main(argv=None) -> int:
     from noodlesim.dataset.generate import GenerationError
     from noodlesim.dataset.summarize import read_scalars, summarize
     from noodlesim.dataset.validate import validate
+    from noodlesim.io import atomic_write_text
 
     figure = a.out / "summary.png" if a.out else None
     try:
         s = summarize(a.dataset, figure=figure)
     except GenerationError as e:  # an unreadable shard: no figures, and validate says what else is wrong
         print(f"cannot summarize: {e}")
-        for p in validate(a.dataset, partial=True).problems[:20]:
+        for p in validate(a.dataset, partial=a.partial).problems[:20]:
             print(f"  - {p}")
         return 1
-    # after summarize, and partial: a shard written in between is then checked, never missing unexplained
-    rep = validate(a.dataset, partial=True)
+    # after summarize: a shard written in between is then checked, never missing unexplained
+    rep = validate(a.dataset, partial=a.partial)
     if rep.ok:
         verdict = rep.verdict(a.dataset.name)
     else:
@@ -232,18 +256,21 @@ def main(argv=None) -> int:
         "problems": rep.problems,
         "missing_shards": len(rep.missing_shards),
         "missing_piles": len(rep.missing_piles),
+        "notes": rep.notes,
+        "partial": a.partial,
     }
     _, cols, _ = read_scalars(a.dataset)
     reps = replays(a.dataset, a.replays, a.seed, np.asarray(cols["sample_index"])) if a.replays else []
     g = goal(s["by_sampler"])
     fc = forecast_covering(a.dataset, cols) if a.forecast else None
     md = markdown(a.dataset, s, v, g, reps, fc)
+    if a.out:  # written before anything is printed: a closed terminal or pipe loses no replay's minutes
+        a.out.mkdir(parents=True, exist_ok=True)
+        payload = {"summary": s, "validate": v, "goal": g, "replays": reps, "covering_forecast": fc}
+        atomic_write_text(a.out / "report.json", json.dumps(payload, indent=1, default=str))
+        atomic_write_text(a.out / "report.md", md)
     print(md)
     if a.out:
-        a.out.mkdir(parents=True, exist_ok=True)
-        (a.out / "report.md").write_text(md)
-        payload = {"summary": s, "validate": v, "goal": g, "replays": reps, "covering_forecast": fc}
-        (a.out / "report.json").write_text(json.dumps(payload, indent=1, default=str))
         print(f"wrote {a.out / 'report.md'}")
     bad = not rep.ok or any(not r["reproduced"] for r in reps)
     return 1 if bad else 0

@@ -873,14 +873,24 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     g, d = s["generation"], s["disk_bytes"]
     if g["shards"]:
         click.echo(
-            f"generation: {g['samples']} samples and {g['piles_built']} piles in {g['worker_s'] / 3600:.2f} "
+            f"generation: {g['samples']} samples on {g['piles']} piles in {g['worker_s'] / 3600:.2f} "
             f"worker-hours over {g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} "
-            "samples/s per busy worker (one core each)"
+            "samples/s per worker (wall clock: lower where the cores were shared with other work)"
         )
-        if g["paused_rows"]:
+        if g["piles_built_elsewhere"]:
             click.echo(
-                f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows over "
-                f"{PAUSE_FACTOR:g}x the median wall time: a worker stopped, or starved by other jobs): "
+                f"  including {g['piles_built_elsewhere']} pile builds ({g['elsewhere_build_s'] / 3600:.2f} h) "
+                "of shards lost and made again (their piles were kept)"
+            )
+        if g["cpu_s"]:
+            click.echo(f"  {g['cpu_s'] / 3600:.2f} CPU-hours: {g['samples_per_cpu_s']:.3f} samples/s per core")
+        else:
+            click.echo("  (no CPU time recorded: the shards were made before noodlesim 0.3.0 recorded cpu_s)")
+        if g["paused_rows"] or g["paused_builds"]:
+            click.echo(
+                f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows and "
+                f"{g['paused_builds']} pile builds over {PAUSE_FACTOR:g}x the median wall time: a worker "
+                "stopped, or starved by other jobs): "
                 f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
             )
         if len(g["by_sampler"]) > 1:
@@ -897,9 +907,9 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
                 + " (divide by the workers that will run them)"
             )
     click.echo(
-        f"on disk: {d['total'] / 2**20:.1f} MiB ("
-        + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if k != "total" and not k.startswith("."))
-        + ")"
+        f"on disk: {d['total'] / 2**20:.1f} MiB of files ("
+        + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if not k.startswith(("total", ".")))
+        + f"), {d['total_allocated'] / 2**20:.1f} MiB allocated"
     )
     if "figure" in s:
         click.echo(f"figure -> {s['figure']}")

@@ -273,6 +273,12 @@ def test_validate_passes_then_names_every_problem(ref, tmp_path):
     assert "piles/pile-000002.npz: sha256" in out and "does not match the recorded 000000000000" in out
     assert "data/shard-000009.parquet: missing" in out
     assert "6 problem(s)" in out  # the truncated shard: its hash and its unreadability
+    # a file the writers never make (theirs are hidden: ".NAME.XXXX.tmp") is named, even one ending in .tmp
+    odd = tmp_path / "odd"
+    shutil.copytree(ref, odd)
+    (odd / "data" / "shard-000001.parquet.tmp").write_bytes(b"?")
+    res = _run("validate", odd)
+    assert res.exit_code == 1 and "data/shard-000001.parquet.tmp: unexpected file" in res.output
 
 
 def test_partial_validation_counts_what_is_not_made_yet_and_checks_what_is(ref, tmp_path):
@@ -386,9 +392,17 @@ def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     assert g["samples"] == N and g["piles_built"] == 4 and g["worker_s"] > 0
     assert g["samples_per_worker_s"] == pytest.approx(N / g["worker_s"])
     assert g["paused_rows"] == 0 and g["active_worker_s"] == g["worker_s"]  # nothing stopped this run
+    assert g["piles"] == 4 and g["piles_built_elsewhere"] == 0
+    # each shard records its worker's CPU seconds: a per-core rate whatever else ran beside it
+    assert 0 < g["cpu_s"] and g["samples_per_cpu_s"] == pytest.approx(N / g["cpu_s"])
     d = s["disk_bytes"]
-    assert d["data"] > 0 and d["piles"] > 0 and d["total"] == sum(v for k, v in d.items() if k != "total")
-    assert "worker-hours" in res.output and "on disk:" in res.output
+    parts = {k: v for k, v in d.items() if not k.startswith("total")}
+    assert d["data"] > 0 and d["piles"] > 0 and d["total"] == sum(parts.values()) and d["total_allocated"] > 0
+    assert "worker-hours" in res.output and "on disk:" in res.output and "samples/s per core" in res.output
+    # a figure path without a suffix: the file matplotlib writes (".png" added) is the one named
+    bare = tmp_path / "bare"
+    bare_res = _run("summarize", ref, "--out", bare, "--no-gallery", "--no-card")
+    assert f"figure -> {bare}.png" in bare_res.output and Path(f"{bare}.png").is_file()
     # the crop gallery beside the figure, and none with --no-gallery
     crops = tmp_path / "summary-crops.png"
     assert f"crops -> {crops}" in res.output and crops.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -453,6 +467,31 @@ def test_generation_cost_skips_unreadable_sidecars_and_missing_shards(ref, tmp_p
     assert full["remaining_samples"] == 0 and full["remaining_worker_s"] == 0.0
     assert cost["remaining_samples"] == 2 * (N // 10)
     assert cost["remaining_worker_s"] == pytest.approx(cost["remaining_samples"] / cost["samples_per_active_worker_s"])
+
+
+def test_generation_cost_counts_the_pile_builds_of_shards_lost_and_made_again(ref, tmp_path):
+    """A pile is saved before its shards; a shard lost afterwards is made again on the kept pile, and its
+    sidecar lists no build. The pile's own build_wall_s still counts in the worker time, and a shard made
+    by a commit that did not record CPU seconds leaves the per-core rate out (NaN), never a wrong one."""
+    import shutil
+
+    from noodlesim.dataset.summarize import generation_cost
+
+    ds = tmp_path / "ds"
+    shutil.copytree(ref, ds)
+    full = generation_cost(ds)
+    sides = {p: json.loads(p.read_text()) for p in sorted((ds / "meta" / "shards").glob("shard-*.json"))}
+    builder, side = next((p, v) for p, v in sides.items() if v["piles_built"])
+    pile = side["piles_built"][0]
+    build_s = json.loads((ds / "piles" / f"pile-{pile:06d}.json").read_text())["build_wall_s"]
+    side = {**side, "piles_built": [], "wall_s": side["wall_s"] - build_s}  # as the shard made again
+    side.pop("cpu_s")
+    builder.write_text(json.dumps(side))
+    cost = generation_cost(ds)
+    assert cost["piles_built"] == full["piles_built"] - 1 and cost["piles"] == 4
+    assert cost["piles_built_elsewhere"] == 1 and cost["elsewhere_build_s"] == pytest.approx(build_s)
+    assert cost["worker_s"] == pytest.approx(full["worker_s"])
+    assert cost["cpu_s"] is None and math.isnan(cost["samples_per_cpu_s"])
 
 
 def test_a_failing_episode_is_kept_flagged(ref):
@@ -629,7 +668,13 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     shutil.copytree(ref, ds)
     (ds / "data" / "shard-000009.parquet").unlink()
     (ds / "meta" / "shards" / "shard-000009.json").unlink()
-    assert rep.main([str(ds), "--replays", "2", "--seed", "3", "--out", str(tmp_path / "r")]) == 0
+    # strict by default: the final report of a dataset fails on a missing shard, naming it
+    assert rep.main([str(ds), "--replays", "0", "--out", str(tmp_path / "strict")]) == 1
+    strict = json.loads((tmp_path / "strict" / "report.json").read_text())
+    assert not strict["validate"]["ok"] and "shard-000009" in strict["validate"]["verdict"]
+    capsys.readouterr()
+    args = [str(ds), "--partial", "--replays", "2", "--seed", "3", "--out", str(tmp_path / "r")]
+    assert rep.main(args) == 0
     out = json.loads((tmp_path / "r" / "report.json").read_text())
     assert out["validate"]["verdict"].startswith("OK so far") and out["validate"]["missing_shards"] == 1
     assert [r["reproduced"] for r in out["replays"]] == [True, True]
@@ -643,12 +688,12 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     moved = {f: f.read_bytes() for f in pile0}
     for f in pile0:
         f.unlink()
-    assert rep.main([str(ds), "--replays", "0"]) == 1
+    assert rep.main([str(ds), "--partial", "--replays", "0"]) == 1
     assert "pile-000000" in capsys.readouterr().out
     for f, data in moved.items():
         f.write_bytes(data)
     (ds / "data" / "shard-000002.parquet").write_bytes(b"not parquet")
-    assert rep.main([str(ds), "--replays", "0"]) == 1
+    assert rep.main([str(ds), "--partial", "--replays", "0"]) == 1
     assert "shard-000002" in capsys.readouterr().out
 
 

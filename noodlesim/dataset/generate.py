@@ -267,7 +267,7 @@ def run_shard(root: str, shard: int) -> dict:
     cfg = config_from_info(info)
     scene, camera = _scene_and_camera(cfg)
     piles = DatasetPiles(lay, cfg, scene, camera, info["model_hash"])
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     samples = cfg.shard_range(shard)
     rows: list[SampleRow] = []
     piles_built = []
@@ -281,8 +281,10 @@ def run_shard(root: str, shard: int) -> dict:
                     rows.append(run_sample(ep, cfg, k))
                     if _PROGRESS is not None:
                         _PROGRESS.put(1)
-    wall = time.perf_counter() - t0
-    sidecar = writer.write_shard(lay, shard, rows, {"piles_built": piles_built, "wall_s": wall, "pid": os.getpid()})
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    # cpu_s: this process's CPU seconds (all its threads), the per-core cost whatever shared the machine
+    extra = {"piles_built": piles_built, "wall_s": wall, "cpu_s": cpu, "pid": os.getpid()}
+    sidecar = writer.write_shard(lay, shard, rows, extra)
     return {"shard_index": shard, "rows": sidecar["rows"], "skipped": False, "wall_s": wall}
 
 

@@ -81,24 +81,50 @@ PAUSE_FACTOR = 10.0
 PAUSE_MIN_S = 300.0
 
 
+def paused_each(wall_time_s: np.ndarray) -> np.ndarray:
+    """Per value of ``wall_time_s`` (one per row, or per pile build), the seconds spent stopped or
+    starved: beyond the median where it is above both ``PAUSE_FACTOR`` times the median and
+    ``PAUSE_MIN_S``, else 0 (NaN counts 0)."""
+    w = np.asarray(wall_time_s, dtype=float)
+    finite = w[np.isfinite(w)]
+    if not finite.size:
+        return np.zeros(w.shape)
+    med = float(np.median(finite))
+    stopped = np.isfinite(w) & (w > PAUSE_FACTOR * med) & (w > PAUSE_MIN_S)
+    return np.where(stopped, w - med, 0.0)
+
+
 def paused_seconds(wall_time_s: np.ndarray) -> tuple[int, float]:
     """(rows, seconds) of ``wall_time_s`` (one value per row) spent stopped or starved: the rows above both
     ``PAUSE_FACTOR`` times the median and ``PAUSE_MIN_S``, each counted beyond the median."""
-    w = np.asarray(wall_time_s, dtype=float)
-    w = w[np.isfinite(w)]
-    if not w.size:
-        return 0, 0.0
-    med = float(np.median(w))
-    stopped = w[(w > PAUSE_FACTOR * med) & (w > PAUSE_MIN_S)]
-    return int(stopped.size), float((stopped - med).sum())
+    each = paused_each(wall_time_s)
+    return int((each > 0).sum()), float(each.sum())
+
+
+def pile_builds(lay: schema.Layout) -> dict[int, float]:
+    """``{pile index: build_wall_s}`` of the dataset's saved piles (their JSON sidecars); a sidecar that
+    cannot be read counts a build of 0 s (``validate`` reports it)."""
+    out: dict[int, float] = {}
+    for path in sorted(lay.piles.glob("pile-*.json")):
+        try:
+            side = json.loads(path.read_text())
+            out[int(side["pile_index"])] = float(side.get("build_wall_s", 0.0))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return out
 
 
 def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sampler: np.ndarray | None = None) -> dict:
     """What the present shards cost to make, from their sidecars (``meta/shards/*.json``).
 
-    ``worker_s`` sums each shard's wall time inside its worker process (pile builds included); every
-    worker is one single-threaded process, so ``samples_per_worker_s`` is the rate of one busy core (lower
-    when more processes than cores shared the machine). ``worker_processes`` counts distinct worker pids
+    ``worker_s`` sums each shard's wall time inside its worker process (pile builds included), plus the
+    builds of piles whose shard was lost and made again (a pile is saved before its shards and reused:
+    ``piles_built_elsewhere`` and ``elsewhere_build_s``, from the piles' own ``build_wall_s``); ``piles``
+    counts the dataset's pile files. ``samples_per_worker_s`` is a wall-clock rate per worker: one core's
+    rate only while each worker had a core of its own, lower where the cores were shared with other work.
+    Where every counted sidecar records its process's CPU seconds (``cpu_s``, written since 0.3.0; a
+    dataset of an older commit has none), ``samples_per_cpu_s`` is the rate per core whatever else ran
+    beside it (``cpu_s`` is None otherwise). ``worker_processes`` counts distinct worker pids
     (a resumed run starts new ones). With the rows' ``wall_time_s``, ``paused_rows`` and ``paused_s`` say
     how much of that was a stopped process (:func:`paused_seconds`), and ``active_worker_s`` and
     ``samples_per_active_worker_s`` leave it out. ``remaining_samples`` are those of the config not in
@@ -115,6 +141,8 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
     total = cfg.samples
     worker_s: float  # starts as the int 0 (kept as such when no sidecar is read)
     shards = rows = worker_s = piles = 0
+    cpu_s: float | None = 0.0
+    built_in_shards: set[int] = set()
     pids = set()
     per: dict[str, dict[str, float]] = {}
     remaining: dict[str, int] = {}
@@ -135,13 +163,36 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
         rows += n
         worker_s += w
         piles += len(side.get("piles_built", []))
+        built_in_shards.update(int(p) for p in side.get("piles_built", []))
+        cpu_s = cpu_s + float(side["cpu_s"]) if cpu_s is not None and side.get("cpu_s") is not None else None
         pids.add(side.get("pid"))
         for name in set(samplers):
             share = samplers.count(name) / len(samplers)
             acc = per.setdefault(name, {"samples": 0.0, "worker_s": 0.0})
             acc["samples"] += n * share
             acc["worker_s"] += w * share
+    if not shards:
+        cpu_s = None
+
+    def pile_shares(p: int) -> dict[str, float]:  # pile p's samples per sampler, as shares
+        names = [cfg.sampler_of(k) for k in range(p * cfg.samples_per_pile, min((p + 1) * cfg.samples_per_pile, total))]
+        return {name: names.count(name) / len(names) for name in set(names)} if names else {}
+
+    builds = pile_builds(lay)
+    elsewhere = {p: w for p, w in builds.items() if p not in built_in_shards}
+    worker_s += sum(elsewhere.values())
+    for p, w in elsewhere.items():
+        for name, share in pile_shares(p).items():
+            per.setdefault(name, {"samples": 0.0, "worker_s": 0.0})["worker_s"] += w * share
     paused_rows, paused_s = paused_seconds(wall_time_s) if wall_time_s is not None else (0, 0.0)
+    # a pile build stopped or starved as a row would be (against the builds' own median)
+    build_paused = dict(zip(builds, paused_each(np.asarray(list(builds.values()), dtype=float))))
+    paused_builds = sum(1 for v in build_paused.values() if v > 0)
+    paused_s += sum(build_paused.values())
+    paused_build_by: dict[str, float] = {}
+    for p, v in build_paused.items():
+        for name, share in pile_shares(p).items() if v > 0 else ():
+            paused_build_by[name] = paused_build_by.get(name, 0.0) + v * share
     active = worker_s - paused_s
     rate = rows / active if active > 0 else float("nan")
     by_sampler = {}
@@ -150,6 +201,7 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
         p_s = 0.0
         if wall_time_s is not None and sampler is not None:
             p_s = paused_seconds(np.asarray(wall_time_s)[np.asarray(sampler) == name])[1]
+            p_s += paused_build_by.get(name, 0.0)
         elif worker_s > 0:
             p_s = paused_s * acc["worker_s"] / worker_s
         act = acc["worker_s"] - p_s
@@ -167,11 +219,17 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
     return {
         "shards": shards,
         "samples": rows,
+        "piles": len(builds),
         "piles_built": piles,
+        "piles_built_elsewhere": len(elsewhere),
+        "elsewhere_build_s": float(sum(elsewhere.values())),
         "worker_s": worker_s,
         "worker_processes": len(pids),
         "samples_per_worker_s": rows / worker_s if worker_s > 0 else float("nan"),
+        "cpu_s": cpu_s,
+        "samples_per_cpu_s": rows / cpu_s if cpu_s else float("nan"),
         "paused_rows": paused_rows,
+        "paused_builds": paused_builds,
         "paused_s": paused_s,
         "active_worker_s": active,
         "samples_per_active_worker_s": rate,
@@ -182,20 +240,31 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
 
 
 def disk_usage(root: str | Path) -> dict:
-    """Bytes of the dataset directory's files (their sizes), total and per top-level part (data, piles,
-    meta). Safe while a generation writes into it."""
+    """Bytes of the dataset directory's files: ``total`` (their sizes, what a copy or an archive holds),
+    ``total_allocated`` (the blocks they take on this file system, as ``du`` counts them; a hard-linked
+    file once) and the sizes per top-level part (data, piles, meta, ...; they add up to ``total``).
+    Safe while a generation writes into it."""
+    seen: set[tuple[int, int]] = set()
+    allocated = 0
 
     def size(path: Path) -> int:
+        nonlocal allocated
         try:
-            return path.stat().st_size if path.is_file() else 0
+            st = path.stat()
         except OSError:  # a temporary file of a running generation, renamed or removed meanwhile
             return 0
+        if not path.is_file():
+            return 0
+        if (st.st_dev, st.st_ino) not in seen:
+            seen.add((st.st_dev, st.st_ino))
+            allocated += getattr(st, "st_blocks", 0) * 512 or st.st_size
+        return st.st_size
 
     root = Path(root)
     parts = {}
     for child in sorted(root.iterdir()):
         parts[child.name] = size(child) if child.is_file() else sum(size(f) for f in child.rglob("*"))
-    return {"total": sum(parts.values()), **parts}
+    return {"total": sum(parts.values()), "total_allocated": allocated, **parts}
 
 
 def summarize(root: str | Path, figure: str | Path | None = None, gallery: str | Path | None = None) -> dict:
@@ -314,6 +383,8 @@ def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
     _action_map(axes[3], c, ok, fig)
     fig.suptitle(f"{Path(root).name}: {len(lifted)} samples", fontsize=10)
     fig.tight_layout()
+    if not path.suffix:  # matplotlib would add ".png" itself: the path returned is the one written
+        path = path.with_suffix(".png")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)

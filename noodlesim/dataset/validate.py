@@ -390,7 +390,8 @@ def validate(root: str | Path, partial: bool = False, progress: bool = False) ->
                 )
     expected_names = {lay.shard(i).name for i in range(cfg.n_shards)}
     for p in sorted(lay.data.glob("*")) if lay.data.is_dir() else []:
-        if p.name not in expected_names and not p.name.endswith(io.TMP_SUFFIX):
+        # a writer's temporary files are hidden (".NAME.XXXX.tmp", reported below); any other name is not ours
+        if p.name not in expected_names and not (p.name.startswith(".") and p.name.endswith(io.TMP_SUFFIX)):
             rep.problems.append(f"data/{p.name}: unexpected file (the dataset has {cfg.n_shards} shards)")
     if (
         rep.samples != cfg.samples
