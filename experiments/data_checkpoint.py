@@ -317,10 +317,26 @@ def log(repo: Path, branch: str) -> str:
 
 def new_bytes(repo: Path, tip: str, base: str) -> int:
     """The bytes (uncompressed) of the objects ``tip`` holds that ``base`` does not: what anchoring
-    ``tip`` into ``base`` adds to the project's history."""
-    objects = _git(repo, "rev-list", "--objects", tip, "--not", base).decode().split("\n")
-    ids = "".join(line.split(" ", 1)[0] + "\n" for line in objects if line)
-    sizes = _git(repo, "cat-file", "--batch-check=%(objectsize)", input=ids.encode()).decode().split()
+    ``tip`` into ``base`` adds to the project's history.
+
+    ``rev-list --objects TIP --not BASE`` alone over-counts: it leaves out only what the trees of the
+    commits at the boundary hold, so a file that ``base`` has through another history (the dataset's
+    shards, anchored earlier, in a run folder's view of the dataset) would count again. Every object
+    reachable from ``base`` is taken out."""
+
+    def ids(*args: str) -> list[str]:
+        return [
+            line.split(" ", 1)[0] for line in _git(repo, "rev-list", "--objects", *args).decode().split("\n") if line
+        ]
+
+    candidates = ids(tip, "--not", base)
+    if not candidates:
+        return 0
+    held = set(ids(base))
+    new = "".join(i + "\n" for i in candidates if i not in held)
+    if not new:
+        return 0
+    sizes = _git(repo, "cat-file", "--batch-check=%(objectsize)", input=new.encode()).decode().split()
     return sum(int(n) for n in sizes)
 
 

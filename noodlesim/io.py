@@ -177,7 +177,6 @@ STRIP_CURL_STREAM = 7  # StripConfig: the strips' rest curl radii, no index
 SHED_STUDY_ACTION_STREAM = 8  # experiments/shed_study.py: the grasp of pile k at target i, index (k, i)
 SENSOR_NOISE_STREAM = 9  # bench: the sensor noise of pile k's view before grasp j, index (k, j)
 STRIP_MATERIAL_STREAM = 10  # StripConfig: the strips' mass, friction and stiffness factors, no index
-BENCH_DESIGN_STREAM = 11  # bench: the oracle's design shared by the targets of pile k, index (k,)
 SEED_STREAMS: dict[int, str] = {
     SAMPLE_ACTION_STREAM: "generate: sample k's action draw (k)",
     DATASET_PILE_STREAM: "generate: pile p's PileConfig.seed (p)",
@@ -188,7 +187,6 @@ SEED_STREAMS: dict[int, str] = {
     SHED_STUDY_ACTION_STREAM: "experiments/shed_study.py: the grasp of pile k at target index i (k, i)",
     SENSOR_NOISE_STREAM: "bench: the sensor noise of pile k's view before grasp j (k, j)",
     STRIP_MATERIAL_STREAM: "StripConfig.material_seed: the strips' mass, friction and stiffness factors ()",
-    BENCH_DESIGN_STREAM: "bench: the oracle's design shared by the targets of pile k (k)",
 }
 
 
@@ -412,16 +410,27 @@ class PileStore:
         """Saves pile ``index`` to ``folder``; ``report``: its settle report, with the wall time."""
         self.save(folder / self.name(index), snap)
 
+    def copy_pile(self, source: Path, folder: Path, index: int, snap: Snapshot, report: dict) -> None:
+        """Puts pile ``index``, found in ``source``, into ``folder`` too: its file's very bytes, so every
+        copy is one git blob and one file's worth of a checkpoint (a save again would stamp the zip with
+        the time). A subclass with its own file layout saves it instead (:meth:`save_pile`)."""
+        if type(self).save_pile is not PileStore.save_pile or type(self).load_pile is not PileStore.load_pile:
+            self.save_pile(folder, index, snap, report)
+            return
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(folder / self.name(index), (source / self.name(index)).read_bytes())
+
     def fetch(self, seed: int, index: int | None = None) -> tuple[Snapshot, bool]:
         """(the pile of ``seed``, whether it was settled now); ``index`` names its files in the
         folders (default: the seed)."""
         index = seed if index is None else index
         if self._memory is not None and seed in self._memory:
             return self._memory[seed], False
-        snap, missing = None, []
+        snap, missing, source = None, [], None
         for folder in self.folders:
             snap = self.load_pile(folder, index, seed)
             if snap is not None:
+                source = folder
                 break
             missing.append(folder)
         built = snap is None
@@ -430,7 +439,10 @@ class PileStore:
         else:
             report = dict(snap.settle_report)
         for folder in reversed(missing):  # a shared cache (listed last) first
-            self.save_pile(folder, index, snap, report)
+            if source is None:
+                self.save_pile(folder, index, snap, report)
+            else:
+                self.copy_pile(source, folder, index, snap, report)
         if self._memory is not None:
             self._memory[seed] = snap
         return snap, built

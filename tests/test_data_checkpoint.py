@@ -385,6 +385,27 @@ def test_an_anchor_that_would_add_more_than_its_budget_is_refused_and_main_stays
     assert ck.new_bytes(repo, tip, _git(repo, "rev-parse", "main")) == 0
 
 
+def test_files_main_holds_through_another_anchor_count_nothing_new(experiment, repo, data, tmp_path):
+    """A run folder's view of the dataset (its shards hard-linked, as the estimator study freezes them)
+    adds nothing to main once the dataset is anchored: only the run's own files count against the budget."""
+    ck = experiment("data_checkpoint")
+    _code_repo(repo)
+    _shard(data, "main", 2, bytes(range(256)) * 200)  # 51,200 bytes
+    ck.save(data, repo, "data/t")
+    assert ck.anchor(repo, "data/t") is not None
+    runs = tmp_path / "RUNS"
+    kept = [p.relative_to(data) for p in data.rglob("*") if p.is_file() and p.relative_to(data).as_posix() in KEPT]
+    for rel in [*kept, Path("main/data/shard-000002.parquet"), Path("main/meta/shards/shard-000002.json")]:
+        (runs / rel).parent.mkdir(parents=True, exist_ok=True)
+        os.link(data / rel, runs / rel)
+    own = '{"a run": "of its own"}'
+    (runs / "main" / "piles" / "own.json").write_text(own)
+    tip = ck.save(runs, repo, "runs/t")
+    added = ck.new_bytes(repo, tip, _git(repo, "rev-parse", "main"))
+    # the new json, the trees that differ and the commit: not the 51,200-byte shard git already holds
+    assert len(own) <= added < 5000
+
+
 def test_the_background_saver_keeps_to_its_anchor_budget(repo, data):
     _code_repo(repo)
     code = _git(repo, "rev-parse", "main")

@@ -145,9 +145,13 @@ def test_pile_store_settles_once_then_loads(tmp_path):
     snap, built = store.fetch(5, 0)
     assert built and (tmp_path / "a" / "pile-00000.npz").is_file() and (tmp_path / "cache" / "pile-00000.npz").is_file()
     (tmp_path / "a" / "pile-00000.npz").unlink()
+    from noodlesim import snapshot
+
+    cached = snapshot.save(tmp_path / "cache" / "pile-00000.npz", snap, reproducible=True)  # zip dated 1980
     again, built = io.PileStore(scene, [tmp_path / "a", tmp_path / "cache"]).fetch(5, 0)
     assert not built and np.array_equal(again.state, snap.state)  # from the cache, and copied back
-    assert (tmp_path / "a" / "pile-00000.npz").is_file()
+    # the very bytes (one git blob however many benchmarks hold the pile), not a save stamped with the time
+    assert (tmp_path / "a" / "pile-00000.npz").read_bytes() == cached.read_bytes()
     assert io.PileStore(scene, [tmp_path / "a"]).load(tmp_path / "a" / "pile-00000.npz", 6) is None  # other seed
     assert io.PileStore(SceneConfig(strips=4), [tmp_path / "a"]).load(tmp_path / "a" / "pile-00000.npz", 5) is None
     memory = io.PileStore(scene, memory=True)
