@@ -294,6 +294,7 @@ def test_an_oracle_decision_is_the_same_whichever_target_of_its_pile_comes_first
         # the targets' own seeds differ, the design's does not; another pile gets another design
         ctx = [decision_context(cfg, 1, i, pile) for i in range(3)]
         assert len({c.seed for c in ctx}) == 3 and len({c.design_seed for c in ctx}) == 1
+        assert ctx[0].design_seed == ctx[0].seed  # target 0's: what uninterrupted benchmarks always used
         other = decision_context(cfg, 0, 0, pile)
         assert not np.array_equal(oracle.candidates(other), oracle.candidates(ctx[0]))
 

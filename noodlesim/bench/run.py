@@ -41,7 +41,9 @@ def decision_seed(seed: int, k: int, target_index: int) -> int:
 
 def decision_context(cfg: BenchConfig, k: int, target_index: int, episode) -> PolicyContext:
     """What the policy sees besides the frame at trial ``k``'s target ``target_index``: its own decision
-    seed, and a design seed per pile, not per target, since a resumed pile's first target may be any."""
+    seed, and a design seed per pile, not per target, since a resumed pile's first target may be any.
+    The design seed is the decision seed of the pile's target 0: what an uninterrupted benchmark always
+    drew its oracle design from, so the stored benchmarks made before reproduce."""
     from noodlesim.episode import EpisodeConfig
 
     scene = cfg.scene
@@ -51,7 +53,7 @@ def decision_context(cfg: BenchConfig, k: int, target_index: int, episode) -> Po
         camera=scene.camera,
         seed=decision_seed(cfg.seed, k, target_index),
         episode=episode,
-        design_seed=io.stream_seed(cfg.seed, io.BENCH_DESIGN_STREAM, k),
+        design_seed=decision_seed(cfg.seed, k, 0),
     )
 
 
