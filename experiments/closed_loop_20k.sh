@@ -34,13 +34,18 @@
 #   restores and the saves off.
 # - A new checkout holds main alone: the restores also find a checkpoint anchored into main
 #   (data_checkpoint.py anchor). RUNS is anchored into ANCHOR_ONTO (default main; none turns it off)
-#   hourly and at the end. One stop may submit at most 512 MiB, so an anchor that would add more than
-#   ANCHOR_MAX_NEW_MIB (default 250) to main is refused (logged; the next save tries again, with what
-#   came since added). All of RUNS should stay under that: the study's finished runs are about
-#   185 MiB (an autoencoder's weights are 37 MiB, three of them: the study's and the two data levers';
-#   an end-to-end estimator's 6.4 MiB, its checkpoint leaving out the unread decoders; a frozen-code
-#   one's under 2 MiB, its cache of codes left out), and the benchmark piles about 0.2 MiB each.
-#   By hand: `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 250`.
+#   every ANCHOR_EVERY_S seconds (default 1800: a machine replaced between anchors loses at most about
+#   45 minutes of both cores) and at the end. One stop may submit at most 512 MiB, so an anchor that
+#   would add more than ANCHOR_MAX_NEW_MIB (default 250) to main is refused (logged; the next save
+#   tries again, with what came since added). Only what main lacks counts: the study's view of the
+#   dataset (RUNS/study-20k/data, its shards hard-linked) is in main already through the dataset's
+#   anchor, and a benchmark's copy of a shared pile is the cache file's very bytes (one blob). The
+#   rest is about 185 MiB for the study's finished runs (an autoencoder's weights are 37 MiB, three of
+#   them: the study's and the two data levers'; an end-to-end estimator's 6.4 MiB, its checkpoint
+#   leaving out the unread decoders; a frozen-code one's under 2 MiB, its cache of codes left out),
+#   and about 0.2 MiB a benchmark pile. Before a session stops, save and anchor by hand:
+#   `python experiments/data_checkpoint.py save RUNS --branch CHECKPOINT`, then
+#   `python experiments/data_checkpoint.py anchor --branch CHECKPOINT --max-new-mib 250`.
 # - Once the study has chosen, experiments/label_range_bound.py bounds its ensemble's 30-60 g cell
 #   (RUNS/study-20k/label-range-bound, BOUND_REPS repetitions a noise scale, default 5; skipped once
 #   written; a failure there is logged and the closed loop goes on).
@@ -102,7 +107,8 @@ fi
 "$NOODLESIM" validate "$MAIN"
 mkdir -p "$RUNS"
 if [ "$CHECKPOINT" != none ]; then
-  PYTHON="$PYTHON" ANCHOR_ONTO="${ANCHOR_ONTO:-main}" ANCHOR_MAX_NEW_MIB="${ANCHOR_MAX_NEW_MIB:-250}" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" \
+  PYTHON="$PYTHON" ANCHOR_ONTO="${ANCHOR_ONTO:-main}" ANCHOR_MAX_NEW_MIB="${ANCHOR_MAX_NEW_MIB:-250}" \
+    ANCHOR_EVERY_S="${ANCHOR_EVERY_S:-1800}" nohup bash experiments/checkpoint_every.sh $$ "$RUNS" \
     "$CHECKPOINT" "$CHECKPOINT_EVERY_S" \
     >> "$RUNS/.checkpoints.log" 2>&1 &
   echo "checkpointing $RUNS into branch $CHECKPOINT every $CHECKPOINT_EVERY_S s (log $RUNS/.checkpoints.log)"

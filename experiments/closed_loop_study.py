@@ -144,26 +144,43 @@ def _trials(d: Path) -> pd.DataFrame:
 
 
 def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
-    """The goal lines of issue 17 for the policies that are done."""
+    """The goal lines of issue 17 for the policies that are done. A target without an unflagged trial is
+    named as not judged, never counted as met."""
     lines = []
     if "robust" in summaries:
         pt = summaries["robust"]["per_target"]
-        worst = max(abs(v["bias_g"]) for v in pt.values() if v.get("n"))
-        line = f"- robust: |bias| <= {ROBUST_BIAS_G:g} g at every target: {'yes' if worst <= ROBUST_BIAS_G else 'no'} (worst {worst:.2f} g)"
-        if "oracle" in summaries:
+        judged = {k: abs(v["bias_g"]) for k, v in pt.items() if v.get("n")}
+        unjudged = [f"{float(k):g} g" for k, v in pt.items() if not v.get("n")]
+        if judged:
+            worst_k = max(judged, key=lambda k: judged[k])
+            ok = all(b <= ROBUST_BIAS_G for b in judged.values()) and not unjudged
+            line = (
+                f"- robust: |bias| <= {ROBUST_BIAS_G:g} g at every target: {'yes' if ok else 'no'} "
+                f"(worst {judged[worst_k]:.2f} g at {float(worst_k):g} g"
+                + (f"; not judged at {', '.join(unjudged)}: every trial flagged" if unjudged else "")
+                + ")"
+            )
+        else:
+            line = "- robust: not judged (no unflagged trial at any target)"
+        if "oracle" in summaries and judged:
             rob, ora = _trials(dirs["robust"]), _trials(dirs["oracle"])
-            piles = set(ora["trial"])  # the oracle may run fewer trials: compare on its piles
-            ratios = []
+            ratios, piles = [], set()
             for t in sorted(set(ora["target_g"])):
-                r = rob[(rob.target_g == t) & rob.trial.isin(piles)]["lifted_mass_g"].to_numpy(float)
-                o = ora[ora.target_g == t]["lifted_mass_g"].to_numpy(float)
+                # the same piles at this target: those with an unflagged trial of both (the oracle may run
+                # fewer trials, and either may have flagged one)
+                both = set(rob[rob.target_g == t]["trial"]) & set(ora[ora.target_g == t]["trial"])
+                piles |= both
+                r = rob[(rob.target_g == t) & rob.trial.isin(both)]["lifted_mass_g"].to_numpy(float)
+                o = ora[(ora.target_g == t) & ora.trial.isin(both)]["lifted_mass_g"].to_numpy(float)
                 if len(r) > 1 and len(o) > 1 and o.std(ddof=1) > 0:
-                    ratios.append((t, r.std(ddof=1) / o.std(ddof=1)))
+                    ratios.append((t, r.std(ddof=1) / o.std(ddof=1), len(both)))
             if ratios:
-                ok = all(x <= ROBUST_SD_RATIO for _, x in ratios)
-                worst_t, worst_r = max(ratios, key=lambda x: x[1])
+                ok = all(x <= ROBUST_SD_RATIO for _, x, _ in ratios)
+                worst_t, worst_r, _ = max(ratios, key=lambda x: x[1])
+                fewest, most = min(n for _, _, n in ratios), max(n for _, _, n in ratios)
                 line += (
-                    f"; SD within {ROBUST_SD_RATIO:g}x the oracle's on the same {len(piles)} piles at every target: "
+                    f"; SD within {ROBUST_SD_RATIO:g}x the oracle's on the same piles at every target "
+                    f"({fewest if fewest == most else f'{fewest}-{most}'} piles a target): "
                     f"{'yes' if ok else 'no'} (worst {worst_r:.2f}x at {worst_t:g} g)"
                 )
         lines.append(line)
@@ -219,7 +236,72 @@ def _scene_words(cfg: BenchConfig, cfgs: dict[str, BenchConfig]) -> str:
     return f"{name}, {cfg.scene.strips} strips (the estimator was trained on scene {base})"
 
 
-def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls: dict, argv: list[str]) -> Path:
+def estimator_section(study_dir: Path, cfgs: dict[str, BenchConfig]) -> list[str]:
+    """The estimators the policies drive, on the estimator study's held-out test piles, beside the
+    constant, ridge and gradient-boosting baselines (fitted on its training piles): NLL, MAE and bias
+    overall and per label range above 10 g, and whether each beats every baseline. An estimator the study
+    did not evaluate (robust's, calibrated on its own tuning trials) is evaluated now, once
+    (``learn.evaluate.evaluate_cached``); one that cannot be is named with the reason."""
+    from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, beats_every_baseline, evaluate_cached, metrics_row
+
+    path = study_dir / "study.json"
+    if not path.is_file():
+        return [f"No estimator figures: {path} is missing.", ""]
+    study = json.loads(path.read_text())
+    by_run = {str(Path(r["run"]).resolve()): (name, r) for name, r in study.get("test", {}).items() if "run" in r}
+    rows: dict[str, tuple[str, list[str], dict]] = {}  # run -> (its name, the policies it drives, evaluation)
+    notes = []
+    for pol, c in cfgs.items():
+        if not c.run:
+            continue
+        run = str(Path(c.run).resolve())
+        if run in rows:
+            rows[run][1].append(pol)
+            continue
+        if run in by_run:
+            name, res = by_run[run]
+        else:
+            name = Path(run).name
+            try:
+                res = evaluate_cached(run, study["data"], "test")
+            except Exception as e:  # noqa: BLE001  (the report is written whatever; the reason is in it)
+                notes.append(f"- {pol}'s `{name}`: not evaluated on the test piles ({type(e).__name__}: {e})")
+                continue
+        rows[run] = (name, [pol], res)
+    lines = [
+        "## The estimators on the held-out test piles",
+        "",
+        f"From the estimator study (`{study_dir.name}/study.md`: every variant, the validation choice, the data "
+        f"levers): {study.get('n_test', '?')} samples of test piles {study.get('test_piles', '?')}, which no "
+        "choice has seen; the baselines are fitted on the same training piles.",
+        "",
+    ]
+    if not rows:
+        return [*lines, *notes, "- no learned estimator drives these policies", ""]
+    named = [(f"{name} ({', '.join(pols)})", res) for name, pols, res in rows.values()]
+    lines.append(METRICS_TABLE_HEAD)
+    lines += [metrics_row(label, res) for label, res in named]
+    lines += [metrics_row(f"baseline: {b}", named[0][1], b) for b in BASELINES]
+    lines.append("")
+    for label, res in named:
+        b = beats_every_baseline(res)
+        ranges = ", ".join(f"{r}: {'yes' if ok else 'no'}" for r, ok in b["ranges"].items())
+        empty = f" (no test rows in {', '.join(b['empty_ranges'])})" if b["empty_ranges"] else ""
+        lines.append(
+            f"- {label}: beats every baseline on MAE and NLL overall: {'yes' if b['overall'] else 'no'}; "
+            f"per range above 10 g: {ranges}{empty}"
+        )
+    return [*lines, *notes, ""]
+
+
+def report(
+    out: Path,
+    dirs: dict[str, Path],
+    cfgs: dict[str, BenchConfig],
+    walls: dict,
+    argv: list[str],
+    study: Path | None = None,
+) -> Path:
     done = {n: d for n, d in dirs.items() if (d / "summary.json").is_file()}
     if not done:
         raise SystemExit("no finished benchmark to report")
@@ -249,8 +331,10 @@ def report(out: Path, dirs: dict[str, Path], cfgs: dict[str, BenchConfig], walls
     for n, s in summaries.items():
         lines += [f"## Portioning metrics: {n}", "", portioning_markdown(s), ""]
     lines += ["## Goals (issue 17)", "", *(goals(summaries, done) or ["- none of robust and portion is done yet"]), ""]
+    if study is not None:
+        lines += estimator_section(study, cfgs)
     path = out / "report.md"
-    path.write_text("\n".join(lines))
+    atomic_write_text(path, "\n".join(lines))
     return path
 
 
@@ -345,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
             walls = read_walls()
             walls[pol] = walls.get(pol, 0.0) + time.perf_counter() - t0
             atomic_write_text(walls_path, json.dumps(walls, indent=2))
-    path = report(out, dirs, cfgs, read_walls(), argv)
+    path = report(out, dirs, cfgs, read_walls(), argv, study=args.study)
     print(f"report -> {path}")
     return 0
 

@@ -48,7 +48,7 @@ import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU k
 import numpy as np
 
 from learn.data import DatasetError, frozen_view
-from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, metrics_row
+from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, beats_every_baseline, metrics_row
 from learn.evaluate import RANGES_ABOVE_10G as HEAVY_RANGES  # the label ranges above 10 g the goal names
 
 VARIANTS: dict[str, list[str]] = {
@@ -91,24 +91,6 @@ def _train(kind: str, run: Path, args: list[str]) -> None:
     if code != 0:
         raise SystemExit(f"learn.train {kind} --out {run} failed with exit code {code}")
     print(f"  {run.name}: trained in {time.perf_counter() - t:.0f} s", flush=True)
-
-
-def beats_every_baseline(res: dict) -> dict:
-    """Whether the learned row beats each baseline on MAE and NLL, overall and per range above 10 g
-    (ranges without test rows are skipped and listed)."""
-    m = res["metrics"]
-    overall = all(m["learned"]["mae_g"] < m[b]["mae_g"] and m["learned"]["nll"] < m[b]["nll"] for b in BASELINES)
-    ranges, empty = {}, []
-    for r in HEAVY_RANGES:
-        lr = res["by_label_range"]["learned"][r]
-        if not lr["n"]:
-            empty.append(r)
-            continue
-        ranges[r] = all(
-            lr["mae_g"] < res["by_label_range"][b][r]["mae_g"] and lr["nll"] < res["by_label_range"][b][r]["nll"]
-            for b in BASELINES
-        )
-    return {"overall": overall, "ranges": ranges, "empty_ranges": empty, "all": overall and all(ranges.values())}
 
 
 def _baseline_rows(res: dict) -> list[str]:

@@ -14,7 +14,8 @@
 # - It may start while the dataset still generates: closed_loop_20k.sh then waits (WAIT_FOR_GENERATION=1)
 #   until the generation into DATA and its checkpoint saver have ended, and goes on only if `noodlesim
 #   validate` passes. WAIT_FOR_GENERATION= (empty) starts at once.
-# - A final run already running into RUNS is left alone (two would race for the same trials).
+# - A final run already running into RUNS is left alone (two would race for the same trials), and so is
+#   one whose closed_loop_20k.sh was killed while its steps (the study, a benchmark) still run.
 # - NICE (default 19, as the generation): tests and benchmarks of a session still get the cores.
 # - Every other setting of closed_loop_20k.sh (WORKERS, TUNING_TRIALS, BASELINES, CHECKPOINT, ANCHOR_ONTO,
 #   STUDY_ARGS, LOOP_ARGS, ...) passes through the environment.
@@ -45,6 +46,11 @@ if ! command -v pgrep > /dev/null; then
 elif pgrep -f "closed_loop_20k.sh $DATA $RUNS( |$)" > /dev/null; then
   echo "a final run into $RUNS is already running (pgrep -af closed_loop_20k.sh): left alone"
   exit 0
+elif pgrep -f "(experiments/[a-z0-9_]+\.py|learn\.calibrate) .*--out $RUNS/" > /dev/null; then
+  # closed_loop_20k.sh killed alone (SIGKILL) leaves its steps running: a second run would race them
+  echo "a step of a final run into $RUNS is still running without its closed_loop_20k.sh (pgrep -af -- '--out $RUNS/'):" \
+    "left alone; stop it (or let it end) and resume again" >&2
+  exit 1
 fi
 if pgrep -f "generate_20k.sh $DATA( |$)" > /dev/null; then
   if [ -n "$WAIT_FOR_GENERATION" ]; then

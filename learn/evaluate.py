@@ -254,6 +254,24 @@ METRICS_TABLE_HEAD = (
 )
 
 
+def beats_every_baseline(res: dict) -> dict:
+    """Whether the learned row beats each baseline on MAE and NLL, overall and per range above 10 g
+    (ranges without test rows are skipped and listed)."""
+    m = res["metrics"]
+    overall = all(m["learned"]["mae_g"] < m[b]["mae_g"] and m["learned"]["nll"] < m[b]["nll"] for b in BASELINES)
+    ranges, empty = {}, []
+    for r in RANGES_ABOVE_10G:
+        lr = res["by_label_range"]["learned"][r]
+        if not lr["n"]:
+            empty.append(r)
+            continue
+        ranges[r] = all(
+            lr["mae_g"] < res["by_label_range"][b][r]["mae_g"] and lr["nll"] < res["by_label_range"][b][r]["nll"]
+            for b in BASELINES
+        )
+    return {"overall": overall, "ranges": ranges, "empty_ranges": empty, "all": overall and all(ranges.values())}
+
+
 def metrics_row(name: str, res: dict, model: str = "learned") -> str:
     """One markdown row under :data:`METRICS_TABLE_HEAD` of ``model`` ("learned" or a baseline) in an
     :func:`evaluate` result: NLL, MAE and bias overall, then MAE / NLL in each range above 10 g."""

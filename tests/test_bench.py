@@ -830,10 +830,85 @@ def test_closed_loop_goals_compare_robust_with_the_oracle_on_its_piles(tmp_path,
         "oracle": {},
     }
     robust, portion = cls.goals(summaries, dirs)
-    assert "every target: yes (worst 1.50 g)" in robust
-    assert "same 3 piles at every target: no (worst 2.00x at 20 g)" in robust  # pile 3 left out
+    assert "every target: yes (worst 1.50 g at 20 g)" in robust
+    assert "same piles at every target (3 piles a target): no (worst 2.00x at 20 g)" in robust  # pile 3 left out
     assert "within +/-10% at every target of 20-80 g: yes (lowest 95%)" in portion  # 10 g is outside the band
     assert "within +/-2 g: yes (lowest 70%, overall 50%)" in portion and "average: yes (2.50)" in portion
+
+
+def test_closed_loop_goals_compare_each_target_on_the_piles_both_policies_have(tmp_path, experiment):
+    """At each target the SD ratio uses the piles with an unflagged trial of both policies (a pile the oracle
+    flagged at one target drops out there only), and a target whose robust trials were all flagged is not
+    judged: the bias goal is then not met, and nothing crashes."""
+    cls = experiment("closed_loop_study")
+    dirs = {n: tmp_path / n for n in ("robust", "oracle")}
+    rows = {
+        "robust": [(20.0, k, m, False) for k, m in enumerate((18.0, 20.0, 22.0, 60.0))]
+        + [(30.0, k, m, False) for k, m in enumerate((28.0, 30.0, 32.0, 30.0))]
+        + [(40.0, 0, 40.0, True)],
+        # the oracle flagged pile 3 at 20 g only: robust's 60 g there is left out at 20 g
+        "oracle": [(20.0, k, m, k == 3) for k, m in enumerate((19.0, 20.0, 21.0, 20.0))]
+        + [(30.0, k, m, False) for k, m in enumerate((28.5, 30.0, 31.5, 30.0))],  # robust's SD 1.33x
+    }
+    for n, d in dirs.items():
+        d.mkdir()
+        pd.DataFrame(rows[n], columns=["target_g", "trial", "lifted_mass_g", "flagged"]).to_csv(
+            d / "trials.csv", index=False
+        )
+    summaries = {
+        "robust": {"per_target": {"20": {"n": 4, "bias_g": 0.5}, "30": {"n": 4, "bias_g": 0.0}, "40": {"n": 0}}},
+        "oracle": {},
+    }
+    (robust,) = cls.goals(summaries, dirs)
+    assert "at every target: no (worst 0.50 g at 20 g; not judged at 40 g: every trial flagged)" in robust
+    assert "(3-4 piles a target): no (worst 2.00x at 20 g)" in robust
+    (none,) = cls.goals({"robust": {"per_target": {"40": {"n": 0}}}}, dirs)
+    assert none == "- robust: not judged (no unflagged trial at any target)"
+
+
+def _evaluation(run, mae: dict, nll: dict) -> dict:
+    """An evaluate() result with the learned and baseline rows of MAE/NLL ``mae[model]``, ``nll[model]``
+    overall and in every range above 10 g."""
+    ranges = ("10-30", "30-60", ">60")
+    metric = {m: {"mae_g": mae[m], "nll": nll[m], "bias_g": 0.0} for m in mae}
+    return {
+        "run": str(run),
+        "metrics": metric,
+        "by_label_range": {m: {r: {"n": 5, **metric[m]} for r in ranges} for m in mae},
+    }
+
+
+def test_the_closed_loop_report_shows_the_estimators_it_drives_against_the_baselines(tmp_path, experiment):
+    """The report's estimator section: each policy's estimator on the study's test piles beside constant,
+    ridge and gradient boosting, whether it beats them, and an estimator the study did not evaluate that
+    cannot be evaluated named with the reason (never a crash)."""
+    cls = experiment("closed_loop_study")
+    study = tmp_path / "study"
+    study.mkdir()
+    paper, ens, other = study / "paper", study / "ensemble-paper-depth", study / "robust-calibrated-on-trials"
+    mae = {"learned": 3.0, "constant": 9.0, "linear": 3.5, "gbm": 3.2}
+    nll = {"learned": 2.5, "constant": 4.0, "linear": 2.9, "gbm": 2.8}
+    test = {
+        "paper": _evaluation(paper, {**mae, "learned": 3.4}, nll),
+        "ensemble 5 x paper-depth": _evaluation(ens, mae, nll),
+    }
+    (study / "study.json").write_text(
+        json.dumps({"test": test, "n_test": 40, "test_piles": [7, 8], "data": str(tmp_path / "no-data")})
+    )
+    cfgs = {
+        "paper": BenchConfig(policy="random", run=str(paper)),
+        "robust": BenchConfig(policy="random", run=str(ens)),
+        "portion": BenchConfig(policy="random", run=str(other)),
+        "oracle": BenchConfig(policy="random"),
+    }
+    text = "\n".join(cls.estimator_section(study, cfgs))
+    assert "| paper (paper) | 2.500 | 3.40 |" in text and "| ensemble 5 x paper-depth (robust) | 2.500 | 3.00 |" in text
+    assert "| baseline: linear | 2.900 | 3.50 |" in text and "| baseline: gbm | 2.800 | 3.20 |" in text
+    assert "- paper (paper): beats every baseline on MAE and NLL overall: no" in text  # 3.4 > gbm's 3.2
+    assert "- ensemble 5 x paper-depth (robust): beats every baseline on MAE and NLL overall: yes" in text
+    assert "30-60: yes" in text and "test piles [7, 8]" in text
+    assert "- portion's `robust-calibrated-on-trials`: not evaluated on the test piles" in text
+    assert "No estimator figures" in cls.estimator_section(tmp_path / "none", cfgs)[0]
 
 
 def test_a_portion_config_from_before_the_overshoot_bound_resumes_as_it_ran(tmp_path):
