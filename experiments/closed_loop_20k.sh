@@ -10,7 +10,8 @@
 # - Benchmark piles of seed 2: seed 0 held the closed-loop pilots and seed 1 the shed study's tuning,
 #   so no choice has seen these piles.
 # - The cores stay busy: the oracle (and BASELINES) need no estimator, so they run on one core while the
-#   estimator study, its bound and robust's tuning trials run on the other (one thread); once both are
+#   estimator study, its bound and robust's tuning trials run on the other (one thread; the tuning trials
+#   on WORKERS processes where the oracle's job has ended by then); once both are
 #   done, one pass on WORKERS processes (default 2) runs paper, robust and portion and completes whatever
 #   else is left, and writes RUNS/closed-loop-20k/report.md with all of them. (Until session 39 paper,
 #   robust and portion ran on one worker before that pass, and the oracle's core idled for the ~40
@@ -125,8 +126,10 @@ if [ ! -f "$BOUND/label-range-bound.json" ]; then
     > "$STUDY/label-range-bound.log" 2>&1 ||
     echo "the label-range bound failed (see $STUDY/label-range-bound.log); the closed loop goes on" >&2
 fi
+tune_workers=1  # the oracle's job holds the other core; once it has ended, both (the trials are the same)
+kill -0 "$oracle" 2> /dev/null || tune_workers=$WORKERS
 "$PYTHON" experiments/closed_loop_study.py --ensemble "$ENSEMBLE" --out "$TUNING" --policies robust --seed 1 \
-  --workers 1 "${loop_args[@]}" --trials "$TUNING_TRIALS"
+  --workers "$tune_workers" "${loop_args[@]}" --trials "$TUNING_TRIALS"
 CALIBRATED="$STUDY/robust-calibrated-on-trials"
 ens_args=()
 if "$PYTHON" -m learn.calibrate --trials "$TUNING/bench-robust" --out "$CALIBRATED" &&
