@@ -160,7 +160,9 @@ def models_fingerprint(lr: LearnedRun, which: str = "best") -> str:
 
 def baseline_regressor(name: str, seed: int = 0):
     """A fresh, unfitted scikit-learn regressor of baseline ``name``: ``'linear'`` (standardised
-    ridge, alpha 1) or ``'gbm'`` (histogram gradient boosting, 200 rounds at rate 0.05)."""
+    ridge, alpha 1) or ``'gbm'`` (histogram gradient boosting, 200 rounds at rate 0.05, on every
+    training row: scikit-learn's default early stopping would hold a tenth out and stop early above
+    10,000 rows, a weaker baseline on the 20k dataset than on smaller ones)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
     from sklearn.linear_model import Ridge
     from sklearn.pipeline import make_pipeline
@@ -169,7 +171,7 @@ def baseline_regressor(name: str, seed: int = 0):
     if name == "linear":
         return make_pipeline(StandardScaler(), Ridge(alpha=1.0))
     if name == "gbm":
-        return HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, random_state=seed)
+        return HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, early_stopping=False, random_state=seed)
     raise ValueError(f"baseline {name!r}: must be one of 'linear', 'gbm'")
 
 

@@ -348,6 +348,18 @@ def test_out_of_fold_baselines_never_see_their_own_pile_and_need_two_piles():
         baseline_regressor("forest")
 
 
+def test_the_gbm_baseline_boosts_its_200_rounds_on_every_row_however_many():
+    """scikit-learn stops boosting early above 10,000 rows by default (a tenth held out): the 20k
+    dataset's baseline would be weaker than the smaller datasets'. It runs its 200 rounds on every row."""
+    from learn.evaluate import baseline_regressor
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(size=(10_500, 2))
+    y = 40.0 * x[:, 0] + rng.normal(0.0, 5.0, len(x))  # noise: a held-out tenth would stop it early
+    model = baseline_regressor("gbm").fit(x, y)
+    assert model.n_iter_ == 200
+
+
 def test_a_calibrated_run_is_fitted_on_validation_piles_and_loads_and_evaluates_like_a_run(runs, tmp_path, capsys):
     from learn.calibrate import CalibratedModel, read
     from learn.calibrate import main as calibrate_main
