@@ -35,7 +35,7 @@ import argparse
 import json
 import os
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,14 +52,24 @@ class CalibrationError(ValueError):
     """A calibration file is missing or malformed, or too few rows to fit one."""
 
 
+LEVELS = ("members", "mixture")
+
+
 @dataclass(frozen=True)
 class Calibration:
     """``knots_pred_g`` (K,) increasing and ``knots_true_g`` (K,) non-decreasing: the curve f of the
-    predicted mean (g); ``std_scale`` the factor on every std."""
+    predicted mean (g); ``std_scale`` the factor on every std.
+
+    ``level``: where f applies to an ensemble. ``members`` (a fit on the members' predictions, as on
+    validation piles): f of each member's mean. ``mixture`` (a fit on the pooled prediction alone, as
+    closed-loop trials record it): each member moves with the pool, ``f(pooled) + std_scale * (m_i -
+    pooled)``, so the calibrated mixture is exactly ``(f(pooled), std_scale * pooled std)``, the model
+    the fit's cross-fit scored, and the members keep their order."""
 
     knots_pred_g: tuple[float, ...]
     knots_true_g: tuple[float, ...]
     std_scale: float
+    level: str = "members"
 
     def __post_init__(self):
         x, y = np.asarray(self.knots_pred_g), np.asarray(self.knots_true_g)
@@ -69,6 +79,8 @@ class Calibration:
             raise CalibrationError("knots: predicted values must increase and true values not decrease, all finite")
         if not (np.isfinite(self.std_scale) and self.std_scale > 0):
             raise CalibrationError(f"std_scale: must be > 0, got {self.std_scale!r}")
+        if self.level not in LEVELS:
+            raise CalibrationError(f"level: one of {', '.join(LEVELS)}, got {self.level!r}")
 
     def mean(self, mean_g: np.ndarray) -> np.ndarray:
         """f(mean_g), any shape: interpolated between the knots, offset by the end knot beyond them."""
@@ -79,8 +91,13 @@ class Calibration:
         return np.where(m > x[-1], y[-1] + (m - x[-1]), out)
 
     def members(self, means: np.ndarray, stds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Members' (M, N) means and stds (g), calibrated."""
-        return self.mean(means), self.std_scale * np.asarray(stds, dtype=np.float64)
+        """Members' (M, N) means and stds (g), calibrated (see ``level``)."""
+        stds = self.std_scale * np.asarray(stds, dtype=np.float64)
+        if self.level == "members":
+            return self.mean(means), stds
+        means = np.asarray(means, dtype=np.float64)
+        pooled = means.mean(axis=0)
+        return self.mean(pooled) + self.std_scale * (means - pooled), stds
 
 
 def _nll(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> float:
@@ -146,7 +163,10 @@ def read(path: str | Path) -> tuple[Path, Calibration, dict]:
         rec = json.loads(file.read_text())
         if rec.get("kind") != "calibrated":
             raise CalibrationError(f"--run: {file} is not a calibration (kind {rec.get('kind')!r})")
-        cal = Calibration(tuple(rec["knots_pred_g"]), tuple(rec["knots_true_g"]), float(rec["std_scale"]))
+        # records from before "level" were all fitted on the members' predictions
+        cal = Calibration(
+            tuple(rec["knots_pred_g"]), tuple(rec["knots_true_g"]), float(rec["std_scale"]), rec.get("level", "members")
+        )
     except CalibrationError:
         raise
     except (OSError, ValueError, KeyError, TypeError) as e:
@@ -231,7 +251,8 @@ def calibrate_from_trials(benches: list[str | Path], out: str | Path, seed: int 
     learned policy and one estimator run, on tuning piles; each trial's chosen grasp gives (its
     predicted mean and std, what it lifted). This is E[lifted | predicted] *where the policy picks*, the
     optimiser's curse included, which a fit on random validation grasps does not see. The curve is fitted
-    on the pooled prediction (members' means are not in ``trials.csv``) and applied to every member.
+    on the pooled prediction (members' means are not in ``trials.csv``) and applied to the pool
+    (``level`` "mixture": each member moves with it), so the deployed ensemble is the model scored.
     The piles of the benchmark that reports a calibrated run must be others: ``fitted_on.bench_seeds``
     is recorded, and ``noodlesim bench`` refuses a run calibrated on its own seed."""
     from noodlesim.bench.config import stored_run
@@ -275,7 +296,8 @@ def calibrate_from_trials(benches: list[str | Path], out: str | Path, seed: int 
     stds = rows["predicted_std_g"].to_numpy(np.float64)[None]
     piles = pd.factorize(rows["pile"])[0]
     cross = crossfit(y, means, stds, piles, seed)
-    cal = fit(y, means, stds)
+    # fitted and cross-fitted on the pooled prediction, so applied to the pool (level "mixture")
+    cal = replace(fit(y, means, stds), level="mixture")
     out = Path(out)
     rec = {
         "kind": "calibrated",

@@ -122,6 +122,34 @@ def test_a_calibration_from_closed_loop_trials_corrects_where_the_policy_picks(t
     assert cal.mean(np.array([20.0]))[0] == pytest.approx(20.0, abs=1.5)
 
 
+def test_a_calibration_from_trials_moves_the_members_with_the_pool_it_was_fitted_on(tmp_path):
+    """Trials record the pooled prediction only, so a trial calibration is fitted and cross-fitted on
+    (pooled mean, pooled std): applied to an ensemble, its mixture is exactly (f(pooled), std_scale *
+    pooled std), and the members keep their order and their spread (scaled)."""
+    from learn.calibrate import calibrate_from_trials, read
+    from learn.ensemble import mixture
+
+    run = tmp_path / "ens"
+    run.mkdir()
+    calibrate_from_trials([_bench(tmp_path / "bench-robust", seed=1, run=run)], tmp_path / "ens-cal")
+    _, cal, rec = read(tmp_path / "ens-cal")
+    assert rec["level"] == cal.level == "mixture" and cal.std_scale != 1.0
+    rng = np.random.default_rng(3)
+    means = rng.uniform(20.0, 80.0, 50)[None] + np.array([[-4.0], [-1.0], [0.0], [2.0], [3.0]])
+    stds = np.full((5, 50), 3.0)
+    pooled_mean, pooled_std = mixture(means, stds)
+    m, s = cal.members(means, stds)
+    cal_mean, cal_std = mixture(m, s)
+    np.testing.assert_allclose(cal_mean, cal.mean(pooled_mean))
+    np.testing.assert_allclose(cal_std, cal.std_scale * pooled_std)
+    assert np.all(np.diff(m, axis=0) > 0)
+    # a calibration fitted on the members (validation piles) applies f to each member, as before
+    members_cal = Calibration(cal.knots_pred_g, cal.knots_true_g, cal.std_scale)
+    np.testing.assert_allclose(members_cal.members(means, stds)[0], cal.mean(means))
+    with pytest.raises(CalibrationError, match="level"):
+        Calibration((1.0, 2.0), (1.0, 2.0), 1.0, "pool")
+
+
 def test_a_bench_folder_moved_with_its_run_calibrates_the_run_at_its_new_path(tmp_path):
     """A bench config's run_from_run (relative to the bench folder) wins over its stored path where it exists."""
     import json
