@@ -300,8 +300,13 @@ def main(argv=None) -> int:
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         ap.error(f"--variants: unknown {unknown}; choose from {', '.join(VARIANTS)}")
+    from threadpoolctl import threadpool_limits
+
     from learn.evaluate import evaluate_cached
 
+    # --threads for the baselines' scikit-learn (OpenMP, BLAS) too, not torch alone: the final run gives
+    # the study one core while the oracle holds the other
+    threadpool_limits(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     source = args.data
     try:
@@ -342,9 +347,18 @@ def main(argv=None) -> int:
         test[name] = evaluate_cached(ens, args.data, "test")
     calibration = calibrate_step(args, chosen, test) if args.calibrate else {"skipped": "--no-calibrate"}
     split = json.loads((ae / "split.json").read_text())
-    levers = (
-        data_levers(args, common, ae_args, chosen, split, test) if args.data_levers else {"skipped": "--no-data-levers"}
-    )
+    levers: dict = {"skipped": "--no-data-levers"}
+    if args.data_levers:
+        # report-only: a lever that fails is reported as such, and the study (and the closed loop that
+        # reads its choice) goes on
+        try:
+            levers = data_levers(args, common, ae_args, chosen, split, test)
+        except (Exception, SystemExit) as e:  # noqa: BLE001
+            import traceback
+
+            traceback.print_exc()
+            levers = {"skipped": f"failed ({type(e).__name__}: {e}); rerun the study to try again"}
+            print(f"data levers: {levers['skipped']}", file=sys.stderr, flush=True)
     study = {
         "data": str(args.data),
         "data_view": view,

@@ -67,6 +67,20 @@ def test_the_study_chooses_on_validation_and_reports_on_test_piles(tmp_path, cap
     printed = capsys.readouterr().out
     assert printed.count("done already") == 3 + 4 and "trained in" not in printed  # + the levers' 2 x 2 runs
     assert sorted(p.name for p in (out / "data" / "data").iterdir()) == view
+    # the levers are report-only: one that fails is reported, and the choice the closed loop reads stands
+    chosen = (res["chosen"], res["closed_loop_estimator"])
+
+    def broken(*a, **k):
+        raise SystemExit("--data: no training pile is left")
+
+    study.data_levers, real = broken, study.data_levers
+    try:
+        assert study.main(argv) == 0
+    finally:
+        study.data_levers = real
+    again = json.loads((out / "study.json").read_text())
+    assert (again["chosen"], again["closed_loop_estimator"]) == chosen
+    assert again["data_levers"]["skipped"].startswith("failed (SystemExit: --data: no training pile is left)")
 
 
 def test_an_unknown_variant_is_refused_by_name(tmp_path, capsys, experiment):
