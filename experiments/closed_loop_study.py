@@ -242,7 +242,14 @@ def estimator_section(study_dir: Path, cfgs: dict[str, BenchConfig]) -> list[str
     overall and per label range above 10 g, and whether each beats every baseline. An estimator the study
     did not evaluate (robust's, calibrated on its own tuning trials) is evaluated now, once
     (``learn.evaluate.evaluate_cached``); one that cannot be is named with the reason."""
-    from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, beats_every_baseline, evaluate_cached, metrics_row
+    from learn.evaluate import (
+        METRICS_TABLE_HEAD,
+        baseline_rows,
+        beats_every_baseline,
+        beats_line,
+        evaluate_cached,
+        metrics_row,
+    )
 
     path = study_dir / "study.json"
     if not path.is_file():
@@ -281,16 +288,9 @@ def estimator_section(study_dir: Path, cfgs: dict[str, BenchConfig]) -> list[str
     named = [(f"{name} ({', '.join(pols)})", res) for name, pols, res in rows.values()]
     lines.append(METRICS_TABLE_HEAD)
     lines += [metrics_row(label, res) for label, res in named]
-    lines += [metrics_row(f"baseline: {b}", named[0][1], b) for b in BASELINES]
+    lines += baseline_rows(named[0][1])
     lines.append("")
-    for label, res in named:
-        b = beats_every_baseline(res)
-        ranges = ", ".join(f"{r}: {'yes' if ok else 'no'}" for r, ok in b["ranges"].items())
-        empty = f" (no test rows in {', '.join(b['empty_ranges'])})" if b["empty_ranges"] else ""
-        lines.append(
-            f"- {label}: beats every baseline on MAE and NLL overall: {'yes' if b['overall'] else 'no'}; "
-            f"per range above 10 g: {ranges}{empty}"
-        )
+    lines += [beats_line(label, beats_every_baseline(res)) for label, res in named]
     return [*lines, *notes, ""]
 
 

@@ -48,7 +48,7 @@ import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU k
 import numpy as np
 
 from learn.data import DatasetError, frozen_view
-from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, beats_every_baseline, metrics_row
+from learn.evaluate import BASELINES, METRICS_TABLE_HEAD, baseline_rows, beats_every_baseline, beats_line, metrics_row
 from learn.evaluate import RANGES_ABOVE_10G as HEAVY_RANGES  # the label ranges above 10 g the goal names
 
 VARIANTS: dict[str, list[str]] = {
@@ -93,10 +93,6 @@ def _train(kind: str, run: Path, args: list[str]) -> None:
     print(f"  {run.name}: trained in {time.perf_counter() - t:.0f} s", flush=True)
 
 
-def _baseline_rows(res: dict) -> list[str]:
-    return [metrics_row(f"baseline: {b}", res, b) for b in BASELINES]
-
-
 def write_report(out: Path, study: dict) -> None:
     head = METRICS_TABLE_HEAD
     view = study.get("data_view", {})
@@ -115,15 +111,9 @@ def write_report(out: Path, study: dict) -> None:
     lines += ["", f"Chosen on validation NLL: **{study['chosen']}**; ensemble of {study['members']} of it.", ""]
     lines += ["## Test piles (no choice has seen them)", "", head]
     lines += [metrics_row(v, r) for v, r in study["test"].items()]
-    lines += _baseline_rows(next(iter(study["test"].values())))
+    lines += baseline_rows(next(iter(study["test"].values())))
     lines += [""]
-    for v, b in study["beats"].items():
-        ranges = ", ".join(f"{r}: {'yes' if ok else 'no'}" for r, ok in b["ranges"].items())
-        empty = f" (no test rows in {', '.join(b['empty_ranges'])})" if b["empty_ranges"] else ""
-        lines.append(
-            f"- {v}: beats every baseline on MAE and NLL overall: {'yes' if b['overall'] else 'no'}; "
-            f"per range above 10 g: {ranges}{empty}"
-        )
+    lines += [beats_line(v, b) for v, b in study["beats"].items()]
     levers = study.get("data_levers")
     if levers and levers.get("rows"):
         lines += [

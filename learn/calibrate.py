@@ -37,6 +37,7 @@ import os
 import sys
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -52,7 +53,8 @@ class CalibrationError(ValueError):
     """A calibration file is missing or malformed, or too few rows to fit one."""
 
 
-LEVELS = ("members", "mixture")
+CalibrationLevel = Literal["members", "mixture"]
+LEVELS: tuple[str, ...] = get_args(CalibrationLevel)
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,7 @@ class Calibration:
     knots_pred_g: tuple[float, ...]
     knots_true_g: tuple[float, ...]
     std_scale: float
-    level: str = "members"
+    level: CalibrationLevel = "members"
 
     def __post_init__(self):
         x, y = np.asarray(self.knots_pred_g), np.asarray(self.knots_true_g)

@@ -297,6 +297,21 @@ PREDICTED_RANGES_G = (
 COVERAGE_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 
 
+def baseline_rows(res: dict) -> list[str]:
+    """The rows under :data:`METRICS_TABLE_HEAD` of every baseline in an :func:`evaluate` result."""
+    return [metrics_row(f"baseline: {b}", res, b) for b in BASELINES]
+
+
+def beats_line(name: str, beats: dict) -> str:
+    """One markdown bullet of a :func:`beats_every_baseline` result for the model ``name``."""
+    ranges = ", ".join(f"{r}: {'yes' if ok else 'no'}" for r, ok in beats["ranges"].items())
+    empty = f" (no test rows in {', '.join(beats['empty_ranges'])})" if beats["empty_ranges"] else ""
+    return (
+        f"- {name}: beats every baseline on MAE and NLL overall: {'yes' if beats['overall'] else 'no'}; "
+        f"per range above 10 g: {ranges}{empty}"
+    )
+
+
 def by_predicted_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
     """``gaussian_metrics`` over each range of the predicted mean (``{"n": 0}`` for an empty range), plus
     ``mean_pred_g`` and ``mean_true_g``; the ranges are (lo, hi], so every row is in exactly one. A

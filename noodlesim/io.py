@@ -413,10 +413,7 @@ class PileStore:
     def copy_pile(self, source: Path, folder: Path, index: int, snap: Snapshot, report: dict) -> None:
         """Puts pile ``index``, found in ``source``, into ``folder`` too: its file's very bytes, so every
         copy is one git blob and one file's worth of a checkpoint (a save again would stamp the zip with
-        the time). A subclass with its own file layout saves it instead (:meth:`save_pile`)."""
-        if type(self).save_pile is not PileStore.save_pile or type(self).load_pile is not PileStore.load_pile:
-            self.save_pile(folder, index, snap, report)
-            return
+        the time). A subclass with its own file layout overrides this with its own copy."""
         folder.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(folder / self.name(index), (source / self.name(index)).read_bytes())
 

@@ -147,7 +147,7 @@ def test_a_calibration_from_trials_moves_the_members_with_the_pool_it_was_fitted
     members_cal = Calibration(cal.knots_pred_g, cal.knots_true_g, cal.std_scale)
     np.testing.assert_allclose(members_cal.members(means, stds)[0], cal.mean(means))
     with pytest.raises(CalibrationError, match="level"):
-        Calibration((1.0, 2.0), (1.0, 2.0), 1.0, "pool")
+        Calibration((1.0, 2.0), (1.0, 2.0), 1.0, "pool")  # type: ignore[arg-type]
 
 
 def test_a_bench_folder_moved_with_its_run_calibrates_the_run_at_its_new_path(tmp_path):

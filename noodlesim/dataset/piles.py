@@ -65,6 +65,10 @@ class DatasetPiles(io.PileStore):
         self._build_t0 = time.perf_counter()
         return super().settle(seed)
 
+    def copy_pile(self, source: Path, folder: Path, index: int, snap: Snapshot, report: dict) -> None:
+        """Its own layout (npz, renders, the JSON with their hashes): saved whole."""
+        self.save_pile(folder, index, snap, report)
+
     def save_pile(self, folder: Path, index: int, snap: Snapshot, report: dict) -> None:
         from noodlesim.episode import Episode
 

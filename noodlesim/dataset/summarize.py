@@ -191,8 +191,9 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
     paused_s += sum(build_paused.values())
     paused_build_by: dict[str, float] = {}
     for p, v in build_paused.items():
-        for name, share in pile_shares(p).items() if v > 0 else ():
-            paused_build_by[name] = paused_build_by.get(name, 0.0) + v * share
+        if v > 0:
+            for name, share in pile_shares(p).items():
+                paused_build_by[name] = paused_build_by.get(name, 0.0) + v * share
     active = worker_s - paused_s
     rate = rows / active if active > 0 else float("nan")
     by_sampler = {}
