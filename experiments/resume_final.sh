@@ -13,7 +13,8 @@
 #   has no environment of its own, and the editable install would otherwise import this checkout's code.
 # - It may start while the dataset still generates: closed_loop_20k.sh then waits (WAIT_FOR_GENERATION=1)
 #   until the generation into DATA and its checkpoint saver have ended, and goes on only if `noodlesim
-#   validate` passes. WAIT_FOR_GENERATION= (empty) starts at once.
+#   validate` passes. WAIT_FOR_GENERATION= (empty) starts at once. Started just after resume_20k.sh, it
+#   first waits for resume_20k.sh to have restored DATA and started the generation.
 # - A final run already running into RUNS is left alone (two would race for the same trials), and so is
 #   one whose closed_loop_20k.sh was killed while its steps (the study, a benchmark) still run.
 # - NICE (default 19, as the generation): tests and benchmarks of a session still get the cores.
@@ -51,6 +52,15 @@ elif pgrep -f "(experiments/[a-z0-9_]+\.py|learn\.calibrate) .*--out $RUNS/" > /
   echo "a step of a final run into $RUNS is still running without its closed_loop_20k.sh (pgrep -af -- '--out $RUNS/'):" \
     "left alone; stop it (or let it end) and resume again" >&2
   exit 1
+fi
+if [ -n "$WAIT_FOR_GENERATION" ]; then
+  # resume_20k.sh restores DATA's checkpoint (a minute or more) before it starts generate_20k.sh: started
+  # just after it, this run would see no generation, go on and find the dataset incomplete
+  while pgrep -f "resume_20k.sh [^ ]+ $DATA/?( |$)" > /dev/null; do
+    [ -n "${said_resume:-}" ] || echo "resume_20k.sh is restoring and restarting the generation into $DATA: waiting for it"
+    said_resume=1
+    sleep "${RESUME_POLL_S:-2}"
+  done
 fi
 if pgrep -f "generate_20k.sh $DATA( |$)" > /dev/null; then
   if [ -n "$WAIT_FOR_GENERATION" ]; then

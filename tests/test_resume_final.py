@@ -101,3 +101,27 @@ def test_a_generation_into_another_dataset_is_not_waited_for(tmp_path):
     assert res.returncode == 1 and "waiting" not in res.stdout
     res = _closed_loop(tmp_path)  # WAIT_FOR_GENERATION unset: no process is looked for
     assert res.returncode == 1 and "waiting" not in res.stdout
+
+
+def test_started_just_after_resume_20k_the_final_run_waits_for_it_to_start_the_generation(tmp_path):
+    # resume_20k.sh restores the checkpoint first and starts generate_20k.sh only then (in session 41 the
+    # final run, started 2 s after it, saw no generation, went on, and stopped at an incomplete dataset)
+    data = tmp_path / "data"
+    gen, resume = tmp_path / "generate_20k.sh", tmp_path / "resume_20k.sh"
+    gen.write_text("sleep 6\n")
+    resume.write_text(f"sleep 1.5\nbash {gen} $2 &\n")
+    proc = subprocess.Popen(["bash", str(resume), str(tmp_path / "wt-20k"), str(data), str(tmp_path / "gen.log")])
+    try:
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        res = _resume(tmp_path, tmp_path / "wt", COMMIT="HEAD", RESUME_POLL_S="0.2")
+        waited_s = time.monotonic() - t0
+    finally:
+        proc.wait()
+        subprocess.run(["pkill", "-f", f"generate_20k.sh {data}"])
+    assert res.returncode == 0, res.stderr
+    assert f"resume_20k.sh is restoring and restarting the generation into {data}: waiting" in res.stdout
+    assert f"the dataset is still generating into {data}: the run waits for it to end" in res.stdout
+    assert waited_s >= 1.0
+    res = _resume(tmp_path, tmp_path / "wt", COMMIT="HEAD", WAIT_FOR_GENERATION="")  # off: nothing waited for
+    assert res.returncode == 0 and "resume_20k.sh" not in res.stdout
