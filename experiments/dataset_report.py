@@ -130,6 +130,8 @@ def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
 
 
 def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict | None = None) -> str:
+    from noodlesim.dataset.summarize import cost_lines
+
     gen, disk = s["generation"], s["disk_bytes"]
     mib = 1 / 2**20
     lines = [
@@ -138,30 +140,7 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
         f"- on disk: {disk['total'] * mib:.1f} MiB of files ("
         + ", ".join(f"{k} {v * mib:.1f}" for k, v in disk.items() if not k.startswith(("total", ".")))
         + f"), {disk.get('total_allocated', disk['total']) * mib:.1f} MiB allocated",
-        f"- cost: {gen['worker_s'] / 3600:.2f} worker-hours over {gen['worker_processes']} worker processes"
-        + (
-            f" (with {gen['piles_built_elsewhere']} pile builds of shards lost and made again)"
-            if gen.get("piles_built_elsewhere")
-            else ""
-        )
-        + f": {gen['samples_per_worker_s']:.3f} samples/s per worker, wall clock (lower where the cores were shared)"
-        + (
-            f" ({gen['paused_s'] / 3600:.2f} h of it stopped, in {gen.get('paused_rows', 0)} rows and "
-            f"{gen.get('paused_builds', 0)} pile builds: {gen['samples_per_active_worker_s']:.3f} samples/s per "
-            "working worker)"
-            if gen.get("paused_rows") or gen.get("paused_builds")
-            else ""
-        )
-        + (
-            f"; {gen['cpu_s'] / 3600:.2f} CPU-hours: {gen['samples_per_cpu_s']:.3f} samples/s per core"
-            if gen.get("cpu_s")
-            else "; no CPU seconds recorded (shards made before noodlesim 0.3.0 recorded cpu_s)"
-        )
-        + (
-            f"; to finish, {gen['remaining_samples']} samples: about {gen['remaining_worker_s'] / 3600:.0f} worker-hours"
-            if gen.get("remaining_samples", 0) > 0
-            else ""
-        ),
+        *[("- cost: " if k == 0 else "  - ") + line.strip() for k, line in enumerate(cost_lines(gen))],
         f"- validate{' (partial)' if v.get('partial') else ''}: {v['verdict']}",
         *[f"  - note: {n}" for n in v.get("notes", [])],
         "",

@@ -822,7 +822,7 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
     a gallery of crops per label range; the dataset card."""
     from noodlesim.dataset.card import CardError, write_card
     from noodlesim.dataset.generate import GenerationError, read_info
-    from noodlesim.dataset.summarize import PAUSE_FACTOR
+    from noodlesim.dataset.summarize import cost_lines
     from noodlesim.dataset.summarize import summarize as run_summarize
 
     figure = out or dataset / "meta" / "summary.png"
@@ -871,41 +871,8 @@ def summarize(dataset: Path, out: Path | None, as_json: bool, card: bool, galler
                 f"p90 {st['p90']:8.3f}  max {st['max']:8.3f}"
             )
     g, d = s["generation"], s["disk_bytes"]
-    if g["shards"]:
-        click.echo(
-            f"generation: {g['samples']} samples on {g['piles']} piles in {g['worker_s'] / 3600:.2f} "
-            f"worker-hours over {g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} "
-            "samples/s per worker (wall clock: lower where the cores were shared with other work)"
-        )
-        if g["piles_built_elsewhere"]:
-            click.echo(
-                f"  including {g['piles_built_elsewhere']} pile builds ({g['elsewhere_build_s'] / 3600:.2f} h) "
-                "of shards lost and made again (their piles were kept)"
-            )
-        if g["cpu_s"]:
-            click.echo(f"  {g['cpu_s'] / 3600:.2f} CPU-hours: {g['samples_per_cpu_s']:.3f} samples/s per core")
-        else:
-            click.echo("  (no CPU time recorded: the shards were made before noodlesim 0.3.0 recorded cpu_s)")
-        if g["paused_rows"] or g["paused_builds"]:
-            click.echo(
-                f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g['paused_rows']} rows and "
-                f"{g['paused_builds']} pile builds over {PAUSE_FACTOR:g}x the median wall time: a worker "
-                "stopped, or starved by other jobs): "
-                f"{g['samples_per_active_worker_s']:.3f} samples/s per working worker"
-            )
-        if len(g["by_sampler"]) > 1:
-            for name, b in g["by_sampler"].items():
-                click.echo(
-                    f"  {name}: {b['samples']} samples, {b['samples_per_active_worker_s']:.3f} samples/s per working "
-                    f"worker, {b['remaining_samples']} to make"
-                )
-        if g["remaining_samples"] > 0 and math.isfinite(g["remaining_worker_s"]):
-            click.echo(
-                f"  to finish: {g['remaining_samples']} samples, about {g['remaining_worker_s'] / 3600:.0f} "
-                "worker-hours at the working rate"
-                + (" of each sampler" if len(g["by_sampler"]) > 1 else "")
-                + " (divide by the workers that will run them)"
-            )
+    for k, line in enumerate(cost_lines(g)):
+        click.echo(("generation: " if k == 0 else "") + line)
     click.echo(
         f"on disk: {d['total'] / 2**20:.1f} MiB of files ("
         + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in d.items() if not k.startswith(("total", ".")))

@@ -682,6 +682,13 @@ def test_dataset_report_while_generating_then_on_a_corrupt_shard(ref, tmp_path, 
     assert out["goal"] == {"share_10_80_g": "pending", "share_60_80_g": "pending", "flagged": "pending"}
     assert (tmp_path / "r" / "summary.png").read_bytes()[:4] == b"\x89PNG"
     assert "2 of 2 reproduced exactly" in capsys.readouterr().out
+    # the cost bullet is summarize's cost lines, the first as the bullet and the rest as its sub-bullets
+    from noodlesim.dataset.summarize import cost_lines
+
+    cost = cost_lines(out["summary"]["generation"])
+    md = (tmp_path / "r" / "report.md").read_text().splitlines()
+    at = md.index("- cost: " + cost[0])
+    assert md[at + 1 : at + len(cost)] == ["  - " + line.strip() for line in cost[1:]]
     # a file missing from a pile whose shards are all written is a problem, not a generation under way
     pile0 = sorted((ds / "piles").glob("pile-000000*"))
     assert pile0
@@ -719,3 +726,34 @@ def test_summarize_names_an_unreadable_shard(ref, tmp_path):
     assert res.exit_code != 0 and "shard-000004.parquet: unreadable shard" in res.output
     assert "noodlesim validate" in res.output
     assert sorted(p.name for p in ds.rglob("*")) == before  # nothing written, nothing removed
+
+
+def test_cost_lines_say_every_figure_of_a_generation_in_words():
+    from noodlesim.dataset.summarize import cost_lines
+
+    sampler = {"samples_per_active_worker_s": 0.1, "remaining_worker_s": 3600.0}
+    uniform = {**sampler, "samples": 50, "remaining_samples": 0}
+    g: dict = {
+        "shards": 3, "samples": 75, "piles": 4, "worker_s": 7200.0, "worker_processes": 2,
+        "samples_per_worker_s": 75 / 7200, "piles_built_elsewhere": 1, "elsewhere_build_s": 90.0,
+        "cpu_s": None, "paused_rows": 2, "paused_builds": 1, "paused_s": 1800.0,
+        "samples_per_active_worker_s": 75 / 5400, "remaining_samples": 25, "remaining_worker_s": 7200.0,
+        "by_sampler": {
+            "covering": {**sampler, "samples": 25, "remaining_samples": 25},
+            "uniform": uniform,
+        },
+    }  # fmt: skip
+    lines = cost_lines(g)
+    assert lines[0].startswith("75 samples on 4 piles in 2.00 worker-hours over 2 worker processes: 0.010")
+    assert all(line.startswith("  ") for line in lines[1:])
+    text = "\n".join(lines)
+    assert "1 pile builds (0.03 h) of shards lost and made again" in text
+    assert "no CPU time recorded" in text and "CPU-hours" not in text
+    assert "of which 0.50 h stopped (2 rows and 1 pile builds over 10x the median" in text
+    assert "0.014 samples/s per working worker" in text
+    assert "  covering: 25 samples, 0.100 samples/s per working worker, 25 to make" in lines
+    assert "to finish: 25 samples, about 2 worker-hours at the working rate of each sampler" in text
+    g.update(cpu_s=3600.0, samples_per_cpu_s=75 / 3600, paused_rows=0, paused_builds=0, remaining_samples=0)
+    g.update(piles_built_elsewhere=0, by_sampler={"uniform": uniform})
+    assert cost_lines(g)[1:] == ["  1.00 CPU-hours: 0.021 samples/s per core"]
+    assert cost_lines({**g, "shards": 0}) == []

@@ -240,6 +240,50 @@ def generation_cost(root: str | Path, wall_time_s: np.ndarray | None = None, sam
     }
 
 
+def cost_lines(g: dict) -> list[str]:
+    """:func:`generation_cost`'s figures in words, one line each: the totals first, then (indented by two
+    spaces) lost-shard pile builds, CPU time, stopped time, each sampler's rate and what remains.
+    ``noodlesim summarize`` prints them; ``experiments/dataset_report.py`` writes them as a bullet and
+    its sub-bullets. Empty where no shard was counted."""
+    if not g["shards"]:
+        return []
+    lines = [
+        f"{g['samples']} samples on {g['piles']} piles in {g['worker_s'] / 3600:.2f} worker-hours over "
+        f"{g['worker_processes']} worker processes: {g['samples_per_worker_s']:.3f} samples/s per worker "
+        "(wall clock: lower where the cores were shared with other work)"
+    ]
+    if g.get("piles_built_elsewhere"):
+        lines.append(
+            f"  including {g['piles_built_elsewhere']} pile builds ({g['elsewhere_build_s'] / 3600:.2f} h) "
+            "of shards lost and made again (their piles were kept)"
+        )
+    if g.get("cpu_s"):
+        lines.append(f"  {g['cpu_s'] / 3600:.2f} CPU-hours: {g['samples_per_cpu_s']:.3f} samples/s per core")
+    else:
+        lines.append("  no CPU time recorded: the shards were made before noodlesim 0.3.0 recorded cpu_s")
+    if g.get("paused_rows") or g.get("paused_builds"):
+        lines.append(
+            f"  of which {g['paused_s'] / 3600:.2f} h stopped ({g.get('paused_rows', 0)} rows and "
+            f"{g.get('paused_builds', 0)} pile builds over {PAUSE_FACTOR:g}x the median wall time: a worker "
+            f"stopped, or starved by other jobs): {g['samples_per_active_worker_s']:.3f} samples/s per working worker"
+        )
+    by = g.get("by_sampler", {})
+    if len(by) > 1:
+        for name, b in by.items():
+            lines.append(
+                f"  {name}: {b['samples']} samples, {b['samples_per_active_worker_s']:.3f} samples/s per working "
+                f"worker, {b['remaining_samples']} to make"
+            )
+    if g.get("remaining_samples", 0) > 0 and math.isfinite(g["remaining_worker_s"]):
+        lines.append(
+            f"  to finish: {g['remaining_samples']} samples, about {g['remaining_worker_s'] / 3600:.0f} "
+            "worker-hours at the working rate"
+            + (" of each sampler" if len(by) > 1 else "")
+            + " (divide by the workers that will run them)"
+        )
+    return lines
+
+
 def disk_usage(root: str | Path) -> dict:
     """Bytes of the dataset directory's files: ``total`` (their sizes, what a copy or an archive holds),
     ``total_allocated`` (the blocks they take on this file system, as ``du`` counts them; a hard-linked
