@@ -120,3 +120,17 @@ def test_the_card_s_scene_options_rebuild_the_scene(changes):
     assert scene_flags(bigger_bin) == ["--scene CUSTOM"]
     finer = dataclasses.replace(base, physics=dataclasses.replace(base.physics, tolerance=1e-6))
     assert scene_flags(finer) == ["--scene CUSTOM"]  # no option sets the solver's tolerance
+
+
+def test_the_card_gives_the_crop_size_of_the_datasets_scene(tmp_path):
+    ds = _copy("dataset-v03c-d73b645", tmp_path)
+    info_path = ds / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    assert info["generation"]["scene"]["camera"]["crop_px"] == 50
+    res = CliRunner().invoke(main, ["summarize", str(ds), "--no-gallery"])
+    assert res.exit_code == 0, res.output
+    assert "a 50 x 50 RGB-D crop of the pile" in (ds / "README.md").read_text()
+    info["generation"]["scene"]["camera"]["crop_px"] = 32  # a custom scene's crops (the card reads the config)
+    info_path.write_text(json.dumps(info))
+    assert CliRunner().invoke(main, ["summarize", str(ds), "--no-gallery"]).exit_code == 0
+    assert "a 32 x 32 RGB-D crop of the pile" in (ds / "README.md").read_text()

@@ -122,8 +122,8 @@ def card_markdown(root: str | Path, summary: dict, info: dict, figure: str | Non
         f"Grasps of a six-finger gripper on a Cartesian stage picking rubber strips out of a bin, simulated "
         f"in MuJoCo {info.get('mujoco_version', '?')} by noodlesim {info.get('noodlesim_version', '?')}: "
         f"{n:,} of {expected:,} samples ({done}) on {summary['piles']} piles. Each row is one grasp from an exact "
-        "snapshot of its pile: the action, two weight labels, flags, timings and a 50 x 50 RGB-D crop of the "
-        "pile under the gripper, taken before the grasp.",
+        "snapshot of its pile: the action, two weight labels, flags, timings and a "
+        f"{scene.camera.crop_px} x {scene.camera.crop_px} RGB-D crop of the pile under the gripper, taken before the grasp.",
         "",
         "## Scene",
         "",
