@@ -22,6 +22,7 @@ import json
 import multiprocessing as mp
 import os
 import queue as queue_mod
+import re
 import signal
 import threading
 import time
@@ -108,6 +109,36 @@ def asset_hashes() -> dict[str, str]:
     }
 
 
+ASSET_DOCUMENTS = frozenset({"README.md", "CHANGELOG.md", "LICENSE"})
+
+
+def model_asset_hashes(hashes: dict[str, str]) -> dict[str, str]:
+    """The entries of :func:`asset_hashes` (``{path under assets/: sha256}``) that can change a model:
+    every file but the folders' documents (``README.md``, ``CHANGELOG.md``, ``LICENSE``) and pictures
+    (``.png``) that no asset XML names in a ``file=`` attribute. A dataset records every file's hash;
+    ``--resume``, ``validate`` and ``replay`` compare these only, so that correcting an asset's README
+    does not read as a changed model."""
+    from noodlesim import assets
+
+    named = {
+        m.group(1).rsplit("/", 1)[-1]
+        for xml in Path(assets.ASSETS_DIR).rglob("*.xml")
+        for m in re.finditer(r'\bfile="([^"]+)"', xml.read_text())
+    }
+    return {
+        k: v
+        for k, v in hashes.items()
+        if (name := k.rsplit("/", 1)[-1]) not in ASSET_DOCUMENTS and (not name.endswith(".png") or name in named)
+    }
+
+
+def asset_changes(stored: dict[str, str], here: dict[str, str] | None = None) -> list[str]:
+    """Paths under assets/ whose model files (:func:`model_asset_hashes`) differ between a dataset's
+    recorded ``asset_hashes`` and ``here`` (default: this installation's), sorted."""
+    a, b = model_asset_hashes(stored), model_asset_hashes(asset_hashes() if here is None else here)
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
 def build_info(cfg: GenerationConfig) -> dict:
     """meta/info.json: deterministic for a config and an installation (no timestamps)."""
     from noodlesim.rendering import camera_model
@@ -185,6 +216,13 @@ def _resume_differences(stored: dict, info: dict) -> list[str]:
         pass
     diffs = []
     for key in RESUME_KEYS:
+        if key == "asset_hashes" and isinstance(stored.get(key), dict):  # documents left out
+            a, b = stored[key], info[key]
+            diffs += [
+                f"asset_hashes.{k}: stored {a.get(k, '<missing>')!r}, requested {b.get(k, '<missing>')!r}"
+                for k in asset_changes(a, b)
+            ]
+            continue
         diffs += io.config_differences(
             json.loads(json.dumps(stored.get(key, "<missing>"))), json.loads(json.dumps(info[key])), key
         )

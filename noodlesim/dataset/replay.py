@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from noodlesim import io
 from noodlesim.dataset import schema
-from noodlesim.dataset.generate import asset_hashes, config_from_info, dataset_action, read_info
+from noodlesim.dataset.generate import asset_changes, config_from_info, dataset_action, read_info
 from noodlesim.sample import SampleRow
 
 import numpy as np
@@ -229,9 +229,7 @@ def replay(
         notes.append(f"MuJoCo differs: dataset {info.get('mujoco_version')}, here {mujoco.__version__}")
     if info.get("noodlesim_version") != noodlesim.__version__:
         notes.append(f"noodlesim differs: dataset {info.get('noodlesim_version')}, here {noodlesim.__version__}")
-    here = asset_hashes()
-    stored_assets = info.get("asset_hashes", {})
-    changed = sorted(n for n in set(here) | set(stored_assets) if here.get(n) != stored_assets.get(n))
+    changed = asset_changes(info.get("asset_hashes", {}))
     if changed:
         notes.append(f"asset files differ from the dataset's: {', '.join(changed[:8])}")
     if cfg.episode.lifted_label == "clear":

@@ -29,7 +29,7 @@ from noodlesim import io, sample
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import (
     GenerationError,
-    asset_hashes,
+    asset_changes,
     config_from_info,
     pile_seed,
     read_info,
@@ -441,10 +441,7 @@ def validate(root: str | Path, partial: bool = False, progress: bool = False) ->
             f"dataset made with MuJoCo {info.get('mujoco_version')}, this is {mujoco.__version__}: "
             "replay will not reproduce its labels exactly"
         )
-    here = asset_hashes()
-    changed = sorted(
-        k for k in set(here) | set(info.get("asset_hashes", {})) if here.get(k) != info.get("asset_hashes", {}).get(k)
-    )
+    changed = asset_changes(info.get("asset_hashes", {}))
     if changed:
         rep.notes.append(f"assets differ from this installation's: {', '.join(changed[:10])}")
     return rep
