@@ -139,8 +139,8 @@ class StripConfig:
     young_spread: float = 0.0
     material_seed: int = 0
     # Time constant of the edge-length equality constraints (inextensibility), s. None: MuJoCo's
-    # default 0.02 s, under which a hanging 6-segment strip stretches 3-5% under its own weight (scene
-    # 0.2); 2 time steps (0.008 s) keeps it near 1%.
+    # default 0.02 s, under which a 6-segment strip hanging from one end stretches 3.5% under its own
+    # weight (scene 0.2); 2 time steps (0.008 s) keep it at 1.0% (experiments/strip_theory.py).
     edge_solref_timeconst_s: float | None = None
 
     def __post_init__(self) -> None:

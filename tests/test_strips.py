@@ -6,89 +6,26 @@ from pathlib import Path
 
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, scene_preset
 from noodlesim.pile import initial_state, make_pile, mujoco_warnings
-from noodlesim.scene import build_scene, new_data, rigid_twist_rad, strip_mjcf, strip_rest_shape
+from noodlesim.scene import build_scene, new_data, rigid_twist_rad, strip_rest_shape
 
 import mujoco
 import numpy as np
 import pytest
+from conftest import load_experiment
+
+_theory = load_experiment("strip_theory")  # the elastica and the one-strip models
+heavy_elastica_droop, _strip_model = _theory.heavy_elastica_droop, _theory.strip_model
 
 
-def heavy_elastica_droop(length_m: float, bending_length_m: float, steps: int = 2000) -> float:
-    """Tip droop (m) of a horizontal cantilever bent by its own weight, large deflection.
-
-    theta(s) is the slope below horizontal at arclength s from the clamp; the moment of the weight
-    beyond s gives EI theta'' = -w (L - s) cos(theta), theta(0) = 0, theta'(L) = 0. With
-    lb^3 = EI / w this is theta'' = -(L - s) cos(theta) / lb^3, solved by shooting on theta'(0).
-    """
-
-    def shoot(c0: float) -> tuple[float, float]:
-        h = length_m / steps
-        th, om, droop = 0.0, c0, 0.0
-
-        def f(s, th, om):
-            return om, -(length_m - s) * math.cos(th) / bending_length_m**3
-
-        for i in range(steps):
-            s = i * h
-            k1 = f(s, th, om)
-            k2 = f(s + h / 2, th + h / 2 * k1[0], om + h / 2 * k1[1])
-            k3 = f(s + h / 2, th + h / 2 * k2[0], om + h / 2 * k2[1])
-            k4 = f(s + h, th + h * k3[0], om + h * k3[1])
-            th_new = th + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            droop += h * 0.5 * (math.sin(th) + math.sin(th_new))
-            om += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            th = th_new
-        return om, droop
-
-    lo, hi = 0.0, 0.5 * length_m**2 / bending_length_m**3  # the small-deflection root bracket's top
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if shoot(mid)[0] > 0:
-            hi = mid
-        else:
-            lo = mid
-    return shoot(0.5 * (lo + hi))[1]
+def _rest(model: mujoco.MjModel, seconds: float) -> mujoco.MjData:
+    data = _theory.rest(model, seconds)  # raises on a MuJoCo warning or a strip not at rest
+    assert mujoco_warnings(data) == {}
+    return data
 
 
 def test_elastica_matches_the_small_deflection_formula():
     # w L^4 / (8 EI) = L^4 / (8 lb^3) when the droop is small
     assert heavy_elastica_droop(0.05, 0.2) == pytest.approx(0.05**4 / (8 * 0.2**3), rel=0.01)
-
-
-def _strip_model(
-    strip: StripConfig, curl_radius_m: float | None, pin_first_edge: bool, floor: bool, gravity: bool = True
-) -> mujoco.MjModel:
-    """A tiny inline model: one strip (the scene's own MJCF and options), optionally clamped at its
-    first edge or lying above a floor plane."""
-    config = dataclasses.replace(SceneConfig(), strip=strip)
-    xml = strip_mjcf(strip, config.physics.contact_solref_timeconst_s, (1, 0, 0, 1))
-    if pin_first_edge:  # a straight strip 0.2 m up, its first two vertices welded to the world
-        xml = xml.replace("<edge ", '<pin id="0 1"/><edge ', 1).replace('pos="0 0 0"', 'pos="0 0 0.2"', 1)
-    spec = mujoco.MjSpec.from_string(xml)
-    if not pin_first_edge:
-        for k, vertex in enumerate(strip_rest_shape(strip, curl_radius_m)):
-            spec.body(f"band_{k}").pos = vertex + [0, 0, strip.thickness_m / 2 + 0.0005]
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
-    spec.option.solver = mujoco.mjtSolver.mjSOL_CG
-    spec.option.timestep = config.physics.timestep_s
-    spec.option.tolerance = 1e-8
-    spec.option.iterations = 200
-    if not gravity:
-        spec.option.gravity = [0, 0, 0]
-    if floor:
-        spec.worldbody.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1], friction=[strip.friction, 0.005, 0.0001]
-        )
-    return spec.compile()
-
-
-def _rest(model: mujoco.MjModel, seconds: float) -> mujoco.MjData:
-    data = mujoco.MjData(model)
-    for _ in range(int(seconds / model.opt.timestep)):
-        mujoco.mj_step(model, data)
-    assert mujoco_warnings(data) == {}
-    assert np.abs(data.qvel).max() < 1e-3, np.abs(data.qvel).max()
-    return data
 
 
 def test_curled_strip_at_rest_on_the_floor_keeps_its_curl():
@@ -107,17 +44,32 @@ def test_curled_strip_at_rest_on_the_floor_keeps_its_curl():
     assert np.ptp(z) < 1e-3
 
 
-@pytest.mark.parametrize("preset", ["drape", "thin-band"])
+@pytest.mark.parametrize("preset", ["0.3", "drape", "thin-band"])
 def test_clamped_strip_droops_like_the_elastica(preset):
     """The scene's own strip (segments, modulus, mass) clamped at its first edge: the free part, a
     strip length less one segment, droops within 20% of the heavy elastica with the same bending length."""
-    strip = scene_preset(preset).strip
-    model = _strip_model(strip, None, pin_first_edge=True, floor=False)
-    z = _rest(model, 15.0).flexvert_xpos[:, 2]
-    droop = z[1] - z[-1]
-    free = strip.length_m * (strip.segments - 1) / strip.segments
-    expected = heavy_elastica_droop(free, strip.bending_length_m)
+    droop, expected = _theory.clamped_droop(scene_preset(preset).strip)  # straight: any rest curl left out
     assert droop == pytest.approx(expected, rel=0.2), (droop, expected)
+
+
+def test_the_0_2_strip_droops_more_than_the_elastica_an_error_that_shrinks_with_more_segments():
+    # small deflection: the 6-segment rod is softer than E I says; 12 segments halve the error
+    strip = scene_preset("0.2").strip
+    six, six_expected = _theory.clamped_droop(strip)
+    twelve, twelve_expected = _theory.clamped_droop(
+        dataclasses.replace(strip, segments=12, edge_solref_timeconst_s=0.008)
+    )
+    assert 1.3 < six / six_expected < 1.6 and 1.1 < twelve / twelve_expected < 1.3
+
+
+def test_stiffer_edge_constraints_keep_a_hanging_strip_near_its_length():
+    # MuJoCo's default time constant (0.02 s) lets the strip stretch under its own weight; scene 0.3's
+    # 2 time steps (0.008 s) keep it near 1%; more segments, more compliant edges in series
+    strip = scene_preset("0.3").strip
+    assert strip.edge_solref_timeconst_s == 0.008
+    assert _theory.hanging_stretch(strip) < 0.015
+    assert 0.03 < _theory.hanging_stretch(dataclasses.replace(strip, edge_solref_timeconst_s=None)) < 0.05
+    assert _theory.hanging_stretch(dataclasses.replace(strip, segments=12)) > 0.03
 
 
 def test_a_rigidly_moved_curled_strip_is_at_rest_only_with_its_twist():
