@@ -3,6 +3,7 @@ far its inextensibility constraints let it stretch hanging from one end.
 
     python experiments/strip_theory.py                    # presets 0.3, 0.2, thin-band; 6 and 12 segments
     python experiments/strip_theory.py --presets 0.3 --segments 6,8,12
+    python experiments/strip_theory.py --presets 0.3,0.2 --segments 6 --figure assets/rubber_bands/strip_theory.png
 
 Tiny inline models of one strip (the scene's own MJCF, `noodlesim.scene.strip_mjcf`, and its time
 step), the solver converged far below the scenes' tolerance (1e-8, 200 iterations) so that the rod
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+from pathlib import Path
 
 import noodlesim  # noqa: F401  (headless GL before mujoco)
 from noodlesim.config import SCENE_PRESETS, SceneConfig, StripConfig, scene_preset
@@ -31,17 +33,20 @@ import numpy as np
 SCENE_03_EDGE_S = scene_preset("0.3").strip.edge_solref_timeconst_s  # 2 time steps (0.008 s)
 
 
-def heavy_elastica_droop(length_m: float, bending_length_m: float, steps: int = 2000) -> float:
-    """Tip droop (m) of a horizontal cantilever bent by its own weight, large deflection.
+def heavy_elastica_shape(length_m: float, bending_length_m: float, steps: int = 2000) -> np.ndarray:
+    """(steps + 1, 2) points (x, z) in m, from the clamp along +x, z up, of a horizontal cantilever
+    bent by its own weight, large deflection.
 
     theta(s) is the slope below horizontal at arclength s from the clamp; the moment of the weight
     beyond s gives EI theta'' = -w (L - s) cos(theta), theta(0) = 0, theta'(L) = 0. With
-    lb^3 = EI / w this is theta'' = -(L - s) cos(theta) / lb^3, solved by shooting on theta'(0).
+    lb^3 = EI / w this is theta'' = -(L - s) cos(theta) / lb^3, solved by shooting on theta'(0)
+    (RK4 for theta, the trapezoid rule for the position).
     """
 
-    def shoot(c0: float) -> tuple[float, float]:
+    def shoot(c0: float) -> tuple[float, np.ndarray]:
         h = length_m / steps
-        th, om, droop = 0.0, c0, 0.0
+        th, om = 0.0, c0
+        xz = np.zeros((steps + 1, 2))
 
         def f(s, th, om):
             return om, -(length_m - s) * math.cos(th) / bending_length_m**3
@@ -53,10 +58,11 @@ def heavy_elastica_droop(length_m: float, bending_length_m: float, steps: int = 
             k3 = f(s + h / 2, th + h / 2 * k2[0], om + h / 2 * k2[1])
             k4 = f(s + h, th + h * k3[0], om + h * k3[1])
             th_new = th + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            droop += h * 0.5 * (math.sin(th) + math.sin(th_new))
+            xz[i + 1, 0] = xz[i, 0] + h * 0.5 * (math.cos(th) + math.cos(th_new))
+            xz[i + 1, 1] = xz[i, 1] - h * 0.5 * (math.sin(th) + math.sin(th_new))
             om += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             th = th_new
-        return om, droop
+        return om, xz
 
     lo, hi = 0.0, 0.5 * length_m**2 / bending_length_m**3  # the small-deflection root bracket's top
     for _ in range(60):
@@ -66,6 +72,11 @@ def heavy_elastica_droop(length_m: float, bending_length_m: float, steps: int = 
         else:
             lo = mid
     return shoot(0.5 * (lo + hi))[1]
+
+
+def heavy_elastica_droop(length_m: float, bending_length_m: float, steps: int = 2000) -> float:
+    """Tip droop (m, positive down) of :func:`heavy_elastica_shape`."""
+    return float(-heavy_elastica_shape(length_m, bending_length_m, steps)[-1, 1])
 
 
 def strip_model(
@@ -108,13 +119,19 @@ def rest(model: mujoco.MjModel, seconds: float, max_speed: float = 1e-3) -> mujo
     return data
 
 
+def clamped_shape(strip: StripConfig) -> np.ndarray:
+    """(segments + 1, 2) vertex positions (x, z) in m of ``strip`` (straight) clamped at its first edge
+    after 15 s, relative to its second vertex (where the free part starts), x along the strip."""
+    strip = dataclasses.replace(strip, curl_radius_m=None)
+    xyz = rest(strip_model(strip, None, pin_first_edge=True, floor=False), 15.0).flexvert_xpos
+    return np.asarray(xyz[:, [0, 2]] - xyz[1, [0, 2]])
+
+
 def clamped_droop(strip: StripConfig) -> tuple[float, float]:
     """(droop, elastica) in m: the tip droop of ``strip`` (straight) clamped at its first edge, after
     15 s, and the heavy elastica's of its free part (a strip length less one segment)."""
-    strip = dataclasses.replace(strip, curl_radius_m=None)
-    z = rest(strip_model(strip, None, pin_first_edge=True, floor=False), 15.0).flexvert_xpos[:, 2]
     free_m = strip.length_m * (strip.segments - 1) / strip.segments
-    return float(z[1] - z[-1]), heavy_elastica_droop(free_m, strip.bending_length_m)
+    return float(-clamped_shape(strip)[-1, 1]), heavy_elastica_droop(free_m, strip.bending_length_m)
 
 
 def hanging_stretch(strip: StripConfig) -> float:
@@ -127,10 +144,39 @@ def hanging_stretch(strip: StripConfig) -> float:
     return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum() / strip.length_m - 1.0)
 
 
+def figure(path: Path, presets: list[str]) -> Path:
+    """The clamped strips of ``presets`` (each at its own segments and edges) over their heavy elastica."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    for k, name in enumerate(presets):
+        strip = scene_preset(name).strip
+        free_m = strip.length_m * (strip.segments - 1) / strip.segments
+        xz, ref = 1e3 * clamped_shape(strip), 1e3 * heavy_elastica_shape(free_m, strip.bending_length_m)
+        colour = f"C{k}"
+        ax.plot(ref[:, 0], ref[:, 1], "--", color=colour, lw=1, label=f"{name}: heavy elastica")
+        ax.plot(xz[1:, 0], xz[1:, 1], "o-", color=colour, ms=4, label=f"{name}: {strip.segments}-segment rod")
+    ax.set_xlabel("along the strip from the clamp (mm)")
+    ax.set_ylabel("height (mm)")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title("One strip clamped at one edge, under its own weight", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--presets", default="0.3,0.2,thin-band", help="comma-separated scene presets")
     ap.add_argument("--segments", default="6,12", help="comma-separated segment counts")
+    ap.add_argument("--figure", type=Path, default=None, help="PNG: each preset's clamped strip over its elastica")
     a = ap.parse_args(argv)
     presets = a.presets.split(",")
     for name in presets:
@@ -156,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"{1e3 * elastica:.1f} | {100 * (droop / elastica - 1):+.0f}% | {100 * stretch:.2f}% |",
                     flush=True,
                 )
+    if a.figure is not None:
+        print(f"figure -> {figure(a.figure, presets)}")
     return 0
 
 
