@@ -227,6 +227,11 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     torch.set_num_threads(1)
     samples = load_samples(data)
     val = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
+    if not len(val):
+        raise CalibrationError(
+            f"--run: {members[0]} holds out no validation rows in {data} (trained with --val-fraction 0?): "
+            "a calibration is fitted on validation piles"
+        )
     means, stds = predict_members([load_estimator(m) for m in members], val)
     cross = crossfit(val.labels, means, stds, val.pile_index, seed)
     cal = fit(val.labels, means, stds)
@@ -329,6 +334,7 @@ def _write(out: Path, rec: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from learn.checkpoint import CheckpointError
     from learn.data import DatasetError
     from learn.runs import RunError
 
@@ -348,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("give either --run and --data (validation piles) or --trials (closed-loop trials)")
     try:
         rec = calibrate_from_trials(a.trials, a.out, a.seed) if a.trials else calibrate(a.run, a.data, a.out, a.seed)
-    except (RunError, DatasetError, CalibrationError) as e:
+    except (RunError, DatasetError, CalibrationError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     c = rec["crossfit"]

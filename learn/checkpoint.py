@@ -70,6 +70,10 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     return out
 
 
+class CheckpointError(RuntimeError):
+    """A checkpoint that does not fit the model it is loaded into (another config or architecture)."""
+
+
 def load(
     path: str | Path,
     model: torch.nn.Module | None = None,
@@ -83,10 +87,13 @@ def load(
     state = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     if model is not None:
         unsaved = _unsaved_prefixes(model)
-        missing, unexpected = model.load_state_dict(state, strict=not unsaved)
+        try:
+            missing, unexpected = model.load_state_dict(state, strict=not unsaved)
+        except RuntimeError as e:  # missing or unexpected keys, or a tensor of another shape
+            raise CheckpointError(f"{path}: not a checkpoint of this {type(model).__name__} config: {e}") from e
         missing = [k for k in missing if not k.startswith(unsaved)]
         if missing or unexpected:  # strict but for the tensors the model does not keep
-            raise RuntimeError(
+            raise CheckpointError(
                 f"{path}: error(s) in loading state_dict for {type(model).__name__}: "
                 f"missing keys {missing}, unexpected keys {list(unexpected)}"
             )

@@ -287,8 +287,8 @@ class TrainingJob:
 
     ``train`` is a fresh run's TrainConfig; ``train_set`` names the fields of it that the caller set (on
     the command line: the options given). A resumed run keeps its saved TrainConfig but for the set
-    ``epochs`` and ``max_steps``; an estimator takes an unset ``val_fraction`` and ``seed`` from its
-    autoencoder run."""
+    ``epochs`` and ``max_steps``; an estimator takes an unset ``val_fraction``, ``seed`` and ``test_fraction``
+    from its autoencoder run."""
 
     data: str
     out: str

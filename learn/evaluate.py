@@ -51,6 +51,7 @@ import torch
 
 from learn.calibrate import CalibrationError, is_calibrated
 from learn.calibrate import read as read_calibration
+from learn.checkpoint import CheckpointError
 from learn.data import DatasetError, Samples, crop_geometry, crop_text, load_samples
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
@@ -564,7 +565,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         evaluate(a.run, a.data, a.out, a.all, a.checkpoint, a.split)
-    except (RunError, DatasetError, CalibrationError) as e:
+    except (RunError, DatasetError, CalibrationError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

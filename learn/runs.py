@@ -37,11 +37,15 @@ class RunError(ValueError):
     """A run directory is missing or not the expected kind."""
 
 
-def read_run_config(run: str | Path) -> dict:
+def read_run_config(run: str | Path, flag: str = "--run") -> dict:
+    """A run's ``config.json``; ``flag`` is the option that named the run, for the error."""
     path = Path(run) / "config.json"
     if not path.is_file():
-        raise RunError(f"--run: {path} not found (not a learn.train run directory?)")
-    return json.loads(path.read_text())
+        raise RunError(f"{flag}: {path} not found (not a learn.train run directory?)")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise RunError(f"{flag}: {path} unreadable ({e})") from e
 
 
 def run_crop(cfg: dict) -> dict:
@@ -145,6 +149,15 @@ class WeightModel:
         depth_m = np.asarray(depth_m)
         if rgb.ndim == 3:
             rgb, depth_m = rgb[None], depth_m[None]
+        side = (self.crop_px, self.crop_px)
+        if rgb.ndim != 4 or rgb.shape[1:] != (*side, 3):
+            raise RunError(
+                f"rgb: crops of shape (H, W, 3) or (B, H, W, 3) with H = W = {self.crop_px} (the run's crops), got {rgb.shape}"
+            )
+        if depth_m.shape != rgb.shape[:3]:
+            raise RunError(
+                f"depth_m: shape {depth_m.shape} does not match rgb's {rgb.shape[:3]} (one (H, W) depth per crop)"
+            )
         r = torch.from_numpy(rgb_to_float(rgb))
         d = torch.from_numpy(normalize_depth(depth_m))
         stats = depth_stats_tensor(depth_m) if self.estimator.cfg.depth_token else None

@@ -10,7 +10,7 @@ synthetic parameters. The config is the default scene in a 200 x 160 mm bin with
 
 Each pile has a base surface height and a strip density; each sample's crop draws random 8 x 100 mm
 strips (4 x 50 px at 2 mm/px) stacked 1.5 mm per layer on that surface. The label is plausible and
-learnable, not physical: ``lifted_mass_g ~ 0.004 * width_mm * depth_mm * strip_layers_under_gripper``
+learnable, not physical: ``lifted_mass_g ~ 0.016 * width_mm * depth_mm * strip_layers_under_gripper``
 (the mean stack count within the finger circle) plus noise, clipped at 0; a few rows are flagged with
 NaN labels, as failed simulations are. ``python -m learn.synthetic OUT --piles 10 --per-pile 50``.
 """

@@ -12,8 +12,8 @@ train with AdamW, validate after every epoch, and write to RUN:
   (lowest validation loss), each with its resolved config as ``.json`` beside it
 - ``log.csv`` (one row per epoch), ``steps.csv`` (one row per optimisation step), ``curve.png``
 - autoencoder: ``recon.png`` (validation crops and reconstructions); estimator on frozen codes:
-  ``codes.safetensors`` (the codes of every kept sample, computed once with the autoencoder's best
-  checkpoint; reused on resume; a ``--depth-token`` run's depth statistics are not in it, they are
+  ``codes.safetensors`` (the codes of every kept sample, computed once with the autoencoder's
+  ``--autoencoder-checkpoint`` (best by default); reused on resume; a ``--depth-token`` run's depth statistics are not in it, they are
   computed from the crops at the start of every run)
 
 ``--resume`` continues from ``last.safetensors`` (model, optimizer, RNG, epoch counter; an epoch cut
@@ -166,8 +166,9 @@ def _prepare_run(out: Path, resume: bool) -> dict | None:
         raise UsageError(f"--out: {out} already has a checkpoint; pass --resume or choose another --out")
     if resume and not last.exists():
         raise UsageError(f"--resume: no {last} to resume from")
+    saved = read_run_config(out, "--out") if resume else None
     out.mkdir(parents=True, exist_ok=True)
-    return read_run_config(out) if resume else None
+    return saved
 
 
 def _training_piles(samples, tr: np.ndarray, sampler: str, fraction: float, seed: int) -> np.ndarray:
@@ -549,13 +550,29 @@ def gaussian_metrics(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
     }
 
 
+def _autoencoder_config(run: str | Path) -> dict:
+    """The config of the autoencoder run ``--autoencoder`` names, refused if it is another kind of run."""
+    cfg = read_run_config(run, "--autoencoder")
+    if cfg.get("kind") != "autoencoder":
+        raise UsageError(f"--autoencoder: {run} is a {cfg.get('kind')!r} run, not an autoencoder run")
+    return cfg
+
+
 def train_estimator(job: EstimatorJob) -> dict:
     run = Path(job.out)
+    if job.autoencoder and not job.resume:  # checked before --out is made
+        _autoencoder_config(job.autoencoder)
+    if job.train.augment != "none" and not (job.end_to_end or job.resume):
+        raise ConfigError(
+            "train.augment", "needs --end-to-end (frozen codes are computed once per crop)", "none without it"
+        )
+    if job.train.augment == "dihedral" and job.use_xy and not job.resume:
+        raise ConfigError("train.augment", "dihedral turns have no matching x, y: use flips with --use-xy", "flips")
     saved = _prepare_run(run, job.resume)
     end_to_end = saved["end_to_end"] if saved else job.end_to_end
     ae_run = linked_path(run, saved, "autoencoder_run") if saved else job.autoencoder
     ae_which = saved.get("autoencoder_checkpoint", "best") if saved else job.autoencoder_checkpoint
-    ae_saved = read_run_config(ae_run) if ae_run else None
+    ae_saved = _autoencoder_config(ae_run) if ae_run else None
     if not end_to_end and not ae_run:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
@@ -808,7 +825,7 @@ def main(argv: list[str] | None = None) -> int:
         flag = flags.get(e.field)
         print(f"error: {flag + ': ' if flag else ''}{e}", file=sys.stderr)
         return 2
-    except (DatasetError, RunError, UsageError) as e:
+    except (DatasetError, RunError, UsageError, checkpoint.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -846,3 +846,50 @@ def test_an_ensemble_of_members_with_different_crops_is_refused(runs, tmp_path):
     assert (same.crop_px, same.crop_side_m) == (50, 0.1)
     with pytest.raises(ValueError, match="different crop geometries"):
         EnsembleModel([WeightModel.from_run(est), WeightModel.from_run(run)])
+
+
+def test_an_estimator_run_refuses_a_wrong_autoencoder_or_augment_before_it_makes_its_folder(runs, tmp_path, capsys):
+    data, ae, est = runs
+    base = ["estimator", "--data", str(data), "--epochs", "1"]
+    out = tmp_path / "r"
+    assert train_main([*base, "--autoencoder", str(tmp_path / "typo"), "--out", str(out)]) == 2
+    assert f"error: --autoencoder: {tmp_path / 'typo' / 'config.json'} not found" in capsys.readouterr().err
+    assert train_main([*base, "--autoencoder", str(est), "--out", str(out), "--preset", "fast"]) == 2
+    assert f"--autoencoder: {est} is a 'estimator' run, not an autoencoder run" in capsys.readouterr().err
+    assert train_main([*base, "--autoencoder", str(ae), "--out", str(out), "--augment", "flips"]) == 2
+    err = capsys.readouterr().err
+    assert "--augment" in err and "needs --end-to-end" in err
+    args = [*base, "--end-to-end", "--use-xy", "--augment", "dihedral", "--out", str(out)]
+    assert train_main(args) == 2 and "use flips with --use-xy" in capsys.readouterr().err
+    assert not out.exists()  # refused before any folder, split or code was written
+
+
+def test_a_calibration_of_a_run_without_validation_rows_names_the_cause(runs, tmp_path):
+    from learn.calibrate import CalibrationError, calibrate
+
+    data, ae, est = runs
+    root = tmp_path / "study"
+    shutil.copytree(data.parent, root)
+    split = json.loads((root / "est" / "split.json").read_text())
+    (root / "est" / "split.json").write_text(json.dumps({**split, "val_piles": []}))  # as --val-fraction 0
+    with pytest.raises(CalibrationError, match="holds out no validation rows.*--val-fraction 0"):
+        calibrate(root / "est", root / "ds", tmp_path / "cal")
+    assert not (tmp_path / "cal" / "calibration.json").exists()
+
+
+def test_a_checkpoint_of_another_config_and_a_crop_of_another_size_are_named_errors(runs, tmp_path):
+    from learn.checkpoint import CheckpointError
+    from learn.runs import RunError
+
+    _, _, est = runs
+    path = est / "best.safetensors"
+    other = Estimator(EstimatorConfig(d_model=16, n_heads=2, ff_dim=32, n_layers=1))
+    with pytest.raises(CheckpointError, match=f"{path}: not a checkpoint of this Estimator config"):
+        checkpoint.load(path, other)
+    model = WeightModel.from_run(est)
+    rgb, depth = np.zeros((50, 50, 3), np.uint8), np.full((50, 50), 0.5)
+    assert model.encode(rgb, depth).shape[0] == 1
+    with pytest.raises(RunError, match=r"rgb: .* H = W = 50 .*got \(1, 40, 40, 3\)"):
+        model.encode(rgb[:40, :40], depth[:40, :40])
+    with pytest.raises(RunError, match=r"depth_m: shape \(2, 50, 50\) does not match rgb's \(1, 50, 50\)"):
+        model.encode(rgb[None], np.stack([depth, depth]))
