@@ -136,6 +136,8 @@ def recrop(
         if {k: old.get(k) for k in record} != record:
             raise DatasetError(f"--out {out}: holds another recrop ({old}); choose another --out")
         return old
+    if out.exists() and any(out.iterdir()):
+        raise DatasetError(f"--out {out}: exists and holds files, but no finished recrop; choose another --out")
     shards = sorted(Layout(data).data.glob("shard-*.parquet"))
     if not shards:
         raise DatasetError(f"--data {data}: no data/shard-*.parquet")

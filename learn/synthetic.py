@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 from noodlesim import io
@@ -158,17 +159,28 @@ def write_synthetic_dataset(
     return out
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
+    def positive(s: str) -> int:
+        n = int(s)
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
+        return n
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
-    ap.add_argument("--piles", type=int, default=10)
-    ap.add_argument("--per-pile", type=int, default=50)
+    ap.add_argument("--piles", type=positive, default=10)
+    ap.add_argument("--per-pile", type=positive, default=50)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--samples-per-shard", type=int, default=256)
+    ap.add_argument("--samples-per-shard", type=positive, default=256)
     a = ap.parse_args(argv)
-    write_synthetic_dataset(a.out, a.piles, a.per_pile, a.seed, a.samples_per_shard)
+    try:
+        write_synthetic_dataset(a.out, a.piles, a.per_pile, a.seed, a.samples_per_shard)
+    except ValueError as e:  # an OUT that holds something (ConfigError is a ValueError too)
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {a.piles * a.per_pile} synthetic samples to {a.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -893,3 +893,14 @@ def test_a_checkpoint_of_another_config_and_a_crop_of_another_size_are_named_err
         model.encode(rgb[:40, :40], depth[:40, :40])
     with pytest.raises(RunError, match=r"depth_m: shape \(2, 50, 50\) does not match rgb's \(1, 50, 50\)"):
         model.encode(rgb[None], np.stack([depth, depth]))
+
+
+def test_the_synthetic_dataset_cli_names_a_bad_count_and_an_occupied_out(tmp_path, capsys):
+    from learn.synthetic import main as synthetic_main
+
+    with pytest.raises(SystemExit):
+        synthetic_main([str(tmp_path / "s"), "--piles", "0"])
+    assert "--piles: must be at least 1, got 0" in capsys.readouterr().err
+    assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 0
+    assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 2
+    assert "error: out: " in capsys.readouterr().err

@@ -88,6 +88,13 @@ def test_bad_input_names_the_option_and_writes_nothing(dataset, tmp_path, capsys
         recrop(view, tmp_path / "v1", 0.1, progress=False)
     assert not (tmp_path / "v1").exists()
     assert recrop(view, tmp_path / "v2", 0.1, frames=dataset, progress=False)["max_abs_diff_rgb"] <= 1
+    # an --out that holds other files is refused before any crop is cut, and keeps them
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("ours")
+    assert main(["--data", str(dataset), "--out", str(busy), "--crop-side-mm", "150"]) == 2
+    assert f"--out {busy}: exists and holds files" in capsys.readouterr().err
+    assert [p.name for p in busy.iterdir()] == ["notes.txt"] and not (tmp_path / "busy.partial").exists()
 
 
 def test_crop_views_draws_the_same_grasps_in_each_view(dataset, tmp_path, experiment):
