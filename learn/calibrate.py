@@ -169,11 +169,11 @@ def read(path: str | Path) -> tuple[Path, Calibration, dict]:
         cal = Calibration(
             tuple(rec["knots_pred_g"]), tuple(rec["knots_true_g"]), float(rec["std_scale"]), rec.get("level", "members")
         )
+        base = Path(rec["base"])
     except CalibrationError:
         raise
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise CalibrationError(f"--run: {file} is not readable ({type(e).__name__}: {e})") from e
-    base = Path(rec["base"])
     return (base if base.is_absolute() else (Path(path) / base)), cal, rec
 
 
@@ -211,7 +211,7 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     from learn.data import load_samples
     from learn.ensemble import is_ensemble, member_runs
     from learn.evaluate import by_predicted_range, predict_members
-    from learn.runs import RunError, load_estimator, read_run_config
+    from learn.runs import RunError, load_estimator, read_run_config, read_split
 
     run, out = Path(run), Path(out)
     if is_calibrated(run):
@@ -223,7 +223,7 @@ def calibrate(run: str | Path, data: str | Path, out: str | Path, seed: int = 0)
     own = linked_path(members[0], cfg, "data")
     if own is None or Path(data).resolve() != own.resolve():
         raise RunError(f"--data: {data} is not the run's dataset ({own}): its validation piles are there")
-    split = json.loads((members[0] / "split.json").read_text())
+    split = read_split(members[0])
     torch.set_num_threads(1)
     samples = load_samples(data)
     val = samples.subset(np.flatnonzero(np.isin(samples.pile_index, split["val_piles"])))
@@ -333,6 +333,13 @@ def _write(out: Path, rec: dict) -> None:
     tmp.replace(out / CALIBRATION_FILE)
 
 
+def _seed(s: str) -> int:
+    n = int(s)
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
+    return n
+
+
 def main(argv: list[str] | None = None) -> int:
     from learn.checkpoint import CheckpointError
     from learn.data import DatasetError
@@ -348,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         help="instead of --run/--data: noodlesim bench directories of one single-grasp policy on tuning piles",
     )
     ap.add_argument("--out", required=True, type=Path, help="the calibrated run's directory")
-    ap.add_argument("--seed", type=int, default=0, help="the cross-fit's split of the piles")
+    ap.add_argument("--seed", type=_seed, default=0, help="the cross-fit's split of the piles (>= 0)")
     a = ap.parse_args(argv)
     if (a.trials and (a.run or a.data)) or (not a.trials and not (a.run and a.data)):
         ap.error("give either --run and --data (validation piles) or --trials (closed-loop trials)")

@@ -56,7 +56,7 @@ from learn.data import DatasetError, Samples, crop_geometry, crop_text, load_sam
 from learn.ensemble import is_ensemble, member_runs, mixture
 from learn.models import depth_stats_tensor, estimator_input
 from learn.normalize import depth_stats, normalize_depth, rgb_to_float
-from learn.runs import RunError, checkpoint_path, load_estimator, read_run_config, run_crop
+from learn.runs import RunError, checkpoint_path, load_estimator, read_run_config, read_split, run_crop
 from learn.train import gaussian_metrics
 
 
@@ -136,9 +136,9 @@ def learned_run(run: str | Path) -> LearnedRun:
     cfg = read_run_config(member_dirs[0])
     if cfg.get("kind") != "estimator":
         raise RunError(f"--run: {member_dirs[0]} is a {cfg.get('kind')!r} run; evaluate an estimator run or ensemble")
-    split = json.loads((member_dirs[0] / "split.json").read_text())
+    split = read_split(member_dirs[0])
     for member in member_dirs[1:]:
-        if json.loads((member / "split.json").read_text()) != split:
+        if read_split(member) != split:
             raise RunError(f"--run: ensemble member {member} was trained on another split than {member_dirs[0]}")
     return LearnedRun(run, base_run, member_dirs, cfg, split, calibration, cal_record)
 

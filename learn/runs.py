@@ -48,6 +48,18 @@ def read_run_config(run: str | Path, flag: str = "--run") -> dict:
         raise RunError(f"{flag}: {path} unreadable ({e})") from e
 
 
+def read_split(run: str | Path, flag: str = "--run") -> dict:
+    """A run's ``split.json`` (``{"train_piles", "val_piles", ...}``); ``flag`` named the run."""
+    path = Path(run) / "split.json"
+    try:
+        split = json.loads(path.read_text())
+        if not isinstance(split, dict) or "val_piles" not in split:
+            raise ValueError("no val_piles")
+        return split
+    except (OSError, ValueError) as e:
+        raise RunError(f"{flag}: {path} missing or unreadable ({e}): not a finished learn.train run?") from e
+
+
 def run_crop(cfg: dict) -> dict:
     """The crop geometry a run was trained on, from its config: ``{"crop_px", "crop_side_m"}``. Runs
     from before it was recorded were all trained on generated datasets' crops (50 px over 100 mm)."""

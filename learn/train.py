@@ -77,7 +77,7 @@ from learn.models import (
     gaussian_nll,
 )
 from learn.normalize import action_ranges_from_info
-from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config, run_crop
+from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_config, read_split, run_crop
 
 
 class UsageError(ValueError):
@@ -589,14 +589,14 @@ def train_estimator(job: EstimatorJob) -> dict:
     if ae_saved and not saved:
         assert ae_run is not None  # ae_saved was read from it
         if not job.train_set & {"val_fraction", "seed", "test_fraction"}:
-            ae_val_piles = json.loads((Path(ae_run) / "split.json").read_text())["val_piles"]
+            ae_val_piles = read_split(ae_run, "--autoencoder")["val_piles"]
         inherited = {
             k: ae_saved["train"][k] for k in ("val_fraction", "seed", "test_fraction") if k in ae_saved["train"]
         }
     tcfg = _train_config(job, saved, inherited)
     samples, tr, va, split = _samples_and_split(job.data, tcfg, run, saved, ae_val_piles)
     if ae_run:
-        ae_split = json.loads((Path(ae_run) / "split.json").read_text())
+        ae_split = read_split(ae_run, "--autoencoder")
         if not set(ae_split["train_piles"]).isdisjoint(split["val_piles"]):
             raise UsageError(
                 "--val-fraction/--seed: the autoencoder was trained on piles that this split validates on; "

@@ -904,3 +904,29 @@ def test_the_synthetic_dataset_cli_names_a_bad_count_and_an_occupied_out(tmp_pat
     assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 0
     assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 2
     assert "error: out: " in capsys.readouterr().err
+
+
+def test_a_run_without_its_split_and_a_calibration_without_its_base_are_named_errors(runs, tmp_path, capsys):
+    from learn.calibrate import CalibrationError, read
+    from learn.calibrate import main as calibrate_main
+
+    data, ae, est = runs
+    root = tmp_path / "study"
+    shutil.copytree(data.parent, root)
+    (root / "est" / "split.json").unlink()  # a run cut short before it wrote its split
+    assert evaluate_main(["--run", str(root / "est"), "--data", str(root / "ds"), "--out", str(tmp_path / "ev")]) == 2
+    assert f"--run: {root / 'est' / 'split.json'} missing or unreadable" in capsys.readouterr().err
+    (root / "ae" / "split.json").unlink()
+    args = ["estimator", "--data", str(root / "ds"), "--autoencoder", str(root / "ae"), "--out", str(tmp_path / "e")]
+    assert train_main(args) == 2
+    assert f"--autoencoder: {root / 'ae' / 'split.json'} missing or unreadable" in capsys.readouterr().err
+    cal = tmp_path / "cal"
+    cal.mkdir()
+    (cal / "calibration.json").write_text(
+        json.dumps({"kind": "calibrated", "knots_pred_g": [0, 1], "knots_true_g": [0, 1], "std_scale": 1.0})
+    )
+    with pytest.raises(CalibrationError, match="is not readable \\(KeyError: 'base'\\)"):
+        read(cal)
+    with pytest.raises(SystemExit):
+        calibrate_main(["--run", str(est), "--data", str(data), "--out", str(tmp_path / "c2"), "--seed", "-1"])
+    assert "--seed: must be >= 0, got -1" in capsys.readouterr().err
