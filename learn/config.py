@@ -42,6 +42,9 @@ def _from_dict(cls: type, values: Mapping[str, Any]):
     return cls(**dict(values))
 
 
+MAX_CROP_PX = 64  # the decoders' output side (px): a crop may be at most this wide
+
+
 @dataclass(frozen=True)
 class AutoencoderConfig:
     """Encoder: one ViT per modality (RGB, depth), each to ``code_dim // 2``; codes concatenated.
@@ -65,7 +68,7 @@ class AutoencoderConfig:
 
     def __post_init__(self) -> None:
         check_choice("autoencoder.preset", self.preset, AutoencoderPreset)
-        check_range("autoencoder.crop_px", self.crop_px, 4, 64, integer=True)
+        check_range("autoencoder.crop_px", self.crop_px, 4, MAX_CROP_PX, integer=True)
         check_range("autoencoder.image_size", self.image_size, 4, 512, integer=True)
         check_range("autoencoder.patch_size", self.patch_size, 1, 64, integer=True)
         check_divides("autoencoder.patch_size", self.patch_size, "image_size", self.image_size)

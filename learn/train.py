@@ -49,6 +49,7 @@ from learn import checkpoint
 from learn.augment import augment_batch
 from learn.config import (
     ESTIMATOR_TRAIN,
+    MAX_CROP_PX,
     RESUMABLE_TRAIN_FIELDS,
     AutoencoderConfig,
     AutoencoderJob,
@@ -403,6 +404,18 @@ def _samples_and_split(data, tcfg: TrainConfig, run: Path, saved: dict | None, v
     return samples, tr, va, split
 
 
+def _crop_geometry(data: str | Path) -> dict:
+    """The dataset's crop geometry (:func:`learn.data.crop_geometry`), refused where the encoder cannot
+    read its crops: the decoders' 64 x 64 output bounds ``crop_px``."""
+    crop = crop_geometry(data)
+    if not 4 <= crop["crop_px"] <= MAX_CROP_PX:
+        raise DatasetError(
+            f"--data: crops of {crop['crop_px']} px; the autoencoder reads 4-{MAX_CROP_PX} px "
+            f"(make a view with learn.recrop --crop-px {MAX_CROP_PX} or less)"
+        )
+    return crop
+
+
 # ------------------------------------------------------------------------------------------ autoencoder
 def train_autoencoder(job: AutoencoderJob) -> dict:
     run = Path(job.out)
@@ -410,7 +423,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
     tcfg = _train_config(job, saved)
     if tcfg.augment != "none":
         raise ConfigError("train.augment", "only the estimator trains on augmented crops (end to end)", "none")
-    crop = crop_geometry(job.data)
+    crop = _crop_geometry(job.data)
     _same_crop(crop, saved, "the run being resumed")
     mcfg = AutoencoderConfig.from_dict(saved["model"]) if saved else autoencoder_preset(job.preset)
     if mcfg.crop_px != crop["crop_px"]:  # the decoders' output size follows the data's crops
@@ -577,7 +590,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
         raise UsageError(f"--preset: {job.preset} differs from the autoencoder run's {ae_saved['model']['preset']}")
-    crop = crop_geometry(job.data)
+    crop = _crop_geometry(job.data)
     _same_crop(crop, saved, "the run being resumed")
     _same_crop(crop, ae_saved, f"the autoencoder run {ae_run}")
     # Default split: the autoencoder's validation piles, so no validation pile was trained on; piles

@@ -150,3 +150,15 @@ def test_a_frame_that_is_not_the_rows_pile_is_refused(dataset, tmp_path):
     with pytest.raises(DatasetError, match="another dataset than --data"):
         recrop(dataset, tmp_path / "v2", 0.15, frames=other, progress=False)
     assert not (tmp_path / "v1").exists() and not (tmp_path / "v2").exists()
+
+
+def test_training_on_crops_wider_than_the_autoencoder_reads_names_the_data(dataset, tmp_path, capsys):
+    from learn.train import main as train_main
+
+    wide = tmp_path / "wide"
+    recrop(dataset, wide, 0.150, crop_px=100, progress=False)
+    assert train_main(["autoencoder", "--data", str(wide), "--out", str(tmp_path / "ae")]) == 2
+    err = capsys.readouterr().err
+    assert "--data: crops of 100 px; the autoencoder reads 4-64 px" in err and "learn.recrop --crop-px 64" in err
+    assert train_main(["estimator", "--data", str(wide), "--end-to-end", "--out", str(tmp_path / "est")]) == 2
+    assert "--data: crops of 100 px" in capsys.readouterr().err
