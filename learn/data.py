@@ -38,12 +38,15 @@ class DatasetError(ValueError):
 
 @dataclass
 class Samples:
+    """A dataset's kept rows in memory, aligned by row (N rows; crops of the dataset's ``crop_px``,
+    50 px in generated datasets). ``report`` counts what :func:`load_samples` read and dropped."""
+
     sample_index: np.ndarray  # (N,) int64
     pile_index: np.ndarray  # (N,) int64
     actions: np.ndarray  # (N, 4) float64: width_mm, depth_m, x_m, y_m
     labels: np.ndarray  # (N,) float64, grams
-    rgb: np.ndarray  # (N, 50, 50, 3) uint8
-    depth_m: np.ndarray  # (N, 50, 50) float32, metres along the optical axis
+    rgb: np.ndarray  # (N, crop_px, crop_px, 3) uint8
+    depth_m: np.ndarray  # (N, crop_px, crop_px) float32, metres along the optical axis
     action_sampler: np.ndarray  # (N,) str: "uniform" or "covering" (schema v1 rows: "uniform")
     report: dict = field(default_factory=dict)
 
@@ -110,6 +113,10 @@ def crop_geometry(data_dir: str | Path) -> dict:
 
 
 def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bool = True) -> Samples:
+    """Every row of ``data_dir``'s shards (a dataset or a frozen view of one) with ``label`` (g:
+    ``lifted_mass_g``, the body mass, or ``load_mass_g``, the scale's) as the target, leaving out
+    flagged rows and rows whose label is NaN (counted in ``Samples.report``; printed with
+    ``verbose``). Crops are decoded from their PNGs (RGB uint8, depth in m)."""
     if label not in LABELS:
         raise DatasetError(f"label: must be one of {', '.join(LABELS)}, got {label!r}")
     data_dir = Path(data_dir)

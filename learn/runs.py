@@ -176,6 +176,8 @@ class WeightModel:
         return estimator_input(self.autoencoder, r, d, stats)
 
     def score(self, code: torch.Tensor, actions, batch_size: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+        """One crop's code (1, input_dim) from :meth:`encode` and N actions (N, 2) or (N, 4): width_mm,
+        depth_m[, x_m, y_m] -> the predicted lifted mass's mean (N,) and std (N,), in grams."""
         a = torch.as_tensor(np.asarray(actions, dtype=np.float32))
         m, s = self.estimator.score(code, a, batch_size)
         return m.numpy(), s.numpy()
