@@ -333,14 +333,9 @@ def _write(out: Path, rec: dict) -> None:
     tmp.replace(out / CALIBRATION_FILE)
 
 
-def _seed(s: str) -> int:
-    n = int(s)
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
-    return n
-
-
 def main(argv: list[str] | None = None) -> int:
+    from noodlesim.cli_options import int_in
+
     from learn.checkpoint import CheckpointError
     from learn.data import DatasetError
     from learn.runs import RunError
@@ -355,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         help="instead of --run/--data: noodlesim bench directories of one single-grasp policy on tuning piles",
     )
     ap.add_argument("--out", required=True, type=Path, help="the calibrated run's directory")
-    ap.add_argument("--seed", type=_seed, default=0, help="the cross-fit's split of the piles (>= 0)")
+    ap.add_argument("--seed", type=int_in(0), default=0, help="the cross-fit's split of the piles (>= 0)")
     a = ap.parse_args(argv)
     if (a.trials and (a.run or a.data)) or (not a.trials and not (a.run and a.data)):
         ap.error("give either --run and --data (validation piles) or --trials (closed-loop trials)")

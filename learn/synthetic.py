@@ -160,12 +160,9 @@ def write_synthetic_dataset(
 
 
 def main(argv: list[str] | None = None) -> int:
-    def positive(s: str) -> int:
-        n = int(s)
-        if n < 1:
-            raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
-        return n
+    from noodlesim.cli_options import int_in
 
+    positive = int_in(1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--piles", type=positive, default=10)

@@ -233,16 +233,17 @@ def comma_ints(text: str) -> list[int]:
     return values
 
 
-def int_in(lo: int, hi: int):
-    """An argparse ``type``: an integer in [lo, hi]."""
+def int_in(lo: int, hi: int | None = None):
+    """An argparse ``type``: an integer in [lo, hi] (hi None: at least lo)."""
+    allowed = f"an integer in [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}"
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"an integer in [{lo}, {hi}], got {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"an integer in [{lo}, {hi}], got {value}")
+            raise argparse.ArgumentTypeError(f"{allowed}, got {text!r}") from None
+        if not (lo <= value and (hi is None or value <= hi)):
+            raise argparse.ArgumentTypeError(f"{allowed}, got {value}")
         return value
 
     return parse

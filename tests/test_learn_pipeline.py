@@ -900,7 +900,7 @@ def test_the_synthetic_dataset_cli_names_a_bad_count_and_an_occupied_out(tmp_pat
 
     with pytest.raises(SystemExit):
         synthetic_main([str(tmp_path / "s"), "--piles", "0"])
-    assert "--piles: must be at least 1, got 0" in capsys.readouterr().err
+    assert "--piles: an integer >= 1, got 0" in capsys.readouterr().err
     assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 0
     assert synthetic_main([str(tmp_path / "s"), "--piles", "1", "--per-pile", "2"]) == 2
     assert "error: out: " in capsys.readouterr().err
@@ -929,4 +929,4 @@ def test_a_run_without_its_split_and_a_calibration_without_its_base_are_named_er
         read(cal)
     with pytest.raises(SystemExit):
         calibrate_main(["--run", str(est), "--data", str(data), "--out", str(tmp_path / "c2"), "--seed", "-1"])
-    assert "--seed: must be >= 0, got -1" in capsys.readouterr().err
+    assert "--seed: an integer >= 0, got -1" in capsys.readouterr().err
