@@ -571,21 +571,26 @@ def _autoencoder_config(run: str | Path) -> dict:
     return cfg
 
 
-def train_estimator(job: EstimatorJob) -> dict:
-    run = Path(job.out)
-    if job.autoencoder and not job.resume:  # checked before --out is made
-        _autoencoder_config(job.autoencoder)
-    if job.train.augment != "none" and not (job.end_to_end or job.resume):
+def _check_augment(augment: str, end_to_end: bool, use_xy: bool) -> None:
+    if augment != "none" and not end_to_end:
         raise ConfigError(
             "train.augment", "needs --end-to-end (frozen codes are computed once per crop)", "none without it"
         )
-    if job.train.augment == "dihedral" and job.use_xy and not job.resume:
+    if augment == "dihedral" and use_xy:
         raise ConfigError("train.augment", "dihedral turns have no matching x, y: use flips with --use-xy", "flips")
+
+
+def train_estimator(job: EstimatorJob) -> dict:
+    run = Path(job.out)
+    fresh_ae = None
+    if not job.resume:  # a fresh run's own options, checked before --out is made
+        fresh_ae = _autoencoder_config(job.autoencoder) if job.autoencoder else None
+        _check_augment(job.train.augment, job.end_to_end, job.use_xy)
     saved = _prepare_run(run, job.resume)
     end_to_end = saved["end_to_end"] if saved else job.end_to_end
     ae_run = linked_path(run, saved, "autoencoder_run") if saved else job.autoencoder
     ae_which = saved.get("autoencoder_checkpoint", "best") if saved else job.autoencoder_checkpoint
-    ae_saved = _autoencoder_config(ae_run) if ae_run else None
+    ae_saved = (_autoencoder_config(ae_run) if ae_run else None) if saved else fresh_ae
     if not end_to_end and not ae_run:
         raise UsageError("--autoencoder: an autoencoder run is needed for frozen codes (or pass --end-to-end)")
     if job.preset and ae_saved and ae_saved["model"]["preset"] != job.preset:
@@ -670,12 +675,7 @@ def train_estimator(job: EstimatorJob) -> dict:
         def predict(rows):
             return est(inputs[rows], actions[rows])
 
-    if tcfg.augment != "none" and not end_to_end:
-        raise ConfigError(
-            "train.augment", "needs --end-to-end (frozen codes are computed once per crop)", "none without it"
-        )
-    if tcfg.augment == "dihedral" and ecfg.use_xy:
-        raise ConfigError("train.augment", "dihedral turns have no matching x, y: use flips with --use-xy", "flips")
+    _check_augment(tcfg.augment, end_to_end, ecfg.use_xy)  # a resumed run's saved options
 
     def train_predict(rows):  # as predict, on an augmented variant of each crop (learn.augment)
         if tcfg.augment == "none":
