@@ -18,6 +18,7 @@ byte-reproducible, reused iff their recorded hashes match).
 
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing as mp
 import os
@@ -118,18 +119,24 @@ def model_asset_hashes(hashes: dict[str, str]) -> dict[str, str]:
     (``.png``) that no asset XML names in a ``file=`` attribute. A dataset records every file's hash;
     ``--resume``, ``validate`` and ``replay`` compare these only, so that correcting an asset's README
     does not read as a changed model."""
-    from noodlesim import assets
-
-    named = {
-        m.group(1).rsplit("/", 1)[-1]
-        for xml in Path(assets.ASSETS_DIR).rglob("*.xml")
-        for m in re.finditer(r'\bfile="([^"]+)"', xml.read_text())
-    }
+    named = _files_named_by_asset_xml()
     return {
         k: v
         for k, v in hashes.items()
         if (name := k.rsplit("/", 1)[-1]) not in ASSET_DOCUMENTS and (not name.endswith(".png") or name in named)
     }
+
+
+@functools.cache
+def _files_named_by_asset_xml() -> frozenset[str]:
+    """Base names of the files the asset XMLs name in ``file=`` attributes (meshes, textures, includes)."""
+    from noodlesim import assets
+
+    return frozenset(
+        m.group(1).rsplit("/", 1)[-1]
+        for xml in Path(assets.ASSETS_DIR).rglob("*.xml")
+        for m in re.finditer(r'\bfile="([^"]+)"', xml.read_text())
+    )
 
 
 def asset_changes(stored: dict[str, str], here: dict[str, str] | None = None) -> list[str]:
@@ -214,15 +221,11 @@ def _resume_differences(stored: dict, info: dict) -> list[str]:
         stored["generation"] = config_from_info(stored).to_dict()
     except Exception:  # noqa: BLE001  (an unreadable stored config shows up as a difference)
         pass
+    if isinstance(stored.get("asset_hashes"), dict):  # compared on the model files (documents left out)
+        stored["asset_hashes"] = model_asset_hashes(stored["asset_hashes"])
+    info = {**info, "asset_hashes": model_asset_hashes(info["asset_hashes"])}
     diffs = []
     for key in RESUME_KEYS:
-        if key == "asset_hashes" and isinstance(stored.get(key), dict):  # documents left out
-            a, b = stored[key], info[key]
-            diffs += [
-                f"asset_hashes.{k}: stored {a.get(k, '<missing>')!r}, requested {b.get(k, '<missing>')!r}"
-                for k in asset_changes(a, b)
-            ]
-            continue
         diffs += io.config_differences(
             json.loads(json.dumps(stored.get(key, "<missing>"))), json.loads(json.dumps(info[key])), key
         )
