@@ -94,21 +94,38 @@ DEPTH_STATS = (
 N_DEPTH_STATS = len(DEPTH_STATS)
 
 
+CENTRE_SHARE = 0.4  # the central window's side over the crop's: 20 px of the default 50 px crop
+
+
+def centre_window(side_px: int) -> slice:
+    """The central window of a crop side of ``side_px`` px, as a slice: ``CENTRE_SHARE`` of the side,
+    rounded to the side's parity so that the window is centred exactly (a flip or a 90-degree turn of a
+    square crop maps it onto itself), and at least 1 px. 50 px -> pixels 15-34, as since 0.2."""
+    k = max(1, min(side_px, round(CENTRE_SHARE * side_px)))
+    if (side_px - k) % 2:
+        k += 1 if k < side_px else -1
+    start = (side_px - k) // 2
+    return slice(start, start + k)
+
+
 def depth_stats(depth_m: np.ndarray) -> np.ndarray:
     """Simple per-crop depth features, (N, H, W) metric depth -> (N, 7) float64 (:data:`DEPTH_STATS`):
 
     median depth (m), std (m), p10 and p90 of the height above the median (m), share of pixels more
-    than 3 mm above the median, and the mean and p90 height in the central 20 x 20 px (40 mm). The
-    baselines' features (learn.evaluate) and the estimator's depth token (``depth_token``) read them;
-    all seven are invariant under flips and 90-degree turns of a 50 x 50 crop (learn.augment).
+    than 3 mm above the median, and the mean and p90 height in the central window
+    (:func:`centre_window`: 20 x 20 px of the default 50 px crop, 40 mm of its 100 mm). The baselines'
+    features (learn.evaluate) and the estimator's depth token (``depth_token``) read them; all seven are
+    invariant under flips and 90-degree turns of a square crop of any size (learn.augment).
     """
     d = np.asarray(depth_m, dtype=np.float64)
+    if d.ndim != 3 or 0 in d.shape:
+        raise ValueError(f"depth_m: expected shape (N, H, W) with N, H, W >= 1, got {d.shape}")
     n, h, w = d.shape
     flat = d.reshape(n, -1)
     med = np.median(flat, axis=1)
     rel = med[:, None] - flat
-    c0, c1 = h // 2 - 10, h // 2 + 10
-    centre = (med[:, None, None] - d[:, c0:c1, c0:c1]).reshape(n, -1)
+    rows, cols = centre_window(h), centre_window(w)
+    centre = (med[:, None, None] - d[:, rows, cols]).reshape(n, -1)
     return np.stack(
         [  # the order of DEPTH_STATS
             med,

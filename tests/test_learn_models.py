@@ -22,7 +22,7 @@ from learn.models import (
     gaussian_nll,
     vit_encoder,
 )
-from learn.normalize import N_DEPTH_STATS, depth_stats
+from learn.normalize import DEPTH_STATS, N_DEPTH_STATS, depth_stats
 
 TINY = AutoencoderConfig(hidden_dim=32, num_layers=1, num_heads=2, mlp_dim=64, dec_channels=16)
 
@@ -371,3 +371,35 @@ def test_an_end_to_end_checkpoint_leaves_out_the_unread_decoders_and_still_loads
     save_file(full, str(older), metadata={"meta": "{}"})
     with pytest.raises(RuntimeError, match="missing keys.*enc_rgb.conv_proj.weight"):
         checkpoint.load(older, model(3))
+
+
+@pytest.mark.parametrize("side_px", [4, 7, 15, 16, 50, 51, 64])
+def test_depth_stats_are_invariant_under_flips_and_turns_of_any_square_crop(side_px):
+    rng = np.random.default_rng(side_px)
+    depth_m = 0.45 + 0.01 * rng.random((3, side_px, side_px))
+    stats = depth_stats(depth_m)
+    for variant in (depth_m[:, ::-1], depth_m[:, :, ::-1], np.rot90(depth_m, 1, axes=(1, 2))):
+        np.testing.assert_allclose(depth_stats(variant), stats, rtol=1e-12, atol=1e-15)
+
+
+def test_the_central_window_is_centred_and_keeps_the_default_crops_pixels():
+    from learn.normalize import centre_window
+
+    assert centre_window(50) == slice(15, 35)  # 20 x 20 px of the 50 px crop, as 0.2 to 0.3 trained on
+    for side_px in range(1, 65):
+        w = centre_window(side_px)
+        assert 1 <= w.stop - w.start <= side_px and w.start == side_px - w.stop  # centred exactly
+    # a 16 px crop: the central 6 x 6 px (before: a slice from -2 that read two rows and no columns)
+    depth_m = np.full((1, 16, 16), 0.45)
+    depth_m[0, 5:11, 5:11] = 0.44  # 10 mm above the median over the central window only
+    stats = dict(zip(DEPTH_STATS, depth_stats(depth_m)[0], strict=True))
+    assert stats["centre_mean_height_m"] == pytest.approx(0.01) and stats["centre_p90_height_m"] == pytest.approx(0.01)
+
+
+def test_depth_stats_read_rows_and_columns_of_a_non_square_crop_and_name_a_wrong_shape():
+    depth_m = np.full((1, 10, 30), 0.45)
+    depth_m[0, 3:7, 9:21] = 0.44  # the central window of 10 x 30 px: rows 3-6, columns 9-20
+    stats = dict(zip(DEPTH_STATS, depth_stats(depth_m)[0], strict=True))
+    assert stats["centre_mean_height_m"] == pytest.approx(0.01)
+    with pytest.raises(ValueError, match=r"depth_m: expected shape \(N, H, W\)"):
+        depth_stats(np.zeros((50, 50)))
