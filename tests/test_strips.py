@@ -5,7 +5,7 @@ import math
 from pathlib import Path
 
 from noodlesim.config import ConfigError, PileConfig, SceneConfig, StripConfig, scene_preset
-from noodlesim.pile import initial_state, make_pile, mujoco_warnings
+from noodlesim.pile import initial_state, make_pile
 from noodlesim.scene import build_scene, new_data, rigid_twist_rad, strip_rest_shape
 
 import mujoco
@@ -15,12 +15,7 @@ from conftest import load_experiment
 
 _theory = load_experiment("strip_theory")  # the elastica and the one-strip models
 heavy_elastica_droop, _strip_model = _theory.heavy_elastica_droop, _theory.strip_model
-
-
-def _rest(model: mujoco.MjModel, seconds: float) -> mujoco.MjData:
-    data = _theory.rest(model, seconds)  # raises on a MuJoCo warning or a strip not at rest
-    assert mujoco_warnings(data) == {}
-    return data
+_rest = _theory.rest  # steps a model; raises on a MuJoCo warning or a strip not at rest
 
 
 def test_elastica_matches_the_small_deflection_formula():
