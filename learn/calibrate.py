@@ -9,9 +9,10 @@ biased given its prediction makes every pick there light or heavy (``learn.evalu
 ``by_predicted_range``). This fits, on the run's **validation** piles only (never its test piles):
 
 - ``f``, the isotonic regression of the true label on the predicted mean (scikit-learn), kept as the
-  piecewise-linear curve through its average over runs of 20 consecutive predictions (one knot per
-  run: mean predicted, mean fitted), with slope 1 beyond the first and the last knot (a prediction
-  beyond them moves by the end knot's offset, never flattens, so the heaviest candidates stay ordered);
+  piecewise-linear curve through its average over runs of consecutive predictions (``len // 20`` runs
+  of 20-39 rows each, ``ROWS_PER_KNOT``; one knot per run: mean predicted, mean fitted), with slope 1
+  beyond the first and the last knot (a prediction beyond them moves by the end knot's offset, never
+  flattens, so the heaviest candidates stay ordered);
 - ``std_scale``, one factor on every member's std, the one of the lowest validation NLL of the
   calibrated mixture.
 
@@ -132,8 +133,9 @@ def fit(y: np.ndarray, means: np.ndarray, stds: np.ndarray) -> Calibration:
 
 
 def crossfit(y: np.ndarray, means: np.ndarray, stds: np.ndarray, piles: np.ndarray, seed: int = 0) -> dict:
-    """2-fold cross-fit by pile: the piles split in two seeded halves, each half scored by the
-    calibration fitted on the other. NLL and MAE of the mixture with and without it, on every row."""
+    """2-fold cross-fit by pile of labels ``y`` (N,), members' ``means``, ``stds`` (M, N) in g and
+    ``piles`` (N,): the piles split in two seeded halves, each half scored by the calibration fitted on
+    the other. NLL and MAE of the mixture with and without it, on every row."""
     y = np.asarray(y, dtype=np.float64)
     means, stds = np.atleast_2d(means).astype(np.float64), np.atleast_2d(stds).astype(np.float64)
     unique = np.unique(piles)
@@ -155,6 +157,7 @@ def crossfit(y: np.ndarray, means: np.ndarray, stds: np.ndarray, piles: np.ndarr
 
 
 def is_calibrated(path: str | Path) -> bool:
+    """Whether ``path`` holds a ``calibration.json``."""
     return (Path(path) / CALIBRATION_FILE).is_file()
 
 
@@ -188,9 +191,12 @@ class CalibratedModel:
         self.crop_side_m = getattr(base, "crop_side_m", None)
 
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray):
+        """The base's code of the crop(s) (its ``encode``; the calibration does not change it)."""
         return self.base.encode(rgb, depth_m)
 
     def score_members(self, code, actions) -> tuple[np.ndarray, np.ndarray]:
+        """The base's members' means and stds (M, N) in g (M = 1 for a base without ``score_members``),
+        calibrated (:meth:`Calibration.members`)."""
         if hasattr(self.base, "score_members"):
             m, s = self.base.score_members(code, actions)
         else:
@@ -199,6 +205,7 @@ class CalibratedModel:
         return self.calibration.members(m, s)
 
     def score(self, code, actions) -> tuple[np.ndarray, np.ndarray]:
+        """The equal-weight mixture of the calibrated members: mean (N,) and std (N,) in g."""
         return mixture(*self.score_members(code, actions))
 
 
@@ -334,6 +341,7 @@ def _write(out: Path, rec: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: ``python -m learn.calibrate``; returns the exit status."""
     from noodlesim.cli_options import int_in
 
     from learn.checkpoint import CheckpointError

@@ -35,6 +35,10 @@ def save(
     meta: dict | None = None,
     config: dict | None = None,
 ) -> Path:
+    """Writes ``path`` (module docstring; parent directories made): ``model``'s tensors but those of its
+    ``UNSAVED_PREFIXES``, ``optimizer``'s state if given, torch's CPU RNG state, and ``meta`` and
+    ``config`` as JSON metadata; with ``config``, also ``path`` with suffix ``.json`` holding it.
+    Returns ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors: dict[str, torch.Tensor] = {}
@@ -64,6 +68,8 @@ def _unsaved_prefixes(model: torch.nn.Module) -> tuple[str, ...]:
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
+    """A safetensors file's metadata, every value JSON-decoded (a checkpoint's: ``meta``, and ``config``
+    and ``optim.param_groups`` where saved)."""
     with safe_open(str(path), framework="pt") as f:
         md = f.metadata() or {}
     out: dict[str, Any] = {k: json.loads(v) for k, v in md.items()}

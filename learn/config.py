@@ -84,14 +84,17 @@ class AutoencoderConfig:
         check_range("autoencoder.dropout", self.dropout, 0.0, 0.9)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict (a run's ``config.json`` ``model``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> AutoencoderConfig:
+        """The config of ``values`` (missing fields: defaults); ConfigError for an unknown or invalid field."""
         return _from_dict(cls, values)
 
 
 def autoencoder_preset(name: str) -> AutoencoderConfig:
+    """The ``fast`` or ``paper`` preset's config (module docstring); ConfigError for another name."""
     check_choice("preset", name, AutoencoderPreset)
     if name == "paper":
         # torchvision vit_b_16: patch 16, 12 layers, 12 heads, width 768, MLP 3072 at 224 x 224 px.
@@ -180,6 +183,7 @@ class EstimatorConfig:
 
     @property
     def action_dim(self) -> int:
+        """Columns of the normalised action: 4 with ``use_xy`` (width, depth, x, y), else 2."""
         return 4 if self.use_xy else 2
 
     @property
@@ -188,10 +192,12 @@ class EstimatorConfig:
         return self.code_dim + (N_DEPTH_STATS if self.depth_token else 0)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict (a run's ``config.json`` ``model``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> EstimatorConfig:
+        """As :meth:`AutoencoderConfig.from_dict`, but a missing ``isolate_code_tokens`` is False."""
         # A run saved before isolate_code_tokens existed was trained unmasked: it loads as it was trained.
         return _from_dict(cls, {"isolate_code_tokens": False, **values})
 
@@ -267,10 +273,12 @@ class TrainConfig:
         return self.seed if self.init_seed < 0 else self.init_seed
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict (a run's ``config.json`` ``train``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
+        """The config of ``values`` (missing fields: defaults); ConfigError for an unknown or invalid field."""
         return _from_dict(cls, values)
 
 

@@ -54,6 +54,8 @@ class Samples:
         return len(self.labels)
 
     def subset(self, idx: np.ndarray) -> Samples:
+        """The rows ``idx`` (integer row indices, not a boolean mask), in that order; ``report`` is copied
+        unchanged (the whole load's counts)."""
         idx = np.asarray(idx, dtype=np.int64)
         return Samples(
             self.sample_index[idx],
@@ -84,6 +86,7 @@ def decode_depth(b: bytes) -> np.ndarray:
 
 
 def read_info(data_dir: str | Path) -> dict:
+    """A dataset's ``meta/info.json``; {} when it has none."""
     path = Path(data_dir) / "meta" / "info.json"
     return json.loads(path.read_text()) if path.is_file() else {}
 
@@ -188,11 +191,12 @@ def load_samples(data_dir: str | Path, label: str = "lifted_mass_g", verbose: bo
 
 
 def test_pile_mask(pile_index: np.ndarray, test_fraction: float) -> np.ndarray:
-    """True for the rows whose pile is a **test pile**: a fixed share of a dataset's piles that no
-    training seed, model or hyperparameter choice depends on. A pile is a test pile when the hash of
-    its index (sha256 of ``noodlesim-test-pile-<index>``) falls below ``test_fraction`` of the hash
-    range, so a pile's status never changes as a dataset grows (a generation still running) and the
-    same piles are held out for every run of a study that uses the same ``test_fraction``."""
+    """(N,) bool of ``pile_index`` (N,): True for the rows whose pile is a **test pile**: a fixed share
+    of a dataset's piles that no training seed, model or hyperparameter choice depends on. A pile is a
+    test pile when the hash of its index (sha256 of ``noodlesim-test-pile-<index>``) falls below
+    ``test_fraction`` of the hash range, so a pile's status never changes as a dataset grows (a
+    generation still running) and the same piles are held out for every run of a study that uses the
+    same ``test_fraction``."""
     pile_index = np.asarray(pile_index, dtype=np.int64)
     if test_fraction <= 0 or pile_index.size == 0:
         return np.zeros(pile_index.shape, dtype=bool)
@@ -204,8 +208,9 @@ def test_pile_mask(pile_index: np.ndarray, test_fraction: float) -> np.ndarray:
 
 
 def split_by_pile(pile_index: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row indices (train, val). Piles are shuffled with ``seed``; the first ``ceil(val_fraction * piles)``
-    (at least one when there are two or more piles and val_fraction > 0) go to validation."""
+    """Row indices (train, val) into ``pile_index`` (N,), int64 each. Piles are shuffled with ``seed``;
+    the first ``ceil(val_fraction * piles)`` (at least one when there are two or more piles and
+    val_fraction > 0) go to validation."""
     piles = np.unique(np.asarray(pile_index))
     if val_fraction <= 0 or len(piles) < 2:
         return np.arange(len(pile_index)), np.zeros(0, dtype=np.int64)
@@ -225,7 +230,8 @@ except ImportError:  # pragma: no cover - torch is a project dependency
 
 
 class NoodleDataset(Dataset):
-    """``(rgb[3,H,W] float32 in [0,1], depth[1,H,W] float32 normalised, action[4] float32 raw, label)``.
+    """``(rgb[3,H,W] float32 in [0,1], depth[1,H,W] float32 normalised, action[4] float32 raw, label)``,
+    the label a float32 in g.
 
     Crops are normalised once at construction (50 x 50 crops: ~40 kB per sample)."""
 
@@ -245,6 +251,7 @@ class NoodleDataset(Dataset):
 
     @property
     def pile_index(self) -> np.ndarray:
+        """(N,) int64: the pile of every row."""
         return self.samples.pile_index
 
 

@@ -31,6 +31,7 @@ ENSEMBLE_FILE = "ensemble.json"
 
 
 def is_ensemble(path: str | Path) -> bool:
+    """Whether ``path`` holds an ``ensemble.json``."""
     return (Path(path) / ENSEMBLE_FILE).is_file()
 
 
@@ -61,14 +62,18 @@ class EnsembleModel:
 
     @classmethod
     def from_dir(cls, path: str | Path, which: str = "best") -> EnsembleModel:
+        """The ensemble at ``path``: its member runs' :class:`~learn.runs.WeightModel` at checkpoint
+        ``which``."""
         return cls([WeightModel.from_run(run, which) for run in member_runs(path)])
 
     def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> _Codes:
-        """Crops (B, 50, 50, 3) uint8 and (B, 50, 50) m -> codes indexable by crop: ``codes[i : i + 1]``."""
+        """Crops (B, H, W, 3) or (H, W, 3) uint8 and (B, H, W) or (H, W) m (H = W = the members' ``crop_px``)
+        -> codes indexable by crop: ``codes[i : i + 1]``."""
         return _Codes([m.encode(rgb, depth_m) for m in self.members])
 
     def score_members(self, code: _Codes, actions) -> tuple[np.ndarray, np.ndarray]:
-        """Each member's (mean_g, std_g) of the (N, 4) actions: two (M, N) arrays."""
+        """Each member's (mean_g, std_g) of the (N, 4) actions ((N, 2) do for members without ``use_xy``): two
+        (M, N) arrays."""
         out = [m.score(c, actions) for m, c in zip(self.members, code.codes)]
         return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
 

@@ -61,11 +61,15 @@ from learn.train import gaussian_metrics
 
 
 def features(s: Samples) -> np.ndarray:
+    """The baselines' features (N, 11) float64: the raw action (width_mm, depth_m, x_m, y_m), then the
+    crop's 7 depth statistics (:func:`learn.normalize.depth_stats`)."""
     return np.concatenate([s.actions, depth_stats(s.depth_m)], axis=1)
 
 
 @torch.no_grad()
 def predict_learned(est, ae, s: Samples, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The estimator ``est`` on the codes of autoencoder ``ae`` (as :func:`learn.runs.load_estimator`
+    returns them; their mode is left as it is) for every row of ``s``: mean (N,) and std (N,) float64 in g."""
     ms, ss = [], []
     for k in range(0, len(s), batch_size):
         depth_m = s.depth_m[k : k + batch_size]
@@ -189,7 +193,7 @@ def out_of_fold(name: str, x: np.ndarray, y: np.ndarray, groups: np.ndarray, see
 
 
 def fit_baselines(train: Samples, seed: int = 0) -> dict:
-    """{'constant'|'linear'|'gbm': predict(Samples) -> (mean, std)}."""
+    """{'constant'|'linear'|'gbm': predict(Samples) -> (mean, std)}, each (N,) in g."""
     y = train.labels
     mu, sd = float(y.mean()), float(max(y.std(), 1e-3))
     out = {"constant": lambda s: (np.full(len(s), mu), np.full(len(s), sd))}
@@ -203,6 +207,8 @@ def fit_baselines(train: Samples, seed: int = 0) -> dict:
 
 
 def scatter(path: Path, y: np.ndarray, preds: dict, title: str) -> None:
+    """Writes to ``path`` one panel per model of ``preds`` ({name: (mean, std)}, (N,) each in g): the
+    predicted mean +- std against the true label ``y`` (N,) in g, with the diagonal and the MAE."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -239,8 +245,9 @@ LABEL_RANGES_G = (
 
 
 def by_label_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
-    """``gaussian_metrics`` over each range of the true label (``{"n": 0}`` for an empty range); "empty"
-    is y == 0 and the other ranges are (lo, hi], so every row is in exactly one range."""
+    """``gaussian_metrics`` of ``y``, ``mean``, ``std`` (N,) in g over each range of the true label
+    (``{"n": 0}`` for an empty range); "empty" is y == 0 and the other ranges are (lo, hi], so every row
+    is in exactly one range."""
     out = {}
     for name, lo, hi in LABEL_RANGES_G:
         sel = (y == 0.0) if name == "empty" else (y > lo) & (y <= hi)
@@ -314,9 +321,10 @@ def beats_line(name: str, beats: dict) -> str:
 
 
 def by_predicted_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
-    """``gaussian_metrics`` over each range of the predicted mean (``{"n": 0}`` for an empty range), plus
-    ``mean_pred_g`` and ``mean_true_g``; the ranges are (lo, hi], so every row is in exactly one. A
-    positive ``bias_g`` (predicted - true) in a range means that grasps predicted there lift less."""
+    """``gaussian_metrics`` of ``y``, ``mean``, ``std`` (N,) in g over each range of the predicted mean
+    (``{"n": 0}`` for an empty range), plus ``mean_pred_g`` and ``mean_true_g``; the ranges are (lo, hi],
+    so every row is in exactly one. A positive ``bias_g`` (predicted - true) in a range means that grasps
+    predicted there lift less."""
     out: dict[str, dict[str, float]] = {}
     for name, lo, hi in PREDICTED_RANGES_G:
         sel = (mean > lo) & (mean <= hi)
@@ -330,8 +338,9 @@ def by_predicted_range(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict
 
 
 def coverage_curve(y: np.ndarray, mean: np.ndarray, std: np.ndarray, levels=COVERAGE_LEVELS) -> dict:
-    """{nominal level p: share of labels inside the predicted central p interval}: p for a calibrated
-    Gaussian, above p where the std is too wide, below where it is too narrow."""
+    """{nominal level p: share of labels ``y`` (N,) inside the central p interval of the predicted
+    ``mean``, ``std`` (N,)}: p for a calibrated Gaussian, above p where the std is too wide, below where
+    it is too narrow."""
     from statistics import NormalDist
 
     z = np.abs(mean - y) / std
@@ -339,7 +348,8 @@ def coverage_curve(y: np.ndarray, mean: np.ndarray, std: np.ndarray, levels=COVE
 
 
 def calibration_figure(path: Path, y: np.ndarray, preds: dict, coverage: dict, title: str, bins: int = 8) -> None:
-    """Two panels: the mean true label against the mean predicted one in bins of equal count of the
+    """Writes to ``path`` two panels of labels ``y`` (N,) and ``preds`` ({name: (mean, std)}, (N,) each,
+    in g): the mean true label against the mean predicted one in bins of equal count of the
     prediction (a reliability diagram: on the diagonal the prediction is unbiased where a policy reads
     it), and each model's coverage curve (``coverage``: :func:`coverage_curve` per model)."""
     import matplotlib
@@ -380,7 +390,11 @@ def evaluate(
     which: str = "best",
     split_name: str = "val",
 ) -> dict:
-    """``split_name``: the held-out rows of the run's own dataset to report on: ``val`` (its validation
+    """Evaluates ``run`` (:func:`learned_run`) at checkpoint ``which`` and the baselines on ``data``'s
+    held-out rows (module docstring), writes ``out`` (default ``RUN/eval``) and returns the
+    ``metrics.json`` record.
+
+    ``split_name``: the held-out rows of the run's own dataset to report on: ``val`` (its validation
     piles, which model selection has seen) or ``test`` (its test piles, ``--test-fraction``, which no
     choice has seen: the figures to publish)."""
     if split_name not in ("val", "test"):
@@ -550,6 +564,7 @@ def evaluate_cached(run: str | Path, data: str | Path, split_name: str = "val") 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: ``python -m learn.evaluate``; returns the exit status."""
     ap = argparse.ArgumentParser(prog="python -m learn.evaluate", description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, help="estimator run directory")
     ap.add_argument("--data", required=True, help="dataset directory")

@@ -5,9 +5,9 @@ patch projection takes 1 channel), each mapping its crop (bilinearly resized to 
 ``code_dim // 2``; the two codes concatenated are the ``code_dim`` (1024) vector. The ``paper`` preset
 is exactly ``torchvision.models.vit_b_16(weights=None)``'s architecture (depth's first convolution
 takes 1 channel instead of 3); the ``fast`` preset is the same class with patch 10 at 50 x 50 px.
-Decoder per modality: FC(1024 -> C*8*8) -> 3 x [ConvTranspose2d(k=3, stride 2) + GELU] to 64 x 64 ->
-Conv2d(k=3) -> centre crop 50 x 50. RGB output through a sigmoid (targets in [0, 1]), depth through
-tanh (targets in [-1, 1]). Loss: MSE(RGB) + MSE(depth).
+Decoder per modality: FC(1024 -> C*8*8) + GELU -> 3 x [ConvTranspose2d(k=3, stride 2) + GELU] to 64 x 64
+-> Conv2d(k=3) -> centre crop ``crop_px`` x ``crop_px`` (50 x 50 by default). RGB output through a
+sigmoid (targets in [0, 1]), depth through tanh (targets in [-1, 1]). Loss: MSE(RGB) + MSE(depth).
 
 ``Estimator``: tokens = [action token] + ``n_code_tokens`` pieces of the code (standardised per
 dimension with the training codes' statistics) [+ one depth-statistics token, ``depth_token``]; a
@@ -32,6 +32,9 @@ from learn.normalize import N_DEPTH_STATS, depth_stats
 
 
 def vit_encoder(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
+    """A torchvision ``VisionTransformer`` of ``cfg``: (B, in_channels, image_size, image_size) ->
+    (B, code_dim // 2). For ``in_channels`` other than 3 the patch projection is replaced by a freshly
+    initialised one of that many input channels (torchvision's initialisation)."""
     vit = VisionTransformer(
         image_size=cfg.image_size,
         patch_size=cfg.patch_size,
@@ -55,6 +58,10 @@ def vit_encoder(cfg: AutoencoderConfig, in_channels: int) -> VisionTransformer:
 
 
 class Decoder(nn.Module):
+    """One modality's decoder: FC(code_dim -> channels * 8 * 8) + GELU, three stride-2 transposed
+    convolutions + GELU (8 -> 16 -> 32 -> 64 px), a kernel-3 convolution to ``out_channels``, then the
+    centre ``crop_px`` x ``crop_px`` of the 64 x 64 output. No output activation (:meth:`Autoencoder.decode`)."""
+
     def __init__(self, code_dim: int, channels: int, out_channels: int, crop_px: int):
         super().__init__()
         c = channels
@@ -68,6 +75,7 @@ class Decoder(nn.Module):
         self.out = nn.Conv2d(c // 4, out_channels, 3, padding=1)
 
     def forward(self, code: torch.Tensor) -> torch.Tensor:
+        """(B, code_dim) -> (B, out_channels, crop_px, crop_px), before any output activation."""
         x = self.fc(code).view(-1, self.c, 8, 8)
         x = self.out(self.up(x))  # (B, out, 64, 64)
         o = (64 - self.crop_px) // 2
@@ -75,6 +83,9 @@ class Decoder(nn.Module):
 
 
 class Autoencoder(nn.Module):
+    """The RGB-D autoencoder (module docstring): a ViT encoder per modality (:func:`vit_encoder`), codes
+    concatenated to ``code_dim``, and a :class:`Decoder` per modality reading the whole code."""
+
     def __init__(self, cfg: AutoencoderConfig):
         super().__init__()
         self.cfg = cfg
@@ -89,20 +100,25 @@ class Autoencoder(nn.Module):
         return F.interpolate(x, size=(self.cfg.image_size,) * 2, mode="bilinear", align_corners=False)
 
     def encode(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """(B,3,50,50) in [0,1], (B,1,50,50) normalised -> (B, code_dim)."""
+        """(B, 3, H, W) in [0, 1], (B, 1, H, W) normalised (H = W = ``crop_px``, 50 by default; resized to
+        ``image_size``) -> (B, code_dim)."""
         return torch.cat([self.enc_rgb(self._resize(rgb)), self.enc_depth(self._resize(depth))], dim=1)
 
     def decode(self, code: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, code_dim) -> rgb (B, 3, crop_px, crop_px) in [0, 1] (sigmoid), depth (B, 1, crop_px,
+        crop_px) in [-1, 1] (tanh)."""
         return torch.sigmoid(self.dec_rgb(code)), torch.tanh(self.dec_depth(code))
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor):
+        """Crops as for :meth:`encode` -> (code (B, code_dim), rgb_hat, depth_hat) (:meth:`decode`)."""
         code = self.encode(rgb, depth)
         rgb_hat, depth_hat = self.decode(code)
         return code, rgb_hat, depth_hat
 
     @staticmethod
     def loss(rgb, depth, rgb_hat, depth_hat) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Paper eq. (1): MSE(RGB) + MSE(depth). Returns (total, rgb part, depth part)."""
+        """Paper eq. (1): MSE(RGB) + MSE(depth), each the mean over all elements. Returns (total, rgb
+        part, depth part), scalar tensors."""
         lr = F.mse_loss(rgb_hat, rgb)
         ld = F.mse_loss(depth_hat, depth)
         return lr + ld, lr, ld
@@ -110,7 +126,7 @@ class Autoencoder(nn.Module):
 
 def gaussian_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     """Per-sample negative log-likelihood of y under N(mean, std^2):
-    0.5 * log(2 pi std^2) + (y - mean)^2 / (2 std^2)."""
+    0.5 * log(2 pi std^2) + (y - mean)^2 / (2 std^2), elementwise: (B,) -> (B,) nats."""
     return 0.5 * torch.log(2 * math.pi * std**2) + (y - mean) ** 2 / (2 * std**2)
 
 
@@ -125,7 +141,8 @@ def beta_nll(y: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, beta: float
 
 
 def beta_nll_weight(std: torch.Tensor, beta: float, scale_g: float = 1.0) -> torch.Tensor:
-    """The weight of :func:`beta_nll`, ``(std / scale_g)^(2 beta)`` without gradient (1 at beta 0)."""
+    """The weight of :func:`beta_nll`, ``(std / scale_g)^(2 beta)`` without gradient (1 at beta 0), of
+    ``std``'s shape."""
     if beta == 0:
         return torch.ones_like(std)
     return (std.detach() / scale_g) ** (2 * beta)
@@ -158,6 +175,9 @@ def estimator_input(
 
 
 class Estimator(nn.Module):
+    """The Transformer weight estimator (module docstring, :class:`EstimatorConfig`): inputs (B,
+    input_dim) and raw actions -> the lifted mass's Gaussian, mean and std (B,) in g."""
+
     # buffers registered in __init__ (register_buffer); declared here for the type checker
     code_mean: torch.Tensor
     code_std: torch.Tensor
@@ -213,6 +233,9 @@ class Estimator(nn.Module):
             raise ValueError(f"code: expected shape {self._input_shape()}, got {tuple(code.shape)}")
 
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Raw actions (N, >=action_dim): width_mm, depth_m[, x_m, y_m] -> (N, action_dim) float32,
+        [-1, 1] within the config's ranges (:func:`learn.normalize.normalize_actions`). ValueError for
+        another shape."""
         from learn.normalize import normalize_actions
 
         if actions.dim() != 2 or actions.shape[1] < self.cfg.action_dim:

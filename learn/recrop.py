@@ -198,6 +198,7 @@ def recrop(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: ``python -m learn.recrop``; returns the exit status."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset, or a frozen view of one")
     ap.add_argument("--out", type=Path, required=True, help="the view to write (a new folder)")

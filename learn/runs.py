@@ -99,6 +99,8 @@ def run_complete(run: str | Path) -> bool:
 
 
 def checkpoint_path(run: str | Path, which: str = "best") -> Path:
+    """``run/<which>.safetensors``; for "best", ``last.safetensors`` when there is no best. RunError
+    when neither exists."""
     run = Path(run)
     for name in (which, "last") if which == "best" else (which,):
         p = run / f"{name}.safetensors"
@@ -108,6 +110,8 @@ def checkpoint_path(run: str | Path, which: str = "best") -> Path:
 
 
 def load_autoencoder(run: str | Path, which: str = "best") -> Autoencoder:
+    """The autoencoder of run ``run`` at checkpoint ``which`` (:func:`checkpoint_path`), in eval mode;
+    RunError for another kind of run."""
     cfg = read_run_config(run)
     if cfg.get("kind") != "autoencoder":
         raise RunError(f"{run}: is a {cfg.get('kind')!r} run, expected an autoencoder run")
@@ -150,6 +154,8 @@ class WeightModel:
 
     @classmethod
     def from_run(cls, estimator_run: str | Path, which: str = "best") -> WeightModel:
+        """The estimator run's model at checkpoint ``which`` (:func:`load_estimator`), reading the crops it
+        was trained on (:func:`run_crop`)."""
         est, ae = load_estimator(estimator_run, which)
         return cls(ae, est, run_crop(read_run_config(estimator_run)))
 

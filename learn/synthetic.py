@@ -160,6 +160,7 @@ def write_synthetic_dataset(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: ``python -m learn.synthetic``; returns the exit status."""
     from noodlesim.cli_options import int_in
 
     positive = int_in(1)

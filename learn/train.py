@@ -82,6 +82,9 @@ from learn.runs import RunError, checkpoint_path, load_autoencoder, read_run_con
 
 
 class UsageError(ValueError):
+    """Options that do not fit each other, the run directories or the data they name; :func:`main`
+    prints it and returns 2."""
+
     pass
 
 
@@ -124,6 +127,9 @@ def _read_csv(path: Path) -> list[dict]:
 
 
 def plot_curves(run: Path, title: str) -> Path:
+    """Writes ``run/curve.png`` under ``title``: the training loss per optimisation step (``steps.csv``,
+    with a moving mean over len / 50 steps once that is more than one) and the training and validation
+    loss per epoch (``log.csv``). Returns its path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -418,6 +424,8 @@ def _crop_geometry(data: str | Path) -> dict:
 
 # ------------------------------------------------------------------------------------------ autoencoder
 def train_autoencoder(job: AutoencoderJob) -> dict:
+    """Trains (with ``job.resume``: continues) an autoencoder run in ``job.out`` (module docstring).
+    Returns the last epoch's ``log.csv`` row ({} when no epoch was left to train)."""
     run = Path(job.out)
     saved = _prepare_run(run, job.resume)
     tcfg = _train_config(job, saved)
@@ -483,6 +491,8 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
 
 @torch.no_grad()
 def save_reconstructions(model: Autoencoder, ds: NoodleDataset, path: Path, n: int = 6) -> None:
+    """Writes to ``path`` a figure of ``ds``'s first ``n`` crops (at most ``len(ds)``), one per column:
+    RGB, its reconstruction, normalised depth and its reconstruction. Leaves ``model`` in eval mode."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -510,6 +520,8 @@ def save_reconstructions(model: Autoencoder, ds: NoodleDataset, path: Path, n: i
 # -------------------------------------------------------------------------------------------- estimator
 @torch.no_grad()
 def compute_codes(ae: Autoencoder, ds: NoodleDataset, batch_size: int = 256, desc: str = "codes") -> torch.Tensor:
+    """The codes (N, code_dim) of every crop of ``ds``, in its order, in batches of ``batch_size``
+    without gradient (``desc``: the progress bar's label). Leaves ``ae`` in eval mode."""
     ae.eval()
     out = []
     for idx in tqdm(list(_batches(len(ds), batch_size, None)), desc=desc, leave=False, file=sys.stderr):
@@ -518,9 +530,9 @@ def compute_codes(ae: Autoencoder, ds: NoodleDataset, batch_size: int = 256, des
 
 
 def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torch.Tensor:
-    """Codes of every sample of ``ds`` from the autoencoder's checkpoint, cached in run/codes.safetensors
-    (keyed by the checkpoint's sha256 and the sample indices; written atomically, and a cache that cannot
-    be read is made again)."""
+    """Codes (N, code_dim) of every sample of ``ds``, in its order, from the autoencoder's checkpoint, cached
+    in run/codes.safetensors (keyed by the checkpoint's sha256 and the sample indices; written atomically,
+    and a cache that cannot be read is made again)."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file, save_file
 
@@ -548,6 +560,9 @@ def cached_codes(run: Path, ae_run: Path, which: str, ds: NoodleDataset) -> torc
 
 
 def gaussian_metrics(y: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict:
+    """Labels ``y`` and predicted ``mean``, ``std`` (N,) in g -> mean Gaussian NLL (nats), MAE, RMSE and
+    bias (mean of mean - y) in g, the shares of labels inside the central 68% and 95% intervals
+    (``coverage_68``, ``coverage_95``), the mean std (g) and ``n``."""
     err = mean - y
     nll = 0.5 * np.log(2 * np.pi * std**2) + err**2 / (2 * std**2)
     z = np.abs(err) / std
@@ -581,6 +596,8 @@ def _check_augment(augment: str, end_to_end: bool, use_xy: bool) -> None:
 
 
 def train_estimator(job: EstimatorJob) -> dict:
+    """Trains (with ``job.resume``: continues) an estimator run in ``job.out``, on frozen codes or end to
+    end (module docstring). Returns the last epoch's ``log.csv`` row ({} when no epoch was left to train)."""
     run = Path(job.out)
     fresh_ae = None
     if not job.resume:  # a fresh run's own options, checked before --out is made
@@ -825,6 +842,7 @@ def job_from_args(values: dict[str, Any]) -> TrainingJob:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: ``python -m learn.train``; returns the exit status."""
     ap, flags = build_parser()
     args = ap.parse_args(argv)
     try:
