@@ -49,11 +49,16 @@ class ActionSpace:
         return bin_.inner_length_m / 2 - reach, bin_.inner_width_m / 2 - reach
 
     def to_dict(self) -> dict:
+        """The ranges as a flat dict of the field names above."""
         return asdict(self)
 
 
 @dataclass(frozen=True)
 class Action:
+    """One grasp: centre (``x_m``, ``y_m``) in metres in the world frame (bin centred on the origin),
+    opening ``width_mm`` in mm and insertion ``depth_m`` in metres below the local pile surface. Not
+    checked on construction; :meth:`validate` checks it against an :class:`ActionSpace` and bin."""
+
     x_m: float
     y_m: float
     width_mm: float
@@ -80,4 +85,5 @@ class Action:
         return self
 
     def to_dict(self) -> dict:
+        """``{"x_m", "y_m", "width_mm", "depth_m"}``; ``Action(**d)`` rebuilds it."""
         return asdict(self)

@@ -378,13 +378,16 @@ class SceneConfig:
             )
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields by name, nested configs as dicts (:meth:`from_dict` rebuilds the config)."""
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON with sorted keys."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> SceneConfig:
+        """The config of a :meth:`to_dict` mapping; unknown keys raise ConfigError naming them."""
         return from_dict(cls, values)
 
 
@@ -416,6 +419,7 @@ class PileConfig:
         check_range("pile.max_settle_s", self.max_settle_s, 0.01, 600.0)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields by name (:func:`from_dict` with PileConfig rebuilds it)."""
         return dataclasses.asdict(self)
 
 

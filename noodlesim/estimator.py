@@ -40,9 +40,15 @@ class WeightEstimator(Protocol):
     (:func:`crop_camera`); without them, or where they are None, with the scene camera's.
     """
 
-    def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> Any: ...
+    def encode(self, rgb: np.ndarray, depth_m: np.ndarray) -> Any:
+        """Codes of B crops: rgb (B, P, P, 3) uint8 and depth_m (B, P, P) float32 metres, P the crop side in px
+        (50 by default) -> an array-like whose first axis is B."""
+        ...
 
-    def score(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def score(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mean_g (N,), std_g (N,)), grams, std > 0, for one crop's code (1, ...) and actions (N, 4) float32
+        (width_mm, depth_m, x_m, y_m)."""
+        ...
 
 
 @runtime_checkable
@@ -52,7 +58,9 @@ class EnsembleEstimator(WeightEstimator, Protocol):
     lifted mass in grams for the same (N, 4) actions as ``score``. The members' disagreement is the
     estimator's epistemic uncertainty: large where the training data did not reach."""
 
-    def score_members(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def score_members(self, code: Any, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each member's (mean_g (M, N), std_g (M, N)) in grams, for the same code and (N, 4) actions as ``score``."""
+        ...
 
 
 @runtime_checkable
@@ -61,7 +69,9 @@ class SupportAware(Protocol):
     the distance of each candidate (this crop's code, the (N, 4) actions) to the training samples in the
     estimator's own normalised units, 0 inside the support and about 1 at its edge."""
 
-    def support_distance(self, code: Any, actions: np.ndarray) -> np.ndarray: ...
+    def support_distance(self, code: Any, actions: np.ndarray) -> np.ndarray:
+        """(N,) >= 0: each action's distance to the training support, 0 inside it and about 1 at its edge."""
+        ...
 
 
 def crop_camera(estimator: Any, camera: CameraConfig) -> CameraConfig:

@@ -99,6 +99,8 @@ def scene_meshes(scene: Scene, data: mujoco.MjData, gripper: bool = True) -> tri
 
 
 def export_glb(scene: Scene, data: mujoco.MjData, path: str | Path, gripper: bool = True) -> Path:
+    """Writes :func:`scene_meshes` of the state in ``data`` as a GLB file (world frame, m), creating its
+    folder; returns ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     scene_meshes(scene, data, gripper).export(str(path), file_type="glb")
@@ -120,6 +122,8 @@ def point_cloud(frame: RgbdFrame, max_depth_m: float | None = None) -> trimesh.P
 
 
 def export_ply(frame: RgbdFrame, path: str | Path, max_depth_m: float | None = None) -> Path:
+    """Writes :func:`point_cloud` of ``frame`` as a PLY file (world frame, m, RGBA colours), creating its
+    folder; returns ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     point_cloud(frame, max_depth_m).export(str(path), file_type="ply")

@@ -80,10 +80,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Pa
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Writes ``data`` to ``path`` atomically (:func:`atomic_write`); returns ``path``."""
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Writes ``text`` to ``path`` atomically (:func:`atomic_write`); returns ``path``."""
     return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
@@ -142,6 +144,7 @@ def sha256_file(path: str | os.PathLike) -> str:
 
 
 def sha256_bytes(data: bytes) -> str:
+    """Hex SHA-256 of ``data``."""
     return hashlib.sha256(data).hexdigest()
 
 
@@ -264,9 +267,11 @@ class RunDir:
 
     @property
     def config_path(self) -> Path:
+        """``root / config_file``."""
         return Path(self.root) / self.config_file
 
     def is_empty(self) -> bool:
+        """Whether ``root`` holds no file (it may be missing, or hold only empty folders)."""
         root = Path(self.root)
         return not (root.is_dir() and any(p.is_file() for p in root.rglob("*")))
 
@@ -398,6 +403,7 @@ class PileStore:
         return snap
 
     def save(self, path: str | os.PathLike, snap: Snapshot) -> None:
+        """Writes ``snap`` to ``path`` (:func:`noodlesim.snapshot.save` with this store's ``reproducible``)."""
         from noodlesim import snapshot
 
         snapshot.save(path, snap, reproducible=self.reproducible)

@@ -51,6 +51,7 @@ class StoredOutcome:
 
     @property
     def flagged(self) -> bool:
+        """As :attr:`EpisodeResult.flagged`: unstable, or any warning."""
         return bool(self.labels["unstable"]) or bool(self.labels["warnings"])
 
 
@@ -82,6 +83,8 @@ class OutcomeCache:
         return self.root / key[:2] / f"{key}.json"
 
     def get(self, key: str):
+        """The outcome stored under ``key`` (in memory: as put; from the directory: a :class:`StoredOutcome`),
+        or None if there is none or its file is unreadable or of another key."""
         if key in self._memory:
             return self._memory[key]
         if self.root is None:
@@ -97,6 +100,8 @@ class OutcomeCache:
         return out
 
     def put(self, key: str, result) -> None:
+        """Keeps ``result`` under ``key`` in memory and, with a directory, writes its ``labels()`` there
+        atomically."""
         self._memory[key] = result
         if self.root is not None:
             text = json.dumps({"key": key, "labels": result.labels()}, default=float)

@@ -183,6 +183,7 @@ class SettleReport:
     batches: int = 1  # strips poured in this many batches (curled strips that would not fit at once)
 
     def to_dict(self) -> dict:
+        """The fields by name, JSON-ready (a snapshot's ``settle_report`` is made from it)."""
         return asdict(self)
 
 
@@ -278,6 +279,9 @@ def settle(
 
 @dataclass
 class Pile:
+    """A settled pile (:func:`make_pile`): the scene, the pile config, the data holding the settled state and
+    how it came to rest."""
+
     scene: Scene
     pile_config: PileConfig
     data: mujoco.MjData

@@ -36,6 +36,7 @@ def parse(spec: Any, field: str) -> tuple[str, str]:
 
 
 def is_file_source(source: str) -> bool:
+    """Whether a spec's source part names a file (ends in ``.py``) rather than a module."""
     return source.endswith(".py")
 
 

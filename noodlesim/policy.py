@@ -121,6 +121,8 @@ def candidate_grid(
 
 
 def row_action(row) -> Action:
+    """The :class:`Action` of one candidate row (x_m, y_m, width_mm, depth_m), as :func:`candidate_grid` lays
+    them out."""
     return Action(x_m=float(row[X]), y_m=float(row[Y]), width_mm=float(row[WIDTH]), depth_m=float(row[DEPTH]))
 
 
@@ -146,6 +148,9 @@ def tolerance_probability(
 # ------------------------------------------------------------------------------------ interface
 @dataclass
 class Decision:
+    """A policy's choice: the action to execute and what the policy knew of it. The predicted mass (g) is
+    NaN where the policy has no estimate (random, oracle); ``wall_s`` is the decision's wall time (s)."""
+
     action: Action
     predicted_mean_g: float = math.nan
     predicted_std_g: float = math.nan
@@ -171,15 +176,23 @@ class PolicyContext:
 
 
 class Policy(Protocol):
+    """What every policy provides: a ``name`` and :meth:`choose`."""
+
     name: str
 
-    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision: ...
+    def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        """The grasp for a target mass ``target_g`` (g), given the top camera's
+        :class:`~noodlesim.rendering.RgbdFrame` of the pile and the ``context``."""
+        ...
 
 
 class RandomPolicy:
+    """The dataset's uniform random action; ignores the target and the frame."""
+
     name = "random"
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        """:func:`~noodlesim.dataset.generate.sample_action` drawn with ``context.seed``."""
         from noodlesim.dataset.generate import sample_action
 
         t0 = time.perf_counter()
@@ -261,6 +274,7 @@ class LikelihoodPolicy:
         self._views: list[ScoredView] = []  # the last VIEWS_KEPT views scored, the most recent last
 
     def grid(self, context: PolicyContext) -> np.ndarray:
+        """The (N, 4) :func:`candidate_grid` of the context's action space and bin, cached until they change."""
         key = (context.action_space, context.bin)
         if self._grid_key != key:
             self._grid = candidate_grid(
@@ -271,6 +285,7 @@ class LikelihoodPolicy:
         return self._grid
 
     def objective(self, target_g: float, mean_g: np.ndarray, std_g: np.ndarray) -> np.ndarray:
+        """(N,) score to maximise per candidate: here the log-density of ``target_g`` (:func:`gaussian_logpdf`)."""
         return gaussian_logpdf(target_g, mean_g, std_g)
 
     def score_grid(self, frame, context: PolicyContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -353,6 +368,7 @@ class ToleranceLikelihoodPolicy(LikelihoodPolicy):
         self.rel = rel
 
     def objective(self, target_g, mean_g, std_g):
+        """(N,) probability of landing within +/-``rel`` of ``target_g`` (:func:`tolerance_probability`)."""
         return tolerance_probability(target_g, mean_g, std_g, self.rel)
 
     def _argmax(self, target_g, obj, mean, std) -> int:
@@ -438,6 +454,8 @@ class RobustPolicy(ToleranceLikelihoodPolicy):
         self._members = extra
 
     def objective(self, target_g, mean_g, std_g):
+        """(N,) mixture probability of landing within +/-``rel`` of ``target_g``, times each candidate's support
+        weight, from the members' scores the last :meth:`score_grid` left (``mean_g`` and ``std_g`` unused)."""
         assert self._members is not None  # set by score_grid, which choose calls first
         mm, ss, weight = self._members
         return mixture_tolerance_probability(target_g, mm, ss, self.rel) * weight
@@ -500,6 +518,8 @@ class OraclePolicy:
 
     @property
     def design_size(self) -> int:
+        """Candidates in the shared design: the whole budget for ``search="random"``, half of it (rounded up)
+        otherwise."""
         return self.budget if self.search == "random" else (self.budget + 1) // 2
 
     def _grid(self, context: PolicyContext) -> np.ndarray:
@@ -593,6 +613,10 @@ class OraclePolicy:
         return [r for r in out if r in grid_index]
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        """The tried action whose lifted mass is closest to ``target_g``; ``frame`` is unused. Needs
+        ``context.episode``. The decision's ``result`` is the chosen action's EpisodeResult, ``tried`` every
+        simulated (action, lifted_mass_g, flagged), ``objective`` minus the error (g) and ``wall_s`` includes
+        the design's simulations even where an earlier target ran them."""
         if context.episode is None:
             raise PolicyError("oracle: needs context.episode (an open Episode on the pile's snapshot)")
         t0 = time.perf_counter()

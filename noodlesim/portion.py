@@ -150,6 +150,7 @@ class PortionConfig:
 
     @property
     def sheds(self) -> bool:
+        """Whether grasps shed their excess: ``shed_speed_mm_s`` and ``shed_max_s`` both > 0."""
         return self.shed_speed_mm_s > 0.0 and self.shed_max_s > 0.0
 
     def sub_target_g(self, remaining_g: float, strip_mass_g: float) -> float:
@@ -198,9 +199,11 @@ class PortionResult:
 
     @property
     def flagged(self) -> bool:
+        """Whether any grasp of the portion was flagged."""
         return any(g.flagged for g in self.grasps)
 
     def to_dict(self) -> dict:
+        """The fields (grasps as dicts) plus ``n_grasps`` and ``flagged``."""
         d = asdict(self)
         d["n_grasps"] = len(self.grasps)
         d["flagged"] = self.flagged
@@ -426,14 +429,17 @@ class Portion:
 
     @property
     def remaining_g(self) -> float:
+        """The target minus the scale's sum so far (g; negative once over)."""
         return self.config.target_g - self.result_.scale_total_g
 
     @property
     def sub_target_g(self) -> float:
+        """The next grasp's target (g, :meth:`PortionConfig.sub_target_g` of :attr:`remaining_g`)."""
         return self.config.sub_target_g(self.remaining_g, self.strip_mass_g)
 
     @property
     def stop(self) -> str:
+        """Why the portion ended ("tolerance", "over", "budget", "flagged"), or "" while it runs."""
         return self.result_.stop
 
     @property
@@ -450,6 +456,7 @@ class Portion:
 
     @property
     def frame(self):
+        """The top-down :class:`~noodlesim.rendering.RgbdFrame` of the current pile state (opens :attr:`episode`)."""
         return self.episode.frame
 
     def _check_done(self) -> None:
@@ -545,11 +552,13 @@ class Portion:
 
     @property
     def tray_mass_g(self) -> float:
+        """Body mass (g) of the strips in the tray: the portion's true outcome, never shown to the policy."""
         if not self.tray or self._scene is None:
             return 0.0
         return float(self._scene.strip_mass_kg[np.asarray(self.tray, dtype=np.int64)].sum() * 1e3)
 
     def result(self) -> PortionResult:
+        """The outcome so far, its ``tray_mass_g`` and ``wall_s`` brought up to date (the same object each call)."""
         self.result_.tray_mass_g = self.tray_mass_g
         self.result_.wall_s = time.perf_counter() - self._t0 + self._reused_s
         return self.result_

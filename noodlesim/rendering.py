@@ -34,6 +34,8 @@ class CameraModel:
     world_from_camera: np.ndarray  # (4, 4), OpenCV camera axes
 
     def to_dict(self) -> dict:
+        """JSON-ready: the sizes, ``intrinsics`` and ``world_from_camera`` as nested lists, and the conventions
+        in words."""
         return {
             "width_px": self.width_px,
             "height_px": self.height_px,
@@ -63,12 +65,17 @@ class CameraModel:
 
 @dataclass(frozen=True)
 class RgbdFrame:
+    """One rendered view: colour, metric depth and the camera that saw them (row 0 the image's top)."""
+
     rgb: np.ndarray  # (H, W, 3) uint8
     depth_m: np.ndarray  # (H, W) float32, metres along the optical axis
     camera: CameraModel
 
 
 def camera_model(model: mujoco.MjModel, data: mujoco.MjData, name: str, width_px: int, height_px: int) -> CameraModel:
+    """The pinhole model of camera ``name`` at its pose in ``data`` (``cam_xpos``/``cam_xmat``, so after a
+    forward pass) for a ``width_px`` x ``height_px`` image: square pixels, focal length from the camera's
+    vertical field of view, principal point at the image centre. KeyError if the model has no such camera."""
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
     if cam_id < 0:
         raise KeyError(f"camera {name!r} not in the model")
@@ -168,6 +175,7 @@ class RgbdCamera:
         )
 
     def close(self) -> None:
+        """Frees the OpenGL and MuJoCo render contexts; calling it again does nothing."""
         if self._gl is not None:
             self._con.free()
             self._gl.free()

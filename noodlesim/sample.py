@@ -208,12 +208,14 @@ class SampleRow:
 
     @property
     def action(self) -> Action:
+        """The row's action (x_m, y_m, width_mm, depth_m), world frame."""
         from noodlesim.action import Action
 
         return Action(self.x_m, self.y_m, self.width_mm, self.depth_m)
 
     @property
     def context(self) -> SampleContext:
+        """The row's :class:`SampleContext` (indices, seeds, action, sampler)."""
         return SampleContext(
             self.sample_index, self.pile_index, self.pile_seed, self.sample_seed, self.action, self.action_sampler
         )

@@ -45,6 +45,7 @@ STRIP_COLOURS = (
 
 
 def strip_prefix(index: int) -> str:
+    """The name prefix of strip ``index``'s elements in the composed model: ``strip{index:03d}/``."""
     return f"strip{index:03d}/"
 
 
@@ -488,6 +489,8 @@ class Scene:
 
     @cached_property
     def drop_guard_geom_ids(self) -> np.ndarray:
+        """Ids of the four invisible drop guards above the bin walls (px, nx, py, ny), which collide only while
+        :func:`noodlesim.pile.settle` drops the strips."""
         m = self.model
         return np.array([m.geom(f"drop_guard_{side}").id for side in ("px", "nx", "py", "ny")])
 
@@ -528,6 +531,7 @@ def rigid_twist_rad(rest_first_edge: np.ndarray, rotation: np.ndarray) -> float:
 
 
 def model_hash(model: mujoco.MjModel) -> str:
+    """Hex SHA-256 of ``model``'s MJB bytes (``mj_saveModel``) as the model is now."""
     buffer = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
     mujoco.mj_saveModel(model, None, buffer)
     return hashlib.sha256(buffer.tobytes()).hexdigest()

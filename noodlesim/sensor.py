@@ -80,6 +80,7 @@ class SensorNoiseConfig:
         return depth_m**2 * self.disparity_rms_px / (focal_px * self.baseline_m)
 
     def to_dict(self) -> dict:
+        """The fields by name."""
         return dataclasses.asdict(self)
 
 

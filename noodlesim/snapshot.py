@@ -37,6 +37,9 @@ class SnapshotError(RuntimeError):
 
 @dataclass(frozen=True)
 class Snapshot:
+    """A settled pile: the configs, the (n,) float64 ``mj_getState`` vector (mjSTATE_INTEGRATION), the compiled
+    model's SHA-256 and the MuJoCo version that made it, and the settling report."""
+
     scene_config: SceneConfig
     pile_config: PileConfig
     state: np.ndarray
@@ -46,6 +49,7 @@ class Snapshot:
 
 
 def capture(scene: Scene, data: mujoco.MjData, pile_config: PileConfig, settle_report: dict | None = None) -> Snapshot:
+    """A snapshot of ``data``'s current integration state in ``scene`` (a copy; ``data`` is not changed)."""
     size = mujoco.mj_stateSize(scene.model, STATE_SPEC)
     state = np.empty(size, dtype=np.float64)
     mujoco.mj_getState(scene.model, data, state, STATE_SPEC)
@@ -79,6 +83,9 @@ def save(path: str | os.PathLike, snapshot: Snapshot, reproducible: bool = False
 
 
 def load(path: str | os.PathLike) -> Snapshot:
+    """Reads a snapshot written by :func:`save`; raises :class:`SnapshotError` if the file is missing, unreadable,
+    of another format version or state spec, or holds an invalid config. The model hash is checked only on
+    :func:`restore`."""
     path = Path(path)
     if not path.is_file():
         raise SnapshotError(f"{path}: no such snapshot file")

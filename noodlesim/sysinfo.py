@@ -111,6 +111,7 @@ def extra_name(extras: list[str]) -> str:
 
 
 def installed_version(name: str) -> str | None:
+    """The installed version of distribution ``name``, or None if it is not installed."""
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:

@@ -64,6 +64,7 @@ class Fixture:
         return EpisodeConfig(**upgrade_episode({k: self.source[k] for k in ("lifted_label",) if k in self.source}))
 
     def of_pile(self, pile: int) -> list[StoredGrasp]:
+        """The stored grasps on pile index ``pile``, in the fixture's order."""
         return [g for g in self.grasps if g.pile_index == pile]
 
     def c_envelope(self, sample_index: int) -> tuple[float, ...]:

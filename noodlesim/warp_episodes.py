@@ -51,6 +51,7 @@ class WarpUnavailable(RuntimeError):
 
 
 def import_warp():
+    """``(warp, mujoco_warp)`` imported now; :class:`WarpUnavailable` says how to install them where missing."""
     try:
         import mujoco_warp as mjw
         import warp as wp
@@ -117,6 +118,7 @@ class WarpEpisodes:
         self._buffer_overflow_bits = int(ov.ALL & ~ov.ITERATIONS & ~ov.LS_ITERATIONS)
 
     def close(self) -> None:
+        """Closes the C MuJoCo :class:`~noodlesim.episode.Episode` it plans and labels with (its renderer)."""
         self.episode.close()
 
     def __enter__(self) -> WarpEpisodes:

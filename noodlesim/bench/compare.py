@@ -29,6 +29,8 @@ FIGURE = "figure5_all.png"
 
 @dataclasses.dataclass
 class Benchmark:
+    """A benchmark directory as compared: its display name, folder, config and finished trials."""
+
     name: str
     path: Path
     config: BenchConfig
@@ -36,6 +38,8 @@ class Benchmark:
 
 
 def load_benchmark(path: str | Path, name: str | None = None) -> Benchmark:
+    """The benchmark in ``path`` (its config.json and finished trials), called ``name`` or
+    :func:`default_name`; BenchError if it holds no config.json or no finished trial yet."""
     path = Path(path)
     cfg_path = path / "config.json"
     if not cfg_path.is_file():

@@ -44,6 +44,11 @@ class BenchError(RuntimeError):
 
 @dataclass(frozen=True)
 class BenchConfig:
+    """A benchmark's options (``noodlesim bench``), stored as its ``config.json``: the policy (and its
+    estimator run, oracle, custom factory or portion options), the targets (g), the trials per target,
+    the seed, the scene, the episode's fidelity and label rule, the depth grid (m) and the sensor noise.
+    Checked on construction; ``depths_m`` None becomes :func:`noodlesim.policy.default_depths_m`."""
+
     policy: PolicyName = "paper"
     run: str | None = None  # estimator run directory (paper, tolerance)
     targets_g: tuple = PAPER_TARGETS_G
@@ -210,6 +215,8 @@ class BenchConfig:
         return preset_name(self.scene) or "custom"
 
     def to_dict(self) -> dict:
+        """As config.json holds it (JSON types: lists, ``policy_options`` an object); :meth:`from_dict` reads
+        it back."""
         d = asdict(self)
         d["targets_g"] = list(self.targets_g)
         assert self.depths_m is not None  # resolved by __post_init__
@@ -228,6 +235,8 @@ class BenchConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> BenchConfig:
+        """The config of a :meth:`to_dict` (or stored config.json) dict, an older one upgraded first
+        (:func:`upgrade_config`)."""
         d = upgrade_config(d)
         d["targets_g"] = tuple(d["targets_g"])
         d["depths_m"] = tuple(d["depths_m"])

@@ -107,6 +107,11 @@ def single_grasp_mean(d, cfg: BenchConfig, column: str) -> float:
 
 
 def summarize(df, cfg: BenchConfig) -> dict:
+    """summary.json of the finished trials ``df`` (one row each) of ``cfg``: :func:`figures` per target and
+    pooled, over the unflagged trials with a finite ``lifted_mass_g``; per target also the picked mean and SD
+    (g) and CV, the flagged count, the prediction figures (single-grasp policies), the whole-strip floor
+    (strips of one mass) and the paper's Table 1 mean and SD where it has the target. With the config, the
+    trial counts and the depth grid (m)."""
     ok = df[(~df["flagged"].astype(bool)) & np.isfinite(df["lifted_mass_g"].astype(float))]
     per = {}
     strip_g = cfg.scene.strip.mass_kg * 1e3

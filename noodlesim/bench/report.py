@@ -43,6 +43,8 @@ CSV_COLUMNS = [
 
 
 def load_trials(out: Path, cfg: BenchConfig):
+    """The finished trials of the benchmark in ``out`` (its trial files for ``cfg``'s targets and trials) as a
+    DataFrame, one row each; every :data:`CSV_COLUMNS` column is there (NaN where no trial has it)."""
     import pandas as pd
 
     rows = []
@@ -77,6 +79,9 @@ def _sensor_words(cfg: dict) -> str:
 
 
 def table_markdown(summary: dict) -> str:
+    """table.md of a :func:`~noodlesim.bench.metrics.summarize` summary: the paper's Table 1 layout (our
+    picked mean and SD per target beside the paper's), our metrics per target and pooled, the portioning
+    metrics (:func:`portioning_markdown`) and notes on the piles and whole strips."""
     cfg = summary["config"]
     per = summary["per_target"]
     keys = list(per)
@@ -195,6 +200,8 @@ def portioning_markdown(summary: dict) -> str:
 
 
 def figure5(df, summary: dict, path: Path) -> None:
+    """Figure 5 as a PNG at ``path``: the unflagged picked weights (g) per target as box plots with the trials
+    scattered over them, the line picked = target, and the paper's mean +/- SD at the paper's targets."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -248,6 +255,8 @@ def figure5(df, summary: dict, path: Path) -> None:
 
 
 def write_reports(out: Path, cfg: BenchConfig) -> dict:
+    """Rewrites trials.csv, table.md, figure5.png and summary.json in ``out`` from the trials finished so far
+    (all but figure5.png written atomically); returns the summary (:func:`~noodlesim.bench.metrics.summarize`)."""
     df = load_trials(out, cfg)
     cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c not in ("oracle_tried", "portion")]
     table = df.sort_values(["target_g", "trial"])[cols]

@@ -32,10 +32,12 @@ import numpy as np
 
 
 def bench_pile_seed(seed: int, k: int) -> int:
+    """``PileConfig.seed`` of held-out pile ``k`` of a benchmark seeded ``seed`` (stream :data:`BENCH_PILE_STREAM`)."""
     return io.stream_seed(seed, BENCH_PILE_STREAM, k)
 
 
 def decision_seed(seed: int, k: int, target_index: int) -> int:
+    """The policy's seed at trial ``k``'s target ``target_index`` (stream :data:`BENCH_DECISION_STREAM`)."""
     return io.stream_seed(seed, BENCH_DECISION_STREAM, k, target_index)
 
 

@@ -85,6 +85,7 @@ class CoveringFit:
             )
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, tagged ``"kind": "width-depth-grid"`` (what ``GenerationConfig.covering`` holds)."""
         return {
             "kind": "width-depth-grid",
             "width_edges_mm": list(self.width_edges_mm),
@@ -97,6 +98,7 @@ class CoveringFit:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> CoveringFit:
+        """The fit of a :meth:`to_dict` mapping; ConfigError naming ``covering`` if it is not one."""
         if not isinstance(values, Mapping) or values.get("kind") != "width-depth-grid":
             raise ConfigError("covering", f"expected a mapping of kind 'width-depth-grid', got {values!r:.80}")
         try:

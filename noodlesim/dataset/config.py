@@ -84,6 +84,7 @@ class GenerationConfig:
 
     @property
     def covering_fit(self) -> CoveringFit | None:
+        """``covering`` as a :class:`CoveringFit`, or None without one."""
         return None if self.covering is None else CoveringFit.from_dict(self.covering)
 
     def sampler_of(self, sample_index: int) -> str:
@@ -94,22 +95,28 @@ class GenerationConfig:
 
     @property
     def n_shards(self) -> int:
+        """Shard files: ``samples / samples_per_shard``, rounded up."""
         return -(-self.samples // self.samples_per_shard)
 
     @property
     def n_piles(self) -> int:
+        """Piles: ``samples / samples_per_pile``, rounded up."""
         return -(-self.samples // self.samples_per_pile)
 
     def shard_range(self, shard: int) -> range:
+        """The sample indices of shard ``shard`` (the last shard may be short)."""
         s = self.samples_per_shard
         return range(shard * s, min((shard + 1) * s, self.samples))
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields by name, nested configs as dicts (:meth:`from_dict` rebuilds the config)."""
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON with sorted keys."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> GenerationConfig:
+        """The config of a :meth:`to_dict` mapping; unknown keys raise ConfigError naming them."""
         return from_dict(cls, values)

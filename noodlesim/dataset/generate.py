@@ -100,6 +100,7 @@ def fit_from_pilot(pilot: str | Path, scene, space: ActionSpace) -> actions.Cove
 
 # ----------------------------------------------------------------------------------------- meta
 def asset_hashes() -> dict[str, str]:
+    """``{path under assets/: sha256}`` of every asset file, sorted, hidden files and folders left out."""
     from noodlesim import assets
 
     root = Path(assets.ASSETS_DIR)
@@ -195,6 +196,7 @@ RESUME_KEYS = ("schema_version", "generation", "mujoco_version", "noodlesim_vers
 
 
 def read_info(root: str | Path) -> dict:
+    """The dataset's ``meta/info.json``; GenerationError if it is missing or unreadable."""
     path = schema.Layout(root).info
     try:
         return json.loads(path.read_text())

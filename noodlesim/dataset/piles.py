@@ -62,6 +62,7 @@ class DatasetPiles(io.PileStore):
         return snap
 
     def settle(self, seed: int) -> tuple[Snapshot, dict]:
+        """As :meth:`noodlesim.io.PileStore.settle`, starting the clock of the pile's ``build_wall_s``."""
         self._build_t0 = time.perf_counter()
         return super().settle(seed)
 
@@ -70,6 +71,8 @@ class DatasetPiles(io.PileStore):
         self.save_pile(folder, index, snap, report)
 
     def save_pile(self, folder: Path, index: int, snap: Snapshot, report: dict) -> None:
+        """Writes pile ``index``'s four files to the dataset's ``piles/`` (``folder`` is not read): the snapshot,
+        its top-down RGB and depth PNGs rendered now, then the JSON with their sha256."""
         from noodlesim.episode import Episode
 
         lay, cfg = self.lay, self.cfg

@@ -72,6 +72,7 @@ class ReplayOutcome:
 
     @property
     def reproduced(self) -> bool:
+        """Whether every compared column came out equal."""
         return not self.differences
 
 
@@ -89,6 +90,7 @@ def differing(columns, stored, replayed) -> list[str]:
 
 
 def same_value(a, b) -> bool:
+    """``a == b``, with a float NaN equal to a float NaN."""
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
@@ -153,11 +155,13 @@ class SideRecorder:
         self.frames.append((phase, float(data.time), cast(RgbdCamera, self._cam).render(data).rgb))
 
     def close(self) -> None:
+        """Frees the side camera's renderer; the frames are kept."""
         if self._cam is not None:
             self._cam.close()
             self._cam = None
 
     def fps(self, timestep_s: float) -> float:
+        """The frame rate that plays the frames at simulated speed: one frame per ``every`` steps of ``timestep_s``."""
         return 1.0 / (self.every * timestep_s)
 
 

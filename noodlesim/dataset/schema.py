@@ -33,12 +33,15 @@ SCHEMA_VERSIONS_KNOWN = (1, 2)
 
 @dataclass(frozen=True)
 class Column:
+    """One dataset column: its name, Arrow type, unit ("1" where unitless) and description."""
+
     name: str
     type: pa.DataType
     unit: str
     description: str
 
     def to_dict(self) -> dict:
+        """``{"dtype", "unit", "description"}``, the dtype as Arrow prints it (meta/info.json's ``columns``)."""
         return {"dtype": str(self.type), "unit": self.unit, "description": self.description}
 
 
@@ -111,6 +114,7 @@ def columns_of(version: int) -> tuple[Column, ...]:
 
 
 def arrow_schema(version: int = SCHEMA_VERSION) -> pa.Schema:
+    """The Parquet shards' Arrow schema of a schema version: its columns in order, none nullable."""
     return pa.schema([pa.field(c.name, c.type, nullable=False) for c in columns_of(version)])
 
 
@@ -128,6 +132,7 @@ NONDETERMINISTIC_COLUMNS = ("wall_time_s",)
 
 
 def columns_info(version: int = SCHEMA_VERSION) -> dict:
+    """``{name: Column.to_dict()}`` of a schema version's columns, in order (meta/info.json's ``columns``)."""
     return {c.name: c.to_dict() for c in columns_of(version)}
 
 
@@ -143,22 +148,28 @@ class Layout:
         self.info = self.meta / "info.json"
 
     def shard(self, i: int) -> Path:
+        """``data/shard-{i:06d}.parquet``."""
         return self.data / f"shard-{i:06d}.parquet"
 
     def shard_sidecar(self, i: int) -> Path:
+        """``meta/shards/shard-{i:06d}.json``: the shard's sha256 and row count (:mod:`noodlesim.dataset.writer`)."""
         # Not in data/: that folder holds only Parquet files, so pandas.read_parquet(DIR/data) works.
         return self.meta / "shards" / f"shard-{i:06d}.json"
 
     def pile_npz(self, p: int) -> Path:
+        """``piles/pile-{p:06d}.npz``: the pile's snapshot (:mod:`noodlesim.snapshot`)."""
         return self.piles / f"pile-{p:06d}.npz"
 
     def pile_json(self, p: int) -> Path:
+        """``piles/pile-{p:06d}.json``: the pile's configs, settle report and its other files' sha256."""
         return self.piles / f"pile-{p:06d}.json"
 
     def pile_rgb(self, p: int) -> Path:
+        """``piles/pile-{p:06d}_rgb.png``: the pile's top-down RGB render."""
         return self.piles / f"pile-{p:06d}_rgb.png"
 
     def pile_depth(self, p: int) -> Path:
+        """``piles/pile-{p:06d}_depth.png``: the pile's top-down depth render (16-bit, 0.1 mm)."""
         return self.piles / f"pile-{p:06d}_depth.png"
 
     def pile_files(self, p: int) -> dict[str, Path]:
@@ -166,4 +177,5 @@ class Layout:
         return {"npz": self.pile_npz(p), "rgb_png": self.pile_rgb(p), "depth_png": self.pile_depth(p)}
 
     def pile_lock(self, p: int) -> Path:
+        """``.locks/pile-{p:06d}.lock``: the file lock its builders hold."""
         return self.locks / f"pile-{p:06d}.lock"

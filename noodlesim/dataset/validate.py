@@ -63,6 +63,7 @@ class Report:
 
     @property
     def ok(self) -> bool:
+        """No problem found (with ``partial``, missing shards and piles are not problems)."""
         return not self.problems
 
     @property

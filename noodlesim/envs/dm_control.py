@@ -51,6 +51,8 @@ class PilePhysics(dm_mujoco.Physics):
 
     @classmethod
     def for_scene(cls, scene_config: SceneConfig, episode_config: EpisodeConfig) -> PilePhysics:
+        """A physics of ``scene_config``'s compiled model, no pile loaded yet (:meth:`load_pile`); its grasps
+        run with ``episode_config``."""
         from noodlesim.scene import build_scene
 
         scene = build_scene(scene_config)
@@ -66,6 +68,7 @@ class PilePhysics(dm_mujoco.Physics):
 
     @property
     def episode(self) -> Episode:
+        """The :class:`~noodlesim.episode.Episode` of the current pile; RuntimeError before the first reset."""
         if self._current is None:
             raise RuntimeError("no pile: the environment must be reset first")
         return self._current
@@ -82,6 +85,7 @@ class PilePhysics(dm_mujoco.Physics):
         self.last_result = None
 
     def set_grasp(self, action: Action) -> None:
+        """Stores ``action`` as the grasp the next :meth:`step` executes."""
         self._pending = action
 
     def step(self, nstep: int = 1) -> None:
@@ -98,6 +102,7 @@ class PilePhysics(dm_mujoco.Physics):
         mujoco.mj_copyData(self.data.ptr, self.model.ptr, data)
 
     def close(self) -> None:
+        """Closes the renderer the piles' episodes share and drops the episodes."""
         if self._episodes:
             next(iter(self._episodes.values())).camera.close()
         self._episodes.clear()
@@ -140,6 +145,8 @@ class PickTargetWeight(base.Task):
         return self._view[1]
 
     def initialize_episode(self, physics: PilePhysics) -> None:
+        """Draws the target (uniform over ``target_range_g``) and a pile seed below ``pile_seeds`` from the
+        task's random state and restores that pile."""
         self.target_g = float(self.random.uniform(*self.target_range_g))
         physics.load_pile(int(self.random.randint(self.pile_seeds)))
         self._grasped = False
@@ -158,6 +165,7 @@ class PickTargetWeight(base.Task):
         )
 
     def observation_spec(self, physics: PilePhysics) -> collections.OrderedDict:
+        """rgb (H, W, 3) uint8, depth (H, W) float32 metres along the optical axis, target_g (1,) grams."""
         cam = self.scene_config.camera
         return collections.OrderedDict(
             rgb=specs.Array((cam.height_px, cam.width_px, 3), np.uint8, name="rgb"),
@@ -166,6 +174,8 @@ class PickTargetWeight(base.Task):
         )
 
     def before_step(self, action, physics: PilePhysics) -> None:
+        """Clips ``action`` (x_m, y_m, width_mm, depth_m) into the action space, x and y to where the fingers
+        fit at its width, and sets it as the physics' pending grasp."""
         a = np.asarray(action, dtype=np.float64).reshape(4)
         space = self.episode_config.action_space
         width = float(np.clip(a[2], space.width_min_mm, space.width_max_mm))
@@ -175,18 +185,21 @@ class PickTargetWeight(base.Task):
         self._grasped = True
 
     def get_observation(self, physics: PilePhysics) -> collections.OrderedDict:
+        """The top-down view of the pile before the grasp (as the sensor reports it) and the target."""
         frame = self.seen(physics.episode.frame)  # the pile before the grasp: what the robot saw
         return collections.OrderedDict(
             rgb=frame.rgb.copy(), depth=frame.depth_m.copy(), target_g=np.array([self.target_g])
         )
 
     def get_reward(self, physics: PilePhysics) -> float:
+        """``-|lifted_mass_g - target_g|`` (g) of the last grasp; 0 before it, ``-target_g`` where its label is NaN."""
         result: EpisodeResult | None = physics.last_result
         if result is None or not np.isfinite(result.lifted_mass_g):
             return 0.0 if result is None else -self.target_g
         return -abs(result.lifted_mass_g - self.target_g)
 
     def get_termination(self, physics: PilePhysics):
+        """Discount 0.0 once the grasp has been made (the episode ends), None before."""
         return 0.0 if self._grasped else None
 
 
@@ -218,6 +231,7 @@ class PortionPhysics(PilePhysics):
 
     @classmethod
     def for_scene(cls, scene_config: SceneConfig, episode_config: EpisodeConfig) -> PortionPhysics:
+        """As :meth:`PilePhysics.for_scene`, with no portion in progress."""
         physics = super().for_scene(scene_config, episode_config)
         assert isinstance(physics, PortionPhysics)
         physics.portion = None
@@ -248,11 +262,13 @@ class PortionPhysics(PilePhysics):
             self._copy_state(ep.start_data)
 
     def end_portion(self) -> None:
+        """Closes the portion in progress, if any (:meth:`noodlesim.portion.Portion.close`)."""
         if self.portion is not None:
             self.portion.close()
             self.portion = None
 
     def close(self) -> None:
+        """Ends the portion in progress, then closes as :meth:`PilePhysics.close`."""
         self.end_portion()
         super().close()
 
@@ -267,6 +283,7 @@ class PickPortion(PickTargetWeight):
             raise TypeError(f"portion: a noodlesim.portion.PortionConfig, got {type(self.portion_defaults).__name__}")
 
     def initialize_episode(self, physics: PortionPhysics) -> None:  # type: ignore[override]
+        """Draws the target (at least 0.1 g) and a pile seed, and starts a portion on that pile with an empty tray."""
         self.target_g = max(float(self.random.uniform(*self.target_range_g)), 0.1)
         physics.start_portion(
             int(self.random.randint(self.pile_seeds)), self.portion_defaults.for_target(self.target_g)
@@ -274,11 +291,13 @@ class PickPortion(PickTargetWeight):
         self._view = None
 
     def observation_spec(self, physics: PilePhysics) -> collections.OrderedDict:
+        """The single-grasp task's spec plus scale_g (1,): the sum of the scale readings so far (g)."""
         spec = super().observation_spec(physics)
         spec["scale_g"] = specs.Array((1,), np.float64, name="scale_g")  # the scale readings' sum so far
         return spec
 
     def get_observation(self, physics: PortionPhysics) -> collections.OrderedDict:  # type: ignore[override]
+        """The view the next grasp is chosen from (as the sensor reports it), the target and the scale's sum."""
         assert physics.portion is not None
         frame = self.seen(physics.frame)
         return collections.OrderedDict(
@@ -289,12 +308,15 @@ class PickPortion(PickTargetWeight):
         )
 
     def get_reward(self, physics: PortionPhysics) -> float:  # type: ignore[override]
+        """0 until the portion ends, then ``-|tray mass - target_g|`` (g, the tray strips' true mass)."""
         p = physics.portion
         if p is None or not p.done:
             return 0.0
         return -abs(p.result().tray_mass_g - self.target_g)
 
     def get_termination(self, physics: PortionPhysics):  # type: ignore[override]
+        """None while the portion runs; at its end discount 1.0 if the grasp budget ran out (a truncation),
+        else 0.0."""
         p = physics.portion
         if p is None or not p.done:
             return None

@@ -29,6 +29,12 @@ from gymnasium import spaces
 
 
 class PickPortionEnv(PickTargetWeightEnv):
+    """``noodlesim/PickPortion-v0`` (see the module docstring): :class:`PickTargetWeightEnv`'s piles, actions
+    and sensor, an episode a portion and a step a grasp. ``portion`` is the template of every reset's
+    :class:`~noodlesim.portion.PortionConfig` (:meth:`~noodlesim.portion.PortionConfig.for_target` of the
+    reset's target); ``tolerance_g``, ``max_grasps``, ``undershoot`` and ``shed_speed_mm_s`` override its
+    fields where not None."""
+
     def __init__(
         self,
         *args,
@@ -67,6 +73,8 @@ class PickPortionEnv(PickTargetWeightEnv):
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """As :meth:`PickTargetWeightEnv.reset`, then closes any previous portion and starts one toward the
+        target on the pile as settled; the observation adds ``target_g`` and ``scale_g`` (0)."""
         if self.portion is not None:
             self.portion.close()
             self.portion = None
@@ -78,6 +86,11 @@ class PickPortionEnv(PickTargetWeightEnv):
         return self._obs(), info
 
     def step(self, action):
+        """One grasp of the portion (``action`` clipped as in :class:`PickTargetWeightEnv`). Reward 0 until the
+        portion ends, then ``-|tray_mass_g - target_g|`` (g); it is truncated when it ends on the grasp budget
+        and terminated otherwise. The observation is the next grasp's view (the last one again once the
+        portion ends); ``info`` holds the scale readings, ``stop`` and, at the end, ``tray_mass_g``.
+        RuntimeError before reset or once the portion is done."""
         if self.portion is None:
             raise RuntimeError("call reset() before step()")
         if self.portion.done:
@@ -108,9 +121,11 @@ class PickPortionEnv(PickTargetWeightEnv):
         return self._obs(), float(reward), terminated, truncated, info
 
     def render(self):
+        """The exact top-camera RGB (H, W, 3) uint8 of the current view; None before reset."""
         return None if self.portion is None else self._frame.rgb.copy()
 
     def close(self):
+        """Closes the portion (un-parking its tray strips), then as :meth:`PickTargetWeightEnv.close`."""
         if self.portion is not None:
             self.portion.close()
             self.portion = None

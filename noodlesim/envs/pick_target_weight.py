@@ -35,6 +35,12 @@ from gymnasium import spaces
 
 
 class PickTargetWeightEnv(gym.Env):
+    """``noodlesim/PickTargetWeight-v0`` (see the module docstring): one grasp per episode on a settled pile of
+    ``scene_config`` (its seed drawn below ``pile_seeds`` unless the reset's options name one), toward a
+    target (g) drawn uniformly from ``target_range_g``.
+    ``normalized_actions``: the action box is [-1, 1]^4, mapped linearly onto the physical ranges;
+    ``sensor_noise``: a :data:`noodlesim.sensor.SENSOR_PRESETS` name for what the observation shows."""
+
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1}
 
     def __init__(
@@ -109,6 +115,8 @@ class PickTargetWeightEnv(gym.Env):
         return {"rgb": self._view.rgb.copy(), "depth": self._view.depth_m.copy()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Picks the target and the pile (``options`` or the environment's RNG) and renders the pile; returns
+        (observation, info) with info ``target_g``, ``pile_seed`` and ``camera`` (:meth:`CameraModel.to_dict`)."""
         super().reset(seed=seed)
         options = options or {}
         lo, hi = self.target_range_g
@@ -137,6 +145,9 @@ class PickTargetWeightEnv(gym.Env):
         return Action(float(np.clip(a[0], -hx, hx)), float(np.clip(a[1], -hy, hy)), width, depth)
 
     def step(self, action):
+        """Runs one grasp (``action`` clipped, the executed one in ``info["action"]``); returns (observation,
+        ``-|lifted_mass_g - target_g|``, True, False, info). The observation is the view before the grasp;
+        ``info`` is the result's labels without wall timings, plus ``target_g``."""
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
         executed = self._executed_action(action)
@@ -149,11 +160,14 @@ class PickTargetWeightEnv(gym.Env):
         return self._obs(), float(reward), True, False, info
 
     def render(self):
+        """The current pile's exact top-camera RGB (H, W, 3) uint8, before the grasp; None before reset and in
+        ``"human"`` mode."""
         if self._episode is None or self.render_mode == "human":
             return None  # human: the viewer shows each step as it runs
         return self._episode.frame.rgb.copy()
 
     def close(self):
+        """Closes the viewer and the shared renderer and drops the cached episodes."""
         if self._viewer is not None:
             self._viewer.close()
         # All episodes share one renderer (the first one made it): close it once.

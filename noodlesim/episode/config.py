@@ -15,6 +15,10 @@ FIDELITIES = literal_values(Fidelity)  # ("full", "local")
 
 @dataclass(frozen=True)
 class EpisodeConfig:
+    """How a grasp episode runs (:mod:`noodlesim.episode`): the allowed actions, the fidelity ("full" or
+    "local"), the grasp's motion and timing (m, m/s, s; widths in mm), the solver settings while it runs,
+    the depth-image surface estimate and the label rule. Ranges are checked on construction."""
+
     action_space: ActionSpace = field(default_factory=ActionSpace)
     # full: in the default 150 x 120 mm bin a 100 mm strip under or beside any grasp reaches most of
     # the pile, so the validated local model (see local_below_m) simulates ~98% of the strips and is
@@ -71,6 +75,7 @@ class EpisodeConfig:
             check_range("episode.timestep_s", self.timestep_s, 1e-4, 0.01)
 
     def to_dict(self) -> dict:
+        """The fields by name, ``action_space`` as a nested dict (JSON-ready)."""
         return asdict(self)
 
 
@@ -82,6 +87,11 @@ def upgrade_episode(d: dict) -> dict:
 
 @dataclass
 class EpisodeResult:
+    """The outcome of one grasp (:meth:`noodlesim.episode.Episode.run`): both labels in grams (NaN where
+    MuJoCo failed), the strip counts, the heights the plan used (world z, m), the flags and the timings
+    (simulated and wall seconds). ``frame`` (the top view before the grasp) and ``crop`` (the
+    (crop_px, crop_px, 4) float32 RGB-D crop at the grasp centre) are None when images were not kept."""
+
     action: Action
     fidelity: str
     lifted_mass_g: float  # (a) body mass of the strips held clear of the pile
@@ -104,6 +114,8 @@ class EpisodeResult:
 
     @property
     def flagged(self) -> bool:
+        """Whether the episode is untrustworthy: unstable, or any warning (MuJoCo's, a FatalError, an
+        implausible load)."""
         return self.unstable or bool(self.warnings)
 
     def labels(self) -> dict:

@@ -36,6 +36,7 @@ class GraspPlan:
 
     @property
     def steps(self) -> int:
+        """Simulated steps over all phases."""
         return len(self.ctrl_z_m)
 
 

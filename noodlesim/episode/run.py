@@ -78,6 +78,7 @@ class Episode:
         return self._data0
 
     def close(self) -> None:
+        """Frees the renderer if this episode made it (a camera passed in is left open)."""
         if self._own_camera:
             self.camera.close()
 
@@ -126,6 +127,13 @@ class Episode:
         return act
 
     def run(self, action: Action, keep_images: bool = True, recorder=None) -> EpisodeResult:
+        """Runs one grasp from a copy of the restored pile state and returns its labels and flags.
+
+        ``action`` is validated first (:class:`~noodlesim.action.ActionError` if outside the action space).
+        ``keep_images``: the result holds the top-down frame and the crop (else None). ``recorder``: called
+        as ``recorder(phase_name, scene, data)`` after every simulated step (with ``local`` fidelity,
+        ``scene`` is the sub-model). A MuJoCo FatalError is not raised: the result is flagged, labels NaN.
+        """
         cfg = self.config
         full = self.scene
         t_start = time.perf_counter()
