@@ -39,19 +39,15 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import noodlesim  # noqa: E402,F401
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
 from noodlesim import snapshot  # noqa: E402
 from noodlesim.action import Action  # noqa: E402
 from noodlesim.config import PileConfig, SceneConfig, scene_preset  # noqa: E402
 from noodlesim.dataset.generate import pile_seed, sample_action, sample_seed  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig, FinalState, classify_strips  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
+from noodlesim.plotting import pyplot, save_figure  # noqa: E402
 from noodlesim.scene import GRIPPER_PREFIX  # noqa: E402
 
-import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -116,7 +112,7 @@ def _picture(ep: Episode, path: Path) -> None:
     cam.distance, cam.azimuth, cam.elevation = 0.55, 90.0, -12.0
     with mujoco.Renderer(m, 480, 640) as renderer:
         renderer.update_scene(d, camera=cam)
-        plt.imsave(path, renderer.render())
+        pyplot().imsave(path, renderer.render())
 
 
 def run_task(args: tuple) -> str:
@@ -412,6 +408,7 @@ def report(out: Path, rows: list[dict], reference: str = "d") -> str:
 
 
 def _figures(out: Path, rows: list[dict]) -> None:
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     bins = np.arange(0, 121, 5)
     for r in rows:
@@ -427,8 +424,7 @@ def _figures(out: Path, rows: list[dict]) -> None:
     axes[1].set_ylabel("mean lifted mass (g)")
     axes[1].set_title("width (w0-2: 30-80 mm) x depth (d0-2: 2.5-55 mm)")
     fig.tight_layout()
-    fig.savefig(out / "outcomes.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "outcomes.png", dpi=110)
     pictures = [(r, out / f"bundle_{r['variant']}.png") for r in rows if (out / f"bundle_{r['variant']}.png").exists()]
     if pictures:
         # Constrained layout keeps room for the titles above the 4:3 pictures (tight_layout clipped them).
@@ -437,8 +433,7 @@ def _figures(out: Path, rows: list[dict]) -> None:
             ax.imshow(plt.imread(p))
             ax.set_title(f"{r['variant']}: {r['preset']}")
             ax.axis("off")
-        fig.savefig(out / "bundles.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / "bundles.png", dpi=110)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels)
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -76,10 +77,7 @@ def spread_row(name: str, results: list[dict]) -> str:
 def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], split: str) -> None:
     """MAE and NLL overall and per label range above 10 g: a bar per run and per baseline but the
     constant one (off the scale), a dot per member."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from learn.evaluate import BASELINES, RANGES_ABOVE_10G
 
@@ -108,8 +106,7 @@ def plot(path: Path, results: dict[str, dict], members: dict[str, list[dict]], s
     rows = -(-len(labels) // 3)  # the legend below both panels, 3 columns, off the bars
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0.035 * rows + 0.01, 1, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def compare(

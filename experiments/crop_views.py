@@ -15,16 +15,14 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels)
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
 
 def draw(views: list[Path], rows: int, seed: int, out: Path) -> list[int]:
     """Draws the figure to ``out``; returns the sample indices shown."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from learn.data import crop_geometry, load_samples
 
@@ -74,9 +72,7 @@ def draw(views: list[Path], rows: int, seed: int, out: Path) -> list[int]:
                 ax_d.set_ylabel(f"width {width_mm:.0f} mm", fontsize=8)
     fig.suptitle("the same grasps in each view (depth: height above the median surface, -20..20 mm)", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.985))  # room for the title above the column heads
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out, dpi=100)
     return picks
 
 

@@ -44,6 +44,7 @@ import time
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels for the trainings)
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -150,10 +151,7 @@ def write_report(out: Path, study: dict) -> None:
 
 
 def plot(out: Path, study: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     test = study["test"]
     first = next(iter(test.values()))
@@ -172,8 +170,7 @@ def plot(out: Path, study: dict) -> None:
         ax.set_title(title)
     axes[1].legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(out / "study.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "study.png", dpi=110)
 
 
 def data_levers(args, common: list[str], ae_args: list[str], chosen: str, split: dict, test: dict) -> dict:

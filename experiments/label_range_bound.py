@@ -50,6 +50,7 @@ from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's CPU kernels)
 from noodlesim.io import atomic_write_text
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -209,10 +210,7 @@ def markdown(result: dict) -> str:
 
 
 def plot(result: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     scales = np.asarray(result["noise_scales"])
     tab = result["summary"]["mae"]
@@ -239,8 +237,7 @@ def plot(result: dict, path: Path) -> None:
     axes[-1].legend(fontsize=8)
     fig.suptitle("Bayes predictor against the baselines, by true-label range (dotted: real labels)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def parse_scales(text: str) -> tuple[float, ...]:

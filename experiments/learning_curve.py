@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (before numpy: it pins numpy's and torch's CPU kernels)
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -111,10 +112,7 @@ def markdown(rows: list[int], points: list[dict], names: list[str], n_rows: int,
 
 
 def plot(path: Path, rows: list[int], points: list[dict], where: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     panels: list[tuple[str, str, str | None]] = [("NLL overall", "nll", None), ("MAE overall (g)", "mae_g", None)]
     panels += [(f"MAE {r} g (g)", "mae_g", r) for r in RANGES] + [("predicted std, 30-60 g (g)", "mean_std_g", "30-60")]
@@ -129,8 +127,7 @@ def plot(path: Path, rows: list[int], points: list[dict], where: str) -> None:
     axes.flat[0].legend()
     fig.suptitle(f"Learning curve on the {where} piles (baselines fitted on each run's training rows)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def main(argv: list[str] | None = None) -> int:

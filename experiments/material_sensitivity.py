@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, besid
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
 from noodlesim.config import SceneConfig  # noqa: E402
+from noodlesim.plotting import pyplot, save_figure  # noqa: E402
 from noodlesim.scene import Scene, build_scene  # noqa: E402
 
 from paired_grasps import (  # noqa: E402
@@ -108,10 +109,7 @@ def report(rows: list[dict], half_strip_g: float, replay_mismatches: int) -> tup
 def figure(rows: list[dict], path: Path) -> None:
     """Left: the arms on the stored pile against the stored labels; right: the resettled arms against the
     resettled control (and the control against the stored labels). Grey: the 0.1 mm shift in both."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     in_place = [a for a in ARMS if not ARMS[a][2]]
     settled = ["shift", CONTROL] + [a for a in ARMS if baseline_of(a) == CONTROL]
@@ -128,8 +126,7 @@ def figure(rows: list[dict], path: Path) -> None:
     axes[0].set_ylabel("lifted mass difference (g), same grasp")
     fig.suptitle("Material changes against a 0.1 mm shift of the grasp (grey): 24 grasps on 6 piles", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,21 +26,17 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import noodlesim  # noqa: E402,F401
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
 from noodlesim import snapshot  # noqa: E402
 from noodlesim.config import PileConfig, SceneConfig  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
 
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from noodlesim.dataset.actions import sample_uniform  # noqa: E402
+from noodlesim.plotting import pyplot, save_figure  # noqa: E402
 
 
 def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
@@ -66,6 +62,7 @@ def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
         if no_dangle.any()
         else None,
     }
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     bins = np.arange(0, max(85.0, body.max() + 5), 2.5)
     ax[0].hist(body, bins=bins, color="tab:blue", alpha=0.8, label="body mass (strips held clear)")
@@ -84,8 +81,7 @@ def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
     ax[1].plot([0, lim], [0, lim], "k--", lw=0.8)
     ax[1].set(xlabel="body-mass label (g)", ylabel="load label (g)", title="load vs body (colour: dangling strips)")
     fig.tight_layout()
-    fig.savefig(out / "histogram.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "histogram.png", dpi=110)
     return summary
 
 

@@ -36,6 +36,7 @@ from typing import Any
 
 import noodlesim  # noqa: F401  (first: CPU-kernel pins and MUJOCO_GL before numpy, torch and mujoco)
 from noodlesim import plugins, sensor, snapshot
+from noodlesim.plotting import pyplot, save_figure
 from noodlesim.rendering import RgbdCamera, crop_rgbd
 from noodlesim.sample import DEPTH_UNITS_PER_M, crop_to_uint8_rgb, depth_to_uint16
 
@@ -152,10 +153,7 @@ def scores(mean: np.ndarray, std: np.ndarray, y: np.ndarray, exact_mean: np.ndar
 def figure(path: Path, crops: dict, example_row: int, results: dict, names: list[str]) -> None:
     """Top: one validation crop's depth through every sensor. Bottom: each trained model's validation MAE
     and NLL on every sensor's crops, less its own on the exact crops."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig = plt.figure(figsize=(max(8.0, 2.2 * len(names)), 6.6), constrained_layout=True)
     grid = fig.add_gridspec(2, len(names))
@@ -179,8 +177,7 @@ def figure(path: Path, crops: dict, example_row: int, results: dict, names: list
         ax.tick_params(axis="x", labelsize=8)
         if j == 0:
             ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> None:

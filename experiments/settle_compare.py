@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import noodlesim  # noqa: F401  (first: CPU-kernel pins before numpy)
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -82,10 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
         print(f"| {name} | " + " | ".join(cells) + " |")
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for k, (name, series) in enumerate(runs):
@@ -104,9 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     axes[1].legend(fontsize=7)
     fig.suptitle(f"Stored piles continued under each physics variant ({len(runs[0][1])} piles)", fontsize=11)
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=120)
-    plt.close(fig)
+    save_figure(fig, args.out, dpi=120)
     args.out.with_suffix(".json").write_text(json.dumps(table, indent=1) + "\n")
     return 0
 

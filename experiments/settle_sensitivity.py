@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # paired_grasps, besid
 import noodlesim  # noqa: F401, E402  (first: CPU-kernel pins and MUJOCO_GL before numpy and mujoco)
 from noodlesim import io, snapshot  # noqa: E402
 from noodlesim.dataset import schema  # noqa: E402
+from noodlesim.plotting import pyplot, save_figure  # noqa: E402
 from noodlesim.scene import CONES, Scene, build_scene  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -218,10 +219,7 @@ def creep_lines(
 
 
 def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, stored_mm_s: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for k, s in enumerate(series):
@@ -237,8 +235,7 @@ def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, st
     axes[2].set(ylabel="lifted mass - stored (g), same grasp", title="the same grasps")
     fig.suptitle(f"Piles settled longer: {len(rows)} grasps on {len(series)} piles", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

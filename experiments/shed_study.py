@@ -38,6 +38,7 @@ from noodlesim.config import DEFAULT_SCENE, ConfigError, scene_preset
 from noodlesim.dataset.actions import covering_action
 from noodlesim.dataset.generate import GenerationError, fit_from_pilot
 from noodlesim.episode import EpisodeConfig
+from noodlesim.plotting import pyplot, save_figure
 from noodlesim.portion import Portion, PortionConfig
 
 import numpy as np
@@ -222,10 +223,7 @@ def report(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]], ar
 
 
 def _figure(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 3.8), gridspec_kw={"width_ratios": [1, 1.2]})
     tol = PortionConfig(**next(iter(variants.values()))).tolerance_g
@@ -246,8 +244,7 @@ def _figure(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]]) -
     bx.legend(fontsize=7)
     fig.suptitle("one over-grasp shed toward the target", fontsize=11)
     fig.tight_layout()
-    fig.savefig(out / "shed_errors.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "shed_errors.png", dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,6 +25,7 @@ from pathlib import Path
 import noodlesim  # noqa: F401  (headless GL before mujoco)
 from noodlesim.config import SCENE_PRESETS, SceneConfig, StripConfig, scene_preset
 from noodlesim.pile import mujoco_warnings
+from noodlesim.plotting import pyplot, save_figure
 from noodlesim.scene import strip_mjcf, strip_rest_shape
 
 import mujoco
@@ -146,10 +147,7 @@ def hanging_stretch(strip: StripConfig) -> float:
 
 def figure(path: Path, presets: list[str]) -> Path:
     """The clamped strips of ``presets`` (each at its own segments and edges) over their heavy elastica."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(5.2, 4.6))
     for k, name in enumerate(presets):
@@ -166,9 +164,7 @@ def figure(path: Path, presets: list[str]) -> Path:
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title("One strip clamped at one edge, under its own weight", fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
     return path
 
 

@@ -16,8 +16,6 @@ from typing import Any, Literal
 
 from noodlesim.io import atomic_write_bytes
 
-FIGURE_FORMATS = ("png", "pdf", "svg")
-
 
 def pyplot() -> ModuleType:
     """``matplotlib.pyplot`` on the Agg backend (headless)."""
@@ -34,15 +32,16 @@ def save_figure(
 ) -> Path:
     """Writes ``fig`` (a matplotlib Figure) to ``path`` atomically, creating its folder, and closes it.
 
-    The format follows the suffix (one of :data:`FIGURE_FORMATS`); ``dpi`` is dots per inch (``"figure"``,
-    matplotlib's default, is the figure's own); ``savefig_kwargs`` go to ``Figure.savefig``. Returns
-    ``path``. A wrong suffix is a ValueError that names it, raised before anything is written; the figure
-    is closed either way."""
+    The format follows the suffix (one matplotlib writes: png, pdf, svg, jpg, ...); ``dpi`` is dots per
+    inch (``"figure"``, matplotlib's default, is the figure's own); ``savefig_kwargs`` go to
+    ``Figure.savefig``. Returns ``path``. A wrong suffix is a ValueError that names it, raised before
+    anything is written; the figure is closed either way."""
     path = Path(path)
     fmt = path.suffix.lower().removeprefix(".")
     try:
-        if fmt not in FIGURE_FORMATS:
-            raise ValueError(f"figure path {path}: the suffix must be one of {', '.join(FIGURE_FORMATS)}")
+        formats = sorted(fig.canvas.get_supported_filetypes())
+        if fmt not in formats:
+            raise ValueError(f"figure path {path}: the suffix must be one of {', '.join(formats)}")
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=dpi, **savefig_kwargs)
         return atomic_write_bytes(path, buf.getvalue())

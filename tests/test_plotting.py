@@ -1,8 +1,8 @@
 """noodlesim.plotting: headless figures written atomically."""
 
-import pytest
-
 from noodlesim.plotting import pyplot, save_figure
+
+import pytest
 
 
 def _figure():
@@ -25,8 +25,8 @@ def test_a_figure_is_written_whole_into_a_new_folder_and_closed(tmp_path):
 
 def test_a_wrong_suffix_is_named_and_writes_nothing(tmp_path):
     plt, fig = _figure()
-    with pytest.raises(ValueError, match=r"line\.jpeg: the suffix must be one of png, pdf, svg"):
-        save_figure(fig, tmp_path / "line.jpeg")
+    with pytest.raises(ValueError, match=r"line\.txt: the suffix must be one of .*\bpdf, .*\bpng, .*\bsvg\b"):
+        save_figure(fig, tmp_path / "line.txt")
     assert list(tmp_path.iterdir()) == [] and fig.number not in plt.get_fignums()
 
 
