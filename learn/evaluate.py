@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from noodlesim.io import atomic_write_text, linked_path, sha256_file
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 import torch
@@ -209,10 +210,7 @@ def fit_baselines(train: Samples, seed: int = 0) -> dict:
 def scatter(path: Path, y: np.ndarray, preds: dict, title: str) -> None:
     """Writes to ``path`` one panel per model of ``preds`` ({name: (mean, std)}, (N,) each in g): the
     predicted mean +- std against the true label ``y`` (N,) in g, with the diagonal and the MAE."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = list(preds)
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4.2), squeeze=False)
@@ -231,8 +229,7 @@ def scatter(path: Path, y: np.ndarray, preds: dict, title: str) -> None:
         ax.set_aspect("equal")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 LABEL_RANGES_G = (
@@ -352,10 +349,7 @@ def calibration_figure(path: Path, y: np.ndarray, preds: dict, coverage: dict, t
     in g): the mean true label against the mean predicted one in bins of equal count of the
     prediction (a reliability diagram: on the diagonal the prediction is unbiased where a policy reads
     it), and each model's coverage curve (``coverage``: :func:`coverage_curve` per model)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.6, 4.4))
     hi = float(max(y.max(), max(m.max() for m, _ in preds.values()))) * 1.05 + 1e-6
@@ -378,8 +372,7 @@ def calibration_figure(path: Path, y: np.ndarray, preds: dict, coverage: dict, t
     bx.set_title("coverage", fontsize=10)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def evaluate(

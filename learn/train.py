@@ -40,6 +40,7 @@ from typing import Any
 from noodlesim.cli_options import add_argument, field_spec
 from noodlesim.config import ConfigError
 from noodlesim.io import atomic_write, atomic_write_text, linked_path, links_from, sha256_file
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 import torch
@@ -130,10 +131,7 @@ def plot_curves(run: Path, title: str) -> Path:
     """Writes ``run/curve.png`` under ``title``: the training loss per optimisation step (``steps.csv``,
     with a moving mean over len / 50 steps once that is more than one) and the training and validation
     loss per epoch (``log.csv``). Returns its path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     steps = _read_csv(run / "steps.csv")
     epochs = _read_csv(run / "log.csv")
@@ -161,8 +159,7 @@ def plot_curves(run: Path, title: str) -> Path:
     fig.suptitle(title)
     fig.tight_layout()
     out = run / "curve.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 
@@ -493,10 +490,7 @@ def train_autoencoder(job: AutoencoderJob) -> dict:
 def save_reconstructions(model: Autoencoder, ds: NoodleDataset, path: Path, n: int = 6) -> None:
     """Writes to ``path`` a figure of ``ds``'s first ``n`` crops (at most ``len(ds)``), one per column:
     RGB, its reconstruction, normalised depth and its reconstruction. Leaves ``model`` in eval mode."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     model.eval()
     n = min(n, len(ds))
@@ -513,8 +507,7 @@ def save_reconstructions(model: Autoencoder, ds: NoodleDataset, path: Path, n: i
     for i, t in enumerate(("RGB", "RGB recon", "depth (norm.)", "depth recon")):
         ax[i, 0].set_title(t, fontsize=8, loc="left")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 # -------------------------------------------------------------------------------------------- estimator

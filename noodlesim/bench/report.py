@@ -14,6 +14,7 @@ from noodlesim.io import atomic_write, atomic_write_text
 from noodlesim.paper import TABLE1_MEAN_G as PAPER_MEAN_G
 from noodlesim.paper import TABLE1_SD_G as PAPER_SD_G
 from noodlesim.paper import TABLE1_TARGETS_G as PAPER_TARGETS_G
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 
@@ -202,10 +203,7 @@ def portioning_markdown(summary: dict) -> str:
 def figure5(df, summary: dict, path: Path) -> None:
     """Figure 5 as a PNG at ``path``: the unflagged picked weights (g) per target as box plots with the trials
     scattered over them, the line picked = target, and the paper's mean +/- SD at the paper's targets."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cfg = summary["config"]
     targets = [float(t) for t in cfg["targets_g"]]
@@ -250,13 +248,12 @@ def figure5(df, summary: dict, path: Path) -> None:
     ax.set_title(f"Picked weight per target: policy {cfg['policy']}, {cfg['trials']} trials/target")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_reports(out: Path, cfg: BenchConfig) -> dict:
     """Rewrites trials.csv, table.md, figure5.png and summary.json in ``out`` from the trials finished so far
-    (all but figure5.png written atomically); returns the summary (:func:`~noodlesim.bench.metrics.summarize`)."""
+    (each written atomically); returns the summary (:func:`~noodlesim.bench.metrics.summarize`)."""
     df = load_trials(out, cfg)
     cols = CSV_COLUMNS + [c for c in df.columns if c not in CSV_COLUMNS and c not in ("oracle_tried", "portion")]
     table = df.sort_values(["target_g", "trial"])[cols]
@@ -404,10 +401,7 @@ def comparison_sections(summaries: dict[str, dict], figure: str = "figure5_all.p
 def compare_figure5(bench_dirs: dict, out: Path) -> None:
     """Figure 5 of several benchmarks side by side (one panel each), the paper's points in each:
     ``{name: directory}`` (its trials.csv) or ``{name: DataFrame}`` of trial rows."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import pandas as pd
 
     fig, axes = plt.subplots(1, len(bench_dirs), figsize=(4.2 * len(bench_dirs), 4.2), sharey=True, squeeze=False)
@@ -429,8 +423,7 @@ def compare_figure5(bench_dirs: dict, out: Path) -> None:
     axes[0][0].set_ylabel("picked weight (g)")
     axes[0][0].legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
 
 
 def report_bench(out: str | Path) -> dict:

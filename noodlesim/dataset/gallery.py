@@ -14,6 +14,7 @@ from pathlib import Path
 
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import GenerationError, config_from_info, read_info
+from noodlesim.plotting import pyplot, save_figure
 from noodlesim.sample import decode_depth_png, decode_rgb_png
 
 import numpy as np
@@ -97,10 +98,7 @@ def crop_gallery(
     camera = info.get("camera", {})
     side_mm = 1e3 * float(camera.get("crop_side_m", 0.1))
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.patches import Circle
 
     ranges = [name for name, ks in chosen.items() if ks]
@@ -139,7 +137,5 @@ def crop_gallery(
     )
     fig.tight_layout(rect=(0.03, 0, 1, 1 - 0.5 / fig.get_figheight()))
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path, dpi=90)
     return path

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from noodlesim.dataset import schema
 from noodlesim.dataset.generate import GenerationError, config_from_info, read_info
+from noodlesim.plotting import pyplot, save_figure
 
 import numpy as np
 import pyarrow as pa
@@ -393,10 +394,7 @@ def _action_map(ax, c: dict, ok: np.ndarray, fig, bins: int = 8) -> None:
 
 
 def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     lifted = c["lifted_mass_g"].astype(float)
     load = c["load_mass_g"].astype(float)
@@ -430,7 +428,5 @@ def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
     fig.tight_layout()
     if not path.suffix:  # matplotlib would add ".png" itself: the path returned is the one written
         path = path.with_suffix(".png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return path
