@@ -115,3 +115,25 @@ def test_the_observation_can_come_through_a_stereo_sensor_and_a_seed_fixes_it():
         gymnasium.make("noodlesim/PickTargetWeight-v0", sensor_noise="kinect", **make)
     exact.close()
     noisy.close()
+
+
+def test_a_failed_simulation_is_flagged_with_an_empty_grasps_reward_not_nan(monkeypatch):
+    from noodlesim.episode import Episode
+
+    import mujoco
+
+    env = gymnasium.make("noodlesim/PickTargetWeight-v0", scene_config=SceneConfig(strips=6), pile_seeds=1)
+    env.reset(seed=0, options={"target_g": 20.0})
+    run = Episode.run
+
+    def failing_run(self, action, keep_images=True, recorder=None):
+        def fail(phase, scene, data):
+            raise mujoco.FatalError("a failed step (test)")
+
+        return run(self, action, keep_images=keep_images, recorder=fail)
+
+    monkeypatch.setattr(Episode, "run", failing_run)
+    _, reward, terminated, _, info = env.step(np.array([0.0, 0.0, 60.0, 0.01], dtype=np.float32))
+    assert np.isnan(info["lifted_mass_g"]) and info["flagged"] and "a failed step" in info["warnings"]["FatalError"]
+    assert reward == -20.0 and terminated  # as the dm_control task gives it
+    env.close()

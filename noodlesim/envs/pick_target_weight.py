@@ -10,8 +10,10 @@
 - action: Box[x_m, y_m, width_mm, depth_m]. x and y are clipped to the range that keeps the fingers
   inside the bin at the commanded width (an RL action space must be a box); ``info["action"]`` holds
   the executed action.
-- reward: -|lifted_mass_g - target_g| with the body-mass label; ``info`` carries both mass measures,
-  flags and the simulated time (wall timings are in ``env.unwrapped.last_result``). Every episode
+- reward: -|lifted_mass_g - target_g| with the body-mass label, and -target_g (as for an empty grasp)
+  where MuJoCo failed and the label is NaN (``info["flagged"]`` is then True), as in the dm_control task:
+  a NaN reward would poison a learner's returns. ``info`` carries both mass measures, flags and the
+  simulated time (wall timings are in ``env.unwrapped.last_result``). Every episode
   terminates after its one step.
 - render_mode: ``"rgb_array"`` (``render()`` returns the top camera's RGB frame) or ``"human"`` (each
   step's grasp plays in MuJoCo's interactive viewer as it is simulated, :class:`noodlesim.viewer.ViewerRecorder`;
@@ -146,17 +148,19 @@ class PickTargetWeightEnv(gym.Env):
 
     def step(self, action):
         """Runs one grasp (``action`` clipped, the executed one in ``info["action"]``); returns (observation,
-        ``-|lifted_mass_g - target_g|``, True, False, info). The observation is the view before the grasp;
-        ``info`` is the result's labels without wall timings, plus ``target_g``."""
+        ``-|lifted_mass_g - target_g|`` (``-target_g`` where the label is NaN), True, False, info). The
+        observation is the view before the grasp; ``info`` is the result's labels without wall timings, plus
+        ``target_g`` and ``flagged``."""
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
         executed = self._executed_action(action)
         result = self._episode.run(executed, keep_images=False, recorder=self._viewer)
-        reward = -abs(result.lifted_mass_g - self.target_g)
+        reward = -abs(result.lifted_mass_g - self.target_g) if np.isfinite(result.lifted_mass_g) else -self.target_g
         # Wall-clock timings stay out of info (it must be deterministic); see self.last_result.
         self.last_result = result
         info = {k: v for k, v in result.labels().items() if k not in ("wall_time_s", "phase_wall_s")}
         info["target_g"] = self.target_g
+        info["flagged"] = result.flagged
         return self._obs(), float(reward), True, False, info
 
     def render(self):
