@@ -137,3 +137,8 @@ def test_a_failed_simulation_is_flagged_with_an_empty_grasps_reward_not_nan(monk
     assert np.isnan(info["lifted_mass_g"]) and info["flagged"] and "a failed step" in info["warnings"]["FatalError"]
     assert reward == -20.0 and terminated  # as the dm_control task gives it
     env.close()
+
+
+def test_the_portion_env_refuses_the_viewer_it_cannot_feed():
+    with pytest.raises(ValueError, match=r"render_mode: one of \['rgb_array'\] or None, got 'human'"):
+        PickPortionEnv(scene_config=SceneConfig(strips=6), render_mode="human")

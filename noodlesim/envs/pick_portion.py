@@ -14,6 +14,7 @@ The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
   sets how, every field but the target (each reset's); the keyword options override its fields. The episode terminates
   when the scale reads within ``tolerance_g`` of the target or above it, and is truncated at
   ``max_grasps``; the reward is 0 until then and -|tray mass - target| (g, the true mass) at the end.
+- render_mode: ``"rgb_array"`` only (``render()`` returns the current view's exact RGB frame).
 """
 
 from __future__ import annotations
@@ -33,7 +34,10 @@ class PickPortionEnv(PickTargetWeightEnv):
     and sensor, an episode a portion and a step a grasp. ``portion`` is the template of every reset's
     :class:`~noodlesim.portion.PortionConfig` (:meth:`~noodlesim.portion.PortionConfig.for_target` of the
     reset's target); ``tolerance_g``, ``max_grasps``, ``undershoot`` and ``shed_speed_mm_s`` override its
-    fields where not None."""
+    fields where not None. Only ``render_mode="rgb_array"`` (or None): a portion's grasps, sheds and
+    resettles do not play in the interactive viewer, so ``"human"`` is refused rather than showing nothing."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
 
     def __init__(
         self,
