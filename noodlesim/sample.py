@@ -131,9 +131,9 @@ class SampleRow:
     y_m: float  # action: grasp centre y, m, world frame
     width_mm: float  # action: gripper opening width, mm
     depth_m: float  # action: fingertip depth below the local pile surface, m
-    lifted_mass_g: float  # label a: body mass of the strips held clear of the pile, g
+    lifted_mass_g: float  # label a: body mass of the strips held clear of the pile (lifted_label's rule), g
     load_mass_g: float  # label b: lifting-axis load / g minus the empty gripper, g
-    n_clear: int  # strips held clear of the pile
+    n_clear: int  # strips lifted_mass_g counts
     n_dangling: int  # strips lifted only partly (highest vertex clear, lowest not)
     dangling_mass_g: float  # body mass of the dangling strips, g
     surface_z_m: float  # local pile surface height under the grasp centre (depth image), m, world z

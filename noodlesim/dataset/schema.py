@@ -70,7 +70,8 @@ _V1_COLUMNS: tuple[Column, ...] = (
         "lifted_mass_g",
         pa.float64(),
         "g",
-        "label a: body mass of the strips held clear of the pile; NaN if the simulation failed",
+        "label a: body mass of the strips clear of the pile that the gripper carries (lifted_label carried,"
+        " the default; clear: every clear strip); NaN if the simulation failed",
     ),
     Column(
         "load_mass_g",
@@ -78,7 +79,7 @@ _V1_COLUMNS: tuple[Column, ...] = (
         "g",
         "label b: lifting-axis load / g minus the empty gripper; NaN if the simulation failed",
     ),
-    Column("n_clear", pa.int32(), "1", "strips held clear of the pile"),
+    Column("n_clear", pa.int32(), "1", "strips the lifted_mass_g label counts (held clear of the pile)"),
     Column("n_dangling", pa.int32(), "1", "strips lifted only partly (highest vertex clear, lowest not)"),
     Column("dangling_mass_g", pa.float64(), "g", "body mass of the dangling strips"),
     Column("surface_z_m", pa.float64(), "m", "local pile surface height under the grasp centre (depth image)"),
@@ -95,9 +96,9 @@ _V1_COLUMNS: tuple[Column, ...] = (
         "crop_rgb_png",
         pa.binary(),
         "PNG",
-        "50x50x3 uint8 RGB crop around (x, y); row 0 = world +y, column 0 = world -x",
+        "crop_px x crop_px x 3 uint8 RGB crop around (x, y) (50 px by default); row 0 = world +y, column 0 = world -x",
     ),
-    Column("crop_depth_png", pa.binary(), "PNG 0.1 mm", "50x50 uint16 depth crop, depth_m = value / 10000"),
+    Column("crop_depth_png", pa.binary(), "PNG 0.1 mm", "crop_px x crop_px uint16 depth crop, depth_m = value / 10000"),
 )
 _SAMPLER = Column(
     "action_sampler",

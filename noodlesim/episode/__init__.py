@@ -14,7 +14,9 @@ Sequence (all in simulated time, durations and speeds from :class:`EpisodeConfig
 Labels (both returned):
  a. body mass: a strip is **clear** when its lowest vertex is more than ``clear_margin_m`` above the
     pile top (the highest strip vertex in the snapshot, before the grasp); it **dangles** when it is not
-    clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips.
+    clear but its highest vertex is. ``lifted_mass_g`` is the mass of the clear strips the gripper
+    carries (the default ``lifted_label="carried"``; ``"clear"``: of every clear strip,
+    :mod:`noodlesim.episode.labels`).
  b. load: the z-stage servo force averaged over the last ``measure_time_s`` of the hold, divided by g,
     minus the mass the z servo carries when empty (z carriage, palm and fingers): what a scale on the
     lifting axis reads. Moves use smooth (cosine) velocity profiles and the window starts once the

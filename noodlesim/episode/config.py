@@ -94,7 +94,7 @@ class EpisodeResult:
 
     action: Action
     fidelity: str
-    lifted_mass_g: float  # (a) body mass of the strips held clear of the pile
+    lifted_mass_g: float  # (a) body mass of the strips held clear of the pile (lifted_label's rule)
     load_mass_g: float  # (b) lifting-axis load / g minus the empty gripper
     n_clear: int
     n_dangling: int
