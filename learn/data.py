@@ -55,8 +55,12 @@ class Samples:
 
     def subset(self, idx: np.ndarray) -> Samples:
         """The rows ``idx`` (integer row indices, not a boolean mask), in that order; ``report`` is copied
-        unchanged (the whole load's counts)."""
-        idx = np.asarray(idx, dtype=np.int64)
+        unchanged (the whole load's counts). A boolean mask is a ValueError (as int64 it would read rows 0
+        and 1)."""
+        idx = np.asarray(idx)
+        if idx.dtype == np.bool_:
+            raise ValueError(f"idx: integer row indices, got a boolean mask of {idx.shape}: pass np.flatnonzero(mask)")
+        idx = idx.astype(np.int64)
         return Samples(
             self.sample_index[idx],
             self.pile_index[idx],

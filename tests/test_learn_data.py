@@ -135,6 +135,8 @@ def test_a_run_can_learn_from_one_sampler_s_piles_or_a_nested_share_while_val_an
         "covering"
     }
     assert s.subset(np.array([0, 20])).action_sampler.tolist() == ["uniform", "covering"]
+    with pytest.raises(ValueError, match=r"idx: integer row indices, got a boolean mask of \(36,\)"):
+        s.subset(s.pile_index >= 6)  # as int64 it would have been rows 0 and 1
 
     def piles(rows):
         return set(s.pile_index[rows].tolist())
