@@ -496,7 +496,8 @@ class Scene:
 
     @cached_property
     def model_hash(self) -> str:
-        """SHA-256 of the compiled model (MJB bytes): identical configs give identical hashes."""
+        """SHA-256 of the compiled model (MJB bytes) when first asked (cached): identical configs give
+        identical hashes; a change to the model after that is not seen."""
         return model_hash(self.model)
 
 

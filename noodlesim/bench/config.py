@@ -50,7 +50,7 @@ class BenchConfig:
     Checked on construction; ``depths_m`` None becomes :func:`noodlesim.policy.default_depths_m`."""
 
     policy: PolicyName = "paper"
-    run: str | None = None  # estimator run directory (paper, tolerance)
+    run: str | None = None  # estimator run directory: the LEARNED_POLICIES (as policy or portion_inner)
     targets_g: tuple = PAPER_TARGETS_G
     trials: int = 100
     seed: int = 0
