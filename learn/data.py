@@ -214,7 +214,7 @@ def test_pile_mask(pile_index: np.ndarray, test_fraction: float) -> np.ndarray:
 def split_by_pile(pile_index: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Row indices (train, val) into ``pile_index`` (N,), int64 each. Piles are shuffled with ``seed``;
     the first ``ceil(val_fraction * piles)`` (at least one when there are two or more piles and
-    val_fraction > 0) go to validation."""
+    val_fraction > 0, at most all piles but one, so that one pile always trains) go to validation."""
     piles = np.unique(np.asarray(pile_index))
     if val_fraction <= 0 or len(piles) < 2:
         return np.arange(len(pile_index)), np.zeros(0, dtype=np.int64)
