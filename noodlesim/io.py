@@ -50,11 +50,25 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` gives a new file under the process's umask (0o644 under the usual 022)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+FILE_MODE = _file_mode()  # mkstemp's own 0o600 would hide a shared dataset from its other readers
+
+
 def temp_path(path: Path) -> Path:
-    """A new empty temporary file beside ``path`` (creating its folder), to be :func:`commit`-ed."""
+    """A new empty temporary file beside ``path`` (creating its folder), to be :func:`commit`-ed; its
+    mode is an ordinary new file's (:data:`FILE_MODE`), not mkstemp's owner-only 0o600."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
-    os.close(fd)
+    try:
+        os.fchmod(fd, FILE_MODE)
+    finally:
+        os.close(fd)
     return Path(tmp)
 
 

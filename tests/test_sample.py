@@ -118,6 +118,10 @@ def test_atomic_writes_and_sidecars(tmp_path):
     assert io.sha256_file(tmp_path / "d.bin") == side["sha256"]
     (tmp_path / ".x.tmp").write_text("")
     assert io.remove_stray_temps(tmp_path) == [tmp_path / ".x.tmp"]
+    plain = tmp_path / "plain.txt"
+    plain.write_text("")  # a file open() makes: the umask's mode, not mkstemp's owner-only 0o600
+    for made in (target, tmp_path / "d.bin", tmp_path / "d.json"):
+        assert made.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == io.FILE_MODE
 
 
 def test_run_dir_refuses_to_mix_runs(tmp_path):
