@@ -44,8 +44,10 @@ from noodlesim.action import Action  # noqa: E402
 from noodlesim.config import PileConfig, SceneConfig, scene_preset  # noqa: E402
 from noodlesim.dataset.generate import pile_seed, sample_action, sample_seed  # noqa: E402
 from noodlesim.episode import Episode, EpisodeConfig, FinalState, classify_strips  # noqa: E402
+from noodlesim.io import atomic_write_bytes  # noqa: E402
 from noodlesim.pile import make_pile  # noqa: E402
 from noodlesim.plotting import pyplot, save_figure  # noqa: E402
+from noodlesim.sample import encode_rgb_png  # noqa: E402
 from noodlesim.scene import GRIPPER_PREFIX  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -112,7 +114,7 @@ def _picture(ep: Episode, path: Path) -> None:
     cam.distance, cam.azimuth, cam.elevation = 0.55, 90.0, -12.0
     with mujoco.Renderer(m, 480, 640) as renderer:
         renderer.update_scene(d, camera=cam)
-        pyplot().imsave(path, renderer.render())
+        atomic_write_bytes(path, encode_rgb_png(renderer.render()))  # whole or not at all: _figures reads it
 
 
 def run_task(args: tuple) -> str:

@@ -32,11 +32,14 @@ def save_figure(
 ) -> Path:
     """Writes ``fig`` (a matplotlib Figure) to ``path`` atomically, creating its folder, and closes it.
 
-    The format follows the suffix (one matplotlib writes: png, pdf, svg, jpg, ...); ``dpi`` is dots per
-    inch (``"figure"``, matplotlib's default, is the figure's own); ``savefig_kwargs`` go to
-    ``Figure.savefig``. Returns ``path``. A wrong suffix is a ValueError that names it, raised before
-    anything is written; the figure is closed either way."""
+    The format follows the suffix (one matplotlib writes: png, pdf, svg, jpg, ...); a path without one
+    gets ``.png``, as ``savefig`` does. ``dpi`` is dots per inch (``"figure"``, matplotlib's default, is
+    the figure's own); ``savefig_kwargs`` go to ``Figure.savefig``. Returns the path written. A wrong
+    suffix is a ValueError that names it, raised before anything is written; the figure is closed
+    either way."""
     path = Path(path)
+    if not path.suffix:
+        path = path.with_suffix(".png")
     fmt = path.suffix.lower().removeprefix(".")
     try:
         formats = sorted(fig.canvas.get_supported_filetypes())

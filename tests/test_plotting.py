@@ -38,3 +38,10 @@ def test_a_failed_save_keeps_the_figure_already_there(tmp_path):
     with pytest.raises(TypeError):
         save_figure(fig, out, dpi=40, no_such_option=1)
     assert out.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["line.png"]
+
+
+def test_a_path_without_a_suffix_gets_png_as_savefig_gives_it(tmp_path):
+    plt, fig = _figure()
+    out = save_figure(fig, tmp_path / "curve")
+    assert out == tmp_path / "curve.png" and out.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["curve.png"]

@@ -136,6 +136,4 @@ def crop_gallery(
         fontsize=9,
     )
     fig.tight_layout(rect=(0.03, 0, 1, 1 - 0.5 / fig.get_figheight()))
-    path = Path(path)
-    save_figure(fig, path, dpi=90)
-    return path
+    return save_figure(fig, path, dpi=90)

@@ -426,7 +426,4 @@ def _figure(c: dict, ok: np.ndarray, path: Path, root) -> Path:
     _action_map(axes[3], c, ok, fig)
     fig.suptitle(f"{Path(root).name}: {len(lifted)} samples", fontsize=10)
     fig.tight_layout()
-    if not path.suffix:  # matplotlib would add ".png" itself: the path returned is the one written
-        path = path.with_suffix(".png")
-    save_figure(fig, path, dpi=100)
-    return path
+    return save_figure(fig, path, dpi=100)  # the path written: ".png" added where it had no suffix
