@@ -98,12 +98,15 @@ CENTRE_SHARE = 0.4  # the central window's side over the crop's: 20 px of the de
 
 
 def centre_window(side_px: int) -> slice:
-    """The central window of a crop side of ``side_px`` px, as a slice: ``CENTRE_SHARE`` of the side,
-    rounded to the side's parity so that the window is centred exactly (a flip or a 90-degree turn of a
-    square crop maps it onto itself), and at least 1 px. 50 px -> pixels 15-34, as since 0.2."""
-    k = max(1, min(side_px, round(CENTRE_SHARE * side_px)))
+    """The central window of a crop side of ``side_px`` px, as a slice: the width of the side's parity
+    nearest to ``CENTRE_SHARE`` of the side (the wider on a tie), so that the window is centred exactly
+    (a flip or a 90-degree turn of a square crop maps it onto itself), at least 1 px (2 on an even
+    side). 50 px -> pixels 15-34, as since 0.2."""
+    share = CENTRE_SHARE * side_px
+    k = round(share)
     if (side_px - k) % 2:
-        k += 1 if k < side_px else -1
+        k = k + 1 if k + 1 - share <= share - (k - 1) else k - 1
+    k = min(side_px, max(k, 2 - side_px % 2))
     start = (side_px - k) // 2
     return slice(start, start + k)
 

@@ -388,7 +388,10 @@ def test_the_central_window_is_centred_and_keeps_the_default_crops_pixels():
     assert centre_window(50) == slice(15, 35)  # 20 x 20 px of the 50 px crop, as 0.2 to 0.3 trained on
     for side_px in range(1, 65):
         w = centre_window(side_px)
-        assert 1 <= w.stop - w.start <= side_px and w.start == side_px - w.stop  # centred exactly
+        k = w.stop - w.start
+        assert 1 <= k <= side_px and w.start == side_px - w.stop  # centred exactly
+        widths = [n for n in range(1, side_px + 1) if (side_px - n) % 2 == 0]  # the centred ones
+        assert k == min(widths, key=lambda n: (abs(n - 0.4 * side_px), -n)), side_px  # nearest 40%
     # a 16 px crop: the central 6 x 6 px (before: a slice from -2 that read two rows and no columns)
     depth_m = np.full((1, 16, 16), 0.45)
     depth_m[0, 5:11, 5:11] = 0.44  # 10 mm above the median over the central window only
