@@ -9,10 +9,10 @@ biased given its prediction makes every pick there light or heavy (``learn.evalu
 ``by_predicted_range``). This fits, on the run's **validation** piles only (never its test piles):
 
 - ``f``, the isotonic regression of the true label on the predicted mean (scikit-learn), kept as the
-  piecewise-linear curve through its average over runs of consecutive predictions (``len // 20`` runs
-  of 20-39 rows each, ``ROWS_PER_KNOT``; one knot per run: mean predicted, mean fitted), with slope 1
-  beyond the first and the last knot (a prediction beyond them moves by the end knot's offset, never
-  flattens, so the heaviest candidates stay ordered);
+  piecewise-linear curve through its average over runs of consecutive predictions (``max(1, len // 20)``
+  runs, ``ROWS_PER_KNOT``: 20-39 rows each, or all of them below 40; one knot per run: mean predicted,
+  mean fitted), with slope 1 beyond the first and the last knot (a prediction beyond them moves by the
+  end knot's offset, never flattens, so the heaviest candidates stay ordered);
 - ``std_scale``, one factor on every member's std, the one of the lowest validation NLL of the
   calibrated mixture.
 

@@ -14,7 +14,8 @@ The multi-grasp task of :mod:`noodlesim.portion` for RL and planning libraries:
   sets how, every field but the target (each reset's); the keyword options override its fields. The episode terminates
   when the scale reads within ``tolerance_g`` of the target or above it, and is truncated at
   ``max_grasps``; the reward is 0 until then and -|tray mass - target| (g, the true mass) at the end.
-- render_mode: ``"rgb_array"`` only (``render()`` returns the current view's exact RGB frame).
+- render_mode: ``"rgb_array"`` only (``render()`` returns the current view's exact RGB frame); through
+  ``gymnasium.make``, ``"human"`` gets gymnasium's ``HumanRendering`` of those frames (needs pygame).
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ class PickPortionEnv(PickTargetWeightEnv):
     :class:`~noodlesim.portion.PortionConfig` (:meth:`~noodlesim.portion.PortionConfig.for_target` of the
     reset's target); ``tolerance_g``, ``max_grasps``, ``undershoot`` and ``shed_speed_mm_s`` override its
     fields where not None. Only ``render_mode="rgb_array"`` (or None): a portion's grasps, sheds and
-    resettles do not play in the interactive viewer, so ``"human"`` is refused rather than showing nothing."""
+    resettles do not play in the interactive viewer, so ``"human"`` is refused rather than showing nothing.
+    (``gymnasium.make(..., render_mode="human")`` does not reach this class with it: gymnasium wraps the
+    ``"rgb_array"`` env in its ``HumanRendering``, a pygame window of the views, pygame not installed.)"""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
 
