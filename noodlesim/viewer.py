@@ -122,6 +122,8 @@ class ViewerRecorder:
         self._last_time_s = float("-inf")
 
     def __call__(self, phase: str, scene, data) -> None:
+        """Called after every simulated step: shows every ``every``-th state in the viewer (a window per
+        model), at most ``speed`` times real time; does nothing once the user has closed it."""
         if self.closed_by_user:
             return
         self._step += 1

@@ -135,6 +135,8 @@ class SideRecorder:
         self._model = None
 
     def __call__(self, phase: str, scene, data) -> None:
+        """Called after every simulated step: keeps (phase, simulated time s, (H, W, 3) uint8 RGB) every
+        ``every`` steps."""
         from noodlesim.rendering import RgbdCamera
 
         self._step += 1

@@ -43,6 +43,7 @@ class FinalState:
         self.data: mujoco.MjData | None = None
 
     def __call__(self, phase: str, scene: Scene, data: mujoco.MjData) -> None:
+        """Called after every simulated step: keeps the episode's scene and data (not copies)."""
         self.scene, self.data = scene, data
 
 
