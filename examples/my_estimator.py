@@ -56,6 +56,7 @@ class CropCnn(nn.Module):
         self.head = nn.Sequential(nn.Linear(2 * width + 2, 128), nn.GELU(), nn.Linear(128, 2))
 
     def encode(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """rgb (B, 3, 50, 50) and depth (B, 1, 50, 50) -> codes (B, 64) (with the default width 32)."""
         return self.trunk(torch.cat([rgb, depth], dim=1))
 
     def head_of(self, code: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -108,6 +109,7 @@ def make_policy(estimator=None, depths_m=None, weights: str = "", objective: str
 
 
 def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """The mean negative log-likelihood of ``y`` under Gaussians of ``mean`` and ``exp(log_std)``."""
     return (log_std + 0.5 * ((y - mean) / log_std.exp()) ** 2 + 0.5 * math.log(2 * math.pi)).mean()
 
 
@@ -162,6 +164,7 @@ def train(data: str | Path, out: str | Path, epochs: int = 10, seed: int = 0, te
 
 
 def main(argv: list[str] | None = None) -> None:
+    """CLI entry point (see the module docstring): trains, then prints the best epoch's validation MAE."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", required=True, help="a noodlesim generate dataset")
     p.add_argument("--out", required=True, help="where model.safetensors and metrics.json go")

@@ -50,6 +50,8 @@ def power_law_g(width_mm: np.ndarray, depth_m: np.ndarray, c_g: float = C_G, p: 
 
 
 class PowerLawPolicy:
+    """A ``noodlesim.policy.Policy`` that inverts :func:`power_law_g` for the target (see the module docstring)."""
+
     name = "power-law"
 
     def __init__(self, depths_m: list[float] | None = None, width_step_mm: float = 2.5) -> None:
@@ -57,6 +59,8 @@ class PowerLawPolicy:
         self.width_step_mm = width_step_mm
 
     def choose(self, target_g: float, frame, context: PolicyContext) -> Decision:
+        """The grid action (widths every ``width_step_mm`` from the space's minimum, ``depths_m``) whose law mass
+        is closest to ``target_g`` (ties: the wider), at the highest position where its fingers fit."""
         t0 = time.perf_counter()
         space: ActionSpace = context.action_space
         n = int(round((space.width_max_mm - space.width_min_mm) / self.width_step_mm)) + 1
@@ -133,6 +137,7 @@ def fit_dataset(data: str | Path, sampler: str = "uniform") -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """CLI entry point (see the module docstring): fits the law on ``--fit``'s rows and prints the constants."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--fit", metavar="DATA", required=True, help="a noodlesim generate dataset to fit the law on")
     p.add_argument("--sampler", default="uniform", help="the rows of this action_sampler (default: uniform)")

@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table, writes ``--out`` (JSON); returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--strips", type=int, default=SceneConfig().strips)
     parser.add_argument("--section", choices=SECTIONS, default=StripConfig().section)

@@ -176,6 +176,7 @@ def _run_task(variant: str, pile_index: int, grasps: int, chaos: int, seed: int,
 
 
 def summarize(out: Path, variants: list[str]) -> list[dict]:
+    """One table row per variant with results in ``out`` (in ``variants``' order); prints each failed task's note."""
     rows = []
     for v in variants:
         for err in sorted(out.glob(f"{v}_pile*.error")):
@@ -439,6 +440,7 @@ def _figures(out: Path, rows: list[dict]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """CLI entry point (see the module docstring): runs the (variant, pile) tasks not yet done, prints the report."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/fidelity"))
     ap.add_argument("--variants", default="abcd", help="letters of the variants to run (default: abcd)")

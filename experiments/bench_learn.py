@@ -49,6 +49,8 @@ def _timed_steps(fn, steps: int) -> float:
 
 
 def bench_autoencoder(preset: str, batch: int, steps: int) -> dict:
+    """Times ``steps`` AdamW steps of the ``preset`` autoencoder on random crops ((batch, 3|1, 50, 50)) and its
+    encoding: seconds per step, samples/s, the 20k-sample epoch (s), crops/s and training FLOPs per sample."""
     torch.manual_seed(0)
     m = Autoencoder(autoencoder_preset(preset))
     opt = torch.optim.AdamW(m.parameters(), lr=1e-4)
@@ -79,6 +81,8 @@ def bench_autoencoder(preset: str, batch: int, steps: int) -> dict:
 
 
 def bench_estimator(batch: int = 256, steps: int = 10) -> dict:
+    """Times the estimator's training steps on random codes (batch, 1024), and ``Estimator.score`` of one code
+    against the paper's 21 x 8 grid and against 4,096 actions at batch sizes 1,024 and 4,096 (and unmasked at 4,096)."""
     torch.manual_seed(0)
     est = Estimator(EstimatorConfig(label_scale_g=5.0))
     opt = torch.optim.AdamW(est.parameters(), lr=3e-4)
@@ -125,6 +129,7 @@ def _dur(seconds: float) -> str:
 
 
 def main() -> None:
+    """CLI entry point (see the module docstring): prints the tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--fast-batch", type=int, default=64)

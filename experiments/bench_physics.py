@@ -42,6 +42,8 @@ MODELS = {
 
 
 def bench_one(strips: int, model_name: str, steps: int, max_step_wall_s: float) -> dict:
+    """Builds and settles a pile (seed 0) of ``strips`` strips of ``model_name`` (MODELS), then times up to
+    ``steps`` ``mj_step`` calls on it (for at most ``max_step_wall_s``): one row of the table."""
     strip, physics = MODELS[model_name]
     config = SceneConfig(strips=strips, strip=strip, physics=physics)
     t0 = time.perf_counter()
@@ -77,6 +79,7 @@ def bench_one(strips: int, model_name: str, steps: int, max_step_wall_s: float) 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table, writes ``--out`` (JSON); returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--strips", type=int, nargs="+", default=[50, 100, 200, 400])
     parser.add_argument("--models", nargs="+", default=["box", "circle"], choices=sorted(MODELS))

@@ -60,6 +60,7 @@ def _action(r: dict) -> Action:
 
 
 def main(argv=None) -> dict:
+    """CLI entry point (see the module docstring): prints the summary and returns it (a dict)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset (C MuJoCo labels)")
     ap.add_argument("--piles", default="0", help="pile indices, comma-separated")

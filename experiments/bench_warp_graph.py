@@ -54,6 +54,8 @@ def time_steps(batch: WarpEpisodes, starts, steps: int, graph: bool) -> tuple[fl
 
 
 def main(argv=None) -> int:
+    """CLI entry point (see the module docstring); returns 0 when every batch size ended in the same state with
+    the graph in use (no capture failure), else 1."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fixture", type=Path, default=FIXTURE, help="piles and stored grasps (tests/fixtures)")
     ap.add_argument("--pile", type=int, default=None, help="fixture pile (default: its first)")

@@ -302,6 +302,8 @@ def report(
     argv: list[str],
     study: Path | None = None,
 ) -> Path:
+    """Writes OUT/report.md from the finished benchmarks (Table 1 side by side, ``figure5_all.png``, the
+    optimiser's curse, the portioning metrics, the goals and, with ``study``, the estimators); returns its path."""
     done = {n: d for n, d in dirs.items() if (d / "summary.json").is_file()}
     if not done:
         raise SystemExit("no finished benchmark to report")
@@ -339,6 +341,8 @@ def report(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): runs each policy's benchmark (unless ``--report-only``),
+    then writes the report; returns 0."""
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True)

@@ -91,6 +91,7 @@ def compare(a_cols: dict, b_cols: dict, strip_g: float) -> tuple[list[str], bool
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring); returns 1 when a physics column differs, else 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("first", type=Path, help="a dataset")
     p.add_argument("second", type=Path, help="a dataset of the same seed and scene")

@@ -150,6 +150,7 @@ def compare(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table; returns 2 on a ``RunError``, else 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", type=Path, nargs="+", help="estimator runs, ensembles or calibrated runs")
     ap.add_argument("--data", type=Path, required=True, help="the dataset the runs were trained on")

@@ -23,6 +23,7 @@ from noodlesim.pile import make_pile
 
 
 def main() -> None:
+    """CLI entry point (see the module docstring): prints each grasp's deepest contact per phase."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", choices=sorted(SCENE_PRESETS), default="0.3")
     ap.add_argument("--strips", type=int, default=None, help="default: the preset's")

@@ -122,6 +122,7 @@ def _child_env(overrides: dict[str, str]) -> dict[str, str]:
 
 
 def run_torch_setting(noodlesim_first: bool, overrides: dict[str, str], steps: int) -> dict:
+    """TORCH_CHILD's result (a dict) in a fresh process: noodlesim imported first or not, ``overrides`` set."""
     pins = json.dumps(list(noodlesim.TORCH_CPU_PINS))
     cmd = [sys.executable, "-c", TORCH_CHILD, "1" if noodlesim_first else "0", str(steps), pins]
     res = subprocess.run(cmd, env=_child_env(overrides), capture_output=True, text=True, cwd=ROOT)
@@ -149,6 +150,8 @@ def torch_table(steps: int) -> None:
 
 
 def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, str]) -> dict:
+    """CHILD's result (a dict) in a fresh process that imports ``first`` first, with ``overrides`` set; it
+    settles again each of ``fixture_piles`` (pile -> fixture path without its suffix)."""
     cmd = [sys.executable, "-c", CHILD, json.dumps(fixture_piles), first]
     res = subprocess.run(cmd, env=_child_env(overrides), capture_output=True, text=True, cwd=ROOT)
     if res.returncode != 0:
@@ -157,6 +160,7 @@ def run_setting(first: str, overrides: dict[str, str], fixture_piles: dict[str, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table of the settings; returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fixture-pile", type=int, action="append", default=[], help="a pile of warp-c-labels")
     ap.add_argument("--torch", action="store_true", help="also torch's kernels (needs the learn extra)")

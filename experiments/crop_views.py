@@ -77,6 +77,7 @@ def draw(views: list[Path], rows: int, seed: int, out: Path) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): draws the figure to ``--out``; returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("views", type=Path, nargs="+", help="a dataset and learn.recrop views of it")
     ap.add_argument("--rows", type=int, default=4, help="grasps to show (1-12)")

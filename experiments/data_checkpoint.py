@@ -309,6 +309,7 @@ def restore(data: Path, repo: Path, branch: str) -> tuple[int, int, list[str]]:
 
 
 def log(repo: Path, branch: str) -> str:
+    """The newest checkpoint's history (:func:`_tip`), one ``hash date subject`` line a commit, newest first."""
     tip = _tip(repo, branch)
     if tip is None:
         raise CheckpointError(f"no checkpoint branch {branch} in {repo}")
@@ -369,6 +370,8 @@ def anchor(repo: Path, branch: str, onto: str = "main", max_new_mib: float | Non
 
 # -------------------------------------------------------------------------------------------- CLI
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring); returns 1 on a :class:`CheckpointError` or where ``restore``
+    finds a generated file that differs, else 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("command", choices=("save", "restore", "log", "anchor"))
     ap.add_argument("data", nargs="?", type=Path, help="the DATA folder (save, restore)")

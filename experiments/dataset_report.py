@@ -130,6 +130,8 @@ def replays(root: Path, n: int, seed: int, rows: np.ndarray) -> list[dict]:
 
 
 def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict | None = None) -> str:
+    """The report's markdown block: the summary ``s``, the validation ``v``, the goal ``g`` (:func:`goal`), the
+    replays ``reps`` (:func:`replays`) and, where given, the forecast ``fc`` (:func:`forecast_covering`)."""
     from noodlesim.dataset.summarize import cost_lines
 
     gen, disk = s["generation"], s["disk_bytes"]
@@ -187,6 +189,8 @@ def markdown(root: Path, s: dict, v: dict, g: dict, reps: list[dict], fc: dict |
 
 
 def main(argv=None) -> int:
+    """CLI entry point (see the module docstring); returns 1 where the dataset cannot be summarised, fails
+    validation or a replay differs, else 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset", type=Path)
     ap.add_argument("--replays", type=int, default=5, help="random samples to replay (default 5; 0: none)")

@@ -97,6 +97,8 @@ def heavy_study(fixture, per_pile: int, device: str, workers: int) -> dict:
 
 
 def main(argv=None) -> int:
+    """CLI entry point (see the module docstring); returns 1 where a Warp world of the agreement was flagged or,
+    in a dry run with the Warp agreement, a light grasp fell outside one strip of C's outcomes, else 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dry-run", action="store_true", help="Warp's CPU device: 2 light grasps, then 1 world (minutes)")
     ap.add_argument("--fixture", type=Path, default=FIXTURE, help="piles and C labels (experiments/warp_fixture.py)")

@@ -95,6 +95,8 @@ def _train(kind: str, run: Path, args: list[str]) -> None:
 
 
 def write_report(out: Path, study: dict) -> None:
+    """Writes ``OUT/study.md`` from ``study``: the validation and test tables, the baselines, which models beat
+    every baseline, the data levers and the calibration."""
     head = METRICS_TABLE_HEAD
     view = study.get("data_view", {})
     lines = [f"# Estimator study ({view.get('source', study['data'])})", ""]
@@ -151,6 +153,8 @@ def write_report(out: Path, study: dict) -> None:
 
 
 def plot(out: Path, study: dict) -> None:
+    """Writes ``OUT/study.png``: test MAE and NLL per label range (those with test samples), a bar per
+    evaluated model and per baseline."""
     plt = pyplot()
 
     test = study["test"]
@@ -258,6 +262,8 @@ def calibrate_step(args, chosen: str, test: dict) -> dict:
 
 
 def main(argv=None) -> int:
+    """CLI entry point (see the module docstring): runs the steps not yet done, writes ``study.json``,
+    ``study.md`` and ``study.png``; returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a noodlesim dataset")
     ap.add_argument("--out", type=Path, required=True, help="study directory (runs inside; resumable)")

@@ -115,6 +115,8 @@ def trial_cost_by_target(bench: Path) -> tuple[str, dict[float, float], int]:
 
 
 def forecast(args) -> tuple[list[dict], float]:
+    """The priced steps (dicts of ``step``, ``basis``, ``units`` and ``worker_h``) and their total in
+    worker-hours; a policy without a ``--bench`` run is a NaN step, left out of the total."""
     from noodlesim.dataset.summarize import generation_cost
 
     steps: list[dict] = []
@@ -190,6 +192,7 @@ def _wall_times(data: Path):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table and the total; returns 0."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, required=True, help="the 20k dataset as far as it is generated")
     p.add_argument("--study", type=Path, help="an estimator_study.py output directory (a smaller study)")

@@ -165,6 +165,8 @@ def summarize(sim: dict, scales) -> dict:
 
 
 def markdown(result: dict) -> str:
+    """The report (``label-range-bound.md``): the mean MAE per range of the Bayes predictor and the baselines at
+    each noise scale, the crossovers, and the real labels' MAE of the same validation rows."""
     scales, tab, cross = result["noise_scales"], result["summary"]["mae"], result["summary"]["crossover"]
     baselines = [m for m in tab if m != BAYES]
     lines = [
@@ -210,6 +212,8 @@ def markdown(result: dict) -> str:
 
 
 def plot(result: dict, path: Path) -> None:
+    """The figure at ``path``: a panel per range, mean MAE +/- SD over repetitions against the noise scale (the
+    Bayes predictor and the baselines), the real labels' MAE as dotted lines."""
     plt = pyplot()
 
     scales = np.asarray(result["noise_scales"])
@@ -241,6 +245,7 @@ def plot(result: dict, path: Path) -> None:
 
 
 def parse_scales(text: str) -> tuple[float, ...]:
+    """``--noise-scales`` (comma-separated) as ascending, distinct numbers >= 0; raises SystemExit otherwise."""
     try:
         scales = tuple(float(v) for v in text.split(","))
     except ValueError:
@@ -251,6 +256,7 @@ def parse_scales(text: str) -> tuple[float, ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): writes the three files to ``--out``; returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, help="dataset directory (with --run: the run's own, the default)")
     ap.add_argument("--run", type=Path, help="truth from this estimator run or ensemble (default: --truth gbm)")

@@ -87,6 +87,8 @@ def summary(rows: list[dict], strip_g: float) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table, writes OUT/report.md; returns 1 where the
+    unshifted run under the dataset's own rule misses a stored label, else 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)

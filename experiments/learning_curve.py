@@ -70,10 +70,13 @@ def forecast(rows: list[int], values: list[float], at_rows: int) -> float:
 
 
 def series(points: list[dict], model: str, key: str, rng: str | None = None) -> list[float]:
+    """``model``'s ``key`` at each point: overall, or in the label range ``rng``."""
     return [p[model][key] if rng is None else p[model]["ranges"][rng][key] for p in points]
 
 
 def markdown(rows: list[int], points: list[dict], names: list[str], n_rows: int, where: str, at: int | None) -> str:
+    """The report: a line per training size and model and, with two sizes or more, each quantity's change
+    per doubling (with ``at``, also the fit's value at ``at`` rows)."""
     head = "| training rows | run | model | NLL | MAE g | " + " | ".join(f"{r} g: MAE / NLL / std" for r in RANGES)
     lines = [
         f"Learning curve on the {where} piles ({n_rows} rows); std: the mean predicted standard deviation (g).",
@@ -112,6 +115,8 @@ def markdown(rows: list[int], points: list[dict], names: list[str], n_rows: int,
 
 
 def plot(path: Path, rows: list[int], points: list[dict], where: str) -> None:
+    """The figure at ``path``: NLL and MAE overall, MAE per range and the 30-60 g predicted std against the
+    training rows (log2 axis), a line per model."""
     plt = pyplot()
 
     panels: list[tuple[str, str, str | None]] = [("NLL overall", "nll", None), ("MAE overall (g)", "mae_g", None)]
@@ -131,6 +136,7 @@ def plot(path: Path, rows: list[int], points: list[dict], where: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): writes the three files to ``--out``; returns 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path, help="estimator runs (or ensembles) on nested training shares")
     p.add_argument("--split", default="val", choices=("val", "test"))

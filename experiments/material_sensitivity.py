@@ -130,6 +130,8 @@ def figure(rows: list[dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring); returns 1 where a pile's first grasp did not replay its
+    stored labels, else 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_selection_arguments(p)
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")

@@ -71,6 +71,7 @@ def resettled_pile(out: Path, pile: int, arm: str, snap: snapshot.Snapshot, scen
 
 
 def bootstrap_mean_ci(x: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """The 95% bootstrap interval of ``x``'s mean: the 2.5% and 97.5% quantiles over ``reps`` resamples."""
     rng = np.random.default_rng(seed)
     means = x[rng.integers(0, len(x), (reps, len(x)))].mean(axis=1)
     return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))

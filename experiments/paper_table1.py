@@ -75,6 +75,9 @@ def _run_cfg(run: Path) -> dict:
 
 
 def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, float], args) -> Path:
+    """Writes OUT/report.md and OUT/figure5_all.png from the finished benchmarks ``bench_dirs``: the dataset,
+    the estimator's evaluation (where there is one), the comparison sections and issue 6's goal check;
+    returns the report's path."""
     summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in bench_dirs.items()}
     # the oracle's budget and search as its benchmark ran them (its config.json), not this call's defaults
     compare_figure5(bench_dirs, out / "figure5_all.png")
@@ -164,6 +167,8 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): runs the steps not yet done, then writes the report;
+    returns 0."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data", type=Path, default=None, help="an existing dataset (default: generate into OUT/data)")

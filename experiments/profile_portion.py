@@ -25,16 +25,21 @@ from noodlesim.portion import PortionConfig, run_portion
 
 
 class FixedGrasp:
+    """A policy that always chooses ``action``: no estimator, and a decision that costs nothing."""
+
     name = "fixed"
 
     def __init__(self, action: Action):
         self.action = action
 
     def choose(self, target_g, frame, context) -> Decision:
+        """The fixed action, whatever the target and the frame (one candidate)."""
         return Decision(action=self.action, n_candidates=1)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the portion, its mj_step share and the profile;
+    returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("pile", type=Path, help="a pile snapshot (.npz), e.g. a dataset's piles/pile-000000.npz")
     ap.add_argument("--target-g", type=float, default=30.0)

@@ -86,6 +86,8 @@ def summarize(rows: list[dict], out: Path, piles: int, strips: int) -> dict:
 
 
 def from_dataset(args) -> int:
+    """``--from-dataset``: the dataset's first ``--episodes`` samples (by sample index) written to
+    OUT/episodes.csv and summarised, samples/s per core from their stored wall times; returns 0."""
     from noodlesim.dataset.generate import read_info
 
     import pyarrow.parquet as pq
@@ -133,6 +135,7 @@ def from_dataset(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring); returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--piles", type=int, default=4)

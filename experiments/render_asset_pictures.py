@@ -30,6 +30,7 @@ def _render(model, data, lookat, distance, azimuth, elevation, size=(640, 480)):
 
 
 def gripper_picture() -> None:
+    """Writes gripper6.png: the gripper's scene from its first keyframe, 1,000 steps under a fixed control."""
     model = mujoco.MjModel.from_xml_path(str(assets.ASSETS_DIR / "gripper6" / "scene.xml"))
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
@@ -41,6 +42,8 @@ def gripper_picture() -> None:
 
 
 def rubber_bands_pictures() -> None:
+    """Writes rubber_bands.png (a settled pile of the default scene, seed 1) and held_bundle.png (the ``side``
+    camera at the end of the hold of a 70 mm / 35 mm grasp at the bin centre); prints what it holds."""
     pile = make_pile(scene_preset(DEFAULT_SCENE), PileConfig(seed=1), progress=False)
     img = _render(pile.scene.model, pile.data, [0, 0, 0.0], 0.42, 120, -45)
     Image.fromarray(img).save(assets.ASSETS_DIR / "rubber_bands" / "rubber_bands.png")

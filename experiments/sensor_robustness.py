@@ -94,6 +94,7 @@ def sensor_crops(data: Path, samples: Samples, names: list[str], seed: int, prog
 
 
 def with_crops(samples: Samples, crops: tuple[np.ndarray, np.ndarray]) -> Samples:
+    """``samples`` with its crops replaced by ``crops`` (rgb, depth_m), as :func:`sensor_crops` gives them."""
     return replace(samples, rgb=crops[0], depth_m=crops[1])
 
 
@@ -130,12 +131,15 @@ def train_cnn(train: Samples, epochs: int, seed: int, progress: bool = True) -> 
 
 @torch.no_grad()
 def predict(model: Any, s: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """``model``'s predicted mean and std (g, (N,) each) for the rows of ``s``."""
     d = NoodleDataset(s)
     mean, log_std = model.head_of(model.encode(d.rgb, d.depth), d.actions)
     return mean.numpy().astype(np.float64), log_std.exp().numpy().astype(np.float64)
 
 
 def scores(mean: np.ndarray, std: np.ndarray, y: np.ndarray, exact_mean: np.ndarray) -> dict:
+    """Gaussian NLL, MAE, bias and mean std (g) of predictions against the labels ``y``, the mean |difference|
+    from the means on the exact crops (``exact_mean``), and the MAE per range of RANGES_G ([lo, hi); NaN if empty)."""
     nll = np.log(std) + 0.5 * ((y - mean) / std) ** 2 + 0.5 * math.log(2 * math.pi)
     out = {
         "nll": float(nll.mean()),
@@ -181,6 +185,7 @@ def figure(path: Path, crops: dict, example_row: int, results: dict, names: list
 
 
 def main(argv: list[str] | None = None) -> None:
+    """CLI entry point (see the module docstring): writes the three files to ``--out``, prints the table."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True, help="a noodlesim generate dataset (its piles/ are rendered)")
     p.add_argument("--out", type=Path, required=True)

@@ -60,6 +60,7 @@ def summary(series: list[dict], times_s: list[float]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table, writes the figure and its .json; returns 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", type=Path, nargs="+", help="settle_sensitivity.py --creep-only folders")
     p.add_argument("--out", type=Path, required=True, help="the figure (.png); its .json beside it")

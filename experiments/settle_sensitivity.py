@@ -96,6 +96,7 @@ def with_physics(scene: Scene, physics: str) -> Scene:
 
 
 def continued_name(t_s: float) -> str:
+    """The name of the arm on the pile continued for ``t_s`` seconds."""
     return f"continued {t_s:g} s"
 
 
@@ -219,6 +220,8 @@ def creep_lines(
 
 
 def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, stored_mm_s: float) -> None:
+    """The figure at ``path``: each pile's RMS speed (the rest criterion ``stored_mm_s`` dashed) and moved RMS
+    against the time continued, and each arm's paired differences from the stored labels."""
     plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
@@ -239,6 +242,8 @@ def figure(rows: list[dict], series: list[dict], arms: list[str], path: Path, st
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring); returns 1 where a pile's first grasp did not replay its
+    stored labels, else 0 (``--creep-only``: 0)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_selection_arguments(p)
     p.add_argument("--times", default="0.5,2,5", help="continued settling times (s), comma-separated, 0.02-60")

@@ -98,6 +98,7 @@ def variant_config(defaults: dict, variant: dict, target_g: float, overshoot: fl
 
 
 def variant_dir(name: str) -> str:
+    """A variant's folder under OUT/trials: ``=`` as ``-``, ``,`` as ``_``; ``defaults`` for the empty variant."""
     return name.replace("=", "-").replace(",", "_") or "defaults"
 
 
@@ -169,6 +170,8 @@ def summary_rows(rows: list[dict], tolerance_g: float) -> dict:
 
 
 def report(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]], argv: list[str]) -> Path:
+    """Writes OUT/report.md (per variant, per target and per excess) and OUT/shed_errors.png from each
+    variant's trial rows; ``variants`` holds the resolved PortionConfig fields. Returns the report's path."""
     tol = {name: PortionConfig(**v).tolerance_g for name, v in variants.items()}  # resolved variants
     lines = [
         "# Shed study",
@@ -248,6 +251,7 @@ def _figure(out: Path, variants: dict[str, dict], rows: dict[str, list[dict]]) -
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): runs the trials not yet done, prints the report; returns 0."""
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--pilot", type=Path, required=True, help="a dataset of uniform grasps on the scene (the fit)")

@@ -169,6 +169,7 @@ def figure(path: Path, presets: list[str]) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table (and, with ``--figure``, draws it); returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--presets", default="0.3,0.2,thin-band", help="comma-separated scene presets")
     ap.add_argument("--segments", default="6,12", help="comma-separated segment counts")

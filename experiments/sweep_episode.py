@@ -141,6 +141,7 @@ def _diff_stats(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table, writes ``--out`` (JSON); returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, required=True, help="a noodlesim generate dataset")
     parser.add_argument("--piles", default="0", help="comma-separated pile indices of the dataset")

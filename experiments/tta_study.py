@@ -120,6 +120,8 @@ def score(run: Path, split: str) -> tuple[dict, Samples, Samples]:
 
 
 def row(name: str, mode: str, res: dict | None) -> str:
+    """A markdown row of the table: ``res``'s figures under ``mode``; dashes where ``res`` is None (a mode the
+    run cannot take)."""
     from learn.evaluate import RANGES_ABOVE_10G
 
     if res is None:
@@ -134,6 +136,7 @@ def row(name: str, mode: str, res: dict | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring): prints the table (and writes ``--out`` and its .json); returns 0."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path, help="estimator runs or learn.ensemble directories")
     p.add_argument("--split", default="val", choices=("val", "test"))

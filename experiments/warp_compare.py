@@ -133,6 +133,8 @@ def compare(fixture, grasps, warp: dict, moved: dict, boot: int = 10_000) -> dic
 
 
 def markdown(sel: str, r: dict) -> str:
+    """The report of selection ``sel`` from :func:`compare`'s figures ``r``: each run against the stored C
+    label, then the like-for-like figures where there are C moved runs."""
     lines = [
         f"Selection `{sel}`: {r['n']} grasps ({r['flagged']} flagged left out), stored C labels "
         f"{r['c_stored_range_g'][0]:.1f}-{r['c_stored_range_g'][1]:.1f} g, mean {r['c_stored_mean_g']:.2f} g.",
@@ -168,6 +170,7 @@ def markdown(sel: str, r: dict) -> str:
 
 
 def main(argv=None) -> int:
+    """CLI entry point (see the module docstring): prints the report (and writes it to ``--out``); returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
         "--warp", type=Path, action="append", default=[], help="device_check.json with Warp rows (repeatable)"

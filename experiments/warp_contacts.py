@@ -65,6 +65,7 @@ def probe_steps(plan, every: int) -> set[int]:
 
 
 def phase_of(plan, k: int) -> str:
+    """The phase of the plan's 0-based step ``k`` (the last phase for a step past the end)."""
     start = 0
     for name, n in plan.phases:
         if k < start + n:
@@ -74,6 +75,8 @@ def phase_of(plan, k: int) -> str:
 
 
 def run_c(ep: Episode, action, steps: set[int], gclass: np.ndarray) -> tuple[list[dict], dict]:
+    """Runs ``action`` in C MuJoCo; (a row per step of ``steps``: the contacts with constraint rows by pair
+    class, ``nefc``, the solver's iterations, the z-stage force in N and the clear strips; the labels and wall s)."""
     scene = ep.scene
     iz = scene.model.actuator(GRIPPER_PREFIX + "stage_z").id
     rows: list[dict] = []
@@ -107,6 +110,8 @@ def run_c(ep: Episode, action, steps: set[int], gclass: np.ndarray) -> tuple[lis
 
 
 def run_warp(batch, action, steps: set[int], gclass: np.ndarray) -> tuple[list[dict], dict]:
+    """The same as :func:`run_c` in MuJoCo Warp (``batch``, a ``WarpEpisodes``; one world), with Warp's
+    warnings in the result."""
     ep = batch.episode
     scene = ep.scene
     iz = scene.model.actuator(GRIPPER_PREFIX + "stage_z").id
@@ -148,6 +153,7 @@ def run_warp(batch, action, steps: set[int], gclass: np.ndarray) -> tuple[list[d
 
 
 def print_side_by_side(sample: int, c_rows: list[dict], w_rows: list[dict], c_res: dict, w_res: dict) -> None:
+    """Prints one sample's C and Warp rows as one markdown table, a line per recorded step (``C / Warp``)."""
     print(f"\n## sample {sample}: C lifted {c_res['lifted_mass_g']:.2f} g, Warp {w_res['lifted_mass_g']:.2f} g")
     cols = ("strip_strip", "strip_finger", "strip_bin", "nefc", "niter", "z_force_n", "n_clear")
     print("| step | phase | " + " | ".join(f"{c} C / Warp" for c in cols) + " |")
@@ -163,6 +169,7 @@ def print_side_by_side(sample: int, c_rows: list[dict], w_rows: list[dict], c_re
 
 
 def main(argv=None) -> None:
+    """CLI entry point (see the module docstring); ``--static`` prints only the piles' contacts at rest."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fixture", type=Path, default=Path("tests/fixtures/warp-c-labels"))
     ap.add_argument("--samples", required=True, help="sample indices of the fixture, comma-separated")

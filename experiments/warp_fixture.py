@@ -82,6 +82,8 @@ def write_shifted(root: Path, shifts_mm: tuple[float, ...], select: str, per_pil
 
 
 def main(argv=None) -> None:
+    """CLI entry point (see the module docstring): writes the fixture to ``--out``, or with ``--shift`` adds C's
+    labels of moved grasps to a fixture."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, help="a noodlesim dataset (C MuJoCo labels)")
     ap.add_argument("--piles", help="pile indices, comma-separated")
