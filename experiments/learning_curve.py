@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for run in args.runs:
             res = result_of(run, args.split)
-            found.append((int(res["n_train_baselines"]), run.name, res))
+            found.append((int(res["n_train_baselines"]), run, res))
     except (RunError, ValueError, OSError) as e:
         p.error(str(e))
     if len({res["rows"] for _, _, res in found}) > 1:
@@ -162,11 +162,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"two runs were trained on the same number of rows ({rows}): a curve needs one run per size")
     points = [point(res) for _, _, res in found]
     where = "validation" if args.split == "val" else "test"
-    text = markdown(rows, points, [n for _, n, _ in found], found[0][2]["n_test"], where, args.forecast_rows)
+    text = markdown(rows, points, [r.name for _, r, _ in found], found[0][2]["n_test"], where, args.forecast_rows)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "learning-curve.md").write_text(text + "\n")
-    record = {"split": args.split, "rows": rows, "runs": [str(r) for r in args.runs], "points": points}
+    # runs, rows and points in one order (by training rows), whatever the order on the command line
+    record = {"split": args.split, "rows": rows, "runs": [str(r) for _, r, _ in found], "points": points}
     (args.out / "learning-curve.json").write_text(json.dumps(record, indent=1) + "\n")
     plot(args.out / "learning-curve.png", rows, points, where)
     print(f"wrote {args.out}/learning-curve.md, .json, .png")

@@ -37,6 +37,7 @@ def test_a_curve_of_nested_shares_tables_every_model_and_refuses_mixed_rows(tmp_
     assert lc.main([*map(str, runs[::-1]), "--forecast-rows", "1000", "--out", str(out)]) == 0
     rec = json.loads((out / "learning-curve.json").read_text())
     assert rec["rows"] == sorted(rec["rows"]) and rec["rows"][0] < rec["rows"][1]  # sorted by size
+    assert rec["runs"] == [str(r) for r in runs]  # given largest first: each run beside its own figures
     assert set(rec["points"][0]) == {"learned", "linear", "gbm"}
     assert (out / "learning-curve.png").read_bytes()[:4] == b"\x89PNG"
     text = capsys.readouterr().out
