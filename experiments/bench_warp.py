@@ -99,9 +99,10 @@ def main(argv=None) -> dict:
         c_s = None
         if not args.no_c_baseline or offsets_mm:
             with Episode(snap) as ep:
-                t = time.perf_counter()
-                ep.run(_action(grasps[0]), keep_images=False)
-                c_s = time.perf_counter() - t
+                if not args.no_c_baseline:  # the offsets alone need the episode, not the timing
+                    t = time.perf_counter()
+                    ep.run(_action(grasps[0]), keep_images=False)
+                    c_s = time.perf_counter() - t
                 for dx in offsets_mm:
                     for g in grasps:
                         moved = dict(g, x_m=g["x_m"] + dx * 1e-3)
