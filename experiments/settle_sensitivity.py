@@ -25,8 +25,9 @@ converges.
    a lift that has converged shows differences within the chaos floor. From the speed series: when a
    stricter criterion (``--stricter-mm-s``, over the same window) would have stopped each pile.
 
-``--physics`` runs every arm with another friction cone and impratio set on the compiled model (PHYSICS):
-does a pile come to rest when friction sticks better? ``--creep-only`` continues the piles and reports
+``--physics`` runs every arm with other solver, contact or rod options set on the compiled model
+(PHYSICS: friction cones and impratio, the CG tolerance, the rods' damping): does a pile come to rest
+when friction sticks better? One OUT holds one physics: a rerun with another is refused. ``--creep-only`` continues the piles and reports
 their creep without any grasp (a minute or two a pile).
 
 OUT/report.md, OUT/results.json, OUT/settle-sensitivity.png (speed and displacement against time; the
@@ -252,7 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--no-resettled", action="store_true", help="leave out the resettled arm")
     p.add_argument(
-        "--physics", choices=list(PHYSICS), default="as-built", help="friction cone and impratio of every arm (PHYSICS)"
+        "--physics",
+        choices=list(PHYSICS),
+        default="as-built",
+        help="solver, contact or rod options of every arm (PHYSICS); one per --out",
     )
     p.add_argument("--creep-only", action="store_true", help="only the continued piles' creep series, no grasps")
     args = p.parse_args(argv)
@@ -265,6 +269,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--times: each in [0.02, 60] s, got {args.times!r}")
     if not all(v > 0 for v in stricter):
         p.error(f"--stricter-mm-s: positive speeds, got {args.stricter_mm_s!r}")
+
+    made = args.out / "config.json"
+    if made.is_file():  # its continued and resettled piles and its grasps are reused: they must be this physics'
+        before = json.loads(made.read_text()).get("physics", "as-built")
+        if before != args.physics:
+            p.error(f"--physics: {args.out} was made with --physics {before}, not {args.physics}: give another --out")
 
     series: dict[int, dict] = {}
     scenes: dict[int, Scene] = {}

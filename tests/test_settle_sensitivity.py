@@ -91,3 +91,19 @@ def test_the_comparison_reads_speed_displacement_and_creep_rate_per_interval(exp
     assert one["1"]["creep_mm_s"] == pytest.approx(1.0) and one["5"]["creep_mm_s"] == pytest.approx(1.0)
     rest = sc.summary([resting], [1.0, 5.0])["at"]
     assert rest["5"]["creep_mm_s"] == pytest.approx(0.0) and rest["1"]["creep_mm_s"] == pytest.approx(1.0)
+
+
+def test_an_out_made_with_one_physics_is_refused_for_another(experiment, tmp_path, capsys):
+    """The continued and resettled piles and the grasps in OUT are reused by a rerun: under other
+    physics they would be the wrong ones, so the rerun is refused before anything is read or written."""
+    import json
+
+    ss = experiment("settle_sensitivity")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "config.json").write_text(json.dumps({"physics": "as-built", "times_s": [0.5]}))
+    with pytest.raises(SystemExit) as e:
+        ss.main(["--data", str(tmp_path / "no-data"), "--out", str(out), "--piles", "0", "--physics", "elliptic"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and f"--physics: {out} was made with --physics as-built, not elliptic" in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["config.json"]  # nothing written
