@@ -17,7 +17,7 @@ the single-threaded worker, so that variants run beside other jobs compare fairl
 percentile of the strips' highest points), flagged episodes per 100, the share of empty grasps and
 of grasps in 10-80 g, dangling strips per grasp, the share of grasps that lift a strip with no vertex
 under the finger circle (lifted by entanglement), and the chaos floor: the mean |label change| and
-the share that changes by a strip or more when the grasp moves 0.1 mm in x. Also the mean lift over a
+the share that changes by half a strip or more when the grasp moves 0.1 mm in x. Also the mean lift over a
 3 x 3 width x depth grid, and for each variant the held bundle seen from the side at the end of the
 hold (a free camera that follows the gripper). Results are kept per (variant, pile) in ``--out``, so
 an interrupted run resumes where it stopped; ``--report-only`` rebuilds the table and figures, and

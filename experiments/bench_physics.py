@@ -3,7 +3,7 @@
 For each pile size and rod model the script builds the pile (seed 0), records how long it took to
 settle (simulated and wall time), then times ``mj_step`` on the settled pile. Everything runs in this
 one process on one core (figures from different runs or machines are not comparable); ratios are
-against the default model measured in the same run.
+against the first model of ``--models``, measured in the same run.
 
     python experiments/bench_physics.py                      # the README table (~10 min)
     python experiments/bench_physics.py --strips 50 100 --models box circle --steps 100

@@ -5,9 +5,10 @@ Rows are matched by ``sample_index`` over the shards both datasets have. Rows wh
 covering samplers of two datasets with different pilots draw other actions) are counted and left out.
 On the rest, every column the physics makes must be identical: the load label, the dangling strips,
 the heights, the flags, the simulated time (:data:`PHYSICS`). A difference there is reported per
-column and makes the exit status 1. The body-mass label and its strip count (:data:`LABELS`) are
-compared: the share of rows that differ, the difference in strips, and the same by the first
-dataset's label range.
+column and makes the exit status 1. The body-mass label (:data:`LABELS`, with ``n_clear``, which is
+left out of the identical columns) is compared: the share of rows that differ by half a strip or
+more, the difference in strips (the mass difference over a strip's mass, rounded), and the same by
+the first dataset's label range.
 
     python experiments/compare_datasets.py DATA/clear-rule/noodlesim-20k-0.3 DATA/noodlesim-20k-0.3
 

@@ -247,7 +247,7 @@ def main(argv=None) -> int:
     g = goal(s["by_sampler"])
     fc = forecast_covering(a.dataset, cols) if a.forecast else None
     md = markdown(a.dataset, s, v, g, reps, fc)
-    if a.out:  # written before anything is printed: a closed terminal or pipe loses no replay's minutes
+    if a.out:  # written before the report is printed: a closed terminal or pipe loses no replay's minutes
         a.out.mkdir(parents=True, exist_ok=True)
         payload = {"summary": s, "validate": v, "goal": g, "replays": reps, "covering_forecast": fc}
         atomic_write_text(a.out / "report.json", json.dumps(payload, indent=1, default=str))

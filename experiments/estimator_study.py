@@ -368,7 +368,8 @@ def main(argv=None) -> int:
         "data_levers": levers,
         "calibration": calibration,
         # robust's and portion's estimator, chosen on validation piles: the calibrated ensemble when its
-        # cross-fit on the validation piles helps, else the ensemble (experiments/closed_loop_study.py)
+        # cross-fit on the validation piles helps, else the ensemble (with --members 0: the chosen
+        # variant; with --no-calibrate: None, and closed_loop_study.py takes the ensemble where there is one)
         "closed_loop_estimator": calibration.get("chosen_run"),
     }
     (args.out / "study.json").write_text(json.dumps(study, indent=2, default=str))

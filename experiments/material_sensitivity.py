@@ -9,7 +9,7 @@ strip to strip (StripConfig's spreads), each set against the grasp moved by 0.1 
    the selection does not lean on the outcome). The nominal outcome is the stored one; each pile's first
    grasp is simulated again under the nominal materials and must reproduce it (the replay is exact).
 2. Every arm re-runs those grasps (``noodlesim.episode.Episode``, the dataset's episode config):
-   - ``shift``: the nominal strips, the grasp moved ``--shift-mm`` in x: the chaos floor;
+   - ``shift``: the nominal strips, the grasp moved 0.1 mm in x (``ARMS``): the chaos floor;
    - material arms: the pile's exact state carried into a scene whose strips differ only in material
      (``noodlesim.snapshot.with_materials``). The pile was settled under the nominal material, so a
      slipperier or softer pile may slump while the gripper descends;
@@ -124,7 +124,11 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.set_xticks(range(len(arms)), labels, fontsize=8, rotation=20)
         ax.set_title(title, fontsize=10)
     axes[0].set_ylabel("lifted mass difference (g), same grasp")
-    fig.suptitle("Material changes against a 0.1 mm shift of the grasp (grey): 24 grasps on 6 piles", fontsize=11)
+    grasps = len({(r["pile"], r["sample_index"]) for r in rows})
+    piles = len({r["pile"] for r in rows})
+    fig.suptitle(
+        f"Material changes against a 0.1 mm shift of the grasp (grey): {grasps} grasps on {piles} piles", fontsize=11
+    )
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
 

@@ -11,7 +11,8 @@ dataset's own piles, rendered once and seen through each sensor preset.
 2. Each pile's top-down frame is rendered from its snapshot (``DATA/piles``) and seen through every preset
    of ``--sensors`` (seeded per pile: ``noodlesim.sensor.view_rng(seed, pile, 0)``, as ``noodlesim bench``
    does); each row's crop is cut at its (x, y) and stored as the dataset stores crops (8-bit RGB, depth in
-   0.1 mm). The exact preset's crops must equal the dataset's own, which checks the pipeline.
+   0.1 mm). The exact preset's crops are compared with the dataset's own, a check of the pipeline
+   (the matches are counted and reported; a mismatch does not stop the run).
 3. The CNN of ``examples/my_estimator.py`` is trained on the training rows' crops of each preset of
    ``--train-on`` for a fixed ``--epochs`` (no epoch is chosen on the validation piles, so their figures
    are not selected on), then scored on the validation rows' crops of every preset: NLL, MAE, bias, MAE per

@@ -109,7 +109,7 @@ def continued_piles(out: Path, pile: int, snap: snapshot.Snapshot, scene: Scene,
     """Continues the stored pile under its own physics to ``max(times_s)``; saves the state at each time
     (OUT/piles/pile-N-continued-Ts.npz) and returns the series (also in OUT/piles/pile-N-continued.json):
     ``t_s``, ``rms_speed_mm_s`` every check, and ``moved_t_s``, ``moved_rms_mm``, ``moved_max_mm`` every
-    0.1 s. A rerun with the same or shorter times reuses them."""
+    0.1 s. A rerun reuses them when no longer a time is asked and each asked time's state is saved."""
     series_path = out / "piles" / f"pile-{pile:06d}-continued.json"
     if series_path.is_file():
         series = json.loads(series_path.read_text())
@@ -272,9 +272,11 @@ def main(argv: list[str] | None = None) -> int:
 
     made = args.out / "config.json"
     if made.is_file():  # its continued and resettled piles and its grasps are reused: they must be this physics'
-        before = json.loads(made.read_text()).get("physics", "as-built")
-        if before != args.physics:
-            p.error(f"--physics: {args.out} was made with --physics {before}, not {args.physics}: give another --out")
+        made_with = json.loads(made.read_text()).get("physics", "as-built")
+        if made_with != args.physics:
+            p.error(
+                f"--physics: {args.out} was made with --physics {made_with}, not {args.physics}: give another --out"
+            )
 
     series: dict[int, dict] = {}
     scenes: dict[int, Scene] = {}

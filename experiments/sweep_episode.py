@@ -1,8 +1,8 @@
-"""Episode option sweep: wall time and label change of EpisodeConfig variants on the same grasps.
+"""Episode option sweep: CPU time and label change of EpisodeConfig variants on the same grasps.
 
 Takes the piles and actions of an existing dataset (so the grasps are real ones of the default
-configuration), re-runs each action under every variant, and prints per variant: mean wall time per
-grasp, the speed-up against the `default` variant measured in the same run, and how far its labels
+configuration), re-runs each action under every variant, and prints per variant: mean CPU time per
+grasp (the worker's process time: parallel workers sharing cores do not inflate it), the speed-up against the `default` variant measured in the same run, and how far its labels
 move from the default's (mean and 90th percentile of |difference| in lifted mass, the share of
 grasps off by more than 2 g, and the same for the load measure). Variants run in parallel worker
 processes, one core each; each variant sees every grasp.
@@ -10,7 +10,7 @@ processes, one core each; each variant sees every grasp.
     python experiments/sweep_episode.py --data DATA/noodlesim-5k --piles 0,1 --per-pile 4 \\
         --variant short:hold_time_s=0.15,measure_time_s=0.1 --variant fast_lift:lift_speed_m_s=1.0
 
-A variant is `name:field=value,...` over EpisodeConfig's fields (see noodlesim/episode.py), plus two
+A variant is `name:field=value,...` over EpisodeConfig's fields (see noodlesim/episode/config.py), plus two
 kinds of pseudo-field: `opt.NAME=value` sets MuJoCo's model option NAME (e.g. `opt.cone=elliptic`,
 `opt.ls_iterations=10`) for the variant's episodes, `action_space.FIELD=value` widens the allowed
 actions (e.g. `action_space.depth_max_m=0.065` with `--set-action depth_m=0.06`), and `action_dx_m=value` shifts every grasp along x
