@@ -144,8 +144,8 @@ def _trials(d: Path) -> pd.DataFrame:
 
 
 def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
-    """The goal lines of issue 17 for the policies that are done. A target without an unflagged trial is
-    named as not judged, never counted as met."""
+    """The goal lines of issue 17 for the policies that are done. A target without an unflagged trial (robust's
+    at any target, portion's in its 20-80 g band) is named as not judged, never counted as met."""
     lines = []
     if "robust" in summaries:
         pt = summaries["robust"]["per_target"]
@@ -187,19 +187,23 @@ def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
     if "portion" in summaries:
         s = summaries["portion"]
         lo, hi = PORTION_TARGETS_G
-        band = {k: v for k, v in s["per_target"].items() if lo <= float(k) <= hi and v.get("n")}
+        in_band = {k: v for k, v in s["per_target"].items() if lo <= float(k) <= hi}
+        band = {k: v for k, v in in_band.items() if v.get("n")}
+        unjudged = [f"{float(k):g} g" for k, v in in_band.items() if not v.get("n")]  # every trial flagged
         w10 = min((v["within_10pct"] for v in band.values()), default=math.nan)
         w2 = min((v["within_2g"] for v in band.values()), default=math.nan)
         grasps = s["overall"].get("grasps_per_portion", math.nan) if s["overall"] else math.nan
         if not band:
-            lines.append(
-                f"- portion: not judged (no target of {lo:g}-{hi:g} g was run); {grasps:.2f} grasps on average"
-            )
+            why = "every trial flagged" if in_band else "no target of it was run"
+            lines.append(f"- portion: not judged at {lo:g}-{hi:g} g ({why}); {grasps:.2f} grasps on average")
             return lines
+        judged = "" if not unjudged else f"; not judged at {', '.join(unjudged)}: every trial flagged"
+        ok10 = w10 >= PORTION_WITHIN_10PCT and not unjudged
+        ok2 = w2 >= PORTION_WITHIN_2G and not unjudged
         lines.append(
             f"- portion: >= {PORTION_WITHIN_10PCT:.0%} within +/-10% at every target of {lo:g}-{hi:g} g: "
-            f"{'yes' if w10 >= PORTION_WITHIN_10PCT else 'no'} (lowest {100 * w10:.0f}%); >= {PORTION_WITHIN_2G:.0%} "
-            f"within +/-2 g: {'yes' if w2 >= PORTION_WITHIN_2G else 'no'} (lowest {100 * w2:.0f}%, overall "
+            f"{'yes' if ok10 else 'no'} (lowest {100 * w10:.0f}%{judged}); >= {PORTION_WITHIN_2G:.0%} "
+            f"within +/-2 g: {'yes' if ok2 else 'no'} (lowest {100 * w2:.0f}%, overall "
             f"{100 * s['overall'].get('within_2g', math.nan):.0f}%); <= {PORTION_GRASPS:g} grasps on average: "
             f"{'yes' if grasps <= PORTION_GRASPS else 'no'} ({grasps:.2f})"
         )

@@ -864,6 +864,15 @@ def test_closed_loop_goals_compare_each_target_on_the_piles_both_policies_have(t
     assert "(3-4 piles a target): no (worst 2.00x at 20 g)" in robust
     (none,) = cls.goals({"robust": {"per_target": {"40": {"n": 0}}}}, dirs)
     assert none == "- robust: not judged (no unflagged trial at any target)"
+    flagged_40 = {
+        "per_target": {"20": {"n": 5, "within_10pct": 1.0, "within_2g": 1.0}, "40": {"n": 0}},
+        "overall": {"within_2g": 1.0, "grasps_per_portion": 1.5},
+    }
+    (portion,) = cls.goals({"portion": flagged_40}, dirs)  # 40 g's portions all flagged: not met
+    assert "every target of 20-80 g: no (lowest 100%; not judged at 40 g: every trial flagged)" in portion
+    assert "within +/-2 g: no (lowest 100%" in portion
+    (none,) = cls.goals({"portion": {"per_target": {"40": {"n": 0}}, "overall": {}}}, dirs)
+    assert none == "- portion: not judged at 20-80 g (every trial flagged); nan grasps on average"
 
 
 def _evaluation(run, mae: dict, nll: dict) -> dict:
