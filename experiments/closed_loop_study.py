@@ -194,15 +194,15 @@ def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
         w2 = min((v["within_2g"] for v in band.values()), default=math.nan)
         grasps = s["overall"].get("grasps_per_portion", math.nan) if s["overall"] else math.nan
         if not band:
-            why = "every trial flagged" if in_band else "no target of it was run"
-            lines.append(f"- portion: not judged at {lo:g}-{hi:g} g ({why}); {grasps:.2f} grasps on average")
+            why = f"every trial at {lo:g}-{hi:g} g flagged" if in_band else f"no target of {lo:g}-{hi:g} g was run"
+            lines.append(f"- portion: not judged ({why}); {grasps:.2f} grasps on average")
             return lines
-        judged = "" if not unjudged else f"; not judged at {', '.join(unjudged)}: every trial flagged"
+        note = "" if not unjudged else f"; not judged at {', '.join(unjudged)}: every trial flagged"
         ok10 = w10 >= PORTION_WITHIN_10PCT and not unjudged
         ok2 = w2 >= PORTION_WITHIN_2G and not unjudged
         lines.append(
             f"- portion: >= {PORTION_WITHIN_10PCT:.0%} within +/-10% at every target of {lo:g}-{hi:g} g: "
-            f"{'yes' if ok10 else 'no'} (lowest {100 * w10:.0f}%{judged}); >= {PORTION_WITHIN_2G:.0%} "
+            f"{'yes' if ok10 else 'no'} (lowest {100 * w10:.0f}%{note}); >= {PORTION_WITHIN_2G:.0%} "
             f"within +/-2 g: {'yes' if ok2 else 'no'} (lowest {100 * w2:.0f}%, overall "
             f"{100 * s['overall'].get('within_2g', math.nan):.0f}%); <= {PORTION_GRASPS:g} grasps on average: "
             f"{'yes' if grasps <= PORTION_GRASPS else 'no'} ({grasps:.2f})"

@@ -872,7 +872,7 @@ def test_closed_loop_goals_compare_each_target_on_the_piles_both_policies_have(t
     assert "every target of 20-80 g: no (lowest 100%; not judged at 40 g: every trial flagged)" in portion
     assert "within +/-2 g: no (lowest 100%" in portion
     (none,) = cls.goals({"portion": {"per_target": {"40": {"n": 0}}, "overall": {}}}, dirs)
-    assert none == "- portion: not judged at 20-80 g (every trial flagged); nan grasps on average"
+    assert none == "- portion: not judged (every trial at 20-80 g flagged); nan grasps on average"
 
 
 def _evaluation(run, mae: dict, nll: dict) -> dict:
