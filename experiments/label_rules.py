@@ -6,13 +6,14 @@ margin) the body-mass label counts: ``clear`` all of them (the rule of datasets 
 2026-12-17), ``carried`` those the gripper carries at the end of the hold (a chain of contacts to its
 geoms). Both are read from one simulated end state, so each grasp is simulated once per position: the
 stored action and the action moved by +/- ``--shift-mm`` in x. Stored grasps of ``--data`` are taken
-pile by pile (``--piles``, ``--per-pile`` each, flagged ones skipped); where the dataset's own rule is
-``clear``, the unshifted clear label must equal the stored one (the replay is exact).
+pile by pile (``--piles``, ``--per-pile`` each, flagged ones skipped); the unshifted label of the
+dataset's own rule must equal the stored one (the replay is exact; the exit status is 1 otherwise).
 
     python experiments/label_rules.py --data DATA/noodlesim-20k-0.3 --piles 0,1,2,3,4,5 --per-pile 4 \\
         --out RUNS/label-rules
 
-One JSON file per grasp in OUT/grasps (rerunning completes an interrupted run), then a table:
+One JSON file per grasp in OUT/grasps (rerunning completes an interrupted run; the table reads only
+this run's selection, and a grasp stored with another ``--shift-mm`` is refused), then a table:
 per rule, the share of grasps whose label differs from the other rule's, mean |label - load| and the
 share off the scale by half a strip or more, and under the shift the mean |change| and the share
 changed by half a strip or more (the chaos floor), with the load label's own shift for reference.
@@ -112,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     offsets = {"0": 0.0, f"+{args.shift_mm:g}": args.shift_mm, f"-{args.shift_mm:g}": -args.shift_mm}
     episode_cfg = dataclasses.replace(cfg.episode, lifted_label="carried")
     mismatches = 0
+    rows: list[dict] = []  # this selection's grasps only: OUT/grasps may hold other --piles' too
     bar = tqdm(total=len(todo), desc="label rules", unit="grasp")
     for pile, indices in by_pile.items():
         snap = snapshot.load(lay.pile_npz(pile))
@@ -140,11 +142,16 @@ def main(argv: list[str] | None = None) -> int:
                     }
                     io.atomic_write_json(path, row)
                 row = json.loads(path.read_text())
+                if set(row["runs"]) != set(offsets):
+                    bar.close()
+                    p.error(
+                        f"--shift-mm {args.shift_mm:g}: {path} was run with {sorted(row['runs'])}; give another --out"
+                    )
+                rows.append(row)
                 if row["runs"]["0"][f"{stored_rule}_g"] != row["stored_lifted_g"]:
                     mismatches += 1
                 bar.update()
     bar.close()
-    rows = [json.loads(f.read_text()) for f in sorted(out_dir.glob("*.json"))]
     strip_g = 1e3 * cfg.scene.strip.mass_kg
     text = "\n".join(
         [f"dataset {args.data.name} (its rule: {stored_rule}); {mismatches} stored labels not reproduced", ""]

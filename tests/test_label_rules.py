@@ -25,3 +25,22 @@ def test_the_table_counts_rule_differences_scale_agreement_and_shift_changes(exp
     assert table["clear"][2:] == ["0.00 / 0%", "1.38 / 50%"]
     assert table["carried"][2:] == ["1.38 / 50%", "0.00 / 0%"]
     assert table["load"][:2] == ["-", "-"] and table["load"][2] == "0.75 / 50%"
+
+
+def test_a_grasp_stored_with_another_shift_is_refused_before_any_simulation(experiment, tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    import pytest
+
+    rules = experiment("label_rules")
+    data = Path(__file__).parent / "fixtures" / "dataset-v03c-d73b645"
+    grasps = tmp_path / "out" / "grasps"
+    grasps.mkdir(parents=True)
+    for k in range(3):  # the fixture's samples, as a run with --shift-mm 0.5 left them
+        runs = {name: _run(0.0, 0.0, 0.0) for name in ("0", "+0.5", "-0.5")}
+        (grasps / f"s{k:06d}.json").write_text(json.dumps({"sample_index": k, "stored_lifted_g": 0.0, "runs": runs}))
+    with pytest.raises(SystemExit) as e:
+        rules.main(["--data", str(data), "--out", str(tmp_path / "out"), "--piles", "0", "--per-pile", "1"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--shift-mm 0.1: " in err and "was run with ['+0.5', '-0.5', '0']" in err, err
