@@ -114,8 +114,9 @@ def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, y: torch.Tensor) -> 
 
 
 def train(data: str | Path, out: str | Path, epochs: int = 10, seed: int = 0, test_fraction: float = 0.2) -> dict:
-    """Trains on the training piles, keeps the epoch with the best validation NLL, writes
-    ``out/model.safetensors`` and ``out/metrics.json`` (validation figures, never the test piles')."""
+    """Trains on the training piles, keeps the epoch with the best validation NLL (the last epoch where
+    there is no validation pile: nothing to choose on), writes ``out/model.safetensors`` and
+    ``out/metrics.json`` (validation figures, never the test piles')."""
     from safetensors.torch import save_file
     from torch.utils.data import DataLoader
 
@@ -153,9 +154,10 @@ def train(data: str | Path, out: str | Path, epochs: int = 10, seed: int = 0, te
             opt.zero_grad()
             loss.backward()
             opt.step()
-        m = evaluate() if len(val_set) else {"val_nll": float(loss)}
+        # no validation pile: the last epoch is kept, and no validation figure is made up from training loss
+        m = evaluate() if len(val_set) else {"train_nll_last_batch": float(loss)}
         print(f"epoch {epoch + 1}/{epochs}: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()), flush=True)
-        if m["val_nll"] < best["val_nll"]:
+        if not len(val_set) or m["val_nll"] < best["val_nll"]:
             best = {**m, "epoch": epoch + 1}
             save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(Path(out) / "model.safetensors"))
     best.update(train_rows=len(train_set), val_rows=len(val_set), wall_s=time.perf_counter() - t0, data=str(data))
