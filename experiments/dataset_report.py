@@ -62,7 +62,7 @@ def forecast_covering(root: Path, cols: dict, k: int = 15, seed: int = 0) -> dic
     each covering action (drawn exactly as the generator will, no physics) takes the label of one of
     its ``k`` nearest uniform grasps in (width, depth), scaled to the action space, at random. A
     forecast, not a measurement: x and y and the pile are ignored. None without covering samples to
-    come or without uniform rows."""
+    come or with fewer than ``k`` unflagged uniform rows."""
     from noodlesim.dataset.generate import config_from_info, dataset_action, read_info
 
     cfg = config_from_info(read_info(root))

@@ -79,7 +79,6 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
     the estimator's evaluation (where there is one), the comparison sections and issue 6's goal check;
     returns the report's path."""
     summaries = {n: json.loads((d / "summary.json").read_text()) for n, d in bench_dirs.items()}
-    # the oracle's budget and search as its benchmark ran them (its config.json), not this call's defaults
     compare_figure5(bench_dirs, out / "figure5_all.png")
     info = json.loads((data / "meta" / "info.json").read_text())
     import pyarrow.parquet as pq
@@ -92,7 +91,7 @@ def report(out: Path, data: Path, bench_dirs: dict[str, Path], walls: dict[str, 
     lines = [
         f"# Table 1 / Figure 5 in simulation ({time.strftime('%Y-%m-%d')})",
         "",
-        f"Command: `python experiments/paper_table1.py {' '.join(sys.argv[1:])}`",
+        f"Command: `python experiments/paper_table1.py {' '.join(args.command)}`",
         "",
         f"- Dataset: `{data}`: {n_rows} of {info.get('n_samples', '?')} samples finished "
         f"({len(shards)} shards), {info.get('generation', {}).get('scene', {}).get('strips', '?')} strips per "
@@ -189,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policies", default=",".join(POLICIES))
     p.add_argument("--report-only", action="store_true", help="only rewrite report.md from the finished steps")
     args = p.parse_args(argv)
+    args.command = sys.argv[1:] if argv is None else list(argv)  # the report's Command line
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     log = out / "log.txt"

@@ -11,8 +11,9 @@ compared pair by pair as well as by their distributions. Each trial is one grasp
     python experiments/shed_study.py --pilot DATA/pilot-0.3 --out RUNS/shed \\
         --variant shed_aim=1.0 --variant shed_aim=0.5 --piles 4 --targets 20,40,60,80
 
-A variant is a comma list of PortionConfig fields (shed_aim, shed_regrip, shed_speed_mm_s, shed_max_s,
-still_g, transfer_lift_m, tolerance_g). Piles are settled from ``--pile-seed`` (default 1: tuning
+A variant is a comma list of PortionConfig fields (:data:`VARIANT_FIELDS`: shed_aim, shed_stage_g,
+shed_regrip, shed_speed_mm_s, shed_max_s, still_g, transfer_still_windows, transfer_lift_m,
+tolerance_g). Piles are settled from ``--pile-seed`` (default 1: tuning
 piles, not the benchmark's seed-0 held-out piles). One JSON file per trial: rerunning the same command
 completes an interrupted study, more piles or other variants extend it (a trial depends only on its
 variant, pile and target), and other targets, overshoot, pilot, scene or pile seed on the same OUT

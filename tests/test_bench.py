@@ -493,6 +493,7 @@ def test_paper_table1_report_reads_budgets_and_counts_from_the_runs(tmp_path, ex
     assert "| learned | 1.00 (+1.00) | 1.00 (-1.00) | 2.00 (+2.00) | 10.00 (-10.00) | - |" in text
     assert "| oracle (adaptive search, budget 3) | 4 |" in text
     assert "| random | 4 |" in text and "## Goal check (issue 6)" in text
+    assert f"Command: `python experiments/paper_table1.py --out {tmp_path / 't1'} --data {data} " in text  # main's argv
     assert (tmp_path / "t1" / "figure5_all.png").is_file()
 
 
