@@ -29,6 +29,7 @@ import collections
 import noodlesim  # noqa: F401  (selects headless EGL before dm_control imports mujoco)
 from noodlesim.action import Action
 from noodlesim.config import DEFAULT_SCENE, SceneConfig, scene_preset
+from noodlesim.envs.pick_target_weight import grasp_reward
 from noodlesim.episode import Episode, EpisodeConfig, EpisodeResult, FinalState
 from noodlesim.io import PileStore
 from noodlesim.portion import Portion, PortionConfig
@@ -194,9 +195,7 @@ class PickTargetWeight(base.Task):
     def get_reward(self, physics: PilePhysics) -> float:
         """``-|lifted_mass_g - target_g|`` (g) of the last grasp; 0 before it, ``-target_g`` where its label is NaN."""
         result: EpisodeResult | None = physics.last_result
-        if result is None or not np.isfinite(result.lifted_mass_g):
-            return 0.0 if result is None else -self.target_g
-        return -abs(result.lifted_mass_g - self.target_g)
+        return 0.0 if result is None else grasp_reward(result.lifted_mass_g, self.target_g)
 
     def get_termination(self, physics: PilePhysics):
         """Discount 0.0 once the grasp has been made (the episode ends), None before."""

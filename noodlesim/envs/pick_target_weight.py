@@ -36,6 +36,13 @@ import numpy as np
 from gymnasium import spaces
 
 
+def grasp_reward(lifted_mass_g: float, target_g: float) -> float:
+    """``-|lifted_mass_g - target_g|`` (g), and ``-target_g`` (the empty grasp's) where the label is NaN
+    because MuJoCo failed: the reward of this env and of the dm_control task
+    (:class:`noodlesim.envs.dm_control.PickTargetWeight`)."""
+    return -abs(lifted_mass_g - target_g) if np.isfinite(lifted_mass_g) else -target_g
+
+
 class PickTargetWeightEnv(gym.Env):
     """``noodlesim/PickTargetWeight-v0`` (see the module docstring): one grasp per episode on a settled pile of
     ``scene_config`` (its seed drawn below ``pile_seeds`` unless the reset's options name one), toward a
@@ -155,7 +162,7 @@ class PickTargetWeightEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         executed = self._executed_action(action)
         result = self._episode.run(executed, keep_images=False, recorder=self._viewer)
-        reward = -abs(result.lifted_mass_g - self.target_g) if np.isfinite(result.lifted_mass_g) else -self.target_g
+        reward = grasp_reward(result.lifted_mass_g, self.target_g)
         # Wall-clock timings stay out of info (it must be deterministic); see self.last_result.
         self.last_result = result
         info = {k: v for k, v in result.labels().items() if k not in ("wall_time_s", "phase_wall_s")}
