@@ -143,6 +143,13 @@ def _trials(d: Path) -> pd.DataFrame:
     return df[~df["flagged"].astype(bool) & np.isfinite(df["lifted_mass_g"].astype(float))]
 
 
+def _not_judged(per_target: dict) -> str:
+    """``"; not judged at 40 g: every trial flagged"`` naming the targets of ``per_target`` without an
+    unflagged trial, or "" when every target has one."""
+    names = [f"{float(k):g} g" for k, v in per_target.items() if not v.get("n")]
+    return f"; not judged at {', '.join(names)}: every trial flagged" if names else ""
+
+
 def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
     """The goal lines of issue 17 for the policies that are done. A target without an unflagged trial (robust's
     at any target, portion's in its 20-80 g band) is named as not judged, never counted as met."""
@@ -150,15 +157,13 @@ def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
     if "robust" in summaries:
         pt = summaries["robust"]["per_target"]
         judged = {k: abs(v["bias_g"]) for k, v in pt.items() if v.get("n")}
-        unjudged = [f"{float(k):g} g" for k, v in pt.items() if not v.get("n")]
+        unjudged = _not_judged(pt)
         if judged:
             worst_k = max(judged, key=lambda k: judged[k])
             ok = all(b <= ROBUST_BIAS_G for b in judged.values()) and not unjudged
             line = (
                 f"- robust: |bias| <= {ROBUST_BIAS_G:g} g at every target: {'yes' if ok else 'no'} "
-                f"(worst {judged[worst_k]:.2f} g at {float(worst_k):g} g"
-                + (f"; not judged at {', '.join(unjudged)}: every trial flagged" if unjudged else "")
-                + ")"
+                f"(worst {judged[worst_k]:.2f} g at {float(worst_k):g} g" + unjudged + ")"
             )
         else:
             line = "- robust: not judged (no unflagged trial at any target)"
@@ -189,7 +194,7 @@ def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
         lo, hi = PORTION_TARGETS_G
         in_band = {k: v for k, v in s["per_target"].items() if lo <= float(k) <= hi}
         band = {k: v for k, v in in_band.items() if v.get("n")}
-        unjudged = [f"{float(k):g} g" for k, v in in_band.items() if not v.get("n")]  # every trial flagged
+        unjudged = _not_judged(in_band)
         w10 = min((v["within_10pct"] for v in band.values()), default=math.nan)
         w2 = min((v["within_2g"] for v in band.values()), default=math.nan)
         grasps = s["overall"].get("grasps_per_portion", math.nan) if s["overall"] else math.nan
@@ -197,12 +202,11 @@ def goals(summaries: dict[str, dict], dirs: dict[str, Path]) -> list[str]:
             why = f"every trial at {lo:g}-{hi:g} g flagged" if in_band else f"no target of {lo:g}-{hi:g} g was run"
             lines.append(f"- portion: not judged ({why}); {grasps:.2f} grasps on average")
             return lines
-        note = "" if not unjudged else f"; not judged at {', '.join(unjudged)}: every trial flagged"
         ok10 = w10 >= PORTION_WITHIN_10PCT and not unjudged
         ok2 = w2 >= PORTION_WITHIN_2G and not unjudged
         lines.append(
             f"- portion: >= {PORTION_WITHIN_10PCT:.0%} within +/-10% at every target of {lo:g}-{hi:g} g: "
-            f"{'yes' if ok10 else 'no'} (lowest {100 * w10:.0f}%{note}); >= {PORTION_WITHIN_2G:.0%} "
+            f"{'yes' if ok10 else 'no'} (lowest {100 * w10:.0f}%{unjudged}); >= {PORTION_WITHIN_2G:.0%} "
             f"within +/-2 g: {'yes' if ok2 else 'no'} (lowest {100 * w2:.0f}%, overall "
             f"{100 * s['overall'].get('within_2g', math.nan):.0f}%); <= {PORTION_GRASPS:g} grasps on average: "
             f"{'yes' if grasps <= PORTION_GRASPS else 'no'} ({grasps:.2f})"
