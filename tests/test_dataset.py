@@ -380,6 +380,38 @@ def test_replay_reproduces_stored_labels_and_films_it(ref, tmp_path):
     assert res.exit_code == 1 and "--sample: must be in [0, 39]" in res.output
 
 
+def test_a_folder_that_is_no_dataset_or_has_a_broken_config_is_named_not_a_traceback(ref, tmp_path):
+    """replay, summarize and validate on a folder without meta/info.json, and on one whose stored
+    generation config is invalid: a one-line error naming the file and the field, no traceback."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    broken = tmp_path / "broken"
+    shutil.copytree(ref, broken)
+    info = json.loads((broken / "meta" / "info.json").read_text())
+    info["generation"]["samples"] = -5
+    (broken / "meta" / "info.json").write_text(json.dumps(info))
+    for root, says in (
+        (empty, "meta/info.json: missing (not a noodlesim dataset"),
+        (broken, "meta/info.json: 'generation' is not a valid config (ConfigError: generation.samples: must be"),
+    ):
+        # replay and validate fail (exit 1), summarize as a usage error (exit 2), as each does for other input
+        for args, code in (
+            (["replay", str(root), "--sample", "0"], 1),
+            (["summarize", str(root)], 2),
+            (["validate", str(root)], 1),
+        ):
+            res = CliRunner().invoke(main, args)
+            assert res.exit_code == code, (args, res.output)
+            assert isinstance(res.exception, SystemExit), (args, res.exception)  # not an uncaught error
+            assert says in res.output, (args, res.output)
+    (broken / "meta" / "info.json").write_text(json.dumps({**info, "generation": "nothing here"}))
+    res = CliRunner().invoke(main, ["replay", str(broken), "--sample", "0"])
+    assert res.exit_code == 1 and "'generation' must be the generation config (a JSON object), got str" in res.output
+    assert (broken / "data" / "shard-000000.parquet").read_bytes() == (
+        ref / "data" / "shard-000000.parquet"
+    ).read_bytes()
+
+
 def test_summarize_prints_statistics_and_writes_the_figure(ref, tmp_path):
     fig = tmp_path / "summary.png"
     res = _run("summarize", ref, "--out", fig)

@@ -208,12 +208,22 @@ def read_info(root: str | Path) -> dict:
 
 def config_from_info(info: dict) -> GenerationConfig:
     """The dataset's GenerationConfig as it ran (stored configs from before a field take the value they
-    ran with, :func:`noodlesim.episode.config.upgrade_episode`)."""
+    ran with, :func:`noodlesim.episode.config.upgrade_episode`). GenerationError naming
+    ``meta/info.json``'s ``generation`` (and the field) if it is missing or not a valid config."""
     from noodlesim.episode.config import upgrade_episode
 
-    gen = dict(info["generation"])
-    gen["episode"] = upgrade_episode(gen.get("episode", {}))
-    return GenerationConfig.from_dict(gen)
+    stored = info.get("generation") if isinstance(info, dict) else None
+    if not isinstance(stored, dict):
+        raise GenerationError(
+            "meta/info.json: 'generation' must be the generation config (a JSON object), got "
+            f"{type(stored).__name__ if stored is not None else 'nothing'}"
+        )
+    try:
+        gen = dict(stored)
+        gen["episode"] = upgrade_episode(gen.get("episode", {}))
+        return GenerationConfig.from_dict(gen)
+    except (ConfigError, KeyError, TypeError, ValueError) as e:
+        raise GenerationError(f"meta/info.json: 'generation' is not a valid config ({type(e).__name__}: {e})") from e
 
 
 def _resume_differences(stored: dict, info: dict) -> list[str]:

@@ -23,7 +23,13 @@ from typing import TYPE_CHECKING, Any, cast
 
 from noodlesim import io
 from noodlesim.dataset import schema
-from noodlesim.dataset.generate import asset_changes, config_from_info, dataset_action, read_info
+from noodlesim.dataset.generate import (
+    GenerationError,
+    asset_changes,
+    config_from_info,
+    dataset_action,
+    read_info,
+)
 from noodlesim.sample import SampleRow
 
 import numpy as np
@@ -97,9 +103,13 @@ def same_value(a, b) -> bool:
 
 
 def read_sample(root: str | Path, k: int) -> tuple[dict, SampleRow]:
-    """(info, row) of sample ``k``, read straight from its shard."""
-    info = read_info(root)
-    cfg = config_from_info(info)
+    """(info, row) of sample ``k``, read straight from its shard; ReplayError if ``root`` is no dataset
+    (or its ``meta/info.json`` is unreadable), ``k`` is out of range, or its shard is missing or corrupt."""
+    try:
+        info = read_info(root)
+        cfg = config_from_info(info)
+    except GenerationError as e:
+        raise ReplayError(str(e)) from e
     if not 0 <= k < cfg.samples:
         raise ReplayError(
             f"--sample: must be in [0, {cfg.samples - 1}] (the dataset has {cfg.samples} samples), got {k}"

@@ -349,8 +349,8 @@ def validate(root: str | Path, partial: bool = False, progress: bool = False) ->
         return rep
     try:
         cfg = config_from_info(info)
-    except Exception as e:  # noqa: BLE001
-        rep.problems.append(f"meta/info.json: 'generation' is not a valid config ({type(e).__name__}: {e})")
+    except GenerationError as e:  # it names 'generation' and the field
+        rep.problems.append(str(e))
         return rep
     for key, want in (
         ("n_samples", cfg.samples),
