@@ -218,11 +218,11 @@ def config_from_info(info: dict) -> GenerationConfig:
             "meta/info.json: 'generation' must be the generation config (a JSON object), got "
             f"{type(stored).__name__ if stored is not None else 'nothing'}"
         )
+    gen = dict(stored)
     try:
-        gen = dict(stored)
         gen["episode"] = upgrade_episode(gen.get("episode", {}))
         return GenerationConfig.from_dict(gen)
-    except (ConfigError, KeyError, TypeError, ValueError) as e:
+    except Exception as e:  # noqa: BLE001  (stored input: whatever fails to build it makes it invalid)
         raise GenerationError(f"meta/info.json: 'generation' is not a valid config ({type(e).__name__}: {e})") from e
 
 
@@ -231,7 +231,7 @@ def _resume_differences(stored: dict, info: dict) -> list[str]:
     stored = dict(stored)
     try:  # the stored config resolved: fields added since it was written take their defaults
         stored["generation"] = config_from_info(stored).to_dict()
-    except Exception:  # noqa: BLE001  (an unreadable stored config shows up as a difference)
+    except GenerationError:  # an unreadable stored config shows up as a difference
         pass
     if isinstance(stored.get("asset_hashes"), dict):  # compared on the model files (documents left out)
         stored["asset_hashes"] = model_asset_hashes(stored["asset_hashes"])
